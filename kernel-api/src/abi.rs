@@ -1,0 +1,370 @@
+//! The raw C ABI: `#[repr(C)]` structs, entry-point signatures, status codes and the layout
+//! hash the host checks at load time.
+//!
+//! This module is the versioned boundary. Changing any struct here, or the meaning of a field,
+//! requires bumping [`ABI_VERSION`]; the [`LAYOUT_HASH`] (computed at compile time from the size,
+//! alignment and field offsets of every struct) catches accidental layout drift between a
+//! plugin and a host built from different sources that claim the same version.
+//!
+//! The first two fields of [`KernelRoot`] (`abi_version`, `layout_hash`) are frozen forever:
+//! a host of any version can read them from a plugin of any version and refuse it cleanly.
+
+use core::ffi::c_void;
+use core::mem::{align_of, offset_of, size_of};
+
+/// Version of this ABI. A host refuses a plugin whose root carries another version.
+pub const ABI_VERSION: u32 = 1;
+
+/// Name of the one symbol a plugin exports: `extern "C" fn() -> *const KernelRoot`.
+pub const ROOT_SYMBOL: &[u8] = b"outcore_kernel_root\0";
+
+/// Chunk id a queue filter returns for an item that needs no static data.
+pub const NO_STATIC_DATA: u32 = u32::MAX;
+
+/// Destination a post filter returns for an output item that is to be dropped.
+pub const DISCARD: u32 = u32::MAX;
+
+/// Most output ports a kernel may declare.
+pub const MAX_PORTS: usize = 8;
+
+/// Bytes of a port name, NUL-padded UTF-8.
+pub const PORT_NAME_LEN: usize = 32;
+
+/// [`DataRef::location`]: the bytes are in host RAM.
+pub const LOCATION_CPU: u32 = 0;
+/// [`DataRef::location`]: the bytes are in a GPU's memory (`device` names which).
+pub const LOCATION_GPU: u32 = 1;
+
+/// Entry-point status: success.
+pub const STATUS_OK: i32 = 0;
+/// Entry-point status: the kernel returned an error; the message is in the [`ErrorBuf`].
+pub const STATUS_ERROR: i32 = 1;
+/// Entry-point status: the kernel panicked; the panic message is in the [`ErrorBuf`].
+pub const STATUS_PANIC: i32 = 2;
+
+/// [`KernelInfo::processors`] bit: the kernel has a CPU implementation.
+pub const PROCESSOR_CPU: u32 = 1;
+/// [`KernelInfo::processors`] bit: the kernel has a GPU implementation.
+pub const PROCESSOR_GPU: u32 = 2;
+
+/// [`KernelInfo::preferred`]: no preference.
+pub const PREFER_NONE: u32 = 0;
+/// [`KernelInfo::preferred`]: prefers CPUs.
+pub const PREFER_CPU: u32 = 1;
+/// [`KernelInfo::preferred`]: prefers GPUs.
+pub const PREFER_GPU: u32 = 2;
+
+/// [`KernelInfo::flags`] bit: the kernel is a source; the host gives it empty "pump" tasks.
+pub const FLAG_SOURCE: u32 = 1;
+/// [`KernelInfo::flags`] bit: at most one task of this kernel may execute at a time.
+pub const FLAG_SERIAL: u32 = 2;
+
+/// A `(pointer, location, size)` descriptor of bytes owned by the caller.
+#[repr(C)]
+#[derive(Clone, Copy, Debug)]
+pub struct DataRef {
+    /// First byte. Host buffers are 16-byte aligned. Null when `size` is 0.
+    pub ptr: *const u8,
+    /// [`LOCATION_CPU`] or [`LOCATION_GPU`].
+    pub location: u32,
+    /// Device index when `location` is [`LOCATION_GPU`], else 0.
+    pub device: u32,
+    /// Length in bytes.
+    pub size: u64,
+}
+
+impl DataRef {
+    /// An empty CPU descriptor.
+    pub const EMPTY: DataRef = DataRef {
+        ptr: core::ptr::null(),
+        location: LOCATION_CPU,
+        device: 0,
+        size: 0,
+    };
+}
+
+/// A caller-owned byte buffer the callee writes a UTF-8 message into (truncated to `cap`).
+#[repr(C)]
+#[derive(Debug)]
+pub struct ErrorBuf {
+    /// Start of the buffer.
+    pub ptr: *mut u8,
+    /// Capacity in bytes.
+    pub cap: u64,
+    /// Bytes written (set by the callee).
+    pub len: u64,
+}
+
+/// One output port as declared by `init`.
+#[repr(C)]
+#[derive(Clone, Copy, Debug)]
+pub struct PortInfo {
+    /// NUL-padded UTF-8 name, unique within the kernel.
+    pub name: [u8; PORT_NAME_LEN],
+    /// Size in bytes of one item on this port.
+    pub item_size: u32,
+}
+
+/// What `init` declares about the kernel.
+#[repr(C)]
+#[derive(Clone, Copy, Debug)]
+pub struct KernelInfo {
+    /// Size in bytes of one input item (0 for a pure source).
+    pub input_item_size: u32,
+    /// Number of valid entries in `ports`.
+    pub port_count: u32,
+    /// Output ports.
+    pub ports: [PortInfo; MAX_PORTS],
+    /// Bit set of [`PROCESSOR_CPU`], [`PROCESSOR_GPU`].
+    pub processors: u32,
+    /// One of [`PREFER_NONE`], [`PREFER_CPU`], [`PREFER_GPU`].
+    pub preferred: u32,
+    /// Smallest batch that runs efficiently on a CPU (the scheduler's S tag below it).
+    pub min_batch_cpu: u32,
+    /// Smallest batch that runs efficiently on a GPU.
+    pub min_batch_gpu: u32,
+    /// Largest batch handed to one CPU task (0 = no limit).
+    pub max_batch_cpu: u32,
+    /// Largest batch handed to one GPU task (0 = no limit).
+    pub max_batch_gpu: u32,
+    /// Bit set of [`FLAG_SOURCE`], [`FLAG_SERIAL`].
+    pub flags: u32,
+    /// Reserved, zero.
+    pub reserved: u32,
+}
+
+/// Arguments of `init`.
+#[repr(C)]
+#[derive(Clone, Copy, Debug)]
+pub struct InitArgs {
+    /// The kernel's own `config` object from the pipeline JSON, serialized (UTF-8, not NUL-terminated).
+    pub config_json: *const u8,
+    /// Length of `config_json`.
+    pub config_len: u64,
+    /// The static-data manifest's `application` object, serialized (`null` when there is none).
+    pub application_json: *const u8,
+    /// Length of `application_json`.
+    pub application_len: u64,
+    /// The kernel's name in the pipeline (UTF-8, not NUL-terminated).
+    pub name: *const u8,
+    /// Length of `name`.
+    pub name_len: u64,
+}
+
+/// One task handed to `execute`.
+#[repr(C)]
+#[derive(Clone, Copy, Debug)]
+pub struct TaskDesc {
+    /// Unique id of the task within the run (also its id in logs and traces).
+    pub task_id: u64,
+    /// 0 = CPU, 1 = GPU.
+    pub processor_kind: u32,
+    /// Index of the processor among those of its kind.
+    pub processor_index: u32,
+    /// The queue's chunk id, or [`NO_STATIC_DATA`].
+    pub chunk: u32,
+    /// 1 when this is an empty "pump" task given to a source kernel, else 0.
+    pub pump: u32,
+    /// The input items, packed, `item_count * input_item_size` bytes.
+    pub items: DataRef,
+    /// Number of input items.
+    pub item_count: u64,
+    /// The resident static chunk's payload ([`DataRef::EMPTY`] for [`NO_STATIC_DATA`]).
+    pub static_data: DataRef,
+}
+
+/// Host-provided output sink handed to `execute`.
+#[repr(C)]
+#[derive(Debug)]
+pub struct OutputWriter {
+    /// Opaque host context.
+    pub ctx: *mut c_void,
+    /// Reserves room for `count` more items on `port` and returns where to write them
+    /// (`count * item_size` bytes), or null if the port is unknown or memory ran out.
+    /// The pointer is valid until the next `reserve` call on the same port.
+    pub reserve: unsafe extern "C" fn(ctx: *mut c_void, port: u32, count: u64) -> *mut u8,
+    /// Set to 1 by a source kernel when it will emit nothing more unprompted.
+    pub source_done: u32,
+    /// Reserved, zero.
+    pub reserved: u32,
+}
+
+/// Signature of `init`.
+pub type InitFn = unsafe extern "C" fn(
+    args: *const InitArgs,
+    info: *mut KernelInfo,
+    state: *mut *mut c_void,
+    err: *mut ErrorBuf,
+) -> i32;
+
+/// Signature of `queue_filter`: writes one chunk id (or [`NO_STATIC_DATA`]) per item.
+pub type QueueFilterFn = unsafe extern "C" fn(
+    state: *mut c_void,
+    items: *const DataRef,
+    count: u64,
+    chunk_ids: *mut u32,
+    err: *mut ErrorBuf,
+) -> i32;
+
+/// Signature of `execute`.
+pub type ExecuteFn = unsafe extern "C" fn(
+    state: *mut c_void,
+    task: *const TaskDesc,
+    out: *mut OutputWriter,
+    err: *mut ErrorBuf,
+) -> i32;
+
+/// Signature of `post_filter`: writes, per output item of `port`, the index of its
+/// destination among that port's edge targets, or [`DISCARD`].
+pub type PostFilterFn = unsafe extern "C" fn(
+    state: *mut c_void,
+    port: u32,
+    items: *const DataRef,
+    count: u64,
+    destinations: *mut u32,
+    err: *mut ErrorBuf,
+) -> i32;
+
+/// Signature of `finish`: writes a JSON report (possibly empty) into `report` once the run ends.
+pub type FinishFn =
+    unsafe extern "C" fn(state: *mut c_void, report: *mut ErrorBuf, err: *mut ErrorBuf) -> i32;
+
+/// Signature of `drop_state`: frees what `init` allocated.
+pub type DropFn = unsafe extern "C" fn(state: *mut c_void);
+
+/// The root a plugin exports through [`ROOT_SYMBOL`].
+#[repr(C)]
+#[derive(Clone, Copy)]
+pub struct KernelRoot {
+    /// [`ABI_VERSION`] the plugin was built with. Frozen at offset 0 forever.
+    pub abi_version: u32,
+    /// Reserved, zero. Frozen at offset 4.
+    pub reserved: u32,
+    /// [`LAYOUT_HASH`] the plugin was built with. Frozen at offset 8 forever.
+    pub layout_hash: u64,
+    /// The paper's init.
+    pub init: InitFn,
+    /// The paper's queueing filter.
+    pub queue_filter: QueueFilterFn,
+    /// The paper's execute.
+    pub execute: ExecuteFn,
+    /// The paper's post-execution filter.
+    pub post_filter: PostFilterFn,
+    /// End-of-run report.
+    pub finish: FinishFn,
+    /// Frees the state.
+    pub drop_state: DropFn,
+}
+
+/// Signature of the exported root symbol.
+pub type RootFn = unsafe extern "C" fn() -> *const KernelRoot;
+
+const fn fnv1a(mut hash: u64, value: u64) -> u64 {
+    let mut i = 0;
+    while i < 8 {
+        hash ^= (value >> (i * 8)) & 0xff;
+        hash = hash.wrapping_mul(0x0000_0100_0000_01b3);
+        i += 1;
+    }
+    hash
+}
+
+macro_rules! layout_words {
+    ($($ty:ty { $($field:ident),* }),* $(,)?) => {
+        [$(
+            size_of::<$ty>() as u64,
+            align_of::<$ty>() as u64,
+            $(offset_of!($ty, $field) as u64,)*
+        )*]
+    };
+}
+
+const LAYOUT_WORDS: &[u64] = &layout_words![
+    DataRef {
+        ptr,
+        location,
+        device,
+        size
+    },
+    ErrorBuf { ptr, cap, len },
+    PortInfo { name, item_size },
+    KernelInfo {
+        input_item_size,
+        port_count,
+        ports,
+        processors,
+        preferred,
+        min_batch_cpu,
+        min_batch_gpu,
+        max_batch_cpu,
+        max_batch_gpu,
+        flags,
+        reserved
+    },
+    InitArgs {
+        config_json,
+        config_len,
+        application_json,
+        application_len,
+        name,
+        name_len
+    },
+    TaskDesc {
+        task_id,
+        processor_kind,
+        processor_index,
+        chunk,
+        pump,
+        items,
+        item_count,
+        static_data
+    },
+    OutputWriter {
+        ctx,
+        reserve,
+        source_done,
+        reserved
+    },
+    KernelRoot {
+        abi_version,
+        reserved,
+        layout_hash,
+        init,
+        queue_filter,
+        execute,
+        post_filter,
+        finish,
+        drop_state
+    },
+];
+
+const fn layout_hash(words: &[u64]) -> u64 {
+    let mut hash = 0xcbf2_9ce4_8422_2325;
+    let mut i = 0;
+    while i < words.len() {
+        hash = fnv1a(hash, words[i]);
+        i += 1;
+    }
+    fnv1a(hash, MAX_PORTS as u64 * 1000 + PORT_NAME_LEN as u64)
+}
+
+/// Hash of the size, alignment and field offsets of every ABI struct, for this build.
+pub const LAYOUT_HASH: u64 = layout_hash(LAYOUT_WORDS);
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn frozen_root_prefix() {
+        assert_eq!(offset_of!(KernelRoot, abi_version), 0);
+        assert_eq!(offset_of!(KernelRoot, layout_hash), 8);
+    }
+
+    #[test]
+    fn layout_hash_depends_on_layout() {
+        let mut words = LAYOUT_WORDS.to_vec();
+        words[0] += 8;
+        assert_ne!(layout_hash(&words), LAYOUT_HASH);
+    }
+}

@@ -1,0 +1,371 @@
+//! The safe side of the ABI: the [`Kernel`] trait a plugin implements and the views
+//! ([`Task`], [`Items`], [`Outputs`]) the generated entry points hand to it.
+
+use crate::abi::{self, OutputWriter, PORT_NAME_LEN};
+use bytemuck::Pod;
+
+/// Kind of processor a task runs on.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum ProcessorKind {
+    /// A CPU execution thread.
+    Cpu,
+    /// A GPU processor.
+    Gpu,
+}
+
+/// Which processor kinds a kernel has an implementation for.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct ProcessorSet {
+    /// Has a CPU implementation.
+    pub cpu: bool,
+    /// Has a GPU implementation.
+    pub gpu: bool,
+}
+
+impl ProcessorSet {
+    /// CPU only.
+    pub const CPU: ProcessorSet = ProcessorSet {
+        cpu: true,
+        gpu: false,
+    };
+    /// GPU only.
+    pub const GPU: ProcessorSet = ProcessorSet {
+        cpu: false,
+        gpu: true,
+    };
+    /// Both kinds.
+    pub const BOTH: ProcessorSet = ProcessorSet {
+        cpu: true,
+        gpu: true,
+    };
+}
+
+/// Which processor kind a kernel runs best on (the scheduler's P tag).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Preference {
+    /// Either kind is fine.
+    None,
+    /// Prefers CPUs.
+    Cpu,
+    /// Prefers GPUs.
+    Gpu,
+}
+
+/// One output port.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct Port {
+    /// Name, unique within the kernel, at most 31 bytes; edges refer to `kernel.port`.
+    pub name: String,
+    /// Size in bytes of one item on this port.
+    pub item_size: u32,
+}
+
+/// What a kernel declares at init: its item sizes, ports, processors and batching.
+#[derive(Clone, Debug)]
+pub struct KernelSpec {
+    /// Size of one input item in bytes (0 for a kernel that takes no input).
+    pub input_item_size: u32,
+    /// Output ports, in port-index order.
+    pub ports: Vec<Port>,
+    /// Processor kinds with an implementation.
+    pub processors: ProcessorSet,
+    /// Preferred processor kind.
+    pub preference: Preference,
+    /// Smallest efficient batch on a CPU (below it the task is tagged S rather than P).
+    pub min_batch_cpu: u32,
+    /// Smallest efficient batch on a GPU.
+    pub min_batch_gpu: u32,
+    /// Largest batch per CPU task (0 = unlimited).
+    pub max_batch_cpu: u32,
+    /// Largest batch per GPU task (0 = unlimited).
+    pub max_batch_gpu: u32,
+    /// The kernel is a source: it receives empty pump tasks until it reports it is done.
+    pub source: bool,
+    /// At most one task of this kernel may run at a time.
+    pub serial: bool,
+}
+
+impl KernelSpec {
+    /// A CPU-only, non-source, parallel kernel taking items of `input_item_size` bytes, with
+    /// no ports yet, a minimum efficient batch of 1 and a CPU batch cap of 65536 items.
+    pub fn new(input_item_size: u32) -> Self {
+        KernelSpec {
+            input_item_size,
+            ports: Vec::new(),
+            processors: ProcessorSet::CPU,
+            preference: Preference::Cpu,
+            min_batch_cpu: 1,
+            min_batch_gpu: 1,
+            max_batch_cpu: 65536,
+            max_batch_gpu: 0,
+            source: false,
+            serial: false,
+        }
+    }
+
+    /// Adds an output port; ports are numbered in the order they are added.
+    pub fn port(mut self, name: &str, item_size: u32) -> Self {
+        self.ports.push(Port {
+            name: name.to_owned(),
+            item_size,
+        });
+        self
+    }
+
+    /// Marks the kernel as a source.
+    pub fn source(mut self) -> Self {
+        self.source = true;
+        self
+    }
+
+    /// Marks the kernel as serial-only.
+    pub fn serial(mut self) -> Self {
+        self.serial = true;
+        self
+    }
+
+    /// Sets the efficient minimum and the cap (0 = none) of a CPU batch.
+    pub fn cpu_batch(mut self, min: u32, max: u32) -> Self {
+        self.min_batch_cpu = min;
+        self.max_batch_cpu = max;
+        self
+    }
+
+    /// Checks what the host would otherwise refuse, with a message naming the problem.
+    pub(crate) fn to_info(&self) -> Result<abi::KernelInfo, String> {
+        if self.ports.len() > abi::MAX_PORTS {
+            return Err(format!(
+                "declares {} ports, at most {} are allowed",
+                self.ports.len(),
+                abi::MAX_PORTS
+            ));
+        }
+        let empty = abi::PortInfo {
+            name: [0; PORT_NAME_LEN],
+            item_size: 0,
+        };
+        let mut ports = [empty; abi::MAX_PORTS];
+        for (slot, port) in ports.iter_mut().zip(&self.ports) {
+            let bytes = port.name.as_bytes();
+            if bytes.is_empty() || bytes.len() >= PORT_NAME_LEN {
+                return Err(format!(
+                    "port name {:?} must be 1 to {} bytes",
+                    port.name,
+                    PORT_NAME_LEN - 1
+                ));
+            }
+            slot.name[..bytes.len()].copy_from_slice(bytes);
+            slot.item_size = port.item_size;
+        }
+        let bit = |on: bool, flag: u32| if on { flag } else { 0 };
+        let processors = bit(self.processors.cpu, abi::PROCESSOR_CPU)
+            | bit(self.processors.gpu, abi::PROCESSOR_GPU);
+        let preferred = match self.preference {
+            Preference::None => abi::PREFER_NONE,
+            Preference::Cpu => abi::PREFER_CPU,
+            Preference::Gpu => abi::PREFER_GPU,
+        };
+        let flags = bit(self.source, abi::FLAG_SOURCE) | bit(self.serial, abi::FLAG_SERIAL);
+        Ok(abi::KernelInfo {
+            input_item_size: self.input_item_size,
+            port_count: self.ports.len() as u32,
+            ports,
+            processors,
+            preferred,
+            min_batch_cpu: self.min_batch_cpu,
+            min_batch_gpu: self.min_batch_gpu,
+            max_batch_cpu: self.max_batch_cpu,
+            max_batch_gpu: self.max_batch_gpu,
+            flags,
+            reserved: 0,
+        })
+    }
+}
+
+/// What `init` receives.
+#[derive(Clone, Copy, Debug)]
+pub struct InitContext<'a> {
+    /// The kernel's name in the pipeline.
+    pub name: &'a str,
+    /// The kernel's `config` object from the pipeline JSON, as JSON text (`{}` when absent).
+    pub config_json: &'a str,
+    /// The static-data manifest's `application` object as JSON text (`null` when absent).
+    pub application_json: &'a str,
+}
+
+/// A packed array of fixed-size items.
+#[derive(Clone, Copy, Debug)]
+pub struct Items<'a> {
+    bytes: &'a [u8],
+    item_size: usize,
+}
+
+impl<'a> Items<'a> {
+    /// Wraps `bytes` holding items of `item_size` bytes each.
+    pub fn new(bytes: &'a [u8], item_size: usize) -> Self {
+        Items { bytes, item_size }
+    }
+
+    /// Number of items.
+    pub fn len(&self) -> usize {
+        self.bytes.len().checked_div(self.item_size).unwrap_or(0)
+    }
+
+    /// True when there are no items.
+    pub fn is_empty(&self) -> bool {
+        self.bytes.is_empty()
+    }
+
+    /// The raw bytes.
+    pub fn bytes(&self) -> &'a [u8] {
+        self.bytes
+    }
+
+    /// The items as a typed slice; an error if `T`'s size is not the item size.
+    pub fn cast<T: Pod>(&self) -> Result<&'a [T], String> {
+        if core::mem::size_of::<T>() != self.item_size {
+            return Err(format!(
+                "item type is {} bytes but the items are {} bytes",
+                core::mem::size_of::<T>(),
+                self.item_size
+            ));
+        }
+        bytemuck::try_cast_slice(self.bytes).map_err(|e| format!("cannot view items: {e}"))
+    }
+}
+
+/// One task: a batch of one queue's items plus the queue's resident static chunk.
+#[derive(Clone, Copy, Debug)]
+pub struct Task<'a> {
+    /// Unique id within the run.
+    pub id: u64,
+    /// Kind of processor running it.
+    pub processor: ProcessorKind,
+    /// Index of that processor among those of its kind.
+    pub processor_index: u32,
+    /// The queue's chunk, `None` for items that need no static data.
+    pub chunk: Option<u32>,
+    /// True for the empty pump task a source receives.
+    pub pump: bool,
+    /// The input items.
+    pub items: Items<'a>,
+    /// The chunk's payload (empty when `chunk` is `None`).
+    pub static_data: &'a [u8],
+}
+
+/// Where `execute` writes its output items, per port.
+pub struct Outputs<'a> {
+    writer: &'a mut OutputWriter,
+    port_sizes: &'a [u32],
+}
+
+impl<'a> Outputs<'a> {
+    pub(crate) fn new(writer: &'a mut OutputWriter, port_sizes: &'a [u32]) -> Self {
+        Outputs { writer, port_sizes }
+    }
+
+    fn reserve(
+        &mut self,
+        port: usize,
+        count: usize,
+        item_size: usize,
+    ) -> Result<&mut [u8], String> {
+        let declared = *self
+            .port_sizes
+            .get(port)
+            .ok_or_else(|| format!("output port {port} is not declared"))?;
+        if declared as usize != item_size {
+            return Err(format!(
+                "port {port} carries {declared}-byte items, got {item_size}-byte items"
+            ));
+        }
+        if count == 0 {
+            return Ok(&mut []);
+        }
+        // SAFETY: the host's reserve returns null or a writable region of count * item_size
+        // bytes that stays valid until the next reserve on this port, which needs &mut self.
+        unsafe {
+            let ptr = (self.writer.reserve)(self.writer.ctx, port as u32, count as u64);
+            if ptr.is_null() {
+                return Err(format!(
+                    "host could not reserve {count} items on port {port}"
+                ));
+            }
+            Ok(core::slice::from_raw_parts_mut(ptr, count * item_size))
+        }
+    }
+
+    /// Appends one item to `port`.
+    pub fn push<T: Pod>(&mut self, port: usize, item: &T) -> Result<(), String> {
+        self.extend(port, core::slice::from_ref(item))
+    }
+
+    /// Appends items to `port`.
+    pub fn extend<T: Pod>(&mut self, port: usize, items: &[T]) -> Result<(), String> {
+        let dst = self.reserve(port, items.len(), core::mem::size_of::<T>())?;
+        dst.copy_from_slice(bytemuck::cast_slice(items));
+        Ok(())
+    }
+
+    /// Appends `count` items given as raw bytes to `port`.
+    pub fn extend_bytes(&mut self, port: usize, bytes: &[u8]) -> Result<(), String> {
+        let size = *self
+            .port_sizes
+            .get(port)
+            .ok_or_else(|| format!("output port {port} is not declared"))?
+            as usize;
+        if size == 0 || !bytes.len().is_multiple_of(size) {
+            return Err(format!(
+                "{} bytes is not a whole number of {size}-byte items",
+                bytes.len()
+            ));
+        }
+        let dst = self.reserve(port, bytes.len() / size, size)?;
+        dst.copy_from_slice(bytes);
+        Ok(())
+    }
+
+    /// A source kernel calls this once it will emit nothing more unprompted.
+    pub fn source_done(&mut self) {
+        self.writer.source_done = 1;
+    }
+}
+
+/// A kernel plugin. Implement it and register the type with [`crate::export_kernel!`].
+///
+/// One value is created per kernel instance in the pipeline and shared by every processor
+/// thread, hence `Sync`: use interior mutability (atomics, a mutex) for mutable state, or
+/// declare the kernel serial with [`KernelSpec::serial`].
+pub trait Kernel: Send + Sync + Sized + 'static {
+    /// Reads the kernel's configuration and declares its shape.
+    fn init(ctx: &InitContext<'_>) -> Result<(Self, KernelSpec), String>;
+
+    /// Writes, per input item, the id of the static chunk it needs or
+    /// [`crate::NO_STATIC_DATA`]. The default says no item needs static data.
+    fn queue_filter(&self, items: Items<'_>, chunk_ids: &mut [u32]) -> Result<(), String> {
+        let _ = items;
+        chunk_ids.fill(crate::NO_STATIC_DATA);
+        Ok(())
+    }
+
+    /// Runs one task.
+    fn execute(&self, task: &Task<'_>, out: &mut Outputs<'_>) -> Result<(), String>;
+
+    /// Writes, per output item of `port`, the index of its destination among the port's edge
+    /// targets, or [`crate::DISCARD`]. The default sends everything to the first target.
+    fn post_filter(
+        &self,
+        port: usize,
+        items: Items<'_>,
+        destinations: &mut [u32],
+    ) -> Result<(), String> {
+        let _ = (port, items);
+        destinations.fill(0);
+        Ok(())
+    }
+
+    /// Called once after the run; the returned JSON text lands in the run's statistics.
+    fn finish(&self) -> Result<Option<String>, String> {
+        Ok(None)
+    }
+}

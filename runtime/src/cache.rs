@@ -1,0 +1,278 @@
+//! The static-data cache, RAM tier.
+//!
+//! Invariants:
+//! - resident plus in-flight bytes never exceed the budget (space is reserved before a read
+//!   starts, and the peak is recorded so tests can check it);
+//! - storage is read only on a miss, and a chunk being read by one thread is waited for, not
+//!   read again, by the others (the scheduler's T tag);
+//! - a pinned chunk (in use by a task) is never evicted; among unpinned chunks the victim is
+//!   the one with the least pending work (queued items that need it), then the least recently
+//!   used, so the cache keeps what the queues are about to ask for.
+//!
+//! The GPU tier (per-device VRAM) will sit beside this one and report through
+//! [`Residency::gpu`]; nothing here depends on the processor kind.
+
+use crate::error::{Error, Result};
+use crate::static_data::{ChunkData, StaticData};
+use parking_lot::{Condvar, Mutex};
+use std::sync::atomic::{AtomicU64, Ordering::Relaxed};
+use std::sync::Arc;
+use std::time::Instant;
+
+/// Where a chunk is, as the scheduler's location tags need it.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct Residency {
+    /// In RAM (tag C).
+    pub ram: bool,
+    /// Being read into RAM (tag T).
+    pub loading: bool,
+    /// The GPU holding it, if any (tags G and O).
+    pub gpu: Option<u32>,
+}
+
+enum Slot {
+    Absent,
+    Loading,
+    Resident(Arc<ChunkData>),
+}
+
+struct Entry {
+    slot: Slot,
+    pins: u32,
+    last_use: u64,
+}
+
+struct CacheState {
+    entries: Vec<Entry>,
+    used: u64,
+    clock: u64,
+}
+
+/// Cache counters.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct CacheStats {
+    /// RAM budget in bytes.
+    pub budget_bytes: u64,
+    /// Acquisitions served from RAM (including waits for another thread's read).
+    pub hits: u64,
+    /// Acquisitions that read storage.
+    pub misses: u64,
+    /// Bytes read from storage.
+    pub bytes_read: u64,
+    /// Chunks evicted.
+    pub evictions: u64,
+    /// Largest resident-plus-reserved byte count seen.
+    pub peak_resident_bytes: u64,
+    /// Seconds spent reading and verifying chunks.
+    pub load_seconds: f64,
+}
+
+/// The RAM tier of the static-data cache.
+pub struct Cache {
+    data: Arc<StaticData>,
+    budget: u64,
+    state: Mutex<CacheState>,
+    changed: Condvar,
+    pending: Vec<AtomicU64>,
+    hits: AtomicU64,
+    misses: AtomicU64,
+    bytes_read: AtomicU64,
+    evictions: AtomicU64,
+    peak: AtomicU64,
+    load_nanos: AtomicU64,
+}
+
+/// A chunk pinned in RAM for the lifetime of the guard.
+pub struct ChunkGuard<'a> {
+    cache: &'a Cache,
+    chunk: u32,
+    data: Arc<ChunkData>,
+}
+
+impl ChunkGuard<'_> {
+    /// The chunk's payload.
+    pub fn payload(&self) -> &[u8] {
+        self.data.payload()
+    }
+}
+
+impl Drop for ChunkGuard<'_> {
+    fn drop(&mut self) {
+        let mut s = self.cache.state.lock();
+        s.entries[self.chunk as usize].pins -= 1;
+        drop(s);
+        self.cache.changed.notify_all();
+    }
+}
+
+impl Cache {
+    /// A cache over `data` with a RAM budget of `budget` bytes. Every chunk must fit alone.
+    pub fn new(data: Arc<StaticData>, budget: u64) -> Result<Cache> {
+        if let Some((id, c)) = data
+            .chunks
+            .iter()
+            .enumerate()
+            .max_by_key(|(_, c)| c.resident_bytes())
+        {
+            if c.resident_bytes() > budget {
+                return Err(Error::static_data(
+                    &c.path,
+                    format!(
+                        "chunk {id} needs {} bytes, more than the whole RAM cache budget (cache.ram_bytes = {budget})",
+                        c.resident_bytes()
+                    ),
+                ));
+            }
+        }
+        let n = data.chunks.len();
+        let entries = (0..n)
+            .map(|_| Entry {
+                slot: Slot::Absent,
+                pins: 0,
+                last_use: 0,
+            })
+            .collect();
+        Ok(Cache {
+            data,
+            budget,
+            state: Mutex::new(CacheState {
+                entries,
+                used: 0,
+                clock: 0,
+            }),
+            changed: Condvar::new(),
+            pending: (0..n).map(|_| AtomicU64::new(0)).collect(),
+            hits: AtomicU64::new(0),
+            misses: AtomicU64::new(0),
+            bytes_read: AtomicU64::new(0),
+            evictions: AtomicU64::new(0),
+            peak: AtomicU64::new(0),
+            load_nanos: AtomicU64::new(0),
+        })
+    }
+
+    /// Number of chunks.
+    pub fn chunk_count(&self) -> usize {
+        self.pending.len()
+    }
+
+    /// Records how many queued items currently need `chunk` (guides eviction).
+    pub fn set_pending(&self, chunk: u32, items: u64) {
+        self.pending[chunk as usize].store(items, Relaxed);
+    }
+
+    /// Where `chunk` is now.
+    pub fn residency(&self, chunk: u32) -> Residency {
+        let s = self.state.lock();
+        match s.entries[chunk as usize].slot {
+            Slot::Absent => Residency::default(),
+            Slot::Loading => Residency {
+                loading: true,
+                ..Residency::default()
+            },
+            Slot::Resident(_) => Residency {
+                ram: true,
+                ..Residency::default()
+            },
+        }
+    }
+
+    /// Pins `chunk` in RAM, reading it from storage if it is not there.
+    pub fn acquire(&self, chunk: u32) -> Result<ChunkGuard<'_>> {
+        let i = chunk as usize;
+        let need = self.data.chunks[i].resident_bytes();
+        let mut s = self.state.lock();
+        loop {
+            s.clock += 1;
+            let now = s.clock;
+            match &s.entries[i].slot {
+                Slot::Resident(data) => {
+                    let data = data.clone();
+                    let e = &mut s.entries[i];
+                    e.pins += 1;
+                    e.last_use = now;
+                    self.hits.fetch_add(1, Relaxed);
+                    return Ok(ChunkGuard {
+                        cache: self,
+                        chunk,
+                        data,
+                    });
+                }
+                Slot::Loading => self.changed.wait(&mut s),
+                Slot::Absent => {
+                    if s.used + need > self.budget && !self.evict_one(&mut s) {
+                        // Everything resident is pinned: wait for a task to finish.
+                        self.changed.wait(&mut s);
+                        continue;
+                    }
+                    if s.used + need > self.budget {
+                        continue;
+                    }
+                    s.used += need;
+                    self.peak.fetch_max(s.used, Relaxed);
+                    s.entries[i].slot = Slot::Loading;
+                    self.misses.fetch_add(1, Relaxed);
+                    drop(s);
+                    let started = Instant::now();
+                    let loaded = self.data.read(chunk);
+                    self.load_nanos
+                        .fetch_add(started.elapsed().as_nanos() as u64, Relaxed);
+                    self.bytes_read.fetch_add(need, Relaxed);
+                    s = self.state.lock();
+                    match loaded {
+                        Ok(data) => {
+                            let data = Arc::new(data);
+                            let e = &mut s.entries[i];
+                            e.slot = Slot::Resident(data.clone());
+                            e.pins += 1;
+                            e.last_use = now;
+                            drop(s);
+                            self.changed.notify_all();
+                            return Ok(ChunkGuard {
+                                cache: self,
+                                chunk,
+                                data,
+                            });
+                        }
+                        Err(err) => {
+                            s.entries[i].slot = Slot::Absent;
+                            s.used -= need;
+                            drop(s);
+                            self.changed.notify_all();
+                            return Err(err);
+                        }
+                    }
+                }
+            }
+        }
+    }
+
+    /// Evicts the best unpinned resident chunk; false if there is none.
+    fn evict_one(&self, s: &mut CacheState) -> bool {
+        let victim = s
+            .entries
+            .iter()
+            .enumerate()
+            .filter(|(_, e)| e.pins == 0 && matches!(e.slot, Slot::Resident(_)))
+            .min_by_key(|(i, e)| (self.pending[*i].load(Relaxed), e.last_use))
+            .map(|(i, _)| i);
+        let Some(v) = victim else { return false };
+        s.entries[v].slot = Slot::Absent;
+        s.used -= self.data.chunks[v].resident_bytes();
+        self.evictions.fetch_add(1, Relaxed);
+        true
+    }
+
+    /// Counters so far.
+    pub fn stats(&self) -> CacheStats {
+        CacheStats {
+            budget_bytes: self.budget,
+            hits: self.hits.load(Relaxed),
+            misses: self.misses.load(Relaxed),
+            bytes_read: self.bytes_read.load(Relaxed),
+            evictions: self.evictions.load(Relaxed),
+            peak_resident_bytes: self.peak.load(Relaxed),
+            load_seconds: self.load_nanos.load(Relaxed) as f64 * 1e-9,
+        }
+    }
+}

@@ -1,0 +1,823 @@
+//! The data flow of the paper's Figure 2: job buffer, queueing threads, per-(kernel, chunk)
+//! queues, on-demand serial scheduling, execution threads and post-filter routing.
+//!
+//! [`Engine::build`] loads the plugins and static data and checks the wiring; [`Engine::run`]
+//! runs the pipeline to completion:
+//!
+//! 1. a job (items bound for one kernel) arrives in the job buffer (a channel);
+//! 2. a queueing thread runs that kernel's queue filter and appends the items to the kernel's
+//!    per-chunk queues;
+//! 3. an idle execution thread locks the engine state, builds a candidate per non-empty queue
+//!    (plus a pump per unfinished source), lets [`scheduler::pick`] choose, takes up to a
+//!    batch of items, and unlocks;
+//! 4. it pins the queue's chunk in the cache (reading it on a miss), runs `execute`, runs the
+//!    post filter per output port and sends the outputs as new jobs along the pipeline edges;
+//! 5. the run ends when no job is pending, nothing executes, every queue is empty and every
+//!    source is done.
+//!
+//! Invariant: `pending_jobs` is raised before a job is sent and lowered only after its items
+//! are queued, and a task's outputs are sent before its `executing` count is lowered, so the
+//! termination test never sees an empty system while work is in transit.
+
+use crate::cache::Cache;
+use crate::error::{Error, Result};
+use crate::pipeline::{OnError, Pipeline};
+use crate::plugin::{self, HostKernel, OutputSink};
+use crate::pool::{Buf, Pool};
+use crate::scheduler::{self, Candidate, Category, Class, ProcessorId, Tags};
+use crate::static_data::StaticData;
+use crate::stats::{Counters, TraceEvent};
+use crossbeam_channel::{Receiver, Sender};
+use outcore_kernel_api::abi::{self, DataRef, TaskDesc};
+use outcore_kernel_api::{ProcessorKind, DISCARD, NO_STATIC_DATA};
+use parking_lot::{Condvar, Mutex};
+use std::collections::{BTreeMap, VecDeque};
+use std::sync::Arc;
+use std::time::Instant;
+
+/// A pipeline ready to run: plugins loaded and initialised, static data opened, edges resolved.
+pub struct Engine {
+    pub(crate) pipeline: Pipeline,
+    pub(crate) kernels: Vec<HostKernel>,
+    /// `routes[kernel][port]` = destination kernel indices.
+    pub(crate) routes: Vec<Vec<Vec<usize>>>,
+    pub(crate) data: Arc<StaticData>,
+    pub(crate) tables: [Vec<Category>; 2],
+    pub(crate) cpu_threads: usize,
+}
+
+/// What a finished run produced.
+pub struct RunReport {
+    /// The statistics document (`--stats`).
+    pub stats: serde_json::Value,
+    /// The Chrome trace-event document (`--trace`), when tracing was on.
+    pub trace: Option<serde_json::Value>,
+}
+
+/// Options of one run.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct RunOptions {
+    /// Record a trace event per task.
+    pub trace: bool,
+}
+
+impl Engine {
+    /// Loads everything a pipeline names and checks that it fits together.
+    pub fn build(pipeline: Pipeline) -> Result<Engine> {
+        let file = pipeline.source_path.clone();
+        let data = match pipeline.static_data_dir() {
+            Some(dir) => StaticData::open(&dir)?,
+            None => StaticData::empty(),
+        };
+        let mut kernels = Vec::with_capacity(pipeline.kernels.len());
+        for entry in &pipeline.kernels {
+            let path = plugin::resolve(&pipeline, &entry.plugin)?;
+            let config = entry.config.to_string();
+            kernels.push(HostKernel::load(
+                &entry.name,
+                &path,
+                &config,
+                &data.application_json,
+            )?);
+        }
+        let mut routes: Vec<Vec<Vec<usize>>> = kernels
+            .iter()
+            .map(|k| vec![Vec::new(); k.spec.ports.len()])
+            .collect();
+        let mut wired: Vec<Vec<bool>> = kernels
+            .iter()
+            .map(|k| vec![false; k.spec.ports.len()])
+            .collect();
+        for (i, edge) in pipeline.edges.iter().enumerate() {
+            let (kname, pname) = edge.from.split_once('.').expect("validated");
+            let k = pipeline.kernel_index(kname).expect("validated");
+            let Some(port) = kernels[k].port_index(pname) else {
+                let ports: Vec<&str> = kernels[k]
+                    .spec
+                    .ports
+                    .iter()
+                    .map(|p| p.name.as_str())
+                    .collect();
+                return Err(Error::pipeline(
+                    &file,
+                    &format!("edges[{i}].from"),
+                    format!("kernel {kname:?} has no port {pname:?}; its ports are {ports:?}"),
+                ));
+            };
+            let size = kernels[k].spec.ports[port].item_size;
+            for (t, target) in edge.to.as_slice().iter().enumerate() {
+                let d = pipeline.kernel_index(target).expect("validated");
+                let want = kernels[d].spec.input_item_size;
+                if want != size {
+                    return Err(Error::pipeline(
+                        &file,
+                        &format!("edges[{i}].to[{t}]"),
+                        format!("port {:?} carries {size}-byte items but kernel {target:?} takes {want}-byte items", edge.from),
+                    ));
+                }
+                routes[k][port].push(d);
+            }
+            wired[k][port] = true;
+        }
+        for (k, kernel) in kernels.iter().enumerate() {
+            for (port, done) in wired[k].iter().enumerate() {
+                if !done {
+                    return Err(Error::pipeline(
+                        &file,
+                        "edges",
+                        format!(
+                            "port \"{}.{}\" is not wired; add an edge from it (\"to\": [] drops its outputs)",
+                            kernel.name, kernel.spec.ports[port].name
+                        ),
+                    ));
+                }
+            }
+            if !kernel.spec.processors.cpu {
+                return Err(Error::pipeline(
+                    &file,
+                    &format!("kernels[{k}]"),
+                    format!("kernel {:?} has no CPU implementation and this build has no GPU processors", kernel.name),
+                ));
+            }
+        }
+        if !kernels.iter().any(|k| k.spec.source) {
+            let names: Vec<&str> = kernels.iter().map(|k| k.name.as_str()).collect();
+            return Err(Error::pipeline(
+                &file,
+                "kernels",
+                format!("the graph has no source: none of {names:?} declares itself a source"),
+            ));
+        }
+        let parse = |t: &[String]| {
+            t.iter()
+                .map(|c| Category::parse(c).expect("validated"))
+                .collect()
+        };
+        let tables = [
+            parse(&pipeline.scheduler.cpu),
+            parse(&pipeline.scheduler.gpu),
+        ];
+        let cpu_threads = match pipeline.processors.cpu_threads {
+            0 => std::thread::available_parallelism().map_or(1, |n| n.get()),
+            n => n,
+        };
+        Ok(Engine {
+            pipeline,
+            kernels,
+            routes,
+            data: Arc::new(data),
+            tables,
+            cpu_threads,
+        })
+    }
+
+    /// Names of the kernels, in pipeline order.
+    pub fn kernel_names(&self) -> Vec<&str> {
+        self.kernels.iter().map(|k| k.name.as_str()).collect()
+    }
+
+    /// Runs the pipeline to completion.
+    pub fn run(&self, options: RunOptions) -> Result<RunReport> {
+        let cache = Cache::new(self.data.clone(), self.pipeline.cache.ram_bytes)?;
+        let pool = Pool::new(self.pipeline.pools.transient_bytes);
+        let (tx, rx) = crossbeam_channel::unbounded::<Job>();
+        let shared = Shared {
+            engine: self,
+            cache,
+            pool,
+            state: Mutex::new(State::new(self)),
+            work: Condvar::new(),
+            counters: Counters::new(
+                self.kernels.len(),
+                self.tables.each_ref().map(|t| t.len() + 1),
+            ),
+            trace: options.trace.then(|| Mutex::new(Vec::new())),
+            start: Instant::now(),
+        };
+        tracing::info!(
+            kernels = ?self.kernel_names(),
+            cpu_threads = self.cpu_threads,
+            queueing_threads = self.pipeline.queueing_threads,
+            chunks = self.data.chunks.len(),
+            ram_cache_bytes = self.pipeline.cache.ram_bytes,
+            "run starting"
+        );
+        std::thread::scope(|scope| {
+            for q in 0..self.pipeline.queueing_threads {
+                let rx = rx.clone();
+                let shared = &shared;
+                std::thread::Builder::new()
+                    .name(format!("queueing-{q}"))
+                    .spawn_scoped(scope, move || shared.queueing_thread(rx))
+                    .expect("spawn queueing thread");
+            }
+            drop(rx);
+            for i in 0..self.cpu_threads {
+                let tx = tx.clone();
+                let shared = &shared;
+                let p = ProcessorId {
+                    kind: ProcessorKind::Cpu,
+                    index: i as u32,
+                };
+                std::thread::Builder::new()
+                    .name(format!("cpu-{i}"))
+                    .spawn_scoped(scope, move || shared.execution_thread(p, tx))
+                    .expect("spawn execution thread");
+            }
+            drop(tx);
+        });
+        let wall = shared.start.elapsed().as_secs_f64();
+        let state = shared.state.into_inner();
+        if let Some(err) = state.failure {
+            return Err(err);
+        }
+        let mut reports = Vec::new();
+        for k in &self.kernels {
+            let report = k.finish().map_err(|m| Error::Kernel {
+                kernel: k.name.clone(),
+                during: "finish".into(),
+                message: m,
+            })?;
+            reports.push(report);
+        }
+        let stats = crate::stats::document(
+            self,
+            &shared.counters,
+            &state
+                .kernels
+                .iter()
+                .map(|k| (k.disabled, k.dropped_items))
+                .collect::<Vec<_>>(),
+            &reports,
+            &shared.cache.stats(),
+            &shared.pool.stats(),
+            wall,
+        );
+        let trace = shared
+            .trace
+            .map(|t| crate::stats::trace_document(self, t.into_inner()));
+        tracing::info!(wall_seconds = wall, "run finished");
+        Ok(RunReport { stats, trace })
+    }
+}
+
+/// Items bound for one kernel.
+struct Job {
+    kernel: usize,
+    data: Buf,
+}
+
+struct Queue {
+    /// Blocks of packed items, with the offset of the first unconsumed byte of each.
+    blocks: VecDeque<(Buf, usize)>,
+    items: u64,
+}
+
+struct KernelState {
+    queues: BTreeMap<u32, Queue>,
+    /// Jobs bound for this kernel that are in the job buffer, not yet queue-filtered.
+    incoming_jobs: usize,
+    queued: u64,
+    running: usize,
+    disabled: bool,
+    dropped_items: u64,
+    source_done: bool,
+}
+
+struct State {
+    kernels: Vec<KernelState>,
+    pending_jobs: usize,
+    executing: usize,
+    failure: Option<Error>,
+    done: bool,
+    next_task: u64,
+}
+
+impl State {
+    fn new(engine: &Engine) -> State {
+        let kernels = engine
+            .kernels
+            .iter()
+            .map(|k| KernelState {
+                queues: BTreeMap::new(),
+                incoming_jobs: 0,
+                queued: 0,
+                running: 0,
+                disabled: false,
+                dropped_items: 0,
+                source_done: !k.spec.source,
+            })
+            .collect();
+        State {
+            kernels,
+            pending_jobs: 0,
+            executing: 0,
+            failure: None,
+            done: false,
+            next_task: 0,
+        }
+    }
+
+    fn stopped(&self) -> bool {
+        self.done || self.failure.is_some()
+    }
+
+    fn quiescent(&self) -> bool {
+        self.pending_jobs == 0
+            && self.executing == 0
+            && self
+                .kernels
+                .iter()
+                .all(|k| k.disabled || (k.queued == 0 && k.source_done))
+    }
+}
+
+/// A task taken from a queue.
+struct Task {
+    id: u64,
+    kernel: usize,
+    chunk: Option<u32>,
+    pump: bool,
+    items: Option<Buf>,
+    count: u64,
+    category: usize,
+}
+
+struct Shared<'e> {
+    engine: &'e Engine,
+    cache: Cache,
+    pool: Pool,
+    state: Mutex<State>,
+    work: Condvar,
+    counters: Counters,
+    trace: Option<Mutex<Vec<TraceEvent>>>,
+    start: Instant,
+}
+
+/// The host side of a task's output ports.
+struct PortBuffers<'a> {
+    pool: &'a Pool,
+    sizes: Vec<usize>,
+    bufs: Vec<Option<Buf>>,
+    size_hint: usize,
+}
+
+impl OutputSink for PortBuffers<'_> {
+    fn reserve(&mut self, port: usize, count: usize) -> Option<&mut [u8]> {
+        let size = *self.sizes.get(port)?;
+        let buf = self.bufs[port]
+            .get_or_insert_with(|| self.pool.get((count * size).max(self.size_hint * size)));
+        Some(buf.extend_uninit(count * size))
+    }
+}
+
+impl Shared<'_> {
+    fn queueing_thread(&self, rx: Receiver<Job>) {
+        for job in rx {
+            self.queue_job(job);
+        }
+    }
+
+    fn queue_job(&self, job: Job) {
+        let kernel = &self.engine.kernels[job.kernel];
+        let size = kernel.spec.input_item_size as usize;
+        let count = job.data.len() / size;
+        let skip = {
+            let mut s = self.state.lock();
+            let ks = &mut s.kernels[job.kernel];
+            if ks.disabled {
+                ks.dropped_items += count as u64;
+            }
+            ks.disabled || s.failure.is_some()
+        };
+        if skip {
+            self.job_done(job.kernel, |_| {});
+            return;
+        }
+        let mut ids = vec![0u32; count];
+        let started = Instant::now();
+        let filtered = kernel.queue_filter(job.data.as_slice(), &mut ids);
+        self.counters
+            .queue_filter(job.kernel, count as u64, started.elapsed());
+        if let Err(m) = filtered {
+            self.kernel_failed(job.kernel, "queue filter".into(), m);
+            self.job_done(job.kernel, |_| {});
+            return;
+        }
+        let chunks = self.cache.chunk_count();
+        if let Some(bad) = ids
+            .iter()
+            .find(|&&c| c != NO_STATIC_DATA && c as usize >= chunks)
+        {
+            self.kernel_failed(
+                job.kernel,
+                "queue filter".into(),
+                format!("returned chunk id {bad}, but the static data has {chunks} chunks"),
+            );
+            self.job_done(job.kernel, |_| {});
+            return;
+        }
+        let buckets = self.bucket(job.data, &ids, size);
+        self.job_done(job.kernel, |s| {
+            let ks = &mut s.kernels[job.kernel];
+            for (chunk, buf) in buckets {
+                let n = (buf.len() / size) as u64;
+                let q = ks.queues.entry(chunk).or_insert_with(|| Queue {
+                    blocks: VecDeque::new(),
+                    items: 0,
+                });
+                match q.blocks.back_mut() {
+                    Some((last, _)) if last.capacity() - last.len() >= buf.len() => {
+                        last.extend_from_slice(buf.as_slice())
+                    }
+                    _ => q.blocks.push_back((buf, 0)),
+                }
+                q.items += n;
+                ks.queued += n;
+                if chunk != NO_STATIC_DATA {
+                    self.cache.set_pending(chunk, q.items);
+                }
+            }
+        });
+    }
+
+    /// Splits a job's items by chunk id, moving the buffer whole when they all agree.
+    fn bucket(&self, data: Buf, ids: &[u32], size: usize) -> Vec<(u32, Buf)> {
+        let Some(&first) = ids.first() else {
+            return Vec::new();
+        };
+        if ids.iter().all(|&c| c == first) {
+            return vec![(first, data)];
+        }
+        let mut counts: BTreeMap<u32, usize> = BTreeMap::new();
+        for &c in ids {
+            *counts.entry(c).or_default() += 1;
+        }
+        let mut out: BTreeMap<u32, Buf> = counts
+            .iter()
+            .map(|(&c, &n)| (c, self.pool.get(n * size)))
+            .collect();
+        for (item, &c) in data.as_slice().chunks_exact(size).zip(ids) {
+            out.get_mut(&c).expect("counted").extend_from_slice(item);
+        }
+        out.into_iter().collect()
+    }
+
+    /// Finishes a job for kernel `k` under the state lock: applies `f`, lowers the pending
+    /// counts, wakes workers.
+    fn job_done(&self, k: usize, f: impl FnOnce(&mut State)) {
+        let mut s = self.state.lock();
+        f(&mut s);
+        s.pending_jobs -= 1;
+        s.kernels[k].incoming_jobs -= 1;
+        self.settle(&mut s);
+    }
+
+    /// Marks the run done if it is quiescent, and wakes every waiting thread.
+    fn settle(&self, s: &mut State) {
+        if !s.done && s.quiescent() {
+            s.done = true;
+        }
+        self.work.notify_all();
+    }
+
+    fn execution_thread(&self, p: ProcessorId, tx: Sender<Job>) {
+        let mut events = Vec::new();
+        loop {
+            let task = {
+                let mut s = self.state.lock();
+                loop {
+                    if s.stopped() {
+                        break None;
+                    }
+                    if let Some(task) = self.schedule(&mut s, p) {
+                        break Some(task);
+                    }
+                    self.work.wait(&mut s);
+                }
+            };
+            let Some(task) = task else { break };
+            self.run_task(task, p, &tx, &mut events);
+        }
+        if let Some(trace) = &self.trace {
+            trace.lock().extend(events);
+        }
+    }
+
+    /// The on-demand pick for processor `p`; called with the state locked.
+    fn schedule(&self, s: &mut State, p: ProcessorId) -> Option<Task> {
+        let kind = p.kind;
+        let source_room = self.pool.in_use() <= self.pool.capacity() / 2;
+        let mut candidates = Vec::new();
+        for (k, ks) in s.kernels.iter().enumerate() {
+            let kernel = &self.engine.kernels[k];
+            if ks.disabled || !scheduler::eligible(&kernel.spec, kind, ks.running) {
+                continue;
+            }
+            for (&chunk, q) in &ks.queues {
+                let chunk = (chunk != NO_STATIC_DATA).then_some(chunk);
+                let residency = chunk.map(|c| self.cache.residency(c));
+                let tags = Tags::of(&kernel.spec, Some(q.items), residency, p);
+                // Lazy storage access: a small batch is not worth a chunk read while more
+                // items for this kernel are still in the job buffer.
+                let needs_read = !(tags.n || tags.c || tags.t || tags.g);
+                if needs_read && tags.class == Class::S && ks.incoming_jobs > 0 {
+                    continue;
+                }
+                candidates.push(Candidate {
+                    kernel: k,
+                    chunk,
+                    items: q.items,
+                    pump: false,
+                    tags,
+                });
+            }
+            if kernel.spec.source && !ks.source_done && source_room {
+                candidates.push(Candidate {
+                    kernel: k,
+                    chunk: None,
+                    items: 0,
+                    pump: true,
+                    tags: Tags::of(&kernel.spec, None, None, p),
+                });
+            }
+        }
+        let table = &self.engine.tables[kind as usize];
+        let (i, category) = scheduler::pick(table, &candidates)?;
+        let c = candidates[i];
+        let id = s.next_task;
+        s.next_task += 1;
+        s.executing += 1;
+        let ks = &mut s.kernels[c.kernel];
+        ks.running += 1;
+        let (items, count) = if c.pump {
+            (None, 0)
+        } else {
+            let size = self.engine.kernels[c.kernel].spec.input_item_size as usize;
+            let cap = match kind {
+                ProcessorKind::Cpu => self.engine.kernels[c.kernel].spec.max_batch_cpu,
+                ProcessorKind::Gpu => self.engine.kernels[c.kernel].spec.max_batch_gpu,
+            } as u64;
+            let key = c.chunk.unwrap_or(NO_STATIC_DATA);
+            let q = ks.queues.get_mut(&key).expect("candidate queue");
+            let n = if cap == 0 { q.items } else { q.items.min(cap) };
+            let buf = take_items(&self.pool, q, n as usize, size);
+            q.items -= n;
+            ks.queued -= n;
+            let left = q.items;
+            if left == 0 {
+                ks.queues.remove(&key);
+            }
+            if let Some(chunk) = c.chunk {
+                self.cache.set_pending(chunk, left);
+            }
+            (Some(buf), n)
+        };
+        Some(Task {
+            id,
+            kernel: c.kernel,
+            chunk: c.chunk,
+            pump: c.pump,
+            items,
+            count,
+            category,
+        })
+    }
+
+    fn run_task(&self, task: Task, p: ProcessorId, tx: &Sender<Job>, events: &mut Vec<TraceEvent>) {
+        let kernel = &self.engine.kernels[task.kernel];
+        let mut source_done = false;
+        let load_start = Instant::now();
+        let guard = match task.chunk.map(|c| self.cache.acquire(c)).transpose() {
+            Ok(g) => g,
+            Err(e) => {
+                self.fail(e);
+                self.task_done(&task, false);
+                return;
+            }
+        };
+        if task.chunk.is_some() && self.trace.is_some() {
+            events.push(TraceEvent::new(
+                p,
+                "acquire chunk",
+                &self.start,
+                load_start,
+                task.id,
+                task.chunk,
+                0,
+            ));
+        }
+        let items = task.items.as_ref().map_or(&[][..], |b| b.as_slice());
+        let static_data = guard.as_ref().map_or(&[][..], |g| g.payload());
+        let desc = TaskDesc {
+            task_id: task.id,
+            processor_kind: p.kind as u32,
+            processor_index: p.index,
+            chunk: task.chunk.unwrap_or(NO_STATIC_DATA),
+            pump: u32::from(task.pump),
+            items: data_ref(items),
+            item_count: task.count,
+            static_data: data_ref(static_data),
+        };
+        let mut outputs = PortBuffers {
+            pool: &self.pool,
+            sizes: kernel
+                .spec
+                .ports
+                .iter()
+                .map(|p| p.item_size as usize)
+                .collect(),
+            bufs: (0..kernel.spec.ports.len()).map(|_| None).collect(),
+            size_hint: (task.count as usize).max(64),
+        };
+        let started = Instant::now();
+        let result = kernel.execute(&desc, &mut outputs);
+        let elapsed = started.elapsed();
+        drop(guard);
+        if self.trace.is_some() {
+            events.push(TraceEvent::new(
+                p,
+                &kernel.name,
+                &self.start,
+                started,
+                task.id,
+                task.chunk,
+                task.count,
+            ));
+        }
+        match result {
+            Err(m) => self.kernel_failed(task.kernel, format!("execute of task {}", task.id), m),
+            Ok(done) => {
+                source_done = done;
+                let produced: u64 = outputs
+                    .bufs
+                    .iter()
+                    .zip(&outputs.sizes)
+                    .map(|(b, &s)| b.as_ref().map_or(0, |b| (b.len() / s) as u64))
+                    .sum();
+                self.counters.task(
+                    task.kernel,
+                    p.kind,
+                    task.count,
+                    produced,
+                    elapsed,
+                    task.category,
+                );
+                self.route(task.kernel, outputs, tx);
+            }
+        }
+        self.task_done(&task, source_done);
+    }
+
+    /// Post-filters each port's outputs and sends them on as jobs.
+    fn route(&self, k: usize, outputs: PortBuffers<'_>, tx: &Sender<Job>) {
+        let kernel = &self.engine.kernels[k];
+        let mut jobs = Vec::new();
+        for (port, buf) in outputs.bufs.into_iter().enumerate() {
+            let Some(buf) = buf else { continue };
+            let size = outputs.sizes[port];
+            let count = buf.len() / size;
+            let targets = &self.engine.routes[k][port];
+            if count == 0 || targets.is_empty() {
+                continue;
+            }
+            let mut dest = vec![0u32; count];
+            if let Err(m) = kernel.post_filter(port, buf.as_slice(), &mut dest) {
+                self.kernel_failed(k, "post filter".into(), m);
+                return;
+            }
+            if let Some(bad) = dest
+                .iter()
+                .find(|&&d| d != DISCARD && d as usize >= targets.len())
+            {
+                let msg = format!(
+                    "returned destination {bad} for port {:?}, which has {} edge targets",
+                    kernel.spec.ports[port].name,
+                    targets.len()
+                );
+                self.kernel_failed(k, "post filter".into(), msg);
+                return;
+            }
+            let first = dest[0];
+            if dest.iter().all(|&d| d == first) {
+                if first != DISCARD {
+                    jobs.push(Job {
+                        kernel: targets[first as usize],
+                        data: buf,
+                    });
+                }
+                continue;
+            }
+            let mut split: BTreeMap<u32, Buf> = BTreeMap::new();
+            for (item, &d) in buf.as_slice().chunks_exact(size).zip(&dest) {
+                if d != DISCARD {
+                    split
+                        .entry(d)
+                        .or_insert_with(|| self.pool.get(count * size))
+                        .extend_from_slice(item);
+                }
+            }
+            jobs.extend(split.into_iter().map(|(d, data)| Job {
+                kernel: targets[d as usize],
+                data,
+            }));
+        }
+        if jobs.is_empty() {
+            return;
+        }
+        let mut s = self.state.lock();
+        s.pending_jobs += jobs.len();
+        for job in &jobs {
+            s.kernels[job.kernel].incoming_jobs += 1;
+        }
+        drop(s);
+        for job in jobs {
+            tx.send(job)
+                .expect("queueing threads outlive execution threads");
+        }
+    }
+
+    fn task_done(&self, task: &Task, source_done: bool) {
+        let mut s = self.state.lock();
+        s.executing -= 1;
+        let ks = &mut s.kernels[task.kernel];
+        ks.running -= 1;
+        if task.pump {
+            ks.source_done |= source_done;
+        }
+        self.settle(&mut s);
+    }
+
+    fn fail(&self, err: Error) {
+        tracing::error!("{err}");
+        let mut s = self.state.lock();
+        s.failure.get_or_insert(err);
+        self.work.notify_all();
+    }
+
+    /// Applies the kernel's `on_error` policy to a failure in one of its entry points.
+    fn kernel_failed(&self, k: usize, during: String, message: String) {
+        let kernel = &self.engine.kernels[k];
+        let policy = self.engine.pipeline.kernels[k].on_error;
+        let err = Error::Kernel {
+            kernel: kernel.name.clone(),
+            during,
+            message,
+        };
+        if policy == OnError::Fail {
+            return self.fail(err);
+        }
+        tracing::error!(
+            "{err}; disabling kernel {:?} (on_error = \"disable\")",
+            kernel.name
+        );
+        let mut s = self.state.lock();
+        let ks = &mut s.kernels[k];
+        if !ks.disabled {
+            ks.disabled = true;
+            ks.dropped_items += ks.queued;
+            for &chunk in ks.queues.keys() {
+                if chunk != NO_STATIC_DATA {
+                    self.cache.set_pending(chunk, 0);
+                }
+            }
+            ks.queues.clear();
+            ks.queued = 0;
+        }
+        self.settle(&mut s);
+    }
+}
+
+fn data_ref(bytes: &[u8]) -> DataRef {
+    DataRef {
+        ptr: if bytes.is_empty() {
+            std::ptr::null()
+        } else {
+            bytes.as_ptr()
+        },
+        location: abi::LOCATION_CPU,
+        device: 0,
+        size: bytes.len() as u64,
+    }
+}
+
+/// Moves the first `n` items of `q` into one contiguous buffer.
+fn take_items(pool: &Pool, q: &mut Queue, n: usize, size: usize) -> Buf {
+    let want = n * size;
+    if let Some((front, 0)) = q.blocks.front() {
+        if front.len() == want {
+            return q.blocks.pop_front().expect("front").0;
+        }
+    }
+    let mut out = pool.get(want);
+    while out.len() < want {
+        let (block, offset) = q.blocks.front_mut().expect("queue holds the counted items");
+        let take = (block.len() - *offset).min(want - out.len());
+        out.extend_from_slice(&block.as_slice()[*offset..*offset + take]);
+        *offset += take;
+        if *offset == block.len() {
+            q.blocks.pop_front();
+        }
+    }
+    out
+}

@@ -1,0 +1,29 @@
+//! `outcore-runtime`: the generic out-of-core data-management runtime of Budge et al. 2009,
+//! section 3. It knows kernels (plugins loaded through `outcore-kernel-api`), static data
+//! (immutable chunks on disk, cached in RAM) and transient data (fixed-size opaque items);
+//! it knows nothing about what the kernels compute.
+//!
+//! Entry points: [`Pipeline::load`] reads a pipeline JSON, [`Engine::build`] loads its plugins
+//! and static data, [`Engine::run`] runs it. Module map:
+//! - [`pipeline`]: the JSON schema, `--set` overrides, structural validation;
+//! - [`plugin`]: library lookup, ABI checks, the safe host side of the entry points;
+//! - [`static_data`]: the manifest and verified chunk reads;
+//! - [`cache`]: the RAM tier of the static-data cache (budget, pins, eviction);
+//! - [`scheduler`]: tags, categories (Table 1) and the pick;
+//! - [`engine`]: job buffer, queueing and execution threads, routing, termination;
+//! - [`pool`]: transient buffers;
+//! - [`stats`]: counters, the statistics document and the trace.
+
+pub mod cache;
+pub mod engine;
+pub mod error;
+pub mod pipeline;
+pub mod plugin;
+pub mod pool;
+pub mod scheduler;
+pub mod static_data;
+pub mod stats;
+
+pub use engine::{Engine, RunOptions, RunReport};
+pub use error::{Error, Result};
+pub use pipeline::Pipeline;

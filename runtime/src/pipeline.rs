@@ -1,0 +1,411 @@
+//! The pipeline JSON: its schema, `--set` overrides, and validation that names the JSON path
+//! of every problem. See `docs/pipeline.md` for the field reference.
+
+use crate::error::{Error, Result};
+use serde::Deserialize;
+use serde_json::Value;
+use std::path::{Path, PathBuf};
+
+/// The paper's Table 1 for CPUs, as reconstructed in DESIGN.md.
+pub const TABLE1_CPU: &[&str] = &[
+    "P&C", "S&C", "P&N", "P&T", "P&!G", "S&N", "S&T&!G", "~P&N", "~P&C&!G", "~P&C", "S&!G",
+    "~P&T&!G", "~P&!G", "P&G",
+];
+
+/// The paper's Table 1 for GPUs, as reconstructed in DESIGN.md.
+pub const TABLE1_GPU: &[&str] = &[
+    "P&N", "P&G", "S&G&!C", "P&C&!O", "P&T&!O", "P&!O", "P&O", "~P&G&!C", "~P&G", "~P&N", "~P&C",
+    "~P&T", "~P", "S",
+];
+
+/// A parsed pipeline file.
+#[derive(Clone, Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Pipeline {
+    /// Free text.
+    #[serde(default)]
+    pub description: String,
+    /// Processors to run on.
+    #[serde(default)]
+    pub processors: Processors,
+    /// Threads running queue filters.
+    #[serde(default = "default_queueing_threads")]
+    pub queueing_threads: usize,
+    /// Static-data cache budgets.
+    #[serde(default)]
+    pub cache: Cache,
+    /// Transient-data pools.
+    #[serde(default)]
+    pub pools: Pools,
+    /// Extra directories to look for plugins in, relative to the pipeline file.
+    #[serde(default)]
+    pub plugin_path: Vec<String>,
+    /// Directory holding `manifest.json` and chunk files, relative to the pipeline file.
+    #[serde(default)]
+    pub static_data: Option<String>,
+    /// Kernel instances.
+    pub kernels: Vec<KernelEntry>,
+    /// Wiring of output ports to kernels.
+    pub edges: Vec<Edge>,
+    /// Scheduler category lists.
+    #[serde(default)]
+    pub scheduler: Scheduler,
+    /// Directory of the pipeline file (not part of the JSON).
+    #[serde(skip)]
+    pub base_dir: PathBuf,
+    /// The pipeline file's path (not part of the JSON).
+    #[serde(skip)]
+    pub source_path: PathBuf,
+}
+
+/// `processors`.
+#[derive(Clone, Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Processors {
+    /// CPU execution threads; 0 = one per available core.
+    #[serde(default)]
+    pub cpu_threads: usize,
+    /// GPU processors (reserved: this build has none, so only 0 is accepted).
+    #[serde(default)]
+    pub gpus: usize,
+}
+
+
+/// `cache`.
+#[derive(Clone, Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Cache {
+    /// RAM budget for resident static chunks, in bytes (headers included).
+    #[serde(default = "default_ram_bytes")]
+    pub ram_bytes: u64,
+    /// Per-GPU VRAM budget (reserved for GPU processors).
+    #[serde(default)]
+    pub vram_bytes_per_gpu: u64,
+}
+
+impl Default for Cache {
+    fn default() -> Self {
+        Cache {
+            ram_bytes: default_ram_bytes(),
+            vram_bytes_per_gpu: 0,
+        }
+    }
+}
+
+/// `pools`.
+#[derive(Clone, Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Pools {
+    /// Bytes of transient data (queued items, task buffers, outputs) the pool serves.
+    /// Sources are not pumped while more than half of it is in use.
+    #[serde(default = "default_transient_bytes")]
+    pub transient_bytes: u64,
+}
+
+impl Default for Pools {
+    fn default() -> Self {
+        Pools {
+            transient_bytes: default_transient_bytes(),
+        }
+    }
+}
+
+/// What happens when a kernel returns an error or panics.
+#[derive(Clone, Copy, Debug, Default, Deserialize, PartialEq, Eq)]
+#[serde(rename_all = "snake_case")]
+pub enum OnError {
+    /// Stop the run and exit with an error (default).
+    #[default]
+    Fail,
+    /// Log the error, drop the kernel's pending work, and carry on without it.
+    Disable,
+}
+
+/// One entry of `kernels`.
+#[derive(Clone, Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct KernelEntry {
+    /// Name edges refer to.
+    pub name: String,
+    /// Plugin library: a bare name (`kv_source` -> `libkv_source.so`) or a path.
+    pub plugin: String,
+    /// Passed to the kernel's init as JSON.
+    #[serde(default = "empty_object")]
+    pub config: Value,
+    /// Error policy.
+    #[serde(default)]
+    pub on_error: OnError,
+}
+
+/// One entry of `edges`.
+#[derive(Clone, Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Edge {
+    /// `kernel.port`.
+    pub from: String,
+    /// Destination kernels; the post filter picks among them by index.
+    pub to: Targets,
+}
+
+/// A single destination or a list of them.
+#[derive(Clone, Debug, Deserialize)]
+#[serde(untagged)]
+pub enum Targets {
+    /// One kernel.
+    One(String),
+    /// Several kernels (possibly none: outputs are dropped).
+    Many(Vec<String>),
+}
+
+impl Targets {
+    /// The destinations as a list.
+    pub fn as_slice(&self) -> &[String] {
+        match self {
+            Targets::One(s) => std::slice::from_ref(s),
+            Targets::Many(v) => v,
+        }
+    }
+}
+
+/// `scheduler`.
+#[derive(Clone, Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Scheduler {
+    /// Category list for CPU processors, highest priority first.
+    #[serde(default = "default_cpu_table")]
+    pub cpu: Vec<String>,
+    /// Category list for GPU processors, highest priority first.
+    #[serde(default = "default_gpu_table")]
+    pub gpu: Vec<String>,
+}
+
+impl Default for Scheduler {
+    fn default() -> Self {
+        Scheduler {
+            cpu: default_cpu_table(),
+            gpu: default_gpu_table(),
+        }
+    }
+}
+
+fn default_queueing_threads() -> usize {
+    1
+}
+fn default_ram_bytes() -> u64 {
+    1 << 30
+}
+fn default_transient_bytes() -> u64 {
+    1 << 30
+}
+fn empty_object() -> Value {
+    Value::Object(Default::default())
+}
+fn default_cpu_table() -> Vec<String> {
+    TABLE1_CPU.iter().map(|s| s.to_string()).collect()
+}
+fn default_gpu_table() -> Vec<String> {
+    TABLE1_GPU.iter().map(|s| s.to_string()).collect()
+}
+
+impl Pipeline {
+    /// Reads, overrides and parses a pipeline file. Structural validation (names, edges,
+    /// categories) happens here; checks that need the plugins happen when they are loaded.
+    pub fn load(path: &Path, overrides: &[String]) -> Result<Pipeline> {
+        let text = std::fs::read_to_string(path)
+            .map_err(|e| Error::io(path, format!("cannot read pipeline: {e}")))?;
+        let mut value: Value = serde_json::from_str(&text)
+            .map_err(|e| Error::pipeline(path, "", format!("not valid JSON: {e}")))?;
+        for o in overrides {
+            apply_override(&mut value, o).map_err(|m| Error::pipeline(path, "--set", m))?;
+        }
+        let mut pipeline = Self::from_value(value, path)?;
+        pipeline.source_path = path.to_owned();
+        pipeline.base_dir = path.parent().map(Path::to_owned).unwrap_or_default();
+        Ok(pipeline)
+    }
+
+    /// Parses and validates a pipeline from a JSON value; `path` only names it in errors.
+    pub fn from_value(value: Value, path: &Path) -> Result<Pipeline> {
+        let pipeline: Pipeline = serde_path_to_error::deserialize(value).map_err(|e| {
+            let at = e.path().to_string();
+            Error::pipeline(
+                path,
+                if at == "." { "" } else { &at },
+                e.into_inner().to_string(),
+            )
+        })?;
+        pipeline.validate(path)?;
+        Ok(pipeline)
+    }
+
+    fn validate(&self, path: &Path) -> Result<()> {
+        let err = |at: &str, msg: String| Err(Error::pipeline(path, at, msg));
+        if self.processors.gpus != 0 {
+            return err(
+                "processors.gpus",
+                format!(
+                    "{} GPUs requested, but this build has no GPU processors",
+                    self.processors.gpus
+                ),
+            );
+        }
+        if self.queueing_threads == 0 {
+            return err("queueing_threads", "must be at least 1".into());
+        }
+        if self.cache.ram_bytes == 0 {
+            return err("cache.ram_bytes", "must be positive".into());
+        }
+        if self.pools.transient_bytes == 0 {
+            return err("pools.transient_bytes", "must be positive".into());
+        }
+        if self.kernels.is_empty() {
+            return err("kernels", "the pipeline has no kernels".into());
+        }
+        for (i, k) in self.kernels.iter().enumerate() {
+            if k.name.is_empty() || k.name.contains('.') {
+                return err(
+                    &format!("kernels[{i}].name"),
+                    format!("{:?}: names must be non-empty and contain no '.'", k.name),
+                );
+            }
+            if let Some(j) = self.kernels[..i].iter().position(|o| o.name == k.name) {
+                return err(
+                    &format!("kernels[{i}].name"),
+                    format!("{:?} is already the name of kernels[{j}]", k.name),
+                );
+            }
+            if !k.config.is_object() {
+                return err(
+                    &format!("kernels[{i}].config"),
+                    "must be a JSON object".into(),
+                );
+            }
+        }
+        for (i, e) in self.edges.iter().enumerate() {
+            let Some((kernel, port)) = e.from.split_once('.') else {
+                return err(
+                    &format!("edges[{i}].from"),
+                    format!("{:?} is not of the form kernel.port", e.from),
+                );
+            };
+            if self.kernel_index(kernel).is_none() {
+                return err(
+                    &format!("edges[{i}].from"),
+                    format!("unknown kernel {kernel:?}"),
+                );
+            }
+            if let Some(j) = self.edges[..i].iter().position(|o| o.from == e.from) {
+                return err(
+                    &format!("edges[{i}].from"),
+                    format!("port {:?} is already wired by edges[{j}]", e.from),
+                );
+            }
+            let _ = port;
+            for (t, target) in e.to.as_slice().iter().enumerate() {
+                if self.kernel_index(target).is_none() {
+                    return err(
+                        &format!("edges[{i}].to[{t}]"),
+                        format!("unknown kernel {target:?}"),
+                    );
+                }
+            }
+        }
+        for (kind, table) in [("cpu", &self.scheduler.cpu), ("gpu", &self.scheduler.gpu)] {
+            for (i, c) in table.iter().enumerate() {
+                if let Err(m) = crate::scheduler::Category::parse(c) {
+                    return err(&format!("scheduler.{kind}[{i}]"), m);
+                }
+            }
+        }
+        Ok(())
+    }
+
+    /// Index of the kernel named `name`.
+    pub fn kernel_index(&self, name: &str) -> Option<usize> {
+        self.kernels.iter().position(|k| k.name == name)
+    }
+
+    /// The static-data directory, resolved against the pipeline file's directory.
+    pub fn static_data_dir(&self) -> Option<PathBuf> {
+        self.static_data.as_ref().map(|d| self.base_dir.join(d))
+    }
+}
+
+/// Applies one `--set key.path=value` override. Path segments index objects by key, arrays
+/// by number, and arrays of named objects (like `kernels`) by their `name`. The value is
+/// parsed as JSON, or taken as a string when it is not valid JSON.
+pub fn apply_override(root: &mut Value, assignment: &str) -> std::result::Result<(), String> {
+    let (key, raw) = assignment
+        .split_once('=')
+        .ok_or_else(|| format!("{assignment:?} is not of the form key.path=value"))?;
+    let value = serde_json::from_str(raw).unwrap_or_else(|_| Value::String(raw.to_owned()));
+    let segments: Vec<&str> = key.split('.').collect();
+    if segments.iter().any(|s| s.is_empty()) {
+        return Err(format!("{key:?}: empty path segment"));
+    }
+    let mut node = root;
+    for (i, seg) in segments.iter().enumerate() {
+        let last = i + 1 == segments.len();
+        node = match node {
+            Value::Object(map) => {
+                if last {
+                    map.insert(seg.to_string(), value);
+                    return Ok(());
+                }
+                map.entry(seg.to_string()).or_insert_with(empty_object)
+            }
+            Value::Array(items) => {
+                let index = match seg.parse::<usize>() {
+                    Ok(n) if n < items.len() => n,
+                    _ => items
+                        .iter()
+                        .position(|v| v.get("name").and_then(Value::as_str) == Some(seg))
+                        .ok_or_else(|| format!("{key:?}: no element {seg:?}"))?,
+                };
+                if last {
+                    items[index] = value;
+                    return Ok(());
+                }
+                &mut items[index]
+            }
+            _ => {
+                return Err(format!(
+                    "{key:?}: {:?} is not an object or array",
+                    segments[..i].join(".")
+                ))
+            }
+        };
+    }
+    unreachable!("the loop returns at the last segment")
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use serde_json::json;
+
+    #[test]
+    fn override_by_kernel_name_and_index() {
+        let mut v =
+            json!({"kernels": [{"name": "a", "config": {}}, {"name": "b", "config": {"x": 1}}]});
+        apply_override(&mut v, "kernels.b.config.x=5").unwrap();
+        apply_override(&mut v, "kernels.0.config.y=\"s\"").unwrap();
+        apply_override(&mut v, "cache.ram_bytes=100").unwrap();
+        assert_eq!(v["kernels"][1]["config"]["x"], 5);
+        assert_eq!(v["kernels"][0]["config"]["y"], "s");
+        assert_eq!(v["cache"]["ram_bytes"], 100);
+        assert!(apply_override(&mut v, "kernels.zz.config=1").is_err());
+        assert!(apply_override(&mut v, "novalue").is_err());
+    }
+
+    #[test]
+    fn default_tables_are_table1() {
+        let p = Pipeline::from_value(
+            json!({"kernels": [{"name": "a", "plugin": "x"}], "edges": []}),
+            Path::new("p.json"),
+        )
+        .unwrap();
+        assert_eq!(p.scheduler.cpu.len(), 14);
+        assert_eq!(p.scheduler.gpu.len(), 14);
+    }
+}

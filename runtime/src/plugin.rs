@@ -1,0 +1,363 @@
+//! Plugin loading and the host side of the kernel ABI.
+//!
+//! [`resolve`] finds a plugin library by name; [`HostKernel::load`] opens it, reads the frozen
+//! prefix of its root (ABI version, layout hash) before anything else, refuses a mismatch with
+//! both versions named, calls `init` and validates what the kernel declared. Past this module
+//! nothing in the runtime handles raw ABI pointers or status codes.
+
+use crate::error::{Error, Result};
+use crate::pipeline::Pipeline;
+use outcore_kernel_api::abi::{self, DataRef, ErrorBuf, KernelInfo, KernelRoot, OutputWriter};
+use outcore_kernel_api::{KernelSpec, Port, Preference, ProcessorSet};
+use std::ffi::c_void;
+use std::path::{Path, PathBuf};
+
+/// Platform file name of a plugin called `name` (`libNAME.so`, `libNAME.dylib`, `NAME.dll`).
+pub fn library_file_name(name: &str) -> String {
+    format!(
+        "{}{name}{}",
+        std::env::consts::DLL_PREFIX,
+        std::env::consts::DLL_SUFFIX
+    )
+}
+
+/// Finds the library for a kernel entry's `plugin` value.
+///
+/// A value containing a path separator or ending in the platform suffix is a path relative to
+/// the pipeline file. A bare name is looked up, as `libNAME.so` (or the platform's form), in
+/// order: each `plugin_path` entry (relative to the pipeline file), each directory of the
+/// `OUTCORE_PLUGIN_PATH` environment variable, and the directory of the running executable.
+pub fn resolve(pipeline: &Pipeline, plugin: &str) -> Result<PathBuf> {
+    let is_path = plugin.contains('/')
+        || plugin.contains(std::path::MAIN_SEPARATOR)
+        || plugin.ends_with(std::env::consts::DLL_SUFFIX);
+    if is_path {
+        let path = pipeline.base_dir.join(plugin);
+        return if path.is_file() {
+            Ok(path)
+        } else {
+            Err(Error::plugin(&path, "no such file"))
+        };
+    }
+    let file = library_file_name(plugin);
+    let mut dirs: Vec<PathBuf> = pipeline
+        .plugin_path
+        .iter()
+        .map(|d| pipeline.base_dir.join(d))
+        .collect();
+    if let Some(env) = std::env::var_os("OUTCORE_PLUGIN_PATH") {
+        dirs.extend(std::env::split_paths(&env));
+    }
+    if let Some(exe_dir) = std::env::current_exe()
+        .ok()
+        .and_then(|p| p.parent().map(Path::to_owned))
+    {
+        dirs.push(exe_dir);
+    }
+    for dir in &dirs {
+        let candidate = dir.join(&file);
+        if candidate.is_file() {
+            return Ok(candidate);
+        }
+    }
+    let searched: Vec<String> = dirs.iter().map(|d| d.display().to_string()).collect();
+    Err(Error::plugin(
+        Path::new(&file),
+        format!("not found; searched {}", searched.join(", ")),
+    ))
+}
+
+const MESSAGE_CAP: usize = 4096;
+const REPORT_CAP: usize = 1 << 20;
+
+/// A loaded, initialised kernel instance.
+pub struct HostKernel {
+    /// The kernel's name in the pipeline.
+    pub name: String,
+    /// The library it came from.
+    pub path: PathBuf,
+    /// What its init declared.
+    pub spec: KernelSpec,
+    root: KernelRoot,
+    state: *mut c_void,
+    // Dropped after `state` is released (see Drop).
+    _library: libloading::Library,
+}
+
+// SAFETY: the ABI requires kernel state to be usable from any thread at once (the safe
+// `Kernel` trait is `Send + Sync`); the host never mutates it.
+unsafe impl Send for HostKernel {}
+unsafe impl Sync for HostKernel {}
+
+impl Drop for HostKernel {
+    fn drop(&mut self) {
+        // SAFETY: state came from this root's init and is released exactly once.
+        unsafe { (self.root.drop_state)(self.state) }
+    }
+}
+
+fn status_to_result(status: i32, message: &[u8]) -> std::result::Result<(), String> {
+    let text = String::from_utf8_lossy(message).into_owned();
+    match status {
+        abi::STATUS_OK => Ok(()),
+        abi::STATUS_ERROR => Err(text),
+        abi::STATUS_PANIC => Err(if text.is_empty() {
+            "panicked".to_owned()
+        } else {
+            text
+        }),
+        other => Err(format!("unknown status code {other}: {text}")),
+    }
+}
+
+/// Calls an entry point with a fresh error buffer and maps its status.
+fn call(f: impl FnOnce(*mut ErrorBuf) -> i32) -> std::result::Result<(), String> {
+    let mut bytes = [0u8; MESSAGE_CAP];
+    let mut err = ErrorBuf {
+        ptr: bytes.as_mut_ptr(),
+        cap: MESSAGE_CAP as u64,
+        len: 0,
+    };
+    let status = f(&mut err);
+    let len = (err.len as usize).min(MESSAGE_CAP);
+    status_to_result(status, &bytes[..len])
+}
+
+fn cpu_ref(bytes: &[u8]) -> DataRef {
+    DataRef {
+        ptr: bytes.as_ptr(),
+        location: abi::LOCATION_CPU,
+        device: 0,
+        size: bytes.len() as u64,
+    }
+}
+
+impl HostKernel {
+    /// Opens `path`, checks its ABI, and initialises it with `config` and the manifest's
+    /// `application` JSON.
+    pub fn load(name: &str, path: &Path, config: &str, application: &str) -> Result<HostKernel> {
+        let fail = |m: String| Error::plugin(path, m);
+        // SAFETY: loading a library runs its initialisers; plugins are trusted code by design.
+        let library = unsafe { libloading::Library::new(path) }
+            .map_err(|e| fail(format!("cannot load: {e}")))?;
+        // SAFETY: the symbol's type is fixed by the ABI's frozen contract.
+        let root_fn = unsafe { library.get::<abi::RootFn>(abi::ROOT_SYMBOL) }.map_err(|_| {
+            fail("missing symbol outcore_kernel_root: not an outcore kernel plugin (forgot export_kernel!?)".into())
+        })?;
+        // SAFETY: the root function takes nothing and returns a pointer to static data.
+        let root_ptr = unsafe { root_fn() };
+        if root_ptr.is_null() {
+            return Err(fail("outcore_kernel_root returned null".into()));
+        }
+        // Read the frozen prefix first: a root of another version may have another layout.
+        // SAFETY: every version's root begins with these two fields.
+        let (version, layout) = unsafe {
+            let p = root_ptr.cast::<u8>();
+            (
+                p.cast::<u32>().read_unaligned(),
+                p.add(8).cast::<u64>().read_unaligned(),
+            )
+        };
+        if version != abi::ABI_VERSION {
+            return Err(fail(format!(
+                "built for kernel ABI version {version}, this outcore speaks version {}; rebuild the plugin against this outcore-kernel-api",
+                abi::ABI_VERSION
+            )));
+        }
+        if layout != abi::LAYOUT_HASH {
+            return Err(fail(format!(
+                "ABI version {version} matches but the layout hash {layout:016x} differs from the host's {:016x}; the plugin was built against a modified outcore-kernel-api",
+                abi::LAYOUT_HASH
+            )));
+        }
+        // SAFETY: version and layout match, so the root has this layout.
+        let root = unsafe { *root_ptr };
+        let args = abi::InitArgs {
+            config_json: config.as_ptr(),
+            config_len: config.len() as u64,
+            application_json: application.as_ptr(),
+            application_len: application.len() as u64,
+            name: name.as_ptr(),
+            name_len: name.len() as u64,
+        };
+        let mut info = std::mem::MaybeUninit::<KernelInfo>::zeroed();
+        let mut state: *mut c_void = std::ptr::null_mut();
+        // SAFETY: all pointers are valid for the call.
+        call(|err| unsafe { (root.init)(&args, info.as_mut_ptr(), &mut state, err) }).map_err(
+            |m| Error::Kernel {
+                kernel: name.to_owned(),
+                during: "init".into(),
+                message: m,
+            },
+        )?;
+        // SAFETY: init succeeded, so it filled `info` (zeroed otherwise, which is also valid).
+        let info = unsafe { info.assume_init() };
+        let spec = match spec_from_info(&info) {
+            Ok(spec) => spec,
+            Err(m) => {
+                // SAFETY: state came from this init and is not used again.
+                unsafe { (root.drop_state)(state) };
+                return Err(fail(format!("kernel {name:?}: init declared {m}")));
+            }
+        };
+        Ok(HostKernel {
+            name: name.to_owned(),
+            path: path.to_owned(),
+            spec,
+            root,
+            state,
+            _library: library,
+        })
+    }
+
+    /// Runs the queue filter over `count` items in `items`, writing one chunk id per item.
+    pub fn queue_filter(
+        &self,
+        items: &[u8],
+        chunk_ids: &mut [u32],
+    ) -> std::result::Result<(), String> {
+        let r = cpu_ref(items);
+        // SAFETY: `items` and `chunk_ids` outlive the call; chunk_ids has one slot per item.
+        call(|err| unsafe {
+            (self.root.queue_filter)(
+                self.state,
+                &r,
+                chunk_ids.len() as u64,
+                chunk_ids.as_mut_ptr(),
+                err,
+            )
+        })
+    }
+
+    /// Runs one task. Returns whether a source reported that it is done.
+    pub fn execute(
+        &self,
+        desc: &abi::TaskDesc,
+        sink: &mut dyn OutputSink,
+    ) -> std::result::Result<bool, String> {
+        let mut ctx: &mut dyn OutputSink = sink;
+        let mut writer = OutputWriter {
+            ctx: (&mut ctx as *mut &mut dyn OutputSink).cast(),
+            reserve: reserve_trampoline,
+            source_done: 0,
+            reserved: 0,
+        };
+        // SAFETY: desc, its buffers and the writer outlive the call.
+        call(|err| unsafe { (self.root.execute)(self.state, desc, &mut writer, err) })?;
+        Ok(writer.source_done != 0)
+    }
+
+    /// Runs the post filter over the items of one output port.
+    pub fn post_filter(
+        &self,
+        port: usize,
+        items: &[u8],
+        destinations: &mut [u32],
+    ) -> std::result::Result<(), String> {
+        let r = cpu_ref(items);
+        // SAFETY: as for queue_filter.
+        call(|err| unsafe {
+            (self.root.post_filter)(
+                self.state,
+                port as u32,
+                &r,
+                destinations.len() as u64,
+                destinations.as_mut_ptr(),
+                err,
+            )
+        })
+    }
+
+    /// Asks for the end-of-run report.
+    pub fn finish(&self) -> std::result::Result<Option<String>, String> {
+        let mut bytes = vec![0u8; REPORT_CAP];
+        let mut report = ErrorBuf {
+            ptr: bytes.as_mut_ptr(),
+            cap: REPORT_CAP as u64,
+            len: 0,
+        };
+        // SAFETY: both buffers outlive the call.
+        call(|err| unsafe { (self.root.finish)(self.state, &mut report, err) })?;
+        let len = (report.len as usize).min(REPORT_CAP);
+        Ok((len > 0).then(|| String::from_utf8_lossy(&bytes[..len]).into_owned()))
+    }
+
+    /// Index of the port called `name`.
+    pub fn port_index(&self, name: &str) -> Option<usize> {
+        self.spec.ports.iter().position(|p| p.name == name)
+    }
+}
+
+/// Where the host collects a task's outputs; see [`crate::engine`].
+pub trait OutputSink {
+    /// Room for `count` more items on `port`, or `None` if the port does not exist.
+    fn reserve(&mut self, port: usize, count: usize) -> Option<&mut [u8]>;
+}
+
+unsafe extern "C" fn reserve_trampoline(ctx: *mut c_void, port: u32, count: u64) -> *mut u8 {
+    let result = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+        // SAFETY: ctx is the `&mut &mut dyn OutputSink` built in `execute`, alive for the call.
+        let sink = unsafe { &mut **ctx.cast::<&mut dyn OutputSink>() };
+        match sink.reserve(port as usize, count as usize) {
+            Some(slice) => slice.as_mut_ptr(),
+            None => std::ptr::null_mut(),
+        }
+    }));
+    result.unwrap_or(std::ptr::null_mut())
+}
+
+fn spec_from_info(info: &KernelInfo) -> std::result::Result<KernelSpec, String> {
+    if info.port_count as usize > abi::MAX_PORTS {
+        return Err(format!(
+            "{} ports (at most {})",
+            info.port_count,
+            abi::MAX_PORTS
+        ));
+    }
+    let mut ports: Vec<Port> = Vec::new();
+    for p in &info.ports[..info.port_count as usize] {
+        let end = p.name.iter().position(|&b| b == 0).unwrap_or(p.name.len());
+        let name = std::str::from_utf8(&p.name[..end])
+            .map_err(|_| "a port name that is not UTF-8".to_string())?
+            .to_owned();
+        if name.is_empty() || ports.iter().any(|q| q.name == name) {
+            return Err(format!("an empty or duplicate port name {name:?}"));
+        }
+        if p.item_size == 0 {
+            return Err(format!("port {name:?} with 0-byte items"));
+        }
+        ports.push(Port {
+            name,
+            item_size: p.item_size,
+        });
+    }
+    let processors = ProcessorSet {
+        cpu: info.processors & abi::PROCESSOR_CPU != 0,
+        gpu: info.processors & abi::PROCESSOR_GPU != 0,
+    };
+    if !processors.cpu && !processors.gpu {
+        return Err("no processor implementation".into());
+    }
+    let preference = match info.preferred {
+        abi::PREFER_NONE => Preference::None,
+        abi::PREFER_CPU => Preference::Cpu,
+        abi::PREFER_GPU => Preference::Gpu,
+        other => return Err(format!("unknown processor preference {other}")),
+    };
+    let source = info.flags & abi::FLAG_SOURCE != 0;
+    if info.input_item_size == 0 && !source {
+        return Err("0-byte input items but is not a source".into());
+    }
+    Ok(KernelSpec {
+        input_item_size: info.input_item_size,
+        ports,
+        processors,
+        preference,
+        min_batch_cpu: info.min_batch_cpu.max(1),
+        min_batch_gpu: info.min_batch_gpu.max(1),
+        max_batch_cpu: info.max_batch_cpu,
+        max_batch_gpu: info.max_batch_gpu,
+        source,
+        serial: info.flags & abi::FLAG_SERIAL != 0,
+    })
+}

@@ -1,0 +1,235 @@
+//! Task prioritisation (paper section 3.3): tags, categories, and the pick.
+//!
+//! Each candidate task (a non-empty queue, or a source's pump) is tagged for the asking
+//! processor with one preference class (`P`, `S` or `~P`) and the location tags of its chunk
+//! (`N`, `G`, `O`, `C`, `T`). It falls into the first category of that processor kind's list
+//! whose terms it satisfies, or into an implicit last category; the best category wins and
+//! ties go to the larger workload (then the lower kernel index and chunk id, so that a given
+//! situation always yields the same pick). Constraints that no ordering can express (no
+//! implementation for the processor, a serial kernel already running) are filtered out by the
+//! engine before candidates reach [`pick`].
+
+use crate::cache::Residency;
+use outcore_kernel_api::{KernelSpec, Preference, ProcessorKind};
+
+/// A processor asking for work.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct ProcessorId {
+    /// CPU or GPU.
+    pub kind: ProcessorKind,
+    /// Index among the processors of that kind.
+    pub index: u32,
+}
+
+/// Preference class of a task for a processor.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Class {
+    /// Preferred, batch at least the efficient minimum.
+    P,
+    /// Preferred, batch below the efficient minimum.
+    S,
+    /// Not preferred.
+    NotP,
+}
+
+/// A location tag.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Location {
+    /// No static data needed.
+    N,
+    /// On the asking GPU (for a CPU: on any GPU).
+    G,
+    /// On a GPU other than the asking one.
+    O,
+    /// In RAM.
+    C,
+    /// Being read into RAM.
+    T,
+}
+
+/// The tags of one candidate for one processor.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Tags {
+    /// Preference class.
+    pub class: Class,
+    /// N.
+    pub n: bool,
+    /// G.
+    pub g: bool,
+    /// O.
+    pub o: bool,
+    /// C.
+    pub c: bool,
+    /// T.
+    pub t: bool,
+}
+
+impl Tags {
+    /// Tags a task of `items` items of a kernel with `spec`, whose chunk has `residency`
+    /// (`None`: no static data), for processor `p`. A source pump has no batch (`items`
+    /// is `None`) and counts as large enough.
+    pub fn of(
+        spec: &KernelSpec,
+        items: Option<u64>,
+        residency: Option<Residency>,
+        p: ProcessorId,
+    ) -> Tags {
+        let preferred = match spec.preference {
+            Preference::None => true,
+            Preference::Cpu => p.kind == ProcessorKind::Cpu,
+            Preference::Gpu => p.kind == ProcessorKind::Gpu,
+        };
+        let min = match p.kind {
+            ProcessorKind::Cpu => spec.min_batch_cpu,
+            ProcessorKind::Gpu => spec.min_batch_gpu,
+        } as u64;
+        let class = match (preferred, items) {
+            (false, _) => Class::NotP,
+            (true, Some(n)) if n < min => Class::S,
+            (true, _) => Class::P,
+        };
+        let r = residency.unwrap_or_default();
+        let (g, o) = match (p.kind, r.gpu) {
+            (_, None) => (false, false),
+            (ProcessorKind::Cpu, Some(_)) => (true, false),
+            (ProcessorKind::Gpu, Some(d)) => (d == p.index, d != p.index),
+        };
+        Tags {
+            class,
+            n: residency.is_none(),
+            g,
+            o,
+            c: r.ram,
+            t: r.loading,
+        }
+    }
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Term {
+    Class(Class),
+    Loc(Location, bool),
+}
+
+/// One category: a conjunction of terms such as `P&C`, `S&T&!G` or `~P`.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct Category {
+    text: String,
+    terms: Vec<Term>,
+}
+
+impl Category {
+    /// Parses `P`, `S` or `~P` and location tags `N G O C T`, each optionally negated with
+    /// `!`, joined by `&`.
+    pub fn parse(text: &str) -> Result<Category, String> {
+        let mut terms = Vec::new();
+        let mut classes = 0;
+        for raw in text.split('&') {
+            let t = raw.trim();
+            let term = match t {
+                "P" => Term::Class(Class::P),
+                "S" => Term::Class(Class::S),
+                "~P" => Term::Class(Class::NotP),
+                _ => {
+                    let (neg, name) = t.strip_prefix('!').map_or((false, t), |r| (true, r));
+                    let loc = match name {
+                        "N" => Location::N,
+                        "G" => Location::G,
+                        "O" => Location::O,
+                        "C" => Location::C,
+                        "T" => Location::T,
+                        _ => {
+                            return Err(format!(
+                                "{text:?}: unknown term {t:?} (expected P, S, ~P, or N G O C T optionally negated with !)"
+                            ))
+                        }
+                    };
+                    Term::Loc(loc, !neg)
+                }
+            };
+            if matches!(term, Term::Class(_)) {
+                classes += 1;
+            }
+            terms.push(term);
+        }
+        if classes > 1 {
+            return Err(format!("{text:?}: more than one of P, S, ~P"));
+        }
+        Ok(Category {
+            text: text.to_owned(),
+            terms,
+        })
+    }
+
+    /// The category as written in the config.
+    pub fn text(&self) -> &str {
+        &self.text
+    }
+
+    /// True when `tags` satisfy every term.
+    pub fn matches(&self, tags: &Tags) -> bool {
+        self.terms.iter().all(|term| match *term {
+            Term::Class(c) => tags.class == c,
+            Term::Loc(loc, want) => {
+                let has = match loc {
+                    Location::N => tags.n,
+                    Location::G => tags.g,
+                    Location::O => tags.o,
+                    Location::C => tags.c,
+                    Location::T => tags.t,
+                };
+                has == want
+            }
+        })
+    }
+}
+
+/// Index of the first category `tags` match, or `table.len()` for the implicit last one.
+pub fn categorize(table: &[Category], tags: &Tags) -> usize {
+    table
+        .iter()
+        .position(|c| c.matches(tags))
+        .unwrap_or(table.len())
+}
+
+/// Constraints no category ordering can express: a kernel without an implementation for
+/// `kind` is never given to it, and a serial kernel already running is not given again.
+pub fn eligible(spec: &KernelSpec, kind: ProcessorKind, running: usize) -> bool {
+    let implemented = match kind {
+        ProcessorKind::Cpu => spec.processors.cpu,
+        ProcessorKind::Gpu => spec.processors.gpu,
+    };
+    implemented && !(spec.serial && running > 0)
+}
+
+/// A schedulable task, as the engine presents it to [`pick`].
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Candidate {
+    /// Kernel index.
+    pub kernel: usize,
+    /// Chunk id, `None` for no static data.
+    pub chunk: Option<u32>,
+    /// Queued items (0 for a pump).
+    pub items: u64,
+    /// True for a source pump.
+    pub pump: bool,
+    /// The candidate's tags for the asking processor.
+    pub tags: Tags,
+}
+
+/// The best candidate and its category index.
+pub fn pick(table: &[Category], candidates: &[Candidate]) -> Option<(usize, usize)> {
+    candidates
+        .iter()
+        .enumerate()
+        .map(|(i, c)| (i, categorize(table, &c.tags)))
+        .min_by_key(|&(i, cat)| {
+            let c = &candidates[i];
+            (
+                cat,
+                std::cmp::Reverse(c.items),
+                c.kernel,
+                c.chunk.unwrap_or(u32::MAX),
+            )
+        })
+}

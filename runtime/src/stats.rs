@@ -1,0 +1,214 @@
+//! Run statistics (`--stats`) and the Chrome trace-event document (`--trace`).
+//!
+//! Counters are atomics updated by the execution and queueing threads; [`document`] turns
+//! them into the JSON layout documented in docs/pipeline.md.
+
+use crate::cache::CacheStats;
+use crate::engine::Engine;
+use crate::pool::PoolStats;
+use crate::scheduler::ProcessorId;
+use outcore_kernel_api::ProcessorKind;
+use serde_json::{json, Map, Value};
+use std::sync::atomic::{AtomicU64, Ordering::Relaxed};
+use std::time::{Duration, Instant};
+
+#[derive(Default)]
+struct KindCounters {
+    tasks: AtomicU64,
+    items_in: AtomicU64,
+    items_out: AtomicU64,
+    nanos: AtomicU64,
+}
+
+#[derive(Default)]
+struct KernelCounters {
+    per_kind: [KindCounters; 2],
+    filtered_items: AtomicU64,
+    filter_nanos: AtomicU64,
+}
+
+/// All counters of a run.
+pub struct Counters {
+    kernels: Vec<KernelCounters>,
+    /// Picks per category, per processor kind (last slot: the implicit final category).
+    picks: [Vec<AtomicU64>; 2],
+}
+
+impl Counters {
+    /// Counters for `kernels` kernels and the given category-table lengths (+1 each).
+    pub fn new(kernels: usize, categories: [usize; 2]) -> Counters {
+        Counters {
+            kernels: (0..kernels).map(|_| KernelCounters::default()).collect(),
+            picks: categories.map(|n| (0..n).map(|_| AtomicU64::new(0)).collect()),
+        }
+    }
+
+    /// Records one executed task.
+    pub fn task(
+        &self,
+        k: usize,
+        kind: ProcessorKind,
+        items_in: u64,
+        items_out: u64,
+        time: Duration,
+        category: usize,
+    ) {
+        let c = &self.kernels[k].per_kind[kind as usize];
+        c.tasks.fetch_add(1, Relaxed);
+        c.items_in.fetch_add(items_in, Relaxed);
+        c.items_out.fetch_add(items_out, Relaxed);
+        c.nanos.fetch_add(time.as_nanos() as u64, Relaxed);
+        self.picks[kind as usize][category].fetch_add(1, Relaxed);
+    }
+
+    /// Records one queue-filter call.
+    pub fn queue_filter(&self, k: usize, items: u64, time: Duration) {
+        let c = &self.kernels[k];
+        c.filtered_items.fetch_add(items, Relaxed);
+        c.filter_nanos.fetch_add(time.as_nanos() as u64, Relaxed);
+    }
+}
+
+fn kind_name(kind: usize) -> &'static str {
+    ["cpu", "gpu"][kind]
+}
+
+/// The statistics document.
+pub fn document(
+    engine: &Engine,
+    counters: &Counters,
+    kernel_state: &[(bool, u64)],
+    reports: &[Option<String>],
+    cache: &CacheStats,
+    pool: &PoolStats,
+    wall_seconds: f64,
+) -> Value {
+    let mut kernels = Map::new();
+    for (k, kernel) in engine.kernels.iter().enumerate() {
+        let c = &counters.kernels[k];
+        let mut entry = Map::new();
+        for kind in 0..2 {
+            let kc = &c.per_kind[kind];
+            entry.insert(
+                kind_name(kind).into(),
+                json!({
+                    "tasks": kc.tasks.load(Relaxed),
+                    "items_in": kc.items_in.load(Relaxed),
+                    "items_out": kc.items_out.load(Relaxed),
+                    "execute_seconds": kc.nanos.load(Relaxed) as f64 * 1e-9,
+                }),
+            );
+        }
+        entry.insert(
+            "queue_filter_items".into(),
+            c.filtered_items.load(Relaxed).into(),
+        );
+        entry.insert(
+            "queue_filter_seconds".into(),
+            (c.filter_nanos.load(Relaxed) as f64 * 1e-9).into(),
+        );
+        entry.insert("disabled".into(), kernel_state[k].0.into());
+        entry.insert("dropped_items".into(), kernel_state[k].1.into());
+        let report = reports[k]
+            .as_deref()
+            .map(|r| serde_json::from_str(r).unwrap_or_else(|_| Value::String(r.to_owned())))
+            .unwrap_or(Value::Null);
+        entry.insert("report".into(), report);
+        kernels.insert(kernel.name.clone(), Value::Object(entry));
+    }
+    let mut scheduler = Map::new();
+    for kind in 0..2 {
+        let table = &engine.tables[kind];
+        let mut picks = Map::new();
+        for (i, n) in counters.picks[kind].iter().enumerate() {
+            let name = table.get(i).map_or("(implicit last)", |c| c.text());
+            picks.insert(format!("{i:02} {name}"), n.load(Relaxed).into());
+        }
+        scheduler.insert(kind_name(kind).into(), Value::Object(picks));
+    }
+    let data_bytes: u64 = engine.data.chunks.iter().map(|c| c.resident_bytes()).sum();
+    json!({
+        "wall_seconds": wall_seconds,
+        "processors": { "cpu_threads": engine.cpu_threads, "gpus": 0 },
+        "kernels": kernels,
+        "scheduler": scheduler,
+        "cache": {
+            "ram_budget_bytes": cache.budget_bytes,
+            "hits": cache.hits,
+            "misses": cache.misses,
+            "storage_bytes_read": cache.bytes_read,
+            "evictions": cache.evictions,
+            "peak_resident_bytes": cache.peak_resident_bytes,
+            "load_seconds": cache.load_seconds,
+        },
+        "static_data": {
+            "chunks": engine.data.chunks.len(),
+            "bytes": data_bytes,
+            "storage_bytes_read_per_data_byte":
+                if data_bytes == 0 { 0.0 } else { cache.bytes_read as f64 / data_bytes as f64 },
+        },
+        "pool": {
+            "capacity_bytes": pool.capacity_bytes,
+            "peak_in_use_bytes": pool.peak_in_use_bytes,
+            "allocations": pool.allocations,
+            "reuses": pool.reuses,
+            "over_capacity_requests": pool.over_capacity_requests,
+        },
+    })
+}
+
+/// One span on a processor's track.
+pub struct TraceEvent {
+    tid: u32,
+    kind: ProcessorKind,
+    name: String,
+    start_us: f64,
+    dur_us: f64,
+    task: u64,
+    chunk: Option<u32>,
+    items: u64,
+}
+
+impl TraceEvent {
+    /// A span from `started` until now.
+    pub fn new(
+        p: ProcessorId,
+        name: &str,
+        origin: &Instant,
+        started: Instant,
+        task: u64,
+        chunk: Option<u32>,
+        items: u64,
+    ) -> TraceEvent {
+        TraceEvent {
+            tid: p.index,
+            kind: p.kind,
+            name: name.to_owned(),
+            start_us: started.duration_since(*origin).as_secs_f64() * 1e6,
+            dur_us: started.elapsed().as_secs_f64() * 1e6,
+            task,
+            chunk,
+            items,
+        }
+    }
+}
+
+/// The Chrome trace-event document: one track (thread) per processor.
+pub fn trace_document(engine: &Engine, mut events: Vec<TraceEvent>) -> Value {
+    events.sort_by(|a, b| a.start_us.total_cmp(&b.start_us));
+    let tid = |kind: ProcessorKind, index: u32| (kind as u32) * 1000 + index;
+    let mut out: Vec<Value> = (0..engine.cpu_threads as u32)
+        .map(|i| {
+            json!({"name": "thread_name", "ph": "M", "pid": 1, "tid": tid(ProcessorKind::Cpu, i),
+                   "args": {"name": format!("cpu {i}")}})
+        })
+        .collect();
+    out.extend(events.into_iter().map(|e| {
+        json!({
+            "name": e.name, "cat": "task", "ph": "X", "pid": 1, "tid": tid(e.kind, e.tid),
+            "ts": e.start_us, "dur": e.dur_us,
+            "args": {"task": e.task, "chunk": e.chunk, "items": e.items},
+        })
+    }));
+    json!({ "traceEvents": out, "displayTimeUnit": "ms" })
+}

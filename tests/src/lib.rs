@@ -1,0 +1,58 @@
+//! Helpers for the integration tests: where the built binaries and plugins are, scratch
+//! directories, and running the `outcore` command.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+/// The cargo target profile directory holding `outcore` and the plugin libraries.
+pub fn target_dir() -> PathBuf {
+    // Test executables live in target/<profile>/deps.
+    let exe = std::env::current_exe().expect("test executable path");
+    exe.parent()
+        .and_then(Path::parent)
+        .expect("target/<profile>")
+        .to_owned()
+}
+
+/// Path of the `outcore` binary.
+pub fn outcore_bin() -> PathBuf {
+    let p = target_dir().join(format!("outcore{}", std::env::consts::EXE_SUFFIX));
+    assert!(
+        p.is_file(),
+        "{} is not built (run the tests with `cargo test --workspace`)",
+        p.display()
+    );
+    p
+}
+
+/// The workspace root.
+pub fn workspace_root() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .parent()
+        .expect("workspace root")
+        .to_owned()
+}
+
+/// A fresh, empty scratch directory unique to `name` and this process.
+pub fn scratch(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("outcore-test-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).expect("create scratch dir");
+    d
+}
+
+/// Runs `outcore` with `args`, with plugins found next to the binary.
+pub fn outcore(args: &[&str]) -> Output {
+    Command::new(outcore_bin())
+        .args(args)
+        .env("RUST_LOG", "warn")
+        .output()
+        .expect("run outcore")
+}
+
+/// Writes `json` to `dir/name` and returns the path.
+pub fn write_json(dir: &Path, name: &str, json: &serde_json::Value) -> PathBuf {
+    let p = dir.join(name);
+    std::fs::write(&p, serde_json::to_string_pretty(json).unwrap()).unwrap();
+    p
+}
