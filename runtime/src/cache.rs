@@ -276,3 +276,124 @@ impl Cache {
         }
     }
 }
+
+#[cfg(test)]
+pub(crate) mod tests {
+    use super::*;
+    use std::path::{Path, PathBuf};
+
+    /// Writes `sizes.len()` chunks whose payload bytes are all `id as u8` and a manifest.
+    pub(crate) fn write_chunks(dir: &Path, sizes: &[usize]) -> PathBuf {
+        std::fs::create_dir_all(dir).unwrap();
+        let mut table = Vec::new();
+        for (id, &size) in sizes.iter().enumerate() {
+            let payload = vec![id as u8; size];
+            let file = format!("c{id}.bin");
+            let mut bytes = Vec::new();
+            outcore_kernel_api::chunk::write_chunk(&mut bytes, 9, id as u32, &payload).unwrap();
+            std::fs::write(dir.join(&file), bytes).unwrap();
+            table.push(
+                serde_json::json!({"id": id, "file": file, "kind": 9, "bytes": size,
+                "checksum": format!("{:016x}", outcore_kernel_api::chunk::checksum(&payload))}),
+            );
+        }
+        let manifest = serde_json::json!({"format_version": 1, "chunks": table});
+        std::fs::write(dir.join("manifest.json"), manifest.to_string()).unwrap();
+        dir.to_owned()
+    }
+
+    fn scratch(name: &str) -> PathBuf {
+        let d = std::env::temp_dir().join(format!("outcore-cache-{name}-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&d);
+        d
+    }
+
+    #[test]
+    fn randomized_workload_never_exceeds_the_budget() {
+        let sizes: Vec<usize> = (0..12).map(|i| 1000 + (i * 7919) % 5000).collect();
+        let dir = write_chunks(&scratch("random"), &sizes);
+        let data = Arc::new(StaticData::open(&dir).unwrap());
+        let largest = data
+            .chunks
+            .iter()
+            .map(|c| c.resident_bytes())
+            .max()
+            .unwrap();
+        let total: u64 = data.chunks.iter().map(|c| c.resident_bytes()).sum();
+        for budget in [largest, largest * 2, total / 2, total] {
+            let cache = Cache::new(data.clone(), budget).unwrap();
+            std::thread::scope(|s| {
+                for t in 0..4u64 {
+                    let cache = &cache;
+                    s.spawn(move || {
+                        let mut x = 0x2545_f491_4f6c_dd1d ^ t;
+                        for _ in 0..300 {
+                            x ^= x << 13;
+                            x ^= x >> 7;
+                            x ^= x << 17;
+                            let chunk = (x % 12) as u32;
+                            cache.set_pending(chunk, x % 3);
+                            let g = cache.acquire(chunk).unwrap();
+                            assert!(g.payload().iter().all(|&b| b == chunk as u8));
+                            assert_eq!(g.payload().len(), 1000 + (chunk as usize * 7919) % 5000);
+                        }
+                    });
+                }
+            });
+            let s = cache.stats();
+            assert!(
+                s.peak_resident_bytes <= budget,
+                "peak {} > budget {budget}",
+                s.peak_resident_bytes
+            );
+            assert_eq!(s.hits + s.misses, 1200);
+            if budget == total {
+                assert_eq!(
+                    s.misses, 12,
+                    "with room for everything each chunk is read once"
+                );
+                assert_eq!(s.evictions, 0);
+            }
+        }
+    }
+
+    #[test]
+    fn eviction_prefers_chunks_without_pending_work() {
+        let dir = write_chunks(&scratch("pending"), &[100, 100, 100]);
+        let data = Arc::new(StaticData::open(&dir).unwrap());
+        let one = data.chunks[0].resident_bytes();
+        let cache = Cache::new(data, 2 * one).unwrap();
+        drop(cache.acquire(0).unwrap());
+        drop(cache.acquire(1).unwrap());
+        // Chunk 0 is older, but chunk 1 has no pending work: chunk 1 goes.
+        cache.set_pending(0, 5);
+        drop(cache.acquire(2).unwrap());
+        assert!(cache.residency(0).ram);
+        assert!(!cache.residency(1).ram);
+    }
+
+    #[test]
+    fn a_chunk_larger_than_the_budget_is_refused_up_front() {
+        let dir = write_chunks(&scratch("big"), &[100, 5000]);
+        let data = Arc::new(StaticData::open(&dir).unwrap());
+        let e = Cache::new(data, 1000).err().expect("refused").to_string();
+        assert!(e.contains("c1.bin") && e.contains("cache.ram_bytes"), "{e}");
+    }
+
+    #[test]
+    fn corrupt_and_truncated_chunks_name_the_file() {
+        let dir = write_chunks(&scratch("corrupt"), &[100, 100]);
+        let path = dir.join("c1.bin");
+        let mut bytes = std::fs::read(&path).unwrap();
+        bytes[64 + 50] ^= 1;
+        std::fs::write(&path, &bytes).unwrap();
+        let data = Arc::new(StaticData::open(&dir).unwrap());
+        let cache = Cache::new(data, 10_000).unwrap();
+        assert!(cache.acquire(0).is_ok());
+        let e = cache.acquire(1).err().expect("corrupt").to_string();
+        assert!(e.contains("c1.bin") && e.contains("corrupt payload"), "{e}");
+        std::fs::write(&path, &bytes[..120]).unwrap();
+        let e = StaticData::open(&dir).err().expect("truncated").to_string();
+        assert!(e.contains("c1.bin") && e.contains("truncated"), "{e}");
+    }
+}

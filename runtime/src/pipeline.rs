@@ -70,7 +70,6 @@ pub struct Processors {
     pub gpus: usize,
 }
 
-
 /// `cache`.
 #[derive(Clone, Debug, Deserialize)]
 #[serde(deny_unknown_fields)]

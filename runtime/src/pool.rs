@@ -188,17 +188,6 @@ impl Buf {
     pub fn extend_from_slice(&mut self, bytes: &[u8]) {
         self.extend_uninit(bytes.len()).copy_from_slice(bytes);
     }
-
-    /// Drops the first `n` bytes, moving the rest to the front.
-    pub fn drain_front(&mut self, n: usize) {
-        let n = n.min(self.len);
-        // SAFETY: both ranges lie inside the allocation; copy handles overlap.
-        unsafe {
-            let base = self.words.as_mut_ptr().cast::<u8>();
-            std::ptr::copy(base.add(n), base, self.len - n);
-        }
-        self.len -= n;
-    }
 }
 
 impl Drop for Buf {
@@ -228,14 +217,5 @@ mod tests {
         let s = pool.stats();
         assert_eq!(s.reuses, 1);
         assert_eq!(s.peak_in_use_bytes, 4096 + 8192);
-    }
-
-    #[test]
-    fn drain_front_keeps_the_tail() {
-        let pool = Pool::new(1 << 20);
-        let mut a = pool.get(16);
-        a.extend_from_slice(&[1, 2, 3, 4, 5]);
-        a.drain_front(2);
-        assert_eq!(a.as_slice(), &[3, 4, 5]);
     }
 }

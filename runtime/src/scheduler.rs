@@ -233,3 +233,160 @@ pub fn pick(table: &[Category], candidates: &[Candidate]) -> Option<(usize, usiz
             )
         })
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::pipeline::{TABLE1_CPU, TABLE1_GPU};
+    use outcore_kernel_api::ProcessorSet;
+
+    fn table(t: &[&str]) -> Vec<Category> {
+        t.iter().map(|c| Category::parse(c).unwrap()).collect()
+    }
+
+    /// Every physically possible situation of one task for processor `p`: preference
+    /// (preferred big, preferred small, not preferred) x chunk location.
+    fn situations(p: ProcessorId) -> Vec<(String, Tags)> {
+        let other = if p.kind == ProcessorKind::Cpu {
+            ProcessorKind::Gpu
+        } else {
+            ProcessorKind::Cpu
+        };
+        let mut out = Vec::new();
+        for (pname, pref, items) in [("P", p.kind, 100u64), ("S", p.kind, 1), ("~P", other, 100)] {
+            let mut spec = KernelSpec::new(8);
+            spec.processors = ProcessorSet::BOTH;
+            spec.preference = if pref == ProcessorKind::Cpu {
+                Preference::Cpu
+            } else {
+                Preference::Gpu
+            };
+            spec.min_batch_cpu = 10;
+            spec.min_batch_gpu = 10;
+            out.push((
+                format!("{pname} no data"),
+                Tags::of(&spec, Some(items), None, p),
+            ));
+            for (ram, loading) in [(false, false), (true, false), (false, true)] {
+                for gpu in [None, Some(p.index), Some(p.index + 1)] {
+                    let r = Residency { ram, loading, gpu };
+                    out.push((
+                        format!("{pname} {r:?}"),
+                        Tags::of(&spec, Some(items), Some(r), p),
+                    ));
+                }
+            }
+        }
+        out
+    }
+
+    fn check_every_category_can_win(t: &[&str], p: ProcessorId) {
+        let table = table(t);
+        let all = situations(p);
+        for (i, cat) in table.iter().enumerate() {
+            let Some((name, tags)) = all.iter().find(|(_, tags)| categorize(&table, tags) == i)
+            else {
+                panic!(
+                    "{:?} category {i} {:?} can never be the first match",
+                    p.kind,
+                    cat.text()
+                );
+            };
+            // The target has the smallest workload; every other situation that falls into a
+            // later category gets a larger one, so only the category order can pick the target.
+            let mut candidates = vec![Candidate {
+                kernel: 0,
+                chunk: Some(0),
+                items: 1,
+                pump: false,
+                tags: *tags,
+            }];
+            for (j, (_, other)) in all.iter().enumerate() {
+                if categorize(&table, other) > i {
+                    candidates.push(Candidate {
+                        kernel: 1,
+                        chunk: Some(j as u32),
+                        items: 1000,
+                        pump: false,
+                        tags: *other,
+                    });
+                }
+            }
+            let (picked, category) = pick(&table, &candidates).unwrap();
+            assert_eq!(
+                (picked, category),
+                (0, i),
+                "{:?} {:?}: situation {name}",
+                p.kind,
+                cat.text()
+            );
+        }
+    }
+
+    #[test]
+    fn every_cpu_category_wins_its_situation() {
+        check_every_category_can_win(
+            TABLE1_CPU,
+            ProcessorId {
+                kind: ProcessorKind::Cpu,
+                index: 0,
+            },
+        );
+    }
+
+    #[test]
+    fn every_gpu_category_wins_its_situation() {
+        check_every_category_can_win(
+            TABLE1_GPU,
+            ProcessorId {
+                kind: ProcessorKind::Gpu,
+                index: 0,
+            },
+        );
+    }
+
+    #[test]
+    fn ties_go_to_the_larger_workload() {
+        let table = table(TABLE1_CPU);
+        let p = ProcessorId {
+            kind: ProcessorKind::Cpu,
+            index: 0,
+        };
+        let tags = Tags::of(
+            &KernelSpec::new(8),
+            Some(5),
+            Some(Residency {
+                ram: true,
+                ..Default::default()
+            }),
+            p,
+        );
+        let c = |chunk, items| Candidate {
+            kernel: 0,
+            chunk: Some(chunk),
+            items,
+            pump: false,
+            tags,
+        };
+        assert_eq!(pick(&table, &[c(0, 5), c(1, 50), c(2, 7)]), Some((1, 0)));
+    }
+
+    #[test]
+    fn ineligible_tasks_are_never_offered() {
+        let mut gpu_only = KernelSpec::new(8);
+        gpu_only.processors = ProcessorSet::GPU;
+        assert!(!eligible(&gpu_only, ProcessorKind::Cpu, 0));
+        assert!(eligible(&gpu_only, ProcessorKind::Gpu, 0));
+        let serial = KernelSpec::new(8).serial();
+        assert!(eligible(&serial, ProcessorKind::Cpu, 0));
+        assert!(!eligible(&serial, ProcessorKind::Cpu, 1));
+        assert!(eligible(&KernelSpec::new(8), ProcessorKind::Cpu, 3));
+    }
+
+    #[test]
+    fn parse_rejects_nonsense() {
+        assert!(Category::parse("P&X").is_err());
+        assert!(Category::parse("P&S").is_err());
+        assert!(Category::parse("~P&!T").is_ok());
+    }
+}

@@ -1,0 +1,232 @@
+//! The runtime end to end on the fixture and join plugins: correctness across thread counts
+//! and cache budgets, the serial constraint, storage efficiency, statistics and traces.
+
+use outcore_runtime::{Engine, Pipeline, RunOptions};
+use outcore_tests::{outcore, scratch, target_dir, write_json};
+use serde_json::{json, Value};
+use std::path::{Path, PathBuf};
+
+fn run(pipeline: Value, dir: &Path) -> outcore_runtime::Result<outcore_runtime::RunReport> {
+    let mut pipeline = pipeline;
+    pipeline["plugin_path"] = json!([target_dir()]);
+    let path = write_json(dir, "pipeline.json", &pipeline);
+    let p = Pipeline::load(&path, &[])?;
+    Engine::build(p)?.run(RunOptions { trace: true })
+}
+
+fn report(stats: &Value, kernel: &str) -> Value {
+    stats["kernels"][kernel]["report"].clone()
+}
+
+fn relay_chain(count: u64, relay: Value, threads: usize) -> Value {
+    json!({
+        "processors": {"cpu_threads": threads},
+        "kernels": [
+            {"name": "src", "plugin": "fixture_relay", "config": {"mode": "source", "count": count, "batch": 10}},
+            {"name": "relay", "plugin": "fixture_relay", "config": relay},
+            {"name": "sink", "plugin": "fixture_relay", "config": {"mode": "sink"}}
+        ],
+        "edges": [{"from": "src.out", "to": "relay"}, {"from": "relay.out", "to": "sink"}]
+    })
+}
+
+#[test]
+fn serial_kernels_never_run_twice_at_once() {
+    let dir = scratch("serial");
+    let serial = run(
+        relay_chain(
+            400,
+            json!({"mode": "relay", "serial": true, "sleep_us": 500}),
+            2,
+        ),
+        &dir,
+    )
+    .unwrap();
+    assert_eq!(report(&serial.stats, "relay")["max_concurrency"], 1);
+    assert_eq!(report(&serial.stats, "sink")["items"], 400);
+    assert_eq!(report(&serial.stats, "sink")["sum"], 400 * 399 / 2);
+    // The same chain without the flag does overlap, so the check above can fail.
+    let parallel = run(
+        relay_chain(400, json!({"mode": "relay", "sleep_us": 500}), 2),
+        &dir,
+    )
+    .unwrap();
+    assert_eq!(report(&parallel.stats, "relay")["max_concurrency"], 2);
+}
+
+fn kv_data(name: &str, key_space: u64, keys_per_chunk: u64) -> PathBuf {
+    let dir = scratch(name);
+    kv_common::generate(&dir.join("data"), key_space, keys_per_chunk, false).unwrap();
+    dir
+}
+
+fn kv_pipeline(keys: u64, threads: usize, ram_bytes: u64) -> Value {
+    json!({
+        "processors": {"cpu_threads": threads},
+        "cache": {"ram_bytes": ram_bytes},
+        "static_data": "data",
+        "kernels": [
+            {"name": "source", "plugin": "kv_source", "config": {"keys": keys, "seed": 7, "batch": 4096}},
+            {"name": "lookup", "plugin": "kv_lookup"},
+            {"name": "sink", "plugin": "kv_sink"}
+        ],
+        "edges": [{"from": "source.keys", "to": "lookup"}, {"from": "lookup.results", "to": "sink"}]
+    })
+}
+
+#[test]
+fn the_join_is_exact_for_every_thread_count_and_cache_budget() {
+    let (key_space, keys) = (200_000, 300_000);
+    let dir = kv_data("kv-budgets", key_space, 12_500);
+    let (items, found, sum) = kv_common::expected(7, keys, key_space);
+    let expected = json!({"items": items, "found": found, "checksum": format!("{sum:016x}")});
+    let data = outcore_runtime::static_data::StaticData::open(&dir.join("data")).unwrap();
+    let chunk = data
+        .chunks
+        .iter()
+        .map(|c| c.resident_bytes())
+        .max()
+        .unwrap();
+    let total: u64 = data.chunks.iter().map(|c| c.resident_bytes()).sum();
+    assert_eq!(data.chunks.len(), 16);
+    for threads in [1, 2] {
+        for budget in [chunk, total / 8, total / 2, total] {
+            let r = run(kv_pipeline(keys, threads, budget), &dir).unwrap();
+            let s = &r.stats;
+            assert_eq!(
+                report(s, "sink"),
+                expected,
+                "threads {threads} budget {budget}"
+            );
+            let peak = s["cache"]["peak_resident_bytes"].as_u64().unwrap();
+            assert!(peak <= budget, "peak {peak} > budget {budget}");
+            let ratio = s["static_data"]["storage_bytes_read_per_data_byte"]
+                .as_f64()
+                .unwrap();
+            if budget >= total / 8 {
+                assert!(
+                    ratio <= 2.0,
+                    "threads {threads} budget {budget}: read {ratio} x the data"
+                );
+            }
+            if budget == total {
+                assert_eq!(ratio, 1.0, "with everything cached each chunk is read once");
+            }
+        }
+    }
+}
+
+#[test]
+fn a_corrupt_chunk_fails_the_run_naming_the_file() {
+    let dir = kv_data("kv-corrupt", 20_000, 5_000);
+    let victim = dir.join("data/chunk-000002.bin");
+    let mut bytes = std::fs::read(&victim).unwrap();
+    bytes[1000] ^= 0x40;
+    std::fs::write(&victim, &bytes).unwrap();
+    let e = run(kv_pipeline(10_000, 2, 1 << 30), &dir)
+        .err()
+        .expect("corruption detected")
+        .to_string();
+    assert!(
+        e.contains("chunk-000002.bin") && e.contains("corrupt payload"),
+        "{e}"
+    );
+    std::fs::write(&victim, &bytes[..bytes.len() - 10]).unwrap();
+    let e = run(kv_pipeline(10_000, 2, 1 << 30), &dir)
+        .err()
+        .expect("truncation detected")
+        .to_string();
+    assert!(
+        e.contains("chunk-000002.bin") && e.contains("truncated"),
+        "{e}"
+    );
+}
+
+#[test]
+fn cli_writes_stats_and_a_trace_with_one_track_per_processor() {
+    let dir = kv_data("kv-cli", 50_000, 10_000);
+    let mut p = kv_pipeline(50_000, 2, 1 << 30);
+    p["plugin_path"] = json!([target_dir()]);
+    let path = write_json(&dir, "pipeline.json", &p);
+    let (stats, trace) = (dir.join("stats.json"), dir.join("trace.json"));
+    let args = [
+        "run",
+        path.to_str().unwrap(),
+        "--stats",
+        stats.to_str().unwrap(),
+        "--trace",
+        trace.to_str().unwrap(),
+    ];
+    let out = outcore(&args);
+    assert_eq!(
+        out.status.code(),
+        Some(0),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        stdout.starts_with("sink: {") && stdout.contains("\"items\":50000"),
+        "{stdout}"
+    );
+    let s: Value = serde_json::from_str(&std::fs::read_to_string(&stats).unwrap()).unwrap();
+    assert_eq!(s["kernels"]["lookup"]["cpu"]["items_in"], 50_000);
+    assert_eq!(s["kernels"]["lookup"]["cpu"]["items_out"], 50_000);
+    assert!(
+        s["kernels"]["lookup"]["cpu"]["execute_seconds"]
+            .as_f64()
+            .unwrap()
+            > 0.0
+    );
+    assert_eq!(s["cache"]["misses"], 5);
+    let picks: u64 = s["scheduler"]["cpu"]
+        .as_object()
+        .unwrap()
+        .values()
+        .map(|v| v.as_u64().unwrap())
+        .sum();
+    let tasks: u64 = ["source", "lookup", "sink"]
+        .iter()
+        .map(|k| s["kernels"][k]["cpu"]["tasks"].as_u64().unwrap())
+        .sum();
+    assert_eq!(
+        picks, tasks,
+        "every task is counted under its scheduler category"
+    );
+    let t: Value = serde_json::from_str(&std::fs::read_to_string(&trace).unwrap()).unwrap();
+    let events = t["traceEvents"].as_array().unwrap();
+    let tracks: Vec<&Value> = events.iter().filter(|e| e["ph"] == "M").collect();
+    assert_eq!(tracks.len(), 2);
+    let spans: Vec<&Value> = events.iter().filter(|e| e["ph"] == "X").collect();
+    assert_eq!(
+        spans.iter().filter(|e| e["name"] == "lookup").count() as u64,
+        s["kernels"]["lookup"]["cpu"]["tasks"].as_u64().unwrap()
+    );
+    // Existing outputs are not overwritten without --force.
+    let again = outcore(&args);
+    assert_eq!(again.status.code(), Some(1));
+    assert!(String::from_utf8_lossy(&again.stderr).contains("already exists; pass --force"));
+}
+
+#[test]
+fn set_overrides_reach_kernel_configs() {
+    let dir = kv_data("kv-set", 10_000, 5_000);
+    let mut p = kv_pipeline(1000, 1, 1 << 30);
+    p["plugin_path"] = json!([target_dir()]);
+    let path = write_json(&dir, "pipeline.json", &p);
+    let out = outcore(&[
+        "run",
+        path.to_str().unwrap(),
+        "--set",
+        "kernels.source.config.keys=123",
+        "--threads",
+        "2",
+    ]);
+    assert_eq!(
+        out.status.code(),
+        Some(0),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(String::from_utf8_lossy(&out.stdout).contains("\"items\":123"));
+}
