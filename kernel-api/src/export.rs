@@ -7,11 +7,9 @@ use crate::kernel::{InitContext, Items, Kernel, Outputs, ProcessorKind, Task};
 use core::ffi::c_void;
 use std::panic::{catch_unwind, AssertUnwindSafe};
 
-/// Registers a [`Kernel`] type as this plugin's kernel: exports [`ROOT_SYMBOL`].
-///
-/// ```ignore
-/// outcore_kernel_api::export_kernel!(MyKernel);
-/// ```
+/// Registers a [`Kernel`] type as this plugin's kernel: exports [`ROOT_SYMBOL`]. Write it
+/// once, at the bottom of the plugin's `lib.rs`: `export_kernel!(MyKernel);` (a complete
+/// plugin is in `docs/abi.md`).
 #[macro_export]
 macro_rules! export_kernel {
     ($kernel:ty) => {

@@ -31,3 +31,8 @@ pub use kernel::{
     InitContext, Items, Kernel, KernelSpec, Outputs, Port, Preference, ProcessorKind, ProcessorSet,
     Task,
 };
+
+/// The plugin example of `docs/abi.md`, compiled as a doc test so that it stays true.
+#[cfg(doctest)]
+#[doc = include_str!("../../docs/abi.md")]
+pub struct AbiReference;
