@@ -183,11 +183,24 @@ pub struct OutputWriter {
     /// (`count * item_size` bytes), or null if the port is unknown or memory ran out.
     /// The pointer is valid until the next `reserve` call on the same port.
     pub reserve: unsafe extern "C" fn(ctx: *mut c_void, port: u32, count: u64) -> *mut u8,
-    /// Set to 1 by a source kernel when it will emit nothing more unprompted.
-    pub source_done: u32,
+    /// Set by a source kernel after a pump: [`SOURCE_MORE`] (the default), [`SOURCE_DONE`]
+    /// or [`SOURCE_WAIT`].
+    pub source_state: u32,
     /// Reserved, zero.
     pub reserved: u32,
+    /// Work units the kernel has completed so far, for progress display (with `progress_total`).
+    pub progress_done: u64,
+    /// Total work units, 0 when the kernel reports no progress.
+    pub progress_total: u64,
 }
+
+/// [`OutputWriter::source_state`]: pump me again when there is room.
+pub const SOURCE_MORE: u32 = 0;
+/// [`OutputWriter::source_state`]: I will emit nothing more unprompted.
+pub const SOURCE_DONE: u32 = 1;
+/// [`OutputWriter::source_state`]: do not pump me until I have received input (for a source
+/// that throttles itself, such as one capping the work it has in flight).
+pub const SOURCE_WAIT: u32 = 2;
 
 /// Signature of `init`.
 pub type InitFn = unsafe extern "C" fn(
@@ -322,8 +335,10 @@ const LAYOUT_WORDS: &[u64] = &layout_words![
     OutputWriter {
         ctx,
         reserve,
-        source_done,
-        reserved
+        source_state,
+        reserved,
+        progress_done,
+        progress_total
     },
     KernelRoot {
         abi_version,

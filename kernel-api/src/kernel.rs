@@ -327,7 +327,20 @@ impl<'a> Outputs<'a> {
 
     /// A source kernel calls this once it will emit nothing more unprompted.
     pub fn source_done(&mut self) {
-        self.writer.source_done = 1;
+        self.writer.source_state = abi::SOURCE_DONE;
+    }
+
+    /// A source kernel calls this from a pump when it wants no further pumps until it has
+    /// received input (it is throttling itself). If nothing else is in flight it is pumped
+    /// anyway, and answering `source_wait` again without output is an error.
+    pub fn source_wait(&mut self) {
+        self.writer.source_state = abi::SOURCE_WAIT;
+    }
+
+    /// Reports progress: `done` of `total` work units (shown by front ends; 0/0 = unknown).
+    pub fn progress(&mut self, done: u64, total: u64) {
+        self.writer.progress_done = done;
+        self.writer.progress_total = total;
     }
 }
 

@@ -22,7 +22,7 @@
 use crate::cache::Cache;
 use crate::error::{Error, Result};
 use crate::pipeline::{OnError, Pipeline};
-use crate::plugin::{self, HostKernel, OutputSink};
+use crate::plugin::{self, Executed, HostKernel, OutputSink, SourceState};
 use crate::pool::{Buf, Pool};
 use crate::scheduler::{self, Candidate, Category, Class, ProcessorId, Tags};
 use crate::static_data::StaticData;
@@ -44,6 +44,42 @@ pub struct Engine {
     pub(crate) data: Arc<StaticData>,
     pub(crate) tables: [Vec<Category>; 2],
     pub(crate) cpu_threads: usize,
+    pub(crate) progress: Arc<Progress>,
+}
+
+/// Progress reported by the kernels (see `Outputs::progress`), readable while a run goes on.
+pub struct Progress {
+    done: Vec<std::sync::atomic::AtomicU64>,
+    total: Vec<std::sync::atomic::AtomicU64>,
+}
+
+impl Progress {
+    fn new(kernels: usize) -> Progress {
+        let zeros = || {
+            (0..kernels)
+                .map(|_| std::sync::atomic::AtomicU64::new(0))
+                .collect()
+        };
+        Progress {
+            done: zeros(),
+            total: zeros(),
+        }
+    }
+
+    fn report(&self, kernel: usize, done: u64, total: u64) {
+        use std::sync::atomic::Ordering::Relaxed;
+        self.total[kernel].store(total, Relaxed);
+        self.done[kernel].fetch_max(done, Relaxed);
+    }
+
+    /// `(done, total)` of kernel `kernel`; total 0 means it reported nothing yet.
+    pub fn get(&self, kernel: usize) -> (u64, u64) {
+        use std::sync::atomic::Ordering::Relaxed;
+        (
+            self.done[kernel].load(Relaxed),
+            self.total[kernel].load(Relaxed),
+        )
+    }
 }
 
 /// What a finished run produced.
@@ -157,6 +193,7 @@ impl Engine {
             parse(&pipeline.scheduler.cpu),
             parse(&pipeline.scheduler.gpu),
         ];
+        let n_kernels = kernels.len();
         let cpu_threads = match pipeline.processors.cpu_threads {
             0 => std::thread::available_parallelism().map_or(1, |n| n.get()),
             n => n,
@@ -168,7 +205,13 @@ impl Engine {
             data: Arc::new(data),
             tables,
             cpu_threads,
+            progress: Arc::new(Progress::new(n_kernels)),
         })
+    }
+
+    /// The progress board the kernels report to; poll it from another thread during [`Engine::run`].
+    pub fn progress(&self) -> Arc<Progress> {
+        self.progress.clone()
     }
 
     /// Names of the kernels, in pipeline order.
@@ -281,7 +324,7 @@ struct KernelState {
     running: usize,
     disabled: bool,
     dropped_items: u64,
-    source_done: bool,
+    source: SourceState,
 }
 
 struct State {
@@ -305,7 +348,11 @@ impl State {
                 running: 0,
                 disabled: false,
                 dropped_items: 0,
-                source_done: !k.spec.source,
+                source: if k.spec.source {
+                    SourceState::More
+                } else {
+                    SourceState::Done
+                },
             })
             .collect();
         State {
@@ -328,7 +375,7 @@ impl State {
             && self
                 .kernels
                 .iter()
-                .all(|k| k.disabled || (k.queued == 0 && k.source_done))
+                .all(|k| k.disabled || (k.queued == 0 && k.source == SourceState::Done))
     }
 }
 
@@ -338,6 +385,8 @@ struct Task {
     kernel: usize,
     chunk: Option<u32>,
     pump: bool,
+    /// A pump issued because nothing else was in flight.
+    quiet_pump: bool,
     items: Option<Buf>,
     count: u64,
     category: usize,
@@ -508,6 +557,9 @@ impl Shared<'_> {
     fn schedule(&self, s: &mut State, p: ProcessorId) -> Option<Task> {
         let kind = p.kind;
         let source_room = self.pool.in_use() <= self.pool.capacity() / 2;
+        // A waiting source is pumped only when nothing else could bring it input.
+        let quiet =
+            s.pending_jobs == 0 && s.executing == 0 && s.kernels.iter().all(|k| k.queued == 0);
         let mut candidates = Vec::new();
         for (k, ks) in s.kernels.iter().enumerate() {
             let kernel = &self.engine.kernels[k];
@@ -532,7 +584,12 @@ impl Shared<'_> {
                     tags,
                 });
             }
-            if kernel.spec.source && !ks.source_done && source_room {
+            let pumpable = match ks.source {
+                SourceState::More => true,
+                SourceState::Waiting => quiet,
+                SourceState::Done => false,
+            };
+            if kernel.spec.source && pumpable && source_room {
                 candidates.push(Candidate {
                     kernel: k,
                     chunk: None,
@@ -578,6 +635,7 @@ impl Shared<'_> {
             kernel: c.kernel,
             chunk: c.chunk,
             pump: c.pump,
+            quiet_pump: c.pump && quiet,
             items,
             count,
             category,
@@ -586,13 +644,12 @@ impl Shared<'_> {
 
     fn run_task(&self, task: Task, p: ProcessorId, tx: &Sender<Job>, events: &mut Vec<TraceEvent>) {
         let kernel = &self.engine.kernels[task.kernel];
-        let mut source_done = false;
         let load_start = Instant::now();
         let guard = match task.chunk.map(|c| self.cache.acquire(c)).transpose() {
             Ok(g) => g,
             Err(e) => {
                 self.fail(e);
-                self.task_done(&task, false);
+                self.task_done(&task, None, 0);
                 return;
             }
         };
@@ -647,8 +704,10 @@ impl Shared<'_> {
         }
         match result {
             Err(m) => self.kernel_failed(task.kernel, format!("execute of task {}", task.id), m),
-            Ok(done) => {
-                source_done = done;
+            Ok(outcome) => {
+                if let Some((done, total)) = outcome.progress {
+                    self.engine.progress.report(task.kernel, done, total);
+                }
                 let produced: u64 = outputs
                     .bufs
                     .iter()
@@ -664,9 +723,11 @@ impl Shared<'_> {
                     task.category,
                 );
                 self.route(task.kernel, outputs, tx);
+                self.task_done(&task, Some(outcome), produced);
+                return;
             }
         }
-        self.task_done(&task, source_done);
+        self.task_done(&task, None, 0);
     }
 
     /// Post-filters each port's outputs and sends them on as jobs.
@@ -737,14 +798,30 @@ impl Shared<'_> {
         }
     }
 
-    fn task_done(&self, task: &Task, source_done: bool) {
+    fn task_done(&self, task: &Task, executed: Option<Executed>, produced: u64) {
         let mut s = self.state.lock();
         s.executing -= 1;
         let ks = &mut s.kernels[task.kernel];
         ks.running -= 1;
-        if task.pump {
-            ks.source_done |= source_done;
+        if ks.source != SourceState::Done {
+            match executed.map(|e| e.source) {
+                Some(state) if task.pump => ks.source = state,
+                // Input arrived: a waiting source may be pumped again.
+                Some(_) if ks.source == SourceState::Waiting => ks.source = SourceState::More,
+                _ => {}
+            }
         }
+        let stuck = task.quiet_pump && produced == 0 && ks.source == SourceState::Waiting;
+        drop(s);
+        if stuck {
+            let name = &self.engine.kernels[task.kernel].name;
+            self.fail(Error::Kernel {
+                kernel: name.clone(),
+                during: format!("execute of task {}", task.id),
+                message: "the source asked to wait for input, but nothing is in flight that could reach it".into(),
+            });
+        }
+        let mut s = self.state.lock();
         self.settle(&mut s);
     }
 

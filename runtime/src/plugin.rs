@@ -229,22 +229,31 @@ impl HostKernel {
         })
     }
 
-    /// Runs one task. Returns whether a source reported that it is done.
+    /// Runs one task.
     pub fn execute(
         &self,
         desc: &abi::TaskDesc,
         sink: &mut dyn OutputSink,
-    ) -> std::result::Result<bool, String> {
+    ) -> std::result::Result<Executed, String> {
         let mut ctx: &mut dyn OutputSink = sink;
         let mut writer = OutputWriter {
             ctx: (&mut ctx as *mut &mut dyn OutputSink).cast(),
             reserve: reserve_trampoline,
-            source_done: 0,
+            source_state: abi::SOURCE_MORE,
             reserved: 0,
+            progress_done: 0,
+            progress_total: 0,
         };
         // SAFETY: desc, its buffers and the writer outlive the call.
         call(|err| unsafe { (self.root.execute)(self.state, desc, &mut writer, err) })?;
-        Ok(writer.source_done != 0)
+        let source = match writer.source_state {
+            abi::SOURCE_DONE => SourceState::Done,
+            abi::SOURCE_WAIT => SourceState::Waiting,
+            _ => SourceState::More,
+        };
+        let progress =
+            (writer.progress_total > 0).then_some((writer.progress_done, writer.progress_total));
+        Ok(Executed { source, progress })
     }
 
     /// Runs the post filter over the items of one output port.
@@ -286,6 +295,26 @@ impl HostKernel {
     pub fn port_index(&self, name: &str) -> Option<usize> {
         self.spec.ports.iter().position(|p| p.name == name)
     }
+}
+
+/// What a source reported after a task.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum SourceState {
+    /// Pump again when there is room.
+    More,
+    /// Do not pump until input has arrived.
+    Waiting,
+    /// Never pump again.
+    Done,
+}
+
+/// What `execute` reported besides its outputs.
+#[derive(Clone, Copy, Debug)]
+pub struct Executed {
+    /// The source state (meaningful for pumps).
+    pub source: SourceState,
+    /// Progress `(done, total)`, if the kernel reported it.
+    pub progress: Option<(u64, u64)>,
 }
 
 /// Where the host collects a task's outputs; see [`crate::engine`].

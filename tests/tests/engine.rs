@@ -230,3 +230,34 @@ fn set_overrides_reach_kernel_configs() {
     );
     assert!(String::from_utf8_lossy(&out.stdout).contains("\"items\":123"));
 }
+
+#[test]
+fn a_waiting_source_caps_its_work_in_flight_and_a_stuck_one_fails() {
+    let dir = scratch("wait");
+    let looped = |src: Value| {
+        json!({
+            "processors": {"cpu_threads": 2},
+            "kernels": [
+                {"name": "src", "plugin": "fixture_relay", "config": src},
+                {"name": "relay", "plugin": "fixture_relay", "config": {"mode": "relay", "sleep_us": 200}}
+            ],
+            "edges": [{"from": "src.out", "to": "relay"}, {"from": "relay.out", "to": "src"}]
+        })
+    };
+    let r = run(
+        looped(json!({"mode": "source", "count": 2000, "batch": 50, "cap": 200})),
+        &dir,
+    )
+    .unwrap();
+    let rep = report(&r.stats, "src");
+    assert_eq!(rep["items"], 2000, "every item came back to the source");
+    assert!(rep["max_in_flight"].as_u64().unwrap() <= 200, "{rep}");
+    let e = run(looped(json!({"mode": "source", "always_wait": true})), &dir)
+        .err()
+        .expect("stuck source")
+        .to_string();
+    assert!(
+        e.contains("kernel \"src\"") && e.contains("nothing is in flight"),
+        "{e}"
+    );
+}
