@@ -1,0 +1,83 @@
+//! The pinhole camera: looks at `target` with `up`, world right-handed, row 0 at the top,
+//! image not mirrored (looking down +z with +y up, world +x appears on the left).
+
+use crate::scene;
+use glam::Vec3;
+
+/// A camera ready to generate rays.
+#[derive(Clone, Copy, Debug)]
+pub struct Camera {
+    eye: Vec3,
+    forward: Vec3,
+    right: Vec3,
+    up: Vec3,
+    tan_half: f32,
+    aspect: f32,
+    /// Image width.
+    pub width: u32,
+    /// Image height.
+    pub height: u32,
+}
+
+impl Camera {
+    /// Builds the camera; an error for a degenerate view.
+    pub fn new(c: &scene::Camera) -> Result<Camera, String> {
+        let eye = Vec3::from(c.eye);
+        let forward = (Vec3::from(c.target) - eye).normalize_or_zero();
+        let right = forward.cross(Vec3::from(c.up)).normalize_or_zero();
+        if forward == Vec3::ZERO || right == Vec3::ZERO {
+            return Err(
+                "camera: eye equals target, or up is parallel to the view direction".into(),
+            );
+        }
+        if !(c.fov_y_deg > 0.0 && c.fov_y_deg < 180.0) || c.width == 0 || c.height == 0 {
+            return Err("camera: fov_y_deg must be in (0, 180) and the image non-empty".into());
+        }
+        Ok(Camera {
+            eye,
+            forward,
+            right,
+            up: right.cross(forward),
+            tan_half: (c.fov_y_deg.to_radians() * 0.5).tan(),
+            aspect: c.width as f32 / c.height as f32,
+            width: c.width,
+            height: c.height,
+        })
+    }
+
+    /// The ray through image position `(x, y)` in pixels (continuous; `(0, 0)` is the top
+    /// left corner of the image): origin and unit direction.
+    pub fn ray(&self, x: f32, y: f32) -> (Vec3, Vec3) {
+        let sx = (2.0 * x / self.width as f32 - 1.0) * self.tan_half * self.aspect;
+        let sy = (1.0 - 2.0 * y / self.height as f32) * self.tan_half;
+        (
+            self.eye,
+            (self.forward + self.right * sx + self.up * sy).normalize(),
+        )
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn cornell_view_is_not_mirrored() {
+        let c = Camera::new(&scene::Camera {
+            eye: [278.0, 273.0, -800.0],
+            target: [278.0, 273.0, 0.0],
+            up: [0.0, 1.0, 0.0],
+            fov_y_deg: 39.3,
+            width: 512,
+            height: 512,
+        })
+        .unwrap();
+        let (_, left) = c.ray(0.0, 256.0);
+        let (_, top) = c.ray(256.0, 0.0);
+        assert!(
+            left.x > 0.0,
+            "the left of the image looks towards +x (the red wall)"
+        );
+        assert!(top.y > 0.0, "row 0 is the top");
+    }
+}

@@ -1,0 +1,364 @@
+//! The geometry chunk: one cell of the top-level partition, its triangles and a BVH over
+//! them, in a flat layout that both the CPU kernels and a WGSL kernel can traverse.
+//!
+//! Payload layout (all little-endian, every section 16-byte aligned):
+//!
+//! | section | count | record |
+//! |---|---|---|
+//! | [`GeomHeader`] | 1 | 64 bytes: magic, version, counts, cell bounds |
+//! | [`BvhNode`] | `node_count` | 32 bytes; node 0 is the root |
+//! | [`TriGeom`] | `tri_count` | 48 bytes (Wald's 48-byte triangle with material and light pdf) |
+//! | [`TriAttr`] | `attr_count` | 64 bytes: vertex normals and texture coordinates |
+//!
+//! A leaf node (`prim_count > 0`) covers triangles `first .. first + prim_count`; an inner
+//! node's children are nodes `first` and `first + 1`. A triangle referenced by several cells
+//! is stored in each.
+
+use crate::items::Ray;
+use bytemuck::{Pod, Zeroable};
+use glam::Vec3;
+
+/// `GeomHeader::magic`.
+pub const GEOM_MAGIC: u32 = u32::from_le_bytes(*b"GEOM");
+/// `GeomHeader::version`.
+pub const GEOM_VERSION: u32 = 1;
+/// Deepest BVH (root = depth 0) a chunk may hold; preprocess guarantees it and traversal's
+/// fixed-size stack relies on it.
+pub const MAX_BVH_DEPTH: usize = 126;
+/// `TriGeom::attr` of a triangle without attributes.
+pub const NO_ATTR: u32 = u32::MAX;
+/// `TriAttr::flags`: the normals are valid.
+pub const ATTR_NORMALS: u32 = 1;
+/// `TriAttr::flags`: the texture coordinates are valid.
+pub const ATTR_UV: u32 = 2;
+
+/// Header of a geometry chunk payload.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
+pub struct GeomHeader {
+    /// [`GEOM_MAGIC`].
+    pub magic: u32,
+    /// [`GEOM_VERSION`].
+    pub version: u32,
+    /// Triangles.
+    pub tri_count: u32,
+    /// Attribute records.
+    pub attr_count: u32,
+    /// BVH nodes.
+    pub node_count: u32,
+    /// Reserved, zero.
+    pub reserved: [u32; 3],
+    /// The cell's lower corner.
+    pub cell_min: [f32; 3],
+    /// Reserved, zero.
+    pub reserved2: u32,
+    /// The cell's upper corner.
+    pub cell_max: [f32; 3],
+    /// Reserved, zero.
+    pub reserved3: u32,
+}
+
+/// A BVH2 node.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
+pub struct BvhNode {
+    /// Bounds, lower corner.
+    pub min: [f32; 3],
+    /// 0 for an inner node, else the number of triangles in the leaf.
+    pub prim_count: u32,
+    /// Bounds, upper corner.
+    pub max: [f32; 3],
+    /// First child (inner) or first triangle (leaf).
+    pub first: u32,
+}
+
+/// A triangle as vertex 0 and two edges.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
+pub struct TriGeom {
+    /// Vertex 0.
+    pub p0: [f32; 3],
+    /// Material index.
+    pub material: u32,
+    /// `p1 - p0`.
+    pub e1: [f32; 3],
+    /// Light-selection probability divided by area, for emitters (else 0).
+    pub light_pdf_area: f32,
+    /// `p2 - p0`.
+    pub e2: [f32; 3],
+    /// Index of its [`TriAttr`], or [`NO_ATTR`].
+    pub attr: u32,
+}
+
+/// Per-vertex attributes of a triangle.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
+pub struct TriAttr {
+    /// Vertex normals (valid with [`ATTR_NORMALS`]).
+    pub n: [[f32; 3]; 3],
+    /// Texture coordinates (valid with [`ATTR_UV`]).
+    pub uv: [[f32; 2]; 3],
+    /// [`ATTR_NORMALS`] | [`ATTR_UV`].
+    pub flags: u32,
+    /// Reserved, zero.
+    pub reserved: u32,
+}
+
+/// A geometry chunk payload, checked and viewed in place.
+#[derive(Clone, Copy, Debug)]
+pub struct GeometryChunk<'a> {
+    /// The header.
+    pub header: &'a GeomHeader,
+    /// BVH nodes.
+    pub nodes: &'a [BvhNode],
+    /// Triangles.
+    pub tris: &'a [TriGeom],
+    /// Attributes.
+    pub attrs: &'a [TriAttr],
+}
+
+/// Serializes a chunk payload from its parts.
+pub fn encode(
+    header: &GeomHeader,
+    nodes: &[BvhNode],
+    tris: &[TriGeom],
+    attrs: &[TriAttr],
+) -> Vec<u8> {
+    let mut out = Vec::with_capacity(64 + nodes.len() * 32 + tris.len() * 48 + attrs.len() * 64);
+    out.extend_from_slice(bytemuck::bytes_of(header));
+    out.extend_from_slice(bytemuck::cast_slice(nodes));
+    out.extend_from_slice(bytemuck::cast_slice(tris));
+    out.extend_from_slice(bytemuck::cast_slice(attrs));
+    out
+}
+
+fn section<'a, T: Pod>(
+    bytes: &'a [u8],
+    offset: &mut usize,
+    count: usize,
+    what: &str,
+) -> Result<&'a [T], String> {
+    let len = count
+        .checked_mul(std::mem::size_of::<T>())
+        .ok_or_else(|| format!("{what} count overflows"))?;
+    let part = bytes
+        .get(*offset..*offset + len)
+        .ok_or_else(|| format!("geometry chunk too short for {count} {what}"))?;
+    *offset += len;
+    bytemuck::try_cast_slice(part).map_err(|e| format!("geometry chunk {what}: {e}"))
+}
+
+impl<'a> GeometryChunk<'a> {
+    /// Views a payload, checking magic, version, sizes and index ranges.
+    pub fn parse(payload: &'a [u8]) -> Result<Self, String> {
+        let mut at = 0;
+        let header: &GeomHeader = &section::<GeomHeader>(payload, &mut at, 1, "header")?[0];
+        if header.magic != GEOM_MAGIC || header.version != GEOM_VERSION {
+            return Err(format!(
+                "not a geometry chunk of version {GEOM_VERSION} (magic {:08x}, version {})",
+                header.magic, header.version
+            ));
+        }
+        let nodes = section::<BvhNode>(payload, &mut at, header.node_count as usize, "BVH nodes")?;
+        let tris = section::<TriGeom>(payload, &mut at, header.tri_count as usize, "triangles")?;
+        let attrs = section::<TriAttr>(payload, &mut at, header.attr_count as usize, "attributes")?;
+        if at != payload.len() {
+            return Err(format!(
+                "geometry chunk has {} trailing bytes",
+                payload.len() - at
+            ));
+        }
+        if nodes.is_empty() != tris.is_empty() {
+            return Err(
+                "geometry chunk has triangles but no BVH, or a BVH but no triangles".into(),
+            );
+        }
+        for (i, n) in nodes.iter().enumerate() {
+            let ok = if n.prim_count == 0 {
+                (n.first as usize) > i && (n.first as usize + 1) < nodes.len()
+            } else {
+                n.first as usize + n.prim_count as usize <= tris.len()
+            };
+            if !ok {
+                return Err(format!("geometry chunk BVH node {i} points out of range"));
+            }
+        }
+        if let Some(t) = tris
+            .iter()
+            .find(|t| t.attr != NO_ATTR && t.attr as usize >= attrs.len())
+        {
+            return Err(format!(
+                "geometry chunk triangle attribute index {} out of range",
+                t.attr
+            ));
+        }
+        Ok(GeometryChunk {
+            header,
+            nodes,
+            tris,
+            attrs,
+        })
+    }
+
+    /// The cell's bounds.
+    pub fn cell(&self) -> (Vec3, Vec3) {
+        (
+            Vec3::from(self.header.cell_min),
+            Vec3::from(self.header.cell_max),
+        )
+    }
+}
+
+/// A ray's entry and exit distances through a box (`t0 > t1` when it misses). The one
+/// definition of "where a ray is in a cell", used by every stage that walks chunks.
+#[inline]
+pub fn slab(min: Vec3, max: Vec3, org: Vec3, inv_dir: Vec3) -> (f32, f32) {
+    let a = (min - org) * inv_dir;
+    let b = (max - org) * inv_dir;
+    let lo = a.min(b);
+    let hi = a.max(b);
+    // NaN from 0 * inf (origin on a slab plane, direction parallel) counts as unbounded.
+    let t0 = lo.x.max(lo.y).max(lo.z);
+    let t1 = hi.x.min(hi.y).min(hi.z);
+    (t0, t1)
+}
+
+/// Ray-triangle distance by Möller-Trumbore, or `None`. Returns `(t, b1, b2)`.
+#[inline]
+pub fn intersect(tri: &TriGeom, org: Vec3, dir: Vec3) -> Option<(f32, f32, f32)> {
+    let e1 = Vec3::from(tri.e1);
+    let e2 = Vec3::from(tri.e2);
+    let p = dir.cross(e2);
+    let det = e1.dot(p);
+    if det.abs() < 1e-20 {
+        return None;
+    }
+    let inv = 1.0 / det;
+    let s = org - Vec3::from(tri.p0);
+    let b1 = s.dot(p) * inv;
+    if !(0.0..=1.0).contains(&b1) {
+        return None;
+    }
+    let q = s.cross(e1);
+    let b2 = dir.dot(q) * inv;
+    if b2 < 0.0 || b1 + b2 > 1.0 {
+        return None;
+    }
+    Some((e2.dot(q) * inv, b1, b2))
+}
+
+/// The closest hit found in a chunk.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Hit {
+    /// Distance.
+    pub t: f32,
+    /// Index of the triangle in the chunk.
+    pub tri: u32,
+    /// Barycentric coordinate of vertex 1.
+    pub b1: f32,
+    /// Barycentric coordinate of vertex 2.
+    pub b2: f32,
+}
+
+/// Inverse direction for slab tests.
+#[inline]
+pub fn inv_dir(dir: Vec3) -> Vec3 {
+    Vec3::ONE / dir
+}
+
+fn node_hit(n: &BvhNode, org: Vec3, inv: Vec3, t_max: f32) -> Option<f32> {
+    let (t0, t1) = slab(Vec3::from(n.min), Vec3::from(n.max), org, inv);
+    (t0 <= t1 && t1 >= 0.0 && t0 <= t_max).then_some(t0)
+}
+
+impl GeometryChunk<'_> {
+    /// The closest triangle hit with `0 < t <= t_max`. Ties keep the first triangle in
+    /// traversal order, which is fixed by the chunk, so the answer is deterministic.
+    pub fn closest_hit(&self, ray: &Ray, t_max: f32) -> Option<Hit> {
+        let (org, dir) = (Vec3::from(ray.org), Vec3::from(ray.dir));
+        let inv = inv_dir(dir);
+        let mut best: Option<Hit> = None;
+        let mut limit = t_max;
+        let mut stack = [0u32; MAX_BVH_DEPTH + 2];
+        let mut top = 0;
+        if self.nodes.is_empty() || node_hit(&self.nodes[0], org, inv, limit).is_none() {
+            return None;
+        }
+        stack[0] = 0;
+        top += 1;
+        while top > 0 {
+            top -= 1;
+            let n = &self.nodes[stack[top] as usize];
+            if node_hit(n, org, inv, limit).is_none() {
+                continue;
+            }
+            if n.prim_count > 0 {
+                for i in n.first..n.first + n.prim_count {
+                    if let Some((t, b1, b2)) = intersect(&self.tris[i as usize], org, dir) {
+                        if t > 0.0 && t <= limit && best.is_none_or(|b| t < b.t) {
+                            best = Some(Hit { t, tri: i, b1, b2 });
+                            limit = t;
+                        }
+                    }
+                }
+                continue;
+            }
+            let (a, b) = (n.first, n.first + 1);
+            let ta = node_hit(&self.nodes[a as usize], org, inv, limit);
+            let tb = node_hit(&self.nodes[b as usize], org, inv, limit);
+            // Push the far child first so the near one is visited first.
+            match (ta, tb) {
+                (Some(x), Some(y)) => {
+                    let (near, far) = if x <= y { (a, b) } else { (b, a) };
+                    stack[top] = far;
+                    stack[top + 1] = near;
+                    top += 2;
+                }
+                (Some(_), None) => {
+                    stack[top] = a;
+                    top += 1;
+                }
+                (None, Some(_)) => {
+                    stack[top] = b;
+                    top += 1;
+                }
+                (None, None) => {}
+            }
+        }
+        best
+    }
+
+    /// True when any triangle is hit with `0 < t < t_max`.
+    pub fn any_hit(&self, ray: &Ray, t_max: f32) -> bool {
+        let (org, dir) = (Vec3::from(ray.org), Vec3::from(ray.dir));
+        let inv = inv_dir(dir);
+        let mut stack = [0u32; MAX_BVH_DEPTH + 2];
+        let mut top = 0;
+        if self.nodes.is_empty() {
+            return false;
+        }
+        stack[0] = 0;
+        top += 1;
+        while top > 0 {
+            top -= 1;
+            let n = &self.nodes[stack[top] as usize];
+            if node_hit(n, org, inv, t_max).is_none() {
+                continue;
+            }
+            if n.prim_count > 0 {
+                for i in n.first..n.first + n.prim_count {
+                    if let Some((t, _, _)) = intersect(&self.tris[i as usize], org, dir) {
+                        if t > 0.0 && t < t_max {
+                            return true;
+                        }
+                    }
+                }
+                continue;
+            }
+            stack[top] = n.first;
+            stack[top + 1] = n.first + 1;
+            top += 2;
+        }
+        false
+    }
+}

@@ -1,0 +1,359 @@
+//! The path tracer's stages as plain functions of items: eye rays, hit records, shading with
+//! emission and BSDF sampling, light sampling with multiple importance sampling, and path
+//! continuation with Russian roulette.
+//!
+//! The kernels of Figure 3 call these, and so does the in-core baseline, so both do the same
+//! float operations in the same order for the same path and produce the same image.
+//!
+//! Conventions: `max_depth` counts path segments including the camera ray (1 = emitters seen
+//! directly, 2 = plus direct light); surfaces scatter on both sides; emitters emit on their
+//! counter-clockwise side only; MIS uses the power heuristic.
+
+use crate::bsdf::{Bsdf, Frame};
+use crate::camera::Camera;
+use crate::geometry::{GeometryChunk, Hit, ATTR_NORMALS, ATTR_UV, NO_ATTR};
+use crate::items::*;
+use crate::lights::LightTable;
+use crate::rng::{uniform, Purpose};
+use crate::scene::Material;
+use glam::{Vec2, Vec3};
+
+/// Settings every shading stage shares.
+#[derive(Clone, Debug)]
+pub struct Shading {
+    /// The scene's materials.
+    pub materials: Vec<Material>,
+    /// Maximum path segments including the camera ray.
+    pub max_depth: u32,
+    /// Seed of every random number.
+    pub seed: u32,
+}
+
+/// Russian roulette applies to continuation rays of more than this many segments.
+pub const RR_DEPTH: u32 = 3;
+
+/// The hit position.
+pub fn hit_point(h: &HitItem) -> Vec3 {
+    Vec3::from(h.ray.org) + Vec3::from(h.ray.dir) * h.ray.t_max
+}
+
+/// A new ray origin near `p`, pushed off the surface to the side `w` leaves towards, by an
+/// amount relative to the coordinates' magnitude (to clear the float error of `p`).
+pub fn offset_origin(p: Vec3, ng: Vec3, w: Vec3) -> Vec3 {
+    let n = if ng.dot(w) < 0.0 { -ng } else { ng };
+    p + n * (1e-4 * (1.0 + p.abs().max_element()))
+}
+
+fn power_heuristic(a: f32, b: f32) -> f32 {
+    let (a2, b2) = (a * a, b * b);
+    if a2 + b2 > 0.0 {
+        a2 / (a2 + b2)
+    } else {
+        0.0
+    }
+}
+
+/// The camera rays of a tile request, one per pixel, for its sample number.
+pub fn eye_rays(req: &TileRequest, camera: &Camera, seed: u32, out: &mut Vec<RayItem>) {
+    for y in req.y0..req.y0 + req.h {
+        for x in req.x0..req.x0 + req.w {
+            let pixel = y * camera.width + x;
+            let jx = uniform(seed, pixel, req.sample, 0, Purpose::PixelX);
+            let jy = uniform(seed, pixel, req.sample, 0, Purpose::PixelY);
+            let (org, dir) = camera.ray(x as f32 + jx, y as f32 + jy);
+            out.push(RayItem {
+                ray: Ray {
+                    org: org.into(),
+                    t_enter: 0.0,
+                    dir: dir.into(),
+                    t_max: f32::INFINITY,
+                },
+                path: PathState {
+                    pixel,
+                    sample: req.sample,
+                    depth: 1,
+                    flags: 0,
+                    throughput: [1.0; 3],
+                    bsdf_pdf: 0.0,
+                },
+            });
+        }
+    }
+}
+
+/// The hit record of `hit` on `chunk`'s triangle for `item`.
+pub fn make_hit(item: &RayItem, chunk: &GeometryChunk<'_>, hit: &Hit) -> HitItem {
+    let tri = &chunk.tris[hit.tri as usize];
+    let (e1, e2) = (Vec3::from(tri.e1), Vec3::from(tri.e2));
+    let ng = e1.cross(e2).normalize_or_zero();
+    let (b0, b1, b2) = (1.0 - hit.b1 - hit.b2, hit.b1, hit.b2);
+    let mut ns = ng;
+    let mut uv = [b1, b2];
+    let mut dpdu = e1;
+    if tri.attr != NO_ATTR {
+        let a = &chunk.attrs[tri.attr as usize];
+        if a.flags & ATTR_NORMALS != 0 {
+            let n = Vec3::from(a.n[0]) * b0 + Vec3::from(a.n[1]) * b1 + Vec3::from(a.n[2]) * b2;
+            if n.length_squared() > 0.0 {
+                ns = n.normalize();
+            }
+        }
+        if a.flags & ATTR_UV != 0 {
+            let (t0, t1, t2) = (
+                Vec2::from(a.uv[0]),
+                Vec2::from(a.uv[1]),
+                Vec2::from(a.uv[2]),
+            );
+            let uvp = t0 * b0 + t1 * b1 + t2 * b2;
+            uv = [uvp.x, uvp.y];
+            let (d1, d2) = (t1 - t0, t2 - t0);
+            let det = d1.x * d2.y - d1.y * d2.x;
+            if det.abs() > 1e-12 {
+                dpdu = (e1 * d2.y - e2 * d1.y) / det;
+            }
+        }
+    }
+    let tangent = dpdu - ns * ns.dot(dpdu);
+    let tangent = if tangent.length_squared() > 1e-20 {
+        tangent.normalize()
+    } else {
+        ns.any_orthonormal_vector()
+    };
+    let mut ray = item.ray;
+    ray.t_max = hit.t;
+    HitItem {
+        ray,
+        path: item.path,
+        ng: ng.into(),
+        material: tri.material,
+        ns: ns.into(),
+        light_pdf_area: tri.light_pdf_area,
+        uv,
+        flags: 0,
+        reserved: 0,
+        albedo: [0.0; 3],
+        reserved2: 0,
+        tangent: tangent.into(),
+        reserved3: 0,
+    }
+}
+
+/// The BSDF and shading frame at a hit, facing the side the ray came from, plus that side's
+/// geometric normal. `None` when the material does not reflect.
+pub fn bsdf_at(h: &HitItem, m: &Material) -> Option<(Bsdf, Frame, Vec3)> {
+    if !m.reflects() {
+        return None;
+    }
+    let wo = -Vec3::from(h.ray.dir);
+    let (mut ng, mut ns) = (Vec3::from(h.ng), Vec3::from(h.ns));
+    if ng.dot(wo) < 0.0 {
+        ng = -ng;
+        ns = -ns;
+    }
+    if ns.dot(wo) <= 0.0 {
+        ns = ng;
+    }
+    let albedo = if h.flags & HIT_ALBEDO_SET != 0 {
+        Vec3::from(h.albedo)
+    } else {
+        Vec3::from(m.kd)
+    };
+    let bsdf = if m.is_glossy() {
+        Bsdf::AshikhminShirley {
+            rd: albedo,
+            rs: Vec3::from(m.ks),
+            nu: m.nu,
+            nv: m.nv,
+        }
+    } else {
+        Bsdf::Lambert { albedo }
+    };
+    Some((bsdf, Frame::new(ns, Vec3::from(h.tangent)), ng))
+}
+
+fn material<'a>(s: &'a Shading, h: &HitItem) -> Result<&'a Material, String> {
+    s.materials.get(h.material as usize).ok_or_else(|| {
+        format!(
+            "hit names material {}, the scene has {}",
+            h.material,
+            s.materials.len()
+        )
+    })
+}
+
+/// Whether a hit needs a light sample (next-event estimation) from [`sample_light`].
+pub fn wants_light_sample(h: &HitItem, s: &Shading) -> Result<bool, String> {
+    Ok(h.path.depth < s.max_depth && material(s, h)?.reflects())
+}
+
+/// Shades a hit: emission (weighted against light sampling by MIS) and a BSDF-sampled
+/// continuation proposal. The result goes to control.
+pub fn shade(h: &HitItem, s: &Shading) -> Result<ControlMsg, String> {
+    let m = material(s, h)?;
+    let dir = Vec3::from(h.ray.dir);
+    let wo = -dir;
+    let mut contribution = Vec3::ZERO;
+    let throughput = Vec3::from(h.path.throughput);
+    let cos_light = Vec3::from(h.ng).dot(wo);
+    if m.is_emissive() && cos_light > 0.0 {
+        let weight = if h.path.bsdf_pdf > 0.0 && h.light_pdf_area > 0.0 {
+            let t = h.ray.t_max;
+            let light_pdf = h.light_pdf_area * t * t / cos_light;
+            power_heuristic(h.path.bsdf_pdf, light_pdf)
+        } else {
+            1.0
+        };
+        contribution = throughput * Vec3::from(m.ke) * weight;
+    }
+    let mut msg = ControlMsg {
+        kind: MSG_SHADED,
+        contribution: contribution.into(),
+        ..Default::default()
+    };
+    msg.next.path = h.path;
+    if h.path.depth >= s.max_depth {
+        return Ok(msg);
+    }
+    let Some((bsdf, frame, ng)) = bsdf_at(h, m) else {
+        return Ok(msg);
+    };
+    let (pixel, sample, depth) = (h.path.pixel, h.path.sample, h.path.depth);
+    let u_lobe = uniform(s.seed, pixel, sample, depth, Purpose::BsdfLobe);
+    let u1 = uniform(s.seed, pixel, sample, depth, Purpose::BsdfU);
+    let u2 = uniform(s.seed, pixel, sample, depth, Purpose::BsdfV);
+    let Some(sampled) = bsdf.sample(frame.to_local(wo), u_lobe, u1, u2) else {
+        return Ok(msg);
+    };
+    let wi = frame.to_world(sampled.wi).normalize();
+    if wi.dot(ng) <= 0.0 {
+        return Ok(msg);
+    }
+    let p = hit_point(h);
+    msg.flags = MSG_CONTINUE;
+    msg.next.ray = Ray {
+        org: offset_origin(p, ng, wi).into(),
+        t_enter: 0.0,
+        dir: wi.into(),
+        t_max: f32::INFINITY,
+    };
+    msg.next.path.depth = depth + 1;
+    msg.next.path.throughput = (throughput * sampled.weight).into();
+    msg.next.path.bsdf_pdf = sampled.pdf;
+    Ok(msg)
+}
+
+/// Samples a point on a light for a hit: a shadow ray carrying its MIS-weighted contribution,
+/// or an occluded message when the sample faces away or carries nothing.
+pub fn sample_light(
+    h: &HitItem,
+    table: &LightTable<'_>,
+    s: &Shading,
+) -> Result<Result<ShadowItem, ControlMsg>, String> {
+    let m = material(s, h)?;
+    let mut occluded = ControlMsg {
+        kind: MSG_OCCLUDED,
+        ..Default::default()
+    };
+    occluded.next.path = h.path;
+    let Some((bsdf, frame, ng)) = bsdf_at(h, m) else {
+        return Ok(Err(occluded));
+    };
+    let (pixel, sample, depth) = (h.path.pixel, h.path.sample, h.path.depth);
+    let Some(light) = table.pick(uniform(s.seed, pixel, sample, depth, Purpose::LightSelect))
+    else {
+        return Ok(Err(occluded));
+    };
+    let u = uniform(s.seed, pixel, sample, depth, Purpose::LightU);
+    let v = uniform(s.seed, pixel, sample, depth, Purpose::LightV);
+    let su = u.sqrt();
+    let (b1, b2) = (su * (1.0 - v), su * v);
+    let (e1, e2) = (Vec3::from(light.e1), Vec3::from(light.e2));
+    let on_light = Vec3::from(light.p0) + e1 * b1 + e2 * b2;
+    let p = hit_point(h);
+    let to_light = on_light - p;
+    let dist2 = to_light.length_squared();
+    if dist2 <= 0.0 || light.area <= 0.0 {
+        return Ok(Err(occluded));
+    }
+    let wi = to_light / dist2.sqrt();
+    let cos_light = e1.cross(e2).normalize_or_zero().dot(-wi);
+    if cos_light <= 0.0 || wi.dot(ng) <= 0.0 {
+        return Ok(Err(occluded));
+    }
+    let wo = -Vec3::from(h.ray.dir);
+    let (wo_l, wi_l) = (frame.to_local(wo), frame.to_local(wi));
+    let f = bsdf.eval(wo_l, wi_l);
+    if f == Vec3::ZERO {
+        return Ok(Err(occluded));
+    }
+    let light_pdf = light.pmf / light.area * dist2 / cos_light;
+    let weight = power_heuristic(light_pdf, bsdf.pdf(wo_l, wi_l));
+    let contribution =
+        Vec3::from(h.path.throughput) * f * Vec3::from(light.le) * (weight / light_pdf);
+    let org = offset_origin(p, ng, wi);
+    let t_max = (on_light - org).length() * (1.0 - 1e-3);
+    Ok(Ok(ShadowItem {
+        ray: Ray {
+            org: org.into(),
+            t_enter: 0.0,
+            dir: wi.into(),
+            t_max,
+        },
+        contribution: contribution.into(),
+        pixel,
+        sample,
+        depth,
+        reserved: [0; 2],
+    }))
+}
+
+/// Control's decision on a shaded path: the next ray after Russian roulette, or `None` when
+/// the path ends.
+pub fn continue_path(msg: &ControlMsg, max_depth: u32, seed: u32) -> Option<RayItem> {
+    if msg.kind != MSG_SHADED || msg.flags & MSG_CONTINUE == 0 || msg.next.path.depth > max_depth {
+        return None;
+    }
+    let mut next = msg.next;
+    let depth = next.path.depth;
+    if depth > RR_DEPTH {
+        let t = Vec3::from(next.path.throughput);
+        let q = t.max_element().min(0.95);
+        if q <= 0.0
+            || uniform(
+                seed,
+                next.path.pixel,
+                next.path.sample,
+                depth,
+                Purpose::Roulette,
+            ) >= q
+        {
+            return None;
+        }
+        next.path.throughput = (t / q).into();
+    }
+    Some(next)
+}
+
+/// The message for a ray that left the scene.
+pub fn escaped(item: &RayItem) -> ControlMsg {
+    ControlMsg {
+        kind: MSG_ESCAPED,
+        next: *item,
+        ..Default::default()
+    }
+}
+
+/// The message for a shadow ray: its contribution if unoccluded, else nothing.
+pub fn shadow_result(s: &ShadowItem, occluded: bool) -> ControlMsg {
+    let mut msg = ControlMsg {
+        kind: if occluded { MSG_OCCLUDED } else { MSG_LIGHT },
+        ..Default::default()
+    };
+    if !occluded {
+        msg.contribution = s.contribution;
+    }
+    msg.next.path.pixel = s.pixel;
+    msg.next.path.sample = s.sample;
+    msg.next.path.depth = s.depth;
+    msg
+}

@@ -1,0 +1,29 @@
+//! `pt-common`: everything the path tracer's kernels share, and what the in-core baseline
+//! reuses so that both compute the same image from the same float operations.
+//!
+//! - [`items`]: the transient item layouts that cross between the kernels of Figure 3;
+//! - [`scene`]: the `application.pt` section of a preprocessed scene's manifest;
+//! - [`geometry`], [`lights`], [`texture`]: the static-data chunk layouts and their readers;
+//! - [`toplevel`]: the top-level spatial partition and the walk from chunk to chunk;
+//! - [`rng`], [`camera`], [`bsdf`], [`film`]: sampling, cameras, materials, accumulation;
+//! - [`integrator`]: the stages of the path tracer as plain functions (eye rays, shading,
+//!   light sampling, path continuation), called by the kernels and by the in-core engine.
+
+pub mod bsdf;
+pub mod camera;
+pub mod film;
+pub mod geometry;
+pub mod integrator;
+pub mod items;
+pub mod lights;
+pub mod rng;
+pub mod scene;
+pub mod texture;
+pub mod toplevel;
+
+/// Chunk kind of a geometry chunk.
+pub const KIND_GEOMETRY: u32 = 0x5054_0001;
+/// Chunk kind of a texture tile.
+pub const KIND_TEXTURE: u32 = 0x5054_0002;
+/// Chunk kind of the light table.
+pub const KIND_LIGHTS: u32 = 0x5054_0003;

@@ -1,0 +1,196 @@
+//! The `application.pt` section of a preprocessed scene's manifest: camera, render defaults,
+//! materials, textures, the light table's chunk and the top-level partition. Written by
+//! `outcore-preprocess`, read by every path-tracing kernel's init.
+
+use serde::{Deserialize, Serialize};
+
+/// Version of this section's layout.
+pub const SCENE_FORMAT: u32 = 1;
+
+/// A pinhole camera.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Camera {
+    /// Eye position.
+    pub eye: [f32; 3],
+    /// Point looked at.
+    pub target: [f32; 3],
+    /// Up direction.
+    pub up: [f32; 3],
+    /// Vertical field of view in degrees.
+    pub fov_y_deg: f32,
+    /// Image width in pixels.
+    pub width: u32,
+    /// Image height in pixels.
+    pub height: u32,
+}
+
+/// Render defaults stored with the scene.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RenderDefaults {
+    /// Samples per pixel.
+    pub spp: u32,
+    /// Maximum path segments including the camera ray.
+    pub max_depth: u32,
+}
+
+impl Default for RenderDefaults {
+    fn default() -> Self {
+        RenderDefaults {
+            spp: 64,
+            max_depth: 8,
+        }
+    }
+}
+
+/// A material: Lambertian when `ks` is zero, else Ashikhmin-Shirley; emissive when `ke` > 0.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Material {
+    /// Name from the MTL file.
+    pub name: String,
+    /// Diffuse reflectance (linear RGB).
+    pub kd: [f32; 3],
+    /// Specular reflectance (Ashikhmin-Shirley Rs).
+    pub ks: [f32; 3],
+    /// Ashikhmin-Shirley exponent along the tangent.
+    pub nu: f32,
+    /// Ashikhmin-Shirley exponent along the bitangent.
+    pub nv: f32,
+    /// Emitted radiance (front side only).
+    pub ke: [f32; 3],
+    /// Diffuse texture index (replaces `kd`), if any.
+    pub texture: Option<u32>,
+}
+
+impl Material {
+    /// True when the material emits light.
+    pub fn is_emissive(&self) -> bool {
+        self.ke.iter().any(|&c| c > 0.0)
+    }
+    /// True when the material uses the Ashikhmin-Shirley model.
+    pub fn is_glossy(&self) -> bool {
+        self.ks.iter().any(|&c| c > 0.0)
+    }
+    /// True when the material reflects light at all.
+    pub fn reflects(&self) -> bool {
+        self.texture.is_some() || self.is_glossy() || self.kd.iter().any(|&c| c > 0.0)
+    }
+}
+
+/// A texture split into tiles, one chunk each.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Texture {
+    /// Source file name.
+    pub name: String,
+    /// Width in texels.
+    pub width: u32,
+    /// Height in texels.
+    pub height: u32,
+    /// Tile edge in texels (without the 1-texel apron).
+    pub tile_px: u32,
+    /// Tiles per row.
+    pub tiles_x: u32,
+    /// Tile rows.
+    pub tiles_y: u32,
+    /// Chunk id of tile (0, 0); tile (x, y) is `first_chunk + y * tiles_x + x`.
+    pub first_chunk: u32,
+}
+
+/// The light table.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Lights {
+    /// Chunk id of the light table.
+    pub chunk: u32,
+    /// Emissive triangles.
+    pub count: u32,
+    /// Total emitted power (luminance x area x pi).
+    pub total_power: f32,
+}
+
+/// One leaf cell of the top-level partition.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Cell {
+    /// Geometry chunk id, or `None` for an empty cell.
+    pub chunk: Option<u32>,
+    /// Lower corner.
+    pub min: [f32; 3],
+    /// Upper corner.
+    pub max: [f32; 3],
+    /// Triangle references in the cell.
+    pub triangles: u64,
+}
+
+/// A top-level kd-tree node: `[axis, split, left, right]` for an inner node (axis 0..2),
+/// `[3, cell, 0, 0]` for a leaf.
+pub type KdNode = (u32, f32, u32, u32);
+
+/// The top-level partition.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TopLevel {
+    /// Scene bounds, lower corner.
+    pub min: [f32; 3],
+    /// Scene bounds, upper corner.
+    pub max: [f32; 3],
+    /// Nodes; node 0 is the root.
+    pub nodes: Vec<KdNode>,
+    /// Leaf cells.
+    pub cells: Vec<Cell>,
+}
+
+/// Counts recorded by preprocessing.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PreprocessStats {
+    /// Triangles read.
+    pub triangles_in: u64,
+    /// Degenerate (zero-area) triangles dropped.
+    pub degenerate_dropped: u64,
+    /// Triangle references stored in chunks (straddling triangles count once per cell).
+    pub references: u64,
+}
+
+/// The `application.pt` object.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Scene {
+    /// [`SCENE_FORMAT`].
+    pub format: u32,
+    /// The camera.
+    pub camera: Camera,
+    /// Render defaults.
+    pub render: RenderDefaults,
+    /// Materials.
+    pub materials: Vec<Material>,
+    /// Textures.
+    pub textures: Vec<Texture>,
+    /// The light table (absent when the scene has no emitters).
+    pub lights: Option<Lights>,
+    /// The top-level partition.
+    pub top: TopLevel,
+    /// Preprocessing counts.
+    pub stats: PreprocessStats,
+}
+
+impl Scene {
+    /// Reads the `pt` section from a manifest's `application` JSON text.
+    pub fn from_application_json(text: &str) -> Result<Scene, String> {
+        let app: serde_json::Value =
+            serde_json::from_str(text).map_err(|e| format!("application JSON: {e}"))?;
+        let pt = app.get("pt").ok_or("the static data is not a path-tracing scene (no application.pt): make it with `outcore preprocess`")?;
+        let scene: Scene =
+            serde_json::from_value(pt.clone()).map_err(|e| format!("application.pt: {e}"))?;
+        if scene.format != SCENE_FORMAT {
+            return Err(format!(
+                "scene format {}, this build reads {SCENE_FORMAT}",
+                scene.format
+            ));
+        }
+        Ok(scene)
+    }
+}

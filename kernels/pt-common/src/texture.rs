@@ -1,0 +1,200 @@
+//! Texture tiles: a texture is cut into `tile_px` x `tile_px` tiles, each stored as one chunk
+//! with a one-texel apron on every side (copied with wrap-around addressing), so a bilinear
+//! lookup never needs a second tile. Texels are sRGB-encoded RGBA8 and decoded to linear.
+//!
+//! Payload: a 32-byte [`TileHeader`] then `(w + 2) * (h + 2)` texels, row 0 at the top.
+
+use crate::scene::Texture;
+use bytemuck::{Pod, Zeroable};
+
+/// Header magic.
+pub const TILE_MAGIC: u32 = u32::from_le_bytes(*b"TILE");
+
+/// Header of a tile chunk.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Pod, Zeroable)]
+pub struct TileHeader {
+    /// [`TILE_MAGIC`].
+    pub magic: u32,
+    /// Texture index.
+    pub texture: u32,
+    /// First texel column covered (without apron).
+    pub x0: u32,
+    /// First texel row covered (without apron).
+    pub y0: u32,
+    /// Columns covered (without apron).
+    pub w: u32,
+    /// Rows covered (without apron).
+    pub h: u32,
+    /// Reserved, zero.
+    pub reserved: [u32; 2],
+}
+
+/// Where a bilinear lookup at `uv` falls: tile index, integer texel and fractions.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Lookup {
+    /// Tile index within the texture (`ty * tiles_x + tx`).
+    pub tile: u32,
+    /// Texel column of the lower-left sample (may be -1).
+    pub ix: i32,
+    /// Texel row of the upper sample (may be -1).
+    pub iy: i32,
+    /// Horizontal fraction.
+    pub fx: f32,
+    /// Vertical fraction.
+    pub fy: f32,
+}
+
+/// Locates a wrap-addressed bilinear lookup. `v` grows upwards (OBJ convention), rows downwards.
+pub fn locate(tex: &Texture, uv: [f32; 2]) -> Lookup {
+    let u = uv[0] - uv[0].floor();
+    let v = uv[1] - uv[1].floor();
+    let x = u * tex.width as f32 - 0.5;
+    let y = (1.0 - v) * tex.height as f32 - 0.5;
+    let (ix, iy) = (x.floor() as i32, y.floor() as i32);
+    let (ix, iy) = (
+        ix.clamp(-1, tex.width as i32 - 1),
+        iy.clamp(-1, tex.height as i32 - 1),
+    );
+    let tx = ix.max(0) as u32 / tex.tile_px;
+    let ty = iy.max(0) as u32 / tex.tile_px;
+    Lookup {
+        tile: ty * tex.tiles_x + tx,
+        ix,
+        iy,
+        fx: (x - ix as f32).clamp(0.0, 1.0),
+        fy: (y - iy as f32).clamp(0.0, 1.0),
+    }
+}
+
+fn srgb_to_linear(c: u8) -> f32 {
+    let c = c as f32 / 255.0;
+    if c <= 0.04045 {
+        c / 12.92
+    } else {
+        ((c + 0.055) / 1.055).powf(2.4)
+    }
+}
+
+/// Reads one bilinear lookup from its tile's payload; linear RGB.
+pub fn fetch(payload: &[u8], at: &Lookup) -> Result<[f32; 3], String> {
+    let head = payload.get(..32).ok_or("texture tile too short")?;
+    let h: &TileHeader =
+        bytemuck::try_from_bytes(head).map_err(|e| format!("texture tile: {e}"))?;
+    if h.magic != TILE_MAGIC {
+        return Err("not a texture tile".into());
+    }
+    let (pw, ph) = (h.w as usize + 2, h.h as usize + 2);
+    let texels = &payload[32..];
+    if texels.len() != pw * ph * 4 {
+        return Err("texture tile size does not match its header".into());
+    }
+    // Apron-relative coordinates of the 2x2 footprint.
+    let lx = at.ix - h.x0 as i32 + 1;
+    let ly = at.iy - h.y0 as i32 + 1;
+    if lx < 0 || ly < 0 || lx as usize + 1 >= pw || ly as usize + 1 >= ph {
+        return Err(format!(
+            "lookup ({}, {}) is outside tile at ({}, {})",
+            at.ix, at.iy, h.x0, h.y0
+        ));
+    }
+    let texel = |x: usize, y: usize| {
+        let o = (y * pw + x) * 4;
+        [
+            srgb_to_linear(texels[o]),
+            srgb_to_linear(texels[o + 1]),
+            srgb_to_linear(texels[o + 2]),
+        ]
+    };
+    let (x, y) = (lx as usize, ly as usize);
+    let (a, b, c, d) = (
+        texel(x, y),
+        texel(x + 1, y),
+        texel(x, y + 1),
+        texel(x + 1, y + 1),
+    );
+    let mut out = [0.0; 3];
+    for k in 0..3 {
+        let top = a[k] + (b[k] - a[k]) * at.fx;
+        let bottom = c[k] + (d[k] - c[k]) * at.fx;
+        out[k] = top + (bottom - top) * at.fy;
+    }
+    Ok(out)
+}
+
+/// Builds the tile payloads of an RGBA8 image (row 0 at the top), in tile order.
+pub fn encode_tiles(
+    texture: u32,
+    rgba: &[u8],
+    width: u32,
+    height: u32,
+    tile_px: u32,
+) -> Vec<Vec<u8>> {
+    let mut out = Vec::new();
+    let (tiles_x, tiles_y) = (width.div_ceil(tile_px), height.div_ceil(tile_px));
+    for ty in 0..tiles_y {
+        for tx in 0..tiles_x {
+            let (x0, y0) = (tx * tile_px, ty * tile_px);
+            let (w, h) = (tile_px.min(width - x0), tile_px.min(height - y0));
+            let header = TileHeader {
+                magic: TILE_MAGIC,
+                texture,
+                x0,
+                y0,
+                w,
+                h,
+                reserved: [0; 2],
+            };
+            let mut bytes = bytemuck::bytes_of(&header).to_vec();
+            for y in -1..=h as i32 {
+                for x in -1..=w as i32 {
+                    let sx = (x0 as i32 + x).rem_euclid(width as i32) as usize;
+                    let sy = (y0 as i32 + y).rem_euclid(height as i32) as usize;
+                    let o = (sy * width as usize + sx) * 4;
+                    bytes.extend_from_slice(&rgba[o..o + 4]);
+                }
+            }
+            out.push(bytes);
+        }
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn tiled_lookups_match_the_whole_image() {
+        let (w, h, t) = (37u32, 23u32, 8u32);
+        let rgba: Vec<u8> = (0..w * h * 4).map(|i| (i * 37 % 251) as u8).collect();
+        let tiles = encode_tiles(0, &rgba, w, h, t);
+        let tex = Texture {
+            name: "t".into(),
+            width: w,
+            height: h,
+            tile_px: t,
+            tiles_x: w.div_ceil(t),
+            tiles_y: h.div_ceil(t),
+            first_chunk: 0,
+        };
+        let whole = encode_tiles(0, &rgba, w, h, w.max(h));
+        let tex1 = Texture {
+            tile_px: w.max(h),
+            tiles_x: 1,
+            tiles_y: 1,
+            ..tex.clone()
+        };
+        for i in 0..500 {
+            let uv = [
+                (i as f32 * 0.6180339) % 1.7 - 0.3,
+                (i as f32 * 0.4142135) % 1.3,
+            ];
+            let a = locate(&tex, uv);
+            let b = locate(&tex1, uv);
+            let va = fetch(&tiles[a.tile as usize], &a).unwrap();
+            let vb = fetch(&whole[0], &b).unwrap();
+            assert_eq!(va, vb, "uv {uv:?}");
+        }
+    }
+}

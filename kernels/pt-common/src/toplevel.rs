@@ -1,0 +1,146 @@
+//! The walk from chunk to chunk: which geometry chunk a ray is in next.
+//!
+//! A ray's search in chunk `c` covers the part of the ray inside `c`'s cell, `[t0, t1]` from
+//! [`geometry::slab`]; if nothing is hit there, the ray's `t_enter` becomes `t1` and it is
+//! queued for the next non-empty cell whose exit lies beyond `t_enter`. Because acceptance
+//! requires the exit to grow strictly, a ray's walk always ends.
+
+use crate::geometry::{inv_dir, slab};
+use crate::items::Ray;
+use crate::scene::TopLevel;
+use glam::Vec3;
+
+/// The top-level partition, ready for queries.
+#[derive(Clone, Debug)]
+pub struct Partition {
+    nodes: Vec<(u32, f32, u32, u32)>,
+    /// Per cell: chunk (or `u32::MAX`), lower and upper corner.
+    cells: Vec<(u32, Vec3, Vec3)>,
+    /// Per chunk: its cell's lower and upper corner.
+    chunk_cells: Vec<Option<(Vec3, Vec3)>>,
+    bounds: (Vec3, Vec3),
+}
+
+/// Where a ray goes next.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Step {
+    /// The chunk.
+    pub chunk: u32,
+    /// Where the ray enters its cell (clamped to `t_enter`).
+    pub t0: f32,
+    /// Where it leaves.
+    pub t1: f32,
+}
+
+impl Partition {
+    /// Builds the query structure, checking node indices.
+    pub fn new(top: &TopLevel, chunk_count: usize) -> Result<Partition, String> {
+        let mut chunk_cells = vec![None; chunk_count];
+        let mut cells = Vec::with_capacity(top.cells.len());
+        for c in &top.cells {
+            let (min, max) = (Vec3::from(c.min), Vec3::from(c.max));
+            if let Some(id) = c.chunk {
+                let slot = chunk_cells
+                    .get_mut(id as usize)
+                    .ok_or_else(|| format!("top-level cell names chunk {id}, out of range"))?;
+                *slot = Some((min, max));
+            }
+            cells.push((c.chunk.unwrap_or(u32::MAX), min, max));
+        }
+        for (i, &(axis, _, l, r)) in top.nodes.iter().enumerate() {
+            let ok = match axis {
+                0..=2 => {
+                    (l as usize) < top.nodes.len()
+                        && (r as usize) < top.nodes.len()
+                        && l as usize > i
+                        && r as usize > i
+                }
+                3 => (l as usize) < cells.len(),
+                _ => false,
+            };
+            if !ok {
+                return Err(format!("top-level node {i} is malformed"));
+            }
+        }
+        if top.nodes.is_empty() {
+            return Err("top-level partition has no nodes".into());
+        }
+        Ok(Partition {
+            nodes: top.nodes.clone(),
+            cells,
+            chunk_cells,
+            bounds: (Vec3::from(top.min), Vec3::from(top.max)),
+        })
+    }
+
+    /// The cell of `chunk`.
+    pub fn cell_of(&self, chunk: u32) -> Option<(Vec3, Vec3)> {
+        self.chunk_cells.get(chunk as usize).copied().flatten()
+    }
+
+    /// The interval of `ray` inside `chunk`'s cell, from its `t_enter` on.
+    pub fn interval(&self, chunk: u32, ray: &Ray) -> Option<(f32, f32)> {
+        let (min, max) = self.cell_of(chunk)?;
+        let (t0, t1) = slab(min, max, Vec3::from(ray.org), inv_dir(Vec3::from(ray.dir)));
+        Some((t0.max(ray.t_enter), t1))
+    }
+
+    /// The first non-empty cell along `ray` whose exit lies beyond `ray.t_enter` and whose
+    /// entry is before `ray.t_max`.
+    pub fn next(&self, ray: &Ray) -> Option<Step> {
+        let org = Vec3::from(ray.org);
+        let dir = Vec3::from(ray.dir);
+        let inv = inv_dir(dir);
+        let (b0, b1) = slab(self.bounds.0, self.bounds.1, org, inv);
+        let (lo, hi) = (b0.max(ray.t_enter), b1.min(ray.t_max));
+        if lo.partial_cmp(&hi).is_none_or(|o| o.is_gt()) {
+            return None;
+        }
+        // Intervals are widened by a relative epsilon for pruning only; the acceptance test
+        // at a leaf is the exact slab test every stage shares.
+        let widen = |t: f32| t.abs() * 1e-5 + 1e-6;
+        let mut stack: Vec<(u32, f32, f32)> = Vec::with_capacity(32);
+        stack.push((0, lo - widen(lo), hi + widen(hi)));
+        while let Some((node, t0, t1)) = stack.pop() {
+            let (axis, split, left, right) = self.nodes[node as usize];
+            if axis == 3 {
+                let (chunk, min, max) = self.cells[left as usize];
+                if chunk == u32::MAX {
+                    continue;
+                }
+                let (c0, c1) = slab(min, max, org, inv);
+                if c0 <= c1 && c1 > ray.t_enter && c0 <= ray.t_max {
+                    return Some(Step {
+                        chunk,
+                        t0: c0.max(ray.t_enter),
+                        t1: c1,
+                    });
+                }
+                continue;
+            }
+            let a = axis as usize;
+            let (o, d) = (org[a], dir[a]);
+            let t_split = (split - o) * inv[a];
+            // The child containing the origin side comes first.
+            let (near, far) = if o < split || (o == split && d <= 0.0) {
+                (left, right)
+            } else {
+                (right, left)
+            };
+            if d == 0.0 || !t_split.is_finite() {
+                stack.push((near, t0, t1));
+                continue;
+            }
+            let w = widen(t_split);
+            if t_split > t1 + w || t_split < 0.0 {
+                stack.push((near, t0, t1));
+            } else if t_split < t0 - w {
+                stack.push((far, t0, t1));
+            } else {
+                stack.push((far, (t_split - w).max(t0), t1));
+                stack.push((near, t0, (t_split + w).min(t1)));
+            }
+        }
+        None
+    }
+}
