@@ -214,6 +214,15 @@ impl Engine {
         self.progress.clone()
     }
 
+    /// The `plugin` value of the kernel called `name`.
+    pub fn plugin_of(&self, name: &str) -> Option<&str> {
+        self.pipeline
+            .kernels
+            .iter()
+            .find(|k| k.name == name)
+            .map(|k| k.plugin.as_str())
+    }
+
     /// Names of the kernels, in pipeline order.
     pub fn kernel_names(&self) -> Vec<&str> {
         self.kernels.iter().map(|k| k.name.as_str()).collect()
@@ -231,7 +240,11 @@ impl Engine {
             state: Mutex::new(State::new(self)),
             work: Condvar::new(),
             counters: Counters::new(
-                self.kernels.len(),
+                &self
+                    .kernels
+                    .iter()
+                    .map(|k| k.spec.ports.len())
+                    .collect::<Vec<_>>(),
                 self.tables.each_ref().map(|t| t.len() + 1),
             ),
             trace: options.trace.then(|| Mutex::new(Vec::new())),
@@ -708,12 +721,12 @@ impl Shared<'_> {
                 if let Some((done, total)) = outcome.progress {
                     self.engine.progress.report(task.kernel, done, total);
                 }
-                let produced: u64 = outputs
-                    .bufs
-                    .iter()
-                    .zip(&outputs.sizes)
-                    .map(|(b, &s)| b.as_ref().map_or(0, |b| (b.len() / s) as u64))
-                    .sum();
+                let mut produced = 0;
+                for (port, (b, &s)) in outputs.bufs.iter().zip(&outputs.sizes).enumerate() {
+                    let n = b.as_ref().map_or(0, |b| (b.len() / s) as u64);
+                    self.counters.port(task.kernel, port, n);
+                    produced += n;
+                }
                 self.counters.task(
                     task.kernel,
                     p.kind,

@@ -1,9 +1,13 @@
-//! The `outcore` command: runs pipelines (`outcore run`).
+//! The `outcore` command: runs pipelines (`outcore run`), preprocesses scenes
+//! (`outcore preprocess`), generates large test scenes (`outcore generate`).
 
 use clap::{Parser, Subcommand};
 use outcore_runtime::{Engine, Pipeline, RunOptions};
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
+
+mod progress;
+mod render;
 
 #[derive(Parser)]
 #[command(
@@ -18,6 +22,51 @@ struct Cli {
 
 #[derive(Subcommand)]
 enum Command {
+    /// Render a scene with the path tracer (default: the bundled Cornell box).
+    Render {
+        /// A preprocessed scene directory, a scene JSON or an OBJ (preprocessed into a cache
+        /// on first use); absent: the bundled Cornell box.
+        scene: Option<PathBuf>,
+        /// Pipeline file (default: the bundled pipelines/pathtracer.json).
+        #[arg(long)]
+        pipeline: Option<PathBuf>,
+        /// `pipeline`: the kernel pipeline; `incore`: the monolithic baseline over mmapped files.
+        #[arg(long, value_enum, default_value_t = render::EngineKind::Pipeline)]
+        engine: render::EngineKind,
+        /// Samples per pixel (default: the scene's).
+        #[arg(long)]
+        spp: Option<u32>,
+        /// Path segments including the camera ray (default: the scene's).
+        #[arg(long)]
+        max_depth: Option<u32>,
+        /// CPU threads (default: all cores).
+        #[arg(long)]
+        threads: Option<usize>,
+        /// RAM budget of the static-data cache in MiB.
+        #[arg(long)]
+        ram_cache_mb: Option<f64>,
+        /// Random seed.
+        #[arg(long, default_value_t = 0)]
+        seed: u32,
+        /// Linear float EXR to write (default render.exr, overwritten silently).
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// sRGB PNG to write (default: the EXR's name with .png).
+        #[arg(long)]
+        png: Option<PathBuf>,
+        /// Write run statistics as JSON.
+        #[arg(long)]
+        stats: Option<PathBuf>,
+        /// Write a Chrome trace-event JSON.
+        #[arg(long)]
+        trace: Option<PathBuf>,
+        /// Override a pipeline value (repeatable).
+        #[arg(long = "set", value_name = "KEY=VALUE")]
+        set: Vec<String>,
+        /// Overwrite existing output files.
+        #[arg(long)]
+        force: bool,
+    },
     /// Run any pipeline JSON to completion.
     Run {
         /// The pipeline file.
@@ -39,6 +88,49 @@ enum Command {
         #[arg(long)]
         force: bool,
     },
+    /// Preprocess a scene (JSON) or a bare OBJ into a chunked static-data directory.
+    Preprocess {
+        /// SCENE.json or MODEL.obj.
+        input: PathBuf,
+        /// Output directory.
+        #[arg(long)]
+        out: PathBuf,
+        /// Largest geometry chunk in MiB.
+        #[arg(long, default_value_t = 16.0)]
+        chunk_mb: f64,
+        /// Split heuristic of the top-level partition.
+        #[arg(long, value_enum, default_value_t = SplitArg::Sah)]
+        split: SplitArg,
+        /// Texture tile edge in texels.
+        #[arg(long, default_value_t = 256)]
+        tile_px: u32,
+        /// Replace an existing output directory.
+        #[arg(long)]
+        force: bool,
+    },
+    /// Write a large procedural scene (bunnies on a plane under area lights) for scale tests.
+    Generate {
+        /// Approximate triangle count.
+        #[arg(long)]
+        triangles: u64,
+        /// Scene JSON to write (its OBJ files go to a sibling NAME-models/ directory).
+        #[arg(long)]
+        out: PathBuf,
+        /// Random seed.
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+        /// Replace existing files.
+        #[arg(long)]
+        force: bool,
+    },
+}
+
+#[derive(Clone, Copy, Debug, clap::ValueEnum)]
+enum SplitArg {
+    /// Surface area heuristic.
+    Sah,
+    /// Median split (the paper's).
+    Median,
 }
 
 fn main() -> ExitCode {
@@ -80,6 +172,37 @@ fn write_json(path: &Path, value: &serde_json::Value) -> Result<(), String> {
 
 fn run(cli: Cli) -> Result<(), String> {
     match cli.command {
+        Command::Render {
+            scene,
+            pipeline,
+            engine,
+            spp,
+            max_depth,
+            threads,
+            ram_cache_mb,
+            seed,
+            out,
+            png,
+            stats,
+            trace,
+            set,
+            force,
+        } => render::render(render::RenderArgs {
+            scene,
+            pipeline,
+            engine,
+            spp,
+            max_depth,
+            threads,
+            ram_cache_mb,
+            seed,
+            out,
+            png,
+            stats,
+            trace,
+            set,
+            force,
+        }),
         Command::Run {
             pipeline,
             mut set,
@@ -119,6 +242,67 @@ fn run(cli: Cli) -> Result<(), String> {
             if let (Some(path), Some(doc)) = (&trace, &report.trace) {
                 write_json(path, doc)?;
             }
+            Ok(())
+        }
+        Command::Preprocess {
+            input,
+            out,
+            chunk_mb,
+            split,
+            tile_px,
+            force,
+        } => {
+            let options = outcore_preprocess::Options {
+                chunk_bytes: (chunk_mb * 1048576.0) as u64,
+                split: match split {
+                    SplitArg::Sah => outcore_preprocess::Split::Sah,
+                    SplitArg::Median => outcore_preprocess::Split::Median,
+                },
+                tile_px,
+                force,
+                ..Default::default()
+            };
+            let bar = progress::Bar::new("preprocess");
+            let summary =
+                outcore_preprocess::preprocess(&input, &out, &options, &|stage, done, total| {
+                    bar.set(stage, done, total)
+                })
+                .map_err(|e| e.to_string())?;
+            bar.finish();
+            for w in &summary.warnings {
+                eprintln!("warning: {w}");
+            }
+            eprintln!(
+                "{}: {} triangles ({} degenerate dropped), {} references in {} geometry chunks, {} texture tiles, {} lights, {:.1} MB in {:.2} s ({:.0} triangles/s)",
+                out.display(),
+                summary.triangles,
+                summary.degenerate,
+                summary.references,
+                summary.geometry_chunks,
+                summary.texture_chunks,
+                summary.lights,
+                summary.bytes as f64 / 1e6,
+                summary.seconds,
+                summary.triangles as f64 / summary.seconds.max(1e-9)
+            );
+            Ok(())
+        }
+        Command::Generate {
+            triangles,
+            out,
+            seed,
+            force,
+        } => {
+            let g = outcore_preprocess::generate::generate(triangles, &out, seed, force)
+                .map_err(|e| e.to_string())?;
+            eprintln!(
+                "{}: {} triangles ({} bunny copies), {:.1} MB of OBJ in {}",
+                g.scene.display(),
+                g.triangles,
+                g.copies,
+                g.bytes as f64 / 1e6,
+                g.models.display()
+            );
             Ok(())
         }
     }

@@ -23,6 +23,7 @@ struct KindCounters {
 #[derive(Default)]
 struct KernelCounters {
     per_kind: [KindCounters; 2],
+    ports: Vec<AtomicU64>,
     filtered_items: AtomicU64,
     filter_nanos: AtomicU64,
 }
@@ -35,10 +36,17 @@ pub struct Counters {
 }
 
 impl Counters {
-    /// Counters for `kernels` kernels and the given category-table lengths (+1 each).
-    pub fn new(kernels: usize, categories: [usize; 2]) -> Counters {
+    /// Counters for kernels with the given port counts and the given category-table
+    /// lengths (+1 each).
+    pub fn new(ports: &[usize], categories: [usize; 2]) -> Counters {
         Counters {
-            kernels: (0..kernels).map(|_| KernelCounters::default()).collect(),
+            kernels: ports
+                .iter()
+                .map(|&n| KernelCounters {
+                    ports: (0..n).map(|_| AtomicU64::new(0)).collect(),
+                    ..Default::default()
+                })
+                .collect(),
             picks: categories.map(|n| (0..n).map(|_| AtomicU64::new(0)).collect()),
         }
     }
@@ -59,6 +67,11 @@ impl Counters {
         c.items_out.fetch_add(items_out, Relaxed);
         c.nanos.fetch_add(time.as_nanos() as u64, Relaxed);
         self.picks[kind as usize][category].fetch_add(1, Relaxed);
+    }
+
+    /// Records items written on one output port.
+    pub fn port(&self, k: usize, port: usize, items: u64) {
+        self.kernels[k].ports[port].fetch_add(items, Relaxed);
     }
 
     /// Records one queue-filter call.

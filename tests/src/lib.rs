@@ -1,6 +1,8 @@
 //! Helpers for the integration tests: where the built binaries and plugins are, scratch
 //! directories, and running the `outcore` command.
 
+pub mod compare;
+
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 

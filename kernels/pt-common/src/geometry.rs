@@ -200,6 +200,26 @@ impl<'a> GeometryChunk<'a> {
         })
     }
 
+    /// Views a payload checking only its header and section sizes, not the BVH's indices:
+    /// for callers that must not touch every page up front (a bad index is then a bounds
+    /// panic, never undefined behaviour).
+    pub fn parse_lazy(payload: &'a [u8]) -> Result<Self, String> {
+        let mut at = 0;
+        let header: &GeomHeader = &section::<GeomHeader>(payload, &mut at, 1, "header")?[0];
+        if header.magic != GEOM_MAGIC || header.version != GEOM_VERSION {
+            return Err("not a geometry chunk of this version".into());
+        }
+        let nodes = section::<BvhNode>(payload, &mut at, header.node_count as usize, "BVH nodes")?;
+        let tris = section::<TriGeom>(payload, &mut at, header.tri_count as usize, "triangles")?;
+        let attrs = section::<TriAttr>(payload, &mut at, header.attr_count as usize, "attributes")?;
+        Ok(GeometryChunk {
+            header,
+            nodes,
+            tris,
+            attrs,
+        })
+    }
+
     /// The cell's bounds.
     pub fn cell(&self) -> (Vec3, Vec3) {
         (

@@ -194,3 +194,8 @@ impl Scene {
         Ok(scene)
     }
 }
+
+/// Parses a kernel's `config` JSON into `T`, with the error naming the config.
+pub fn parse_config<T: serde::de::DeserializeOwned>(json: &str) -> Result<T, String> {
+    serde_json::from_str(json).map_err(|e| format!("config: {e}"))
+}

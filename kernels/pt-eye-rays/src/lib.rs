@@ -1,0 +1,64 @@
+//! `pt_eye_rays`: expands image-sample requests (a tile and a sample number) into camera
+//! rays: a pinhole camera from the scene, a box pixel filter (uniform positions in the
+//! pixel), random numbers keyed by pixel and sample.
+//!
+//! | key | type | meaning | default |
+//! |---|---|---|---|
+//! | `seed` | integer | random seed (must match the other kernels') | 0 |
+//!
+//! ```json
+//! {"name": "eye_rays", "plugin": "pt_eye_rays", "config": {"seed": 0}}
+//! ```
+
+use outcore_kernel_api::{export_kernel, InitContext, Kernel, KernelSpec, Outputs, Task};
+use pt_common::camera::Camera;
+use pt_common::integrator::eye_rays;
+use pt_common::items::{RayItem, TileRequest};
+use pt_common::scene::{parse_config, Scene};
+use serde::Deserialize;
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct Config {
+    #[serde(default)]
+    seed: u32,
+}
+
+struct EyeRays {
+    camera: Camera,
+    seed: u32,
+}
+
+impl Kernel for EyeRays {
+    fn init(ctx: &InitContext<'_>) -> Result<(Self, KernelSpec), String> {
+        let c: Config = parse_config(ctx.config_json)?;
+        let scene = Scene::from_application_json(ctx.application_json)?;
+        let camera = Camera::new(&scene.camera)?;
+        let spec = KernelSpec::new(std::mem::size_of::<TileRequest>() as u32)
+            .port("rays", std::mem::size_of::<RayItem>() as u32)
+            .cpu_batch(1, 1024);
+        Ok((
+            EyeRays {
+                camera,
+                seed: c.seed,
+            },
+            spec,
+        ))
+    }
+
+    fn execute(&self, task: &Task<'_>, out: &mut Outputs<'_>) -> Result<(), String> {
+        let mut rays = Vec::new();
+        for req in task.items.cast::<TileRequest>()? {
+            if req.x0 + req.w > self.camera.width || req.y0 + req.h > self.camera.height {
+                return Err(format!(
+                    "tile at ({}, {}) lies outside the image",
+                    req.x0, req.y0
+                ));
+            }
+            eye_rays(req, &self.camera, self.seed, &mut rays);
+        }
+        out.extend(0, &rays)
+    }
+}
+
+export_kernel!(EyeRays);

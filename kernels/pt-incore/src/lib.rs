@@ -1,0 +1,278 @@
+//! `pt-incore`: the paper's "standard path tracer", the baseline outcore is measured against.
+//!
+//! One monolithic loop per thread, path by path, over the same preprocessed scene files as
+//! the kernel pipeline: every chunk file is memory-mapped and the operating system pages it
+//! in on demand. It calls the same `pt_common` stage functions in the same order per path
+//! (walk from chunk to chunk, closest hit, texture, shade, light sample, shadow walk, Russian
+//! roulette), and accumulates in the same fixed-point film, so with the same seed its image is
+//! bit-identical to the pipeline's.
+//!
+//! It does not verify chunk checksums (that would read every byte up front, which is what
+//! demand paging avoids); the pipeline does.
+
+use memmap2::Mmap;
+use pt_common::camera::Camera;
+use pt_common::film::{Film, Image};
+use pt_common::geometry::GeometryChunk;
+use pt_common::integrator::{self, Shading};
+use pt_common::items::{HitItem, RayItem, ShadowItem, TileRequest, HIT_ALBEDO_SET};
+use pt_common::lights::LightTable;
+use pt_common::scene::Scene;
+use pt_common::texture;
+use pt_common::toplevel::Partition;
+use std::path::Path;
+use std::sync::atomic::{AtomicU64, Ordering::Relaxed};
+
+const HEADER: usize = 64;
+
+/// Render settings.
+#[derive(Clone, Debug)]
+pub struct Settings {
+    /// Samples per pixel.
+    pub spp: u32,
+    /// First sample number.
+    pub first_sample: u32,
+    /// Maximum path segments.
+    pub max_depth: u32,
+    /// Seed.
+    pub seed: u32,
+    /// Threads (0 = all cores).
+    pub threads: usize,
+}
+
+/// Counters of a render.
+#[derive(Clone, Debug, Default)]
+pub struct Counts {
+    /// Paths traced.
+    pub paths: u64,
+    /// Path and shadow rays traced.
+    pub rays: u64,
+    /// Wall time.
+    pub seconds: f64,
+}
+
+struct Mapped {
+    scene: Scene,
+    maps: Vec<Mmap>,
+}
+
+impl Mapped {
+    fn open(dir: &Path) -> Result<Mapped, String> {
+        let manifest_path = dir.join("manifest.json");
+        let text = std::fs::read_to_string(&manifest_path)
+            .map_err(|e| format!("{}: {e}", manifest_path.display()))?;
+        let manifest: serde_json::Value =
+            serde_json::from_str(&text).map_err(|e| format!("{}: {e}", manifest_path.display()))?;
+        let scene = Scene::from_application_json(&manifest["application"].to_string())
+            .map_err(|e| format!("{}: {e}", manifest_path.display()))?;
+        let mut maps = Vec::new();
+        for c in manifest["chunks"]
+            .as_array()
+            .ok_or("manifest has no chunks")?
+        {
+            let file = dir.join(c["file"].as_str().ok_or("manifest chunk without file")?);
+            let f = std::fs::File::open(&file).map_err(|e| format!("{}: {e}", file.display()))?;
+            // SAFETY: the scene files are not modified while rendering (read-only inputs).
+            let map = unsafe { Mmap::map(&f) }
+                .map_err(|e| format!("{}: cannot map: {e}", file.display()))?;
+            if map.len() < HEADER {
+                return Err(format!("{}: truncated chunk", file.display()));
+            }
+            maps.push(map);
+        }
+        Ok(Mapped { scene, maps })
+    }
+
+    fn payload(&self, chunk: u32) -> &[u8] {
+        &self.maps[chunk as usize][HEADER..]
+    }
+}
+
+struct Tracer<'a> {
+    mapped: &'a Mapped,
+    partition: Partition,
+    geometry: Vec<Option<GeometryChunk<'a>>>,
+    lights: Option<LightTable<'a>>,
+    shading: Shading,
+}
+
+impl<'a> Tracer<'a> {
+    fn closest(&self, item: &RayItem, rays: &mut u64) -> Result<Option<HitItem>, String> {
+        *rays += 1;
+        let mut item = *item;
+        loop {
+            let Some(step) = self.partition.next(&item.ray) else {
+                return Ok(None);
+            };
+            let chunk = self.geometry[step.chunk as usize]
+                .as_ref()
+                .ok_or("walk reached a non-geometry chunk")?;
+            let (_, t1) = self
+                .partition
+                .interval(step.chunk, &item.ray)
+                .ok_or("chunk without cell")?;
+            if let Some(hit) = chunk.closest_hit(&item.ray, t1.min(item.ray.t_max)) {
+                return Ok(Some(integrator::make_hit(&item, chunk, &hit)));
+            }
+            item.ray.t_enter = t1;
+            if t1 >= item.ray.t_max {
+                return Ok(None);
+            }
+        }
+    }
+
+    fn occluded(&self, s: &ShadowItem, rays: &mut u64) -> Result<bool, String> {
+        *rays += 1;
+        let mut s = *s;
+        loop {
+            let Some(step) = self.partition.next(&s.ray) else {
+                return Ok(false);
+            };
+            let chunk = self.geometry[step.chunk as usize]
+                .as_ref()
+                .ok_or("walk reached a non-geometry chunk")?;
+            let (_, t1) = self
+                .partition
+                .interval(step.chunk, &s.ray)
+                .ok_or("chunk without cell")?;
+            if chunk.any_hit(&s.ray, t1.min(s.ray.t_max)) {
+                return Ok(true);
+            }
+            s.ray.t_enter = t1;
+            if t1 >= s.ray.t_max {
+                return Ok(false);
+            }
+        }
+    }
+
+    fn path(&self, first: RayItem, film: &Film, rays: &mut u64) -> Result<(), String> {
+        let mut item = first;
+        loop {
+            let Some(mut hit) = self.closest(&item, rays)? else {
+                return Ok(());
+            };
+            let m = &self.shading.materials[hit.material as usize];
+            if let Some(t) = m.texture {
+                let tex = &self.mapped.scene.textures[t as usize];
+                let at = texture::locate(tex, hit.uv);
+                hit.albedo = texture::fetch(self.mapped.payload(tex.first_chunk + at.tile), &at)?;
+                hit.flags |= HIT_ALBEDO_SET;
+            }
+            let msg = integrator::shade(&hit, &self.shading)?;
+            film.add(hit.path.pixel, msg.contribution);
+            if integrator::wants_light_sample(&hit, &self.shading)? {
+                if let Some(table) = &self.lights {
+                    if let Ok(shadow) = integrator::sample_light(&hit, table, &self.shading)? {
+                        if !self.occluded(&shadow, rays)? {
+                            film.add(shadow.pixel, shadow.contribution);
+                        }
+                    }
+                }
+            }
+            match integrator::continue_path(&msg, self.shading.max_depth, self.shading.seed) {
+                Some(next) => item = next,
+                None => return Ok(()),
+            }
+        }
+    }
+}
+
+/// Renders the preprocessed scene in `dir`, reporting `(paths done, paths total)`.
+pub fn render(
+    dir: &Path,
+    s: &Settings,
+    progress: &(dyn Fn(u64, u64) + Sync),
+) -> Result<(Image, Counts), String> {
+    let started = std::time::Instant::now();
+    let mapped = Mapped::open(dir)?;
+    let scene = &mapped.scene;
+    let camera = Camera::new(&scene.camera)?;
+    let partition = Partition::new(&scene.top, mapped.maps.len())?;
+    let mut geometry = vec![None; mapped.maps.len()];
+    for cell in &scene.top.cells {
+        if let Some(c) = cell.chunk {
+            geometry[c as usize] = Some(GeometryChunk::parse_lazy(mapped.payload(c))?);
+        }
+    }
+    let lights = match &scene.lights {
+        Some(l) => Some(LightTable::parse(mapped.payload(l.chunk))?),
+        None => None,
+    };
+    let tracer = Tracer {
+        mapped: &mapped,
+        partition,
+        geometry,
+        lights,
+        shading: Shading {
+            materials: scene.materials.clone(),
+            max_depth: s.max_depth,
+            seed: s.seed,
+        },
+    };
+    let film = Film::new(camera.width, camera.height);
+    let tile = 16u32;
+    let tiles_x = camera.width.div_ceil(tile);
+    let tiles = tiles_x as u64 * camera.height.div_ceil(tile) as u64;
+    let total_requests = tiles * s.spp as u64;
+    let total_paths = camera.width as u64 * camera.height as u64 * s.spp as u64;
+    let next = AtomicU64::new(0);
+    let done = AtomicU64::new(0);
+    let rays = AtomicU64::new(0);
+    let threads = if s.threads == 0 {
+        std::thread::available_parallelism().map_or(1, |n| n.get())
+    } else {
+        s.threads
+    };
+    let failure: std::sync::Mutex<Option<String>> = std::sync::Mutex::new(None);
+    std::thread::scope(|scope| {
+        for _ in 0..threads {
+            scope.spawn(|| {
+                let mut local_rays = 0u64;
+                let mut batch = Vec::new();
+                loop {
+                    let r = next.fetch_add(1, Relaxed);
+                    if r >= total_requests || failure.lock().unwrap().is_some() {
+                        break;
+                    }
+                    let sample = (r / tiles) as u32 + s.first_sample;
+                    let t = (r % tiles) as u32;
+                    let (x0, y0) = ((t % tiles_x) * tile, (t / tiles_x) * tile);
+                    let req = TileRequest {
+                        x0,
+                        y0,
+                        w: tile.min(camera.width - x0),
+                        h: tile.min(camera.height - y0),
+                        sample,
+                        reserved: [0; 3],
+                    };
+                    batch.clear();
+                    integrator::eye_rays(&req, &camera, s.seed, &mut batch);
+                    for item in &batch {
+                        if let Err(e) = tracer.path(*item, &film, &mut local_rays) {
+                            *failure.lock().unwrap() = Some(e);
+                            return;
+                        }
+                    }
+                    let d = done.fetch_add(batch.len() as u64, Relaxed) + batch.len() as u64;
+                    progress(d, total_paths);
+                }
+                rays.fetch_add(local_rays, Relaxed);
+            });
+        }
+    });
+    if let Some(e) = failure.into_inner().unwrap() {
+        return Err(e);
+    }
+    let image = Image {
+        width: camera.width,
+        height: camera.height,
+        spp: s.spp,
+        rgb: film.resolve(s.spp),
+    };
+    let counts = Counts {
+        paths: done.load(Relaxed),
+        rays: rays.load(Relaxed),
+        seconds: started.elapsed().as_secs_f64(),
+    };
+    Ok((image, counts))
+}

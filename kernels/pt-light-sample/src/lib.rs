@@ -1,0 +1,85 @@
+//! `pt_light_sample`: next-event estimation. Picks one of all area lights in proportion to
+//! its power and a point uniformly by area on it, computes the MIS-weighted contribution
+//! the light would deliver, and sends a shadow ray carrying it on `shadow_rays`; a sample on
+//! the back of the light, or one carrying nothing, goes to control as occluded on `occluded`.
+//! The light table is static data: every request queues on its chunk.
+//!
+//! | key | type | meaning | default |
+//! |---|---|---|---|
+//! | `seed` | integer | random seed (must match the other kernels') | 0 |
+//!
+//! ```json
+//! {"name": "light_sample", "plugin": "pt_light_sample", "config": {"seed": 0}}
+//! ```
+
+use outcore_kernel_api::{
+    export_kernel, InitContext, Items, Kernel, KernelSpec, Outputs, Task, NO_STATIC_DATA,
+};
+use pt_common::integrator::{sample_light, Shading};
+use pt_common::items::{ControlMsg, HitItem, ShadowItem, MSG_OCCLUDED};
+use pt_common::lights::LightTable;
+use pt_common::scene::{parse_config, Scene};
+use serde::Deserialize;
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct Config {
+    #[serde(default)]
+    seed: u32,
+}
+
+struct LightSample {
+    shading: Shading,
+    chunk: Option<u32>,
+}
+
+impl Kernel for LightSample {
+    fn init(ctx: &InitContext<'_>) -> Result<(Self, KernelSpec), String> {
+        let c: Config = parse_config(ctx.config_json)?;
+        let scene = Scene::from_application_json(ctx.application_json)?;
+        let chunk = scene.lights.as_ref().map(|l| l.chunk);
+        let shading = Shading {
+            max_depth: scene.render.max_depth,
+            seed: c.seed,
+            materials: scene.materials,
+        };
+        let spec = KernelSpec::new(std::mem::size_of::<HitItem>() as u32)
+            .port("shadow_rays", std::mem::size_of::<ShadowItem>() as u32)
+            .port("occluded", std::mem::size_of::<ControlMsg>() as u32)
+            .cpu_batch(64, 16384);
+        Ok((LightSample { shading, chunk }, spec))
+    }
+
+    fn queue_filter(&self, _items: Items<'_>, chunk_ids: &mut [u32]) -> Result<(), String> {
+        chunk_ids.fill(self.chunk.unwrap_or(NO_STATIC_DATA));
+        Ok(())
+    }
+
+    fn execute(&self, task: &Task<'_>, out: &mut Outputs<'_>) -> Result<(), String> {
+        let hits = task.items.cast::<HitItem>()?;
+        let (mut shadows, mut occluded) = (Vec::new(), Vec::new());
+        if task.chunk.is_none() {
+            // No lights in the scene: every sample is dark.
+            for h in hits {
+                let mut m = ControlMsg {
+                    kind: MSG_OCCLUDED,
+                    ..Default::default()
+                };
+                m.next.path = h.path;
+                occluded.push(m);
+            }
+            return out.extend(1, &occluded);
+        }
+        let table = LightTable::parse(task.static_data)?;
+        for h in hits {
+            match sample_light(h, &table, &self.shading)? {
+                Ok(s) => shadows.push(s),
+                Err(m) => occluded.push(m),
+            }
+        }
+        out.extend(0, &shadows)?;
+        out.extend(1, &occluded)
+    }
+}
+
+export_kernel!(LightSample);

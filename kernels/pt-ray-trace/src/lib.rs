@@ -1,0 +1,132 @@
+//! `pt_ray_trace`: closest-hit ray tracing, one queue per geometry chunk.
+//!
+//! The queue filter puts each ray in the queue of the first chunk along it (the top-level
+//! partition's walk from the ray's `t_enter`). A task searches its chunk's BVH for the
+//! closest hit inside the chunk's cell; a hit goes out on `hits` (the post filter sends it to
+//! the texture stage, edge target 0, when its material is textured, else to shading, target
+//! 1); a ray that leaves the cell without a hit goes out on `continue`, back to this kernel's
+//! queues for the next chunk; a ray with no chunk left goes to control on `escaped`.
+//! No configuration keys.
+//!
+//! ```json
+//! {"name": "ray_trace", "plugin": "pt_ray_trace"}
+//! ```
+
+use outcore_kernel_api::{
+    export_kernel, InitContext, Items, Kernel, KernelSpec, Outputs, Task, NO_STATIC_DATA,
+};
+use pt_common::geometry::GeometryChunk;
+use pt_common::integrator::{escaped, make_hit};
+use pt_common::items::{ControlMsg, HitItem, RayItem};
+use pt_common::scene::{parse_config, Scene};
+use pt_common::toplevel::Partition;
+use serde::Deserialize;
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct Config {}
+
+struct RayTrace {
+    partition: Partition,
+    textured: Vec<bool>,
+}
+
+impl Kernel for RayTrace {
+    fn init(ctx: &InitContext<'_>) -> Result<(Self, KernelSpec), String> {
+        let _: Config = parse_config(ctx.config_json)?;
+        let scene = Scene::from_application_json(ctx.application_json)?;
+        let chunks = scene
+            .top
+            .cells
+            .iter()
+            .filter_map(|c| c.chunk)
+            .max()
+            .map_or(0, |m| m as usize + 1);
+        let partition = Partition::new(&scene.top, chunks)?;
+        let textured = scene
+            .materials
+            .iter()
+            .map(|m| m.texture.is_some())
+            .collect();
+        let spec = KernelSpec::new(std::mem::size_of::<RayItem>() as u32)
+            .port("hits", std::mem::size_of::<HitItem>() as u32)
+            .port("continue", std::mem::size_of::<RayItem>() as u32)
+            .port("escaped", std::mem::size_of::<ControlMsg>() as u32)
+            .cpu_batch(256, 16384);
+        Ok((
+            RayTrace {
+                partition,
+                textured,
+            },
+            spec,
+        ))
+    }
+
+    fn queue_filter(&self, items: Items<'_>, chunk_ids: &mut [u32]) -> Result<(), String> {
+        for (r, id) in items.cast::<RayItem>()?.iter().zip(chunk_ids) {
+            *id = self
+                .partition
+                .next(&r.ray)
+                .map_or(NO_STATIC_DATA, |s| s.chunk);
+        }
+        Ok(())
+    }
+
+    fn execute(&self, task: &Task<'_>, out: &mut Outputs<'_>) -> Result<(), String> {
+        let rays = task.items.cast::<RayItem>()?;
+        let Some(chunk_id) = task.chunk else {
+            let msgs: Vec<ControlMsg> = rays.iter().map(escaped).collect();
+            return out.extend(2, &msgs);
+        };
+        let chunk = GeometryChunk::parse(task.static_data)?;
+        let (mut hits, mut onward, mut gone) = (Vec::new(), Vec::new(), Vec::new());
+        for item in rays {
+            let (_, t1) = self
+                .partition
+                .interval(chunk_id, &item.ray)
+                .ok_or_else(|| format!("chunk {chunk_id} is not in the top-level partition"))?;
+            let limit = t1.min(item.ray.t_max);
+            if let Some(hit) = chunk.closest_hit(&item.ray, limit) {
+                hits.push(make_hit(item, &chunk, &hit));
+                continue;
+            }
+            let mut next = *item;
+            next.ray.t_enter = t1;
+            if t1 < item.ray.t_max && self.partition.next(&next.ray).is_some() {
+                onward.push(next);
+            } else {
+                gone.push(escaped(item));
+            }
+        }
+        out.extend(0, &hits)?;
+        out.extend(1, &onward)?;
+        out.extend(2, &gone)
+    }
+
+    fn post_filter(
+        &self,
+        port: usize,
+        items: Items<'_>,
+        destinations: &mut [u32],
+    ) -> Result<(), String> {
+        if port != 0 {
+            destinations.fill(0);
+            return Ok(());
+        }
+        for (h, d) in items.cast::<HitItem>()?.iter().zip(destinations) {
+            *d = if self
+                .textured
+                .get(h.material as usize)
+                .copied()
+                .unwrap_or(false)
+            {
+                0
+            } else {
+                1
+            };
+        }
+        Ok(())
+    }
+}
+
+export_kernel!(RayTrace);

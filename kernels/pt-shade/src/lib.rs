@@ -1,0 +1,62 @@
+//! `pt_shade`: the last material stage: emission (MIS-weighted against light sampling),
+//! Lambertian and Ashikhmin-Shirley BSDF sampling. Sends each shaded result with its
+//! proposed continuation to control on `results`, and the hits that need a light sample to
+//! light sampling on `light_requests`.
+//!
+//! | key | type | meaning | default |
+//! |---|---|---|---|
+//! | `max_depth` | integer | path segments including the camera ray (must match control's) | the scene's |
+//! | `seed` | integer | random seed (must match the other kernels') | 0 |
+//!
+//! ```json
+//! {"name": "shade", "plugin": "pt_shade", "config": {"seed": 0}}
+//! ```
+
+use outcore_kernel_api::{export_kernel, InitContext, Kernel, KernelSpec, Outputs, Task};
+use pt_common::integrator::{shade, wants_light_sample, Shading};
+use pt_common::items::{ControlMsg, HitItem};
+use pt_common::scene::{parse_config, Scene};
+use serde::Deserialize;
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct Config {
+    max_depth: Option<u32>,
+    #[serde(default)]
+    seed: u32,
+}
+
+struct Shade(Shading);
+
+impl Kernel for Shade {
+    fn init(ctx: &InitContext<'_>) -> Result<(Self, KernelSpec), String> {
+        let c: Config = parse_config(ctx.config_json)?;
+        let scene = Scene::from_application_json(ctx.application_json)?;
+        let shading = Shading {
+            max_depth: c.max_depth.unwrap_or(scene.render.max_depth),
+            seed: c.seed,
+            materials: scene.materials,
+        };
+        let spec = KernelSpec::new(std::mem::size_of::<HitItem>() as u32)
+            .port("results", std::mem::size_of::<ControlMsg>() as u32)
+            .port("light_requests", std::mem::size_of::<HitItem>() as u32)
+            .cpu_batch(64, 16384);
+        Ok((Shade(shading), spec))
+    }
+
+    fn execute(&self, task: &Task<'_>, out: &mut Outputs<'_>) -> Result<(), String> {
+        let hits = task.items.cast::<HitItem>()?;
+        let mut results = Vec::with_capacity(hits.len());
+        let mut requests = Vec::new();
+        for h in hits {
+            results.push(shade(h, &self.0)?);
+            if wants_light_sample(h, &self.0)? {
+                requests.push(*h);
+            }
+        }
+        out.extend(0, &results)?;
+        out.extend(1, &requests)
+    }
+}
+
+export_kernel!(Shade);

@@ -1,0 +1,91 @@
+//! `pt_shadow_trace`: any-hit tracing of shadow segments across chunks. Queues like ray
+//! tracing (one queue per geometry chunk along the segment); an occluded segment, or one that
+//! reaches its light, goes to control on `results`; one that leaves the chunk's cell first
+//! goes on `continue` to the next chunk's queue. No configuration keys.
+//!
+//! ```json
+//! {"name": "shadow_trace", "plugin": "pt_shadow_trace"}
+//! ```
+
+use outcore_kernel_api::{
+    export_kernel, InitContext, Items, Kernel, KernelSpec, Outputs, Task, NO_STATIC_DATA,
+};
+use pt_common::geometry::GeometryChunk;
+use pt_common::integrator::shadow_result;
+use pt_common::items::{ControlMsg, ShadowItem};
+use pt_common::scene::{parse_config, Scene};
+use pt_common::toplevel::Partition;
+use serde::Deserialize;
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct Config {}
+
+struct ShadowTrace {
+    partition: Partition,
+}
+
+impl Kernel for ShadowTrace {
+    fn init(ctx: &InitContext<'_>) -> Result<(Self, KernelSpec), String> {
+        let _: Config = parse_config(ctx.config_json)?;
+        let scene = Scene::from_application_json(ctx.application_json)?;
+        let chunks = scene
+            .top
+            .cells
+            .iter()
+            .filter_map(|c| c.chunk)
+            .max()
+            .map_or(0, |m| m as usize + 1);
+        let spec = KernelSpec::new(std::mem::size_of::<ShadowItem>() as u32)
+            .port("results", std::mem::size_of::<ControlMsg>() as u32)
+            .port("continue", std::mem::size_of::<ShadowItem>() as u32)
+            .cpu_batch(256, 16384);
+        Ok((
+            ShadowTrace {
+                partition: Partition::new(&scene.top, chunks)?,
+            },
+            spec,
+        ))
+    }
+
+    fn queue_filter(&self, items: Items<'_>, chunk_ids: &mut [u32]) -> Result<(), String> {
+        for (s, id) in items.cast::<ShadowItem>()?.iter().zip(chunk_ids) {
+            *id = self
+                .partition
+                .next(&s.ray)
+                .map_or(NO_STATIC_DATA, |step| step.chunk);
+        }
+        Ok(())
+    }
+
+    fn execute(&self, task: &Task<'_>, out: &mut Outputs<'_>) -> Result<(), String> {
+        let segments = task.items.cast::<ShadowItem>()?;
+        let Some(chunk_id) = task.chunk else {
+            let msgs: Vec<ControlMsg> = segments.iter().map(|s| shadow_result(s, false)).collect();
+            return out.extend(0, &msgs);
+        };
+        let chunk = GeometryChunk::parse(task.static_data)?;
+        let (mut results, mut onward) = (Vec::new(), Vec::new());
+        for s in segments {
+            let (_, t1) = self
+                .partition
+                .interval(chunk_id, &s.ray)
+                .ok_or_else(|| format!("chunk {chunk_id} is not in the top-level partition"))?;
+            if chunk.any_hit(&s.ray, t1.min(s.ray.t_max)) {
+                results.push(shadow_result(s, true));
+                continue;
+            }
+            let mut next = *s;
+            next.ray.t_enter = t1;
+            if t1 < s.ray.t_max && self.partition.next(&next.ray).is_some() {
+                onward.push(next);
+            } else {
+                results.push(shadow_result(s, false));
+            }
+        }
+        out.extend(0, &results)?;
+        out.extend(1, &onward)
+    }
+}
+
+export_kernel!(ShadowTrace);

@@ -1,0 +1,139 @@
+//! One cell's geometry chunk: a BVH (obvhs PLOC builder) over the cell's triangle references,
+//! with triangles reordered so that leaves index them directly, encoded in the layout of
+//! `pt_common::geometry`.
+
+use crate::partition::Aabb;
+use glam::Vec3A;
+use obvhs::{bvh2::builder::build_bvh2, Boundable, BvhBuildParams};
+use pt_common::geometry::{
+    self, BvhNode, GeomHeader, TriAttr, TriGeom, GEOM_MAGIC, GEOM_VERSION, MAX_BVH_DEPTH, NO_ATTR,
+};
+
+/// A triangle reference in a cell: the triangle, its attributes, and the bounds of its part
+/// inside the cell.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct CellTri {
+    /// The triangle (its `attr` field is assigned when the chunk is encoded).
+    pub geom: TriGeom,
+    /// Its attributes, if any.
+    pub attr: Option<TriAttr>,
+    /// Bounds of the part inside the cell.
+    pub bounds: Aabb,
+}
+
+struct Bounded(obvhs::aabb::Aabb);
+
+impl Boundable for Bounded {
+    fn aabb(&self) -> obvhs::aabb::Aabb {
+        self.0
+    }
+}
+
+/// Bytes a chunk needs per triangle reference, roughly (triangle, attributes, BVH nodes);
+/// used to size cells before the exact size is known.
+pub fn estimated_bytes_per_ref(attr_fraction: f64) -> f64 {
+    48.0 + 64.0 * attr_fraction + 24.0
+}
+
+/// Builds and encodes the chunk payload of `cell` holding `tris`.
+pub fn encode(cell: &Aabb, tris: &[CellTri]) -> Result<Vec<u8>, String> {
+    if tris.is_empty() {
+        return Err("a geometry chunk needs at least one triangle".into());
+    }
+    let prims: Vec<Bounded> = tris
+        .iter()
+        .map(|t| {
+            // A zero-extent box (an axis-aligned triangle) is fine for the builder.
+            Bounded(obvhs::aabb::Aabb::new(
+                Vec3A::from(t.bounds.min),
+                Vec3A::from(t.bounds.max),
+            ))
+        })
+        .collect();
+    let mut params = BvhBuildParams::medium_build();
+    params.max_prims_per_leaf = 4;
+    let bvh = build_bvh2(&prims, params, &mut Default::default());
+    let mut nodes: Vec<BvhNode> = bvh
+        .nodes
+        .iter()
+        .map(|n| BvhNode {
+            min: n.aabb.min.into(),
+            prim_count: n.prim_count,
+            max: n.aabb.max.into(),
+            first: n.first_index,
+        })
+        .collect();
+    if nodes.is_empty() {
+        return Err("the BVH builder returned no nodes".into());
+    }
+    // Single-primitive BVHs may come back as a lone leaf; make sure the root is well formed.
+    if nodes.len() == 1 && nodes[0].prim_count == 0 {
+        nodes[0].prim_count = tris.len() as u32;
+        nodes[0].first = 0;
+    }
+    let nodes = parents_first(&nodes);
+    let mut out_tris = Vec::with_capacity(bvh.primitive_indices.len());
+    let mut attrs = Vec::new();
+    for &i in &bvh.primitive_indices {
+        let t = &tris[i as usize];
+        let mut g = t.geom;
+        g.attr = match t.attr {
+            Some(a) => {
+                attrs.push(a);
+                attrs.len() as u32 - 1
+            }
+            None => NO_ATTR,
+        };
+        out_tris.push(g);
+    }
+    let depth = bvh_depth(&nodes);
+    if depth > MAX_BVH_DEPTH {
+        return Err(format!("BVH depth {depth} exceeds {MAX_BVH_DEPTH}"));
+    }
+    let header = GeomHeader {
+        magic: GEOM_MAGIC,
+        version: GEOM_VERSION,
+        tri_count: out_tris.len() as u32,
+        attr_count: attrs.len() as u32,
+        node_count: nodes.len() as u32,
+        cell_min: cell.min.into(),
+        cell_max: cell.max.into(),
+        ..Default::default()
+    };
+    let payload = geometry::encode(&header, &nodes, &out_tris, &attrs);
+    geometry::GeometryChunk::parse(&payload).map_err(|e| format!("built an invalid chunk: {e}"))?;
+    Ok(payload)
+}
+
+/// The same tree with every node's children stored after it (in pairs), which the chunk
+/// format requires so that a reader can prove traversal terminates.
+fn parents_first(nodes: &[BvhNode]) -> Vec<BvhNode> {
+    let mut out = vec![nodes[0]];
+    let mut queue = vec![(0usize, 0usize)];
+    while let Some((old, new)) = queue.pop() {
+        let n = nodes[old];
+        if n.prim_count == 0 {
+            let c = out.len();
+            out.push(nodes[n.first as usize]);
+            out.push(nodes[n.first as usize + 1]);
+            out[new].first = c as u32;
+            queue.push((n.first as usize, c));
+            queue.push((n.first as usize + 1, c + 1));
+        }
+    }
+    out
+}
+
+fn bvh_depth(nodes: &[BvhNode]) -> usize {
+    let mut max = 0;
+    let mut stack = vec![(0usize, 0usize)];
+    while let Some((i, d)) = stack.pop() {
+        max = max.max(d);
+        let n = &nodes[i];
+        if n.prim_count == 0 {
+            stack.push((n.first as usize, d + 1));
+            stack.push((n.first as usize + 1, d + 1));
+        }
+    }
+    max
+}

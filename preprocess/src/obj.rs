@@ -1,0 +1,307 @@
+//! OBJ/MTL loading through tobj: triangles in world space with their materials, validated
+//! with errors that name the file and, where it can be found, the line.
+//!
+//! MTL keys read: `Kd` (diffuse), `Ks` (Ashikhmin-Shirley specular colour; a material with
+//! any `Ks` > 0 is Ashikhmin-Shirley, else Lambertian), `Ns` (exponent, both directions),
+//! `as_nu` / `as_nv` (anisotropic exponents along the texture u and v directions, overriding
+//! `Ns`), `Ke` (emitted radiance: faces with `Ke` > 0 are area lights) and `map_Kd` (diffuse
+//! texture, PNG or JPEG, replacing `Kd`).
+
+use crate::scene_file::{MaterialOverride, ModelEntry, Placement};
+use crate::writer::PreprocessError;
+use glam::Vec3;
+use pt_common::scene::Material;
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+/// A world-space triangle from a model.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct InputTri {
+    /// Vertices.
+    pub p: [Vec3; 3],
+    /// Vertex normals, if the OBJ has them.
+    pub n: Option<[Vec3; 3]>,
+    /// Texture coordinates, if the OBJ has them.
+    pub uv: Option<[[f32; 2]; 3]>,
+    /// Index into the model's material list.
+    pub material: u32,
+}
+
+/// A model's materials, with the resolved path of each one's texture.
+#[derive(Clone, Debug, Default)]
+pub struct ModelMaterials {
+    /// Materials (the last is the default one for faces without `usemtl`).
+    pub materials: Vec<Material>,
+    /// Texture file of each material.
+    pub textures: Vec<Option<PathBuf>>,
+}
+
+/// Counts from loading one model.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct LoadCounts {
+    /// Triangles delivered.
+    pub triangles: u64,
+    /// Zero-area triangles dropped.
+    pub degenerate: u64,
+}
+
+fn default_material() -> Material {
+    Material {
+        name: "default".into(),
+        kd: [0.8; 3],
+        ks: [0.0; 3],
+        nu: 1.0,
+        nv: 1.0,
+        ke: [0.0; 3],
+        texture: None,
+    }
+}
+
+fn apply(m: &mut Material, o: &MaterialOverride) {
+    if let Some(v) = o.kd {
+        m.kd = v;
+    }
+    if let Some(v) = o.ks {
+        m.ks = v;
+    }
+    if let Some(v) = o.ke {
+        m.ke = v;
+    }
+    if let Some(v) = o.nu {
+        m.nu = v;
+    }
+    if let Some(v) = o.nv {
+        m.nv = v;
+    }
+}
+
+/// The 1-based line of the `index`-th (0-based) line of `file` starting with `prefix`.
+fn nth_line_with(file: &Path, prefix: &str, index: usize) -> Option<usize> {
+    let text = std::fs::read_to_string(file).ok()?;
+    text.lines()
+        .enumerate()
+        .filter(|(_, l)| l.trim_start().starts_with(prefix))
+        .nth(index)
+        .map(|(i, _)| i + 1)
+}
+
+/// The 1-based line of the first face referring to a vertex that does not exist (yet).
+fn bad_face_line(file: &Path) -> Option<(usize, String)> {
+    let text = std::fs::read_to_string(file).ok()?;
+    let mut vertices = 0i64;
+    for (i, line) in text.lines().enumerate() {
+        let t = line.trim_start();
+        if t.starts_with("v ") {
+            vertices += 1;
+        } else if let Some(rest) = t.strip_prefix("f ") {
+            for word in rest.split_whitespace() {
+                let idx: i64 = word.split('/').next()?.parse().ok()?;
+                let resolved = if idx < 0 { vertices + idx + 1 } else { idx };
+                if resolved < 1 || resolved > vertices {
+                    return Some((
+                        i + 1,
+                        format!("face refers to vertex {idx}, but {vertices} vertices are defined"),
+                    ));
+                }
+            }
+        }
+    }
+    None
+}
+
+fn color(c: Option<[f32; 3]>, what: &str, mtl: &str) -> Result<[f32; 3], String> {
+    let c = c.unwrap_or([0.0; 3]);
+    if c.iter().any(|v| !v.is_finite() || *v < 0.0) {
+        return Err(format!(
+            "material {mtl:?}: {what} {c:?} must be finite and non-negative"
+        ));
+    }
+    Ok(c)
+}
+
+/// Loads a model, calling `emit` for every non-degenerate world-space triangle. Texture
+/// overrides (`map_kd`) are resolved against `scene_dir`.
+pub fn load_model(
+    obj: &Path,
+    scene_dir: &Path,
+    entry: &ModelEntry,
+    placement: &Placement,
+    mut emit: impl FnMut(InputTri) -> Result<(), PreprocessError>,
+) -> Result<(ModelMaterials, LoadCounts), PreprocessError> {
+    if !obj.is_file() {
+        return Err(PreprocessError::new(obj, "cannot read model: no such file"));
+    }
+    let options = tobj::LoadOptions {
+        triangulate: true,
+        single_index: false,
+        ..Default::default()
+    };
+    let (models, materials) = tobj::load_obj(obj, &options).map_err(|e| match e {
+        tobj::LoadError::FaceVertexOutOfBounds => match bad_face_line(obj) {
+            Some((line, msg)) => {
+                PreprocessError::new(obj, format!("line {line}: index out of range: {msg}"))
+            }
+            None => PreprocessError::new(obj, "a face index is out of range"),
+        },
+        other => PreprocessError::new(obj, format!("cannot parse OBJ: {other}")),
+    })?;
+    let mtl_dir = obj.parent().unwrap_or(Path::new("."));
+    let materials = materials.map_err(|e| {
+        let libs: Vec<String> = std::fs::read_to_string(obj)
+            .unwrap_or_default()
+            .lines()
+            .filter_map(|l| {
+                l.trim_start()
+                    .strip_prefix("mtllib ")
+                    .map(|n| mtl_dir.join(n.trim()).display().to_string())
+            })
+            .collect();
+        PreprocessError::new(
+            obj,
+            format!("cannot load its MTL file {}: {e}", libs.join(", ")),
+        )
+    })?;
+    let mut out = ModelMaterials::default();
+    for m in &materials {
+        let fail = |msg: String| PreprocessError::new(obj, format!("MTL: {msg}"));
+        let mut mat = Material {
+            name: m.name.clone(),
+            kd: color(m.diffuse, "Kd", &m.name).map_err(fail)?,
+            ks: color(m.specular, "Ks", &m.name).map_err(fail)?,
+            nu: m.shininess.unwrap_or(1.0),
+            nv: m.shininess.unwrap_or(1.0),
+            ke: color(m.emissive, "Ke", &m.name).map_err(fail)?,
+            texture: None,
+        };
+        for (key, slot) in [("as_nu", &mut mat.nu), ("as_nv", &mut mat.nv)] {
+            if let Some(v) = m.unknown_param.get(key) {
+                *slot = v.trim().parse().map_err(|_| {
+                    PreprocessError::new(
+                        obj,
+                        format!("MTL material {:?}: {key} {v:?} is not a number", m.name),
+                    )
+                })?;
+            }
+        }
+        if !(mat.nu >= 0.0 && mat.nv >= 0.0 && mat.nu.is_finite() && mat.nv.is_finite()) {
+            return Err(PreprocessError::new(
+                obj,
+                format!(
+                    "MTL material {:?}: exponents must be finite and >= 0",
+                    m.name
+                ),
+            ));
+        }
+        if let Some(o) = entry.materials.get(&m.name) {
+            apply(&mut mat, o);
+        }
+        if let Some(o) = &entry.material {
+            apply(&mut mat, o);
+        }
+        let mut texture = m.diffuse_texture.as_ref().map(|t| mtl_dir.join(t.trim()));
+        for o in [entry.materials.get(&m.name), entry.material.as_ref()]
+            .into_iter()
+            .flatten()
+        {
+            if let Some(t) = &o.map_kd {
+                texture = Some(scene_dir.join(t));
+            }
+        }
+        out.materials.push(mat);
+        out.textures.push(texture);
+    }
+    let unknown: Vec<&String> = entry
+        .materials
+        .keys()
+        .filter(|k| !materials.iter().any(|m| &m.name == *k))
+        .collect();
+    if !unknown.is_empty() {
+        return Err(PreprocessError::new(
+            obj,
+            format!("material overrides name materials the model does not have: {unknown:?}"),
+        ));
+    }
+    let mut default = default_material();
+    if let Some(o) = &entry.material {
+        apply(&mut default, o);
+    }
+    let default_id = out.materials.len() as u32;
+    out.materials.push(default);
+    out.textures.push(
+        entry
+            .material
+            .as_ref()
+            .and_then(|o| o.map_kd.as_ref())
+            .map(|t| scene_dir.join(t)),
+    );
+
+    let mut counts = LoadCounts::default();
+    let mut vertex_base = 0usize;
+    for model in &models {
+        let mesh = &model.mesh;
+        let pos = |i: u32| -> Vec3 {
+            let i = i as usize * 3;
+            Vec3::new(
+                mesh.positions[i],
+                mesh.positions[i + 1],
+                mesh.positions[i + 2],
+            )
+        };
+        if let Some(k) = mesh.positions.iter().position(|v| !v.is_finite()) {
+            let line = nth_line_with(obj, "v ", vertex_base + k / 3);
+            let at = line.map_or(String::new(), |l| format!("line {l}: "));
+            return Err(PreprocessError::new(
+                obj,
+                format!(
+                    "{at}vertex {} is not finite (NaN or infinity)",
+                    vertex_base + k / 3 + 1
+                ),
+            ));
+        }
+        vertex_base += mesh.positions.len() / 3;
+        let material = mesh.material_id.map_or(default_id, |m| m as u32);
+        let has_n = !mesh.normal_indices.is_empty() && !mesh.normals.is_empty();
+        let has_uv = !mesh.texcoord_indices.is_empty() && !mesh.texcoords.is_empty();
+        for f in 0..mesh.indices.len() / 3 {
+            let idx = [
+                mesh.indices[3 * f],
+                mesh.indices[3 * f + 1],
+                mesh.indices[3 * f + 2],
+            ];
+            let p = idx.map(|i| placement.points.transform_point3(pos(i)));
+            let area2 = (p[1] - p[0]).cross(p[2] - p[0]).length_squared();
+            if area2 == 0.0 || !area2.is_finite() {
+                counts.degenerate += 1;
+                continue;
+            }
+            let n = has_n.then(|| {
+                [0, 1, 2].map(|k| {
+                    let i = mesh.normal_indices[3 * f + k] as usize * 3;
+                    let n = Vec3::new(mesh.normals[i], mesh.normals[i + 1], mesh.normals[i + 2]);
+                    (placement.normals * n).normalize_or_zero()
+                })
+            });
+            let uv = has_uv.then(|| {
+                [0, 1, 2].map(|k| {
+                    let i = mesh.texcoord_indices[3 * f + k] as usize * 2;
+                    [mesh.texcoords[i], mesh.texcoords[i + 1]]
+                })
+            });
+            emit(InputTri { p, n, uv, material })?;
+            counts.triangles += 1;
+        }
+    }
+    Ok((out, counts))
+}
+
+/// Distinct texture files of a model's materials, in first-use order.
+pub fn texture_files(m: &ModelMaterials) -> Vec<PathBuf> {
+    let mut seen = BTreeMap::new();
+    let mut out = Vec::new();
+    for t in m.textures.iter().flatten() {
+        if seen.insert(t.clone(), ()).is_none() {
+            out.push(t.clone());
+        }
+    }
+    out
+}

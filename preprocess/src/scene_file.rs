@@ -1,0 +1,201 @@
+//! The scene JSON that `outcore preprocess` and `outcore render` read (docs/scene.md).
+
+use crate::writer::PreprocessError;
+use glam::{Mat3, Mat4, Vec3};
+use pt_common::scene::Camera;
+use serde::Deserialize;
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+/// A scene file.
+#[derive(Clone, Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SceneFile {
+    /// The camera; absent: one framing the scene's bounds from the -z side, 512x512.
+    #[serde(default)]
+    pub camera: Option<Camera>,
+    /// Models.
+    pub models: Vec<ModelEntry>,
+    /// Render defaults.
+    #[serde(default)]
+    pub render: RenderEntry,
+    /// Add an area light above the scene when it has no emitters (default false: a scene
+    /// without emitters renders black, with a warning; a bare OBJ gets the light).
+    #[serde(default)]
+    pub default_light: bool,
+}
+
+/// `render`.
+#[derive(Clone, Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RenderEntry {
+    /// Samples per pixel (default 64).
+    pub spp: Option<u32>,
+    /// Maximum path segments (default 8).
+    pub max_depth: Option<u32>,
+}
+
+/// One model.
+#[derive(Clone, Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ModelEntry {
+    /// OBJ file, relative to the scene file.
+    pub obj: String,
+    /// Object-to-world transform.
+    #[serde(default)]
+    pub transform: Transform,
+    /// Overrides per MTL material name.
+    #[serde(default)]
+    pub materials: BTreeMap<String, MaterialOverride>,
+    /// Override applied to every material of the model (after `materials`).
+    #[serde(default)]
+    pub material: Option<MaterialOverride>,
+}
+
+/// A transform: either `matrix` (16 numbers, row-major, column vectors) or any of
+/// `translate`, `rotate_deg` (about x, then y, then z) and `scale` (a number or three).
+#[derive(Clone, Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Transform {
+    /// Row-major 4x4 matrix.
+    pub matrix: Option<[f32; 16]>,
+    /// Translation.
+    pub translate: Option<[f32; 3]>,
+    /// Euler angles in degrees.
+    pub rotate_deg: Option<[f32; 3]>,
+    /// Scale.
+    pub scale: Option<Scale>,
+}
+
+/// Uniform or per-axis scale.
+#[derive(Clone, Debug, Deserialize)]
+#[serde(untagged)]
+pub enum Scale {
+    /// The same on every axis.
+    Uniform(f32),
+    /// Per axis.
+    Axes([f32; 3]),
+}
+
+/// Material values replacing those of the MTL file.
+#[derive(Clone, Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct MaterialOverride {
+    /// Diffuse reflectance.
+    pub kd: Option<[f32; 3]>,
+    /// Specular reflectance (Ashikhmin-Shirley).
+    pub ks: Option<[f32; 3]>,
+    /// Emitted radiance.
+    pub ke: Option<[f32; 3]>,
+    /// Ashikhmin-Shirley exponent along the tangent.
+    pub nu: Option<f32>,
+    /// Ashikhmin-Shirley exponent along the bitangent.
+    pub nv: Option<f32>,
+    /// Diffuse texture (PNG or JPEG), relative to the scene file.
+    pub map_kd: Option<String>,
+}
+
+impl Transform {
+    /// The matrix, or an error naming the problem.
+    pub fn matrix(&self) -> Result<Mat4, String> {
+        if let Some(m) = self.matrix {
+            if self.translate.is_some() || self.rotate_deg.is_some() || self.scale.is_some() {
+                return Err("give either matrix or translate/rotate_deg/scale, not both".into());
+            }
+            let m = Mat4::from_cols_array(&m).transpose();
+            if !m.is_finite() || m.determinant() == 0.0 {
+                return Err("matrix is singular or not finite".into());
+            }
+            return Ok(m);
+        }
+        let t = Vec3::from(self.translate.unwrap_or([0.0; 3]));
+        let r = self.rotate_deg.unwrap_or([0.0; 3]);
+        let s = match self.scale {
+            None => Vec3::ONE,
+            Some(Scale::Uniform(s)) => Vec3::splat(s),
+            Some(Scale::Axes(a)) => Vec3::from(a),
+        };
+        if s.x * s.y * s.z == 0.0 || !s.is_finite() || !t.is_finite() {
+            return Err("scale must be non-zero and finite".into());
+        }
+        let rot = Mat4::from_rotation_z(r[2].to_radians())
+            * Mat4::from_rotation_y(r[1].to_radians())
+            * Mat4::from_rotation_x(r[0].to_radians());
+        Ok(Mat4::from_translation(t) * rot * Mat4::from_scale(s))
+    }
+}
+
+/// A transform ready to apply to points and normals.
+#[derive(Clone, Copy, Debug)]
+pub struct Placement {
+    /// Points.
+    pub points: Mat4,
+    /// Normals (inverse transpose).
+    pub normals: Mat3,
+}
+
+impl Placement {
+    /// From a matrix.
+    pub fn new(m: Mat4) -> Placement {
+        Placement {
+            points: m,
+            normals: Mat3::from_mat4(m).inverse().transpose(),
+        }
+    }
+}
+
+impl SceneFile {
+    /// Reads and parses a scene file.
+    pub fn read(path: &Path) -> Result<SceneFile, PreprocessError> {
+        let text = std::fs::read_to_string(path)
+            .map_err(|e| PreprocessError::new(path, format!("cannot read scene: {e}")))?;
+        let scene: SceneFile = serde_json::from_str(&text)
+            .map_err(|e| PreprocessError::new(path, format!("malformed scene: {e}")))?;
+        if scene.models.is_empty() {
+            return Err(PreprocessError::new(path, "empty scene: no models"));
+        }
+        for (i, m) in scene.models.iter().enumerate() {
+            m.transform
+                .matrix()
+                .map_err(|e| PreprocessError::new(path, format!("models[{i}].transform: {e}")))?;
+        }
+        Ok(scene)
+    }
+
+    /// A scene of one OBJ file with defaults (the bare-OBJ case).
+    pub fn bare(obj: &Path) -> SceneFile {
+        SceneFile {
+            camera: None,
+            models: vec![ModelEntry {
+                obj: obj.to_string_lossy().into_owned(),
+                transform: Transform::default(),
+                materials: BTreeMap::new(),
+                material: None,
+            }],
+            render: RenderEntry::default(),
+            default_light: true,
+        }
+    }
+
+    /// Every file the scene depends on directly (its OBJ files), resolved against `base`.
+    pub fn model_paths(&self, base: &Path) -> Vec<PathBuf> {
+        self.models.iter().map(|m| base.join(&m.obj)).collect()
+    }
+}
+
+/// A camera looking at `bounds` from the -z side with +y up.
+pub fn framing_camera(min: Vec3, max: Vec3) -> Camera {
+    let center = (min + max) * 0.5;
+    let radius = ((max - min).length() * 0.5).max(1e-3);
+    let fov: f32 = 40.0;
+    let distance = radius / (fov.to_radians() * 0.5).sin();
+    let eye = center - Vec3::Z * distance;
+    Camera {
+        eye: eye.into(),
+        target: center.into(),
+        up: [0.0, 1.0, 0.0],
+        fov_y_deg: fov,
+        width: 512,
+        height: 512,
+    }
+}

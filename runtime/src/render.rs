@@ -1,0 +1,417 @@
+//! `outcore render`: the path tracer's front end. Resolves the scene (bundled Cornell box, a
+//! preprocessed directory, or a scene JSON / OBJ preprocessed into a cache on first use),
+//! picks the pipeline, sets the shared settings on its kernels, runs it (or the in-core
+//! baseline) with a progress bar, and writes the EXR and PNG.
+
+use crate::progress::Bar;
+use outcore_runtime::{Engine, Pipeline, RunOptions};
+use pt_common::film::Image;
+use std::path::{Path, PathBuf};
+
+/// The path-tracing pipeline, embedded so that `outcore render` works from any directory.
+const PATHTRACER: &str = include_str!("../../pipelines/pathtracer.json");
+
+/// Plugins the front end passes each shared setting to.
+const TAKES_SEED: &[&str] = &["pt_control", "pt_eye_rays", "pt_shade", "pt_light_sample"];
+const TAKES_MAX_DEPTH: &[&str] = &["pt_control", "pt_shade"];
+
+/// Which engine renders.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum EngineKind {
+    /// The kernel pipeline on the out-of-core runtime.
+    Pipeline,
+    /// The paper's baseline: one monolithic loop over memory-mapped scene files.
+    Incore,
+}
+
+/// Everything `outcore render` was asked.
+pub struct RenderArgs {
+    pub scene: Option<PathBuf>,
+    pub pipeline: Option<PathBuf>,
+    pub engine: EngineKind,
+    pub spp: Option<u32>,
+    pub max_depth: Option<u32>,
+    pub threads: Option<usize>,
+    pub ram_cache_mb: Option<f64>,
+    pub seed: u32,
+    pub out: Option<PathBuf>,
+    pub png: Option<PathBuf>,
+    pub stats: Option<PathBuf>,
+    pub trace: Option<PathBuf>,
+    pub set: Vec<String>,
+    pub force: bool,
+}
+
+fn cache_root() -> PathBuf {
+    if let Some(d) = std::env::var_os("OUTCORE_CACHE") {
+        return PathBuf::from(d);
+    }
+    if let Some(d) = std::env::var_os("XDG_CACHE_HOME") {
+        return PathBuf::from(d).join("outcore");
+    }
+    match std::env::var_os("HOME") {
+        Some(h) => PathBuf::from(h).join(".cache/outcore"),
+        None => std::env::temp_dir().join("outcore-cache"),
+    }
+}
+
+fn fnv(bytes: &[u8], mut h: u64) -> u64 {
+    for b in bytes {
+        h ^= *b as u64;
+        h = h.wrapping_mul(0x100_0000_01b3);
+    }
+    h
+}
+
+/// A fingerprint of a scene input: the file's bytes and, for the files next to each model
+/// (OBJ, MTL, textures), their names, sizes and modification times.
+fn fingerprint(input: &Path) -> Result<u64, String> {
+    let bytes =
+        std::fs::read(input).map_err(|e| format!("{}: cannot read: {e}", input.display()))?;
+    let mut h = fnv(&bytes, 0xcbf2_9ce4_8422_2325);
+    h = fnv(env!("CARGO_PKG_VERSION").as_bytes(), h);
+    let mut dirs = vec![input.parent().unwrap_or(Path::new(".")).to_owned()];
+    if input.extension().and_then(|e| e.to_str()) == Some("json") {
+        if let Ok(scene) = outcore_preprocess::scene_file::SceneFile::read(input) {
+            for p in scene.model_paths(input.parent().unwrap_or(Path::new(""))) {
+                dirs.push(p.parent().unwrap_or(Path::new(".")).to_owned());
+            }
+        }
+    }
+    dirs.sort();
+    dirs.dedup();
+    for d in dirs {
+        let Ok(entries) = std::fs::read_dir(&d) else {
+            continue;
+        };
+        let mut files: Vec<_> = entries.flatten().collect();
+        files.sort_by_key(|e| e.file_name());
+        for e in files {
+            let name = e.file_name().to_string_lossy().to_ascii_lowercase();
+            if [".obj", ".mtl", ".png", ".jpg", ".jpeg", ".json"]
+                .iter()
+                .any(|s| name.ends_with(s))
+            {
+                if let Ok(m) = e.metadata() {
+                    let mtime = m
+                        .modified()
+                        .ok()
+                        .and_then(|t| t.duration_since(std::time::UNIX_EPOCH).ok())
+                        .map_or(0, |d| d.as_nanos());
+                    h = fnv(name.as_bytes(), h);
+                    h = fnv(&m.len().to_le_bytes(), h);
+                    h = fnv(&mtime.to_le_bytes(), h);
+                }
+            }
+        }
+    }
+    Ok(h)
+}
+
+/// The static-data directory for the scene argument, preprocessing into the cache if needed.
+fn resolve_scene(scene: Option<&Path>) -> Result<PathBuf, String> {
+    let input = match scene {
+        Some(p) if p.join("manifest.json").is_file() => return Ok(p.to_owned()),
+        Some(p) if p.is_dir() => {
+            return Err(format!(
+                "{}: a directory without manifest.json is not a preprocessed scene",
+                p.display()
+            ))
+        }
+        Some(p) => p.to_owned(),
+        None => {
+            let dir = cache_root().join("bundled-cornell");
+            let scene = dir.join("cornell.json");
+            let fresh = std::fs::read_to_string(dir.join("cornell.obj"))
+                .ok()
+                .as_deref()
+                == Some(outcore_preprocess::assets::CORNELL_OBJ);
+            if !fresh || !scene.is_file() {
+                outcore_preprocess::assets::write_cornell(&dir)
+                    .map_err(|e| format!("{}: {e}", dir.display()))?;
+            }
+            scene
+        }
+    };
+    if !input.is_file() {
+        return Err(format!(
+            "{}: no such scene file or preprocessed scene directory",
+            input.display()
+        ));
+    }
+    let key = fingerprint(&input)?;
+    let stem = input
+        .file_stem()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    let out = cache_root()
+        .join("scenes")
+        .join(format!("{stem}-{key:016x}"));
+    if out.join("manifest.json").is_file() {
+        return Ok(out);
+    }
+    eprintln!("preprocessing {} into {}", input.display(), out.display());
+    let bar = Bar::new("preprocess");
+    let summary = outcore_preprocess::preprocess(&input, &out, &Default::default(), &|s, d, t| {
+        bar.set(s, d, t)
+    })
+    .map_err(|e| e.to_string())?;
+    bar.finish();
+    for w in &summary.warnings {
+        eprintln!("warning: {w}");
+    }
+    Ok(out)
+}
+
+fn check_output(path: &Path, explicit: bool, force: bool) -> Result<(), String> {
+    if explicit && path.exists() && !force {
+        return Err(format!(
+            "{}: already exists; pass --force to overwrite it",
+            path.display()
+        ));
+    }
+    let parent = path
+        .parent()
+        .filter(|p| !p.as_os_str().is_empty())
+        .unwrap_or(Path::new("."));
+    if !parent.is_dir() {
+        return Err(format!(
+            "{}: cannot write there: {} is not a directory",
+            path.display(),
+            parent.display()
+        ));
+    }
+    let probe = parent.join(format!(".outcore-write-test-{}", std::process::id()));
+    std::fs::write(&probe, b"")
+        .map_err(|e| format!("{}: cannot write there: {e}", path.display()))?;
+    let _ = std::fs::remove_file(probe);
+    Ok(())
+}
+
+fn write_outputs(image: &Image, exr: &Path, png: &Path) -> Result<(), String> {
+    let (w, h) = (image.width as usize, image.height as usize);
+    let px = |x: usize, y: usize| {
+        let i = (y * w + x) * 3;
+        (image.rgb[i], image.rgb[i + 1], image.rgb[i + 2])
+    };
+    exr::prelude::write_rgb_file(exr, w, h, px)
+        .map_err(|e| format!("{}: cannot write EXR: {e}", exr.display()))?;
+    let encode = |v: f32| {
+        let v = v.clamp(0.0, 1.0);
+        let s = if v <= 0.003_130_8 {
+            12.92 * v
+        } else {
+            1.055 * v.powf(1.0 / 2.4) - 0.055
+        };
+        (s * 255.0 + 0.5) as u8
+    };
+    let rgb: Vec<u8> = image.rgb.iter().map(|&v| encode(v)).collect();
+    image::RgbImage::from_raw(image.width, image.height, rgb)
+        .expect("buffer matches dimensions")
+        .save(png)
+        .map_err(|e| format!("{}: cannot write PNG: {e}", png.display()))
+}
+
+/// Runs `outcore render`.
+pub fn render(a: RenderArgs) -> Result<(), String> {
+    if a.spp == Some(0) {
+        return Err("--spp must be at least 1".into());
+    }
+    if a.max_depth == Some(0) {
+        return Err("--max-depth must be at least 1".into());
+    }
+    let exr = a.out.clone().unwrap_or_else(|| PathBuf::from("render.exr"));
+    let png = a.png.clone().unwrap_or_else(|| exr.with_extension("png"));
+    check_output(&exr, a.out.is_some(), a.force)?;
+    check_output(&png, a.png.is_some() || a.out.is_some(), a.force)?;
+    for p in [&a.stats, &a.trace].into_iter().flatten() {
+        check_output(p, true, a.force)?;
+    }
+    let dir = resolve_scene(a.scene.as_deref())?;
+    let dir = dir
+        .canonicalize()
+        .map_err(|e| format!("{}: {e}", dir.display()))?;
+    let manifest = std::fs::read_to_string(dir.join("manifest.json"))
+        .map_err(|e| format!("{}: {e}", dir.display()))?;
+    let app: serde_json::Value = serde_json::from_str(&manifest)
+        .map_err(|e| format!("{}/manifest.json: {e}", dir.display()))?;
+    let scene = pt_common::scene::Scene::from_application_json(&app["application"].to_string())
+        .map_err(|e| format!("{}: {e}", dir.display()))?;
+    if scene.lights.is_none() {
+        eprintln!("warning: the scene has no lights; the image will be black");
+    }
+    let spp = a.spp.unwrap_or(scene.render.spp);
+    let max_depth = a.max_depth.unwrap_or(scene.render.max_depth);
+    let (image, summary) = match a.engine {
+        EngineKind::Incore => {
+            let bar = Bar::new("render");
+            let settings = pt_incore::Settings {
+                spp,
+                first_sample: 0,
+                max_depth,
+                seed: a.seed,
+                threads: a.threads.unwrap_or(0),
+            };
+            let (image, counts) =
+                pt_incore::render(&dir, &settings, &|d, t| bar.set("paths", d, t))?;
+            bar.finish();
+            let rays_per_s = counts.rays as f64 / counts.seconds.max(1e-9);
+            let stats = serde_json::json!({"engine": "incore", "wall_seconds": counts.seconds, "paths": counts.paths, "rays": counts.rays, "rays_per_second": rays_per_s});
+            if let Some(p) = &a.stats {
+                std::fs::write(p, serde_json::to_string_pretty(&stats).unwrap() + "\n")
+                    .map_err(|e| format!("{}: {e}", p.display()))?;
+            }
+            (
+                image,
+                format!(
+                    "{:.2} s, {:.2} Mrays/s (in-core baseline)",
+                    counts.seconds,
+                    rays_per_s * 1e-6
+                ),
+            )
+        }
+        EngineKind::Pipeline => run_pipeline(&a, &dir, spp, max_depth)?,
+    };
+    write_outputs(&image, &exr, &png)?;
+    eprintln!(
+        "{}x{} at {spp} spp, max depth {max_depth}: {summary}; wrote {} and {}",
+        image.width,
+        image.height,
+        exr.display(),
+        png.display()
+    );
+    Ok(())
+}
+
+fn run_pipeline(
+    a: &RenderArgs,
+    dir: &Path,
+    spp: u32,
+    max_depth: u32,
+) -> Result<(Image, String), String> {
+    let (mut value, path): (serde_json::Value, PathBuf) = match &a.pipeline {
+        Some(p) => {
+            let text = std::fs::read_to_string(p)
+                .map_err(|e| format!("{}: cannot read pipeline: {e}", p.display()))?;
+            (
+                serde_json::from_str(&text)
+                    .map_err(|e| format!("{}: not valid JSON: {e}", p.display()))?,
+                p.clone(),
+            )
+        }
+        None => (
+            serde_json::from_str(PATHTRACER).expect("bundled pipeline is valid"),
+            PathBuf::from("<bundled pathtracer.json>"),
+        ),
+    };
+    let frame = std::env::temp_dir().join(format!("outcore-frame-{}.ocfb", std::process::id()));
+    let mut sets = vec![format!(
+        "static_data={}",
+        serde_json::Value::String(dir.display().to_string())
+    )];
+    if let Some(n) = a.threads {
+        sets.push(format!("processors.cpu_threads={n}"));
+    }
+    if let Some(mb) = a.ram_cache_mb {
+        sets.push(format!("cache.ram_bytes={}", (mb * 1048576.0) as u64));
+    }
+    for k in value["kernels"].as_array().cloned().unwrap_or_default() {
+        let (name, plugin) = (
+            k["name"].as_str().unwrap_or(""),
+            k["plugin"].as_str().unwrap_or(""),
+        );
+        if plugin == "pt_control" {
+            sets.push(format!(
+                "kernels.{name}.config.output={}",
+                serde_json::Value::String(frame.display().to_string())
+            ));
+            sets.push(format!("kernels.{name}.config.spp={spp}"));
+        }
+        if TAKES_SEED.contains(&plugin) {
+            sets.push(format!("kernels.{name}.config.seed={}", a.seed));
+        }
+        if TAKES_MAX_DEPTH.contains(&plugin) {
+            sets.push(format!("kernels.{name}.config.max_depth={max_depth}"));
+        }
+    }
+    sets.extend(a.set.iter().cloned());
+    for s in &sets {
+        outcore_runtime::pipeline::apply_override(&mut value, s)
+            .map_err(|e| format!("{}: --set: {e}", path.display()))?;
+    }
+    let mut pipeline = Pipeline::from_value(value, &path).map_err(|e| e.to_string())?;
+    if let Some(p) = &a.pipeline {
+        pipeline.base_dir = p.parent().map(Path::to_owned).unwrap_or_default();
+        pipeline.source_path = p.clone();
+    } else {
+        pipeline.source_path = path.clone();
+    }
+    let engine = Engine::build(pipeline).map_err(|e| e.to_string())?;
+    let control = engine
+        .kernel_names()
+        .iter()
+        .position(|n| value_plugin(&engine, n) == Some("pt_control"))
+        .ok_or("the pipeline has no pt_control kernel, so there is no image to write")?;
+    let progress = engine.progress();
+    let bar = Bar::new("render");
+    let done = std::sync::atomic::AtomicBool::new(false);
+    let report = std::thread::scope(|s| {
+        s.spawn(|| {
+            while !done.load(std::sync::atomic::Ordering::Relaxed) {
+                let (d, t) = progress.get(control);
+                bar.set("paths", d, t);
+                std::thread::sleep(std::time::Duration::from_millis(100));
+            }
+        });
+        let r = engine.run(RunOptions {
+            trace: a.trace.is_some(),
+        });
+        done.store(true, std::sync::atomic::Ordering::Relaxed);
+        r
+    });
+    bar.finish();
+    let report = report.map_err(|e| e.to_string())?;
+    let image = Image::read(&frame)?;
+    let _ = std::fs::remove_file(&frame);
+    let write = |p: &Path, v: &serde_json::Value| {
+        std::fs::write(p, serde_json::to_string_pretty(v).unwrap() + "\n")
+            .map_err(|e| format!("{}: {e}", p.display()))
+    };
+    if let Some(p) = &a.stats {
+        write(p, &report.stats)?;
+    }
+    if let (Some(p), Some(t)) = (&a.trace, &report.trace) {
+        write(p, t)?;
+    }
+    let s = &report.stats;
+    let rays = rays_traced(s);
+    let wall = s["wall_seconds"].as_f64().unwrap_or(0.0);
+    Ok((
+        image,
+        format!(
+            "{wall:.2} s, {:.2} Mrays/s, storage read {:.1} MB, cache hits {} misses {}",
+            rays as f64 / wall.max(1e-9) * 1e-6,
+            s["cache"]["storage_bytes_read"].as_f64().unwrap_or(0.0) / 1e6,
+            s["cache"]["hits"],
+            s["cache"]["misses"]
+        ),
+    ))
+}
+
+/// Path and shadow rays traced (each once, however many chunks it crossed): what the tracing
+/// kernels took in, less what they sent back to themselves for the next chunk.
+pub fn rays_traced(stats: &serde_json::Value) -> u64 {
+    let k = &stats["kernels"];
+    let count = |name: &str| {
+        let items: u64 = ["cpu", "gpu"]
+            .iter()
+            .map(|p| k[name][p]["items_in"].as_u64().unwrap_or(0))
+            .sum();
+        items.saturating_sub(k[name]["ports"]["continue"].as_u64().unwrap_or(0))
+    };
+    count("ray_trace") + count("shadow_trace")
+}
+
+fn value_plugin<'a>(engine: &'a Engine, name: &str) -> Option<&'a str> {
+    engine.plugin_of(name)
+}
