@@ -242,6 +242,11 @@ pub fn render(a: RenderArgs) -> Result<(), String> {
     }
     let spp = a.spp.unwrap_or(scene.render.spp);
     let max_depth = a.max_depth.unwrap_or(scene.render.max_depth);
+    let pipeline_depth = a
+        .max_depth
+        .is_none()
+        .then(|| pipeline_max_depth(&a))
+        .flatten();
     let (image, summary) = match a.engine {
         EngineKind::Incore => {
             let bar = Bar::new("render");
@@ -270,8 +275,9 @@ pub fn render(a: RenderArgs) -> Result<(), String> {
                 ),
             )
         }
-        EngineKind::Pipeline => run_pipeline(&a, &dir, spp, max_depth)?,
+        EngineKind::Pipeline => run_pipeline(&a, &dir, spp, a.max_depth)?,
     };
+    let max_depth = pipeline_depth.unwrap_or(max_depth);
     write_outputs(&image, &exr, &png)?;
     eprintln!(
         "{}x{} at {spp} spp, max depth {max_depth}: {summary}; wrote {} and {}",
@@ -283,11 +289,25 @@ pub fn render(a: RenderArgs) -> Result<(), String> {
     Ok(())
 }
 
+/// The `max_depth` the pipeline file gives its control kernel, if any.
+fn pipeline_max_depth(a: &RenderArgs) -> Option<u32> {
+    let text = match &a.pipeline {
+        Some(p) => std::fs::read_to_string(p).ok()?,
+        None => PATHTRACER.to_owned(),
+    };
+    let v: serde_json::Value = serde_json::from_str(&text).ok()?;
+    let control = v["kernels"]
+        .as_array()?
+        .iter()
+        .find(|k| k["plugin"] == "pt_control")?;
+    control["config"]["max_depth"].as_u64().map(|d| d as u32)
+}
+
 fn run_pipeline(
     a: &RenderArgs,
     dir: &Path,
     spp: u32,
-    max_depth: u32,
+    max_depth: Option<u32>,
 ) -> Result<(Image, String), String> {
     let (mut value, path): (serde_json::Value, PathBuf) = match &a.pipeline {
         Some(p) => {
@@ -330,8 +350,8 @@ fn run_pipeline(
         if TAKES_SEED.contains(&plugin) {
             sets.push(format!("kernels.{name}.config.seed={}", a.seed));
         }
-        if TAKES_MAX_DEPTH.contains(&plugin) {
-            sets.push(format!("kernels.{name}.config.max_depth={max_depth}"));
+        if let (Some(d), true) = (max_depth, TAKES_MAX_DEPTH.contains(&plugin)) {
+            sets.push(format!("kernels.{name}.config.max_depth={d}"));
         }
     }
     sets.extend(a.set.iter().cloned());

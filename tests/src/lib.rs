@@ -43,11 +43,21 @@ pub fn scratch(name: &str) -> PathBuf {
     d
 }
 
-/// Runs `outcore` with `args`, with plugins found next to the binary.
+/// Runs `outcore` with `args`, with plugins found next to the binary and scene caches in a
+/// directory private to this test process.
 pub fn outcore(args: &[&str]) -> Output {
+    outcore_with_cache(
+        &std::env::temp_dir().join(format!("outcore-test-cache-{}", std::process::id())),
+        args,
+    )
+}
+
+/// Runs `outcore` with `args` and its scene cache (`OUTCORE_CACHE`) in `cache`.
+pub fn outcore_with_cache(cache: &Path, args: &[&str]) -> Output {
     Command::new(outcore_bin())
         .args(args)
         .env("RUST_LOG", "warn")
+        .env("OUTCORE_CACHE", cache)
         .output()
         .expect("run outcore")
 }

@@ -27,3 +27,5 @@ pub const KIND_GEOMETRY: u32 = 0x5054_0001;
 pub const KIND_TEXTURE: u32 = 0x5054_0002;
 /// Chunk kind of the light table.
 pub const KIND_LIGHTS: u32 = 0x5054_0003;
+/// The vector library the item and chunk types are built on.
+pub use glam;

@@ -146,3 +146,106 @@ impl<'a> LightTable<'a> {
         self.lights.get(i.min(self.lights.len().saturating_sub(1)))
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Chi-square of observed counts against expected ones (bins with expectation >= 5).
+    fn chi2(observed: &[f64], expected: &[f64]) -> (f64, usize) {
+        let mut c = 0.0;
+        let mut dof = 0usize;
+        for (o, e) in observed.iter().zip(expected) {
+            if *e >= 5.0 {
+                c += (o - e) * (o - e) / e;
+                dof += 1;
+            }
+        }
+        (c, dof.saturating_sub(1))
+    }
+
+    fn critical(dof: usize) -> f64 {
+        let (k, z) = (dof as f64, 3.72);
+        let a = 2.0 / (9.0 * k);
+        k * (1.0 - a + z * a.sqrt()).powi(3)
+    }
+
+    #[test]
+    fn lights_are_picked_in_proportion_to_power() {
+        let lights: Vec<LightSource> = (0..12)
+            .map(|i| {
+                let s = 1.0 + i as f32 * 0.7;
+                (
+                    [i as f32, 0.0, 0.0],
+                    [s, 0.0, 0.0],
+                    [0.0, 0.0, 1.0 + (i % 3) as f32],
+                    [1.0 + (i % 4) as f32, 1.0, 0.5],
+                )
+            })
+            .collect();
+        let (payload, pdf_area) = encode(&lights);
+        let table = LightTable::parse(&payload).unwrap();
+        let n = 200_000;
+        let mut counts = vec![0f64; lights.len()];
+        for i in 0..n {
+            let u = crate::rng::uniform(5, i, 0, 0, crate::rng::Purpose::LightSelect);
+            let l = table.pick(u).unwrap();
+            counts[table
+                .lights
+                .iter()
+                .position(|x| std::ptr::eq(x, l))
+                .unwrap()] += 1.0;
+        }
+        let total: f32 = table.lights.iter().map(|l| power(l.le, l.area)).sum();
+        let expected: Vec<f64> = table
+            .lights
+            .iter()
+            .map(|l| (power(l.le, l.area) / total) as f64 * n as f64)
+            .collect();
+        let (c, dof) = chi2(&counts, &expected);
+        assert!(c < critical(dof), "chi2 {c} with {dof} dof");
+        for (l, p) in table.lights.iter().zip(pdf_area) {
+            assert!((l.pmf / l.area - p).abs() < 1e-6);
+        }
+    }
+
+    #[test]
+    fn points_are_uniform_over_the_triangle() {
+        // The warp used by light sampling: (sqrt(u) (1 - v), sqrt(u) v).
+        let grid = 8;
+        let mut counts = vec![0f64; grid * grid];
+        let n = 200_000;
+        let mut inside = 0.0;
+        for i in 0..n {
+            let u = crate::rng::uniform(9, i, 0, 0, crate::rng::Purpose::LightU);
+            let v = crate::rng::uniform(9, i, 0, 0, crate::rng::Purpose::LightV);
+            let su = u.sqrt();
+            let (b1, b2) = (su * (1.0 - v), su * v);
+            // In the unit right triangle (0,0) (1,0) (0,1) spanned by the edges.
+            let (x, y) = (b1, b2);
+            assert!(x >= 0.0 && y >= 0.0 && x + y <= 1.0 + 1e-6);
+            counts[((y * grid as f32) as usize).min(grid - 1) * grid
+                + ((x * grid as f32) as usize).min(grid - 1)] += 1.0;
+            inside += 1.0;
+        }
+        // Expected: each grid cell's area inside the triangle, times n / (1/2).
+        let mut expected = vec![0f64; grid * grid];
+        let sub = 64;
+        for cy in 0..grid {
+            for cx in 0..grid {
+                let mut a = 0;
+                for sy in 0..sub {
+                    for sx in 0..sub {
+                        let x = (cx as f64 + (sx as f64 + 0.5) / sub as f64) / grid as f64;
+                        let y = (cy as f64 + (sy as f64 + 0.5) / sub as f64) / grid as f64;
+                        a += usize::from(x + y <= 1.0);
+                    }
+                }
+                expected[cy * grid + cx] =
+                    a as f64 / (sub * sub) as f64 / (grid * grid) as f64 * 2.0 * inside;
+            }
+        }
+        let (c, dof) = chi2(&counts, &expected);
+        assert!(c < critical(dof), "chi2 {c} with {dof} dof");
+    }
+}

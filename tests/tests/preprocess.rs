@@ -1,0 +1,340 @@
+//! Preprocessing: exact triangle-to-chunk assignment, BVH correctness, chunk sizes,
+//! determinism, and one fixture per class of bad input.
+
+use outcore_runtime::static_data::StaticData;
+use outcore_tests::{outcore, scratch, workspace_root};
+use pt_common::geometry::{intersect, GeometryChunk};
+use pt_common::items::Ray;
+use pt_common::scene::Scene;
+use std::collections::{BTreeMap, BTreeSet};
+use std::path::{Path, PathBuf};
+
+type Glam = pt_common::glam::Vec3;
+
+/// A deterministic triangle soup on a 1/64 grid (exactly representable, so the triangles
+/// read back bit for bit), small and large triangles mixed, as an OBJ plus a scene JSON.
+fn soup(dir: &Path, n: usize) -> PathBuf {
+    let mut x = 12345u32;
+    let mut next = |scale: f32| {
+        x = pt_common::rng::pcg(x);
+        ((x % 1024) as f32 / 64.0) * scale / 16.0
+    };
+    let mut obj = String::new();
+    for i in 0..n {
+        let size = if i % 50 == 0 { 16.0 } else { 1.5 };
+        let base = [next(16.0), next(16.0), next(16.0)];
+        for _ in 0..3 {
+            obj += &format!(
+                "v {} {} {}\n",
+                base[0] + next(size),
+                base[1] + next(size),
+                base[2] + next(size)
+            );
+        }
+        obj += &format!("f {} {} {}\n", 3 * i + 1, 3 * i + 2, 3 * i + 3);
+    }
+    std::fs::write(dir.join("soup.obj"), obj).unwrap();
+    let scene = serde_json::json!({
+        "camera": {"eye": [8, 8, -30], "target": [8, 8, 8], "up": [0, 1, 0], "fov_y_deg": 40, "width": 64, "height": 64},
+        "models": [{"obj": "soup.obj"}],
+    });
+    let p = dir.join("soup.json");
+    std::fs::write(&p, scene.to_string()).unwrap();
+    p
+}
+
+fn preprocess(input: &Path, out: &Path, extra: &[&str]) -> std::process::Output {
+    let mut args = vec![
+        "preprocess",
+        input.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ];
+    args.extend_from_slice(extra);
+    outcore(&args)
+}
+
+/// Closed triangle-box overlap by the separating axis theorem (Akenine-Möller), written
+/// independently of the preprocessor's clipping.
+fn overlaps(min: Glam, max: Glam, t: &[Glam; 3]) -> bool {
+    let c = (min + max) * 0.5;
+    let h = (max - min) * 0.5;
+    let v = t.map(|p| p - c);
+    let e = [v[1] - v[0], v[2] - v[1], v[0] - v[2]];
+    let test = |axis: Glam| {
+        let p = v.map(|q| axis.dot(q));
+        let r = h.x * axis.x.abs() + h.y * axis.y.abs() + h.z * axis.z.abs();
+        !(p.iter().cloned().fold(f32::MAX, f32::min) > r
+            || p.iter().cloned().fold(f32::MIN, f32::max) < -r)
+    };
+    for u in [Glam::X, Glam::Y, Glam::Z] {
+        if !test(u) {
+            return false;
+        }
+        for edge in e {
+            let a = u.cross(edge);
+            if a.length_squared() > 0.0 && !test(a) {
+                return false;
+            }
+        }
+    }
+    let n = e[0].cross(e[1]);
+    test(n)
+}
+
+fn chunks(dir: &Path) -> (Scene, StaticData) {
+    let data = StaticData::open(dir).unwrap();
+    let scene = Scene::from_application_json(&data.application_json).unwrap();
+    (scene, data)
+}
+
+#[test]
+fn triangles_land_in_exactly_the_chunks_whose_cells_they_touch() {
+    let dir = scratch("pre-exact");
+    let input = soup(&dir, 4000);
+    let out = dir.join("static");
+    let r = preprocess(&input, &out, &["--chunk-mb", "0.02"]);
+    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+    let (scene, data) = chunks(&out);
+    let limit = (0.02 * 1048576.0) as u64;
+    let mut found: BTreeMap<[u32; 9], BTreeSet<u32>> = BTreeMap::new();
+    let mut geometry = 0;
+    for cell in &scene.top.cells {
+        let Some(id) = cell.chunk else { continue };
+        geometry += 1;
+        let chunk = data.read(id).unwrap();
+        assert!(
+            chunk.payload().len() as u64 <= limit,
+            "chunk {id} is {} bytes",
+            chunk.payload().len()
+        );
+        let g = GeometryChunk::parse(chunk.payload()).unwrap();
+        for t in g.tris {
+            let p0 = Glam::from(t.p0);
+            let key = [p0, p0 + Glam::from(t.e1), p0 + Glam::from(t.e2)];
+            let bits: Vec<u32> = key
+                .iter()
+                .flat_map(|v| v.to_array())
+                .map(f32::to_bits)
+                .collect();
+            found
+                .entry(bits.try_into().unwrap())
+                .or_default()
+                .insert(id);
+        }
+    }
+    assert!(
+        geometry >= 8,
+        "the soup should need several chunks, got {geometry}"
+    );
+    // Every input triangle, computed as the preprocessor computes p1 and p2 back from edges.
+    let text = std::fs::read_to_string(dir.join("soup.obj")).unwrap();
+    let verts: Vec<Glam> = text
+        .lines()
+        .filter_map(|l| l.strip_prefix("v "))
+        .map(|l| {
+            let c: Vec<f32> = l.split_whitespace().map(|x| x.parse().unwrap()).collect();
+            Glam::new(c[0], c[1], c[2])
+        })
+        .collect();
+    assert_eq!(
+        found.len(),
+        verts.len() / 3,
+        "every triangle is stored at least once"
+    );
+    for tri in verts.chunks(3) {
+        let p0 = tri[0];
+        let key = [p0, p0 + (tri[1] - p0), p0 + (tri[2] - p0)];
+        let bits: Vec<u32> = key
+            .iter()
+            .flat_map(|v| v.to_array())
+            .map(f32::to_bits)
+            .collect();
+        let got = found
+            .get(&<[u32; 9]>::try_from(bits).unwrap())
+            .expect("triangle stored");
+        let want: BTreeSet<u32> = scene
+            .top
+            .cells
+            .iter()
+            .filter(|c| {
+                c.chunk.is_some()
+                    && overlaps(
+                        Glam::from(c.min),
+                        Glam::from(c.max),
+                        &[tri[0], tri[1], tri[2]],
+                    )
+            })
+            .map(|c| c.chunk.unwrap())
+            .collect();
+        assert_eq!(got, &want, "triangle {tri:?}");
+    }
+}
+
+#[test]
+fn chunk_bvh_closest_hit_equals_brute_force() {
+    let dir = scratch("pre-bvh");
+    let input = soup(&dir, 3000);
+    let out = dir.join("static");
+    assert!(
+        preprocess(&input, &out, &["--chunk-mb", "0.05", "--split", "median"])
+            .status
+            .success()
+    );
+    let (scene, data) = chunks(&out);
+    let mut x = 7u32;
+    let mut u = || {
+        x = pt_common::rng::pcg(x);
+        (x >> 8) as f32 / 16_777_216.0
+    };
+    let mut tested = 0;
+    for cell in scene.top.cells.iter().filter(|c| c.chunk.is_some()) {
+        let chunk = data.read(cell.chunk.unwrap()).unwrap();
+        let g = GeometryChunk::parse(chunk.payload()).unwrap();
+        let (min, max) = (Glam::from(cell.min), Glam::from(cell.max));
+        for _ in 0..300 {
+            let org = min + (max - min) * Glam::new(u(), u(), u());
+            let dir = Glam::new(u() - 0.5, u() - 0.5, u() - 0.5).normalize();
+            let ray = Ray {
+                org: org.into(),
+                t_enter: 0.0,
+                dir: dir.into(),
+                t_max: f32::INFINITY,
+            };
+            // The chunk answers for the part of the ray inside its cell.
+            let (_, t1) = pt_common::geometry::slab(min, max, org, Glam::ONE / dir);
+            let brute = g
+                .tris
+                .iter()
+                .filter_map(|t| intersect(t, org, dir).map(|h| h.0))
+                .filter(|&t| t > 0.0 && t <= t1)
+                .fold(f32::INFINITY, f32::min);
+            let bvh = g.closest_hit(&ray, t1).map_or(f32::INFINITY, |h| h.t);
+            assert_eq!(bvh, brute, "cell {:?} ray {org} {dir}", cell.chunk);
+            assert_eq!(g.any_hit(&ray, t1.next_up()), brute.is_finite());
+            tested += 1;
+        }
+    }
+    assert!(tested > 1000);
+}
+
+#[test]
+fn the_same_input_gives_the_same_bytes() {
+    let dir = scratch("pre-determinism");
+    let input = soup(&dir, 1500);
+    let (a, b) = (dir.join("a"), dir.join("b"));
+    assert!(preprocess(&input, &a, &["--chunk-mb", "0.03"])
+        .status
+        .success());
+    assert!(preprocess(&input, &b, &["--chunk-mb", "0.03"])
+        .status
+        .success());
+    let files: Vec<_> = std::fs::read_dir(&a)
+        .unwrap()
+        .map(|e| e.unwrap().file_name())
+        .collect();
+    assert!(files.len() > 3);
+    for f in files {
+        assert_eq!(
+            std::fs::read(a.join(&f)).unwrap(),
+            std::fs::read(b.join(&f)).unwrap(),
+            "{f:?} differs"
+        );
+    }
+}
+
+#[test]
+fn an_existing_output_is_refused_and_nothing_partial_is_left() {
+    let dir = scratch("pre-refuse");
+    let input = soup(&dir, 100);
+    let out = dir.join("static");
+    assert!(preprocess(&input, &out, &[]).status.success());
+    let before = std::fs::read(out.join("manifest.json")).unwrap();
+    let r = preprocess(&input, &out, &[]);
+    assert_eq!(r.status.code(), Some(1));
+    assert!(String::from_utf8_lossy(&r.stderr).contains("already exists; pass --force"));
+    assert_eq!(
+        std::fs::read(out.join("manifest.json")).unwrap(),
+        before,
+        "untouched"
+    );
+    // A failing run (bad input) with --force leaves the old directory and no partial one.
+    std::fs::write(dir.join("soup.obj"), "v 0 0 0\nv 1 0 0\nf 1 2 3\n").unwrap();
+    assert_eq!(
+        preprocess(&input, &out, &["--force"]).status.code(),
+        Some(1)
+    );
+    assert_eq!(std::fs::read(out.join("manifest.json")).unwrap(), before);
+    let leftovers: Vec<_> = std::fs::read_dir(&dir)
+        .unwrap()
+        .map(|e| e.unwrap().file_name())
+        .filter(|n| n.to_string_lossy().starts_with('.'))
+        .collect();
+    assert!(leftovers.is_empty(), "{leftovers:?}");
+}
+
+/// One fixture per class of bad input under tests/fixtures/scenes/bad, with the message it must give.
+const BAD: &[(&str, &[&str])] = &[
+    ("missing-model.json", &["no-such-model.obj", "no such file"]),
+    (
+        "malformed-scene.json",
+        &["malformed-scene.json", "malformed scene"],
+    ),
+    (
+        "nan-vertex.obj",
+        &["nan-vertex.obj", "line 3", "not finite"],
+    ),
+    (
+        "index-out-of-range.obj",
+        &[
+            "index-out-of-range.obj",
+            "line 5",
+            "index out of range",
+            "vertex 7",
+        ],
+    ),
+    (
+        "missing-texture.json",
+        &["no-such-texture.png", "cannot read texture", "map_Kd"],
+    ),
+    (
+        "unsupported-texture.json",
+        &["texture.tga", "unsupported texture format"],
+    ),
+    ("empty.obj", &["empty.obj", "empty scene"]),
+    ("empty-scene.json", &["empty-scene.json", "no models"]),
+    ("missing-mtl.obj", &["missing-mtl.obj", "no-such.mtl"]),
+];
+
+#[test]
+fn every_bad_input_gives_its_own_clear_error() {
+    let fixtures = workspace_root().join("tests/fixtures/scenes/bad");
+    let dir = scratch("pre-bad");
+    for (file, needles) in BAD {
+        let out = dir.join(file.replace('.', "-"));
+        let r = preprocess(&fixtures.join(file), &out, &[]);
+        let err = String::from_utf8_lossy(&r.stderr);
+        assert_eq!(r.status.code(), Some(1), "{file}: {err}");
+        for n in *needles {
+            assert!(err.contains(n), "{file}: expected {n:?} in {err}");
+        }
+        assert!(!out.exists(), "{file}: no output directory after a failure");
+    }
+}
+
+#[test]
+fn degenerate_triangles_are_dropped_and_counted() {
+    let fixtures = workspace_root().join("tests/fixtures/scenes/bad");
+    let dir = scratch("pre-degenerate");
+    let r = preprocess(&fixtures.join("degenerate.obj"), &dir.join("out"), &[]);
+    let err = String::from_utf8_lossy(&r.stderr);
+    assert!(r.status.success(), "{err}");
+    assert!(err.contains("dropped 2 degenerate"), "{err}");
+    let (scene, _) = chunks(&dir.join("out"));
+    assert_eq!(scene.stats.degenerate_dropped, 2);
+    assert_eq!(
+        scene.stats.triangles_in,
+        1 + 2,
+        "one real triangle plus the default light's two"
+    );
+}

@@ -1,0 +1,426 @@
+//! The path tracer end to end through `outcore render`: agreement with Mitsuba 3's reference,
+//! bit-identical images across threads, cache sizes and engines, a white furnace, the
+//! direct-lighting pipeline, and bad input.
+
+use outcore_tests::compare::{compare, read_exr};
+use outcore_tests::{outcore, outcore_with_cache, scratch, workspace_root};
+use std::path::{Path, PathBuf};
+
+fn shared() -> PathBuf {
+    let p = workspace_root().join("../shared");
+    assert!(
+        p.join("peers/mitsuba/reference_4096spp.exr").is_file(),
+        "{} must hold the Mitsuba reference (the repository's sibling shared/ directory)",
+        p.display()
+    );
+    p
+}
+
+fn ok(args: &[&str]) -> String {
+    let r = outcore(args);
+    let err = String::from_utf8_lossy(&r.stderr).into_owned();
+    assert!(r.status.success(), "outcore {args:?} failed: {err}");
+    err
+}
+
+fn pixels(p: &Path) -> Vec<f32> {
+    read_exr(p).unwrap().data
+}
+
+/// The Cornell box at 512x512 and 32 spp against Mitsuba 3's 4096-spp reference. Mitsuba's
+/// own 64-spp render has a corrected relMSE of 0.002498 (peers/mitsuba/README.txt); the
+/// error of an unbiased estimator scales as 1/spp, so at 32 spp Mitsuba would score about
+/// 0.0050. outcore must stay within 2x of that, with every channel's mean within 1 %.
+#[test]
+fn cornell_box_matches_the_mitsuba_reference() {
+    let refs = shared().join("peers/mitsuba");
+    let dir = scratch("render-mitsuba");
+    let exr = dir.join("cornell.exr");
+    ok(&[
+        "render",
+        "--spp",
+        "32",
+        "--seed",
+        "3",
+        "--out",
+        exr.to_str().unwrap(),
+    ]);
+    let r = read_exr(&refs.join("reference_4096spp.exr")).unwrap();
+    let var = read_exr(&refs.join("reference_4096spp_var.exr")).unwrap();
+    let m = compare(&read_exr(&exr).unwrap(), &r, Some(&var)).unwrap();
+    let mitsuba_at_32 = 0.002498 * 64.0 / 32.0;
+    assert!(
+        m.rel_mse_corrected <= 2.0 * mitsuba_at_32,
+        "corrected relMSE {} > 2 x {mitsuba_at_32}",
+        m.rel_mse_corrected
+    );
+    for (c, e) in m.mean_ratio_error.iter().enumerate() {
+        assert!(e.abs() < 0.01, "channel {c} mean off by {:.3} %", e * 100.0);
+    }
+}
+
+/// A multi-chunk scene with every material kind: the Cornell box, a glossy
+/// (Ashikhmin-Shirley) bunny, and the textured Spot.
+fn mixed_scene(dir: &Path) -> PathBuf {
+    let models = shared().join("scenes/models");
+    outcore_preprocess::assets::write_cornell(dir).unwrap();
+    std::fs::copy(
+        models.join("spot_texture.png"),
+        dir.join("spot_texture.png"),
+    )
+    .unwrap();
+    std::fs::copy(models.join("spot_triangulated.obj"), dir.join("spot.obj")).unwrap();
+    std::fs::write(dir.join("bunny.obj"), outcore_preprocess::assets::BUNNY_OBJ).unwrap();
+    let scene = serde_json::json!({
+        "camera": {"eye": [278, 273, -800], "target": [278, 273, 0], "up": [0, 1, 0], "fov_y_deg": 39.3, "width": 96, "height": 96},
+        "models": [
+            {"obj": "cornell.obj"},
+            {"obj": "bunny.obj", "transform": {"translate": [420, -30, 130], "scale": 1300},
+             "material": {"kd": [0.3, 0.35, 0.5], "ks": [0.4, 0.4, 0.4], "nu": 80, "nv": 10}},
+            {"obj": "spot.obj", "transform": {"translate": [160, 230, 150], "rotate_deg": [0, 150, 0], "scale": 90},
+             "material": {"map_kd": "spot_texture.png"}}
+        ],
+        "render": {"spp": 4, "max_depth": 6}
+    });
+    let p = dir.join("mixed.json");
+    std::fs::write(&p, scene.to_string()).unwrap();
+    let out = dir.join("static");
+    ok(&[
+        "preprocess",
+        p.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+        "--chunk-mb",
+        "0.5",
+        "--tile-px",
+        "128",
+    ]);
+    out
+}
+
+#[test]
+fn images_are_bit_identical_across_threads_cache_sizes_and_engines() {
+    let dir = scratch("render-identical");
+    let scene = mixed_scene(&dir);
+    let data = outcore_runtime::static_data::StaticData::open(&scene).unwrap();
+    let kinds: Vec<u32> = data.chunks.iter().map(|c| c.kind).collect();
+    assert!(
+        kinds
+            .iter()
+            .filter(|&&k| k == pt_common::KIND_GEOMETRY)
+            .count()
+            >= 3,
+        "several geometry chunks"
+    );
+    assert!(kinds.contains(&pt_common::KIND_TEXTURE), "texture tiles");
+    let largest = data
+        .chunks
+        .iter()
+        .map(|c| c.resident_bytes())
+        .max()
+        .unwrap() as f64
+        / 1048576.0;
+    let s = scene.to_str().unwrap();
+    let render = |name: &str, extra: &[&str]| {
+        let exr = dir.join(name);
+        let seed = if extra.contains(&"--seed") {
+            vec![]
+        } else {
+            vec!["--seed", "11"]
+        };
+        let mut args = vec!["render", s, "--out", exr.to_str().unwrap()];
+        args.extend_from_slice(&seed);
+        args.extend_from_slice(extra);
+        (ok(&args), pixels(&exr))
+    };
+    let one_chunk = format!("{largest}");
+    let (_, base) = render("t1.exr", &["--threads", "1"]);
+    let (log, small) = render(
+        "t2-small-cache.exr",
+        &["--threads", "2", "--ram-cache-mb", &one_chunk],
+    );
+    let (_, incore) = render("incore.exr", &["--threads", "2", "--engine", "incore"]);
+    assert!(
+        !log.contains("misses 0"),
+        "a one-chunk cache must miss: {log}"
+    );
+    let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+    assert_eq!(
+        bits(&base),
+        bits(&small),
+        "1 thread, all cached vs 2 threads, one chunk cached"
+    );
+    assert_eq!(bits(&base), bits(&incore), "pipeline vs in-core baseline");
+    let mean = base.iter().map(|&v| v as f64).sum::<f64>() / base.len() as f64;
+    assert!(mean > 0.05, "the image is lit (mean {mean})");
+    let (_, other_seed) = render("seed.exr", &["--seed", "12"]);
+    assert_ne!(bits(&base), bits(&other_seed), "the seed changes the noise");
+}
+
+/// Writes an icosphere of radius `r` around `c` (subdivided `n` times) as OBJ faces, facing
+/// outwards or inwards, starting at vertex index `base`.
+fn icosphere(c: [f32; 3], r: f32, n: u32, inward: bool, base: usize, out: &mut String) -> usize {
+    let t = (1.0 + 5f32.sqrt()) / 2.0;
+    let mut v: Vec<[f32; 3]> = vec![
+        [-1., t, 0.],
+        [1., t, 0.],
+        [-1., -t, 0.],
+        [1., -t, 0.],
+        [0., -1., t],
+        [0., 1., t],
+        [0., -1., -t],
+        [0., 1., -t],
+        [t, 0., -1.],
+        [t, 0., 1.],
+        [-t, 0., -1.],
+        [-t, 0., 1.],
+    ];
+    let mut f: Vec<[usize; 3]> = vec![
+        [0, 11, 5],
+        [0, 5, 1],
+        [0, 1, 7],
+        [0, 7, 10],
+        [0, 10, 11],
+        [1, 5, 9],
+        [5, 11, 4],
+        [11, 10, 2],
+        [10, 7, 6],
+        [7, 1, 8],
+        [3, 9, 4],
+        [3, 4, 2],
+        [3, 2, 6],
+        [3, 6, 8],
+        [3, 8, 9],
+        [4, 9, 5],
+        [2, 4, 11],
+        [6, 2, 10],
+        [8, 6, 7],
+        [9, 8, 1],
+    ];
+    for _ in 0..n {
+        let mut g = Vec::new();
+        let mut mid = std::collections::HashMap::new();
+        let mut m = |a: usize, b: usize, v: &mut Vec<[f32; 3]>| {
+            *mid.entry((a.min(b), a.max(b))).or_insert_with(|| {
+                v.push([0, 1, 2].map(|k| (v[a][k] + v[b][k]) / 2.0));
+                v.len() - 1
+            })
+        };
+        for [a, b, c] in f {
+            let (ab, bc, ca) = (m(a, b, &mut v), m(b, c, &mut v), m(c, a, &mut v));
+            g.extend([[a, ab, ca], [b, bc, ab], [c, ca, bc], [ab, bc, ca]]);
+        }
+        f = g;
+    }
+    for p in &v {
+        let l = (p[0] * p[0] + p[1] * p[1] + p[2] * p[2]).sqrt();
+        out.push_str(&format!(
+            "v {} {} {}\n",
+            c[0] + p[0] / l * r,
+            c[1] + p[1] / l * r,
+            c[2] + p[2] / l * r
+        ));
+    }
+    for [a, b, cc] in f {
+        let (b, cc) = if inward { (cc, b) } else { (b, cc) };
+        out.push_str(&format!(
+            "f {} {} {}\n",
+            base + a + 1,
+            base + b + 1,
+            base + cc + 1
+        ));
+    }
+    base + v.len()
+}
+
+/// A closed white (albedo 1) Lambertian sphere inside an enclosure that emits radiance 1
+/// inwards: every point of the convex sphere sees only the enclosure, so every pixel, on
+/// the sphere or not, converges to exactly 1.
+#[test]
+fn white_furnace_converges_to_the_emitted_radiance() {
+    let dir = scratch("render-furnace");
+    let mut obj = String::from("mtllib furnace.mtl\nusemtl enclosure\n");
+    let base = icosphere([0.0; 3], 10.0, 2, true, 0, &mut obj);
+    obj.push_str("usemtl white\n");
+    icosphere([0.0; 3], 2.0, 3, false, base, &mut obj);
+    std::fs::write(dir.join("furnace.obj"), obj).unwrap();
+    std::fs::write(
+        dir.join("furnace.mtl"),
+        "newmtl enclosure\nKd 0 0 0\nKe 1 1 1\nnewmtl white\nKd 1 1 1\n",
+    )
+    .unwrap();
+    let scene = serde_json::json!({
+        "camera": {"eye": [0, 0, -6], "target": [0, 0, 0], "up": [0, 1, 0], "fov_y_deg": 50, "width": 64, "height": 64},
+        "models": [{"obj": "furnace.obj"}], "render": {"spp": 64, "max_depth": 4}
+    });
+    std::fs::write(dir.join("furnace.json"), scene.to_string()).unwrap();
+    let out = dir.join("static");
+    ok(&[
+        "preprocess",
+        dir.join("furnace.json").to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    let exr = dir.join("furnace.exr");
+    ok(&[
+        "render",
+        out.to_str().unwrap(),
+        "--out",
+        exr.to_str().unwrap(),
+    ]);
+    let px = pixels(&exr);
+    let mean = px.iter().map(|&v| v as f64).sum::<f64>() / px.len() as f64;
+    assert!(
+        (mean - 1.0).abs() < 0.01,
+        "mean radiance {mean}, expected 1"
+    );
+    // The centre pixels see the sphere; they converge to 1 too.
+    let centre: Vec<f32> = (28..36)
+        .flat_map(|y| (28..36).flat_map(move |x| (0..3).map(move |c| (y * 64 + x) * 3 + c)))
+        .map(|i| px[i])
+        .collect();
+    let cmean = centre.iter().map(|&v| v as f64).sum::<f64>() / centre.len() as f64;
+    assert!(
+        (cmean - 1.0).abs() < 0.03,
+        "sphere radiance {cmean}, expected 1"
+    );
+}
+
+#[test]
+fn the_direct_lighting_pipeline_equals_depth_two_path_tracing() {
+    let dir = scratch("render-direct");
+    let rt = workspace_root().join("pipelines/raytracer.json");
+    let (a, b, c) = (dir.join("rt.exr"), dir.join("pt2.exr"), dir.join("pt.exr"));
+    ok(&[
+        "render",
+        "--pipeline",
+        rt.to_str().unwrap(),
+        "--spp",
+        "2",
+        "--out",
+        a.to_str().unwrap(),
+    ]);
+    ok(&[
+        "render",
+        "--max-depth",
+        "2",
+        "--spp",
+        "2",
+        "--out",
+        b.to_str().unwrap(),
+    ]);
+    ok(&["render", "--spp", "2", "--out", c.to_str().unwrap()]);
+    let (a, b, c) = (pixels(&a), pixels(&b), pixels(&c));
+    assert_eq!(a, b);
+    // Away from the light itself (radiance 17), indirect light adds a lot.
+    let sum = |v: &[f32]| v.iter().map(|&x| x.min(1.0) as f64).sum::<f64>();
+    assert!(
+        sum(&c) > 1.3 * sum(&a),
+        "indirect light adds energy: {} vs {}",
+        sum(&c),
+        sum(&a)
+    );
+}
+
+#[test]
+fn bad_render_input_is_refused_clearly() {
+    let dir = scratch("render-bad");
+    let cache = dir.join("cache");
+    let err = |args: &[&str]| {
+        let r = outcore_with_cache(&cache, args);
+        assert_eq!(r.status.code(), Some(1), "{args:?} should fail");
+        String::from_utf8_lossy(&r.stderr).into_owned()
+    };
+    let exr = dir.join("x.exr");
+    let e = err(&[
+        "render",
+        "--pipeline",
+        "no-such-pipeline.json",
+        "--out",
+        exr.to_str().unwrap(),
+    ]);
+    assert!(
+        e.contains("no-such-pipeline.json") && e.contains("cannot read pipeline"),
+        "{e}"
+    );
+    let e = err(&["render", "--spp", "0"]);
+    assert!(e.contains("--spp must be at least 1"), "{e}");
+    let e = err(&["render", "--out", "/no/such/dir/x.exr"]);
+    assert!(
+        e.contains("/no/such/dir") && e.contains("cannot write there"),
+        "{e}"
+    );
+    std::fs::write(&exr, b"precious").unwrap();
+    let e = err(&["render", "--spp", "1", "--out", exr.to_str().unwrap()]);
+    assert!(e.contains("already exists; pass --force"), "{e}");
+    assert_eq!(
+        std::fs::read(&exr).unwrap(),
+        b"precious",
+        "nothing is overwritten without --force"
+    );
+    let broken = dir.join("broken.json");
+    let mut p: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(workspace_root().join("pipelines/pathtracer.json")).unwrap(),
+    )
+    .unwrap();
+    p["kernels"]
+        .as_array_mut()
+        .unwrap()
+        .retain(|k| k["name"] != "shade");
+    std::fs::write(&broken, p.to_string()).unwrap();
+    let e = err(&[
+        "render",
+        "--pipeline",
+        broken.to_str().unwrap(),
+        "--out",
+        dir.join("y.exr").to_str().unwrap(),
+    ]);
+    assert!(e.contains("unknown kernel \"shade\""), "{e}");
+    // A scene without lights renders black, with one warning.
+    std::fs::write(dir.join("dark.obj"), "v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n").unwrap();
+    std::fs::write(
+        dir.join("dark.json"),
+        r#"{"models": [{"obj": "dark.obj"}]}"#,
+    )
+    .unwrap();
+    let dark = dir.join("dark.exr");
+    let r = outcore_with_cache(
+        &cache,
+        &[
+            "render",
+            dir.join("dark.json").to_str().unwrap(),
+            "--spp",
+            "1",
+            "--out",
+            dark.to_str().unwrap(),
+        ],
+    );
+    let log = String::from_utf8_lossy(&r.stderr);
+    assert!(r.status.success(), "{log}");
+    assert_eq!(log.matches("no lights").count(), 1, "{log}");
+    assert!(pixels(&dark).iter().all(|&v| v == 0.0));
+    // A corrupt chunk is named.
+    let scene = dir.join("cache/scenes");
+    let cached = std::fs::read_dir(&scene)
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .find(|p| p.to_string_lossy().contains("dark-"))
+        .unwrap();
+    let chunk = cached.join("chunk-000000.bin");
+    let mut bytes = std::fs::read(&chunk).unwrap();
+    let n = bytes.len();
+    bytes[n - 5] ^= 0xff;
+    std::fs::write(&chunk, bytes).unwrap();
+    let e = err(&[
+        "render",
+        cached.to_str().unwrap(),
+        "--spp",
+        "1",
+        "--out",
+        dir.join("z.exr").to_str().unwrap(),
+    ]);
+    assert!(
+        e.contains("chunk-000000.bin") && e.contains("corrupt"),
+        "{e}"
+    );
+}
