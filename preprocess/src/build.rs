@@ -12,7 +12,7 @@
 //! Everything is written through [`StaticDataWriter`], so a failure leaves nothing that looks
 //! like a scene; spill files live in a sibling directory removed on every exit path.
 
-use crate::chunks::{self, CellTri};
+use crate::chunks;
 use crate::obj::{self, InputTri};
 pub use crate::partition::Split;
 use crate::partition::{self, Aabb, KdTree};
@@ -146,8 +146,9 @@ struct CellSpill {
 }
 
 impl CellSpill {
-    fn new(dir: &Path, cells: usize) -> CellSpill {
-        let cap = ((64usize << 20) / cells.max(1)).clamp(4096, 1 << 20);
+    /// Buffers of `budget` bytes in all, split among `cells`.
+    fn new(dir: &Path, cells: usize, budget: u64) -> CellSpill {
+        let cap = (budget as usize / cells.max(1)).clamp(4096, 1 << 20);
         CellSpill {
             dir: dir.to_owned(),
             buffers: vec![Vec::new(); cells],
@@ -446,7 +447,7 @@ pub fn preprocess(
     );
 
     // Pass 4: distribute triangles to cells; gather emitters.
-    let mut cells = CellSpill::new(&spill.0, tree.cells.len());
+    let mut cells = CellSpill::new(&spill.0, tree.cells.len(), opts.chunk_bytes);
     let mut light_sources: Vec<LightSource> = Vec::new();
     {
         let mut reader = BufReader::new(
@@ -537,9 +538,13 @@ pub fn preprocess(
                 continue;
             }
             let cell_box = tree.cells[c as usize];
-            let tris: Vec<CellTri> = recs.iter().map(|r| cell_tri(r, &material_pdf)).collect();
-            let payload = chunks::encode(&cell_box, &tris)
-                .map_err(|e| PreprocessError::new(out, format!("cell {c}: {e}")))?;
+            let payload = chunks::encode(
+                &cell_box,
+                recs.len(),
+                |i| padded_bounds(&recs[i]),
+                |i| cell_tri(&recs[i], &material_pdf),
+            )
+            .map_err(|e| PreprocessError::new(out, format!("cell {c}: {e}")))?;
             if payload.len() as u64 > opts.chunk_bytes && recs.len() > 1 {
                 if let Some((axis, at)) = split_plane(&cell_box, &recs) {
                     let (l, r) = partition::split_leaf(&mut tree, c, axis, at);
@@ -604,7 +609,7 @@ pub fn preprocess(
     Ok(summary)
 }
 
-fn cell_tri(r: &CellRecord, material_pdf: &[f32]) -> CellTri {
+fn cell_tri(r: &CellRecord, material_pdf: &[f32]) -> (TriGeom, Option<TriAttr>) {
     let p = r.tri.points();
     let geom = TriGeom {
         p0: r.tri.p[0],
@@ -620,14 +625,15 @@ fn cell_tri(r: &CellRecord, material_pdf: &[f32]) -> CellTri {
         flags: r.tri.flags,
         reserved: 0,
     });
-    CellTri {
-        geom,
-        attr,
-        bounds: Aabb {
-            min: r.min.into(),
-            max: r.max.into(),
-        },
-    }
+    (geom, attr)
+}
+
+/// The bounds of a reference's part inside its cell, padded: clipping rounds, and a few ulps
+/// of the coordinates' magnitude keep every hit point on that part inside its BVH leaf's box.
+fn padded_bounds(r: &CellRecord) -> Aabb {
+    let (min, max) = (Vec3::from(r.min), Vec3::from(r.max));
+    let pad = Vec3::splat(1e-6 * (1.0 + min.abs().max(max.abs()).max_element()));
+    Aabb { min: min - pad, max: max + pad }
 }
 
 /// A plane splitting an over-full cell: the median of its references' centres along the

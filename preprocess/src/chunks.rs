@@ -9,18 +9,6 @@ use pt_common::geometry::{
     self, BvhNode, GeomHeader, TriAttr, TriGeom, GEOM_MAGIC, GEOM_VERSION, MAX_BVH_DEPTH, NO_ATTR,
 };
 
-/// A triangle reference in a cell: the triangle, its attributes, and the bounds of its part
-/// inside the cell.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct CellTri {
-    /// The triangle (its `attr` field is assigned when the chunk is encoded).
-    pub geom: TriGeom,
-    /// Its attributes, if any.
-    pub attr: Option<TriAttr>,
-    /// Bounds of the part inside the cell.
-    pub bounds: Aabb,
-}
-
 struct Bounded(obvhs::aabb::Aabb);
 
 impl Boundable for Bounded {
@@ -35,72 +23,80 @@ pub fn estimated_bytes_per_ref(attr_fraction: f64) -> f64 {
     48.0 + 64.0 * attr_fraction + 24.0
 }
 
-/// Builds and encodes the chunk payload of `cell` holding `tris`.
-pub fn encode(cell: &Aabb, tris: &[CellTri]) -> Result<Vec<u8>, String> {
-    if tris.is_empty() {
+/// Builds and encodes the chunk payload of `cell` holding `count` triangle references;
+/// `bounds(i)` is the bounds of reference `i`'s part inside the cell and `tri(i)` its
+/// triangle and attributes (the triangle's `attr` field is assigned here). References are
+/// asked for by index so that no second copy of the cell's triangles is held.
+pub fn encode(
+    cell: &Aabb,
+    count: usize,
+    bounds: impl Fn(usize) -> Aabb,
+    tri: impl Fn(usize) -> (TriGeom, Option<TriAttr>),
+) -> Result<Vec<u8>, String> {
+    if count == 0 {
         return Err("a geometry chunk needs at least one triangle".into());
     }
-    let prims: Vec<Bounded> = tris
-        .iter()
-        .map(|t| {
-            // A zero-extent box (an axis-aligned triangle) is fine for the builder.
-            Bounded(obvhs::aabb::Aabb::new(
-                Vec3A::from(t.bounds.min),
-                Vec3A::from(t.bounds.max),
-            ))
+    let prims: Vec<Bounded> = (0..count)
+        .map(|i| {
+            let b = bounds(i);
+            Bounded(obvhs::aabb::Aabb::new(Vec3A::from(b.min), Vec3A::from(b.max)))
         })
         .collect();
     let mut params = BvhBuildParams::medium_build();
     params.max_prims_per_leaf = 4;
     let bvh = build_bvh2(&prims, params, &mut Default::default());
+    drop(prims);
     let mut nodes: Vec<BvhNode> = bvh
         .nodes
         .iter()
-        .map(|n| BvhNode {
-            min: n.aabb.min.into(),
-            prim_count: n.prim_count,
-            max: n.aabb.max.into(),
-            first: n.first_index,
-        })
+        .map(|n| BvhNode { min: n.aabb.min.into(), prim_count: n.prim_count, max: n.aabb.max.into(), first: n.first_index })
         .collect();
     if nodes.is_empty() {
         return Err("the BVH builder returned no nodes".into());
     }
     // Single-primitive BVHs may come back as a lone leaf; make sure the root is well formed.
     if nodes.len() == 1 && nodes[0].prim_count == 0 {
-        nodes[0].prim_count = tris.len() as u32;
+        nodes[0].prim_count = count as u32;
         nodes[0].first = 0;
     }
     let nodes = parents_first(&nodes);
-    let mut out_tris = Vec::with_capacity(bvh.primitive_indices.len());
-    let mut attrs = Vec::new();
-    for &i in &bvh.primitive_indices {
-        let t = &tris[i as usize];
-        let mut g = t.geom;
-        g.attr = match t.attr {
-            Some(a) => {
-                attrs.push(a);
-                attrs.len() as u32 - 1
-            }
-            None => NO_ATTR,
-        };
-        out_tris.push(g);
-    }
     let depth = bvh_depth(&nodes);
     if depth > MAX_BVH_DEPTH {
         return Err(format!("BVH depth {depth} exceeds {MAX_BVH_DEPTH}"));
     }
+    let order = &bvh.primitive_indices;
+    let attr_count = order.iter().filter(|&&i| tri(i as usize).1.is_some()).count();
     let header = GeomHeader {
         magic: GEOM_MAGIC,
         version: GEOM_VERSION,
-        tri_count: out_tris.len() as u32,
-        attr_count: attrs.len() as u32,
+        tri_count: order.len() as u32,
+        attr_count: attr_count as u32,
         node_count: nodes.len() as u32,
         cell_min: cell.min.into(),
         cell_max: cell.max.into(),
         ..Default::default()
     };
-    let payload = geometry::encode(&header, &nodes, &out_tris, &attrs);
+    let size = 64 + nodes.len() * 32 + order.len() * 48 + attr_count * 64;
+    let mut payload = Vec::with_capacity(size);
+    payload.extend_from_slice(bytemuck::bytes_of(&header));
+    payload.extend_from_slice(bytemuck::cast_slice(&nodes));
+    let mut next_attr = 0u32;
+    for &i in order {
+        let (mut g, a) = tri(i as usize);
+        g.attr = if a.is_some() {
+            next_attr += 1;
+            next_attr - 1
+        } else {
+            NO_ATTR
+        };
+        payload.extend_from_slice(bytemuck::bytes_of(&g));
+    }
+    for &i in order {
+        if let Some(a) = tri(i as usize).1 {
+            payload.extend_from_slice(bytemuck::bytes_of(&a));
+        }
+    }
+    debug_assert_eq!(payload.len(), size);
     geometry::GeometryChunk::parse(&payload).map_err(|e| format!("built an invalid chunk: {e}"))?;
     Ok(payload)
 }

@@ -3,7 +3,7 @@
 //! A field of randomly rotated, scaled and jittered copies of the bundled Stanford bunny,
 //! each flattened into world-space triangles (not instances), on a ground plane lit by
 //! several area lights, with a camera overlooking it. The copies are written as OBJ files of
-//! at most about two million triangles each (so that preprocessing reads one bounded file at
+//! at most about one million triangles each (so that preprocessing reads one bounded file at
 //! a time) next to the scene JSON. The same seed gives the same bytes.
 
 use crate::assets::BUNNY_OBJ;
@@ -120,7 +120,7 @@ pub fn generate(
     let side = (copies as f64).sqrt().ceil() as u64;
     let spacing = 1.6f32;
     let extent = side as f32 * spacing;
-    let per_file = (2_000_000 / per_copy).max(1);
+    let per_file = (1_000_000 / per_copy).max(1);
     let mut bytes = 0u64;
     let mut obj_files = Vec::new();
     let mut line = String::with_capacity(64);
