@@ -633,7 +633,10 @@ fn cell_tri(r: &CellRecord, material_pdf: &[f32]) -> (TriGeom, Option<TriAttr>) 
 fn padded_bounds(r: &CellRecord) -> Aabb {
     let (min, max) = (Vec3::from(r.min), Vec3::from(r.max));
     let pad = Vec3::splat(1e-6 * (1.0 + min.abs().max(max.abs()).max_element()));
-    Aabb { min: min - pad, max: max + pad }
+    Aabb {
+        min: min - pad,
+        max: max + pad,
+    }
 }
 
 /// A plane splitting an over-full cell: the median of its references' centres along the

@@ -39,7 +39,10 @@ pub fn encode(
     let prims: Vec<Bounded> = (0..count)
         .map(|i| {
             let b = bounds(i);
-            Bounded(obvhs::aabb::Aabb::new(Vec3A::from(b.min), Vec3A::from(b.max)))
+            Bounded(obvhs::aabb::Aabb::new(
+                Vec3A::from(b.min),
+                Vec3A::from(b.max),
+            ))
         })
         .collect();
     let mut params = BvhBuildParams::medium_build();
@@ -49,7 +52,12 @@ pub fn encode(
     let mut nodes: Vec<BvhNode> = bvh
         .nodes
         .iter()
-        .map(|n| BvhNode { min: n.aabb.min.into(), prim_count: n.prim_count, max: n.aabb.max.into(), first: n.first_index })
+        .map(|n| BvhNode {
+            min: n.aabb.min.into(),
+            prim_count: n.prim_count,
+            max: n.aabb.max.into(),
+            first: n.first_index,
+        })
         .collect();
     if nodes.is_empty() {
         return Err("the BVH builder returned no nodes".into());
@@ -65,7 +73,10 @@ pub fn encode(
         return Err(format!("BVH depth {depth} exceeds {MAX_BVH_DEPTH}"));
     }
     let order = &bvh.primitive_indices;
-    let attr_count = order.iter().filter(|&&i| tri(i as usize).1.is_some()).count();
+    let attr_count = order
+        .iter()
+        .filter(|&&i| tri(i as usize).1.is_some())
+        .count();
     let header = GeomHeader {
         magic: GEOM_MAGIC,
         version: GEOM_VERSION,

@@ -23,50 +23,7 @@ struct Cli {
 #[derive(Subcommand)]
 enum Command {
     /// Render a scene with the path tracer (default: the bundled Cornell box).
-    Render {
-        /// A preprocessed scene directory, a scene JSON or an OBJ (preprocessed into a cache
-        /// on first use); absent: the bundled Cornell box.
-        scene: Option<PathBuf>,
-        /// Pipeline file (default: the bundled pipelines/pathtracer.json).
-        #[arg(long)]
-        pipeline: Option<PathBuf>,
-        /// `pipeline`: the kernel pipeline; `incore`: the monolithic baseline over mmapped files.
-        #[arg(long, value_enum, default_value_t = render::EngineKind::Pipeline)]
-        engine: render::EngineKind,
-        /// Samples per pixel (default: the scene's).
-        #[arg(long)]
-        spp: Option<u32>,
-        /// Path segments including the camera ray (default: the scene's).
-        #[arg(long)]
-        max_depth: Option<u32>,
-        /// CPU threads (default: all cores).
-        #[arg(long)]
-        threads: Option<usize>,
-        /// RAM budget of the static-data cache in MiB.
-        #[arg(long)]
-        ram_cache_mb: Option<f64>,
-        /// Random seed.
-        #[arg(long, default_value_t = 0)]
-        seed: u32,
-        /// Linear float EXR to write (default render.exr, overwritten silently).
-        #[arg(long)]
-        out: Option<PathBuf>,
-        /// sRGB PNG to write (default: the EXR's name with .png).
-        #[arg(long)]
-        png: Option<PathBuf>,
-        /// Write run statistics as JSON.
-        #[arg(long)]
-        stats: Option<PathBuf>,
-        /// Write a Chrome trace-event JSON.
-        #[arg(long)]
-        trace: Option<PathBuf>,
-        /// Override a pipeline value (repeatable).
-        #[arg(long = "set", value_name = "KEY=VALUE")]
-        set: Vec<String>,
-        /// Overwrite existing output files.
-        #[arg(long)]
-        force: bool,
-    },
+    Render(render::RenderArgs),
     /// Run any pipeline JSON to completion.
     Run {
         /// The pipeline file.
@@ -172,37 +129,7 @@ fn write_json(path: &Path, value: &serde_json::Value) -> Result<(), String> {
 
 fn run(cli: Cli) -> Result<(), String> {
     match cli.command {
-        Command::Render {
-            scene,
-            pipeline,
-            engine,
-            spp,
-            max_depth,
-            threads,
-            ram_cache_mb,
-            seed,
-            out,
-            png,
-            stats,
-            trace,
-            set,
-            force,
-        } => render::render(render::RenderArgs {
-            scene,
-            pipeline,
-            engine,
-            spp,
-            max_depth,
-            threads,
-            ram_cache_mb,
-            seed,
-            out,
-            png,
-            stats,
-            trace,
-            set,
-            force,
-        }),
+        Command::Render(args) => render::render(args),
         Command::Run {
             pipeline,
             mut set,

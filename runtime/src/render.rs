@@ -24,21 +24,50 @@ pub enum EngineKind {
     Incore,
 }
 
-/// Everything `outcore render` was asked.
+/// Everything `outcore render` takes.
+#[derive(clap::Args)]
 pub struct RenderArgs {
+    /// A preprocessed scene directory, a scene JSON or an OBJ (preprocessed into a cache on
+    /// first use); absent: the bundled Cornell box.
     pub scene: Option<PathBuf>,
+    /// Pipeline file (default: the bundled pipelines/pathtracer.json).
+    #[arg(long)]
     pub pipeline: Option<PathBuf>,
+    /// `pipeline`: the kernel pipeline; `incore`: the monolithic baseline over mmapped files.
+    #[arg(long, value_enum, default_value_t = EngineKind::Pipeline)]
     pub engine: EngineKind,
+    /// Samples per pixel (default: the scene's).
+    #[arg(long)]
     pub spp: Option<u32>,
+    /// Path segments including the camera ray (default: the pipeline's, else the scene's).
+    #[arg(long)]
     pub max_depth: Option<u32>,
+    /// CPU threads (default: all cores).
+    #[arg(long)]
     pub threads: Option<usize>,
+    /// RAM budget of the static-data cache in MiB.
+    #[arg(long)]
     pub ram_cache_mb: Option<f64>,
+    /// Random seed.
+    #[arg(long, default_value_t = 0)]
     pub seed: u32,
+    /// Linear float EXR to write (default render.exr, which is overwritten silently).
+    #[arg(long)]
     pub out: Option<PathBuf>,
+    /// sRGB PNG to write (default: the EXR's name with .png).
+    #[arg(long)]
     pub png: Option<PathBuf>,
+    /// Write run statistics as JSON.
+    #[arg(long)]
     pub stats: Option<PathBuf>,
+    /// Write a Chrome trace-event JSON (open it in Perfetto).
+    #[arg(long)]
     pub trace: Option<PathBuf>,
+    /// Override a pipeline value, e.g. `--set queueing_threads=2` (repeatable).
+    #[arg(long = "set", value_name = "KEY=VALUE")]
     pub set: Vec<String>,
+    /// Overwrite existing output files.
+    #[arg(long)]
     pub force: bool,
 }
 

@@ -85,6 +85,24 @@ impl Partition {
         Some((t0.max(ray.t_enter), t1))
     }
 
+    /// Where the search for `ray` in `chunk` must stop: the cell's exit, `t1`. An error if
+    /// the chunk has no cell (the queue filter and the static data disagree).
+    pub fn exit(&self, chunk: u32, ray: &Ray) -> Result<f32, String> {
+        self.interval(chunk, ray)
+            .map(|(_, t1)| t1)
+            .ok_or_else(|| format!("chunk {chunk} is not a cell of the top-level partition"))
+    }
+
+    /// The ray after a search up to its cell's exit `t1` found nothing: advanced to `t1`, if
+    /// some chunk remains before its end; `None` when it is done with the scene.
+    pub fn onward(&self, ray: &Ray, t1: f32) -> Option<Ray> {
+        let next = Ray {
+            t_enter: t1,
+            ..*ray
+        };
+        (t1 < ray.t_max && self.next(&next).is_some()).then_some(next)
+    }
+
     /// The first non-empty cell along `ray` whose exit lies beyond `ray.t_enter` and whose
     /// entry is before `ray.t_max`.
     pub fn next(&self, ray: &Ray) -> Option<Step> {

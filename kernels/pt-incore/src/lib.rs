@@ -15,7 +15,7 @@ use pt_common::camera::Camera;
 use pt_common::film::{Film, Image};
 use pt_common::geometry::GeometryChunk;
 use pt_common::integrator::{self, Shading};
-use pt_common::items::{HitItem, RayItem, ShadowItem, TileRequest, HIT_ALBEDO_SET};
+use pt_common::items::{HitItem, Ray, RayItem, ShadowItem, TileRequest, HIT_ALBEDO_SET};
 use pt_common::lights::LightTable;
 use pt_common::scene::Scene;
 use pt_common::texture;
@@ -97,52 +97,47 @@ struct Tracer<'a> {
 }
 
 impl<'a> Tracer<'a> {
+    /// The chunk of the walk's next step, or `None` when the ray has left the scene.
+    fn chunk_at(&self, ray: &Ray) -> Result<Option<(u32, &GeometryChunk<'a>)>, String> {
+        let Some(step) = self.partition.next(ray) else {
+            return Ok(None);
+        };
+        let chunk = self.geometry[step.chunk as usize]
+            .as_ref()
+            .ok_or("walk reached a non-geometry chunk")?;
+        Ok(Some((step.chunk, chunk)))
+    }
+
     fn closest(&self, item: &RayItem, rays: &mut u64) -> Result<Option<HitItem>, String> {
         *rays += 1;
         let mut item = *item;
-        loop {
-            let Some(step) = self.partition.next(&item.ray) else {
-                return Ok(None);
-            };
-            let chunk = self.geometry[step.chunk as usize]
-                .as_ref()
-                .ok_or("walk reached a non-geometry chunk")?;
-            let (_, t1) = self
-                .partition
-                .interval(step.chunk, &item.ray)
-                .ok_or("chunk without cell")?;
+        while let Some((id, chunk)) = self.chunk_at(&item.ray)? {
+            let t1 = self.partition.exit(id, &item.ray)?;
             if let Some(hit) = chunk.closest_hit(&item.ray, t1.min(item.ray.t_max)) {
                 return Ok(Some(integrator::make_hit(&item, chunk, &hit)));
             }
-            item.ray.t_enter = t1;
-            if t1 >= item.ray.t_max {
-                return Ok(None);
+            match self.partition.onward(&item.ray, t1) {
+                Some(ray) => item.ray = ray,
+                None => return Ok(None),
             }
         }
+        Ok(None)
     }
 
     fn occluded(&self, s: &ShadowItem, rays: &mut u64) -> Result<bool, String> {
         *rays += 1;
-        let mut s = *s;
-        loop {
-            let Some(step) = self.partition.next(&s.ray) else {
-                return Ok(false);
-            };
-            let chunk = self.geometry[step.chunk as usize]
-                .as_ref()
-                .ok_or("walk reached a non-geometry chunk")?;
-            let (_, t1) = self
-                .partition
-                .interval(step.chunk, &s.ray)
-                .ok_or("chunk without cell")?;
-            if chunk.any_hit(&s.ray, t1.min(s.ray.t_max)) {
+        let mut ray = s.ray;
+        while let Some((id, chunk)) = self.chunk_at(&ray)? {
+            let t1 = self.partition.exit(id, &ray)?;
+            if chunk.any_hit(&ray, t1.min(ray.t_max)) {
                 return Ok(true);
             }
-            s.ray.t_enter = t1;
-            if t1 >= s.ray.t_max {
-                return Ok(false);
+            match self.partition.onward(&ray, t1) {
+                Some(next) => ray = next,
+                None => return Ok(false),
             }
         }
+        Ok(false)
     }
 
     fn path(&self, first: RayItem, film: &Film, rays: &mut u64) -> Result<(), String> {

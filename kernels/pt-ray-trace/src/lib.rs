@@ -81,21 +81,13 @@ impl Kernel for RayTrace {
         let chunk = GeometryChunk::parse(task.static_data)?;
         let (mut hits, mut onward, mut gone) = (Vec::new(), Vec::new(), Vec::new());
         for item in rays {
-            let (_, t1) = self
-                .partition
-                .interval(chunk_id, &item.ray)
-                .ok_or_else(|| format!("chunk {chunk_id} is not in the top-level partition"))?;
-            let limit = t1.min(item.ray.t_max);
-            if let Some(hit) = chunk.closest_hit(&item.ray, limit) {
-                hits.push(make_hit(item, &chunk, &hit));
-                continue;
-            }
-            let mut next = *item;
-            next.ray.t_enter = t1;
-            if t1 < item.ray.t_max && self.partition.next(&next.ray).is_some() {
-                onward.push(next);
-            } else {
-                gone.push(escaped(item));
+            let t1 = self.partition.exit(chunk_id, &item.ray)?;
+            match chunk.closest_hit(&item.ray, t1.min(item.ray.t_max)) {
+                Some(hit) => hits.push(make_hit(item, &chunk, &hit)),
+                None => match self.partition.onward(&item.ray, t1) {
+                    Some(ray) => onward.push(RayItem { ray, ..*item }),
+                    None => gone.push(escaped(item)),
+                },
             }
         }
         out.extend(0, &hits)?;

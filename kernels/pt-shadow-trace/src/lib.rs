@@ -67,20 +67,14 @@ impl Kernel for ShadowTrace {
         let chunk = GeometryChunk::parse(task.static_data)?;
         let (mut results, mut onward) = (Vec::new(), Vec::new());
         for s in segments {
-            let (_, t1) = self
-                .partition
-                .interval(chunk_id, &s.ray)
-                .ok_or_else(|| format!("chunk {chunk_id} is not in the top-level partition"))?;
+            let t1 = self.partition.exit(chunk_id, &s.ray)?;
             if chunk.any_hit(&s.ray, t1.min(s.ray.t_max)) {
                 results.push(shadow_result(s, true));
                 continue;
             }
-            let mut next = *s;
-            next.ray.t_enter = t1;
-            if t1 < s.ray.t_max && self.partition.next(&next.ray).is_some() {
-                onward.push(next);
-            } else {
-                results.push(shadow_result(s, false));
+            match self.partition.onward(&s.ray, t1) {
+                Some(ray) => onward.push(ShadowItem { ray, ..*s }),
+                None => results.push(shadow_result(s, false)),
             }
         }
         out.extend(0, &results)?;
