@@ -560,7 +560,9 @@ pub fn preprocess(
             summary.references += recs.len() as u64;
             summary.bytes += payload.len() as u64;
             cell_refs[c as usize] = recs.len() as u64;
-            cell_chunk[c as usize] = Some(writer.add_chunk(KIND_GEOMETRY, &payload)?);
+            let bounds = Some([cell_box.min.into(), cell_box.max.into()]);
+            cell_chunk[c as usize] =
+                Some(writer.add_chunk_with_bounds(KIND_GEOMETRY, &payload, bounds)?);
             summary.geometry_chunks += 1;
             progress("chunks", cell as u64 + 1, original as u64);
         }

@@ -43,6 +43,7 @@ struct Written {
     kind: u32,
     bytes: u64,
     checksum: u64,
+    bounds: Option<[[f32; 3]; 2]>,
 }
 
 /// Writes a static-data directory atomically.
@@ -94,6 +95,17 @@ impl StaticDataWriter {
 
     /// Writes the next chunk and returns its id (0, 1, 2, ...).
     pub fn add_chunk(&mut self, kind: u32, payload: &[u8]) -> Result<u32, PreprocessError> {
+        self.add_chunk_with_bounds(kind, payload, None)
+    }
+
+    /// Writes the next chunk, recording the spatial bounds `[min, max]` it covers in the
+    /// manifest's chunk table, and returns its id.
+    pub fn add_chunk_with_bounds(
+        &mut self,
+        kind: u32,
+        payload: &[u8],
+        bounds: Option<[[f32; 3]; 2]>,
+    ) -> Result<u32, PreprocessError> {
         let id = self.chunks.len() as u32;
         let file = format!("chunk-{id:06}.bin");
         let path = self.tmp.join(&file);
@@ -104,6 +116,7 @@ impl StaticDataWriter {
         };
         write().map_err(|e| PreprocessError::new(&path, format!("cannot write chunk: {e}")))?;
         self.chunks.push(Written {
+            bounds,
             file,
             kind,
             bytes: payload.len() as u64,
@@ -125,8 +138,12 @@ impl StaticDataWriter {
             .iter()
             .enumerate()
             .map(|(id, c)| {
-                json!({"id": id, "file": c.file, "kind": c.kind, "bytes": c.bytes,
-                       "checksum": format!("{:016x}", c.checksum)})
+                let mut entry = json!({"id": id, "file": c.file, "kind": c.kind, "bytes": c.bytes,
+                       "checksum": format!("{:016x}", c.checksum)});
+                if let Some(b) = c.bounds {
+                    entry["bounds"] = json!(b);
+                }
+                entry
             })
             .collect();
         let manifest = json!({"format_version": 1, "chunks": chunks, "application": application});

@@ -31,6 +31,9 @@ struct ManifestChunk {
     kind: u32,
     bytes: u64,
     checksum: String,
+    /// Spatial bounds `[min, max]` of what the chunk covers, for tools; the runtime ignores it.
+    #[serde(default, rename = "bounds")]
+    _bounds: Option<[[f64; 3]; 2]>,
 }
 
 /// One chunk as the manifest describes it.

@@ -112,6 +112,14 @@ pub fn document(
                 }),
             );
         }
+        let ports: Map<String, Value> = kernel
+            .spec
+            .ports
+            .iter()
+            .zip(&c.ports)
+            .map(|(p, n)| (p.name.clone(), n.load(Relaxed).into()))
+            .collect();
+        entry.insert("ports".into(), Value::Object(ports));
         entry.insert(
             "queue_filter_items".into(),
             c.filtered_items.load(Relaxed).into(),

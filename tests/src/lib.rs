@@ -1,29 +1,54 @@
 //! Helpers for the integration tests: where the built binaries and plugins are, scratch
 //! directories, and running the `outcore` command.
+//!
+//! `cargo test` builds test harnesses but not `cdylib` artifacts, so the first call to
+//! [`target_dir`] in a test process runs `cargo build --workspace` for the profile the tests
+//! were built with: the plugins and the `outcore` binary the tests load are always those of
+//! the tree under test.
 
 pub mod compare;
 
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
+use std::sync::Once;
 
-/// The cargo target profile directory holding `outcore` and the plugin libraries.
+/// The cargo target profile directory holding `outcore` and the plugin libraries, built and
+/// up to date.
 pub fn target_dir() -> PathBuf {
     // Test executables live in target/<profile>/deps.
     let exe = std::env::current_exe().expect("test executable path");
-    exe.parent()
+    let dir = exe
+        .parent()
         .and_then(Path::parent)
         .expect("target/<profile>")
-        .to_owned()
+        .to_owned();
+    static BUILD: Once = Once::new();
+    BUILD.call_once(|| build_workspace(&dir));
+    dir
+}
+
+fn build_workspace(profile_dir: &Path) {
+    let cargo = std::env::var_os("CARGO").unwrap_or_else(|| "cargo".into());
+    let profile = match profile_dir.file_name().and_then(|n| n.to_str()) {
+        Some("debug") => "dev".to_owned(),
+        Some(other) => other.to_owned(),
+        None => panic!("unexpected target directory {}", profile_dir.display()),
+    };
+    let status = Command::new(cargo)
+        .args(["build", "--workspace", "--quiet", "--profile", &profile])
+        .current_dir(workspace_root())
+        .status()
+        .expect("run cargo build for the plugins");
+    assert!(
+        status.success(),
+        "cargo build --workspace --profile {profile} failed"
+    );
 }
 
 /// Path of the `outcore` binary.
 pub fn outcore_bin() -> PathBuf {
     let p = target_dir().join(format!("outcore{}", std::env::consts::EXE_SUFFIX));
-    assert!(
-        p.is_file(),
-        "{} is not built (run the tests with `cargo test --workspace`)",
-        p.display()
-    );
+    assert!(p.is_file(), "{} was not built", p.display());
     p
 }
 

@@ -36,7 +36,7 @@ fn serial_kernels_never_run_twice_at_once() {
     let serial = run(
         relay_chain(
             400,
-            json!({"mode": "relay", "serial": true, "sleep_us": 500}),
+            json!({"mode": "relay", "serial": true, "sleep_us": 2000, "max_batch": 10}),
             2,
         ),
         &dir,
@@ -47,7 +47,11 @@ fn serial_kernels_never_run_twice_at_once() {
     assert_eq!(report(&serial.stats, "sink")["sum"], 400 * 399 / 2);
     // The same chain without the flag does overlap, so the check above can fail.
     let parallel = run(
-        relay_chain(400, json!({"mode": "relay", "sleep_us": 500}), 2),
+        relay_chain(
+            400,
+            json!({"mode": "relay", "sleep_us": 2000, "max_batch": 10}),
+            2,
+        ),
         &dir,
     )
     .unwrap();
@@ -172,6 +176,10 @@ fn cli_writes_stats_and_a_trace_with_one_track_per_processor() {
     let s: Value = serde_json::from_str(&std::fs::read_to_string(&stats).unwrap()).unwrap();
     assert_eq!(s["kernels"]["lookup"]["cpu"]["items_in"], 50_000);
     assert_eq!(s["kernels"]["lookup"]["cpu"]["items_out"], 50_000);
+    assert_eq!(
+        s["kernels"]["lookup"]["ports"]["results"], 50_000,
+        "per-port output counts"
+    );
     assert!(
         s["kernels"]["lookup"]["cpu"]["execute_seconds"]
             .as_f64()
