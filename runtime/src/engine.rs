@@ -35,6 +35,9 @@ use std::collections::{BTreeMap, VecDeque};
 use std::sync::Arc;
 use std::time::Instant;
 
+/// Jobs up to this size are copied into the queue's last block when it has room.
+const MERGE_BYTES: usize = 16 << 10;
+
 /// A pipeline ready to run: plugins loaded and initialised, static data opened, edges resolved.
 pub struct Engine {
     pub(crate) pipeline: Pipeline,
@@ -488,8 +491,13 @@ impl Shared<'_> {
                     blocks: VecDeque::new(),
                     items: 0,
                 });
+                // Small jobs are merged into the last block (so queues do not fragment into
+                // tiny blocks); large ones are queued as they are, without a copy.
                 match q.blocks.back_mut() {
-                    Some((last, _)) if last.capacity() - last.len() >= buf.len() => {
+                    Some((last, _))
+                        if buf.len() <= MERGE_BYTES
+                            && last.capacity() - last.len() >= buf.len() =>
+                    {
                         last.extend_from_slice(buf.as_slice())
                     }
                     _ => q.blocks.push_back((buf, 0)),
@@ -630,8 +638,9 @@ impl Shared<'_> {
             } as u64;
             let key = c.chunk.unwrap_or(NO_STATIC_DATA);
             let q = ks.queues.get_mut(&key).expect("candidate queue");
-            let n = if cap == 0 { q.items } else { q.items.min(cap) };
-            let buf = take_items(&self.pool, q, n as usize, size);
+            let most = if cap == 0 { q.items } else { q.items.min(cap) };
+            let (buf, n) = take_items(&self.pool, q, most as usize, size);
+            let n = n as u64;
             q.items -= n;
             ks.queued -= n;
             let left = q.items;
@@ -891,14 +900,17 @@ fn data_ref(bytes: &[u8]) -> DataRef {
     }
 }
 
-/// Moves the first `n` items of `q` into one contiguous buffer.
-fn take_items(pool: &Pool, q: &mut Queue, n: usize, size: usize) -> Buf {
-    let want = n * size;
+/// Takes at most `most` items from the front of `q` as one contiguous buffer, and their
+/// count. A whole front block that holds at least half of that is handed over as it is;
+/// otherwise items are copied together from the front blocks.
+fn take_items(pool: &Pool, q: &mut Queue, most: usize, size: usize) -> (Buf, usize) {
     if let Some((front, 0)) = q.blocks.front() {
-        if front.len() == want {
-            return q.blocks.pop_front().expect("front").0;
+        let k = front.len() / size;
+        if k <= most && 2 * k >= most {
+            return (q.blocks.pop_front().expect("front").0, k);
         }
     }
+    let want = most * size;
     let mut out = pool.get(want);
     while out.len() < want {
         let (block, offset) = q.blocks.front_mut().expect("queue holds the counted items");
@@ -909,5 +921,5 @@ fn take_items(pool: &Pool, q: &mut Queue, n: usize, size: usize) -> Buf {
             q.blocks.pop_front();
         }
     }
-    out
+    (out, most)
 }

@@ -223,7 +223,13 @@ fn write_outputs(image: &Image, exr: &Path, png: &Path) -> Result<(), String> {
         let i = (y * w + x) * 3;
         (image.rgb[i], image.rgb[i + 1], image.rgb[i + 2])
     };
-    exr::prelude::write_rgb_file(exr, w, h, px)
+    // Written on one thread, so that the same image always gives the same file bytes.
+    use exr::prelude::{Image as ExrImage, SpecificChannels, Vec2, WritableImage};
+    let channels = SpecificChannels::rgb(|Vec2(x, y)| px(x, y));
+    ExrImage::from_channels((w, h), channels)
+        .write()
+        .non_parallel()
+        .to_file(exr)
         .map_err(|e| format!("{}: cannot write EXR: {e}", exr.display()))?;
     let encode = |v: f32| {
         let v = v.clamp(0.0, 1.0);

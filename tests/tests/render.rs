@@ -151,6 +151,12 @@ fn images_are_bit_identical_across_threads_cache_sizes_and_engines() {
         "1 thread, all cached vs 2 threads, one chunk cached"
     );
     assert_eq!(bits(&base), bits(&incore), "pipeline vs in-core baseline");
+    for other in ["t2-small-cache.exr", "incore.exr"] {
+        assert!(
+            std::fs::read(dir.join("t1.exr")).unwrap() == std::fs::read(dir.join(other)).unwrap(),
+            "EXR file bytes of {other}"
+        );
+    }
     let mean = base.iter().map(|&v| v as f64).sum::<f64>() / base.len() as f64;
     assert!(mean > 0.05, "the image is lit (mean {mean})");
     let (_, other_seed) = render("seed.exr", &["--seed", "12"]);

@@ -229,6 +229,41 @@ impl<'a> GeometryChunk<'a> {
     }
 }
 
+/// Checks each chunk's structure once per kernel instance, then views it without checking.
+///
+/// The runtime verifies a chunk's bytes against its checksum on every read, so a chunk that
+/// passed [`GeometryChunk::parse`] once is the same bytes when it comes back after eviction;
+/// re-checking its whole BVH on every task would cost more than the task for small batches.
+pub struct CheckedChunks {
+    checked: Vec<std::sync::atomic::AtomicBool>,
+}
+
+impl CheckedChunks {
+    /// For a scene of `chunks` chunks.
+    pub fn new(chunks: usize) -> CheckedChunks {
+        CheckedChunks {
+            checked: (0..chunks)
+                .map(|_| std::sync::atomic::AtomicBool::new(false))
+                .collect(),
+        }
+    }
+
+    /// The view of chunk `id`'s payload, fully checked the first time.
+    pub fn view<'a>(&self, id: u32, payload: &'a [u8]) -> Result<GeometryChunk<'a>, String> {
+        use std::sync::atomic::Ordering::{Acquire, Release};
+        let flag = self
+            .checked
+            .get(id as usize)
+            .ok_or_else(|| format!("chunk {id} is out of range"))?;
+        if flag.load(Acquire) {
+            return GeometryChunk::parse_lazy(payload);
+        }
+        let chunk = GeometryChunk::parse(payload).map_err(|e| format!("chunk {id}: {e}"))?;
+        flag.store(true, Release);
+        Ok(chunk)
+    }
+}
+
 /// A ray's entry and exit distances through a box (`t0 > t1` when it misses). The one
 /// definition of "where a ray is in a cell", used by every stage that walks chunks.
 #[inline]

@@ -5,7 +5,8 @@
 //! closest hit inside the chunk's cell; a hit goes out on `hits` (the post filter sends it to
 //! the texture stage, edge target 0, when its material is textured, else to shading, target
 //! 1); a ray that leaves the cell without a hit goes out on `continue`, back to this kernel's
-//! queues for the next chunk; a ray with no chunk left goes to control on `escaped`.
+//! queues for the next chunk; a ray with no chunk left (whose queue filter finds none) goes to
+//! control on `escaped`.
 //! No configuration keys.
 //!
 //! ```json
@@ -15,9 +16,9 @@
 use outcore_kernel_api::{
     export_kernel, InitContext, Items, Kernel, KernelSpec, Outputs, Task, NO_STATIC_DATA,
 };
-use pt_common::geometry::GeometryChunk;
+use pt_common::geometry::CheckedChunks;
 use pt_common::integrator::{escaped, make_hit};
-use pt_common::items::{ControlMsg, HitItem, RayItem};
+use pt_common::items::{ControlMsg, HitItem, Ray, RayItem};
 use pt_common::scene::{parse_config, Scene};
 use pt_common::toplevel::Partition;
 use serde::Deserialize;
@@ -29,6 +30,7 @@ struct Config {}
 struct RayTrace {
     partition: Partition,
     textured: Vec<bool>,
+    checked: CheckedChunks,
 }
 
 impl Kernel for RayTrace {
@@ -57,6 +59,7 @@ impl Kernel for RayTrace {
             RayTrace {
                 partition,
                 textured,
+                checked: CheckedChunks::new(chunks),
             },
             spec,
         ))
@@ -78,16 +81,21 @@ impl Kernel for RayTrace {
             let msgs: Vec<ControlMsg> = rays.iter().map(escaped).collect();
             return out.extend(2, &msgs);
         };
-        let chunk = GeometryChunk::parse(task.static_data)?;
+        let chunk = self.checked.view(chunk_id, task.static_data)?;
         let (mut hits, mut onward, mut gone) = (Vec::new(), Vec::new(), Vec::new());
         for item in rays {
             let t1 = self.partition.exit(chunk_id, &item.ray)?;
             match chunk.closest_hit(&item.ray, t1.min(item.ray.t_max)) {
                 Some(hit) => hits.push(make_hit(item, &chunk, &hit)),
-                None => match self.partition.onward(&item.ray, t1) {
-                    Some(ray) => onward.push(RayItem { ray, ..*item }),
-                    None => gone.push(escaped(item)),
-                },
+                // The queue filter finds the next chunk (or none, and the ray escapes).
+                None if t1 < item.ray.t_max => onward.push(RayItem {
+                    ray: Ray {
+                        t_enter: t1,
+                        ..item.ray
+                    },
+                    ..*item
+                }),
+                None => gone.push(escaped(item)),
             }
         }
         out.extend(0, &hits)?;

@@ -10,9 +10,9 @@
 use outcore_kernel_api::{
     export_kernel, InitContext, Items, Kernel, KernelSpec, Outputs, Task, NO_STATIC_DATA,
 };
-use pt_common::geometry::GeometryChunk;
+use pt_common::geometry::CheckedChunks;
 use pt_common::integrator::shadow_result;
-use pt_common::items::{ControlMsg, ShadowItem};
+use pt_common::items::{ControlMsg, Ray, ShadowItem};
 use pt_common::scene::{parse_config, Scene};
 use pt_common::toplevel::Partition;
 use serde::Deserialize;
@@ -23,6 +23,7 @@ struct Config {}
 
 struct ShadowTrace {
     partition: Partition,
+    checked: CheckedChunks,
 }
 
 impl Kernel for ShadowTrace {
@@ -43,6 +44,7 @@ impl Kernel for ShadowTrace {
         Ok((
             ShadowTrace {
                 partition: Partition::new(&scene.top, chunks)?,
+                checked: CheckedChunks::new(chunks),
             },
             spec,
         ))
@@ -64,7 +66,7 @@ impl Kernel for ShadowTrace {
             let msgs: Vec<ControlMsg> = segments.iter().map(|s| shadow_result(s, false)).collect();
             return out.extend(0, &msgs);
         };
-        let chunk = GeometryChunk::parse(task.static_data)?;
+        let chunk = self.checked.view(chunk_id, task.static_data)?;
         let (mut results, mut onward) = (Vec::new(), Vec::new());
         for s in segments {
             let t1 = self.partition.exit(chunk_id, &s.ray)?;
@@ -72,9 +74,17 @@ impl Kernel for ShadowTrace {
                 results.push(shadow_result(s, true));
                 continue;
             }
-            match self.partition.onward(&s.ray, t1) {
-                Some(ray) => onward.push(ShadowItem { ray, ..*s }),
-                None => results.push(shadow_result(s, false)),
+            // The queue filter finds the next chunk (or none, and the segment is clear).
+            if t1 < s.ray.t_max {
+                onward.push(ShadowItem {
+                    ray: Ray {
+                        t_enter: t1,
+                        ..s.ray
+                    },
+                    ..*s
+                });
+            } else {
+                results.push(shadow_result(s, false));
             }
         }
         out.extend(0, &results)?;

@@ -20,10 +20,17 @@ fn main() -> std::process::ExitCode {
             "image", "relMSE", "relMSE_corr", "mean/ref - 1 (R G B)"
         );
         for p in &args[1..] {
-            let m = outcore_tests::compare::compare(&load(p)?, &r, var.as_ref())?;
+            let x = load(p)?;
+            let m = outcore_tests::compare::compare(&x, &r, var.as_ref())?;
+            let differ = x
+                .data
+                .iter()
+                .zip(&r.data)
+                .filter(|(a, b)| a.to_bits() != b.to_bits())
+                .count();
             let e = m.mean_ratio_error;
             println!(
-                "{p:<40} {:>10.6} {:>12.6} {:>+8.4} {:>+8.4} {:>+8.4}",
+                "{p:<40} {:>10.6} {:>12.6} {:>+8.4} {:>+8.4} {:>+8.4}  {differ} values differ in bits",
                 m.rel_mse, m.rel_mse_corrected, e[0], e[1], e[2]
             );
         }
