@@ -99,16 +99,24 @@ impl Control {
         let tile_paths = (self.tile * self.tile) as u64;
         let mut tiles = Vec::new();
         while tiles.len() < 256 {
-            let in_flight = self.in_flight.load(Relaxed);
-            if in_flight > 0 && in_flight + tile_paths > self.cap {
+            // Reserve a full tile's paths under the cap atomically (pumps may run at once);
+            // an empty pipeline always takes one tile, however small the cap.
+            let cap = self.cap;
+            let reserved = self.in_flight.fetch_update(Relaxed, Relaxed, |f| {
+                (f == 0 || f + tile_paths <= cap).then_some(f + tile_paths)
+            });
+            if reserved.is_err() {
                 break;
             }
             let r = self.next_request.fetch_add(1, Relaxed);
             if r >= total {
+                self.in_flight.fetch_sub(tile_paths, Relaxed);
                 break;
             }
             let req = self.request(r);
-            self.in_flight.fetch_add((req.w * req.h) as u64, Relaxed);
+            // Edge tiles are smaller: give back what they do not use.
+            self.in_flight
+                .fetch_sub(tile_paths - (req.w * req.h) as u64, Relaxed);
             tiles.push(req);
         }
         out.extend(0, &tiles)?;
