@@ -16,7 +16,7 @@ big=target/bench/gen-$n.json
 [ -f "$big" ] || target/release/outcore generate --triangles "$n" --out "$big" >/dev/null 2>&1
 [ -d "target/bench/gen-$n-static" ] || target/release/outcore preprocess "$big" --out "target/bench/gen-$n-static" >/dev/null 2>&1
 # Warm the Cornell cache.
-target/release/outcore render --spp 1 --out target/bench/warm.exr >/dev/null 2>&1
+target/release/outcore render --spp 1 --out target/bench/warm.exr --force >/dev/null 2>&1
 stat() { python3 -c 'import json,sys; d=json.load(open(sys.argv[1])); print(d["wall_seconds"])' "$1"; }
 rays() {
   python3 - "$1" <<'PY'

@@ -73,6 +73,30 @@ impl Partition {
         })
     }
 
+    /// The query structure for the geometry chunks the partition names.
+    pub fn for_geometry(top: &TopLevel) -> Result<Partition, String> {
+        let chunks = top
+            .cells
+            .iter()
+            .filter_map(|c| c.chunk)
+            .max()
+            .map_or(0, |m| m as usize + 1);
+        Partition::new(top, chunks)
+    }
+
+    /// One more than the largest chunk id a cell names.
+    pub fn chunk_bound(&self) -> usize {
+        self.chunk_cells.len()
+    }
+
+    /// The queue-filter answer for each ray: the chunk of its next step, or
+    /// `outcore_kernel_api::NO_STATIC_DATA` (`u32::MAX`) when it has left the scene.
+    pub fn queue_ids<'r>(&self, rays: impl Iterator<Item = &'r Ray>, ids: &mut [u32]) {
+        for (r, id) in rays.zip(ids) {
+            *id = self.next(r).map_or(u32::MAX, |s| s.chunk);
+        }
+    }
+
     /// The cell of `chunk`.
     pub fn cell_of(&self, chunk: u32) -> Option<(Vec3, Vec3)> {
         self.chunk_cells.get(chunk as usize).copied().flatten()

@@ -13,9 +13,7 @@
 //! {"name": "ray_trace", "plugin": "pt_ray_trace"}
 //! ```
 
-use outcore_kernel_api::{
-    export_kernel, InitContext, Items, Kernel, KernelSpec, Outputs, Task, NO_STATIC_DATA,
-};
+use outcore_kernel_api::{export_kernel, InitContext, Items, Kernel, KernelSpec, Outputs, Task};
 use pt_common::geometry::CheckedChunks;
 use pt_common::integrator::{escaped, make_hit};
 use pt_common::items::{ControlMsg, HitItem, Ray, RayItem};
@@ -37,14 +35,8 @@ impl Kernel for RayTrace {
     fn init(ctx: &InitContext<'_>) -> Result<(Self, KernelSpec), String> {
         let _: Config = parse_config(ctx.config_json)?;
         let scene = Scene::from_application_json(ctx.application_json)?;
-        let chunks = scene
-            .top
-            .cells
-            .iter()
-            .filter_map(|c| c.chunk)
-            .max()
-            .map_or(0, |m| m as usize + 1);
-        let partition = Partition::new(&scene.top, chunks)?;
+        let partition = Partition::for_geometry(&scene.top)?;
+        let checked = CheckedChunks::new(partition.chunk_bound());
         let textured = scene
             .materials
             .iter()
@@ -59,19 +51,16 @@ impl Kernel for RayTrace {
             RayTrace {
                 partition,
                 textured,
-                checked: CheckedChunks::new(chunks),
+                checked,
             },
             spec,
         ))
     }
 
     fn queue_filter(&self, items: Items<'_>, chunk_ids: &mut [u32]) -> Result<(), String> {
-        for (r, id) in items.cast::<RayItem>()?.iter().zip(chunk_ids) {
-            *id = self
-                .partition
-                .next(&r.ray)
-                .map_or(NO_STATIC_DATA, |s| s.chunk);
-        }
+        let rays = items.cast::<RayItem>()?;
+        self.partition
+            .queue_ids(rays.iter().map(|r| &r.ray), chunk_ids);
         Ok(())
     }
 

@@ -7,9 +7,7 @@
 //! {"name": "shadow_trace", "plugin": "pt_shadow_trace"}
 //! ```
 
-use outcore_kernel_api::{
-    export_kernel, InitContext, Items, Kernel, KernelSpec, Outputs, Task, NO_STATIC_DATA,
-};
+use outcore_kernel_api::{export_kernel, InitContext, Items, Kernel, KernelSpec, Outputs, Task};
 use pt_common::geometry::CheckedChunks;
 use pt_common::integrator::shadow_result;
 use pt_common::items::{ControlMsg, Ray, ShadowItem};
@@ -30,33 +28,19 @@ impl Kernel for ShadowTrace {
     fn init(ctx: &InitContext<'_>) -> Result<(Self, KernelSpec), String> {
         let _: Config = parse_config(ctx.config_json)?;
         let scene = Scene::from_application_json(ctx.application_json)?;
-        let chunks = scene
-            .top
-            .cells
-            .iter()
-            .filter_map(|c| c.chunk)
-            .max()
-            .map_or(0, |m| m as usize + 1);
+        let partition = Partition::for_geometry(&scene.top)?;
+        let checked = CheckedChunks::new(partition.chunk_bound());
         let spec = KernelSpec::new(std::mem::size_of::<ShadowItem>() as u32)
             .port("results", std::mem::size_of::<ControlMsg>() as u32)
             .port("continue", std::mem::size_of::<ShadowItem>() as u32)
             .cpu_batch(256, 16384);
-        Ok((
-            ShadowTrace {
-                partition: Partition::new(&scene.top, chunks)?,
-                checked: CheckedChunks::new(chunks),
-            },
-            spec,
-        ))
+        Ok((ShadowTrace { partition, checked }, spec))
     }
 
     fn queue_filter(&self, items: Items<'_>, chunk_ids: &mut [u32]) -> Result<(), String> {
-        for (s, id) in items.cast::<ShadowItem>()?.iter().zip(chunk_ids) {
-            *id = self
-                .partition
-                .next(&s.ray)
-                .map_or(NO_STATIC_DATA, |step| step.chunk);
-        }
+        let segments = items.cast::<ShadowItem>()?;
+        self.partition
+            .queue_ids(segments.iter().map(|s| &s.ray), chunk_ids);
         Ok(())
     }
 
