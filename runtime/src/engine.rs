@@ -48,6 +48,7 @@ pub struct Engine {
     pub(crate) tables: [Vec<Category>; 2],
     pub(crate) cpu_threads: usize,
     pub(crate) progress: Arc<Progress>,
+    pub(crate) cancel: Arc<std::sync::atomic::AtomicBool>,
 }
 
 /// Progress reported by the kernels (see `Outputs::progress`), readable while a run goes on.
@@ -91,6 +92,8 @@ pub struct RunReport {
     pub stats: serde_json::Value,
     /// The Chrome trace-event document (`--trace`), when tracing was on.
     pub trace: Option<serde_json::Value>,
+    /// True when the run was cancelled (see [`Engine::canceller`]) before it finished.
+    pub cancelled: bool,
 }
 
 /// Options of one run.
@@ -209,7 +212,15 @@ impl Engine {
             tables,
             cpu_threads,
             progress: Arc::new(Progress::new(n_kernels)),
+            cancel: Arc::new(std::sync::atomic::AtomicBool::new(false)),
         })
+    }
+
+    /// A flag that, once set (from any thread, a signal handler's included), makes
+    /// [`Engine::run`] start no new task, let the executing ones finish, call every kernel's
+    /// `finish` and return a report marked `cancelled`. Work still queued is abandoned.
+    pub fn canceller(&self) -> Arc<std::sync::atomic::AtomicBool> {
+        self.cancel.clone()
     }
 
     /// The progress board the kernels report to; poll it from another thread during [`Engine::run`].
@@ -312,11 +323,17 @@ impl Engine {
             &shared.pool.stats(),
             wall,
         );
+        let mut stats = stats;
+        stats["cancelled"] = state.cancelled.into();
         let trace = shared
             .trace
             .map(|t| crate::stats::trace_document(self, t.into_inner()));
         tracing::info!(wall_seconds = wall, "run finished");
-        Ok(RunReport { stats, trace })
+        Ok(RunReport {
+            stats,
+            trace,
+            cancelled: state.cancelled,
+        })
     }
 }
 
@@ -349,6 +366,8 @@ struct State {
     executing: usize,
     failure: Option<Error>,
     done: bool,
+    /// The run stopped early because [`Engine::cancel`] was set.
+    cancelled: bool,
     next_task: u64,
 }
 
@@ -377,6 +396,7 @@ impl State {
             executing: 0,
             failure: None,
             done: false,
+            cancelled: false,
             next_task: 0,
         }
     }
@@ -560,10 +580,24 @@ impl Shared<'_> {
                     if s.stopped() {
                         break None;
                     }
-                    if let Some(task) = self.schedule(&mut s, p) {
+                    if self
+                        .engine
+                        .cancel
+                        .load(std::sync::atomic::Ordering::Relaxed)
+                    {
+                        // Cancelled: start nothing new; the run ends once nothing executes.
+                        if s.executing == 0 {
+                            s.cancelled = true;
+                            s.done = true;
+                            self.work.notify_all();
+                            break None;
+                        }
+                    } else if let Some(task) = self.schedule(&mut s, p) {
                         break Some(task);
                     }
-                    self.work.wait(&mut s);
+                    // A timeout, so that a cancellation is noticed without a state change.
+                    self.work
+                        .wait_for(&mut s, std::time::Duration::from_millis(50));
                 }
             };
             let Some(task) = task else { break };

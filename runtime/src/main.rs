@@ -94,6 +94,9 @@ fn main() -> ExitCode {
     init_logging();
     let cli = Cli::parse();
     match run(cli) {
+        Ok(()) if render::INTERRUPTED_FLAG.load(std::sync::atomic::Ordering::Relaxed) => {
+            ExitCode::from(render::INTERRUPTED)
+        }
         Ok(()) => ExitCode::SUCCESS,
         Err(message) => {
             eprintln!("error: {message}");

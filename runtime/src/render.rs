@@ -66,9 +66,53 @@ pub struct RenderArgs {
     /// Override a pipeline value, e.g. `--set queueing_threads=2` (repeatable).
     #[arg(long = "set", value_name = "KEY=VALUE")]
     pub set: Vec<String>,
+    /// Write a checkpoint (completed samples and their exact sums) to FILE as samples complete.
+    #[arg(long, value_name = "FILE")]
+    pub checkpoint: Option<PathBuf>,
+    /// Seconds between checkpoints (0: after every completed sample).
+    #[arg(long, default_value_t = 60.0, value_name = "SECONDS")]
+    pub checkpoint_every: f64,
+    /// Continue the render saved in FILE (same scene and settings); it keeps checkpointing
+    /// there unless --checkpoint names another file.
+    #[arg(long, value_name = "FILE")]
+    pub resume: Option<PathBuf>,
     /// Overwrite existing output files.
     #[arg(long)]
     pub force: bool,
+}
+
+/// Set when the render was interrupted and saved what it had; `main` exits with [`INTERRUPTED`].
+pub static INTERRUPTED_FLAG: std::sync::atomic::AtomicBool =
+    std::sync::atomic::AtomicBool::new(false);
+
+/// Exit status after an interruption (SIGINT or SIGTERM) that saved its work.
+pub const INTERRUPTED: u8 = 130;
+
+/// Keys of the control kernel's config that do not change the image.
+const NOT_IN_KEY: &[&str] = &[
+    "output",
+    "checkpoint",
+    "checkpoint_every",
+    "resume",
+    "checkpoint_key",
+];
+
+/// The checkpoint key: a hash of the scene's manifest and of every kernel's plugin and
+/// configuration (which hold spp, depth and seed), less the keys that name files.
+fn checkpoint_key(manifest: &str, pipeline: &serde_json::Value) -> u64 {
+    let mut h = fnv(manifest.as_bytes(), 0xcbf2_9ce4_8422_2325);
+    for k in pipeline["kernels"].as_array().into_iter().flatten() {
+        let mut config = k["config"].clone();
+        if let Some(map) = config.as_object_mut() {
+            for key in NOT_IN_KEY {
+                map.remove(*key);
+            }
+        }
+        h = fnv(k["name"].to_string().as_bytes(), h);
+        h = fnv(k["plugin"].to_string().as_bytes(), h);
+        h = fnv(config.to_string().as_bytes(), h);
+    }
+    h
 }
 
 fn cache_root() -> PathBuf {
@@ -283,6 +327,9 @@ pub fn render(a: RenderArgs) -> Result<(), String> {
         .then(|| pipeline_max_depth(&a))
         .flatten();
     let (image, summary) = match a.engine {
+        EngineKind::Incore if a.checkpoint.is_some() || a.resume.is_some() => {
+            return Err("--checkpoint and --resume need --engine pipeline".into());
+        }
         EngineKind::Incore => {
             let bar = Bar::new("render");
             let settings = pt_incore::Settings {
@@ -310,17 +357,29 @@ pub fn render(a: RenderArgs) -> Result<(), String> {
                 ),
             )
         }
-        EngineKind::Pipeline => run_pipeline(&a, &dir, spp, a.max_depth)?,
+        EngineKind::Pipeline => run_pipeline(&a, &dir, &manifest, spp, a.max_depth)?,
     };
     let max_depth = pipeline_depth.unwrap_or(max_depth);
     write_outputs(&image, &exr, &png)?;
     eprintln!(
-        "{}x{} at {spp} spp, max depth {max_depth}: {summary}; wrote {} and {}",
+        "{}x{} at {} spp, max depth {max_depth}: {summary}; wrote {} and {}",
         image.width,
         image.height,
+        image.spp,
         exr.display(),
         png.display()
     );
+    if INTERRUPTED_FLAG.load(std::sync::atomic::Ordering::Relaxed) {
+        let saved = a.checkpoint.as_ref().or(a.resume.as_ref());
+        eprintln!(
+            "interrupted: the image holds the {} of {spp} samples completed{}",
+            image.spp,
+            saved.map_or(String::new(), |c| format!(
+                "; continue with --resume {}",
+                c.display()
+            ))
+        );
+    }
     Ok(())
 }
 
@@ -341,6 +400,7 @@ fn pipeline_max_depth(a: &RenderArgs) -> Option<u32> {
 fn run_pipeline(
     a: &RenderArgs,
     dir: &Path,
+    manifest: &str,
     spp: u32,
     max_depth: Option<u32>,
 ) -> Result<(Image, String), String> {
@@ -394,6 +454,34 @@ fn run_pipeline(
         outcore_runtime::pipeline::apply_override(&mut value, s)
             .map_err(|e| format!("{}: --set: {e}", path.display()))?;
     }
+    let checkpoint = a.checkpoint.clone().or_else(|| a.resume.clone());
+    if checkpoint.is_some() {
+        let key = checkpoint_key(manifest, &value);
+        let control = value["kernels"]
+            .as_array()
+            .and_then(|ks| ks.iter().find(|k| k["plugin"] == "pt_control"))
+            .and_then(|k| k["name"].as_str())
+            .ok_or("checkpoints need a pt_control kernel in the pipeline")?
+            .to_owned();
+        let file = |p: &Path| serde_json::Value::String(p.display().to_string());
+        let mut more = vec![format!(
+            "kernels.{control}.config.checkpoint_key=\"{key:016x}\""
+        )];
+        if let Some(c) = &checkpoint {
+            more.push(format!("kernels.{control}.config.checkpoint={}", file(c)));
+            more.push(format!(
+                "kernels.{control}.config.checkpoint_every={}",
+                a.checkpoint_every
+            ));
+        }
+        if let Some(r) = &a.resume {
+            more.push(format!("kernels.{control}.config.resume={}", file(r)));
+        }
+        for s in &more {
+            outcore_runtime::pipeline::apply_override(&mut value, s)
+                .map_err(|e| format!("{}: {e}", path.display()))?;
+        }
+    }
     let mut pipeline = Pipeline::from_value(value, &path).map_err(|e| e.to_string())?;
     if let Some(p) = &a.pipeline {
         pipeline.base_dir = p.parent().map(Path::to_owned).unwrap_or_default();
@@ -408,6 +496,11 @@ fn run_pipeline(
         .position(|n| value_plugin(&engine, n) == Some("pt_control"))
         .ok_or("the pipeline has no pt_control kernel, so there is no image to write")?;
     let progress = engine.progress();
+    let cancel = engine.canceller();
+    for signal in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
+        signal_hook::flag::register(signal, cancel.clone())
+            .map_err(|e| format!("cannot handle signal {signal}: {e}"))?;
+    }
     let bar = Bar::new("render");
     let done = std::sync::atomic::AtomicBool::new(false);
     let report = std::thread::scope(|s| {
@@ -427,6 +520,9 @@ fn run_pipeline(
     bar.finish();
     let report = report.map_err(|e| e.to_string())?;
     let image = Image::read(&frame)?;
+    if report.cancelled {
+        INTERRUPTED_FLAG.store(true, std::sync::atomic::Ordering::Relaxed);
+    }
     let _ = std::fs::remove_file(&frame);
     let write = |p: &Path, v: &serde_json::Value| {
         std::fs::write(p, serde_json::to_string_pretty(v).unwrap() + "\n")

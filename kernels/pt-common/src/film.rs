@@ -54,6 +54,36 @@ impl Film {
         }
     }
 
+    /// Adds another film's sums into this one (exact: integer addition) and clears it.
+    pub fn absorb(&self, other: &Film) {
+        for (mine, theirs) in self.sums.iter().zip(&other.sums) {
+            let v = theirs.swap(0, Relaxed);
+            if v != 0 {
+                mine.fetch_add(v, Relaxed);
+            }
+        }
+    }
+
+    /// The raw fixed-point sums (for checkpoints).
+    pub fn sums(&self) -> Vec<i64> {
+        self.sums.iter().map(|s| s.load(Relaxed)).collect()
+    }
+
+    /// Replaces the sums with `sums` (from a checkpoint); an error if the size differs.
+    pub fn set_sums(&self, sums: &[i64]) -> Result<(), String> {
+        if sums.len() != self.sums.len() {
+            return Err(format!(
+                "{} sums for a film of {} channels",
+                sums.len(),
+                self.sums.len()
+            ));
+        }
+        for (s, v) in self.sums.iter().zip(sums) {
+            s.store(*v, Relaxed);
+        }
+        Ok(())
+    }
+
     /// Contribution channels that were NaN, negative or too large.
     pub fn clamped(&self) -> u64 {
         self.clamped.load(Relaxed)
@@ -136,6 +166,25 @@ mod tests {
     use super::*;
 
     #[test]
+    fn checkpoints_round_trip() {
+        let d = std::env::temp_dir().join(format!("outcore-ckpt-{}", std::process::id()));
+        let c = Checkpoint {
+            key: 7,
+            width: 2,
+            height: 1,
+            first_sample: 3,
+            completed: vec![true, false, true],
+            sums: vec![1, -2, 3, 4, 5, 6],
+        };
+        c.write(&d).unwrap();
+        assert_eq!(Checkpoint::read(&d).unwrap(), c);
+        std::fs::write(&d, b"OCCKPT01short").unwrap();
+        assert!(Checkpoint::read(&d)
+            .unwrap_err()
+            .contains("not a checkpoint"));
+    }
+
+    #[test]
     fn accumulation_is_order_independent() {
         let values: Vec<f32> = (0..1000)
             .map(|i| ((i * 7919) % 1000) as f32 * 1e-3 + 1e-7)
@@ -153,5 +202,86 @@ mod tests {
         assert!((a.resolve(1)[0] as f64 - f64_sum).abs() < 1e-4);
         a.add(0, [f32::NAN, -1.0, 1e30]);
         assert_eq!(a.clamped(), 3);
+    }
+}
+
+/// Magic of a checkpoint file.
+pub const CHECKPOINT_MAGIC: [u8; 8] = *b"OCCKPT01";
+
+/// A render's progress at a point in time: which samples are complete and the exact sums of
+/// their contributions. Resuming from it and finishing gives the same sums, bit for bit, as
+/// an uninterrupted render, because each sample's contributions are a pure function of the
+/// sample and integer sums do not depend on order.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Checkpoint {
+    /// Hash of the scene, pipeline and settings it belongs to.
+    pub key: u64,
+    /// Image width.
+    pub width: u32,
+    /// Image height.
+    pub height: u32,
+    /// Number of the first sample of the render.
+    pub first_sample: u32,
+    /// Per sample of the render (`spp` of them): complete or not.
+    pub completed: Vec<bool>,
+    /// Fixed-point sums of the completed samples' contributions.
+    pub sums: Vec<i64>,
+}
+
+impl Checkpoint {
+    /// Writes the checkpoint atomically (a temporary file renamed over `path`).
+    pub fn write(&self, path: &Path) -> std::io::Result<()> {
+        let tmp = path.with_extension("partial");
+        {
+            let mut f = std::io::BufWriter::new(std::fs::File::create(&tmp)?);
+            f.write_all(&CHECKPOINT_MAGIC)?;
+            f.write_all(&self.key.to_le_bytes())?;
+            for v in [
+                self.width,
+                self.height,
+                self.first_sample,
+                self.completed.len() as u32,
+            ] {
+                f.write_all(&v.to_le_bytes())?;
+            }
+            let bits: Vec<u8> = self.completed.iter().map(|&c| c as u8).collect();
+            f.write_all(&bits)?;
+            for v in &self.sums {
+                f.write_all(&v.to_le_bytes())?;
+            }
+            f.flush()?;
+            f.get_ref().sync_all()?;
+        }
+        std::fs::rename(tmp, path)
+    }
+
+    /// Reads a checkpoint, checking its size.
+    pub fn read(path: &Path) -> Result<Checkpoint, String> {
+        let bytes = std::fs::read(path)
+            .map_err(|e| format!("{}: cannot read checkpoint: {e}", path.display()))?;
+        let bad = || format!("{}: not a checkpoint file, or truncated", path.display());
+        if bytes.len() < 32 || bytes[..8] != CHECKPOINT_MAGIC {
+            return Err(bad());
+        }
+        let u = |o: usize| u32::from_le_bytes(bytes[o..o + 4].try_into().unwrap());
+        let key = u64::from_le_bytes(bytes[8..16].try_into().unwrap());
+        let (width, height, first_sample, spp) = (u(16), u(20), u(24), u(28) as usize);
+        let n = width as usize * height as usize * 3;
+        if bytes.len() != 32 + spp + n * 8 {
+            return Err(bad());
+        }
+        let completed = bytes[32..32 + spp].iter().map(|&b| b != 0).collect();
+        let sums = bytes[32 + spp..]
+            .chunks_exact(8)
+            .map(|c| i64::from_le_bytes(c.try_into().unwrap()))
+            .collect();
+        Ok(Checkpoint {
+            key,
+            width,
+            height,
+            first_sample,
+            completed,
+            sums,
+        })
     }
 }

@@ -211,6 +211,9 @@ pub fn shade(h: &HitItem, s: &Shading) -> Result<ControlMsg, String> {
         ..Default::default()
     };
     msg.next.path = h.path;
+    if wants_light_sample(h, s)? {
+        msg.flags |= MSG_LIGHT_REQUESTED;
+    }
     if h.path.depth >= s.max_depth {
         return Ok(msg);
     }
@@ -229,7 +232,7 @@ pub fn shade(h: &HitItem, s: &Shading) -> Result<ControlMsg, String> {
         return Ok(msg);
     }
     let p = hit_point(h);
-    msg.flags = MSG_CONTINUE;
+    msg.flags |= MSG_CONTINUE;
     msg.next.ray = Ray {
         org: offset_origin(p, ng, wi).into(),
         t_enter: 0.0,

@@ -130,6 +130,9 @@ pub const MSG_LIGHT: u32 = 3;
 pub const MSG_OCCLUDED: u32 = 4;
 /// [`ControlMsg::flags`]: `next` is a valid continuation ray.
 pub const MSG_CONTINUE: u32 = 1;
+/// [`ControlMsg::flags`] of a shaded result: the hit was also sent for a light sample, whose
+/// result (a [`MSG_LIGHT`] or [`MSG_OCCLUDED`] message) is still to come.
+pub const MSG_LIGHT_REQUESTED: u32 = 2;
 
 /// What the control kernel receives from every other stage.
 #[repr(C)]

@@ -4,10 +4,17 @@
 //! As a source it emits image-sample requests in compact sub-image form (a tile and a sample
 //! number) on port `tiles`, sample-major so the image converges evenly, while no more than
 //! `max_paths_in_flight` paths are under way (it waits for results otherwise). It receives
-//! every stage's [`ControlMsg`]: it adds contributions to a fixed-point framebuffer (exact
-//! and order-independent), applies Russian roulette and the depth cap to shaded paths and
-//! sends survivors' continuation rays on port `rays`. At the end it writes the framebuffer
-//! file named by `output`.
+//! every stage's [`ControlMsg`]: it adds contributions to a fixed-point film (exact and
+//! order-independent), applies Russian roulette and the depth cap to shaded paths and sends
+//! survivors' continuation rays on port `rays`.
+//!
+//! Each sample number in progress has its own film slot (at most [`SLOTS`] at once). A
+//! sample is complete when all its paths have ended and every light sample it asked for has
+//! come back; its slot is then folded into the main film. Checkpoints hold the main film and
+//! the set of complete samples, so a resumed render computes exactly the missing samples and
+//! ends with the same sums as an uninterrupted one. At the end (or when the run is
+//! cancelled) it writes the framebuffer file named by `output`, averaging the complete
+//! samples.
 //!
 //! | key | type | meaning | default |
 //! |---|---|---|---|
@@ -18,18 +25,31 @@
 //! | `seed` | integer | random seed | 0 |
 //! | `tile` | integer > 0 | tile edge in pixels | 16 |
 //! | `max_paths_in_flight` | integer > 0 | cap on paths under way | 262144 |
+//! | `checkpoint` | string | checkpoint file to write as samples complete | none |
+//! | `checkpoint_every` | number | seconds between checkpoints (0: at every completed sample) | 60 |
+//! | `resume` | string | checkpoint file to continue from | none |
+//! | `checkpoint_key` | string | hex hash of scene, pipeline and settings, stored in checkpoints and required to match on resume | `"0"` |
 //!
 //! ```json
 //! {"name": "control", "plugin": "pt_control", "config": {"output": "frame.ocfb", "spp": 64}}
 //! ```
 
 use outcore_kernel_api::{export_kernel, InitContext, Kernel, KernelSpec, Outputs, Task};
-use pt_common::film::{Film, Image};
+use pt_common::film::{Checkpoint, Film, Image};
 use pt_common::integrator::continue_path;
-use pt_common::items::{ControlMsg, RayItem, TileRequest, MSG_ESCAPED, MSG_SHADED};
+use pt_common::items::{
+    ControlMsg, RayItem, TileRequest, MSG_ESCAPED, MSG_LIGHT, MSG_LIGHT_REQUESTED, MSG_OCCLUDED,
+    MSG_SHADED,
+};
 use pt_common::scene::{parse_config, Scene};
 use serde::Deserialize;
-use std::sync::atomic::{AtomicU64, Ordering::Relaxed};
+use std::sync::atomic::{AtomicI64, AtomicU32, AtomicU64, Ordering::Relaxed, Ordering::SeqCst};
+use std::sync::Mutex;
+use std::time::Instant;
+
+/// Sample numbers that may be in progress at once (one film each).
+pub const SLOTS: usize = 3;
+const FREE: u32 = u32::MAX;
 
 #[derive(Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -45,6 +65,12 @@ struct Config {
     tile: u32,
     #[serde(default = "default_cap")]
     max_paths_in_flight: u64,
+    checkpoint: Option<String>,
+    #[serde(default = "default_every")]
+    checkpoint_every: f64,
+    resume: Option<String>,
+    #[serde(default = "default_key")]
+    checkpoint_key: String,
 }
 
 fn default_tile() -> u32 {
@@ -52,6 +78,28 @@ fn default_tile() -> u32 {
 }
 fn default_cap() -> u64 {
     1 << 18
+}
+fn default_every() -> f64 {
+    60.0
+}
+fn default_key() -> String {
+    "0".into()
+}
+
+/// The film and counters of one sample number in progress.
+struct Slot {
+    /// Index (0-based within this render) of the sample using the slot, or `FREE`.
+    sample: AtomicU32,
+    film: Film,
+    finished_paths: AtomicU64,
+    /// Light samples asked for minus light results received.
+    pending_lights: AtomicI64,
+}
+
+struct Completion {
+    completed: Vec<bool>,
+    count: u32,
+    last_checkpoint: Instant,
 }
 
 struct Control {
@@ -66,19 +114,26 @@ struct Control {
     tiles_x: u32,
     tiles_per_sample: u64,
     cap: u64,
+    checkpoint: Option<String>,
+    checkpoint_every: f64,
+    key: u64,
+    /// Sample indices still to render, in order.
+    todo: Vec<u32>,
     next_request: AtomicU64,
     in_flight: AtomicU64,
     finished: AtomicU64,
-    film: Film,
+    slots: Vec<Slot>,
+    main: Film,
+    completion: Mutex<Completion>,
 }
 
 impl Control {
-    fn total_paths(&self) -> u64 {
-        self.width as u64 * self.height as u64 * self.spp as u64
+    fn paths_per_sample(&self) -> u64 {
+        self.width as u64 * self.height as u64
     }
 
     fn request(&self, r: u64) -> TileRequest {
-        let sample = (r / self.tiles_per_sample) as u32 + self.first_sample;
+        let sample = self.todo[(r / self.tiles_per_sample) as usize] + self.first_sample;
         let t = (r % self.tiles_per_sample) as u32;
         let (x0, y0) = (
             (t % self.tiles_x) * self.tile,
@@ -94,38 +149,115 @@ impl Control {
         }
     }
 
+    /// Claims the slot of sample index `idx`, or false while an older sample holds it.
+    fn claim(&self, idx: u32) -> bool {
+        let slot = &self.slots[idx as usize % SLOTS];
+        match slot.sample.compare_exchange(FREE, idx, SeqCst, SeqCst) {
+            Ok(_) => true,
+            Err(current) => current == idx,
+        }
+    }
+
     fn pump(&self, out: &mut Outputs<'_>) -> Result<(), String> {
-        let total = self.tiles_per_sample * self.spp as u64;
+        let total = self.tiles_per_sample * self.todo.len() as u64;
         let tile_paths = (self.tile * self.tile) as u64;
         let mut tiles = Vec::new();
         while tiles.len() < 256 {
+            let r = self.next_request.load(SeqCst);
+            if r >= total || !self.claim(self.todo[(r / self.tiles_per_sample) as usize]) {
+                break;
+            }
             // Reserve a full tile's paths under the cap atomically (pumps may run at once);
             // an empty pipeline always takes one tile, however small the cap.
             let cap = self.cap;
-            let reserved = self.in_flight.fetch_update(Relaxed, Relaxed, |f| {
+            let reserved = self.in_flight.fetch_update(SeqCst, SeqCst, |f| {
                 (f == 0 || f + tile_paths <= cap).then_some(f + tile_paths)
             });
             if reserved.is_err() {
                 break;
             }
-            let r = self.next_request.fetch_add(1, Relaxed);
-            if r >= total {
-                self.in_flight.fetch_sub(tile_paths, Relaxed);
-                break;
+            if self
+                .next_request
+                .compare_exchange(r, r + 1, SeqCst, SeqCst)
+                .is_err()
+            {
+                // Another pump took this request; try the next one.
+                self.in_flight.fetch_sub(tile_paths, SeqCst);
+                continue;
             }
             let req = self.request(r);
             // Edge tiles are smaller: give back what they do not use.
             self.in_flight
-                .fetch_sub(tile_paths - (req.w * req.h) as u64, Relaxed);
+                .fetch_sub(tile_paths - (req.w * req.h) as u64, SeqCst);
             tiles.push(req);
         }
         out.extend(0, &tiles)?;
-        if self.next_request.load(Relaxed) >= total {
+        if self.next_request.load(SeqCst) >= total {
             out.source_done();
         } else if tiles.is_empty() {
             out.source_wait();
         }
         Ok(())
+    }
+
+    fn slot_of(&self, sample: u32) -> Result<(u32, &Slot), String> {
+        let idx = sample
+            .checked_sub(self.first_sample)
+            .filter(|&i| i < self.spp)
+            .ok_or_else(|| format!("message for sample {sample}, outside this render's samples"))?;
+        let slot = &self.slots[idx as usize % SLOTS];
+        if slot.sample.load(SeqCst) != idx {
+            return Err(format!(
+                "message for sample {sample}, which is not in progress"
+            ));
+        }
+        Ok((idx, slot))
+    }
+
+    /// Folds sample `idx`'s slot into the main film if the sample is complete.
+    fn try_complete(&self, idx: u32) -> Result<(), String> {
+        let slot = &self.slots[idx as usize % SLOTS];
+        if slot.finished_paths.load(SeqCst) != self.paths_per_sample()
+            || slot.pending_lights.load(SeqCst) != 0
+        {
+            return Ok(());
+        }
+        let mut c = self
+            .completion
+            .lock()
+            .map_err(|_| "completion lock poisoned")?;
+        if slot.sample.load(SeqCst) != idx || c.completed[idx as usize] {
+            return Ok(());
+        }
+        self.main.absorb(&slot.film);
+        slot.finished_paths.store(0, SeqCst);
+        slot.pending_lights.store(0, SeqCst);
+        c.completed[idx as usize] = true;
+        c.count += 1;
+        slot.sample.store(FREE, SeqCst);
+        if self.checkpoint.is_some()
+            && c.last_checkpoint.elapsed().as_secs_f64() >= self.checkpoint_every
+        {
+            self.write_checkpoint(&c)?;
+            c.last_checkpoint = Instant::now();
+        }
+        Ok(())
+    }
+
+    fn write_checkpoint(&self, c: &Completion) -> Result<(), String> {
+        let Some(path) = &self.checkpoint else {
+            return Ok(());
+        };
+        let ck = Checkpoint {
+            key: self.key,
+            width: self.width,
+            height: self.height,
+            first_sample: self.first_sample,
+            completed: c.completed.clone(),
+            sums: self.main.sums(),
+        };
+        ck.write(std::path::Path::new(path))
+            .map_err(|e| format!("cannot write checkpoint {path}: {e}"))
     }
 }
 
@@ -141,33 +273,72 @@ impl Kernel for Control {
                 "config: spp, max_depth, tile and max_paths_in_flight must be positive".into(),
             );
         }
+        let key = u64::from_str_radix(&c.checkpoint_key, 16).map_err(|_| {
+            format!(
+                "config: checkpoint_key {:?} is not hexadecimal",
+                c.checkpoint_key
+            )
+        })?;
+        let main = Film::new(width, height);
+        let mut completed = vec![false; spp as usize];
+        if let Some(path) = &c.resume {
+            let ck = Checkpoint::read(std::path::Path::new(path))?;
+            if ck.key != key
+                || (ck.width, ck.height, ck.first_sample, ck.completed.len())
+                    != (width, height, c.first_sample, spp as usize)
+            {
+                return Err(format!(
+                    "{path} was made for another scene, pipeline or settings (checkpoint key {:016x}, this render {key:016x}); refusing to resume from it",
+                    ck.key
+                ));
+            }
+            main.set_sums(&ck.sums)?;
+            completed = ck.completed;
+        }
+        let count = completed.iter().filter(|&&d| d).count() as u32;
+        let todo: Vec<u32> = (0..spp).filter(|&i| !completed[i as usize]).collect();
         let tiles_x = width.div_ceil(c.tile);
         let tiles_per_sample = tiles_x as u64 * height.div_ceil(c.tile) as u64;
         let spec = KernelSpec::new(std::mem::size_of::<ControlMsg>() as u32)
             .port("tiles", std::mem::size_of::<TileRequest>() as u32)
             .port("rays", std::mem::size_of::<RayItem>() as u32)
             .source();
-        let zero = || AtomicU64::new(0);
-        Ok((
-            Control {
-                output: c.output,
-                width,
-                height,
-                spp,
-                first_sample: c.first_sample,
-                max_depth,
-                seed: c.seed,
-                tile: c.tile,
-                tiles_x,
-                tiles_per_sample,
-                cap: c.max_paths_in_flight,
-                next_request: zero(),
-                in_flight: zero(),
-                finished: zero(),
+        let slots = (0..SLOTS)
+            .map(|_| Slot {
+                sample: AtomicU32::new(FREE),
                 film: Film::new(width, height),
-            },
-            spec,
-        ))
+                finished_paths: AtomicU64::new(0),
+                pending_lights: AtomicI64::new(0),
+            })
+            .collect();
+        let control = Control {
+            output: c.output,
+            width,
+            height,
+            spp,
+            first_sample: c.first_sample,
+            max_depth,
+            seed: c.seed,
+            tile: c.tile,
+            tiles_x,
+            tiles_per_sample,
+            cap: c.max_paths_in_flight,
+            checkpoint: c.checkpoint,
+            checkpoint_every: c.checkpoint_every.max(0.0),
+            key,
+            todo,
+            next_request: AtomicU64::new(0),
+            in_flight: AtomicU64::new(0),
+            finished: AtomicU64::new(count as u64 * width as u64 * height as u64),
+            slots,
+            main,
+            completion: Mutex::new(Completion {
+                completed,
+                count,
+                last_checkpoint: Instant::now(),
+            }),
+        };
+        Ok((control, spec))
     }
 
     fn execute(&self, task: &Task<'_>, out: &mut Outputs<'_>) -> Result<(), String> {
@@ -177,42 +348,70 @@ impl Kernel for Control {
         let pixels = self.width * self.height;
         let mut rays = Vec::new();
         let mut finished = 0u64;
+        let mut touched = [FREE; SLOTS];
         for msg in task.items.cast::<ControlMsg>()? {
             let pixel = msg.next.path.pixel;
             if pixel >= pixels {
                 return Err(format!("message for pixel {pixel}, the image has {pixels}"));
             }
-            self.film.add(pixel, msg.contribution);
-            match msg.kind {
-                MSG_ESCAPED => finished += 1,
-                MSG_SHADED => match continue_path(msg, self.max_depth, self.seed) {
-                    Some(ray) => rays.push(ray),
-                    None => finished += 1,
-                },
-                _ => {}
+            let (idx, slot) = self.slot_of(msg.next.path.sample)?;
+            touched[idx as usize % SLOTS] = idx;
+            slot.film.add(pixel, msg.contribution);
+            let ended = match msg.kind {
+                MSG_ESCAPED => true,
+                MSG_SHADED => {
+                    if msg.flags & MSG_LIGHT_REQUESTED != 0 {
+                        slot.pending_lights.fetch_add(1, SeqCst);
+                    }
+                    match continue_path(msg, self.max_depth, self.seed) {
+                        Some(ray) => {
+                            rays.push(ray);
+                            false
+                        }
+                        None => true,
+                    }
+                }
+                MSG_LIGHT | MSG_OCCLUDED => {
+                    slot.pending_lights.fetch_sub(1, SeqCst);
+                    false
+                }
+                other => return Err(format!("unknown message kind {other}")),
+            };
+            if ended {
+                slot.finished_paths.fetch_add(1, SeqCst);
+                finished += 1;
             }
         }
         out.extend(1, &rays)?;
         self.in_flight.fetch_sub(finished, Relaxed);
+        for idx in touched.into_iter().filter(|&i| i != FREE) {
+            self.try_complete(idx)?;
+        }
         let done = self.finished.fetch_add(finished, Relaxed) + finished;
-        out.progress(done, self.total_paths());
+        out.progress(done, self.paths_per_sample() * self.spp as u64);
         Ok(())
     }
 
     fn finish(&self) -> Result<Option<String>, String> {
+        let c = self
+            .completion
+            .lock()
+            .map_err(|_| "completion lock poisoned")?;
+        self.write_checkpoint(&c)?;
         let image = Image {
             width: self.width,
             height: self.height,
-            spp: self.spp,
-            rgb: self.film.resolve(self.spp),
+            spp: c.count,
+            rgb: self.main.resolve(c.count),
         };
         image
             .write(std::path::Path::new(&self.output))
             .map_err(|e| format!("cannot write {}: {e}", self.output))?;
         Ok(Some(format!(
-            r#"{{"paths": {}, "clamped_channels": {}, "output": {}}}"#,
+            r#"{{"samples_completed": {}, "paths": {}, "clamped_channels": {}, "output": {}}}"#,
+            c.count,
             self.finished.load(Relaxed),
-            self.film.clamped(),
+            self.main.clamped() + self.slots.iter().map(|s| s.film.clamped()).sum::<u64>(),
             serde_json::Value::String(self.output.clone())
         )))
     }

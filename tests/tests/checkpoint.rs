@@ -1,0 +1,179 @@
+//! Checkpoint and resume: a render killed at a random moment and resumed ends bit-identical
+//! to an uninterrupted one; SIGINT saves a checkpoint and the image so far and exits
+//! cleanly; a checkpoint of other settings is refused.
+
+use outcore_tests::{outcore, outcore_bin, scratch};
+use std::path::{Path, PathBuf};
+use std::process::{Command, Stdio};
+use std::time::{Duration, Instant};
+
+fn small_cornell(dir: &Path) -> PathBuf {
+    let scene = outcore_preprocess::assets::write_cornell(dir).unwrap();
+    let mut v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&scene).unwrap()).unwrap();
+    v["camera"]["width"] = 96.into();
+    v["camera"]["height"] = 96.into();
+    std::fs::write(&scene, v.to_string()).unwrap();
+    let out = dir.join("static");
+    let r = outcore(&[
+        "preprocess",
+        scene.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+    out
+}
+
+fn render_args<'a>(scene: &'a str, out: &'a str, extra: &[&'a str]) -> Vec<&'a str> {
+    let mut a = vec![
+        "render",
+        scene,
+        "--spp",
+        "48",
+        "--seed",
+        "5",
+        "--threads",
+        "2",
+        "--out",
+        out,
+        "--force",
+    ];
+    a.extend_from_slice(extra);
+    a
+}
+
+fn spawn(args: &[&str]) -> std::process::Child {
+    Command::new(outcore_bin())
+        .args(args)
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap()
+}
+
+/// Waits until `path` exists (a first checkpoint was written), then a little more.
+fn wait_for(path: &Path, extra: Duration) {
+    let start = Instant::now();
+    while !path.exists() {
+        assert!(
+            start.elapsed() < Duration::from_secs(60),
+            "no checkpoint appeared"
+        );
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    std::thread::sleep(extra);
+}
+
+#[test]
+fn killed_and_resumed_renders_equal_uninterrupted_ones() {
+    let dir = scratch("checkpoint-kill");
+    let scene = small_cornell(&dir);
+    let s = scene.to_str().unwrap();
+    let full = dir.join("full.exr");
+    let r = outcore(&render_args(s, full.to_str().unwrap(), &[]));
+    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+    // A pseudo-random moment, from the clock.
+    let jitter = Duration::from_millis(
+        (Instant::now().elapsed().subsec_nanos() as u64 ^ std::process::id() as u64) % 150,
+    );
+    let (ck, part, resumed) = (
+        dir.join("ck.bin"),
+        dir.join("part.exr"),
+        dir.join("resumed.exr"),
+    );
+    let mut child = spawn(&render_args(
+        s,
+        part.to_str().unwrap(),
+        &[
+            "--checkpoint",
+            ck.to_str().unwrap(),
+            "--checkpoint-every",
+            "0",
+        ],
+    ));
+    wait_for(&ck, jitter);
+    child.kill().unwrap(); // SIGKILL: no chance to save anything more.
+    child.wait().unwrap();
+    let done = pt_common::film::Checkpoint::read(&ck)
+        .unwrap()
+        .completed
+        .iter()
+        .filter(|&&c| c)
+        .count();
+    assert!(
+        done < 48,
+        "the render was killed before it finished ({done} samples done)"
+    );
+    let r = outcore(&render_args(
+        s,
+        resumed.to_str().unwrap(),
+        &["--resume", ck.to_str().unwrap()],
+    ));
+    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+    assert!(
+        std::fs::read(&full).unwrap() == std::fs::read(&resumed).unwrap(),
+        "resumed EXR differs from the uninterrupted one"
+    );
+    // Other settings are refused.
+    let r = outcore(&[
+        "render",
+        s,
+        "--spp",
+        "40",
+        "--seed",
+        "5",
+        "--out",
+        dir.join("x.exr").to_str().unwrap(),
+        "--resume",
+        ck.to_str().unwrap(),
+    ]);
+    let err = String::from_utf8_lossy(&r.stderr);
+    assert_eq!(r.status.code(), Some(1), "{err}");
+    assert!(
+        err.contains("ck.bin") && err.contains("another scene, pipeline or settings"),
+        "{err}"
+    );
+}
+
+#[test]
+fn sigint_saves_a_checkpoint_and_the_image_so_far() {
+    let dir = scratch("checkpoint-sigint");
+    let scene = small_cornell(&dir);
+    let s = scene.to_str().unwrap();
+    let (ck, part) = (dir.join("ck.bin"), dir.join("part.exr"));
+    let child = spawn(&render_args(
+        s,
+        part.to_str().unwrap(),
+        &[
+            "--checkpoint",
+            ck.to_str().unwrap(),
+            "--checkpoint-every",
+            "0",
+        ],
+    ));
+    wait_for(&ck, Duration::from_millis(20));
+    let status = Command::new("kill")
+        .args(["-INT", &child.id().to_string()])
+        .status()
+        .unwrap();
+    assert!(status.success());
+    let out = child.wait_with_output().unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(130), "{err}");
+    assert!(
+        err.contains("interrupted: the image holds the") && err.contains("--resume"),
+        "{err}"
+    );
+    assert!(part.is_file() && ck.is_file());
+    let done = pt_common::film::Checkpoint::read(&ck)
+        .unwrap()
+        .completed
+        .iter()
+        .filter(|&&c| c)
+        .count();
+    assert!(
+        err.contains(&format!("holds the {done} of 48 samples")),
+        "{err}"
+    );
+}
