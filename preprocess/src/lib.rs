@@ -5,6 +5,7 @@
 //! - [`obj`]: OBJ/MTL loading through tobj, with validation that names file and line;
 //! - [`partition`]: the top-level kd-tree (SAH or median) and exact triangle-cell clipping;
 //! - [`chunks`]: per-cell BVH (obvhs) and geometry chunk payloads;
+//! - `spill`: the spill files between passes;
 //! - [`build`]: the passes (read and spill, distribute to cells, build chunks) in bounded memory;
 //! - [`generate`]: the procedural large-scene generator;
 //! - [`assets`]: the bundled Cornell box and Stanford bunny.
@@ -18,6 +19,7 @@ pub mod generate;
 pub mod obj;
 pub mod partition;
 pub mod scene_file;
+mod spill;
 pub mod writer;
 
 pub use build::{preprocess, Options, Split, Summary};

@@ -24,6 +24,7 @@ use crate::error::{Error, Result};
 use crate::pipeline::{OnError, Pipeline};
 use crate::plugin::{self, Executed, HostKernel, OutputSink, SourceState};
 use crate::pool::{Buf, Pool};
+use crate::queue::Queue;
 use crate::scheduler::{self, Candidate, Category, Class, ProcessorId, Tags};
 use crate::static_data::StaticData;
 use crate::stats::{Counters, TraceEvent};
@@ -31,12 +32,9 @@ use crossbeam_channel::{Receiver, Sender};
 use outcore_kernel_api::abi::{self, DataRef, TaskDesc};
 use outcore_kernel_api::{ProcessorKind, DISCARD, NO_STATIC_DATA};
 use parking_lot::{Condvar, Mutex};
-use std::collections::{BTreeMap, VecDeque};
+use std::collections::BTreeMap;
 use std::sync::Arc;
 use std::time::Instant;
-
-/// Jobs up to this size are copied into the queue's last block when it has room.
-const MERGE_BYTES: usize = 16 << 10;
 
 /// A pipeline ready to run: plugins loaded and initialised, static data opened, edges resolved.
 pub struct Engine {
@@ -343,12 +341,6 @@ struct Job {
     data: Buf,
 }
 
-struct Queue {
-    /// Blocks of packed items, with the offset of the first unconsumed byte of each.
-    blocks: VecDeque<(Buf, usize)>,
-    items: u64,
-}
-
 struct KernelState {
     queues: BTreeMap<u32, Queue>,
     /// Jobs bound for this kernel that are in the job buffer, not yet queue-filtered.
@@ -507,22 +499,8 @@ impl Shared<'_> {
             let ks = &mut s.kernels[job.kernel];
             for (chunk, buf) in buckets {
                 let n = (buf.len() / size) as u64;
-                let q = ks.queues.entry(chunk).or_insert_with(|| Queue {
-                    blocks: VecDeque::new(),
-                    items: 0,
-                });
-                // Small jobs are merged into the last block (so queues do not fragment into
-                // tiny blocks); large ones are queued as they are, without a copy.
-                match q.blocks.back_mut() {
-                    Some((last, _))
-                        if buf.len() <= MERGE_BYTES
-                            && last.capacity() - last.len() >= buf.len() =>
-                    {
-                        last.extend_from_slice(buf.as_slice())
-                    }
-                    _ => q.blocks.push_back((buf, 0)),
-                }
-                q.items += n;
+                let q = ks.queues.entry(chunk).or_default();
+                q.push(buf, n);
                 ks.queued += n;
                 if chunk != NO_STATIC_DATA {
                     self.cache.set_pending(chunk, q.items);
@@ -673,7 +651,7 @@ impl Shared<'_> {
             let key = c.chunk.unwrap_or(NO_STATIC_DATA);
             let q = ks.queues.get_mut(&key).expect("candidate queue");
             let most = if cap == 0 { q.items } else { q.items.min(cap) };
-            let (buf, n) = take_items(&self.pool, q, most as usize, size);
+            let (buf, n) = q.take(&self.pool, most as usize, size);
             let n = n as u64;
             q.items -= n;
             ks.queued -= n;
@@ -932,28 +910,4 @@ fn data_ref(bytes: &[u8]) -> DataRef {
         device: 0,
         size: bytes.len() as u64,
     }
-}
-
-/// Takes at most `most` items from the front of `q` as one contiguous buffer, and their
-/// count. A whole front block that holds at least half of that is handed over as it is;
-/// otherwise items are copied together from the front blocks.
-fn take_items(pool: &Pool, q: &mut Queue, most: usize, size: usize) -> (Buf, usize) {
-    if let Some((front, 0)) = q.blocks.front() {
-        let k = front.len() / size;
-        if k <= most && 2 * k >= most {
-            return (q.blocks.pop_front().expect("front").0, k);
-        }
-    }
-    let want = most * size;
-    let mut out = pool.get(want);
-    while out.len() < want {
-        let (block, offset) = q.blocks.front_mut().expect("queue holds the counted items");
-        let take = (block.len() - *offset).min(want - out.len());
-        out.extend_from_slice(&block.as_slice()[*offset..*offset + take]);
-        *offset += take;
-        if *offset == block.len() {
-            q.blocks.pop_front();
-        }
-    }
-    (out, most)
 }

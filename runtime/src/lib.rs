@@ -11,7 +11,7 @@
 //! - [`cache`]: the RAM tier of the static-data cache (budget, pins, eviction);
 //! - [`scheduler`]: tags, categories (Table 1) and the pick;
 //! - [`engine`]: job buffer, queueing and execution threads, routing, termination;
-//! - [`pool`]: transient buffers;
+//! - [`pool`]: transient buffers; `queue`: the per-(kernel, chunk) queues;
 //! - [`stats`]: counters, the statistics document and the trace.
 
 pub mod cache;
@@ -20,6 +20,7 @@ pub mod error;
 pub mod pipeline;
 pub mod plugin;
 pub mod pool;
+mod queue;
 pub mod scheduler;
 pub mod static_data;
 pub mod stats;

@@ -493,7 +493,7 @@ fn run_pipeline(
     let control = engine
         .kernel_names()
         .iter()
-        .position(|n| value_plugin(&engine, n) == Some("pt_control"))
+        .position(|n| engine.plugin_of(n) == Some("pt_control"))
         .ok_or("the pipeline has no pt_control kernel, so there is no image to write")?;
     let progress = engine.progress();
     let cancel = engine.canceller();
@@ -561,8 +561,4 @@ pub fn rays_traced(stats: &serde_json::Value) -> u64 {
         items.saturating_sub(k[name]["ports"]["continue"].as_u64().unwrap_or(0))
     };
     count("ray_trace") + count("shadow_trace")
-}
-
-fn value_plugin<'a>(engine: &'a Engine, name: &str) -> Option<&'a str> {
-    engine.plugin_of(name)
 }
