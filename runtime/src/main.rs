@@ -6,6 +6,8 @@ use outcore_runtime::{Engine, Pipeline, RunOptions};
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
+#[cfg(feature = "mpi")]
+mod distributed;
 mod progress;
 mod render;
 

@@ -25,7 +25,7 @@ pub enum EngineKind {
 }
 
 /// Everything `outcore render` takes.
-#[derive(clap::Args)]
+#[derive(Clone, clap::Args)]
 pub struct RenderArgs {
     /// A preprocessed scene directory, a scene JSON or an OBJ (preprocessed into a cache on
     /// first use); absent: the bundled Cornell box.
@@ -76,6 +76,10 @@ pub struct RenderArgs {
     /// there unless --checkpoint names another file.
     #[arg(long, value_name = "FILE")]
     pub resume: Option<PathBuf>,
+    /// Distribute over MPI ranks (`mpirun -np K outcore render --mpi ...`): rank 0 hands out
+    /// sample batches on demand and writes the image; needs a build with `--features mpi`.
+    #[arg(long)]
+    pub mpi: bool,
     /// Overwrite existing output files.
     #[arg(long)]
     pub force: bool,
@@ -306,6 +310,23 @@ pub fn render(a: RenderArgs) -> Result<(), String> {
     for p in [&a.stats, &a.trace].into_iter().flatten() {
         check_output(p, true, a.force)?;
     }
+    #[cfg(not(feature = "mpi"))]
+    if a.mpi {
+        return Err("this outcore was built without MPI: rebuild it with `cargo build --release --features outcore-runtime/mpi`".into());
+    }
+    #[cfg(feature = "mpi")]
+    let distributed = if a.mpi {
+        Some(crate::distributed::Ranks::init()?)
+    } else {
+        None
+    };
+    #[cfg(feature = "mpi")]
+    let dir = match &distributed {
+        // Rank 0 preprocesses (or finds the cache) first, so ranks never race on the cache.
+        Some(ranks) => ranks.in_turn(|| resolve_scene(a.scene.as_deref()))?,
+        None => resolve_scene(a.scene.as_deref())?,
+    };
+    #[cfg(not(feature = "mpi"))]
     let dir = resolve_scene(a.scene.as_deref())?;
     let dir = dir
         .canonicalize()
@@ -326,6 +347,41 @@ pub fn render(a: RenderArgs) -> Result<(), String> {
         .is_none()
         .then(|| pipeline_max_depth(&a))
         .flatten();
+    #[cfg(feature = "mpi")]
+    if let Some(ranks) = distributed {
+        if a.engine != EngineKind::Pipeline || a.checkpoint.is_some() || a.resume.is_some() {
+            return Err(
+                "--mpi renders with --engine pipeline and without --checkpoint/--resume".into(),
+            );
+        }
+        let dims = (scene.camera.width, scene.camera.height);
+        let done = ranks.render(spp, dims, |first, count, sums_file| {
+            let mut batch = a.clone();
+            batch.checkpoint = Some(sums_file.to_owned());
+            batch.checkpoint_every = 1e9;
+            batch.stats = None;
+            batch.trace = None;
+            run_pipeline(&batch, &dir, &manifest, count, first, a.max_depth).map(|_| ())
+        })?;
+        if let Some((image, taken)) = done {
+            write_outputs(&image, &exr, &png)?;
+            if let Some(p) = &a.stats {
+                let stats = serde_json::json!({"engine": "pipeline", "mpi_ranks": taken.len(), "samples_per_rank": taken});
+                std::fs::write(p, serde_json::to_string_pretty(&stats).unwrap() + "\n")
+                    .map_err(|e| format!("{}: {e}", p.display()))?;
+            }
+            eprintln!(
+                "{}x{} at {} spp over {} MPI ranks (samples per rank {taken:?}); wrote {} and {}",
+                image.width,
+                image.height,
+                image.spp,
+                taken.len(),
+                exr.display(),
+                png.display()
+            );
+        }
+        return Ok(());
+    }
     let (image, summary) = match a.engine {
         EngineKind::Incore if a.checkpoint.is_some() || a.resume.is_some() => {
             return Err("--checkpoint and --resume need --engine pipeline".into());
@@ -357,7 +413,7 @@ pub fn render(a: RenderArgs) -> Result<(), String> {
                 ),
             )
         }
-        EngineKind::Pipeline => run_pipeline(&a, &dir, &manifest, spp, a.max_depth)?,
+        EngineKind::Pipeline => run_pipeline(&a, &dir, &manifest, spp, 0, a.max_depth)?,
     };
     let max_depth = pipeline_depth.unwrap_or(max_depth);
     write_outputs(&image, &exr, &png)?;
@@ -402,6 +458,7 @@ fn run_pipeline(
     dir: &Path,
     manifest: &str,
     spp: u32,
+    first_sample: u32,
     max_depth: Option<u32>,
 ) -> Result<(Image, String), String> {
     let (mut value, path): (serde_json::Value, PathBuf) = match &a.pipeline {
@@ -441,6 +498,7 @@ fn run_pipeline(
                 serde_json::Value::String(frame.display().to_string())
             ));
             sets.push(format!("kernels.{name}.config.spp={spp}"));
+            sets.push(format!("kernels.{name}.config.first_sample={first_sample}"));
         }
         if TAKES_SEED.contains(&plugin) {
             sets.push(format!("kernels.{name}.config.seed={}", a.seed));

@@ -349,6 +349,18 @@ fn bad_render_input_is_refused_clearly() {
         e.contains("no-such-pipeline.json") && e.contains("cannot read pipeline"),
         "{e}"
     );
+    let e = err(&[
+        "render",
+        "--mpi",
+        "--spp",
+        "1",
+        "--out",
+        dir.join("m.exr").to_str().unwrap(),
+    ]);
+    assert!(
+        e.contains("built without MPI") && e.contains("--features"),
+        "{e}"
+    );
     let e = err(&["render", "--spp", "0"]);
     assert!(e.contains("--spp must be at least 1"), "{e}");
     let e = err(&["render", "--out", "/no/such/dir/x.exr"]);

@@ -1,0 +1,138 @@
+//! `outcore render --mpi` under `mpirun` on this machine gives the same EXR, bit for bit, as
+//! one process at the same total spp. Needs OpenMPI (or MPICH); in CI (CI=true) a missing MPI
+//! is a failure, elsewhere the test says it did not run.
+
+use outcore_tests::{outcore, scratch, target_dir, workspace_root};
+use std::path::PathBuf;
+use std::process::Command;
+
+fn mpirun() -> Option<PathBuf> {
+    let out = Command::new("sh")
+        .args(["-c", "command -v mpirun"])
+        .output()
+        .ok()?;
+    out.status
+        .success()
+        .then(|| PathBuf::from(String::from_utf8_lossy(&out.stdout).trim()))
+}
+
+/// Builds `outcore` with the `mpi` feature into its own target directory.
+fn mpi_outcore() -> PathBuf {
+    let profile_dir = target_dir();
+    let profile = profile_dir
+        .file_name()
+        .unwrap()
+        .to_str()
+        .unwrap()
+        .to_owned();
+    let target = profile_dir.parent().unwrap().join("mpi");
+    let cargo = std::env::var_os("CARGO").unwrap_or_else(|| "cargo".into());
+    let cargo_profile = if profile == "debug" {
+        "dev".to_owned()
+    } else {
+        profile.clone()
+    };
+    let status = Command::new(cargo)
+        .args([
+            "build",
+            "--quiet",
+            "-p",
+            "outcore-runtime",
+            "--features",
+            "mpi",
+            "--profile",
+            &cargo_profile,
+            "--target-dir",
+        ])
+        .arg(&target)
+        .current_dir(workspace_root())
+        .status()
+        .unwrap();
+    assert!(
+        status.success(),
+        "building outcore with --features mpi failed"
+    );
+    target.join(profile).join("outcore")
+}
+
+#[test]
+fn mpi_render_equals_a_single_process_render() {
+    let Some(mpirun) = mpirun() else {
+        assert!(
+            std::env::var("CI").as_deref() != Ok("true"),
+            "CI must install MPI (mpirun not found)"
+        );
+        eprintln!(
+            "mpirun not found: the MPI test did not run (install openmpi-bin and libopenmpi-dev)"
+        );
+        return;
+    };
+    let bin = mpi_outcore();
+    let dir = scratch("mpi");
+    let single = dir.join("single.exr");
+    let r = outcore(&[
+        "render",
+        "--spp",
+        "6",
+        "--seed",
+        "9",
+        "--out",
+        single.to_str().unwrap(),
+    ]);
+    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+    for ranks in ["2", "3"] {
+        let exr = dir.join(format!("mpi-{ranks}.exr"));
+        let out = Command::new(&mpirun)
+            .args([
+                "--allow-run-as-root",
+                "--oversubscribe",
+                "--mca",
+                "pml",
+                "ob1",
+                "--mca",
+                "btl",
+                "self,vader",
+            ])
+            .args(["--mca", "oob_tcp_if_include", "lo", "-np", ranks])
+            .arg(&bin)
+            .args([
+                "render",
+                "--mpi",
+                "--spp",
+                "6",
+                "--seed",
+                "9",
+                "--out",
+                exr.to_str().unwrap(),
+            ])
+            .env("OUTCORE_PLUGIN_PATH", target_dir())
+            .env(
+                "OUTCORE_CACHE",
+                std::env::temp_dir().join(format!("outcore-test-cache-{}", std::process::id())),
+            )
+            .output()
+            .unwrap();
+        let log = String::from_utf8_lossy(&out.stderr);
+        assert!(out.status.success(), "mpirun -np {ranks}: {log}");
+        assert!(log.contains(&format!("over {ranks} MPI ranks")), "{log}");
+        assert!(
+            std::fs::read(&single).unwrap() == std::fs::read(&exr).unwrap(),
+            "-np {ranks}: EXR differs from one process's"
+        );
+    }
+    // Without enough ranks it refuses clearly.
+    let out = Command::new(&bin)
+        .args([
+            "render",
+            "--mpi",
+            "--spp",
+            "1",
+            "--out",
+            dir.join("x.exr").to_str().unwrap(),
+        ])
+        .env("OUTCORE_PLUGIN_PATH", target_dir())
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(1));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("at least two ranks"));
+}
