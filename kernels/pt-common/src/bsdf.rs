@@ -213,14 +213,6 @@ fn as_sample_half(nu: f32, nv: f32, u1: f32, u2: f32) -> Vec3 {
 mod tests {
     use super::*;
 
-    /// Upper critical value of chi-square with `dof` degrees of freedom at significance
-    /// about 1e-4 (Wilson-Hilferty).
-    fn chi2_critical(dof: f64) -> f64 {
-        let z = 3.72;
-        let a = 2.0 / (9.0 * dof);
-        dof * (1.0 - a + z * a.sqrt()).powi(3)
-    }
-
     /// Chi-square test of `sample` against `pdf` over a (cos theta, phi) grid.
     fn chi_square(bsdf: &Bsdf, wo: Vec3) {
         let (nt, np, n) = (10usize, 20usize, 400_000usize);
@@ -278,7 +270,7 @@ mod tests {
             chi2 += (pool_o - pool_e) * (pool_o - pool_e) / pool_e;
             dof += 1;
         }
-        let critical = chi2_critical((dof - 1) as f64);
+        let critical = crate::testing::chi2_critical((dof - 1) as f64);
         assert!(
             chi2 < critical,
             "{bsdf:?} wo {wo}: chi2 {chi2:.1} >= {critical:.1} with {dof} bins"

@@ -18,6 +18,8 @@ pub mod items;
 pub mod lights;
 pub mod rng;
 pub mod scene;
+#[cfg(test)]
+mod testing;
 pub mod texture;
 pub mod toplevel;
 

@@ -151,24 +151,7 @@ impl<'a> LightTable<'a> {
 mod tests {
     use super::*;
 
-    /// Chi-square of observed counts against expected ones (bins with expectation >= 5).
-    fn chi2(observed: &[f64], expected: &[f64]) -> (f64, usize) {
-        let mut c = 0.0;
-        let mut dof = 0usize;
-        for (o, e) in observed.iter().zip(expected) {
-            if *e >= 5.0 {
-                c += (o - e) * (o - e) / e;
-                dof += 1;
-            }
-        }
-        (c, dof.saturating_sub(1))
-    }
-
-    fn critical(dof: usize) -> f64 {
-        let (k, z) = (dof as f64, 3.72);
-        let a = 2.0 / (9.0 * k);
-        k * (1.0 - a + z * a.sqrt()).powi(3)
-    }
+    use crate::testing::{chi2, chi2_critical as critical};
 
     #[test]
     fn lights_are_picked_in_proportion_to_power() {
