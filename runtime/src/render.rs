@@ -83,6 +83,9 @@ pub struct RenderArgs {
     /// Overwrite existing output files.
     #[arg(long)]
     pub force: bool,
+    /// Where the control kernel asks for batches (set for the ranks of an MPI render).
+    #[arg(skip)]
+    pub work_socket: Option<PathBuf>,
 }
 
 /// Set when the render was interrupted and saved what it had; `main` exits with [`INTERRUPTED`].
@@ -355,27 +358,38 @@ pub fn render(a: RenderArgs) -> Result<(), String> {
             );
         }
         let dims = (scene.camera.width, scene.camera.height);
-        let done = ranks.render(spp, dims, |first, count, sums_file| {
-            let mut batch = a.clone();
-            batch.checkpoint = Some(sums_file.to_owned());
-            batch.checkpoint_every = 1e9;
-            batch.stats = None;
-            batch.trace = None;
-            run_pipeline(&batch, &dir, &manifest, count, first, a.max_depth).map(|_| ())
+        let done = ranks.render(spp, dims, |socket, sums_file| {
+            let mut rank = a.clone();
+            rank.checkpoint = Some(sums_file.to_owned());
+            rank.checkpoint_every = 1e9;
+            rank.stats = None;
+            rank.trace = None;
+            rank.work_socket = Some(socket.to_owned());
+            run_pipeline(&rank, &dir, &manifest, spp, 0, a.max_depth).map(|(_, _, stats)| stats)
         })?;
-        if let Some((image, taken)) = done {
-            write_outputs(&image, &exr, &png)?;
+        if let Some(merged) = done {
+            let image = &merged.image;
+            write_outputs(image, &exr, &png)?;
             if let Some(p) = &a.stats {
-                let stats = serde_json::json!({"engine": "pipeline", "mpi_ranks": taken.len(), "samples_per_rank": taken});
+                let stats = serde_json::json!({
+                    "engine": "pipeline",
+                    "mpi_ranks": merged.samples_per_rank.len(),
+                    "samples_per_rank": merged.samples_per_rank,
+                    "rays": merged.stats.iter().map(rays_traced).sum::<u64>(),
+                    "wall_seconds": merged.stats.iter().filter_map(|s| s["wall_seconds"].as_f64()).fold(0.0, f64::max),
+                    "storage_bytes_read": merged.stats.iter().filter_map(|s| s["cache"]["storage_bytes_read"].as_u64()).sum::<u64>(),
+                    "ranks": merged.stats,
+                });
                 std::fs::write(p, serde_json::to_string_pretty(&stats).unwrap() + "\n")
                     .map_err(|e| format!("{}: {e}", p.display()))?;
             }
             eprintln!(
-                "{}x{} at {} spp over {} MPI ranks (samples per rank {taken:?}); wrote {} and {}",
+                "{}x{} at {} spp over {} MPI ranks (samples per rank {:?}); wrote {} and {}",
                 image.width,
                 image.height,
                 image.spp,
-                taken.len(),
+                merged.samples_per_rank.len(),
+                merged.samples_per_rank,
                 exr.display(),
                 png.display()
             );
@@ -413,7 +427,10 @@ pub fn render(a: RenderArgs) -> Result<(), String> {
                 ),
             )
         }
-        EngineKind::Pipeline => run_pipeline(&a, &dir, &manifest, spp, 0, a.max_depth)?,
+        EngineKind::Pipeline => {
+            let (image, summary, _) = run_pipeline(&a, &dir, &manifest, spp, 0, a.max_depth)?;
+            (image, summary)
+        }
     };
     let max_depth = pipeline_depth.unwrap_or(max_depth);
     write_outputs(&image, &exr, &png)?;
@@ -460,7 +477,7 @@ fn run_pipeline(
     spp: u32,
     first_sample: u32,
     max_depth: Option<u32>,
-) -> Result<(Image, String), String> {
+) -> Result<(Image, String, serde_json::Value), String> {
     let (mut value, path): (serde_json::Value, PathBuf) = match &a.pipeline {
         Some(p) => {
             let text = std::fs::read_to_string(p)
@@ -499,6 +516,10 @@ fn run_pipeline(
             ));
             sets.push(format!("kernels.{name}.config.spp={spp}"));
             sets.push(format!("kernels.{name}.config.first_sample={first_sample}"));
+            if let Some(ws) = &a.work_socket {
+                let ws = serde_json::Value::String(ws.display().to_string());
+                sets.push(format!("kernels.{name}.config.work_socket={ws}"));
+            }
         }
         if TAKES_SEED.contains(&plugin) {
             sets.push(format!("kernels.{name}.config.seed={}", a.seed));
@@ -595,16 +616,14 @@ fn run_pipeline(
     let s = &report.stats;
     let rays = rays_traced(s);
     let wall = s["wall_seconds"].as_f64().unwrap_or(0.0);
-    Ok((
-        image,
-        format!(
-            "{wall:.2} s, {:.2} Mrays/s, storage read {:.1} MB, cache hits {} misses {}",
-            rays as f64 / wall.max(1e-9) * 1e-6,
-            s["cache"]["storage_bytes_read"].as_f64().unwrap_or(0.0) / 1e6,
-            s["cache"]["hits"],
-            s["cache"]["misses"]
-        ),
-    ))
+    let summary = format!(
+        "{wall:.2} s, {:.2} Mrays/s, storage read {:.1} MB, cache hits {} misses {}",
+        rays as f64 / wall.max(1e-9) * 1e-6,
+        s["cache"]["storage_bytes_read"].as_f64().unwrap_or(0.0) / 1e6,
+        s["cache"]["hits"],
+        s["cache"]["misses"]
+    );
+    Ok((image, summary, report.stats))
 }
 
 /// Path and shadow rays traced (each once, however many chunks it crossed): what the tracing

@@ -105,6 +105,8 @@ fn mpi_render_equals_a_single_process_render() {
                 "--out",
                 exr.to_str().unwrap(),
             ])
+            .arg("--stats")
+            .arg(dir.join(format!("stats-{ranks}.json")))
             .env("OUTCORE_PLUGIN_PATH", target_dir())
             .env(
                 "OUTCORE_CACHE",
@@ -119,6 +121,24 @@ fn mpi_render_equals_a_single_process_render() {
             std::fs::read(&single).unwrap() == std::fs::read(&exr).unwrap(),
             "-np {ranks}: EXR differs from one process's"
         );
+        let stats: serde_json::Value = serde_json::from_str(
+            &std::fs::read_to_string(dir.join(format!("stats-{ranks}.json"))).unwrap(),
+        )
+        .unwrap();
+        let per_rank: Vec<u64> = stats["samples_per_rank"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|v| v.as_u64().unwrap())
+            .collect();
+        assert_eq!(per_rank.iter().sum::<u64>(), 6, "{per_rank:?}");
+        assert_eq!(per_rank[0], 0, "rank 0 coordinates");
+        assert_eq!(
+            stats["ranks"].as_array().unwrap().len(),
+            per_rank.len() - 1,
+            "one statistics document per worker"
+        );
+        assert!(stats["rays"].as_u64().unwrap() > 0);
     }
     // Without enough ranks it refuses clearly.
     let out = Command::new(&bin)

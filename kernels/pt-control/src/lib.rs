@@ -28,6 +28,7 @@
 //! | `checkpoint` | string | checkpoint file to write as samples complete | none |
 //! | `checkpoint_every` | number | seconds between checkpoints (0: at every completed sample) | 60 |
 //! | `resume` | string | checkpoint file to continue from | none |
+//! | `work_socket` | string | Unix socket to ask for batches of sample numbers (`next` -> `FIRST COUNT`, `0 0` = no more), instead of rendering all `spp`: how a rank of a distributed render talks to its master | none |
 //! | `checkpoint_key` | string | hex hash of scene, pipeline and settings, stored in checkpoints and required to match on resume | `"0"` |
 //!
 //! ```json
@@ -71,6 +72,7 @@ struct Config {
     resume: Option<String>,
     #[serde(default = "default_key")]
     checkpoint_key: String,
+    work_socket: Option<String>,
 }
 
 fn default_tile() -> u32 {
@@ -117,8 +119,12 @@ struct Control {
     checkpoint: Option<String>,
     checkpoint_every: f64,
     key: u64,
-    /// Sample indices still to render, in order.
-    todo: Vec<u32>,
+    /// Sample indices to render, in order (grows as batches arrive from `work`).
+    todo: Mutex<Vec<u32>>,
+    /// Where further batches come from, if anywhere.
+    work: Option<Mutex<std::io::BufReader<std::os::unix::net::UnixStream>>>,
+    /// No more sample indices will be added to `todo`.
+    exhausted: std::sync::atomic::AtomicBool,
     next_request: AtomicU64,
     in_flight: AtomicU64,
     finished: AtomicU64,
@@ -132,8 +138,60 @@ impl Control {
         self.width as u64 * self.height as u64
     }
 
+    /// The sample index of request `r`, and the number of requests known so far.
+    fn sample_of(&self, r: u64) -> (Option<u32>, u64) {
+        let todo = self.todo.lock().expect("todo lock");
+        (
+            todo.get((r / self.tiles_per_sample) as usize).copied(),
+            todo.len() as u64 * self.tiles_per_sample,
+        )
+    }
+
+    /// Asks the work socket for the next batch; false when there is none.
+    fn fetch_batch(&self) -> Result<bool, String> {
+        use std::io::{BufRead, Write};
+        let Some(work) = &self.work else {
+            return Ok(false);
+        };
+        let mut stream = work.lock().map_err(|_| "work socket lock poisoned")?;
+        if self.exhausted.load(SeqCst) {
+            return Ok(false);
+        }
+        // Another pump may have fetched a batch while this one waited for the socket.
+        if self.next_request.load(SeqCst) < self.sample_of(0).1 {
+            return Ok(true);
+        }
+        stream
+            .get_mut()
+            .write_all(b"next\n")
+            .map_err(|e| format!("work socket: {e}"))?;
+        let mut line = String::new();
+        stream
+            .read_line(&mut line)
+            .map_err(|e| format!("work socket: {e}"))?;
+        let mut words = line.split_whitespace().map(str::parse::<u32>);
+        let (Some(Ok(first)), Some(Ok(count))) = (words.next(), words.next()) else {
+            return Err(format!("work socket sent {line:?}, expected two numbers"));
+        };
+        if count == 0 {
+            self.exhausted.store(true, SeqCst);
+            return Ok(false);
+        }
+        if first < self.first_sample || first + count > self.first_sample + self.spp {
+            return Err(format!(
+                "work socket gave samples {first}..{}, outside this render's",
+                first + count
+            ));
+        }
+        self.todo
+            .lock()
+            .map_err(|_| "todo lock poisoned")?
+            .extend((first - self.first_sample)..(first - self.first_sample + count));
+        Ok(true)
+    }
+
     fn request(&self, r: u64) -> TileRequest {
-        let sample = self.todo[(r / self.tiles_per_sample) as usize] + self.first_sample;
+        let sample = self.sample_of(r).0.expect("known request") + self.first_sample;
         let t = (r % self.tiles_per_sample) as u32;
         let (x0, y0) = (
             (t % self.tiles_x) * self.tile,
@@ -159,12 +217,18 @@ impl Control {
     }
 
     fn pump(&self, out: &mut Outputs<'_>) -> Result<(), String> {
-        let total = self.tiles_per_sample * self.todo.len() as u64;
         let tile_paths = (self.tile * self.tile) as u64;
         let mut tiles = Vec::new();
         while tiles.len() < 256 {
             let r = self.next_request.load(SeqCst);
-            if r >= total || !self.claim(self.todo[(r / self.tiles_per_sample) as usize]) {
+            let (sample, known) = self.sample_of(r);
+            let Some(sample) = sample else {
+                if r >= known && self.fetch_batch()? {
+                    continue;
+                }
+                break;
+            };
+            if !self.claim(sample) {
                 break;
             }
             // Reserve a full tile's paths under the cap atomically (pumps may run at once);
@@ -192,7 +256,8 @@ impl Control {
             tiles.push(req);
         }
         out.extend(0, &tiles)?;
-        if self.next_request.load(SeqCst) >= total {
+        let (_, known) = self.sample_of(0);
+        if self.exhausted.load(SeqCst) && self.next_request.load(SeqCst) >= known {
             out.source_done();
         } else if tiles.is_empty() {
             out.source_wait();
@@ -296,7 +361,20 @@ impl Kernel for Control {
             completed = ck.completed;
         }
         let count = completed.iter().filter(|&&d| d).count() as u32;
-        let todo: Vec<u32> = (0..spp).filter(|&i| !completed[i as usize]).collect();
+        let work = match &c.work_socket {
+            Some(path) => Some(Mutex::new(std::io::BufReader::new(
+                std::os::unix::net::UnixStream::connect(path)
+                    .map_err(|e| format!("work socket {path}: {e}"))?,
+            ))),
+            None => None,
+        };
+        // Without a work socket every missing sample is this render's to do.
+        let todo: Vec<u32> = if work.is_some() {
+            Vec::new()
+        } else {
+            (0..spp).filter(|&i| !completed[i as usize]).collect()
+        };
+        let exhausted = std::sync::atomic::AtomicBool::new(work.is_none());
         let tiles_x = width.div_ceil(c.tile);
         let tiles_per_sample = tiles_x as u64 * height.div_ceil(c.tile) as u64;
         let spec = KernelSpec::new(std::mem::size_of::<ControlMsg>() as u32)
@@ -326,7 +404,9 @@ impl Kernel for Control {
             checkpoint: c.checkpoint,
             checkpoint_every: c.checkpoint_every.max(0.0),
             key,
-            todo,
+            todo: Mutex::new(todo),
+            work,
+            exhausted,
             next_request: AtomicU64::new(0),
             in_flight: AtomicU64::new(0),
             finished: AtomicU64::new(count as u64 * width as u64 * height as u64),
