@@ -413,7 +413,9 @@ struct Task {
     kernel: usize,
     chunk: Option<u32>,
     pump: bool,
-    /// A pump issued because nothing else was in flight.
+    /// A pump issued while nothing else was in flight. If no other task starts before it
+    /// ends, it saw the whole pipeline idle, so a waiting answer with no output means the
+    /// source can never be fed.
     quiet_pump: bool,
     items: Option<Buf>,
     count: u64,
@@ -835,6 +837,9 @@ impl Shared<'_> {
     fn task_done(&self, task: &Task, executed: Option<Executed>, produced: u64) {
         let mut s = self.state.lock();
         s.executing -= 1;
+        // Another task started meanwhile (a concurrent pump may have taken the work this
+        // one found missing): the source is not stuck, it is pumped again when quiet.
+        let alone = s.next_task == task.id + 1;
         let ks = &mut s.kernels[task.kernel];
         ks.running -= 1;
         if ks.source != SourceState::Done {
@@ -845,7 +850,7 @@ impl Shared<'_> {
                 _ => {}
             }
         }
-        let stuck = task.quiet_pump && produced == 0 && ks.source == SourceState::Waiting;
+        let stuck = task.quiet_pump && alone && produced == 0 && ks.source == SourceState::Waiting;
         drop(s);
         if stuck {
             let name = &self.engine.kernels[task.kernel].name;

@@ -269,3 +269,23 @@ fn a_waiting_source_caps_its_work_in_flight_and_a_stuck_one_fails() {
         "{e}"
     );
 }
+
+/// Two pumps start together on an idle pipeline and one of them finds the cap taken by the
+/// other: that one answers "wait" with no output, which must not count as a stuck source.
+#[test]
+fn a_pump_that_loses_the_race_for_work_is_not_a_stuck_source() {
+    let dir = scratch("race");
+    for attempt in 0..12 {
+        let pipeline = json!({
+            "processors": {"cpu_threads": 2},
+            "kernels": [
+                {"name": "src", "plugin": "fixture_relay",
+                 "config": {"mode": "source", "count": 150, "batch": 50, "cap": 50, "sleep_us": 3000}},
+                {"name": "relay", "plugin": "fixture_relay", "config": {"mode": "relay"}}
+            ],
+            "edges": [{"from": "src.out", "to": "relay"}, {"from": "relay.out", "to": "src"}]
+        });
+        let r = run(pipeline, &dir).unwrap_or_else(|e| panic!("attempt {attempt}: {e}"));
+        assert_eq!(report(&r.stats, "src")["items"], 150, "attempt {attempt}");
+    }
+}
