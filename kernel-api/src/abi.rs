@@ -13,7 +13,7 @@ use core::ffi::c_void;
 use core::mem::{align_of, offset_of, size_of};
 
 /// Version of this ABI. A host refuses a plugin whose root carries another version.
-pub const ABI_VERSION: u32 = 1;
+pub const ABI_VERSION: u32 = 2;
 
 /// Name of the one symbol a plugin exports: `extern "C" fn() -> *const KernelRoot`.
 pub const ROOT_SYMBOL: &[u8] = b"outcore_kernel_root\0";
@@ -105,6 +105,42 @@ pub struct PortInfo {
     pub item_size: u32,
 }
 
+/// A kernel's GPU implementation, declared by `init`: WGSL source the host compiles once per
+/// device, and what it needs to bind and size the buffers (the convention is in
+/// `docs/abi.md`). All pointers stay valid until `drop_state`.
+#[repr(C)]
+#[derive(Clone, Copy, Debug)]
+pub struct GpuProgram {
+    /// WGSL source of the kernel body (UTF-8, not NUL-terminated); null when the kernel has
+    /// no GPU implementation.
+    pub wgsl: *const u8,
+    /// Length of `wgsl`.
+    pub wgsl_len: u64,
+    /// Constant parameter words bound as `params` (null when there are none).
+    pub params: *const u32,
+    /// Number of words in `params`.
+    pub params_len: u64,
+    /// Per port: the most items one input item may emit on it.
+    pub max_outputs: [u32; MAX_PORTS],
+    /// Invocations per workgroup (one invocation per input item).
+    pub workgroup_size: u32,
+    /// Reserved, zero.
+    pub reserved: u32,
+}
+
+impl GpuProgram {
+    /// No GPU implementation.
+    pub const NONE: GpuProgram = GpuProgram {
+        wgsl: core::ptr::null(),
+        wgsl_len: 0,
+        params: core::ptr::null(),
+        params_len: 0,
+        max_outputs: [0; MAX_PORTS],
+        workgroup_size: 0,
+        reserved: 0,
+    };
+}
+
 /// What `init` declares about the kernel.
 #[repr(C)]
 #[derive(Clone, Copy, Debug)]
@@ -131,6 +167,8 @@ pub struct KernelInfo {
     pub flags: u32,
     /// Reserved, zero.
     pub reserved: u32,
+    /// The GPU implementation ([`GpuProgram::NONE`] without [`PROCESSOR_GPU`]).
+    pub gpu: GpuProgram,
 }
 
 /// Arguments of `init`.
@@ -301,6 +339,15 @@ const LAYOUT_WORDS: &[u64] = &layout_words![
     },
     ErrorBuf { ptr, cap, len },
     PortInfo { name, item_size },
+    GpuProgram {
+        wgsl,
+        wgsl_len,
+        params,
+        params_len,
+        max_outputs,
+        workgroup_size,
+        reserved
+    },
     KernelInfo {
         input_item_size,
         port_count,
@@ -312,7 +359,8 @@ const LAYOUT_WORDS: &[u64] = &layout_words![
         max_batch_cpu,
         max_batch_gpu,
         flags,
-        reserved
+        reserved,
+        gpu
     },
     InitArgs {
         config_json,

@@ -30,6 +30,8 @@ pub mod __private {
     /// The kernel value plus what the shims need to know about its ports.
     pub struct Hosted<K> {
         kernel: K,
+        /// Keeps the GPU program's source and parameters alive for the host's pointers.
+        _spec: crate::kernel::KernelSpec,
         input_item_size: usize,
         port_sizes: Vec<u32>,
     }
@@ -129,6 +131,7 @@ pub mod __private {
                 kernel,
                 input_item_size: spec.input_item_size as usize,
                 port_sizes: spec.ports.iter().map(|p| p.item_size).collect(),
+                _spec: spec,
             };
             *state = Box::into_raw(Box::new(hosted)).cast();
             Ok(())

@@ -83,6 +83,22 @@ pub struct KernelSpec {
     pub source: bool,
     /// At most one task of this kernel may run at a time.
     pub serial: bool,
+    /// The GPU implementation, if any (set with [`KernelSpec::gpu`]).
+    pub gpu: Option<GpuKernel>,
+}
+
+/// A kernel's GPU implementation: a WGSL body the host wraps in its binding prelude (see
+/// `docs/abi.md`), constant parameters, and output capacities.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct GpuKernel {
+    /// WGSL defining `fn execute(i: u32)`, run once per input item.
+    pub wgsl: String,
+    /// Words bound read-only as `params` (scene constants, tables).
+    pub params: Vec<u32>,
+    /// Per port, in port order: the most items one input item may emit on it.
+    pub max_outputs: Vec<u32>,
+    /// Invocations per workgroup.
+    pub workgroup_size: u32,
 }
 
 impl KernelSpec {
@@ -100,7 +116,18 @@ impl KernelSpec {
             max_batch_gpu: 0,
             source: false,
             serial: false,
+            gpu: None,
         }
+    }
+
+    /// Adds a GPU implementation (the kernel then runs on both kinds) with the efficient
+    /// minimum and the cap (0 = what the device's buffers allow) of a GPU batch.
+    pub fn gpu(mut self, program: GpuKernel, min_batch: u32, max_batch: u32) -> Self {
+        self.processors.gpu = true;
+        self.min_batch_gpu = min_batch;
+        self.max_batch_gpu = max_batch;
+        self.gpu = Some(program);
+        self
     }
 
     /// Adds an output port; ports are numbered in the order they are added.
@@ -166,6 +193,45 @@ impl KernelSpec {
             Preference::Gpu => abi::PREFER_GPU,
         };
         let flags = bit(self.source, abi::FLAG_SOURCE) | bit(self.serial, abi::FLAG_SERIAL);
+        let gpu = match (&self.gpu, self.processors.gpu) {
+            (None, false) => abi::GpuProgram::NONE,
+            (None, true) => return Err("declares GPU support but no GPU program".into()),
+            (Some(_), false) => {
+                return Err("has a GPU program but does not declare GPU support".into())
+            }
+            (Some(g), true) => {
+                if g.max_outputs.len() != self.ports.len() {
+                    return Err(format!(
+                        "GPU program gives output capacities for {} ports, the kernel has {}",
+                        g.max_outputs.len(),
+                        self.ports.len()
+                    ));
+                }
+                if g.workgroup_size == 0 || g.wgsl.is_empty() {
+                    return Err("GPU program needs WGSL source and a workgroup size".into());
+                }
+                if !self.input_item_size.is_multiple_of(4)
+                    || self.ports.iter().any(|p| !p.item_size.is_multiple_of(4))
+                {
+                    return Err("GPU kernels need item sizes that are multiples of 4 bytes".into());
+                }
+                let mut max_outputs = [0; abi::MAX_PORTS];
+                max_outputs[..g.max_outputs.len()].copy_from_slice(&g.max_outputs);
+                abi::GpuProgram {
+                    wgsl: g.wgsl.as_ptr(),
+                    wgsl_len: g.wgsl.len() as u64,
+                    params: if g.params.is_empty() {
+                        core::ptr::null()
+                    } else {
+                        g.params.as_ptr()
+                    },
+                    params_len: g.params.len() as u64,
+                    max_outputs,
+                    workgroup_size: g.workgroup_size,
+                    reserved: 0,
+                }
+            }
+        };
         Ok(abi::KernelInfo {
             input_item_size: self.input_item_size,
             port_count: self.ports.len() as u32,
@@ -178,6 +244,7 @@ impl KernelSpec {
             max_batch_gpu: self.max_batch_gpu,
             flags,
             reserved: 0,
+            gpu,
         })
     }
 }

@@ -28,8 +28,8 @@ pub use abi::{
 pub use bytemuck::{Pod, Zeroable};
 pub use export::__private;
 pub use kernel::{
-    InitContext, Items, Kernel, KernelSpec, Outputs, Port, Preference, ProcessorKind, ProcessorSet,
-    Task,
+    GpuKernel, InitContext, Items, Kernel, KernelSpec, Outputs, Port, Preference, ProcessorKind,
+    ProcessorSet, Task,
 };
 
 /// The plugin example of `docs/abi.md`, compiled as a doc test so that it stays true.

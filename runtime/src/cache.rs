@@ -9,8 +9,9 @@
 //!   the one with the least pending work (queued items that need it), then the least recently
 //!   used, so the cache keeps what the queues are about to ask for.
 //!
-//! The GPU tier (per-device VRAM) will sit beside this one and report through
-//! [`Residency::gpu`]; nothing here depends on the processor kind.
+//! The GPU tier (one `gpu::VramTier` per device) sits above this one: a device uploads a
+//! chunk from here and publishes that it holds it with [`Cache::set_gpu_owner`], which
+//! [`Residency::gpu`] reports to the scheduler (tags G and O).
 
 use crate::error::{Error, Result};
 use crate::static_data::{ChunkData, StaticData};
@@ -18,6 +19,8 @@ use parking_lot::{Condvar, Mutex};
 use std::sync::atomic::{AtomicU64, Ordering::Relaxed};
 use std::sync::Arc;
 use std::time::Instant;
+
+const NO_GPU: u32 = u32::MAX;
 
 /// Where a chunk is, as the scheduler's location tags need it.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
@@ -74,6 +77,8 @@ pub struct Cache {
     state: Mutex<CacheState>,
     changed: Condvar,
     pending: Vec<AtomicU64>,
+    /// Per chunk: the GPU holding it, or `NO_GPU`.
+    gpu_owner: Vec<std::sync::atomic::AtomicU32>,
     hits: AtomicU64,
     misses: AtomicU64,
     bytes_read: AtomicU64,
@@ -142,6 +147,9 @@ impl Cache {
             }),
             changed: Condvar::new(),
             pending: (0..n).map(|_| AtomicU64::new(0)).collect(),
+            gpu_owner: (0..n)
+                .map(|_| std::sync::atomic::AtomicU32::new(NO_GPU))
+                .collect(),
             hits: AtomicU64::new(0),
             misses: AtomicU64::new(0),
             bytes_read: AtomicU64::new(0),
@@ -163,8 +171,10 @@ impl Cache {
 
     /// Where `chunk` is now.
     pub fn residency(&self, chunk: u32) -> Residency {
+        let owner = self.gpu_owner[chunk as usize].load(Relaxed);
+        let gpu = (owner != NO_GPU).then_some(owner);
         let s = self.state.lock();
-        match s.entries[chunk as usize].slot {
+        let r = match s.entries[chunk as usize].slot {
             Slot::Absent => Residency::default(),
             Slot::Loading => Residency {
                 loading: true,
@@ -174,7 +184,19 @@ impl Cache {
                 ram: true,
                 ..Residency::default()
             },
-        }
+        };
+        Residency { gpu, ..r }
+    }
+
+    /// Records which GPU's tier holds `chunk` (`None`: no GPU's).
+    pub fn set_gpu_owner(&self, chunk: u32, gpu: Option<u32>) {
+        self.gpu_owner[chunk as usize].store(gpu.unwrap_or(NO_GPU), Relaxed);
+    }
+
+    /// The GPU whose tier holds `chunk`.
+    pub fn gpu_owner(&self, chunk: u32) -> Option<u32> {
+        let o = self.gpu_owner[chunk as usize].load(Relaxed);
+        (o != NO_GPU).then_some(o)
     }
 
     /// Pins `chunk` in RAM, reading it from storage if it is not there.

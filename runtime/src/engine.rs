@@ -21,6 +21,7 @@
 
 use crate::cache::Cache;
 use crate::error::{Error, Result};
+use crate::gpu::{ChunkArg, Gpu, GpuCount, GpuSettings};
 use crate::pipeline::{OnError, Pipeline};
 use crate::plugin::{self, Executed, HostKernel, OutputSink, SourceState};
 use crate::pool::{Buf, Pool};
@@ -45,6 +46,8 @@ pub struct Engine {
     pub(crate) data: Arc<StaticData>,
     pub(crate) tables: [Vec<Category>; 2],
     pub(crate) cpu_threads: usize,
+    /// GPU processors, one per opened adapter.
+    pub(crate) gpus: Vec<Gpu>,
     pub(crate) progress: Arc<Progress>,
     pub(crate) cancel: Arc<std::sync::atomic::AtomicBool>,
 }
@@ -172,11 +175,54 @@ impl Engine {
                     ));
                 }
             }
-            if !kernel.spec.processors.cpu {
+        }
+        for (k, (kernel, entry)) in kernels.iter_mut().zip(&pipeline.kernels).enumerate() {
+            let Some(only) = entry.processors else {
+                continue;
+            };
+            let p = &mut kernel.spec.processors;
+            let kind = match only {
+                crate::pipeline::KernelProcessors::Cpu => {
+                    p.gpu = false;
+                    (!p.cpu).then_some("CPU")
+                }
+                crate::pipeline::KernelProcessors::Gpu => {
+                    p.cpu = false;
+                    (!p.gpu).then_some("GPU")
+                }
+                crate::pipeline::KernelProcessors::Both => None,
+            };
+            if let Some(kind) = kind {
+                return Err(Error::pipeline(
+                    &file,
+                    &format!("kernels[{k}].processors"),
+                    format!("kernel {:?} has no {kind} implementation", kernel.name),
+                ));
+            }
+        }
+        let settings = GpuSettings {
+            count: match pipeline.processors.gpus {
+                crate::pipeline::Gpus::Auto => GpuCount::Auto,
+                crate::pipeline::Gpus::Count(n) => GpuCount::Exactly(n),
+            },
+            cache_bytes: pipeline.cache.vram_bytes_per_gpu,
+            transient_bytes: pipeline.pools.gpu_transient_bytes,
+            scratch_bytes: pipeline.pools.gpu_scratch_bytes,
+            fault_after_tasks: pipeline.processors.gpu_fault_after_tasks,
+        };
+        let specs: Vec<(&str, &outcore_kernel_api::KernelSpec)> =
+            kernels.iter().map(|k| (k.name.as_str(), &k.spec)).collect();
+        let gpus = crate::gpu::open(&settings, &specs)
+            .map_err(|m| Error::pipeline(&file, "processors.gpus", m))?;
+        for (k, kernel) in kernels.iter().enumerate() {
+            if !kernel.spec.processors.cpu && gpus.is_empty() {
                 return Err(Error::pipeline(
                     &file,
                     &format!("kernels[{k}]"),
-                    format!("kernel {:?} has no CPU implementation and this build has no GPU processors", kernel.name),
+                    format!(
+                        "kernel {:?} has no CPU implementation and no GPU processor is open",
+                        kernel.name
+                    ),
                 ));
             }
         }
@@ -209,6 +255,7 @@ impl Engine {
             data: Arc::new(data),
             tables,
             cpu_threads,
+            gpus,
             progress: Arc::new(Progress::new(n_kernels)),
             cancel: Arc::new(std::sync::atomic::AtomicBool::new(false)),
         })
@@ -262,9 +309,13 @@ impl Engine {
             trace: options.trace.then(|| Mutex::new(Vec::new())),
             start: Instant::now(),
         };
+        for gpu in &self.gpus {
+            gpu.vram.lock().clear();
+        }
         tracing::info!(
             kernels = ?self.kernel_names(),
             cpu_threads = self.cpu_threads,
+            gpus = self.gpus.len(),
             queueing_threads = self.pipeline.queueing_threads,
             chunks = self.data.chunks.len(),
             ram_cache_bytes = self.pipeline.cache.ram_bytes,
@@ -291,6 +342,18 @@ impl Engine {
                     .name(format!("cpu-{i}"))
                     .spawn_scoped(scope, move || shared.execution_thread(p, tx))
                     .expect("spawn execution thread");
+            }
+            for gpu in &self.gpus {
+                let tx = tx.clone();
+                let shared = &shared;
+                let p = ProcessorId {
+                    kind: ProcessorKind::Gpu,
+                    index: gpu.index,
+                };
+                std::thread::Builder::new()
+                    .name(format!("gpu-{}", gpu.index))
+                    .spawn_scoped(scope, move || shared.execution_thread(p, tx))
+                    .expect("spawn GPU thread");
             }
             drop(tx);
         });
@@ -354,6 +417,8 @@ struct KernelState {
 
 struct State {
     kernels: Vec<KernelState>,
+    /// GPU processors that failed and take no more tasks.
+    retired_gpus: Vec<u32>,
     pending_jobs: usize,
     executing: usize,
     failure: Option<Error>,
@@ -384,6 +449,7 @@ impl State {
             .collect();
         State {
             kernels,
+            retired_gpus: Vec::new(),
             pending_jobs: 0,
             executing: 0,
             failure: None,
@@ -581,6 +647,13 @@ impl Shared<'_> {
                 }
             };
             let Some(task) = task else { break };
+            if p.kind == ProcessorKind::Gpu {
+                if !self.run_gpu_task(task, p, &tx, &mut events) {
+                    self.retire_gpu(p);
+                    break;
+                }
+                continue;
+            }
             self.run_task(task, p, &tx, &mut events);
         }
         if let Some(trace) = &self.trace {
@@ -599,6 +672,9 @@ impl Shared<'_> {
         for (k, ks) in s.kernels.iter().enumerate() {
             let kernel = &self.engine.kernels[k];
             if ks.disabled || !scheduler::eligible(&kernel.spec, kind, ks.running) {
+                continue;
+            }
+            if kind == ProcessorKind::Gpu && s.retired_gpus.contains(&p.index) {
                 continue;
             }
             for (&chunk, q) in &ks.queues {
@@ -648,7 +724,15 @@ impl Shared<'_> {
             let size = self.engine.kernels[c.kernel].spec.input_item_size as usize;
             let cap = match kind {
                 ProcessorKind::Cpu => self.engine.kernels[c.kernel].spec.max_batch_cpu,
-                ProcessorKind::Gpu => self.engine.kernels[c.kernel].spec.max_batch_gpu,
+                ProcessorKind::Gpu => {
+                    let fits = self.engine.gpus[p.index as usize]
+                        .capacity(c.kernel)
+                        .unwrap_or(1);
+                    match self.engine.kernels[c.kernel].spec.max_batch_gpu {
+                        0 => fits as u32,
+                        m => m.min(fits as u32),
+                    }
+                }
             } as u64;
             let key = c.chunk.unwrap_or(NO_STATIC_DATA);
             let q = ks.queues.get_mut(&key).expect("candidate queue");
@@ -764,6 +848,158 @@ impl Shared<'_> {
             }
         }
         self.task_done(&task, None, 0);
+    }
+
+    /// Runs a task on GPU processor `p`; false when the device failed (the task's items are
+    /// back in the job buffer and the processor must retire).
+    fn run_gpu_task(
+        &self,
+        mut task: Task,
+        p: ProcessorId,
+        tx: &Sender<Job>,
+        events: &mut Vec<TraceEvent>,
+    ) -> bool {
+        let gpu = &self.engine.gpus[p.index as usize];
+        let kernel = &self.engine.kernels[task.kernel];
+        let load_start = Instant::now();
+        let mut guard = None;
+        if let Some(c) = task.chunk.filter(|&c| !gpu.holds(c)) {
+            // A chunk lives in at most one device's tier: take it from whichever holds it.
+            for other in self.engine.gpus.iter().filter(|g| g.index != gpu.index) {
+                if other.vram.lock().remove(c) {
+                    self.cache.set_gpu_owner(c, None);
+                }
+            }
+            match self.cache.acquire(c) {
+                Ok(g) => guard = Some(g),
+                Err(e) => {
+                    self.fail(e);
+                    self.task_done(&task, None, 0);
+                    return true;
+                }
+            }
+        }
+        let chunk = match (task.chunk, &guard) {
+            (None, _) => ChunkArg::None,
+            (Some(c), Some(g)) => ChunkArg::Upload(c, g.payload()),
+            (Some(c), None) => ChunkArg::Resident(c),
+        };
+        let uploading = matches!(chunk, ChunkArg::Upload(..));
+        let items = task.items.as_ref().map_or(&[][..], |b| b.as_slice());
+        let started = Instant::now();
+        let result = gpu.execute(task.kernel, chunk, &self.cache, items, task.count);
+        let elapsed = started.elapsed();
+        drop(guard);
+        if self.trace.is_some() {
+            if uploading {
+                events.push(TraceEvent::new(
+                    p,
+                    "acquire chunk",
+                    &self.start,
+                    load_start,
+                    task.id,
+                    task.chunk,
+                    0,
+                ));
+            }
+            events.push(TraceEvent::new(
+                p,
+                &kernel.name,
+                &self.start,
+                started,
+                task.id,
+                task.chunk,
+                task.count,
+            ));
+        }
+        let outputs = match result {
+            Ok(outputs) => outputs,
+            Err(e) => {
+                let why = match e {
+                    crate::gpu::GpuError::Lost(m) | crate::gpu::GpuError::TooLarge(m) => m,
+                };
+                tracing::warn!(
+                    "GPU {} ({}) failed on task {} of kernel {:?}: {why}; its items go back to the queues and the other processors finish the run",
+                    gpu.index,
+                    gpu.name,
+                    task.id,
+                    kernel.name
+                );
+                gpu.counters
+                    .requeued_tasks
+                    .fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+                if let Some(items) = task.items.take() {
+                    let mut s = self.state.lock();
+                    s.pending_jobs += 1;
+                    s.kernels[task.kernel].incoming_jobs += 1;
+                    drop(s);
+                    tx.send(Job {
+                        kernel: task.kernel,
+                        data: items,
+                    })
+                    .expect("queueing threads outlive execution threads");
+                }
+                self.task_done(&task, None, 0);
+                return false;
+            }
+        };
+        let mut bufs = Vec::with_capacity(outputs.len());
+        let mut produced = 0;
+        for (port, (bytes, spec)) in outputs.iter().zip(&kernel.spec.ports).enumerate() {
+            let n = (bytes.len() / spec.item_size as usize) as u64;
+            self.counters.port(task.kernel, port, n);
+            produced += n;
+            bufs.push((!bytes.is_empty()).then(|| {
+                let mut b = self.pool.get(bytes.len());
+                b.extend_from_slice(bytes);
+                b
+            }));
+        }
+        self.counters.task(
+            task.kernel,
+            p.kind,
+            task.count,
+            produced,
+            elapsed,
+            task.category,
+        );
+        let outputs = PortBuffers {
+            pool: &self.pool,
+            sizes: kernel
+                .spec
+                .ports
+                .iter()
+                .map(|p| p.item_size as usize)
+                .collect(),
+            bufs,
+            size_hint: 0,
+        };
+        self.route(task.kernel, outputs, tx);
+        let executed = Executed {
+            source: SourceState::More,
+            progress: None,
+        };
+        self.task_done(&task, Some(executed), produced);
+        true
+    }
+
+    /// Takes a failed GPU out of scheduling; fails the run if a kernel now has no processor.
+    fn retire_gpu(&self, p: ProcessorId) {
+        let mut s = self.state.lock();
+        s.retired_gpus.push(p.index);
+        let alive = self.engine.gpus.len() > s.retired_gpus.len();
+        drop(s);
+        if !alive {
+            if let Some(k) = self.engine.kernels.iter().find(|k| !k.spec.processors.cpu) {
+                self.fail(Error::Kernel {
+                    kernel: k.name.clone(),
+                    during: "execute".into(),
+                    message: "every GPU processor failed and the kernel has no CPU implementation"
+                        .into(),
+                });
+            }
+        }
+        self.work.notify_all();
     }
 
     /// Post-filters each port's outputs and sends them on as jobs.

@@ -17,6 +17,7 @@
 pub mod cache;
 pub mod engine;
 pub mod error;
+pub mod gpu;
 pub mod pipeline;
 pub mod plugin;
 pub mod pool;

@@ -37,6 +37,9 @@ enum Command {
         /// Shorthand for `--set processors.cpu_threads=N`.
         #[arg(long)]
         threads: Option<usize>,
+        /// Shorthand for `--set processors.gpus=N` (`auto`: every hardware adapter).
+        #[arg(long, value_name = "N|auto")]
+        gpus: Option<String>,
         /// Write run statistics as JSON.
         #[arg(long, value_name = "FILE")]
         stats: Option<PathBuf>,
@@ -139,6 +142,7 @@ fn run(cli: Cli) -> Result<(), String> {
             pipeline,
             mut set,
             threads,
+            gpus,
             stats,
             trace,
             force,
@@ -147,6 +151,9 @@ fn run(cli: Cli) -> Result<(), String> {
             check_output(&trace, force)?;
             if let Some(n) = threads {
                 set.push(format!("processors.cpu_threads={n}"));
+            }
+            if let Some(g) = gpus {
+                set.push(format!("processors.gpus={g}"));
             }
             let pipeline = Pipeline::load(&pipeline, &set).map_err(|e| e.to_string())?;
             let engine = Engine::build(pipeline).map_err(|e| e.to_string())?;

@@ -65,9 +65,44 @@ pub struct Processors {
     /// CPU execution threads; 0 = one per available core.
     #[serde(default)]
     pub cpu_threads: usize,
-    /// GPU processors (reserved: this build has none, so only 0 is accepted).
+    /// GPU processors: `"auto"` (every hardware adapter; the default), or a number (0 =
+    /// none; software adapters such as lavapipe count when asked for by number).
     #[serde(default)]
-    pub gpus: usize,
+    pub gpus: Gpus,
+    /// Testing switch: each GPU behaves as lost when it starts its task number N (0-based),
+    /// so its work goes back to the queues and the CPU threads finish the frame.
+    #[serde(default)]
+    pub gpu_fault_after_tasks: Option<u64>,
+}
+
+/// `processors.gpus`.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum Gpus {
+    /// Every hardware adapter.
+    #[default]
+    Auto,
+    /// Exactly this many adapters.
+    Count(usize),
+}
+
+impl<'de> Deserialize<'de> for Gpus {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> std::result::Result<Self, D::Error> {
+        #[derive(Deserialize)]
+        #[serde(untagged)]
+        enum Raw {
+            Count(usize),
+            Word(String),
+        }
+        match Raw::deserialize(d)? {
+            Raw::Count(n) => Ok(Gpus::Count(n)),
+            Raw::Word(w) if w == "auto" => Ok(Gpus::Auto),
+            Raw::Word(w) => w.parse().map(Gpus::Count).map_err(|_| {
+                serde::de::Error::custom(format!(
+                    "expected a number of GPUs or \"auto\", found {w:?}"
+                ))
+            }),
+        }
+    }
 }
 
 /// `cache`.
@@ -77,16 +112,20 @@ pub struct Cache {
     /// RAM budget for resident static chunks, in bytes (headers included).
     #[serde(default = "default_ram_bytes")]
     pub ram_bytes: u64,
-    /// Per-GPU VRAM budget (reserved for GPU processors).
-    #[serde(default)]
+    /// Per-GPU budget for resident static chunks in device memory.
+    #[serde(default = "default_vram_bytes")]
     pub vram_bytes_per_gpu: u64,
+}
+
+fn default_vram_bytes() -> u64 {
+    1 << 30
 }
 
 impl Default for Cache {
     fn default() -> Self {
         Cache {
             ram_bytes: default_ram_bytes(),
-            vram_bytes_per_gpu: 0,
+            vram_bytes_per_gpu: default_vram_bytes(),
         }
     }
 }
@@ -99,12 +138,29 @@ pub struct Pools {
     /// Sources are not pumped while more than half of it is in use.
     #[serde(default = "default_transient_bytes")]
     pub transient_bytes: u64,
+    /// Per GPU: device memory for a task's input and output items (the input gets a quarter,
+    /// the raw and the compacted outputs three eighths each).
+    #[serde(default = "default_gpu_transient_bytes")]
+    pub gpu_transient_bytes: u64,
+    /// Per GPU: device memory for compaction scratch (flags and prefix sums).
+    #[serde(default = "default_gpu_scratch_bytes")]
+    pub gpu_scratch_bytes: u64,
+}
+
+fn default_gpu_transient_bytes() -> u64 {
+    256 << 20
+}
+
+fn default_gpu_scratch_bytes() -> u64 {
+    64 << 20
 }
 
 impl Default for Pools {
     fn default() -> Self {
         Pools {
             transient_bytes: default_transient_bytes(),
+            gpu_transient_bytes: default_gpu_transient_bytes(),
+            gpu_scratch_bytes: default_gpu_scratch_bytes(),
         }
     }
 }
@@ -134,6 +190,22 @@ pub struct KernelEntry {
     /// Error policy.
     #[serde(default)]
     pub on_error: OnError,
+    /// Restricts the kernel to some of the processor kinds it implements (`"cpu"`, `"gpu"`
+    /// or `"both"`, the default): to measure one kind alone, or to keep work off one.
+    #[serde(default)]
+    pub processors: Option<KernelProcessors>,
+}
+
+/// `kernels[].processors`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum KernelProcessors {
+    /// CPU threads only.
+    Cpu,
+    /// GPU processors only.
+    Gpu,
+    /// Either.
+    Both,
 }
 
 /// One entry of `edges`.
@@ -239,15 +311,6 @@ impl Pipeline {
 
     fn validate(&self, path: &Path) -> Result<()> {
         let err = |at: &str, msg: String| Err(Error::pipeline(path, at, msg));
-        if self.processors.gpus != 0 {
-            return err(
-                "processors.gpus",
-                format!(
-                    "{} GPUs requested, but this build has no GPU processors",
-                    self.processors.gpus
-                ),
-            );
-        }
         if self.queueing_threads == 0 {
             return err("queueing_threads", "must be at least 1".into());
         }

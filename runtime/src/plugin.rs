@@ -8,7 +8,7 @@
 use crate::error::{Error, Result};
 use crate::pipeline::Pipeline;
 use outcore_kernel_api::abi::{self, DataRef, ErrorBuf, KernelInfo, KernelRoot, OutputWriter};
-use outcore_kernel_api::{KernelSpec, Port, Preference, ProcessorSet};
+use outcore_kernel_api::{GpuKernel, KernelSpec, Port, Preference, ProcessorSet};
 use std::ffi::c_void;
 use std::path::{Path, PathBuf};
 
@@ -377,7 +377,13 @@ fn spec_from_info(info: &KernelInfo) -> std::result::Result<KernelSpec, String> 
     if info.input_item_size == 0 && !source {
         return Err("0-byte input items but is not a source".into());
     }
+    let gpu = if processors.gpu {
+        Some(gpu_program(&info.gpu, ports.len())?)
+    } else {
+        None
+    };
     Ok(KernelSpec {
+        gpu,
         input_item_size: info.input_item_size,
         ports,
         processors,
@@ -388,5 +394,32 @@ fn spec_from_info(info: &KernelInfo) -> std::result::Result<KernelSpec, String> 
         max_batch_gpu: info.max_batch_gpu,
         source,
         serial: info.flags & abi::FLAG_SERIAL != 0,
+    })
+}
+
+/// Copies a declared GPU program out of the plugin's memory.
+fn gpu_program(g: &abi::GpuProgram, ports: usize) -> std::result::Result<GpuKernel, String> {
+    if g.wgsl.is_null() || g.wgsl_len == 0 {
+        return Err("GPU support without WGSL source".into());
+    }
+    if g.workgroup_size == 0 {
+        return Err("a GPU program with workgroup size 0".into());
+    }
+    // SAFETY: init promised `wgsl_len` bytes at `wgsl` and `params_len` words at `params`,
+    // valid until drop_state; they are copied here.
+    let wgsl = unsafe { std::slice::from_raw_parts(g.wgsl, g.wgsl_len as usize) };
+    let wgsl = std::str::from_utf8(wgsl)
+        .map_err(|_| "GPU program source that is not UTF-8".to_string())?
+        .to_owned();
+    let params = if g.params.is_null() || g.params_len == 0 {
+        Vec::new()
+    } else {
+        unsafe { std::slice::from_raw_parts(g.params, g.params_len as usize) }.to_vec()
+    };
+    Ok(GpuKernel {
+        wgsl,
+        params,
+        max_outputs: g.max_outputs[..ports].to_vec(),
+        workgroup_size: g.workgroup_size,
     })
 }

@@ -45,6 +45,10 @@ pub struct RenderArgs {
     /// CPU threads (default: all cores).
     #[arg(long)]
     pub threads: Option<usize>,
+    /// GPU processors: a number (0 = none; software adapters count) or `auto` (every
+    /// hardware adapter; the pipeline's default).
+    #[arg(long, value_name = "N|auto")]
+    pub gpus: Option<String>,
     /// RAM budget of the static-data cache in MiB.
     #[arg(long)]
     pub ram_cache_mb: Option<f64>,
@@ -500,6 +504,9 @@ fn run_pipeline(
     )];
     if let Some(n) = a.threads {
         sets.push(format!("processors.cpu_threads={n}"));
+    }
+    if let Some(g) = &a.gpus {
+        sets.push(format!("processors.gpus={g}"));
     }
     if let Some(mb) = a.ram_cache_mb {
         sets.push(format!("cache.ram_bytes={}", (mb * 1048576.0) as u64));

@@ -150,7 +150,11 @@ pub fn document(
     let data_bytes: u64 = engine.data.chunks.iter().map(|c| c.resident_bytes()).sum();
     json!({
         "wall_seconds": wall_seconds,
-        "processors": { "cpu_threads": engine.cpu_threads, "gpus": 0 },
+        "processors": {
+            "cpu_threads": engine.cpu_threads,
+            "gpus": engine.gpus.len(),
+            "gpu": engine.gpus.iter().map(gpu_document).collect::<Vec<_>>(),
+        },
         "kernels": kernels,
         "scheduler": scheduler,
         "cache": {
@@ -175,6 +179,30 @@ pub fn document(
             "reuses": pool.reuses,
             "over_capacity_requests": pool.over_capacity_requests,
         },
+    })
+}
+
+/// One GPU processor's counters.
+fn gpu_document(g: &crate::gpu::Gpu) -> Value {
+    let c = &g.counters;
+    let secs = |n: &std::sync::atomic::AtomicU64| n.load(Relaxed) as f64 * 1e-9;
+    let vram = g.vram.lock();
+    json!({
+        "index": g.index,
+        "adapter": g.name,
+        "tasks": c.tasks.load(Relaxed),
+        "items": c.items.load(Relaxed),
+        "execute_seconds": secs(&c.execute_nanos),
+        "upload_bytes": c.upload_bytes.load(Relaxed),
+        "upload_seconds": secs(&c.upload_nanos),
+        "chunk_uploads": c.chunk_uploads.load(Relaxed),
+        "chunk_upload_bytes": c.chunk_upload_bytes.load(Relaxed),
+        "readback_bytes": c.readback_bytes.load(Relaxed),
+        "readback_seconds": secs(&c.readback_nanos),
+        "vram_cache_peak_bytes": vram.peak_bytes,
+        "vram_cache_evictions": vram.evictions,
+        "requeued_tasks": c.requeued_tasks.load(Relaxed),
+        "failed": g.is_lost(),
     })
 }
 
@@ -224,6 +252,10 @@ pub fn trace_document(engine: &Engine, mut events: Vec<TraceEvent>) -> Value {
                    "args": {"name": format!("cpu {i}")}})
         })
         .collect();
+    out.extend(engine.gpus.iter().map(|g| {
+        json!({"name": "thread_name", "ph": "M", "pid": 1, "tid": tid(ProcessorKind::Gpu, g.index),
+               "args": {"name": format!("gpu {}: {}", g.index, g.name)}})
+    }));
     out.extend(events.into_iter().map(|e| {
         json!({
             "name": e.name, "cat": "task", "ph": "X", "pid": 1, "tid": tid(e.kind, e.tid),

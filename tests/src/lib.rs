@@ -7,6 +7,7 @@
 //! the tree under test.
 
 pub mod compare;
+pub mod twin;
 
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};

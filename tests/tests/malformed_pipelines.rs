@@ -52,8 +52,8 @@ const CASES: &[(&str, &[&str])] = &[
         &["kernels[1]", "no CPU implementation"],
     ),
     (
-        "gpus-requested.json",
-        &["processors.gpus", "no GPU processors"],
+        "gpus-malformed.json",
+        &["processors.gpus", "expected a number of GPUs or"],
     ),
     (
         "missing-static-data.json",

@@ -1,14 +1,14 @@
 //! The geometry chunk: one cell of the top-level partition, its triangles and a BVH over
 //! them, in a flat layout that both the CPU kernels and a WGSL kernel can traverse.
 //!
-//! Payload layout (all little-endian, every section 16-byte aligned):
+//! Payload layout (all little-endian; header, nodes and triangles are 16-byte multiples):
 //!
 //! | section | count | record |
 //! |---|---|---|
 //! | [`GeomHeader`] | 1 | 64 bytes: magic, version, counts, cell bounds |
 //! | [`BvhNode`] | `node_count` | 32 bytes; node 0 is the root |
 //! | [`TriGeom`] | `tri_count` | 48 bytes (Wald's 48-byte triangle with material and light pdf) |
-//! | [`TriAttr`] | `attr_count` | 64 bytes: vertex normals and texture coordinates |
+//! | [`TriAttr`] | `attr_count` | 68 bytes: vertex normals and texture coordinates |
 //!
 //! A leaf node (`prim_count > 0`) covers triangles `first .. first + prim_count`; an inner
 //! node's children are nodes `first` and `first + 1`. A triangle referenced by several cells

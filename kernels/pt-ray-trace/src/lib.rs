@@ -13,7 +13,9 @@
 //! {"name": "ray_trace", "plugin": "pt_ray_trace"}
 //! ```
 
-use outcore_kernel_api::{export_kernel, InitContext, Items, Kernel, KernelSpec, Outputs, Task};
+use outcore_kernel_api::{
+    export_kernel, GpuKernel, InitContext, Items, Kernel, KernelSpec, Outputs, Preference, Task,
+};
 use pt_common::geometry::CheckedChunks;
 use pt_common::integrator::{escaped, make_hit};
 use pt_common::items::{ControlMsg, HitItem, Ray, RayItem};
@@ -42,11 +44,23 @@ impl Kernel for RayTrace {
             .iter()
             .map(|m| m.texture.is_some())
             .collect();
-        let spec = KernelSpec::new(std::mem::size_of::<RayItem>() as u32)
+        let mut spec = KernelSpec::new(std::mem::size_of::<RayItem>() as u32)
             .port("hits", std::mem::size_of::<HitItem>() as u32)
             .port("continue", std::mem::size_of::<RayItem>() as u32)
             .port("escaped", std::mem::size_of::<ControlMsg>() as u32)
-            .cpu_batch(256, 16384);
+            .cpu_batch(256, 16384)
+            .gpu(
+                GpuKernel {
+                    wgsl: pt_common::gpu::ray_trace_wgsl(),
+                    params: Vec::new(),
+                    max_outputs: vec![1; 3],
+                    workgroup_size: 64,
+                },
+                1024,
+                0,
+            );
+        // Tracing runs well on both kinds; the scheduler balances it by where chunks are.
+        spec.preference = Preference::None;
         Ok((
             RayTrace {
                 partition,

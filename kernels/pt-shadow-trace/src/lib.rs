@@ -7,7 +7,9 @@
 //! {"name": "shadow_trace", "plugin": "pt_shadow_trace"}
 //! ```
 
-use outcore_kernel_api::{export_kernel, InitContext, Items, Kernel, KernelSpec, Outputs, Task};
+use outcore_kernel_api::{
+    export_kernel, GpuKernel, InitContext, Items, Kernel, KernelSpec, Outputs, Preference, Task,
+};
 use pt_common::geometry::CheckedChunks;
 use pt_common::integrator::shadow_result;
 use pt_common::items::{ControlMsg, Ray, ShadowItem};
@@ -30,10 +32,22 @@ impl Kernel for ShadowTrace {
         let scene = Scene::from_application_json(ctx.application_json)?;
         let partition = Partition::for_geometry(&scene.top)?;
         let checked = CheckedChunks::new(partition.chunk_bound());
-        let spec = KernelSpec::new(std::mem::size_of::<ShadowItem>() as u32)
+        let mut spec = KernelSpec::new(std::mem::size_of::<ShadowItem>() as u32)
             .port("results", std::mem::size_of::<ControlMsg>() as u32)
             .port("continue", std::mem::size_of::<ShadowItem>() as u32)
-            .cpu_batch(256, 16384);
+            .cpu_batch(256, 16384)
+            .gpu(
+                GpuKernel {
+                    wgsl: pt_common::gpu::shadow_trace_wgsl(),
+                    params: Vec::new(),
+                    max_outputs: vec![1; 2],
+                    workgroup_size: 64,
+                },
+                1024,
+                0,
+            );
+        // Tracing runs well on both kinds; the scheduler balances it by where chunks are.
+        spec.preference = Preference::None;
         Ok((ShadowTrace { partition, checked }, spec))
     }
 

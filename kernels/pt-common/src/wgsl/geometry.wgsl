@@ -1,0 +1,169 @@
+// Geometry-chunk traversal shared by the GPU ray and shadow kernels: the WGSL twin of
+// `pt_common::geometry` (same layout, same traversal order, same acceptance tests), so a GPU
+// hit differs from the CPU's only by floating-point rounding.
+//
+// Expects the host prelude (`chunk`, `input`, `out` bindings) before it.
+
+// Words of the payload header; BVH nodes start right after it.
+const GEOM_HEADER_WORDS: u32 = 16u;
+const NODE_WORDS: u32 = 8u;
+const TRI_WORDS: u32 = 12u;
+const ATTR_WORDS: u32 = 17u;
+const NO_ATTR: u32 = 0xffffffffu;
+const ATTR_NORMALS: u32 = 1u;
+const ATTR_UV: u32 = 2u;
+const STACK_SIZE: u32 = 128u;
+
+fn cf(w: u32) -> f32 { return bitcast<f32>(chunk[w]); }
+fn cv3(w: u32) -> vec3<f32> { return vec3<f32>(cf(w), cf(w + 1u), cf(w + 2u)); }
+fn cv2(w: u32) -> vec2<f32> { return vec2<f32>(cf(w), cf(w + 1u)); }
+fn inf_(w: u32) -> f32 { return bitcast<f32>(input[w]); }
+fn inv3(w: u32) -> vec3<f32> { return vec3<f32>(inf_(w), inf_(w + 1u), inf_(w + 2u)); }
+fn put_u(w: u32, v: u32) { out[w] = v; }
+fn put_f(w: u32, v: f32) { out[w] = bitcast<u32>(v); }
+fn put_v3(w: u32, v: vec3<f32>) { put_f(w, v.x); put_f(w + 1u, v.y); put_f(w + 2u, v.z); }
+fn copy_in(dst: u32, src: u32, words: u32) {
+    for (var k = 0u; k < words; k++) { out[dst + k] = input[src + k]; }
+}
+fn zero_out(dst: u32, words: u32) {
+    for (var k = 0u; k < words; k++) { out[dst + k] = 0u; }
+}
+
+fn tri_count() -> u32 { return chunk[2]; }
+fn node_count() -> u32 { return chunk[4]; }
+fn cell_min() -> vec3<f32> { return cv3(8u); }
+fn cell_max() -> vec3<f32> { return cv3(12u); }
+fn node_base(n: u32) -> u32 { return GEOM_HEADER_WORDS + n * NODE_WORDS; }
+fn tri_base(t: u32) -> u32 { return GEOM_HEADER_WORDS + node_count() * NODE_WORDS + t * TRI_WORDS; }
+fn attr_base(a: u32) -> u32 {
+    return GEOM_HEADER_WORDS + node_count() * NODE_WORDS + tri_count() * TRI_WORDS + a * ATTR_WORDS;
+}
+
+// Entry and exit distances through a box, as `geometry::slab`.
+fn slab(mn: vec3<f32>, mx: vec3<f32>, org: vec3<f32>, inv: vec3<f32>) -> vec2<f32> {
+    let a = (mn - org) * inv;
+    let b = (mx - org) * inv;
+    let lo = min(a, b);
+    let hi = max(a, b);
+    return vec2<f32>(max(max(lo.x, lo.y), lo.z), min(min(hi.x, hi.y), hi.z));
+}
+
+struct NodeHit { hit: bool, t0: f32 }
+
+fn node_hit(n: u32, org: vec3<f32>, inv: vec3<f32>, t_max: f32) -> NodeHit {
+    let b = node_base(n);
+    let s = slab(cv3(b), cv3(b + 4u), org, inv);
+    return NodeHit(s.x <= s.y && s.y >= 0.0 && s.x <= t_max, s.x);
+}
+
+struct TriHit { hit: bool, t: f32, b1: f32, b2: f32 }
+
+// Möller-Trumbore, as `geometry::intersect`.
+fn intersect(t: u32, org: vec3<f32>, dir: vec3<f32>) -> TriHit {
+    let b = tri_base(t);
+    let e1 = cv3(b + 4u);
+    let e2 = cv3(b + 8u);
+    let p = cross(dir, e2);
+    let det = dot(e1, p);
+    let miss = TriHit(false, 0.0, 0.0, 0.0);
+    if abs(det) < 1e-20 { return miss; }
+    let inv = 1.0 / det;
+    let s = org - cv3(b);
+    let b1 = dot(s, p) * inv;
+    if !(b1 >= 0.0 && b1 <= 1.0) { return miss; }
+    let q = cross(s, e1);
+    let b2 = dot(dir, q) * inv;
+    if b2 < 0.0 || b1 + b2 > 1.0 { return miss; }
+    return TriHit(true, dot(e2, q) * inv, b1, b2);
+}
+
+struct Closest { hit: bool, t: f32, tri: u32, b1: f32, b2: f32 }
+
+fn closest_hit(org: vec3<f32>, dir: vec3<f32>, t_max: f32) -> Closest {
+    let inv = 1.0 / dir;
+    var best = Closest(false, 0.0, 0u, 0.0, 0.0);
+    var limit = t_max;
+    if node_count() == 0u || !node_hit(0u, org, inv, limit).hit { return best; }
+    var stack: array<u32, STACK_SIZE>;
+    stack[0] = 0u;
+    var top = 1u;
+    while top > 0u {
+        top -= 1u;
+        let n = stack[top];
+        if !node_hit(n, org, inv, limit).hit { continue; }
+        let b = node_base(n);
+        let prims = chunk[b + 3u];
+        let first = chunk[b + 7u];
+        if prims > 0u {
+            for (var i = first; i < first + prims; i++) {
+                let h = intersect(i, org, dir);
+                if h.hit && h.t > 0.0 && h.t <= limit && (!best.hit || h.t < best.t) {
+                    best = Closest(true, h.t, i, h.b1, h.b2);
+                    limit = h.t;
+                }
+            }
+            continue;
+        }
+        let ha = node_hit(first, org, inv, limit);
+        let hb = node_hit(first + 1u, org, inv, limit);
+        if ha.hit && hb.hit {
+            if ha.t0 <= hb.t0 {
+                stack[top] = first + 1u;
+                stack[top + 1u] = first;
+            } else {
+                stack[top] = first;
+                stack[top + 1u] = first + 1u;
+            }
+            top += 2u;
+        } else if ha.hit {
+            stack[top] = first;
+            top += 1u;
+        } else if hb.hit {
+            stack[top] = first + 1u;
+            top += 1u;
+        }
+    }
+    return best;
+}
+
+fn any_hit(org: vec3<f32>, dir: vec3<f32>, t_max: f32) -> bool {
+    let inv = 1.0 / dir;
+    if node_count() == 0u { return false; }
+    var stack: array<u32, STACK_SIZE>;
+    stack[0] = 0u;
+    var top = 1u;
+    while top > 0u {
+        top -= 1u;
+        let n = stack[top];
+        if !node_hit(n, org, inv, t_max).hit { continue; }
+        let b = node_base(n);
+        let prims = chunk[b + 3u];
+        let first = chunk[b + 7u];
+        if prims > 0u {
+            for (var i = first; i < first + prims; i++) {
+                let h = intersect(i, org, dir);
+                if h.hit && h.t > 0.0 && h.t < t_max { return true; }
+            }
+            continue;
+        }
+        stack[top] = first;
+        stack[top + 1u] = first + 1u;
+        top += 2u;
+    }
+    return false;
+}
+
+// glam's `normalize_or_zero`.
+fn normalize_or_zero(v: vec3<f32>) -> vec3<f32> {
+    let rcp = 1.0 / sqrt(dot(v, v));
+    if rcp > 0.0 && rcp < 3.4e38 { return v * rcp; }
+    return vec3<f32>(0.0);
+}
+
+// glam's `any_orthonormal_vector` (Duff et al.), with Rust's `signum` (-0.0 counts as negative).
+fn any_orthonormal(n: vec3<f32>) -> vec3<f32> {
+    let sign = select(1.0, -1.0, (bitcast<u32>(n.z) >> 31u) == 1u);
+    let a = -1.0 / (sign + n.z);
+    let b = n.x * n.y * a;
+    return vec3<f32>(b, sign + n.y * n.y * a, -n.y);
+}
