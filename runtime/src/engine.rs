@@ -700,7 +700,8 @@ impl Shared<'_> {
                 SourceState::Waiting => quiet,
                 SourceState::Done => false,
             };
-            if kernel.spec.source && pumpable && source_room {
+            // Sources are pumped on CPU threads only: a pump runs the kernel's own code.
+            if kernel.spec.source && pumpable && source_room && kind == ProcessorKind::Cpu {
                 candidates.push(Candidate {
                     kernel: k,
                     chunk: None,

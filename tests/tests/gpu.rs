@@ -5,9 +5,11 @@
 //! Vulkan), and with CI=true a missing adapter fails the tests instead of skipping them.
 
 use outcore_kernel_api::NO_STATIC_DATA;
+use outcore_runtime::{Engine, Pipeline, RunOptions};
 use outcore_tests::twin::{require_adapter, Twin};
-use outcore_tests::{outcore, scratch, target_dir};
+use outcore_tests::{outcore, scratch, target_dir, workspace_root, write_json};
 use pt_common::items::{ControlMsg, HitItem, PathState, Ray, RayItem, ShadowItem};
+use serde_json::{json, Value};
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 
@@ -262,5 +264,252 @@ fn gpu_shadow_trace_matches_its_cpu_twin_on_random_segments() {
     assert!(
         (disagree as f64) <= MAX_DISAGREEMENT * total as f64,
         "{disagree} of {total} segments differ on the GPU"
+    );
+}
+
+fn run(pipeline: Value, dir: &Path) -> outcore_runtime::Result<outcore_runtime::RunReport> {
+    let mut pipeline = pipeline;
+    pipeline["plugin_path"] = json!([target_dir()]);
+    let path = write_json(dir, "pipeline.json", &pipeline);
+    Engine::build(Pipeline::load(&path, &[])?)?.run(RunOptions { trace: true })
+}
+
+/// Source (CPU) -> relay (GPU, or both) -> sink (CPU), on one GPU.
+fn gpu_chain(relay_processors: &str, fault_after: Option<u64>) -> Value {
+    json!({
+        "processors": {"cpu_threads": 1, "gpus": 1, "gpu_fault_after_tasks": fault_after},
+        "kernels": [
+            {"name": "src", "plugin": "fixture_relay", "config": {"mode": "source", "count": 20000, "batch": 500}},
+            {"name": "relay", "plugin": "fixture_relay", "config": {"mode": "relay", "processors": "both", "sleep_us": 5000, "max_batch": 500},
+             "processors": relay_processors},
+            {"name": "sink", "plugin": "fixture_relay", "config": {"mode": "sink"}}
+        ],
+        "edges": [{"from": "src.out", "to": "relay"}, {"from": "relay.out", "to": "sink"}]
+    })
+}
+
+#[test]
+fn a_gpu_kernel_carries_every_item_and_a_failing_gpu_hands_its_work_to_the_cpus() {
+    if !require_adapter(
+        "a_gpu_kernel_carries_every_item_and_a_failing_gpu_hands_its_work_to_the_cpus",
+    ) {
+        return;
+    }
+    let dir = scratch("gpu-chain");
+    let expected_sum: u64 = (0..20000u64).sum();
+    // GPU only: every item crosses the device and comes back compacted.
+    let r = run(gpu_chain("gpu", None), &dir).unwrap();
+    let sink = &r.stats["kernels"]["sink"]["report"];
+    assert_eq!(
+        (sink["items"].as_u64(), sink["sum"].as_u64()),
+        (Some(20000), Some(expected_sum))
+    );
+    let relay = &r.stats["kernels"]["relay"];
+    assert_eq!(relay["gpu"]["items_in"], 20000, "{relay}");
+    assert_eq!(relay["cpu"]["tasks"], 0, "{relay}");
+    let gpu = &r.stats["processors"]["gpu"][0];
+    assert!(
+        gpu["readback_bytes"].as_u64().unwrap() >= 20000 * 8,
+        "{gpu}"
+    );
+    let trace = r.trace.unwrap().to_string();
+    assert!(trace.contains("gpu 0: "), "the trace has a GPU track");
+
+    // Both kinds, and the device fails at its third task: its items go back to the queues,
+    // the CPU threads finish, nothing is lost or counted twice.
+    let r = run(gpu_chain("both", Some(2)), &dir).unwrap();
+    let sink = &r.stats["kernels"]["sink"]["report"];
+    assert_eq!(
+        (sink["items"].as_u64(), sink["sum"].as_u64()),
+        (Some(20000), Some(expected_sum))
+    );
+    let gpu = &r.stats["processors"]["gpu"][0];
+    assert_eq!(
+        (gpu["failed"].as_bool(), gpu["requeued_tasks"].as_u64()),
+        (Some(true), Some(1)),
+        "{gpu}"
+    );
+    assert!(
+        r.stats["kernels"]["relay"]["cpu"]["tasks"]
+            .as_u64()
+            .unwrap()
+            > 0
+    );
+
+    // GPU only and the device fails: nothing else can run the kernel, so the run fails.
+    let e = run(gpu_chain("gpu", Some(1)), &dir)
+        .err()
+        .expect("no processor left")
+        .to_string();
+    assert!(e.contains("every GPU processor failed"), "{e}");
+}
+
+fn render(dir: &Path, name: &str, spp: u32, extra: &[&str]) -> (PathBuf, Value) {
+    let exr = dir.join(format!("{name}.exr"));
+    let stats = dir.join(format!("{name}.json"));
+    let spp = spp.to_string();
+    let mut args = vec![
+        "render",
+        "--spp",
+        &spp,
+        "--seed",
+        "3",
+        "--threads",
+        "2",
+        "--out",
+        exr.to_str().unwrap(),
+        "--stats",
+        stats.to_str().unwrap(),
+    ];
+    args.extend_from_slice(extra);
+    let o = outcore(&args);
+    assert!(
+        o.status.success(),
+        "outcore {args:?}: {}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    let stats: Value = serde_json::from_slice(&std::fs::read(&stats).unwrap()).unwrap();
+    (exr, stats)
+}
+
+/// The stated GPU-vs-CPU tolerance: the two images differ only where float rounding sent a
+/// path another way, so at most 1 % of the pixel values may differ by more than 1e-3
+/// (relative), and the image means agree within 0.1 %.
+fn assert_close_images(a: &Path, b: &Path) {
+    let (a, b) = (
+        outcore_tests::compare::read_exr(a).unwrap(),
+        outcore_tests::compare::read_exr(b).unwrap(),
+    );
+    assert_eq!(a.data.len(), b.data.len());
+    let off = a
+        .data
+        .iter()
+        .zip(&b.data)
+        .filter(|(x, y)| (*x - *y).abs() > 1e-3 * (1.0 + x.abs().max(y.abs())))
+        .count();
+    assert!(
+        off as f64 <= 0.01 * a.data.len() as f64,
+        "{off} of {} values differ beyond the tolerance",
+        a.data.len()
+    );
+    let (ma, mb): (f64, f64) = (
+        a.data.iter().map(|&v| v as f64).sum(),
+        b.data.iter().map(|&v| v as f64).sum(),
+    );
+    assert!((ma / mb - 1.0).abs() < 1e-3, "means {ma} vs {mb}");
+}
+
+#[test]
+fn a_mixed_render_uses_both_kinds_and_matches_the_cpu_image() {
+    if !require_adapter("a_mixed_render_uses_both_kinds_and_matches_the_cpu_image") {
+        return;
+    }
+    let dir = scratch("gpu-mixed");
+    let (cpu, _) = render(&dir, "cpu", 4, &["--gpus", "0"]);
+    let (mixed, stats) = render(&dir, "mixed", 4, &["--gpus", "1"]);
+    let traced = |kind: &str| {
+        stats["kernels"]["ray_trace"][kind]["tasks"]
+            .as_u64()
+            .unwrap()
+    };
+    assert!(
+        traced("cpu") > 0 && traced("gpu") > 0,
+        "ray tracing ran on one kind only"
+    );
+    let gpu_picks: u64 = stats["scheduler"]["gpu"]
+        .as_object()
+        .unwrap()
+        .values()
+        .map(|v| v.as_u64().unwrap())
+        .sum();
+    assert!(gpu_picks > 0, "no GPU scheduler picks recorded");
+    assert_eq!(stats["processors"]["gpus"], 1);
+    assert_close_images(&cpu, &mixed);
+
+    // The device fails at its fourth task: the CPU threads finish the same frame.
+    let (faulted, stats) = render(
+        &dir,
+        "faulted",
+        4,
+        &["--gpus", "1", "--set", "processors.gpu_fault_after_tasks=3"],
+    );
+    let gpu = &stats["processors"]["gpu"][0];
+    assert_eq!(gpu["failed"], true, "{gpu}");
+    assert_close_images(&cpu, &faulted);
+}
+
+/// The Mitsuba reference check of the render tests, with ray and shadow tracing on the GPU only.
+#[test]
+fn the_gpu_image_matches_the_mitsuba_reference() {
+    if !require_adapter("the_gpu_image_matches_the_mitsuba_reference") {
+        return;
+    }
+    let refs = workspace_root().join("../shared/peers/mitsuba");
+    let dir = scratch("gpu-mitsuba");
+    let (exr, stats) = render(
+        &dir,
+        "gpu",
+        32,
+        &[
+            "--gpus",
+            "1",
+            "--set",
+            "kernels.ray_trace.processors=gpu",
+            "--set",
+            "kernels.shadow_trace.processors=gpu",
+        ],
+    );
+    assert_eq!(stats["kernels"]["ray_trace"]["cpu"]["tasks"], 0);
+    assert_eq!(stats["kernels"]["shadow_trace"]["cpu"]["tasks"], 0);
+    let read = outcore_tests::compare::read_exr;
+    let m = outcore_tests::compare::compare(
+        &read(&exr).unwrap(),
+        &read(&refs.join("reference_4096spp.exr")).unwrap(),
+        Some(&read(&refs.join("reference_4096spp_var.exr")).unwrap()),
+    )
+    .unwrap();
+    // The bound of render.rs's CPU test: twice Mitsuba's own error at 32 spp.
+    let bound = 2.0 * 0.002498 * 64.0 / 32.0;
+    assert!(
+        m.rel_mse_corrected <= bound,
+        "corrected relMSE {} > {bound}",
+        m.rel_mse_corrected
+    );
+    for (c, e) in m.mean_ratio_error.iter().enumerate() {
+        assert!(e.abs() < 0.01, "channel {c} mean off by {:.3} %", e * 100.0);
+    }
+}
+
+#[test]
+fn without_an_adapter_auto_renders_on_the_cpu_and_a_count_is_an_error() {
+    let dir = scratch("gpu-none");
+    let exr = dir.join("none.exr");
+    let run = |gpus: &str| {
+        std::process::Command::new(outcore_tests::outcore_bin())
+            .args(["render", "--spp", "1", "--gpus", gpus, "--force", "--out"])
+            .arg(&exr)
+            .env("OUTCORE_CACHE", dir.join("cache"))
+            .env("RUST_LOG", "warn")
+            // An ICD list naming no driver: the Vulkan loader finds no adapter.
+            .env("VK_DRIVER_FILES", dir.join("no-such-icd.json"))
+            .env("VK_ICD_FILENAMES", dir.join("no-such-icd.json"))
+            .output()
+            .unwrap()
+    };
+    let o = run("auto");
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(o.status.success(), "{err}");
+    assert_eq!(
+        err.matches("no GPU adapter found").count(),
+        1,
+        "one clear line: {err}"
+    );
+    assert!(exr.is_file());
+    let o = run("1");
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success());
+    assert!(
+        err.contains("1 GPUs requested, but 0 Vulkan adapters were found"),
+        "{err}"
     );
 }
