@@ -40,7 +40,8 @@ impl Lcg {
     }
 }
 
-/// The Cornell box with the bundled bunny, in small chunks so that rays cross several.
+/// The Cornell box with the bundled bunny (glossy, Ashikhmin-Shirley), in small chunks so
+/// that rays cross several.
 fn scene(dir: &Path) -> PathBuf {
     outcore_preprocess::assets::write_cornell(dir).unwrap();
     std::fs::write(dir.join("bunny.obj"), outcore_preprocess::assets::BUNNY_OBJ).unwrap();
@@ -48,7 +49,8 @@ fn scene(dir: &Path) -> PathBuf {
         "camera": {"eye": [278, 273, -800], "target": [278, 273, 0], "up": [0, 1, 0], "fov_y_deg": 39.3, "width": 64, "height": 64},
         "models": [
             {"obj": "cornell.obj"},
-            {"obj": "bunny.obj", "transform": {"translate": [300, -30, 250], "scale": 1800}}
+            {"obj": "bunny.obj", "transform": {"translate": [300, -30, 250], "scale": 1800},
+             "material": {"kd": [0.3, 0.35, 0.5], "ks": [0.4, 0.4, 0.4], "nu": 80, "nv": 10}}
         ]
     });
     let p = dir.join("scene.json");
@@ -267,6 +269,139 @@ fn gpu_shadow_trace_matches_its_cpu_twin_on_random_segments() {
     );
 }
 
+/// Hits on the twin scene, with varied path states: the CPU ray tracer's output for random
+/// rays, a quarter of them carrying a texture albedo.
+fn random_hits(dir: &Path, static_dir: &Path) -> Vec<HitItem> {
+    let _ = dir;
+    let tracer = Twin::new(&target_dir(), "pt_ray_trace", static_dir, 16 << 20).unwrap();
+    let mut rng = Lcg(23);
+    let rays: Vec<RayItem> = (0..20_000u32)
+        .map(|i| RayItem {
+            ray: Ray {
+                org: rng.point(),
+                t_enter: 0.0,
+                dir: rng.dir(),
+                t_max: f32::INFINITY,
+            },
+            path: PathState {
+                pixel: i,
+                sample: i % 7,
+                depth: 1 + i % 8,
+                flags: 0,
+                throughput: [rng.next(), rng.next(), rng.next()],
+                bsdf_pdf: if i % 3 == 0 { 0.0 } else { 0.1 + rng.next() },
+            },
+        })
+        .collect();
+    let mut hits = Vec::new();
+    for (&chunk, items) in &tracer.queue(bytemuck::cast_slice(&rays)) {
+        if chunk != NO_STATIC_DATA {
+            hits.extend(bytemuck::pod_collect_to_vec::<u8, HitItem>(
+                &tracer.cpu(chunk, items)[0],
+            ));
+        }
+    }
+    for (i, h) in hits.iter_mut().enumerate() {
+        if i % 4 == 0 {
+            h.flags = pt_common::items::HIT_ALBEDO_SET;
+            h.albedo = [rng.next(), rng.next(), rng.next()];
+        }
+    }
+    hits
+}
+
+fn close_msg(c: &ControlMsg, g: &ControlMsg, tol: f32) -> bool {
+    c.kind == g.kind
+        && c.flags == g.flags
+        && close3(c.contribution, g.contribution, tol)
+        && c.next.path.pixel == g.next.path.pixel
+        && c.next.path.sample == g.next.path.sample
+        && c.next.path.depth == g.next.path.depth
+        && close3(c.next.path.throughput, g.next.path.throughput, tol)
+        && close(c.next.path.bsdf_pdf, g.next.path.bsdf_pdf, tol)
+        && close3(c.next.ray.org, g.next.ray.org, tol)
+        && close3(c.next.ray.dir, g.next.ray.dir, tol)
+        && (c.next.ray.t_max == g.next.ray.t_max)
+}
+
+#[test]
+fn gpu_shading_and_light_sampling_match_their_cpu_twins_on_random_hits() {
+    if !require_adapter("gpu_shading_and_light_sampling_match_their_cpu_twins_on_random_hits") {
+        return;
+    }
+    let dir = scratch("gpu-twin-shading");
+    let static_dir = scene(&dir);
+    let hits = random_hits(&dir, &static_dir);
+    assert!(hits.len() > 10_000, "{} hits", hits.len());
+    let bytes: &[u8] = bytemuck::cast_slice(&hits);
+    // Tolerance: transcendental functions (sin, cos, tan, atan, pow) differ in the last bits
+    // between the CPU's libm and a GPU's; a direction off by 1e-3 changes nothing visible.
+    let tol = 2e-3;
+
+    let shade = Twin::new(&target_dir(), "pt_shade", &static_dir, 64 << 20).unwrap();
+    let (mut total, mut off, mut continued) = (0usize, 0usize, 0usize);
+    for (&chunk, items) in &shade.queue(bytes) {
+        let cpu = shade.cpu(chunk, items);
+        let gpu = shade.gpu(chunk, items).unwrap();
+        let cr = keyed::<ControlMsg>(&cpu[0], |m| m.next.path.pixel);
+        let gr = keyed::<ControlMsg>(&gpu[0], |m| m.next.path.pixel);
+        assert_eq!(cr.len(), items.len() / 144);
+        assert_eq!(gr.len(), cr.len(), "one result per hit");
+        assert_eq!(
+            cpu[1], gpu[1],
+            "the same hits ask for a light sample, unchanged"
+        );
+        for (id, c) in &cr {
+            total += 1;
+            continued += usize::from(c.flags & pt_common::items::MSG_CONTINUE != 0);
+            if !close_msg(c, &gr[id], tol) {
+                off += 1;
+            }
+        }
+    }
+    assert!(continued > 5_000, "only {continued} continuations compared");
+    assert!(
+        off as f64 <= 0.002 * total as f64,
+        "{off} of {total} shading results differ"
+    );
+
+    let lights = Twin::new(&target_dir(), "pt_light_sample", &static_dir, 64 << 20).unwrap();
+    let (mut total, mut off, mut shadows) = (0usize, 0usize, 0usize);
+    for (&chunk, items) in &lights.queue(bytes) {
+        assert_ne!(chunk, NO_STATIC_DATA, "the scene has lights");
+        let cpu = lights.cpu(chunk, items);
+        let gpu = lights.gpu(chunk, items).unwrap();
+        let cs = keyed::<ShadowItem>(&cpu[0], |s| s.pixel);
+        let gs = keyed::<ShadowItem>(&gpu[0], |s| s.pixel);
+        let co = keyed::<ControlMsg>(&cpu[1], |m| m.next.path.pixel);
+        let go = keyed::<ControlMsg>(&gpu[1], |m| m.next.path.pixel);
+        for (id, c) in &cs {
+            total += 1;
+            shadows += 1;
+            let same = gs.get(id).is_some_and(|g| {
+                close3(c.ray.org, g.ray.org, tol)
+                    && close3(c.ray.dir, g.ray.dir, tol)
+                    && close(c.ray.t_max, g.ray.t_max, tol)
+                    && close3(c.contribution, g.contribution, tol)
+                    && (c.pixel, c.sample, c.depth) == (g.pixel, g.sample, g.depth)
+            });
+            off += usize::from(!same);
+        }
+        for (id, c) in &co {
+            total += 1;
+            let same = go
+                .get(id)
+                .is_some_and(|g| bytemuck::bytes_of(c) == bytemuck::bytes_of(g));
+            off += usize::from(!same);
+        }
+    }
+    assert!(shadows > 5_000, "only {shadows} shadow rays compared");
+    assert!(
+        off as f64 <= 0.002 * total as f64,
+        "{off} of {total} light samples differ"
+    );
+}
+
 fn run(pipeline: Value, dir: &Path) -> outcore_runtime::Result<outcore_runtime::RunReport> {
     let mut pipeline = pipeline;
     pipeline["plugin_path"] = json!([target_dir()]);
@@ -438,7 +573,8 @@ fn a_mixed_render_uses_both_kinds_and_matches_the_cpu_image() {
     assert_close_images(&cpu, &faulted);
 }
 
-/// The Mitsuba reference check of the render tests, with ray and shadow tracing on the GPU only.
+/// The Mitsuba reference check of the render tests, with every stage that has a GPU
+/// implementation (ray and shadow tracing, shading, light sampling) on the GPU only.
 #[test]
 fn the_gpu_image_matches_the_mitsuba_reference() {
     if !require_adapter("the_gpu_image_matches_the_mitsuba_reference") {
@@ -457,10 +593,16 @@ fn the_gpu_image_matches_the_mitsuba_reference() {
             "kernels.ray_trace.processors=gpu",
             "--set",
             "kernels.shadow_trace.processors=gpu",
+            "--set",
+            "kernels.shade.processors=gpu",
+            "--set",
+            "kernels.light_sample.processors=gpu",
         ],
     );
-    assert_eq!(stats["kernels"]["ray_trace"]["cpu"]["tasks"], 0);
-    assert_eq!(stats["kernels"]["shadow_trace"]["cpu"]["tasks"], 0);
+    for k in ["ray_trace", "shadow_trace", "shade", "light_sample"] {
+        assert_eq!(stats["kernels"][k]["cpu"]["tasks"], 0, "{k} ran on a CPU");
+        assert!(stats["kernels"][k]["gpu"]["tasks"].as_u64().unwrap() > 0, "{k}");
+    }
     let read = outcore_tests::compare::read_exr;
     let m = outcore_tests::compare::compare(
         &read(&exr).unwrap(),

@@ -15,6 +15,40 @@ pub fn shadow_trace_wgsl() -> String {
     format!("{GEOMETRY}\n{}", include_str!("wgsl/shadow_trace.wgsl"))
 }
 
+/// Material, RNG and BSDF code of the shading kernels.
+const SHADING: &str = include_str!("wgsl/shading.wgsl");
+
+/// The shading kernel's GPU body (ports: results, light_requests).
+pub fn shade_wgsl() -> String {
+    format!("{SHADING}\n{}", include_str!("wgsl/shade.wgsl"))
+}
+
+/// The light-sampling kernel's GPU body (ports: shadow_rays, occluded).
+pub fn light_sample_wgsl() -> String {
+    format!("{SHADING}\n{}", include_str!("wgsl/light_sample.wgsl"))
+}
+
+/// The `params` words of the shading kernels: `[max_depth, seed, materials, 0]`, then per
+/// material `kd, flags, ks, nu, ke, nv` and four zero words (flags: 1 emissive, 2 glossy,
+/// 4 reflects).
+pub fn shading_params(s: &crate::integrator::Shading) -> Vec<u32> {
+    let mut w = vec![s.max_depth, s.seed, s.materials.len() as u32, 0];
+    for m in &s.materials {
+        let flags = u32::from(m.is_emissive())
+            | (u32::from(m.is_glossy()) << 1)
+            | (u32::from(m.reflects()) << 2);
+        let f = |v: f32| v.to_bits();
+        w.extend(m.kd.map(f));
+        w.push(flags);
+        w.extend(m.ks.map(f));
+        w.push(f(m.nu));
+        w.extend(m.ke.map(f));
+        w.push(f(m.nv));
+        w.extend([0; 4]);
+    }
+    w
+}
+
 #[cfg(test)]
 mod tests {
     use crate::geometry::{BvhNode, GeomHeader, TriAttr, TriGeom};
@@ -57,5 +91,14 @@ mod tests {
         assert_eq!(words::<ShadowItem>(), 16);
         assert_eq!(offset_of!(ShadowItem, contribution) / 4, 8);
         assert_eq!(offset_of!(ShadowItem, pixel) / 4, 11);
+        use crate::lights::{LightHeader, LightTri};
+        assert_eq!(words::<LightHeader>(), 4);
+        assert_eq!(words::<LightTri>(), 16);
+        assert_eq!(offset_of!(LightTri, area) / 4, 3);
+        assert_eq!(offset_of!(LightTri, cdf) / 4, 7);
+        assert_eq!(offset_of!(LightTri, pmf) / 4, 11);
+        assert_eq!(offset_of!(LightTri, le) / 4, 12);
+        assert_eq!(offset_of!(HitItem, flags) / 4, 26);
+        assert_eq!(offset_of!(HitItem, albedo) / 4, 28);
     }
 }

@@ -13,7 +13,8 @@
 //! ```
 
 use outcore_kernel_api::{
-    export_kernel, InitContext, Items, Kernel, KernelSpec, Outputs, Task, NO_STATIC_DATA,
+    export_kernel, GpuKernel, InitContext, Items, Kernel, KernelSpec, Outputs, Preference, Task,
+    NO_STATIC_DATA,
 };
 use pt_common::integrator::{sample_light, Shading};
 use pt_common::items::{ControlMsg, HitItem, ShadowItem, MSG_OCCLUDED};
@@ -43,10 +44,21 @@ impl Kernel for LightSample {
             seed: c.seed,
             materials: scene.materials,
         };
-        let spec = KernelSpec::new(std::mem::size_of::<HitItem>() as u32)
+        let mut spec = KernelSpec::new(std::mem::size_of::<HitItem>() as u32)
             .port("shadow_rays", std::mem::size_of::<ShadowItem>() as u32)
             .port("occluded", std::mem::size_of::<ControlMsg>() as u32)
-            .cpu_batch(64, 16384);
+            .cpu_batch(64, 16384)
+            .gpu(
+                GpuKernel {
+                    wgsl: pt_common::gpu::light_sample_wgsl(),
+                    params: pt_common::gpu::shading_params(&shading),
+                    max_outputs: vec![1, 1],
+                    workgroup_size: 64,
+                },
+                1024,
+                0,
+            );
+        spec.preference = Preference::None;
         Ok((LightSample { shading, chunk }, spec))
     }
 

@@ -12,7 +12,9 @@
 //! {"name": "shade", "plugin": "pt_shade", "config": {"seed": 0}}
 //! ```
 
-use outcore_kernel_api::{export_kernel, InitContext, Kernel, KernelSpec, Outputs, Task};
+use outcore_kernel_api::{
+    export_kernel, GpuKernel, InitContext, Kernel, KernelSpec, Outputs, Preference, Task,
+};
 use pt_common::integrator::{shade, wants_light_sample, Shading};
 use pt_common::items::{ControlMsg, HitItem};
 use pt_common::scene::{parse_config, Scene};
@@ -37,10 +39,21 @@ impl Kernel for Shade {
             seed: c.seed,
             materials: scene.materials,
         };
-        let spec = KernelSpec::new(std::mem::size_of::<HitItem>() as u32)
+        let mut spec = KernelSpec::new(std::mem::size_of::<HitItem>() as u32)
             .port("results", std::mem::size_of::<ControlMsg>() as u32)
             .port("light_requests", std::mem::size_of::<HitItem>() as u32)
-            .cpu_batch(64, 16384);
+            .cpu_batch(64, 16384)
+            .gpu(
+                GpuKernel {
+                    wgsl: pt_common::gpu::shade_wgsl(),
+                    params: pt_common::gpu::shading_params(&shading),
+                    max_outputs: vec![1, 1],
+                    workgroup_size: 64,
+                },
+                1024,
+                0,
+            );
+        spec.preference = Preference::None;
         Ok((Shade(shading), spec))
     }
 
