@@ -655,3 +655,49 @@ fn without_an_adapter_auto_renders_on_the_cpu_and_a_count_is_an_error() {
         "{err}"
     );
 }
+
+/// The GPU kernel of docs/abi.md, run as written: doubled values come back in order, and the
+/// items it does not emit are compacted away.
+#[test]
+fn the_documented_gpu_kernel_runs_and_its_outputs_are_compacted_in_order() {
+    if !require_adapter("the_documented_gpu_kernel_runs_and_its_outputs_are_compacted_in_order") {
+        return;
+    }
+    use outcore_kernel_api::{GpuKernel, KernelSpec};
+    use outcore_runtime::gpu::{self, ChunkArg, GpuCount, GpuSettings};
+    let doc = std::fs::read_to_string(workspace_root().join("docs/abi.md")).unwrap();
+    let start = doc.find("const DOUBLE_WGSL: &str = \"").expect("example in docs/abi.md") + 27;
+    let wgsl = &doc[start..start + doc[start..].find("\";").unwrap()];
+    let spec = KernelSpec::new(4).port("out", 4).gpu(
+        GpuKernel {
+            wgsl: wgsl.into(),
+            params: Vec::new(),
+            max_outputs: vec![1],
+            workgroup_size: 64,
+        },
+        1,
+        0,
+    );
+    let settings = GpuSettings {
+        count: GpuCount::Exactly(1),
+        cache_bytes: 1 << 20,
+        transient_bytes: 16 << 20,
+        scratch_bytes: 4 << 20,
+        fault_after_tasks: None,
+    };
+    let g = gpu::open(&settings, &[("double", &spec)]).unwrap().pop().unwrap();
+    let cache = outcore_runtime::cache::Cache::new(
+        std::sync::Arc::new(outcore_runtime::static_data::StaticData::empty()),
+        1 << 20,
+    )
+    .unwrap();
+    // Sizes around the compaction block (256 slots) and past many blocks.
+    for n in [1u32, 255, 256, 257, 100_000] {
+        let items: Vec<u32> = (0..n).map(|i| if i % 3 == 0 { 0 } else { i }).collect();
+        let out = g
+            .execute(0, ChunkArg::None, &cache, bytemuck::cast_slice(&items), n as u64)
+            .unwrap();
+        let want: Vec<u32> = items.iter().filter(|&&v| v != 0).map(|v| v * 2).collect();
+        assert_eq!(bytemuck::pod_collect_to_vec::<u8, u32>(&out[0]), want, "n = {n}");
+    }
+}
