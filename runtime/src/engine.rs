@@ -903,6 +903,19 @@ impl Shared<'_> {
                     0,
                 ));
             }
+            if let Ok(out) = &result {
+                for &(name, start, dur) in &out.phases {
+                    events.push(TraceEvent::span(
+                        p,
+                        name,
+                        &self.start,
+                        (start, dur),
+                        task.id,
+                        task.chunk,
+                        task.count,
+                    ));
+                }
+            }
             events.push(TraceEvent::new(
                 p,
                 &kernel.name,
@@ -914,7 +927,7 @@ impl Shared<'_> {
             ));
         }
         let outputs = match result {
-            Ok(outputs) => outputs,
+            Ok(outputs) => outputs.ports,
             Err(e) => {
                 let why = match e {
                     crate::gpu::GpuError::Lost(m) | crate::gpu::GpuError::TooLarge(m) => m,

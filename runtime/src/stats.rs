@@ -219,6 +219,28 @@ pub struct TraceEvent {
 }
 
 impl TraceEvent {
+    /// A span of `dur` from `start`.
+    pub fn span(
+        p: ProcessorId,
+        name: &str,
+        origin: &Instant,
+        (start, dur): (Instant, std::time::Duration),
+        task: u64,
+        chunk: Option<u32>,
+        items: u64,
+    ) -> TraceEvent {
+        TraceEvent {
+            tid: p.index,
+            kind: p.kind,
+            name: name.to_owned(),
+            start_us: start.duration_since(*origin).as_secs_f64() * 1e6,
+            dur_us: dur.as_secs_f64() * 1e6,
+            task,
+            chunk,
+            items,
+        }
+    }
+
     /// A span from `started` until now.
     pub fn new(
         p: ProcessorId,

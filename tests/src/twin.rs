@@ -84,6 +84,18 @@ impl Twin {
         static_dir: &Path,
         transient_bytes: u64,
     ) -> Result<Twin, String> {
+        Twin::on_adapter(plugin_dir, plugin, static_dir, transient_bytes, 0)
+    }
+
+    /// As [`Twin::new`], on adapter number `adapter` (hardware adapters first); an error when
+    /// the machine has no such adapter.
+    pub fn on_adapter(
+        plugin_dir: &Path,
+        plugin: &str,
+        static_dir: &Path,
+        transient_bytes: u64,
+        adapter: usize,
+    ) -> Result<Twin, String> {
         let data = StaticData::open(static_dir).map_err(|e| e.to_string())?;
         let lib = plugin_dir.join(format!(
             "{}{plugin}{}",
@@ -93,7 +105,7 @@ impl Twin {
         let kernel = HostKernel::load(plugin, &lib, "{}", &data.application_json)
             .map_err(|e| e.to_string())?;
         let settings = GpuSettings {
-            count: GpuCount::Exactly(1),
+            count: GpuCount::Exactly(adapter + 1),
             cache_bytes: 1 << 30,
             transient_bytes,
             scratch_bytes: transient_bytes / 4,
@@ -164,6 +176,7 @@ impl Twin {
         };
         self.gpu
             .execute(0, arg, &self.cache, items, self.count(items))
+            .map(|o| o.ports)
             .map_err(|e| format!("{e:?}"))
     }
 }

@@ -449,6 +449,10 @@ fn a_gpu_kernel_carries_every_item_and_a_failing_gpu_hands_its_work_to_the_cpus(
     );
     let trace = r.trace.unwrap().to_string();
     assert!(trace.contains("gpu 0: "), "the trace has a GPU track");
+    assert!(
+        trace.contains("upload items") && trace.contains("readback"),
+        "uploads and readbacks are on the trace"
+    );
 
     // Both kinds, and the device fails at its third task: its items go back to the queues,
     // the CPU threads finish, nothing is lost or counted twice.
@@ -574,7 +578,8 @@ fn a_mixed_render_uses_both_kinds_and_matches_the_cpu_image() {
 }
 
 /// The Mitsuba reference check of the render tests, with every stage that has a GPU
-/// implementation (ray and shadow tracing, shading, light sampling) on the GPU only.
+/// implementation (ray and shadow tracing, shading, light sampling) on the GPU only; and the
+/// same image against the CPU-only one, per pixel.
 #[test]
 fn the_gpu_image_matches_the_mitsuba_reference() {
     if !require_adapter("the_gpu_image_matches_the_mitsuba_reference") {
@@ -601,8 +606,14 @@ fn the_gpu_image_matches_the_mitsuba_reference() {
     );
     for k in ["ray_trace", "shadow_trace", "shade", "light_sample"] {
         assert_eq!(stats["kernels"][k]["cpu"]["tasks"], 0, "{k} ran on a CPU");
-        assert!(stats["kernels"][k]["gpu"]["tasks"].as_u64().unwrap() > 0, "{k}");
+        assert!(
+            stats["kernels"][k]["gpu"]["tasks"].as_u64().unwrap() > 0,
+            "{k}"
+        );
     }
+    // Per pixel, the GPU-only image is the CPU-only one up to float rounding.
+    let (cpu, _) = render(&dir, "cpu", 32, &["--gpus", "0"]);
+    assert_close_images(&cpu, &exr);
     let read = outcore_tests::compare::read_exr;
     let m = outcore_tests::compare::compare(
         &read(&exr).unwrap(),
@@ -666,7 +677,10 @@ fn the_documented_gpu_kernel_runs_and_its_outputs_are_compacted_in_order() {
     use outcore_kernel_api::{GpuKernel, KernelSpec};
     use outcore_runtime::gpu::{self, ChunkArg, GpuCount, GpuSettings};
     let doc = std::fs::read_to_string(workspace_root().join("docs/abi.md")).unwrap();
-    let start = doc.find("const DOUBLE_WGSL: &str = \"").expect("example in docs/abi.md") + 27;
+    let start = doc
+        .find("const DOUBLE_WGSL: &str = \"")
+        .expect("example in docs/abi.md")
+        + 27;
     let wgsl = &doc[start..start + doc[start..].find("\";").unwrap()];
     let spec = KernelSpec::new(4).port("out", 4).gpu(
         GpuKernel {
@@ -685,7 +699,10 @@ fn the_documented_gpu_kernel_runs_and_its_outputs_are_compacted_in_order() {
         scratch_bytes: 4 << 20,
         fault_after_tasks: None,
     };
-    let g = gpu::open(&settings, &[("double", &spec)]).unwrap().pop().unwrap();
+    let g = gpu::open(&settings, &[("double", &spec)])
+        .unwrap()
+        .pop()
+        .unwrap();
     let cache = outcore_runtime::cache::Cache::new(
         std::sync::Arc::new(outcore_runtime::static_data::StaticData::empty()),
         1 << 20,
@@ -695,9 +712,19 @@ fn the_documented_gpu_kernel_runs_and_its_outputs_are_compacted_in_order() {
     for n in [1u32, 255, 256, 257, 100_000] {
         let items: Vec<u32> = (0..n).map(|i| if i % 3 == 0 { 0 } else { i }).collect();
         let out = g
-            .execute(0, ChunkArg::None, &cache, bytemuck::cast_slice(&items), n as u64)
+            .execute(
+                0,
+                ChunkArg::None,
+                &cache,
+                bytemuck::cast_slice(&items),
+                n as u64,
+            )
             .unwrap();
         let want: Vec<u32> = items.iter().filter(|&&v| v != 0).map(|v| v * 2).collect();
-        assert_eq!(bytemuck::pod_collect_to_vec::<u8, u32>(&out[0]), want, "n = {n}");
+        assert_eq!(
+            bytemuck::pod_collect_to_vec::<u8, u32>(&out.ports[0]),
+            want,
+            "n = {n}"
+        );
     }
 }

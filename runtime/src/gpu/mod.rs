@@ -65,6 +65,15 @@ pub enum GpuError {
     TooLarge(String),
 }
 
+/// What a GPU task produced.
+pub struct GpuOutput {
+    /// Each port's packed output items.
+    pub ports: Vec<Vec<u8>>,
+    /// The task's phases (chunk upload, item upload, dispatch with compaction, readback):
+    /// name, start, duration; the engine shows them on the device's trace track.
+    pub phases: Vec<(&'static str, Instant, std::time::Duration)>,
+}
+
 /// Upload and readback counters of one device.
 #[derive(Debug, Default)]
 pub struct GpuCounters {
@@ -439,7 +448,7 @@ impl Gpu {
         cache: &Cache,
         items: &[u8],
         count: u64,
-    ) -> Result<Vec<Vec<u8>>, GpuError> {
+    ) -> Result<GpuOutput, GpuError> {
         if self.lost.load(Relaxed) {
             return Err(GpuError::Lost("the device was lost earlier".into()));
         }
@@ -479,13 +488,15 @@ impl Gpu {
         cache: &Cache,
         items: &[u8],
         count: u64,
-    ) -> Result<Vec<Vec<u8>>, GpuError> {
+    ) -> Result<GpuOutput, GpuError> {
         let started = Instant::now();
+        let mut phases = Vec::with_capacity(4);
         let (chunk_id, chunk_buf) = match chunk {
             ChunkArg::None => (u32::MAX, None),
             ChunkArg::Resident(id) => (id, self.vram.lock().get(id)),
             ChunkArg::Upload(id, bytes) => {
                 let buffer = self.upload_chunk(id, bytes, cache)?;
+                phases.push(("upload chunk", started, started.elapsed()));
                 (id, Some(buffer))
             }
         };
@@ -530,6 +541,7 @@ impl Gpu {
         self.counters
             .upload_nanos
             .fetch_add(t_up.elapsed().as_nanos() as u64, Relaxed);
+        phases.push(("upload items", t_up, t_up.elapsed()));
         let chunk_ref = chunk_buf.as_ref().unwrap_or(&b.empty_chunk);
         let kernel_group = self.device.create_bind_group(&wgpu::BindGroupDescriptor {
             label: Some("kernel"),
@@ -575,8 +587,10 @@ impl Gpu {
             pass.dispatch_workgroups(blocks as u32, 1, 1);
         }
         enc.copy_buffer_to_buffer(&b.counts, 0, &b.staging, 0, Some(64));
+        let t_run = Instant::now();
         self.queue.submit([enc.finish()]);
         let counts_bytes = self.read_staging(64)?;
+        phases.push(("dispatch + compaction", t_run, t_run.elapsed()));
         let counts: &[u32] = bytemuck::cast_slice(&counts_bytes);
         let ports = &program.ports;
         let mut enc = self
@@ -614,6 +628,7 @@ impl Gpu {
             self.counters
                 .readback_nanos
                 .fetch_add(t_read.elapsed().as_nanos() as u64, Relaxed);
+            phases.push(("readback", t_read, t_read.elapsed()));
             for (out, &(off, len)) in outputs.iter_mut().zip(&offsets) {
                 out.extend_from_slice(&data[off as usize..(off + len) as usize]);
             }
@@ -624,7 +639,10 @@ impl Gpu {
         self.counters
             .execute_nanos
             .fetch_add(started.elapsed().as_nanos() as u64, Relaxed);
-        Ok(outputs)
+        Ok(GpuOutput {
+            ports: outputs,
+            phases,
+        })
     }
 
     /// Copies the first `len` bytes of the staging buffer out once the queue is done.

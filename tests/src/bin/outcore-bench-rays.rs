@@ -1,6 +1,8 @@
 //! Ray-kernel throughput: the `pt_ray_trace` kernel's CPU implementation on one core against
 //! its GPU implementation on each adapter, on the same random rays through a preprocessed
-//! scene. Prints one line per processor (median of the repetitions) as JSON.
+//! scene, batched by chunk as the engine batches them. Prints one JSON line per processor
+//! (median of the repetitions); chunk reads, uploads and shader compilation are warmed up
+//! first and not counted.
 //!
 //! `outcore-bench-rays STATIC_DIR [RAYS] [REPEATS]`
 
@@ -18,12 +20,8 @@ fn main() {
     let repeats: usize = args.get(3).map_or(3, |s| s.parse().expect("REPEATS"));
     let exe = std::env::current_exe().expect("executable path");
     let plugins = exe.parent().expect("executable directory");
-    let twin = match Twin::new(
-        plugins,
-        "pt_ray_trace",
-        std::path::Path::new(dir),
-        256 << 20,
-    ) {
+    let static_dir = std::path::Path::new(dir);
+    let twin = match Twin::new(plugins, "pt_ray_trace", static_dir, 256 << 20) {
         Ok(t) => t,
         Err(e) => {
             eprintln!("outcore-bench-rays: {e}");
@@ -68,7 +66,6 @@ fn main() {
         twin.cpu(c, &items[..items.len().min(64 * 64)]);
         let _ = twin.gpu(c, &items[..items.len().min(64 * 64)]);
     }
-    let cap = twin.gpu.capacity(0).unwrap_or(1) as usize * 64;
     let time = |f: &dyn Fn()| {
         let mut t: Vec<f64> = (0..repeats)
             .map(|_| {
@@ -85,13 +82,6 @@ fn main() {
             twin.cpu(c, items);
         }
     });
-    let gpu = time(&|| {
-        for (&c, items) in &queues {
-            for part in items.chunks(cap) {
-                twin.gpu(c, part).expect("GPU execute");
-            }
-        }
-    });
     let line = |who: &str, secs: f64| {
         println!(
             "{}",
@@ -102,5 +92,22 @@ fn main() {
         );
     };
     line("cpu (1 core)", cpu);
-    line(&format!("gpu 0: {}", twin.gpu.name), gpu);
+    let mut adapter = 0;
+    let mut gpu = Some(twin);
+    while let Some(twin) = gpu {
+        for (&c, items) in &queues {
+            let _ = twin.gpu(c, items);
+        }
+        let cap = twin.gpu.capacity(0).unwrap_or(1) as usize * 64;
+        let secs = time(&|| {
+            for (&c, items) in &queues {
+                for part in items.chunks(cap) {
+                    twin.gpu(c, part).expect("GPU execute");
+                }
+            }
+        });
+        line(&format!("gpu {adapter}: {}", twin.gpu.name), secs);
+        adapter += 1;
+        gpu = Twin::on_adapter(plugins, "pt_ray_trace", static_dir, 256 << 20, adapter).ok();
+    }
 }
