@@ -68,6 +68,8 @@ pub struct CacheStats {
     pub peak_resident_bytes: u64,
     /// Seconds spent reading and verifying chunks.
     pub load_seconds: f64,
+    /// Reads started ahead of need (by [`Cache::begin_prefetch`]).
+    pub prefetches: u64,
 }
 
 /// The RAM tier of the static-data cache.
@@ -85,6 +87,7 @@ pub struct Cache {
     evictions: AtomicU64,
     peak: AtomicU64,
     load_nanos: AtomicU64,
+    prefetches: AtomicU64,
 }
 
 /// A chunk pinned in RAM for the lifetime of the guard.
@@ -156,6 +159,7 @@ impl Cache {
             evictions: AtomicU64::new(0),
             peak: AtomicU64::new(0),
             load_nanos: AtomicU64::new(0),
+            prefetches: AtomicU64::new(0),
         })
     }
 
@@ -269,6 +273,61 @@ impl Cache {
         }
     }
 
+    /// Reserves room for `chunk` and marks it as being read (tag T), if it is absent and fits
+    /// in the free part of the budget; then the caller reads it with
+    /// [`Cache::finish_prefetch`] on an I/O thread. False when nothing was started.
+    ///
+    /// A prefetch never evicts: with the budget full, a resident chunk idle now may be the
+    /// next one needed, and reading ahead at its expense reads more in all (measured: 2.4x
+    /// the data instead of 1.2x for the join at 1/8 of its data cached).
+    pub fn begin_prefetch(&self, chunk: u32) -> bool {
+        let i = chunk as usize;
+        let need = self.data.chunks[i].resident_bytes();
+        let mut s = self.state.lock();
+        if !matches!(s.entries[i].slot, Slot::Absent) {
+            return false;
+        }
+        if s.used + need > self.budget {
+            return false;
+        }
+        s.used += need;
+        self.peak.fetch_max(s.used, Relaxed);
+        s.entries[i].slot = Slot::Loading;
+        self.misses.fetch_add(1, Relaxed);
+        self.prefetches.fetch_add(1, Relaxed);
+        true
+    }
+
+    /// Reads a chunk [`Cache::begin_prefetch`] reserved and makes it resident (unpinned). A
+    /// failed read leaves it absent: the task that needs it reads it again and reports the
+    /// error.
+    pub fn finish_prefetch(&self, chunk: u32) {
+        let i = chunk as usize;
+        let need = self.data.chunks[i].resident_bytes();
+        let started = Instant::now();
+        let loaded = self.data.read(chunk);
+        self.load_nanos
+            .fetch_add(started.elapsed().as_nanos() as u64, Relaxed);
+        self.bytes_read.fetch_add(need, Relaxed);
+        let mut s = self.state.lock();
+        s.clock += 1;
+        let now = s.clock;
+        let e = &mut s.entries[i];
+        match loaded {
+            Ok(data) => {
+                e.slot = Slot::Resident(Arc::new(data));
+                e.last_use = now;
+            }
+            Err(err) => {
+                tracing::debug!("prefetch of chunk {chunk} failed: {err}");
+                e.slot = Slot::Absent;
+                s.used -= need;
+            }
+        }
+        drop(s);
+        self.changed.notify_all();
+    }
+
     /// Evicts the best unpinned resident chunk; false if there is none.
     fn evict_one(&self, s: &mut CacheState) -> bool {
         let victim = s
@@ -295,6 +354,7 @@ impl Cache {
             evictions: self.evictions.load(Relaxed),
             peak_resident_bytes: self.peak.load(Relaxed),
             load_seconds: self.load_nanos.load(Relaxed) as f64 * 1e-9,
+            prefetches: self.prefetches.load(Relaxed),
         }
     }
 }

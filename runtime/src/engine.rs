@@ -109,7 +109,10 @@ impl Engine {
     pub fn build(pipeline: Pipeline) -> Result<Engine> {
         let file = pipeline.source_path.clone();
         let data = match pipeline.static_data_dir() {
-            Some(dir) => StaticData::open(&dir)?,
+            Some(dir) => StaticData::open(&dir)?.with_options(crate::static_data::StorageOptions {
+                page_cache: pipeline.storage.page_cache,
+                mbps: pipeline.storage.mbps,
+            }),
             None => StaticData::empty(),
         };
         let mut kernels = Vec::with_capacity(pipeline.kernels.len());
@@ -292,7 +295,10 @@ impl Engine {
         let cache = Cache::new(self.data.clone(), self.pipeline.cache.ram_bytes)?;
         let pool = Pool::new(self.pipeline.pools.transient_bytes);
         let (tx, rx) = crossbeam_channel::unbounded::<Job>();
+        let (prefetch_tx, prefetch_rx) = crossbeam_channel::unbounded::<u32>();
+        let prefetch = self.pipeline.storage.prefetch && !self.data.chunks.is_empty();
         let shared = Shared {
+            prefetch: prefetch.then_some(prefetch_tx),
             engine: self,
             cache,
             pool,
@@ -331,6 +337,17 @@ impl Engine {
                     .expect("spawn queueing thread");
             }
             drop(rx);
+            if prefetch {
+                for t in 0..self.pipeline.storage.io_threads {
+                    let rx = prefetch_rx.clone();
+                    let shared = &shared;
+                    std::thread::Builder::new()
+                        .name(format!("io-{t}"))
+                        .spawn_scoped(scope, move || shared.io_thread(rx))
+                        .expect("spawn I/O thread");
+                }
+            }
+            drop(prefetch_rx);
             for i in 0..self.cpu_threads {
                 let tx = tx.clone();
                 let shared = &shared;
@@ -497,6 +514,8 @@ struct Shared<'e> {
     counters: Counters,
     trace: Option<Mutex<Vec<TraceEvent>>>,
     start: Instant,
+    /// Where the scheduler sends chunks to read ahead (`storage.prefetch`).
+    prefetch: Option<Sender<u32>>,
 }
 
 /// The host side of a task's output ports.
@@ -617,6 +636,31 @@ impl Shared<'_> {
         self.work.notify_all();
     }
 
+    /// Reads the chunks the scheduler asks to prefetch until the run stops.
+    fn io_thread(&self, rx: Receiver<u32>) {
+        loop {
+            match rx.recv_timeout(std::time::Duration::from_millis(20)) {
+                Ok(chunk) => self.cache.finish_prefetch(chunk),
+                Err(crossbeam_channel::RecvTimeoutError::Timeout) => {
+                    if self.state.lock().stopped() {
+                        break;
+                    }
+                }
+                Err(crossbeam_channel::RecvTimeoutError::Disconnected) => break,
+            }
+        }
+    }
+
+    /// Starts reading `chunk` ahead of need, if prefetch is on and the cache has room for
+    /// it without dropping anything queued work needs.
+    fn prefetch(&self, chunk: u32) {
+        if let Some(tx) = &self.prefetch {
+            if self.cache.begin_prefetch(chunk) {
+                let _ = tx.send(chunk);
+            }
+        }
+    }
+
     fn execution_thread(&self, p: ProcessorId, tx: Sender<Job>) {
         let mut events = Vec::new();
         loop {
@@ -669,6 +713,8 @@ impl Shared<'_> {
         let quiet =
             s.pending_jobs == 0 && s.executing == 0 && s.kernels.iter().all(|k| k.queued == 0);
         let mut candidates = Vec::new();
+        // The absent chunk with the most queued items: the one to read ahead.
+        let mut absent_best: Option<(u64, u32)> = None;
         for (k, ks) in s.kernels.iter().enumerate() {
             let kernel = &self.engine.kernels[k];
             if ks.disabled || !scheduler::eligible(&kernel.spec, kind, ks.running) {
@@ -680,6 +726,12 @@ impl Shared<'_> {
             for (&chunk, q) in &ks.queues {
                 let chunk = (chunk != NO_STATIC_DATA).then_some(chunk);
                 let residency = chunk.map(|c| self.cache.residency(c));
+                if let (Some(c), Some(r)) = (chunk, residency) {
+                    let absent = !r.ram && !r.loading && r.gpu.is_none();
+                    if absent && absent_best.is_none_or(|(n, _)| n < q.items) {
+                        absent_best = Some((q.items, c));
+                    }
+                }
                 let tags = Tags::of(&kernel.spec, Some(q.items), residency, p);
                 // Lazy storage access: a small batch is not worth a chunk read while more
                 // items for this kernel are still in the job buffer.
@@ -710,6 +762,9 @@ impl Shared<'_> {
                     tags: Tags::of(&kernel.spec, None, None, p),
                 });
             }
+        }
+        if let Some((_, chunk)) = absent_best {
+            self.prefetch(chunk);
         }
         let table = &self.engine.tables[kind as usize];
         let (i, category) = scheduler::pick(table, &candidates)?;

@@ -25,7 +25,7 @@ struct Cli {
 #[derive(Subcommand)]
 enum Command {
     /// Render a scene with the path tracer (default: the bundled Cornell box).
-    Render(render::RenderArgs),
+    Render(Box<render::RenderArgs>),
     /// Run any pipeline JSON to completion.
     Run {
         /// The pipeline file.
@@ -137,7 +137,7 @@ fn write_json(path: &Path, value: &serde_json::Value) -> Result<(), String> {
 
 fn run(cli: Cli) -> Result<(), String> {
     match cli.command {
-        Command::Render(args) => render::render(args),
+        Command::Render(args) => render::render(*args),
         Command::Run {
             pipeline,
             mut set,

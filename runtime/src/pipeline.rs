@@ -37,6 +37,9 @@ pub struct Pipeline {
     /// Transient-data pools.
     #[serde(default)]
     pub pools: Pools,
+    /// How static data is read.
+    #[serde(default)]
+    pub storage: Storage,
     /// Extra directories to look for plugins in, relative to the pipeline file.
     #[serde(default)]
     pub plugin_path: Vec<String>,
@@ -126,6 +129,45 @@ impl Default for Cache {
         Cache {
             ram_bytes: default_ram_bytes(),
             vram_bytes_per_gpu: default_vram_bytes(),
+        }
+    }
+}
+
+/// `storage`.
+#[derive(Clone, Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Storage {
+    /// `"use"` (default), `"drop"` (fadvise DONTNEED after each read) or `"bypass"`
+    /// (O_DIRECT).
+    #[serde(default)]
+    pub page_cache: crate::static_data::PageCache,
+    /// Aggregate chunk-read bandwidth cap in MB/s; 0 = none.
+    #[serde(default)]
+    pub mbps: f64,
+    /// Read the chunk with the most queued work ahead of need, on I/O threads, while the
+    /// processors execute.
+    #[serde(default = "yes")]
+    pub prefetch: bool,
+    /// Threads doing prefetch reads.
+    #[serde(default = "one")]
+    pub io_threads: usize,
+}
+
+fn yes() -> bool {
+    true
+}
+
+fn one() -> usize {
+    1
+}
+
+impl Default for Storage {
+    fn default() -> Self {
+        Storage {
+            page_cache: Default::default(),
+            mbps: 0.0,
+            prefetch: true,
+            io_threads: 1,
         }
     }
 }
@@ -311,6 +353,18 @@ impl Pipeline {
 
     fn validate(&self, path: &Path) -> Result<()> {
         let err = |at: &str, msg: String| Err(Error::pipeline(path, at, msg));
+        if !(self.storage.mbps >= 0.0 && self.storage.mbps.is_finite()) {
+            return err(
+                "storage.mbps",
+                "must be 0 (no cap) or a positive rate".into(),
+            );
+        }
+        if self.storage.prefetch && self.storage.io_threads == 0 {
+            return err(
+                "storage.io_threads",
+                "must be at least 1 with prefetch on".into(),
+            );
+        }
         if self.queueing_threads == 0 {
             return err("queueing_threads", "must be at least 1".into());
         }

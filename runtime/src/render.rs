@@ -52,6 +52,12 @@ pub struct RenderArgs {
     /// RAM budget of the static-data cache in MiB.
     #[arg(long)]
     pub ram_cache_mb: Option<f64>,
+    /// Cap chunk reads at this many MB/s in all (e.g. 220, the paper's RAID).
+    #[arg(long, value_name = "MBPS")]
+    pub storage_mbps: Option<f64>,
+    /// Page-cache policy of chunk reads: use, drop (fadvise) or bypass (O_DIRECT).
+    #[arg(long, value_name = "use|drop|bypass")]
+    pub page_cache: Option<String>,
     /// Random seed.
     #[arg(long, default_value_t = 0)]
     pub seed: u32,
@@ -510,6 +516,12 @@ fn run_pipeline(
     }
     if let Some(mb) = a.ram_cache_mb {
         sets.push(format!("cache.ram_bytes={}", (mb * 1048576.0) as u64));
+    }
+    if let Some(r) = a.storage_mbps {
+        sets.push(format!("storage.mbps={r}"));
+    }
+    if let Some(p) = &a.page_cache {
+        sets.push(format!("storage.page_cache={p}"));
     }
     for k in value["kernels"].as_array().cloned().unwrap_or_default() {
         let (name, plugin) = (

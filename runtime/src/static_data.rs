@@ -4,12 +4,49 @@
 //! `application` object is handed, unread, to every kernel's init. Chunk files are read whole
 //! and verified (header, id, kind, length, checksum against both header and manifest) before
 //! anything sees them, so a corrupt or truncated chunk is an error naming its file.
+//!
+//! [`StorageOptions`] choose how reads treat the OS page cache (use it, drop what was read,
+//! or bypass it with `O_DIRECT`) and can cap the aggregate read bandwidth, to reproduce a
+//! slower storage system (the paper's 220 MB/s RAID) on a fast disk or measure out-of-core
+//! behaviour without the page cache absorbing it.
 
 use crate::error::{Error, Result};
 use outcore_kernel_api::chunk::{self, HEADER_LEN};
+use parking_lot::Mutex;
 use serde::Deserialize;
 use std::io::Read;
 use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant};
+
+/// How chunk reads treat the operating system's page cache.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum PageCache {
+    /// Ordinary buffered reads; the OS may keep the file pages.
+    #[default]
+    Use,
+    /// Buffered reads, then `posix_fadvise(DONTNEED)`: the pages are dropped after each read.
+    Drop,
+    /// `O_DIRECT` reads that never enter the page cache (falls back to `Drop`, with a warning,
+    /// on file systems without direct I/O).
+    Bypass,
+}
+
+/// How the static data is read.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct StorageOptions {
+    /// Page-cache policy.
+    pub page_cache: PageCache,
+    /// Aggregate read bandwidth cap in MB/s (10^6 bytes); 0 = none.
+    pub mbps: f64,
+}
+
+/// Page-aligned storage for direct I/O.
+#[derive(Clone, Copy)]
+#[repr(C, align(4096))]
+struct Page([u8; PAGE]);
+
+const PAGE: usize = 4096;
 
 /// Manifest format version this build reads.
 pub const MANIFEST_VERSION: u32 = 1;
@@ -56,17 +93,17 @@ impl ChunkEntry {
     }
 }
 
-/// A chunk loaded into RAM: the whole file in a 16-byte-aligned buffer.
+/// A chunk loaded into RAM: the whole file in a page-aligned buffer.
 pub struct ChunkData {
-    words: Vec<u128>,
+    pages: Vec<Page>,
     len: usize,
 }
 
 impl ChunkData {
-    /// The payload (16-byte aligned).
+    /// The payload (16-byte aligned: it starts 64 bytes into a page).
     pub fn payload(&self) -> &[u8] {
-        // SAFETY: words holds len initialised bytes.
-        let all = unsafe { std::slice::from_raw_parts(self.words.as_ptr().cast::<u8>(), self.len) };
+        // SAFETY: pages holds at least len initialised bytes.
+        let all = unsafe { std::slice::from_raw_parts(self.pages.as_ptr().cast::<u8>(), self.len) };
         &all[HEADER_LEN..]
     }
 
@@ -84,6 +121,10 @@ pub struct StaticData {
     pub chunks: Vec<ChunkEntry>,
     /// The manifest's `application` object, serialized.
     pub application_json: String,
+    options: StorageOptions,
+    /// When the bandwidth cap next lets a read finish.
+    throttle: Mutex<Instant>,
+    direct_unsupported: std::sync::atomic::AtomicBool,
 }
 
 impl StaticData {
@@ -93,6 +134,9 @@ impl StaticData {
             manifest_path: PathBuf::new(),
             chunks: Vec::new(),
             application_json: "null".into(),
+            options: StorageOptions::default(),
+            throttle: Mutex::new(Instant::now()),
+            direct_unsupported: Default::default(),
         }
     }
 
@@ -147,7 +191,64 @@ impl StaticData {
             manifest_path,
             chunks,
             application_json: file.application.to_string(),
+            options: StorageOptions::default(),
+            throttle: Mutex::new(Instant::now()),
+            direct_unsupported: Default::default(),
         })
+    }
+
+    /// The same static data read with `options`.
+    pub fn with_options(mut self, options: StorageOptions) -> StaticData {
+        self.options = options;
+        self
+    }
+
+    /// How reads are done.
+    pub fn options(&self) -> StorageOptions {
+        self.options
+    }
+
+    /// Opens a chunk file for the page-cache policy: `(file, direct)`.
+    fn open_chunk(&self, path: &Path) -> std::io::Result<(std::fs::File, bool)> {
+        use std::os::unix::fs::OpenOptionsExt;
+        use std::sync::atomic::Ordering::Relaxed;
+        if self.options.page_cache == PageCache::Bypass && !self.direct_unsupported.load(Relaxed) {
+            match std::fs::OpenOptions::new()
+                .read(true)
+                .custom_flags(libc::O_DIRECT)
+                .open(path)
+            {
+                Ok(f) => return Ok((f, true)),
+                Err(e) if e.raw_os_error() == Some(libc::EINVAL) => {
+                    if !self.direct_unsupported.swap(true, Relaxed) {
+                        tracing::warn!(
+                            "{}: the file system does not support direct I/O; dropping pages after each read instead",
+                            path.display()
+                        );
+                    }
+                }
+                Err(e) => return Err(e),
+            }
+        }
+        Ok((std::fs::File::open(path)?, false))
+    }
+
+    /// Waits until the bandwidth cap allows a read of `bytes` that started at `started`.
+    fn throttle(&self, bytes: u64, started: Instant) {
+        if self.options.mbps <= 0.0 {
+            return;
+        }
+        let cost = Duration::from_secs_f64(bytes as f64 / (self.options.mbps * 1e6));
+        let done = {
+            let mut next = self.throttle.lock();
+            let start = (*next).max(started);
+            *next = start + cost;
+            *next
+        };
+        let now = Instant::now();
+        if done > now {
+            std::thread::sleep(done - now);
+        }
     }
 
     /// Reads chunk `id` from storage and verifies it.
@@ -155,23 +256,42 @@ impl StaticData {
         let entry = &self.chunks[id as usize];
         let path = &entry.path;
         let fail = |m: String| Error::static_data(path, format!("chunk {id}: {m}"));
-        let mut file = std::fs::File::open(path).map_err(|e| fail(format!("cannot open: {e}")))?;
+        let started = Instant::now();
+        let (mut file, direct) = self
+            .open_chunk(path)
+            .map_err(|e| fail(format!("cannot open: {e}")))?;
         let len = entry.resident_bytes() as usize;
-        let mut words = vec![0u128; len.div_ceil(16)];
-        // SAFETY: u128 has no invalid bit patterns; the view covers the allocation.
-        let bytes = unsafe { std::slice::from_raw_parts_mut(words.as_mut_ptr().cast::<u8>(), len) };
+        // One page more than needed, so that even a direct read of the last partial page and
+        // the probe for trailing bytes below have room.
+        let mut pages = vec![Page([0; PAGE]); len.div_ceil(PAGE) + 1];
+        // SAFETY: Page is plain bytes; the view covers the allocation.
+        let bytes = unsafe {
+            std::slice::from_raw_parts_mut(pages.as_mut_ptr().cast::<u8>(), pages.len() * PAGE)
+        };
         let mut filled = 0;
-        while filled < len {
-            match file.read(&mut bytes[filled..]) {
+        // Direct reads must be whole pages into page-aligned memory: ask for the rest of the
+        // buffer and let the file's end shorten the last read.
+        let want = if direct { bytes.len() } else { len + 1 };
+        while filled < want {
+            match file.read(&mut bytes[filled..want]) {
                 Ok(0) => break,
                 Ok(n) => filled += n,
                 Err(e) if e.kind() == std::io::ErrorKind::Interrupted => {}
                 Err(e) => return Err(fail(format!("read failed: {e}"))),
             }
+            if direct && filled % PAGE != 0 {
+                break;
+            }
         }
-        let header = chunk::decode_header(&bytes[..filled]).map_err(|e| fail(e.to_string()))?;
-        let mut extra = [0u8; 1];
-        let trailing = file.read(&mut extra).map(|n| n > 0).unwrap_or(false);
+        let trailing = filled > len;
+        let filled = filled.min(len);
+        if self.options.page_cache != PageCache::Use && !direct {
+            use std::os::fd::AsRawFd;
+            // SAFETY: a valid descriptor; advice has no memory effects.
+            unsafe { libc::posix_fadvise(file.as_raw_fd(), 0, 0, libc::POSIX_FADV_DONTNEED) };
+        }
+        let bytes = &bytes[..filled];
+        let header = chunk::decode_header(bytes).map_err(|e| fail(e.to_string()))?;
         let found = (filled - HEADER_LEN.min(filled)) as u64 + u64::from(trailing);
         chunk::verify_payload(&header, &bytes[HEADER_LEN.min(filled)..filled])
             .map_err(|e| fail(e.to_string()))?;
@@ -188,6 +308,7 @@ impl StaticData {
                 header.chunk_id, header.kind, header.checksum, entry.kind, entry.checksum
             )));
         }
-        Ok(ChunkData { words, len })
+        self.throttle(filled as u64, started);
+        Ok(ChunkData { pages, len })
     }
 }

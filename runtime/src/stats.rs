@@ -165,6 +165,12 @@ pub fn document(
             "evictions": cache.evictions,
             "peak_resident_bytes": cache.peak_resident_bytes,
             "load_seconds": cache.load_seconds,
+            "prefetches": cache.prefetches,
+        },
+        "storage": {
+            "page_cache": format!("{:?}", engine.pipeline.storage.page_cache).to_lowercase(),
+            "mbps": engine.pipeline.storage.mbps,
+            "prefetch": engine.pipeline.storage.prefetch,
         },
         "static_data": {
             "chunks": engine.data.chunks.len(),

@@ -289,3 +289,94 @@ fn a_pump_that_loses_the_race_for_work_is_not_a_stuck_source() {
         assert_eq!(report(&r.stats, "src")["items"], 150, "attempt {attempt}");
     }
 }
+
+/// Pages of `path` in the page cache, and its page count (`mincore` over a mapping).
+fn cached_pages(path: &Path) -> (usize, usize) {
+    use std::os::fd::AsRawFd;
+    let f = std::fs::File::open(path).unwrap();
+    let len = f.metadata().unwrap().len() as usize;
+    let page = 4096;
+    let pages = len.div_ceil(page);
+    let mut vec = vec![0u8; pages];
+    // SAFETY: a read-only shared mapping of a file we hold open, unmapped before returning;
+    // mincore writes one byte per page into `vec`.
+    unsafe {
+        let p = libc::mmap(
+            std::ptr::null_mut(),
+            len,
+            libc::PROT_READ,
+            libc::MAP_SHARED,
+            f.as_raw_fd(),
+            0,
+        );
+        assert_ne!(p, libc::MAP_FAILED);
+        assert_eq!(libc::mincore(p, len, vec.as_mut_ptr()), 0);
+        libc::munmap(p, len);
+    }
+    (vec.iter().filter(|&&b| b & 1 != 0).count(), pages)
+}
+
+fn evict_from_page_cache(path: &Path) {
+    use std::os::fd::AsRawFd;
+    let f = std::fs::File::open(path).unwrap();
+    // SAFETY: advice on a valid descriptor.
+    unsafe { libc::posix_fadvise(f.as_raw_fd(), 0, 0, libc::POSIX_FADV_DONTNEED) };
+}
+
+#[test]
+fn storage_policies_read_the_same_data_and_the_bandwidth_cap_holds() {
+    // On a disk-backed directory (not /tmp, which may be tmpfs): page residency is the point.
+    let dir = target_dir().join(format!("test-storage-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    kv_common::generate(&dir.join("data"), 200_000, 12_500, false).unwrap();
+    let keys = 100_000;
+    let (items, found, sum) = kv_common::expected(7, keys, 200_000);
+    let expected = json!({"items": items, "found": found, "checksum": format!("{sum:016x}")});
+    let data = outcore_runtime::static_data::StaticData::open(&dir.join("data")).unwrap();
+    let files: Vec<PathBuf> = data.chunks.iter().map(|c| c.path.clone()).collect();
+    let total: u64 = data.chunks.iter().map(|c| c.resident_bytes()).sum();
+    let cached = || {
+        let (r, t) = files
+            .iter()
+            .map(|f| cached_pages(f))
+            .fold((0, 0), |a, b| (a.0 + b.0, a.1 + b.1));
+        r as f64 / t as f64
+    };
+    for (page_cache, prefetch) in [("use", false), ("drop", true), ("bypass", true)] {
+        files.iter().for_each(|f| evict_from_page_cache(f));
+        let mut p = kv_pipeline(keys, 2, total / 4);
+        p["storage"] = json!({"page_cache": page_cache, "prefetch": prefetch});
+        let r = run(p, &dir).unwrap();
+        assert_eq!(report(&r.stats, "sink"), expected, "{page_cache}");
+        let prefetches = r.stats["cache"]["prefetches"].as_u64().unwrap();
+        assert_eq!(
+            prefetches > 0,
+            prefetch,
+            "{page_cache}: {prefetches} prefetches"
+        );
+        let resident = cached();
+        if page_cache == "use" {
+            assert!(
+                resident > 0.5,
+                "buffered reads leave the pages cached ({resident})"
+            );
+        } else {
+            assert!(
+                resident < 0.1,
+                "{page_cache}: {resident} of the pages stay cached"
+            );
+        }
+    }
+    // 10 MB/s in all: the run cannot read faster, however many threads read.
+    let mut p = kv_pipeline(keys, 2, total);
+    p["storage"] = json!({"mbps": 10});
+    let r = run(p, &dir).unwrap();
+    assert_eq!(report(&r.stats, "sink"), expected);
+    let bytes = r.stats["cache"]["storage_bytes_read"].as_f64().unwrap();
+    let wall = r.stats["wall_seconds"].as_f64().unwrap();
+    assert!(
+        wall >= 0.95 * bytes / 10e6,
+        "{bytes} bytes in {wall} s is faster than 10 MB/s"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
