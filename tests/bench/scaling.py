@@ -1,0 +1,180 @@
+#!/usr/bin/env python3
+"""Out-of-core scaling (the paper's Figure 7) and throughput against spp (Figure 8, bottom).
+
+Generates scenes of increasing size with `outcore generate`, renders each at a small fixed
+resolution and spp inside a cgroup v1 memory limit (page cache included, so the OS cannot
+absorb what does not fit), with (a) outcore, its RAM cache inside the limit and chunk pages
+dropped after each read, and (b) the `--engine incore` baseline over memory-mapped files.
+Records wall time, bytes read from storage (rusage block input) and peak memory (the
+cgroup's max usage), prints Markdown tables and writes every number to a JSON file that
+`outcore report --bench` plots.
+
+Needs root (cgroup v1 memory controller at /sys/fs/cgroup/memory, /proc/sys/vm/drop_caches).
+A baseline run that exceeds BASELINE_FACTOR x outcore's time on the same scene is stopped
+and reported as "more than" that time.
+
+Usage: tests/bench/scaling.py [--limit-mb 1024] [--sizes 1e6,4e6,16e6,64e6,128e6]
+       [--res 128] [--spp 4] [--sweep-spp 4,16,64,256,1024] [--sweep-size 16e6]
+       [--baseline-factor 12] [--out target/bench/scaling.json]
+"""
+
+import argparse
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[2]
+BIN = ROOT / "target/release/outcore"
+BENCH = ROOT / "target/bench"
+CGROUP = Path("/sys/fs/cgroup/memory")
+
+
+def sh(*args, **kw):
+    return subprocess.run([str(a) for a in args], check=True, **kw)
+
+
+def scene(triangles, res):
+    """Generate and preprocess a scene of about `triangles` at `res` x `res` (cached)."""
+    name = f"scale-{triangles}-{res}"
+    static = BENCH / f"{name}-static"
+    if (static / "manifest.json").exists():
+        return static
+    js = BENCH / f"{name}.json"
+    sh(BIN, "generate", "--triangles", triangles, "--out", js, "--force", stdout=subprocess.DEVNULL)
+    doc = json.loads(js.read_text())
+    doc["camera"]["width"] = doc["camera"]["height"] = res
+    js.write_text(json.dumps(doc))
+    sh(BIN, "preprocess", js, "--out", static, "--force", stdout=subprocess.DEVNULL)
+    return static
+
+
+def data_bytes(static):
+    return sum(f.stat().st_size for f in static.iterdir() if f.name.startswith("chunk"))
+
+
+def drop_caches():
+    os.sync()
+    Path("/proc/sys/vm/drop_caches").write_text("1\n")
+
+
+def limited_run(cmd, limit_bytes, timeout):
+    """Runs `cmd` inside a fresh memory cgroup; returns wall s, storage bytes read, peak
+    bytes, whether it finished, and its stats JSON path if any."""
+    group = CGROUP / f"outcore-bench-{os.getpid()}"
+    group.mkdir(exist_ok=True)
+    (group / "memory.limit_in_bytes").write_text(str(limit_bytes))
+    drop_caches()
+
+    def enter():
+        (group / "cgroup.procs").write_text(str(os.getpid()))
+
+    start = time.monotonic()
+    p = subprocess.Popen([str(c) for c in cmd], preexec_fn=enter,
+                         stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    finished = True
+    deadline = start + timeout
+    while True:
+        pid, status, usage = os.wait4(p.pid, os.WNOHANG)
+        if pid:
+            break
+        if time.monotonic() > deadline:
+            p.send_signal(signal.SIGKILL)
+            pid, status, usage = os.wait4(p.pid, 0)
+            finished = False
+            break
+        time.sleep(0.05)
+    wall = time.monotonic() - start
+    err = p.stderr.read().decode(errors="replace")
+    peak = int((group / "memory.max_usage_in_bytes").read_text())
+    group.rmdir()
+    if finished and os.waitstatus_to_exitcode(status) != 0:
+        sys.exit(f"{cmd}: failed:\n{err}")
+    return {"wall_s": wall, "read_bytes": usage.ru_inblock * 512, "peak_bytes": peak,
+            "finished": finished}
+
+
+def render_cmd(static, engine, spp, cache_mb, threads, stats):
+    cmd = [BIN, "render", static, "--spp", spp, "--threads", threads, "--gpus", "0",
+           "--engine", engine, "--out", BENCH / "scaling.exr", "--force", "--stats", stats]
+    if engine == "pipeline":
+        cmd += ["--ram-cache-mb", cache_mb, "--page-cache", "drop",
+                "--set", "pools.transient_bytes=134217728"]
+    return cmd
+
+
+def rays(stats):
+    d = json.loads(Path(stats).read_text())
+    if "rays" in d:
+        return d["rays"]
+    k = d["kernels"]
+    return sum(sum(k[n][p]["items_in"] for p in ("cpu", "gpu")) - k[n]["ports"].get("continue", 0)
+               for n in ("ray_trace", "shadow_trace"))
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--limit-mb", type=int, default=1024)
+    ap.add_argument("--sizes", default="1e6,4e6,16e6,64e6,128e6")
+    ap.add_argument("--res", type=int, default=128)
+    ap.add_argument("--spp", type=int, default=4)
+    ap.add_argument("--sweep-spp", default="4,16,64,256,1024")
+    ap.add_argument("--sweep-size", default="16e6")
+    ap.add_argument("--baseline-factor", type=float, default=12.0)
+    ap.add_argument("--out", default=str(BENCH / "scaling.json"))
+    a = ap.parse_args()
+    BENCH.mkdir(parents=True, exist_ok=True)
+    sh("cargo", "build", "--release", "--workspace", "--quiet", cwd=ROOT)
+    limit = a.limit_mb << 20
+    # The RAM cache and transient pool inside the limit, with room for the process itself.
+    cache_mb = a.limit_mb // 2
+    threads = os.cpu_count()
+    stats = BENCH / "scaling-stats.json"
+    results = {"date": time.strftime("%Y-%m-%d"), "limit_bytes": limit,
+               "ram_cache_mb": cache_mb, "res": a.res, "spp": a.spp, "threads": threads,
+               "machine": {"cpus": threads,
+                           "ram_bytes": os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")},
+               "scaling": [], "spp_sweep": []}
+    print(f"## Scaling under a {a.limit_mb} MiB memory limit ({a.res}x{a.res}, {a.spp} spp, "
+          f"{threads} threads, outcore RAM cache {cache_mb} MiB)\n")
+    print("| triangles | chunk data MB | data / limit | engine | wall s | vs outcore | "
+          "storage MB read | peak MB |")
+    print("|---|---|---|---|---|---|---|---|")
+    for size in [int(float(s)) for s in a.sizes.split(",")]:
+        static = scene(size, a.res)
+        db = data_bytes(static)
+        row = {"triangles": size, "data_bytes": db}
+        ours = limited_run(render_cmd(static, "pipeline", a.spp, cache_mb, threads, stats),
+                           limit, 24 * 3600)
+        ours["rays"] = rays(stats)
+        base = limited_run(render_cmd(static, "incore", a.spp, cache_mb, threads, stats),
+                           limit, max(60.0, a.baseline_factor * ours["wall_s"]))
+        row["outcore"], row["incore"] = ours, base
+        results["scaling"].append(row)
+        for name, r in (("outcore", ours), ("incore (mmap)", base)):
+            more = "" if r["finished"] else "> "
+            print(f"| {size:,} | {db / 1e6:.0f} | {db / limit:.2f} | {name} | {more}{r['wall_s']:.1f} | "
+                  f"{more}{r['wall_s'] / ours['wall_s']:.2f}x | {r['read_bytes'] / 1e6:.0f} | "
+                  f"{r['peak_bytes'] / 1e6:.0f} |")
+        sys.stdout.flush()
+        Path(a.out).write_text(json.dumps(results, indent=1))
+    static = scene(int(float(a.sweep_size)), a.res)
+    print(f"\n## Throughput against spp ({int(float(a.sweep_size)):,} triangles, "
+          f"{data_bytes(static) / 1e6:.0f} MB, same limit)\n")
+    print("| spp | wall s | Mrays/s |")
+    print("|---|---|---|")
+    for spp in [int(s) for s in a.sweep_spp.split(",")]:
+        r = limited_run(render_cmd(static, "pipeline", spp, cache_mb, threads, stats),
+                        limit, 24 * 3600)
+        r["spp"], r["rays"] = spp, rays(stats)
+        results["spp_sweep"].append(r)
+        print(f"| {spp} | {r['wall_s']:.1f} | {r['rays'] / r['wall_s'] / 1e6:.2f} |")
+        sys.stdout.flush()
+        Path(a.out).write_text(json.dumps(results, indent=1))
+
+
+if __name__ == "__main__":
+    main()
