@@ -95,9 +95,20 @@ pub struct ChunkGuard<'a> {
     cache: &'a Cache,
     chunk: u32,
     data: Arc<ChunkData>,
+    read: bool,
 }
 
 impl ChunkGuard<'_> {
+    /// Whether this acquisition read the chunk from storage (a miss).
+    pub fn was_read(&self) -> bool {
+        self.read
+    }
+
+    /// Bytes the chunk occupies.
+    pub fn bytes(&self) -> u64 {
+        self.data.resident_bytes()
+    }
+
     /// The chunk's payload.
     pub fn payload(&self) -> &[u8] {
         self.data.payload()
@@ -222,6 +233,7 @@ impl Cache {
                         cache: self,
                         chunk,
                         data,
+                        read: false,
                     });
                 }
                 Slot::Loading => self.changed.wait(&mut s),
@@ -258,6 +270,7 @@ impl Cache {
                                 cache: self,
                                 chunk,
                                 data,
+                                read: true,
                             });
                         }
                         Err(err) => {

@@ -829,16 +829,8 @@ impl Shared<'_> {
                 return;
             }
         };
-        if task.chunk.is_some() && self.trace.is_some() {
-            events.push(TraceEvent::new(
-                p,
-                "acquire chunk",
-                &self.start,
-                load_start,
-                task.id,
-                task.chunk,
-                0,
-            ));
+        if let (Some(g), true) = (&guard, self.trace.is_some()) {
+            events.push(acquire_event(p, &self.start, load_start, &task, g));
         }
         let items = task.items.as_ref().map_or(&[][..], |b| b.as_slice());
         let static_data = guard.as_ref().map_or(&[][..], |g| g.payload());
@@ -935,29 +927,20 @@ impl Shared<'_> {
                 }
             }
         }
+        if let (Some(g), true) = (&guard, self.trace.is_some()) {
+            events.push(acquire_event(p, &self.start, load_start, &task, g));
+        }
         let chunk = match (task.chunk, &guard) {
             (None, _) => ChunkArg::None,
             (Some(c), Some(g)) => ChunkArg::Upload(c, g.payload()),
             (Some(c), None) => ChunkArg::Resident(c),
         };
-        let uploading = matches!(chunk, ChunkArg::Upload(..));
         let items = task.items.as_ref().map_or(&[][..], |b| b.as_slice());
         let started = Instant::now();
         let result = gpu.execute(task.kernel, chunk, &self.cache, items, task.count);
         let elapsed = started.elapsed();
         drop(guard);
         if self.trace.is_some() {
-            if uploading {
-                events.push(TraceEvent::new(
-                    p,
-                    "acquire chunk",
-                    &self.start,
-                    load_start,
-                    task.id,
-                    task.chunk,
-                    0,
-                ));
-            }
             if let Ok(out) = &result {
                 for &(name, start, dur) in &out.phases {
                     events.push(TraceEvent::span(
@@ -1206,6 +1189,28 @@ impl Shared<'_> {
             ks.queued = 0;
         }
         self.settle(&mut s);
+    }
+}
+
+/// The trace span of a chunk pin: `read chunk` (with the bytes read) on a miss, else
+/// `acquire chunk`.
+fn acquire_event(
+    p: ProcessorId,
+    origin: &Instant,
+    started: Instant,
+    task: &Task,
+    guard: &crate::cache::ChunkGuard<'_>,
+) -> TraceEvent {
+    let name = if guard.was_read() {
+        "read chunk"
+    } else {
+        "acquire chunk"
+    };
+    let e = TraceEvent::new(p, name, origin, started, task.id, task.chunk, 0);
+    if guard.was_read() {
+        e.with_bytes(guard.bytes())
+    } else {
+        e
     }
 }
 

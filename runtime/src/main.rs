@@ -70,6 +70,24 @@ enum Command {
         #[arg(long)]
         force: bool,
     },
+    /// Draw the paper's figures from a run's statistics, trace and benchmark results into one
+    /// self-contained HTML page.
+    Report {
+        /// Statistics of a run (`--stats` of `render` or `run`).
+        stats: PathBuf,
+        /// Its trace (`--trace`): for the over-time figures.
+        #[arg(long, value_name = "TRACE.json")]
+        trace: Option<PathBuf>,
+        /// Results of `tests/bench/scaling.py`: for the scaling and throughput figures.
+        #[arg(long, value_name = "RESULTS.json")]
+        bench: Option<PathBuf>,
+        /// The page to write.
+        #[arg(long)]
+        out: PathBuf,
+        /// Overwrite `--out` if it exists.
+        #[arg(long)]
+        force: bool,
+    },
     /// Write a large procedural scene (bunnies on a plane under area lights) for scale tests.
     Generate {
         /// Approximate triangle count.
@@ -224,6 +242,33 @@ fn run(cli: Cli) -> Result<(), String> {
                 summary.seconds,
                 summary.triangles as f64 / summary.seconds.max(1e-9)
             );
+            Ok(())
+        }
+        Command::Report {
+            stats,
+            trace,
+            bench,
+            out,
+            force,
+        } => {
+            check_output(&Some(out.clone()), force)?;
+            let read = |p: &Path| -> Result<serde_json::Value, String> {
+                let text = std::fs::read_to_string(p)
+                    .map_err(|e| format!("{}: cannot read: {e}", p.display()))?;
+                serde_json::from_str(&text)
+                    .map_err(|e| format!("{}: not valid JSON: {e}", p.display()))
+            };
+            let stats = read(&stats)?;
+            let trace = trace.as_deref().map(read).transpose()?;
+            let bench = bench.as_deref().map(read).transpose()?;
+            let page = outcore_report::html(&outcore_report::Inputs {
+                stats: &stats,
+                trace: trace.as_ref(),
+                bench: bench.as_ref(),
+            })?;
+            std::fs::write(&out, page)
+                .map_err(|e| format!("{}: cannot write: {e}", out.display()))?;
+            eprintln!("wrote {}", out.display());
             Ok(())
         }
         Command::Generate {

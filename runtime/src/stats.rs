@@ -222,9 +222,16 @@ pub struct TraceEvent {
     task: u64,
     chunk: Option<u32>,
     items: u64,
+    bytes: Option<u64>,
 }
 
 impl TraceEvent {
+    /// The same span, recording `bytes` read from storage.
+    pub fn with_bytes(mut self, bytes: u64) -> TraceEvent {
+        self.bytes = Some(bytes);
+        self
+    }
+
     /// A span of `dur` from `start`.
     pub fn span(
         p: ProcessorId,
@@ -244,6 +251,7 @@ impl TraceEvent {
             task,
             chunk,
             items,
+            bytes: None,
         }
     }
 
@@ -266,6 +274,7 @@ impl TraceEvent {
             task,
             chunk,
             items,
+            bytes: None,
         }
     }
 }
@@ -288,7 +297,10 @@ pub fn trace_document(engine: &Engine, mut events: Vec<TraceEvent>) -> Value {
         json!({
             "name": e.name, "cat": "task", "ph": "X", "pid": 1, "tid": tid(e.kind, e.tid),
             "ts": e.start_us, "dur": e.dur_us,
-            "args": {"task": e.task, "chunk": e.chunk, "items": e.items},
+            "args": match e.bytes {
+                Some(b) => json!({"task": e.task, "chunk": e.chunk, "bytes": b}),
+                None => json!({"task": e.task, "chunk": e.chunk, "items": e.items}),
+            },
         })
     }));
     json!({ "traceEvents": out, "displayTimeUnit": "ms" })
