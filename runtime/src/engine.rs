@@ -403,6 +403,16 @@ impl Engine {
         );
         let mut stats = stats;
         stats["cancelled"] = state.cancelled.into();
+        let (written, read, peak) = state
+            .spill
+            .as_ref()
+            .map_or((0, 0, 0), |f| (f.written, f.read, f.peak));
+        stats["spill"] = serde_json::json!({
+            "threshold_bytes": self.pipeline.pools.spill_above_bytes,
+            "bytes_written": written,
+            "bytes_read": read,
+            "peak_file_bytes": peak,
+        });
         let trace = shared
             .trace
             .map(|t| crate::stats::trace_document(self, t.into_inner()));
@@ -434,6 +444,8 @@ struct KernelState {
 
 struct State {
     kernels: Vec<KernelState>,
+    /// Where queued blocks go past `pools.spill_above_bytes` (created on first use).
+    spill: Option<crate::spill::SpillFile>,
     /// GPU processors that failed and take no more tasks.
     retired_gpus: Vec<u32>,
     pending_jobs: usize,
@@ -466,6 +478,7 @@ impl State {
             .collect();
         State {
             kernels,
+            spill: None,
             retired_gpus: Vec::new(),
             pending_jobs: 0,
             executing: 0,
@@ -593,7 +606,51 @@ impl Shared<'_> {
                     self.cache.set_pending(chunk, q.items);
                 }
             }
+            self.spill_if_needed(s);
         });
+    }
+
+    /// Past `pools.spill_above_bytes` of transient data in RAM, moves queued blocks to the
+    /// spill file, largest queues first, until under it (or nothing more can move).
+    fn spill_if_needed(&self, s: &mut State) {
+        let limit = self.engine.pipeline.pools.spill_above_bytes;
+        if limit == 0 || s.failure.is_some() {
+            return;
+        }
+        while self.pool.in_use() > limit {
+            let biggest = s
+                .kernels
+                .iter()
+                .enumerate()
+                .flat_map(|(k, ks)| ks.queues.iter().map(move |(&c, q)| (q.ram_bytes, k, c)))
+                .max();
+            let Some((bytes, k, c)) = biggest.filter(|b| b.0 > 0) else {
+                return;
+            };
+            if s.spill.is_none() {
+                let dir = self.engine.pipeline.spill_dir();
+                match crate::spill::SpillFile::create(&dir) {
+                    Ok(f) => s.spill = Some(f),
+                    Err(e) => {
+                        s.failure.get_or_insert(e);
+                        return;
+                    }
+                }
+            }
+            let file = s.spill.as_mut().expect("created above");
+            let q = s.kernels[k].queues.get_mut(&c).expect("queue found above");
+            match q.spill(file) {
+                Ok(0) => {
+                    tracing::debug!("queue of {bytes} bytes has only its front block in RAM");
+                    return;
+                }
+                Ok(_) => {}
+                Err(e) => {
+                    s.failure.get_or_insert(e);
+                    return;
+                }
+            }
+        }
     }
 
     /// Splits a job's items by chunk id, moving the buffer whole when they all agree.
@@ -791,9 +848,18 @@ impl Shared<'_> {
                 }
             } as u64;
             let key = c.chunk.unwrap_or(NO_STATIC_DATA);
+            let ks = &mut s.kernels[c.kernel];
             let q = ks.queues.get_mut(&key).expect("candidate queue");
             let most = if cap == 0 { q.items } else { q.items.min(cap) };
-            let (buf, n) = q.take(&self.pool, most as usize, size);
+            let (buf, n) = match q.take(&self.pool, most as usize, size, s.spill.as_mut()) {
+                Ok(taken) => taken,
+                Err(e) => {
+                    ks.running -= 1;
+                    s.executing -= 1;
+                    s.failure.get_or_insert(e);
+                    return None;
+                }
+            };
             let n = n as u64;
             q.items -= n;
             ks.queued -= n;

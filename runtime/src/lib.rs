@@ -23,6 +23,7 @@ pub mod plugin;
 pub mod pool;
 mod queue;
 pub mod scheduler;
+mod spill;
 pub mod static_data;
 pub mod stats;
 

@@ -187,6 +187,14 @@ pub struct Pools {
     /// Per GPU: device memory for compaction scratch (flags and prefix sums).
     #[serde(default = "default_gpu_scratch_bytes")]
     pub gpu_scratch_bytes: u64,
+    /// Past this many bytes of transient data in RAM, queued blocks move to a spill file
+    /// (0 = never).
+    #[serde(default)]
+    pub spill_above_bytes: u64,
+    /// Directory of the spill file, relative to the pipeline file (default: the system
+    /// temporary directory).
+    #[serde(default)]
+    pub spill_dir: Option<String>,
 }
 
 fn default_gpu_transient_bytes() -> u64 {
@@ -203,6 +211,8 @@ impl Default for Pools {
             transient_bytes: default_transient_bytes(),
             gpu_transient_bytes: default_gpu_transient_bytes(),
             gpu_scratch_bytes: default_gpu_scratch_bytes(),
+            spill_above_bytes: 0,
+            spill_dir: None,
         }
     }
 }
@@ -439,6 +449,14 @@ impl Pipeline {
     /// Index of the kernel named `name`.
     pub fn kernel_index(&self, name: &str) -> Option<usize> {
         self.kernels.iter().position(|k| k.name == name)
+    }
+
+    /// Where the spill file goes.
+    pub fn spill_dir(&self) -> PathBuf {
+        match &self.pools.spill_dir {
+            Some(d) => self.base_dir.join(d),
+            None => std::env::temp_dir(),
+        }
     }
 
     /// The static-data directory, resolved against the pipeline file's directory.

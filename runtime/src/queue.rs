@@ -1,8 +1,17 @@
 //! A per-(kernel, chunk) queue: the items waiting for one kernel that need one static chunk,
-//! stored as the blocks their jobs arrived in, so that queueing rarely copies.
+//! stored as the blocks their jobs arrived in, so that queueing rarely copies. Blocks behind
+//! the front may be spilled to disk ([`crate::spill`]) and come back when they reach it.
 
+use crate::error::Result;
 use crate::pool::{Buf, Pool};
+use crate::spill::SpillFile;
 use std::collections::VecDeque;
+
+/// A queued block: in RAM (with the offset of its first unconsumed byte) or spilled.
+enum Block {
+    Ram(Buf, usize),
+    Disk { offset: u64, len: usize },
+}
 
 /// Jobs up to this size are copied into the queue's last block when it has room (so queues
 /// do not fragment into tiny blocks); larger ones are queued as they are, without a copy.
@@ -11,52 +20,93 @@ const MERGE_BYTES: usize = 16 << 10;
 /// Items of one kernel waiting for one chunk.
 #[derive(Default)]
 pub(crate) struct Queue {
-    /// Blocks of packed items, with the offset of the first unconsumed byte of each.
-    blocks: VecDeque<(Buf, usize)>,
+    /// Blocks of packed items.
+    blocks: VecDeque<Block>,
     /// Items queued.
     pub(crate) items: u64,
+    /// Bytes of the blocks held in RAM.
+    pub(crate) ram_bytes: usize,
 }
 
 impl Queue {
     /// Appends a job's `n` items.
     pub(crate) fn push(&mut self, buf: Buf, n: u64) {
+        self.ram_bytes += buf.len();
         match self.blocks.back_mut() {
-            Some((last, _))
+            Some(Block::Ram(last, _))
                 if buf.len() <= MERGE_BYTES && last.capacity() - last.len() >= buf.len() =>
             {
                 last.extend_from_slice(buf.as_slice())
             }
-            _ => self.blocks.push_back((buf, 0)),
+            _ => self.blocks.push_back(Block::Ram(buf, 0)),
         }
         self.items += n;
+    }
+
+    /// Moves every RAM block but the front one to `spill`; returns the bytes freed.
+    pub(crate) fn spill(&mut self, spill: &mut SpillFile) -> Result<usize> {
+        let mut freed = 0;
+        for block in self.blocks.iter_mut().skip(1) {
+            if let Block::Ram(buf, 0) = block {
+                let len = buf.len();
+                let offset = spill.write(buf.as_slice())?;
+                *block = Block::Disk { offset, len };
+                freed += len;
+            }
+        }
+        self.ram_bytes -= freed;
+        Ok(freed)
+    }
+
+    /// Brings the front block back into RAM if it was spilled.
+    fn load_front(&mut self, pool: &Pool, spill: Option<&mut SpillFile>) -> Result<()> {
+        if let Some(&Block::Disk { offset, len }) = self.blocks.front() {
+            let spill = spill.expect("a spilled block implies a spill file");
+            let buf = spill.read(pool, offset, len)?;
+            self.ram_bytes += len;
+            self.blocks[0] = Block::Ram(buf, 0);
+        }
+        Ok(())
     }
 
     /// Takes at most `most` items (of `size` bytes) from the front as one contiguous buffer,
     /// and their count. A whole front block that holds at least half of that is handed over
     /// as it is; otherwise items are copied together from the front blocks. The caller
     /// lowers `items`.
-    pub(crate) fn take(&mut self, pool: &Pool, most: usize, size: usize) -> (Buf, usize) {
-        if let Some((front, 0)) = self.blocks.front() {
+    pub(crate) fn take(
+        &mut self,
+        pool: &Pool,
+        most: usize,
+        size: usize,
+        mut spill: Option<&mut SpillFile>,
+    ) -> Result<(Buf, usize)> {
+        self.load_front(pool, spill.as_deref_mut())?;
+        if let Some(Block::Ram(front, 0)) = self.blocks.front() {
             let k = front.len() / size;
             if k <= most && 2 * k >= most {
-                return (self.blocks.pop_front().expect("front").0, k);
+                let Some(Block::Ram(buf, _)) = self.blocks.pop_front() else {
+                    unreachable!("front checked above")
+                };
+                self.ram_bytes -= buf.len();
+                return Ok((buf, k));
             }
         }
         let want = most * size;
         let mut out = pool.get(want);
         while out.len() < want {
-            let (block, offset) = self
-                .blocks
-                .front_mut()
-                .expect("queue holds the counted items");
+            self.load_front(pool, spill.as_deref_mut())?;
+            let Some(Block::Ram(block, offset)) = self.blocks.front_mut() else {
+                panic!("queue holds the counted items");
+            };
             let take = (block.len() - *offset).min(want - out.len());
             out.extend_from_slice(&block.as_slice()[*offset..*offset + take]);
             *offset += take;
             if *offset == block.len() {
+                self.ram_bytes -= block.len();
                 self.blocks.pop_front();
             }
         }
-        (out, most)
+        Ok((out, most))
     }
 }
 
@@ -88,11 +138,39 @@ mod tests {
         q.push(block(&pool, 20_000..20_005), 5);
         let mut seen = Vec::new();
         while q.items > 0 {
-            let (b, n) = q.take(&pool, 7000.min(q.items as usize), 4);
+            let (b, n) = q.take(&pool, 7000.min(q.items as usize), 4, None).unwrap();
             assert_eq!(values(&b).len(), n);
             q.items -= n as u64;
             seen.extend(values(&b));
         }
         assert_eq!(seen, (0..20_005).collect::<Vec<_>>());
+    }
+
+    #[test]
+    fn spilled_blocks_come_back_in_order_and_free_their_ram() {
+        let pool = Pool::new(1 << 24);
+        let mut spill = SpillFile::create(&std::env::temp_dir()).unwrap();
+        let mut q = Queue::default();
+        for i in 0..20u32 {
+            q.push(block(&pool, i * 5000..(i + 1) * 5000), 5000);
+        }
+        let before = q.ram_bytes;
+        let freed = q.spill(&mut spill).unwrap();
+        assert!(
+            freed >= before * 9 / 10,
+            "{freed} of {before} bytes spilled"
+        );
+        assert_eq!(q.ram_bytes, before - freed);
+        let mut seen = Vec::new();
+        while q.items > 0 {
+            let (b, n) = q
+                .take(&pool, 7000.min(q.items as usize), 4, Some(&mut spill))
+                .unwrap();
+            q.items -= n as u64;
+            seen.extend(values(&b));
+        }
+        assert_eq!(seen, (0..100_000).collect::<Vec<_>>());
+        assert_eq!(q.ram_bytes, 0);
+        assert_eq!(spill.read, spill.written);
     }
 }

@@ -91,3 +91,26 @@ for pc in use drop bypass; do
   printf '| %s | %.2f | %.0f | %s | `outcore render %s --spp 1 --ram-cache-mb %s --page-cache %s` |\n' \
     "$pc" "$(median "${wall[$pc]}")" "$(median "${mb[$pc]}")" "${kept[$pc]}" "$static" "$cache_mb" "$pc"
 done
+echo
+echo "## Transient spill (1M-triangle scene, 64 MiB transient pool, 4M paths in flight allowed, median of $runs)"
+echo
+small=target/bench/gen-1000000-static
+[ -d "$small" ] || { target/release/outcore generate --triangles 1000000 --out target/bench/gen-1000000.json >/dev/null 2>&1; target/release/outcore preprocess target/bench/gen-1000000.json --out "$small" >/dev/null 2>&1; }
+printf '| spill above | wall s | MB spilled | pool peak MB | command |\n|---|---|---|---|---|\n'
+declare -A wall=() sp=() pk=()
+for r in $(seq "$runs"); do
+  for t in 0 33554432; do
+    out=target/bench/spill-stats.json
+    target/release/outcore render "$small" --spp 4 --threads "$(nproc)" --gpus 0 \
+      --set pools.transient_bytes=67108864 --set pools.spill_above_bytes=$t \
+      --set kernels.control.config.max_paths_in_flight=4194304 \
+      --out target/bench/spill.exr --stats "$out" --force >/dev/null 2>&1
+    wall[$t]+="$(field $out 'd["wall_seconds"]') "
+    sp[$t]+="$(field $out 'd["spill"]["bytes_written"]/1e6') "
+    pk[$t]+="$(field $out 'd["pool"]["peak_in_use_bytes"]/1e6') "
+  done
+done
+for t in 0 33554432; do
+  printf '| %s | %.2f | %.0f | %.0f | `outcore render %s --spp 4 --set pools.transient_bytes=67108864 --set pools.spill_above_bytes=%s --set kernels.control.config.max_paths_in_flight=4194304` |\n' \
+    "$([ $t = 0 ] && echo off || echo "32 MiB")" "$(median "${wall[$t]}")" "$(median "${sp[$t]}")" "$(median "${pk[$t]}")" "$small" "$t"
+done

@@ -380,3 +380,56 @@ fn storage_policies_read_the_same_data_and_the_bandwidth_cap_holds() {
     );
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn queues_spill_to_disk_past_their_threshold_and_every_item_comes_back() {
+    let dir = scratch("spill");
+    let count = 400_000u64;
+    // A fast source and a slow relay, with 1 MiB of transient RAM: sources pause while half
+    // of it is in use, so without spilling the relay's backlog stays under 512 KiB; with
+    // spilling past 256 KiB it grows on disk instead.
+    let pipeline = |threshold: u64| {
+        json!({
+            "processors": {"cpu_threads": 2},
+            "pools": {"transient_bytes": 1 << 20, "spill_above_bytes": threshold, "spill_dir": "."},
+            "kernels": [
+                {"name": "src", "plugin": "fixture_relay", "config": {"mode": "source", "count": count, "batch": 4000}},
+                {"name": "relay", "plugin": "fixture_relay", "config": {"mode": "relay", "sleep_us": 3000, "max_batch": 8000}},
+                {"name": "sink", "plugin": "fixture_relay", "config": {"mode": "sink"}}
+            ],
+            "edges": [{"from": "src.out", "to": "relay"}, {"from": "relay.out", "to": "sink"}]
+        })
+    };
+    let sum: u64 = (0..count).sum();
+    let held = run(pipeline(0), &dir).unwrap();
+    let spilled = run(pipeline(256 << 10), &dir).unwrap();
+    for r in [&held, &spilled] {
+        let sink = report(&r.stats, "sink");
+        assert_eq!(
+            (sink["items"].as_u64(), sink["sum"].as_u64()),
+            (Some(count), Some(sum))
+        );
+    }
+    let s = &spilled.stats["spill"];
+    let written = s["bytes_written"].as_u64().unwrap();
+    assert!(
+        written > 2 << 20,
+        "the backlog went past what RAM allows: {written} bytes spilled: {s}"
+    );
+    assert_eq!(
+        s["bytes_read"], s["bytes_written"],
+        "everything spilled came back"
+    );
+    assert_eq!(held.stats["spill"]["bytes_written"], 0);
+    let peak = spilled.stats["pool"]["peak_in_use_bytes"].as_u64().unwrap();
+    assert!(
+        peak < 2 << 20,
+        "RAM stayed near the pool's budget: peak {peak}"
+    );
+    let left: Vec<_> = std::fs::read_dir(&dir)
+        .unwrap()
+        .filter_map(|e| e.ok())
+        .filter(|e| e.file_name().to_string_lossy().starts_with("outcore-spill"))
+        .collect();
+    assert!(left.is_empty(), "the spill file is unlinked");
+}
