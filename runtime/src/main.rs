@@ -84,7 +84,10 @@ enum Command {
         /// The page to write.
         #[arg(long)]
         out: PathBuf,
-        /// Overwrite `--out` if it exists.
+        /// Also write each drawn figure as DIR/ID.svg (for documents).
+        #[arg(long, value_name = "DIR")]
+        svg_dir: Option<PathBuf>,
+        /// Overwrite `--out` (and the SVG files) if they exist.
         #[arg(long)]
         force: bool,
     },
@@ -249,6 +252,7 @@ fn run(cli: Cli) -> Result<(), String> {
             trace,
             bench,
             out,
+            svg_dir,
             force,
         } => {
             check_output(&Some(out.clone()), force)?;
@@ -261,11 +265,23 @@ fn run(cli: Cli) -> Result<(), String> {
             let stats = read(&stats)?;
             let trace = trace.as_deref().map(read).transpose()?;
             let bench = bench.as_deref().map(read).transpose()?;
-            let page = outcore_report::html(&outcore_report::Inputs {
+            let inputs = outcore_report::Inputs {
                 stats: &stats,
                 trace: trace.as_ref(),
                 bench: bench.as_ref(),
-            })?;
+            };
+            let page = outcore_report::html(&inputs)?;
+            if let Some(dir) = svg_dir {
+                std::fs::create_dir_all(&dir)
+                    .map_err(|e| format!("{}: cannot create: {e}", dir.display()))?;
+                for f in outcore_report::figures(&inputs)? {
+                    let Ok(svg) = f.svg else { continue };
+                    let path = dir.join(format!("{}.svg", f.id));
+                    check_output(&Some(path.clone()), force)?;
+                    std::fs::write(&path, svg)
+                        .map_err(|e| format!("{}: cannot write: {e}", path.display()))?;
+                }
+            }
             std::fs::write(&out, page)
                 .map_err(|e| format!("{}: cannot write: {e}", out.display()))?;
             eprintln!("wrote {}", out.display());

@@ -11,7 +11,9 @@ cgroup's max usage), prints Markdown tables and writes every number to a JSON fi
 
 Needs root (cgroup v1 memory controller at /sys/fs/cgroup/memory, /proc/sys/vm/drop_caches).
 A baseline run that exceeds BASELINE_FACTOR x outcore's time on the same scene is stopped
-and reported as "more than" that time.
+and reported as "more than" that time. `--throttle-mbps` / `--throttle-iops` cap the disk for
+both engines alike (cgroup v1 blkio), to reproduce a slower storage system such as the
+paper's 220 MB/s RAID on a fast disk.
 
 Usage: tests/bench/scaling.py [--limit-mb 1024] [--sizes 1e6,4e6,16e6,64e6,128e6]
        [--res 128] [--spp 4] [--sweep-spp 4,16,64,256,1024] [--sweep-size 16e6]
@@ -31,6 +33,8 @@ ROOT = Path(__file__).resolve().parents[2]
 BIN = ROOT / "target/release/outcore"
 BENCH = ROOT / "target/bench"
 CGROUP = Path("/sys/fs/cgroup/memory")
+BLKIO = Path("/sys/fs/cgroup/blkio")
+THROTTLE = {}
 
 
 def sh(*args, **kw):
@@ -67,10 +71,21 @@ def limited_run(cmd, limit_bytes, timeout):
     group = CGROUP / f"outcore-bench-{os.getpid()}"
     group.mkdir(exist_ok=True)
     (group / "memory.limit_in_bytes").write_text(str(limit_bytes))
+    io_group = None
+    if THROTTLE:
+        io_group = BLKIO / f"outcore-bench-{os.getpid()}"
+        io_group.mkdir(exist_ok=True)
+        dev = THROTTLE["dev"]
+        if THROTTLE.get("bps"):
+            (io_group / "blkio.throttle.read_bps_device").write_text(f"{dev} {THROTTLE['bps']}")
+        if THROTTLE.get("iops"):
+            (io_group / "blkio.throttle.read_iops_device").write_text(f"{dev} {THROTTLE['iops']}")
     drop_caches()
 
     def enter():
         (group / "cgroup.procs").write_text(str(os.getpid()))
+        if io_group:
+            (io_group / "cgroup.procs").write_text(str(os.getpid()))
 
     start = time.monotonic()
     p = subprocess.Popen([str(c) for c in cmd], preexec_fn=enter,
@@ -91,6 +106,8 @@ def limited_run(cmd, limit_bytes, timeout):
     err = p.stderr.read().decode(errors="replace")
     peak = int((group / "memory.max_usage_in_bytes").read_text())
     group.rmdir()
+    if io_group:
+        io_group.rmdir()
     if finished and os.waitstatus_to_exitcode(status) != 0:
         sys.exit(f"{cmd}: failed:\n{err}")
     return {"wall_s": wall, "read_bytes": usage.ru_inblock * 512, "peak_bytes": peak,
@@ -124,9 +141,15 @@ def main():
     ap.add_argument("--sweep-spp", default="4,16,64,256,1024")
     ap.add_argument("--sweep-size", default="16e6")
     ap.add_argument("--baseline-factor", type=float, default=12.0)
+    ap.add_argument("--throttle-mbps", type=float, default=0)
+    ap.add_argument("--throttle-iops", type=int, default=0)
     ap.add_argument("--out", default=str(BENCH / "scaling.json"))
     a = ap.parse_args()
     BENCH.mkdir(parents=True, exist_ok=True)
+    if a.throttle_mbps or a.throttle_iops:
+        st = os.stat(BENCH)
+        THROTTLE.update(dev=f"{os.major(st.st_dev)}:{os.minor(st.st_dev)}",
+                        bps=int(a.throttle_mbps * 1e6), iops=a.throttle_iops)
     sh("cargo", "build", "--release", "--workspace", "--quiet", cwd=ROOT)
     limit = a.limit_mb << 20
     # The RAM cache and transient pool inside the limit, with room for the process itself.
@@ -135,11 +158,14 @@ def main():
     stats = BENCH / "scaling-stats.json"
     results = {"date": time.strftime("%Y-%m-%d"), "limit_bytes": limit,
                "ram_cache_mb": cache_mb, "res": a.res, "spp": a.spp, "threads": threads,
+               "throttle": {"mbps": a.throttle_mbps, "iops": a.throttle_iops},
                "machine": {"cpus": threads,
                            "ram_bytes": os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")},
                "scaling": [], "spp_sweep": []}
+    throttled = (f", disk capped at {a.throttle_mbps:g} MB/s and {a.throttle_iops} IOPS for both"
+                 if THROTTLE else "")
     print(f"## Scaling under a {a.limit_mb} MiB memory limit ({a.res}x{a.res}, {a.spp} spp, "
-          f"{threads} threads, outcore RAM cache {cache_mb} MiB)\n")
+          f"{threads} threads, outcore RAM cache {cache_mb} MiB{throttled})\n")
     print("| triangles | chunk data MB | data / limit | engine | wall s | vs outcore | "
           "storage MB read | peak MB |")
     print("|---|---|---|---|---|---|---|---|")

@@ -38,9 +38,29 @@ pub struct Inputs<'a> {
     pub bench: Option<&'a Value>,
 }
 
+/// One figure: its element id, caption, and the SVG or why it could not be drawn.
+pub struct Figure {
+    /// Element id (`fig5`, `fig6-utilisation`, ...), also a file stem for `--svg-dir`.
+    pub id: &'static str,
+    /// Caption.
+    pub title: &'static str,
+    /// The plot, or the input it lacks.
+    pub svg: Result<String, String>,
+}
+
 /// The report page.
 pub fn html(inputs: &Inputs<'_>) -> Result<String, String> {
+    let figures: Vec<String> = figures(inputs)?
+        .into_iter()
+        .map(|f| figure(f.id, f.title, f.svg))
+        .collect();
+    Ok(page(inputs.stats, &figures.concat()))
+}
+
+/// Every figure of the page.
+pub fn figures(inputs: &Inputs<'_>) -> Result<Vec<Figure>, String> {
     let spans = inputs.trace.map(Spans::parse).transpose()?;
+    let figure = |id, title, svg| Figure { id, title, svg };
     let mut figures = Vec::new();
     figures.push(figure(
         "fig5",
@@ -75,7 +95,7 @@ pub fn html(inputs: &Inputs<'_>) -> Result<String, String> {
         "Figure 8: throughput against samples per pixel",
         inputs.bench.map_or_else(need_bench, fig8),
     ));
-    Ok(page(inputs.stats, &figures.concat()))
+    Ok(figures)
 }
 
 fn figure(id: &str, title: &str, svg: Result<String, String>) -> String {
