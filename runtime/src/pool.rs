@@ -28,6 +28,8 @@ fn class_bytes(class: usize) -> usize {
 
 struct PoolInner {
     capacity: u64,
+    /// Most bytes kept on the free lists.
+    free_limit: u64,
     free: Mutex<Vec<Vec<Vec<Block>>>>,
     free_bytes: AtomicU64,
     in_use: AtomicU64,
@@ -61,9 +63,17 @@ pub struct Pool {
 impl Pool {
     /// A pool with a budget of `capacity` bytes.
     pub fn new(capacity: u64) -> Pool {
+        Pool::with_free_limit(capacity, capacity)
+    }
+
+    /// A pool with a budget of `capacity` bytes that keeps at most `free_limit` bytes of
+    /// returned buffers for reuse (the rest goes back to the system: with queues spilling
+    /// to disk, RAM is meant to shrink).
+    pub fn with_free_limit(capacity: u64, free_limit: u64) -> Pool {
         Pool {
             inner: Arc::new(PoolInner {
                 capacity,
+                free_limit,
                 free: Mutex::new(vec![Vec::new(); CLASSES]),
                 free_bytes: AtomicU64::new(0),
                 in_use: AtomicU64::new(0),
@@ -130,8 +140,8 @@ impl Pool {
         let bytes = words.len() * 16;
         let inner = &self.inner;
         inner.in_use.fetch_sub(bytes as u64, Relaxed);
-        // Keep at most `capacity` bytes on the free lists; give the rest back to the system.
-        if inner.free_bytes.load(Relaxed) + bytes as u64 <= inner.capacity {
+        // Keep at most `free_limit` bytes on the free lists; give the rest back to the system.
+        if inner.free_bytes.load(Relaxed) + bytes as u64 <= inner.free_limit {
             inner.free_bytes.fetch_add(bytes as u64, Relaxed);
             inner.free.lock()[class_of(bytes)].push(words);
         }

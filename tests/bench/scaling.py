@@ -114,12 +114,20 @@ def limited_run(cmd, limit_bytes, timeout):
             "finished": finished}
 
 
-def render_cmd(static, engine, spp, cache_mb, threads, stats):
+def render_cmd(static, engine, spp, cache_mb, threads, stats, in_flight=0):
+    """The render; `in_flight` > 0 lets that many paths be under way, with transient queues
+    spilling to disk past 64 MiB."""
     cmd = [BIN, "render", static, "--spp", spp, "--threads", threads, "--gpus", "0",
            "--engine", engine, "--out", BENCH / "scaling.exr", "--force", "--stats", stats]
     if engine == "pipeline":
-        cmd += ["--ram-cache-mb", cache_mb, "--page-cache", "drop",
-                "--set", "pools.transient_bytes=134217728"]
+        cmd += ["--ram-cache-mb", cache_mb, "--page-cache", "drop"]
+        if in_flight:
+            cmd += ["--set", f"kernels.control.config.max_paths_in_flight={in_flight}",
+                    "--set", f"pools.transient_bytes={256 << 20}",
+                    "--set", f"pools.spill_above_bytes={64 << 20}",
+                    "--set", f"pools.spill_dir={BENCH}"]
+        else:
+            cmd += ["--set", "pools.transient_bytes=134217728"]
     return cmd
 
 
@@ -141,6 +149,10 @@ def main():
     ap.add_argument("--sweep-spp", default="4,16,64,256,1024")
     ap.add_argument("--sweep-size", default="16e6")
     ap.add_argument("--baseline-factor", type=float, default=12.0)
+    ap.add_argument("--sweep-in-flight", type=int, default=0,
+                    help="paths in flight for the spp sweep, spilling queues to disk (0: default cap)")
+    ap.add_argument("--append", action="store_true",
+                    help="add to the results already in --out instead of replacing them")
     ap.add_argument("--throttle-mbps", type=float, default=0)
     ap.add_argument("--throttle-iops", type=int, default=0)
     ap.add_argument("--out", default=str(BENCH / "scaling.json"))
@@ -162,6 +174,10 @@ def main():
                "machine": {"cpus": threads,
                            "ram_bytes": os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")},
                "scaling": [], "spp_sweep": []}
+    if a.append and Path(a.out).exists():
+        old = json.loads(Path(a.out).read_text())
+        results["scaling"] = old.get("scaling", [])
+        results["spp_sweep"] = old.get("spp_sweep", [])
     throttled = (f", disk capped at {a.throttle_mbps:g} MB/s and {a.throttle_iops} IOPS for both"
                  if THROTTLE else "")
     print(f"## Scaling under a {a.limit_mb} MiB memory limit ({a.res}x{a.res}, {a.spp} spp, "
@@ -169,7 +185,7 @@ def main():
     print("| triangles | chunk data MB | data / limit | engine | wall s | vs outcore | "
           "storage MB read | peak MB |")
     print("|---|---|---|---|---|---|---|---|")
-    for size in [int(float(s)) for s in a.sizes.split(",")]:
+    for size in [int(float(s)) for s in a.sizes.split(",") if s]:
         static = scene(size, a.res)
         db = data_bytes(static)
         row = {"triangles": size, "data_bytes": db}
@@ -190,12 +206,14 @@ def main():
     static = scene(int(float(a.sweep_size)), a.res)
     print(f"\n## Throughput against spp ({int(float(a.sweep_size)):,} triangles, "
           f"{data_bytes(static) / 1e6:.0f} MB, same limit)\n")
+    print(f"paths in flight: {a.sweep_in_flight or 262144}"
+          f"{', queues spilling to disk past 64 MiB' if a.sweep_in_flight else ''}\n")
     print("| spp | wall s | Mrays/s |")
     print("|---|---|---|")
-    for spp in [int(s) for s in a.sweep_spp.split(",")]:
-        r = limited_run(render_cmd(static, "pipeline", spp, cache_mb, threads, stats),
-                        limit, 24 * 3600)
-        r["spp"], r["rays"] = spp, rays(stats)
+    for spp in [int(s) for s in a.sweep_spp.split(",") if s]:
+        r = limited_run(render_cmd(static, "pipeline", spp, cache_mb, threads, stats,
+                                   a.sweep_in_flight), limit, 24 * 3600)
+        r["spp"], r["rays"], r["in_flight"] = spp, rays(stats), a.sweep_in_flight or 262144
         results["spp_sweep"].append(r)
         print(f"| {spp} | {r['wall_s']:.1f} | {r['rays'] / r['wall_s'] / 1e6:.2f} |")
         sys.stdout.flush()

@@ -560,26 +560,45 @@ fn fig8(bench: &Value) -> DrawResult<String> {
         .as_array()
         .filter(|r| !r.is_empty())
         .ok_or("the benchmark results have no spp sweep")?;
-    let pts: Vec<(f64, f64)> = rows
-        .iter()
-        .filter_map(|r| {
-            let spp = r["spp"].as_f64()?;
-            let rays = r["rays"].as_f64()?;
-            let wall = r["wall_s"].as_f64()?;
-            (wall > 0.0).then_some((spp, rays / wall / 1e6))
-        })
-        .collect();
+    // One series per cap on paths in flight.
+    let mut by_cap: BTreeMap<u64, Vec<(f64, f64)>> = BTreeMap::new();
+    for r in rows {
+        let (Some(spp), Some(rays), Some(wall)) =
+            (r["spp"].as_f64(), r["rays"].as_f64(), r["wall_s"].as_f64())
+        else {
+            continue;
+        };
+        if wall > 0.0 {
+            let cap = r["in_flight"].as_u64().unwrap_or(0);
+            by_cap
+                .entry(cap)
+                .or_default()
+                .push((spp, rays / wall / 1e6));
+        }
+    }
+    let pts: Vec<(f64, f64)> = by_cap.values().flatten().copied().collect();
+    if pts.is_empty() {
+        return Err("the spp sweep has no complete rows".into());
+    }
     let (x0, x1) = pts
         .iter()
         .fold((f64::MAX, 0f64), |(a, b), p| (a.min(p.0), b.max(p.0)));
     let (y0, y1) = pts
         .iter()
         .fold((f64::MAX, 0f64), |(a, b), p| (a.min(p.1), b.max(p.1)));
-    if pts.is_empty() {
-        return Err("the spp sweep has no complete rows".into());
-    }
+    let series: Vec<BoundedSeries> = by_cap
+        .into_iter()
+        .map(|(cap, mut pts)| {
+            pts.sort_by(|a, b| a.0.total_cmp(&b.0));
+            let name = match cap {
+                0 => "outcore".to_owned(),
+                n => format!("outcore, {n} paths in flight"),
+            };
+            (name, pts, Vec::new())
+        })
+        .collect();
     log_chart(
-        &[("outcore".into(), pts, Vec::new())],
+        &series,
         (x0 / 1.5, x1 * 1.5),
         (y0 / 1.5, y1 * 1.5),
         "samples per pixel",
