@@ -352,29 +352,25 @@ impl Engine {
                 }
             }
             drop(prefetch_rx);
-            for i in 0..self.cpu_threads {
+            let cpus = (0..self.cpu_threads as u32).map(|index| ProcessorId {
+                kind: ProcessorKind::Cpu,
+                index,
+            });
+            let gpus = self.gpus.iter().map(|g| ProcessorId {
+                kind: ProcessorKind::Gpu,
+                index: g.index,
+            });
+            for p in cpus.chain(gpus) {
                 let tx = tx.clone();
                 let shared = &shared;
-                let p = ProcessorId {
-                    kind: ProcessorKind::Cpu,
-                    index: i as u32,
+                let name = match p.kind {
+                    ProcessorKind::Cpu => format!("cpu-{}", p.index),
+                    ProcessorKind::Gpu => format!("gpu-{}", p.index),
                 };
                 std::thread::Builder::new()
-                    .name(format!("cpu-{i}"))
+                    .name(name)
                     .spawn_scoped(scope, move || shared.execution_thread(p, tx))
                     .expect("spawn execution thread");
-            }
-            for gpu in &self.gpus {
-                let tx = tx.clone();
-                let shared = &shared;
-                let p = ProcessorId {
-                    kind: ProcessorKind::Gpu,
-                    index: gpu.index,
-                };
-                std::thread::Builder::new()
-                    .name(format!("gpu-{}", gpu.index))
-                    .spawn_scoped(scope, move || shared.execution_thread(p, tx))
-                    .expect("spawn GPU thread");
             }
             drop(tx);
         });

@@ -5,7 +5,9 @@
 //!
 //! The file is created in `pools.spill_dir` (default: the system temporary directory) and
 //! unlinked at once, so nothing is left behind, whatever happens to the process. Space is
-//! reused when every spilled block has been read back.
+//! reused when every spilled block has been read back. Written blocks are flushed and their
+//! pages dropped from the page cache, and so are blocks read back: under a memory limit that
+//! counts the page cache (a cgroup), a spill file must not fill memory by other means.
 
 use crate::error::{Error, Result};
 use crate::pool::{Buf, Pool};
@@ -60,11 +62,33 @@ impl SpillFile {
         self.file
             .write_all_at(bytes, at)
             .map_err(|e| Error::io(&self.path, format!("spill write failed: {e}")))?;
+        self.drop_pages(at, bytes.len() as u64, true);
         self.end += bytes.len() as u64;
         self.live += bytes.len() as u64;
         self.written += bytes.len() as u64;
         self.peak = self.peak.max(self.end);
         Ok(at)
+    }
+
+    /// Drops the page-cache pages of a range, writing them out first if `dirty`. Advice only:
+    /// failure changes nothing but memory use.
+    fn drop_pages(&self, offset: u64, len: u64, dirty: bool) {
+        use std::os::fd::AsRawFd;
+        let fd = self.file.as_raw_fd();
+        // SAFETY: plain system calls on a valid descriptor; no memory is passed.
+        unsafe {
+            if dirty {
+                libc::sync_file_range(
+                    fd,
+                    offset as i64,
+                    len as i64,
+                    libc::SYNC_FILE_RANGE_WAIT_BEFORE
+                        | libc::SYNC_FILE_RANGE_WRITE
+                        | libc::SYNC_FILE_RANGE_WAIT_AFTER,
+                );
+            }
+            libc::posix_fadvise(fd, offset as i64, len as i64, libc::POSIX_FADV_DONTNEED);
+        }
     }
 
     /// Reads back `len` bytes written at `offset` into a pool buffer and frees their space.
@@ -73,6 +97,7 @@ impl SpillFile {
         self.file
             .read_exact_at(buf.extend_uninit(len), offset)
             .map_err(|e| Error::io(&self.path, format!("spill read failed: {e}")))?;
+        self.drop_pages(offset, len as u64, false);
         self.read += len as u64;
         self.live -= len as u64;
         if self.live == 0 {

@@ -265,17 +265,8 @@ impl TraceEvent {
         chunk: Option<u32>,
         items: u64,
     ) -> TraceEvent {
-        TraceEvent {
-            tid: p.index,
-            kind: p.kind,
-            name: name.to_owned(),
-            start_us: started.duration_since(*origin).as_secs_f64() * 1e6,
-            dur_us: started.elapsed().as_secs_f64() * 1e6,
-            task,
-            chunk,
-            items,
-            bytes: None,
-        }
+        let dur = started.elapsed();
+        TraceEvent::span(p, name, origin, (started, dur), task, chunk, items)
     }
 }
 

@@ -2,17 +2,22 @@
 //! binding prelude (`docs/abi.md`); the word offsets they use are the `#[repr(C)]` layouts of
 //! [`crate::items`] and [`crate::geometry`], checked by the tests below.
 
+/// Word access to items and glam's vector helpers, shared by every body.
+const IO: &str = include_str!("wgsl/io.wgsl");
 /// Traversal of a geometry chunk (the twin of [`crate::geometry`]).
 const GEOMETRY: &str = include_str!("wgsl/geometry.wgsl");
 
 /// The ray-trace kernel's GPU body (ports: hits, continue, escaped).
 pub fn ray_trace_wgsl() -> String {
-    format!("{GEOMETRY}\n{}", include_str!("wgsl/ray_trace.wgsl"))
+    format!("{IO}\n{GEOMETRY}\n{}", include_str!("wgsl/ray_trace.wgsl"))
 }
 
 /// The shadow-trace kernel's GPU body (ports: results, continue).
 pub fn shadow_trace_wgsl() -> String {
-    format!("{GEOMETRY}\n{}", include_str!("wgsl/shadow_trace.wgsl"))
+    format!(
+        "{IO}\n{GEOMETRY}\n{}",
+        include_str!("wgsl/shadow_trace.wgsl")
+    )
 }
 
 /// Material, RNG and BSDF code of the shading kernels.
@@ -20,12 +25,15 @@ const SHADING: &str = include_str!("wgsl/shading.wgsl");
 
 /// The shading kernel's GPU body (ports: results, light_requests).
 pub fn shade_wgsl() -> String {
-    format!("{SHADING}\n{}", include_str!("wgsl/shade.wgsl"))
+    format!("{IO}\n{SHADING}\n{}", include_str!("wgsl/shade.wgsl"))
 }
 
 /// The light-sampling kernel's GPU body (ports: shadow_rays, occluded).
 pub fn light_sample_wgsl() -> String {
-    format!("{SHADING}\n{}", include_str!("wgsl/light_sample.wgsl"))
+    format!(
+        "{IO}\n{SHADING}\n{}",
+        include_str!("wgsl/light_sample.wgsl")
+    )
 }
 
 /// The `params` words of the shading kernels: `[max_depth, seed, materials, 0]`, then per

@@ -2,7 +2,7 @@
 // `pt_common::geometry` (same layout, same traversal order, same acceptance tests), so a GPU
 // hit differs from the CPU's only by floating-point rounding.
 //
-// Expects the host prelude (`chunk`, `input`, `out` bindings) before it.
+// Expects the host prelude (`chunk`, `input`, `out` bindings) and `io.wgsl` before it.
 
 // Words of the payload header; BVH nodes start right after it.
 const GEOM_HEADER_WORDS: u32 = 16u;
@@ -17,17 +17,6 @@ const STACK_SIZE: u32 = 128u;
 fn cf(w: u32) -> f32 { return bitcast<f32>(chunk[w]); }
 fn cv3(w: u32) -> vec3<f32> { return vec3<f32>(cf(w), cf(w + 1u), cf(w + 2u)); }
 fn cv2(w: u32) -> vec2<f32> { return vec2<f32>(cf(w), cf(w + 1u)); }
-fn inf_(w: u32) -> f32 { return bitcast<f32>(input[w]); }
-fn inv3(w: u32) -> vec3<f32> { return vec3<f32>(inf_(w), inf_(w + 1u), inf_(w + 2u)); }
-fn put_u(w: u32, v: u32) { out[w] = v; }
-fn put_f(w: u32, v: f32) { out[w] = bitcast<u32>(v); }
-fn put_v3(w: u32, v: vec3<f32>) { put_f(w, v.x); put_f(w + 1u, v.y); put_f(w + 2u, v.z); }
-fn copy_in(dst: u32, src: u32, words: u32) {
-    for (var k = 0u; k < words; k++) { out[dst + k] = input[src + k]; }
-}
-fn zero_out(dst: u32, words: u32) {
-    for (var k = 0u; k < words; k++) { out[dst + k] = 0u; }
-}
 
 fn tri_count() -> u32 { return chunk[2]; }
 fn node_count() -> u32 { return chunk[4]; }
@@ -153,17 +142,4 @@ fn any_hit(org: vec3<f32>, dir: vec3<f32>, t_max: f32) -> bool {
     return false;
 }
 
-// glam's `normalize_or_zero`.
-fn normalize_or_zero(v: vec3<f32>) -> vec3<f32> {
-    let rcp = 1.0 / sqrt(dot(v, v));
-    if rcp > 0.0 && rcp < 3.4e38 { return v * rcp; }
-    return vec3<f32>(0.0);
-}
 
-// glam's `any_orthonormal_vector` (Duff et al.), with Rust's `signum` (-0.0 counts as negative).
-fn any_orthonormal(n: vec3<f32>) -> vec3<f32> {
-    let sign = select(1.0, -1.0, (bitcast<u32>(n.z) >> 31u) == 1u);
-    let a = -1.0 / (sign + n.z);
-    let b = n.x * n.y * a;
-    return vec3<f32>(b, sign + n.y * n.y * a, -n.y);
-}

@@ -25,19 +25,8 @@ const P_BSDF_U: u32 = 6u;
 const P_BSDF_V: u32 = 7u;
 
 fn f32_inf() -> f32 { return bitcast<f32>(0x7f800000u); }
-fn inf_(w: u32) -> f32 { return bitcast<f32>(input[w]); }
-fn inv3(w: u32) -> vec3<f32> { return vec3<f32>(inf_(w), inf_(w + 1u), inf_(w + 2u)); }
 fn pf(w: u32) -> f32 { return bitcast<f32>(params[w]); }
 fn pv3(w: u32) -> vec3<f32> { return vec3<f32>(pf(w), pf(w + 1u), pf(w + 2u)); }
-fn put_u(w: u32, v: u32) { out[w] = v; }
-fn put_f(w: u32, v: f32) { out[w] = bitcast<u32>(v); }
-fn put_v3(w: u32, v: vec3<f32>) { put_f(w, v.x); put_f(w + 1u, v.y); put_f(w + 2u, v.z); }
-fn copy_in(dst: u32, src: u32, words: u32) {
-    for (var k = 0u; k < words; k++) { out[dst + k] = input[src + k]; }
-}
-fn zero_out(dst: u32, words: u32) {
-    for (var k = 0u; k < words; k++) { out[dst + k] = 0u; }
-}
 
 fn max_depth() -> u32 { return params[0]; }
 fn seed() -> u32 { return params[1]; }
@@ -65,18 +54,7 @@ fn uniform(pixel: u32, sample: u32, bounce: u32, purpose: u32) -> f32 {
     return f32(h >> 8u) * (1.0 / 16777216.0);
 }
 
-fn normalize_or_zero(v: vec3<f32>) -> vec3<f32> {
-    let rcp = 1.0 / sqrt(dot(v, v));
-    if rcp > 0.0 && rcp < 3.4e38 { return v * rcp; }
-    return vec3<f32>(0.0);
-}
 fn normalized(v: vec3<f32>) -> vec3<f32> { return v * (1.0 / sqrt(dot(v, v))); }
-fn any_orthonormal(n: vec3<f32>) -> vec3<f32> {
-    let sign = select(1.0, -1.0, (bitcast<u32>(n.z) >> 31u) == 1u);
-    let a = -1.0 / (sign + n.z);
-    let b = n.x * n.y * a;
-    return vec3<f32>(b, sign + n.y * n.y * a, -n.y);
-}
 fn pow5(x: f32) -> f32 { let x2 = x * x; return x2 * x2 * x; }
 // Rust's powf on the ranges used here (a non-negative base).
 fn powf(x: f32, y: f32) -> f32 {
