@@ -176,7 +176,8 @@ pub mod __private {
                 static_data: data(&desc.static_data)?,
             };
             let mut outputs = Outputs::new(&mut *out, &hosted.port_sizes);
-            hosted.kernel.execute(&task, &mut outputs)
+            hosted.kernel.execute(&task, &mut outputs)?;
+            outputs.flush()
         })
     }
 

@@ -321,14 +321,49 @@ pub struct Task<'a> {
 }
 
 /// Where `execute` writes its output items, per port.
+///
+/// [`Outputs::push`] stages items in a small per-port buffer that goes to the host in bulk
+/// (when full, before an [`Outputs::extend`] on the same port, and when `execute` returns),
+/// so a kernel can emit item by item without collecting them first. Order within a port is
+/// kept.
 pub struct Outputs<'a> {
     writer: &'a mut OutputWriter,
     port_sizes: &'a [u32],
+    staged: Vec<Vec<u8>>,
 }
+
+/// Bytes staged per port before they go to the host: small enough to stay in cache.
+const STAGE_BYTES: usize = 16 << 10;
 
 impl<'a> Outputs<'a> {
     pub(crate) fn new(writer: &'a mut OutputWriter, port_sizes: &'a [u32]) -> Self {
-        Outputs { writer, port_sizes }
+        Outputs {
+            writer,
+            port_sizes,
+            staged: vec![Vec::new(); port_sizes.len()],
+        }
+    }
+
+    /// Hands every port's staged items to the host.
+    pub(crate) fn flush(&mut self) -> Result<(), String> {
+        (0..self.staged.len()).try_for_each(|port| self.flush_port(port))
+    }
+
+    fn flush_port(&mut self, port: usize) -> Result<(), String> {
+        let Some(stage) = self.staged.get_mut(port) else {
+            return Ok(());
+        };
+        if stage.is_empty() {
+            return Ok(());
+        }
+        let stage = std::mem::take(stage);
+        let size = self.port_sizes[port] as usize;
+        let dst = self.reserve(port, stage.len() / size, size)?;
+        dst.copy_from_slice(&stage);
+        let mut stage = stage;
+        stage.clear();
+        self.staged[port] = stage;
+        Ok(())
     }
 
     fn reserve(
@@ -362,13 +397,28 @@ impl<'a> Outputs<'a> {
         }
     }
 
-    /// Appends one item to `port`.
+    /// Appends one item to `port` (staged; see [`Outputs`]).
+    #[inline]
     pub fn push<T: Pod>(&mut self, port: usize, item: &T) -> Result<(), String> {
-        self.extend(port, core::slice::from_ref(item))
+        let size = core::mem::size_of::<T>();
+        match self.port_sizes.get(port) {
+            Some(&declared) if declared as usize == size && size > 0 => {}
+            _ => return self.extend(port, core::slice::from_ref(item)),
+        }
+        let stage = &mut self.staged[port];
+        if stage.capacity() == 0 {
+            stage.reserve_exact(STAGE_BYTES.max(size));
+        }
+        stage.extend_from_slice(bytemuck::bytes_of(item));
+        if stage.len() + size > stage.capacity() {
+            self.flush_port(port)?;
+        }
+        Ok(())
     }
 
     /// Appends items to `port`.
     pub fn extend<T: Pod>(&mut self, port: usize, items: &[T]) -> Result<(), String> {
+        self.flush_port(port)?;
         let dst = self.reserve(port, items.len(), core::mem::size_of::<T>())?;
         dst.copy_from_slice(bytemuck::cast_slice(items));
         Ok(())
@@ -387,6 +437,7 @@ impl<'a> Outputs<'a> {
                 bytes.len()
             ));
         }
+        self.flush_port(port)?;
         let dst = self.reserve(port, bytes.len() / size, size)?;
         dst.copy_from_slice(bytes);
         Ok(())

@@ -27,6 +27,18 @@ pub fn estimated_bytes_per_ref(attr_fraction: f64) -> f64 {
 /// `bounds(i)` is the bounds of reference `i`'s part inside the cell and `tri(i)` its
 /// triangle and attributes (the triangle's `attr` field is assigned here). References are
 /// asked for by index so that no second copy of the cell's triangles is held.
+/// The BVH builder's settings for a chunk of `count` triangles: leaves of at most two
+/// triangles, and reinsertion (the pass that repairs PLOC's poorest subtrees, the big
+/// quality win on scenes of large overlapping triangles such as the Cornell box) over the
+/// whole tree for small chunks, capped at about 64K candidate nodes for large ones so
+/// preprocessing time stays linear.
+fn bvh_params(count: usize) -> BvhBuildParams {
+    let mut params = BvhBuildParams::medium_build();
+    params.max_prims_per_leaf = 2;
+    params.reinsertion_batch_ratio = (65536.0 / count as f32).clamp(0.05, 1.0);
+    params
+}
+
 pub fn encode(
     cell: &Aabb,
     count: usize,
@@ -45,8 +57,7 @@ pub fn encode(
             ))
         })
         .collect();
-    let mut params = BvhBuildParams::medium_build();
-    params.max_prims_per_leaf = 4;
+    let params = bvh_params(count);
     let bvh = build_bvh2(&prims, params, &mut Default::default());
     drop(prims);
     let mut nodes: Vec<BvhNode> = bvh

@@ -160,6 +160,7 @@ fn fingerprint(input: &Path) -> Result<u64, String> {
         std::fs::read(input).map_err(|e| format!("{}: cannot read: {e}", input.display()))?;
     let mut h = fnv(&bytes, 0xcbf2_9ce4_8422_2325);
     h = fnv(env!("CARGO_PKG_VERSION").as_bytes(), h);
+    h = fnv(&outcore_preprocess::OUTPUT_REVISION.to_le_bytes(), h);
     let mut dirs = vec![input.parent().unwrap_or(Path::new(".")).to_owned()];
     if input.extension().and_then(|e| e.to_str()) == Some("json") {
         if let Ok(scene) = outcore_preprocess::scene_file::SceneFile::read(input) {

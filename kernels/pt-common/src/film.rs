@@ -25,6 +25,9 @@ pub struct Film {
 }
 
 impl Film {
+    /// Memory per pixel: three fixed-point sums.
+    pub const BYTES_PER_PIXEL: u64 = 3 * std::mem::size_of::<AtomicI64>() as u64;
+
     /// An empty film.
     pub fn new(width: u32, height: u32) -> Film {
         let n = width as usize * height as usize * 3;

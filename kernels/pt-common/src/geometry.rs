@@ -17,6 +17,7 @@
 use crate::items::Ray;
 use bytemuck::{Pod, Zeroable};
 use glam::Vec3;
+use std::mem::MaybeUninit;
 
 /// `GeomHeader::magic`.
 pub const GEOM_MAGIC: u32 = u32::from_le_bytes(*b"GEOM");
@@ -321,99 +322,156 @@ pub fn inv_dir(dir: Vec3) -> Vec3 {
     Vec3::ONE / dir
 }
 
-fn node_hit(n: &BvhNode, org: Vec3, inv: Vec3, t_max: f32) -> Option<f32> {
-    let (t0, t1) = slab(Vec3::from(n.min), Vec3::from(n.max), org, inv);
-    (t0 <= t1 && t1 >= 0.0 && t0 <= t_max).then_some(t0)
+/// A ray prepared for box tests.
+#[derive(Clone, Copy)]
+struct BoxRay {
+    org: [f32; 3],
+    inv: [f32; 3],
 }
+
+impl BoxRay {
+    #[inline]
+    fn new(org: Vec3, inv: Vec3) -> BoxRay {
+        BoxRay {
+            org: org.into(),
+            inv: inv.into(),
+        }
+    }
+
+    /// The entry distance into `n`'s box when the ray meets it within `[0, t_max]`: the
+    /// same arithmetic as [`slab`] (an axis where `0 * inf = NaN` does not bound the ray,
+    /// as `f32::min`/`max` ignore NaN), written per axis so it stays in registers.
+    #[inline(always)]
+    fn enter(&self, n: &BvhNode, t_max: f32) -> Option<f32> {
+        let mut t0 = f32::NEG_INFINITY;
+        let mut t1 = f32::INFINITY;
+        for a in 0..3 {
+            let lo = (n.min[a] - self.org[a]) * self.inv[a];
+            let hi = (n.max[a] - self.org[a]) * self.inv[a];
+            t0 = t0.max(lo.min(hi));
+            t1 = t1.min(lo.max(hi));
+        }
+        (t0 <= t1 && t1 >= 0.0 && t0 <= t_max).then_some(t0)
+    }
+}
+
+/// Traversal stack entries: a node and the distance at which the ray enters its box, so a
+/// popped node beyond the current closest hit is skipped without touching its box again.
+const STACK: usize = MAX_BVH_DEPTH + 2;
 
 impl GeometryChunk<'_> {
     /// The closest triangle hit with `0 < t <= t_max`. Ties keep the first triangle in
     /// traversal order, which is fixed by the chunk, so the answer is deterministic.
     pub fn closest_hit(&self, ray: &Ray, t_max: f32) -> Option<Hit> {
         let (org, dir) = (Vec3::from(ray.org), Vec3::from(ray.dir));
-        let inv = inv_dir(dir);
+        let br = BoxRay::new(org, inv_dir(dir));
         let mut best: Option<Hit> = None;
         let mut limit = t_max;
-        let mut stack = [0u32; MAX_BVH_DEPTH + 2];
+        let root = self.nodes.first()?;
+        let mut t_root = br.enter(root, limit)?;
+        // Uninitialized: zeroing 1 KiB per ray would cost as much as a short traversal.
+        let mut stack = [const { MaybeUninit::<(u32, f32)>::uninit() }; STACK];
         let mut top = 0;
-        if self.nodes.is_empty() || node_hit(&self.nodes[0], org, inv, limit).is_none() {
-            return None;
-        }
-        stack[0] = 0;
-        top += 1;
-        while top > 0 {
-            top -= 1;
-            let n = &self.nodes[stack[top] as usize];
-            if node_hit(n, org, inv, limit).is_none() {
-                continue;
-            }
-            if n.prim_count > 0 {
-                for i in n.first..n.first + n.prim_count {
-                    if let Some((t, b1, b2)) = intersect(&self.tris[i as usize], org, dir) {
-                        if t > 0.0 && t <= limit && best.is_none_or(|b| t < b.t) {
-                            best = Some(Hit { t, tri: i, b1, b2 });
-                            limit = t;
+        let mut node = root;
+        loop {
+            if t_root <= limit {
+                if node.prim_count > 0 {
+                    for i in node.first..node.first + node.prim_count {
+                        if let Some((t, b1, b2)) = intersect(&self.tris[i as usize], org, dir) {
+                            if t > 0.0 && t <= limit && best.is_none_or(|b| t < b.t) {
+                                best = Some(Hit { t, tri: i, b1, b2 });
+                                limit = t;
+                            }
                         }
                     }
+                } else {
+                    let (a, b) = (node.first, node.first + 1);
+                    let ta = br.enter(&self.nodes[a as usize], limit);
+                    let tb = br.enter(&self.nodes[b as usize], limit);
+                    // Descend into the near child now; the far one waits on the stack.
+                    let next = match (ta, tb) {
+                        (Some(x), Some(y)) => {
+                            let ((near, tn), far) = if x <= y {
+                                ((a, x), (b, y))
+                            } else {
+                                ((b, y), (a, x))
+                            };
+                            stack[top].write(far);
+                            top += 1;
+                            Some((near, tn))
+                        }
+                        (Some(x), None) => Some((a, x)),
+                        (None, Some(y)) => Some((b, y)),
+                        (None, None) => None,
+                    };
+                    if let Some((n, t)) = next {
+                        node = &self.nodes[n as usize];
+                        t_root = t;
+                        continue;
+                    }
                 }
-                continue;
             }
-            let (a, b) = (n.first, n.first + 1);
-            let ta = node_hit(&self.nodes[a as usize], org, inv, limit);
-            let tb = node_hit(&self.nodes[b as usize], org, inv, limit);
-            // Push the far child first so the near one is visited first.
-            match (ta, tb) {
-                (Some(x), Some(y)) => {
-                    let (near, far) = if x <= y { (a, b) } else { (b, a) };
-                    stack[top] = far;
-                    stack[top + 1] = near;
-                    top += 2;
-                }
-                (Some(_), None) => {
-                    stack[top] = a;
-                    top += 1;
-                }
-                (None, Some(_)) => {
-                    stack[top] = b;
-                    top += 1;
-                }
-                (None, None) => {}
+            if top == 0 {
+                return best;
             }
+            top -= 1;
+            // SAFETY: slots below the stack top were written above.
+            let (n, t) = unsafe { stack[top].assume_init() };
+            node = &self.nodes[n as usize];
+            t_root = t;
         }
-        best
     }
 
     /// True when any triangle is hit with `0 < t < t_max`.
     pub fn any_hit(&self, ray: &Ray, t_max: f32) -> bool {
         let (org, dir) = (Vec3::from(ray.org), Vec3::from(ray.dir));
-        let inv = inv_dir(dir);
-        let mut stack = [0u32; MAX_BVH_DEPTH + 2];
-        let mut top = 0;
-        if self.nodes.is_empty() {
+        let br = BoxRay::new(org, inv_dir(dir));
+        let Some(root) = self.nodes.first() else {
+            return false;
+        };
+        if br.enter(root, t_max).is_none() {
             return false;
         }
-        stack[0] = 0;
-        top += 1;
-        while top > 0 {
-            top -= 1;
-            let n = &self.nodes[stack[top] as usize];
-            if node_hit(n, org, inv, t_max).is_none() {
-                continue;
-            }
-            if n.prim_count > 0 {
-                for i in n.first..n.first + n.prim_count {
+        let mut stack = [const { MaybeUninit::<u32>::uninit() }; STACK];
+        let mut top = 0;
+        let mut node = root;
+        loop {
+            if node.prim_count > 0 {
+                for i in node.first..node.first + node.prim_count {
                     if let Some((t, _, _)) = intersect(&self.tris[i as usize], org, dir) {
                         if t > 0.0 && t < t_max {
                             return true;
                         }
                     }
                 }
-                continue;
+            } else {
+                let (a, b) = (node.first, node.first + 1);
+                let ha = br.enter(&self.nodes[a as usize], t_max).is_some();
+                let hb = br.enter(&self.nodes[b as usize], t_max).is_some();
+                match (ha, hb) {
+                    (true, true) => {
+                        stack[top].write(b);
+                        top += 1;
+                        node = &self.nodes[a as usize];
+                        continue;
+                    }
+                    (true, false) => {
+                        node = &self.nodes[a as usize];
+                        continue;
+                    }
+                    (false, true) => {
+                        node = &self.nodes[b as usize];
+                        continue;
+                    }
+                    (false, false) => {}
+                }
             }
-            stack[top] = n.first;
-            stack[top + 1] = n.first + 1;
-            top += 2;
+            if top == 0 {
+                return false;
+            }
+            top -= 1;
+            // SAFETY: slots below the stack top were written above.
+            node = &self.nodes[unsafe { stack[top].assume_init() } as usize];
         }
-        false
     }
 }

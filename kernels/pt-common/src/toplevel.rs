@@ -9,6 +9,7 @@ use crate::geometry::{inv_dir, slab};
 use crate::items::Ray;
 use crate::scene::TopLevel;
 use glam::Vec3;
+use std::mem::MaybeUninit;
 
 /// The top-level partition, ready for queries.
 #[derive(Clone, Debug)]
@@ -133,6 +134,17 @@ impl Partition {
         let org = Vec3::from(ray.org);
         let dir = Vec3::from(ray.dir);
         let inv = inv_dir(dir);
+        if let [(3, _, cell, _)] = self.nodes[..] {
+            // One cell (a scene in one chunk): no walk, just the leaf's acceptance test.
+            let (chunk, min, max) = self.cells[cell as usize];
+            let (c0, c1) = slab(min, max, org, inv);
+            let inside = c0 <= c1 && c1 > ray.t_enter && c0 <= ray.t_max;
+            return (chunk != u32::MAX && inside && ray.t_enter <= ray.t_max).then_some(Step {
+                chunk,
+                t0: c0.max(ray.t_enter),
+                t1: c1,
+            });
+        }
         let (b0, b1) = slab(self.bounds.0, self.bounds.1, org, inv);
         let (lo, hi) = (b0.max(ray.t_enter), b1.min(ray.t_max));
         if lo.partial_cmp(&hi).is_none_or(|o| o.is_gt()) {
@@ -141,7 +153,7 @@ impl Partition {
         // Intervals are widened by a relative epsilon for pruning only; the acceptance test
         // at a leaf is the exact slab test every stage shares.
         let widen = |t: f32| t.abs() * 1e-5 + 1e-6;
-        let mut stack: Vec<(u32, f32, f32)> = Vec::with_capacity(32);
+        let mut stack = WalkStack::default();
         stack.push((0, lo - widen(lo), hi + widen(hi)));
         while let Some((node, t0, t1)) = stack.pop() {
             let (axis, split, left, right) = self.nodes[node as usize];
@@ -184,5 +196,64 @@ impl Partition {
             }
         }
         None
+    }
+}
+
+/// The kd-tree walk's stack of `(node, t0, t1)`: inline for any realistic depth (this runs
+/// once per ray per queue filter, where a heap allocation would cost more than the walk),
+/// on the heap past it.
+struct WalkStack {
+    // Uninitialized: zeroing it would cost as much as a shallow walk.
+    inline: [MaybeUninit<(u32, f32, f32)>; 32],
+    len: usize,
+    overflow: Vec<(u32, f32, f32)>,
+}
+
+impl Default for WalkStack {
+    fn default() -> Self {
+        WalkStack {
+            inline: [const { MaybeUninit::uninit() }; 32],
+            len: 0,
+            overflow: Vec::new(),
+        }
+    }
+}
+
+impl WalkStack {
+    #[inline]
+    fn push(&mut self, entry: (u32, f32, f32)) {
+        if self.len < self.inline.len() {
+            self.inline[self.len].write(entry);
+            self.len += 1;
+        } else {
+            self.overflow.push(entry);
+        }
+    }
+
+    #[inline]
+    fn pop(&mut self) -> Option<(u32, f32, f32)> {
+        if let Some(e) = self.overflow.pop() {
+            return Some(e);
+        }
+        self.len = self.len.checked_sub(1)?;
+        // SAFETY: slots below `len` were written by `push`.
+        Some(unsafe { self.inline[self.len].assume_init() })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::WalkStack;
+
+    #[test]
+    fn walk_stack_is_last_in_first_out_across_its_heap_overflow() {
+        let mut s = WalkStack::default();
+        for i in 0..100u32 {
+            s.push((i, i as f32, 0.0));
+        }
+        for i in (0..100u32).rev() {
+            assert_eq!(s.pop().map(|e| e.0), Some(i));
+        }
+        assert_eq!(s.pop(), None);
     }
 }

@@ -8,7 +8,11 @@
 //! order-independent), applies Russian roulette and the depth cap to shaded paths and sends
 //! survivors' continuation rays on port `rays`.
 //!
-//! Each sample number in progress has its own film slot (at most [`SLOTS`] at once). A
+//! Each sample number in progress has its own film slot. There are enough slots for
+//! `max_paths_in_flight` paths plus two samples of slack (so a new sample starts while the
+//! last paths of older ones finish), at least [`MIN_SLOTS`], and no more than
+//! [`SLOT_FILM_BYTES`] of slot films allow: on a small image, many samples are under way at
+//! once, which is what keeps chunk batches large out of core. A
 //! sample is complete when all its paths have ended and every light sample it asked for has
 //! come back; its slot is then folded into the main film. Checkpoints hold the main film and
 //! the set of complete samples, so a resumed render computes exactly the missing samples and
@@ -48,8 +52,18 @@ use std::sync::atomic::{AtomicI64, AtomicU32, AtomicU64, Ordering::Relaxed, Orde
 use std::sync::Mutex;
 use std::time::Instant;
 
-/// Sample numbers that may be in progress at once (one film each).
-pub const SLOTS: usize = 3;
+/// Fewest sample numbers in progress at once (one film each).
+pub const MIN_SLOTS: usize = 3;
+/// Memory the slot films may take together, beyond [`MIN_SLOTS`] of them.
+pub const SLOT_FILM_BYTES: u64 = 256 << 20;
+
+/// Film slots for a `width` x `height` render with `cap` paths in flight.
+pub fn slot_count(width: u32, height: u32, cap: u64) -> usize {
+    let pixels = (width as u64 * height as u64).max(1);
+    let wanted = cap.div_ceil(pixels) + 2;
+    let affordable = SLOT_FILM_BYTES / (pixels * Film::BYTES_PER_PIXEL);
+    wanted.min(affordable).max(MIN_SLOTS as u64) as usize
+}
 const FREE: u32 = u32::MAX;
 
 #[derive(Deserialize)]
@@ -209,7 +223,7 @@ impl Control {
 
     /// Claims the slot of sample index `idx`, or false while an older sample holds it.
     fn claim(&self, idx: u32) -> bool {
-        let slot = &self.slots[idx as usize % SLOTS];
+        let slot = &self.slots[idx as usize % self.slots.len()];
         match slot.sample.compare_exchange(FREE, idx, SeqCst, SeqCst) {
             Ok(_) => true,
             Err(current) => current == idx,
@@ -270,7 +284,7 @@ impl Control {
             .checked_sub(self.first_sample)
             .filter(|&i| i < self.spp)
             .ok_or_else(|| format!("message for sample {sample}, outside this render's samples"))?;
-        let slot = &self.slots[idx as usize % SLOTS];
+        let slot = &self.slots[idx as usize % self.slots.len()];
         if slot.sample.load(SeqCst) != idx {
             return Err(format!(
                 "message for sample {sample}, which is not in progress"
@@ -281,7 +295,7 @@ impl Control {
 
     /// Folds sample `idx`'s slot into the main film if the sample is complete.
     fn try_complete(&self, idx: u32) -> Result<(), String> {
-        let slot = &self.slots[idx as usize % SLOTS];
+        let slot = &self.slots[idx as usize % self.slots.len()];
         if slot.finished_paths.load(SeqCst) != self.paths_per_sample()
             || slot.pending_lights.load(SeqCst) != 0
         {
@@ -381,7 +395,7 @@ impl Kernel for Control {
             .port("tiles", std::mem::size_of::<TileRequest>() as u32)
             .port("rays", std::mem::size_of::<RayItem>() as u32)
             .source();
-        let slots = (0..SLOTS)
+        let slots = (0..slot_count(width, height, c.max_paths_in_flight))
             .map(|_| Slot {
                 sample: AtomicU32::new(FREE),
                 film: Film::new(width, height),
@@ -426,16 +440,17 @@ impl Kernel for Control {
             return self.pump(out);
         }
         let pixels = self.width * self.height;
-        let mut rays = Vec::new();
         let mut finished = 0u64;
-        let mut touched = [FREE; SLOTS];
+        let mut touched: Vec<u32> = Vec::new();
         for msg in task.items.cast::<ControlMsg>()? {
             let pixel = msg.next.path.pixel;
             if pixel >= pixels {
                 return Err(format!("message for pixel {pixel}, the image has {pixels}"));
             }
             let (idx, slot) = self.slot_of(msg.next.path.sample)?;
-            touched[idx as usize % SLOTS] = idx;
+            if touched.last() != Some(&idx) {
+                touched.push(idx);
+            }
             slot.film.add(pixel, msg.contribution);
             let ended = match msg.kind {
                 MSG_ESCAPED => true,
@@ -445,7 +460,7 @@ impl Kernel for Control {
                     }
                     match continue_path(msg, self.max_depth, self.seed) {
                         Some(ray) => {
-                            rays.push(ray);
+                            out.push(1, &ray)?;
                             false
                         }
                         None => true,
@@ -462,9 +477,10 @@ impl Kernel for Control {
                 finished += 1;
             }
         }
-        out.extend(1, &rays)?;
         self.in_flight.fetch_sub(finished, Relaxed);
-        for idx in touched.into_iter().filter(|&i| i != FREE) {
+        touched.sort_unstable();
+        touched.dedup();
+        for idx in touched {
             self.try_complete(idx)?;
         }
         let done = self.finished.fetch_add(finished, Relaxed) + finished;
@@ -498,3 +514,20 @@ impl Kernel for Control {
 }
 
 export_kernel!(Control);
+
+#[cfg(test)]
+mod tests {
+    use super::{slot_count, MIN_SLOTS};
+
+    #[test]
+    fn slots_cover_the_paths_in_flight_within_the_film_budget() {
+        // 262144 paths over 16384 pixels: 16 samples under way, plus two of slack.
+        assert_eq!(slot_count(128, 128, 1 << 18), 18);
+        // A large image: one sample covers the cap.
+        assert_eq!(slot_count(512, 512, 1 << 18), MIN_SLOTS);
+        // An 8K image: the budget allows fewer than the minimum, which still holds.
+        assert_eq!(slot_count(7680, 4320, 1 << 24), MIN_SLOTS);
+        // A tiny image with a huge cap: bounded by the film budget (24 bytes a pixel).
+        assert_eq!(slot_count(64, 64, 1 << 40), (256 << 20) / (64 * 64 * 24));
+    }
+}

@@ -69,7 +69,6 @@ impl Kernel for LightSample {
 
     fn execute(&self, task: &Task<'_>, out: &mut Outputs<'_>) -> Result<(), String> {
         let hits = task.items.cast::<HitItem>()?;
-        let (mut shadows, mut occluded) = (Vec::new(), Vec::new());
         if task.chunk.is_none() {
             // No lights in the scene: every sample is dark.
             for h in hits {
@@ -78,19 +77,18 @@ impl Kernel for LightSample {
                     ..Default::default()
                 };
                 m.next.path = h.path;
-                occluded.push(m);
+                out.push(1, &m)?;
             }
-            return out.extend(1, &occluded);
+            return Ok(());
         }
         let table = LightTable::parse(task.static_data)?;
         for h in hits {
             match sample_light(h, &table, &self.shading)? {
-                Ok(s) => shadows.push(s),
-                Err(m) => occluded.push(m),
+                Ok(s) => out.push(0, &s)?,
+                Err(m) => out.push(1, &m)?,
             }
         }
-        out.extend(0, &shadows)?;
-        out.extend(1, &occluded)
+        Ok(())
     }
 }
 

@@ -85,25 +85,25 @@ impl Kernel for RayTrace {
             return out.extend(2, &msgs);
         };
         let chunk = self.checked.view(chunk_id, task.static_data)?;
-        let (mut hits, mut onward, mut gone) = (Vec::new(), Vec::new(), Vec::new());
         for item in rays {
             let t1 = self.partition.exit(chunk_id, &item.ray)?;
             match chunk.closest_hit(&item.ray, t1.min(item.ray.t_max)) {
-                Some(hit) => hits.push(make_hit(item, &chunk, &hit)),
+                Some(hit) => out.push(0, &make_hit(item, &chunk, &hit))?,
                 // The queue filter finds the next chunk (or none, and the ray escapes).
-                None if t1 < item.ray.t_max => onward.push(RayItem {
-                    ray: Ray {
-                        t_enter: t1,
-                        ..item.ray
+                None if t1 < item.ray.t_max => out.push(
+                    1,
+                    &RayItem {
+                        ray: Ray {
+                            t_enter: t1,
+                            ..item.ray
+                        },
+                        ..*item
                     },
-                    ..*item
-                }),
-                None => gone.push(escaped(item)),
+                )?,
+                None => out.push(2, &escaped(item))?,
             }
         }
-        out.extend(0, &hits)?;
-        out.extend(1, &onward)?;
-        out.extend(2, &gone)
+        Ok(())
     }
 
     fn post_filter(

@@ -59,16 +59,13 @@ impl Kernel for Shade {
 
     fn execute(&self, task: &Task<'_>, out: &mut Outputs<'_>) -> Result<(), String> {
         let hits = task.items.cast::<HitItem>()?;
-        let mut results = Vec::with_capacity(hits.len());
-        let mut requests = Vec::new();
         for h in hits {
-            results.push(shade(h, &self.0)?);
+            out.push(0, &shade(h, &self.0)?)?;
             if wants_light_sample(h, &self.0)? {
-                requests.push(*h);
+                out.push(1, h)?;
             }
         }
-        out.extend(0, &results)?;
-        out.extend(1, &requests)
+        Ok(())
     }
 }
 

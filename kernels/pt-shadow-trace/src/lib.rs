@@ -65,28 +65,29 @@ impl Kernel for ShadowTrace {
             return out.extend(0, &msgs);
         };
         let chunk = self.checked.view(chunk_id, task.static_data)?;
-        let (mut results, mut onward) = (Vec::new(), Vec::new());
         for s in segments {
             let t1 = self.partition.exit(chunk_id, &s.ray)?;
             if chunk.any_hit(&s.ray, t1.min(s.ray.t_max)) {
-                results.push(shadow_result(s, true));
+                out.push(0, &shadow_result(s, true))?;
                 continue;
             }
             // The queue filter finds the next chunk (or none, and the segment is clear).
             if t1 < s.ray.t_max {
-                onward.push(ShadowItem {
-                    ray: Ray {
-                        t_enter: t1,
-                        ..s.ray
+                out.push(
+                    1,
+                    &ShadowItem {
+                        ray: Ray {
+                            t_enter: t1,
+                            ..s.ray
+                        },
+                        ..*s
                     },
-                    ..*s
-                });
+                )?;
             } else {
-                results.push(shadow_result(s, false));
+                out.push(0, &shadow_result(s, false))?;
             }
         }
-        out.extend(0, &results)?;
-        out.extend(1, &onward)
+        Ok(())
     }
 }
 
