@@ -8,6 +8,7 @@
 //! - [`pipeline`]: the JSON schema, `--set` overrides, structural validation;
 //! - [`plugin`]: library lookup, ABI checks, the safe host side of the entry points;
 //! - [`static_data`]: the manifest and verified chunk reads;
+//! - `chunk_memory`: the mapped, recycled buffers resident chunks live in;
 //! - [`cache`]: the RAM tier of the static-data cache (budget, pins, eviction);
 //! - [`scheduler`]: tags, categories (Table 1) and the pick;
 //! - [`engine`]: job buffer, queueing and execution threads, routing, termination;
@@ -15,6 +16,7 @@
 //! - [`stats`]: counters, the statistics document and the trace.
 
 pub mod cache;
+mod chunk_memory;
 pub mod engine;
 pub mod error;
 pub mod gpu;

@@ -41,12 +41,8 @@ pub struct StorageOptions {
     pub mbps: f64,
 }
 
-/// Page-aligned storage for direct I/O.
-#[derive(Clone, Copy)]
-#[repr(C, align(4096))]
-struct Page([u8; PAGE]);
-
-const PAGE: usize = 4096;
+use crate::chunk_memory::{Bin, PageBuf, PAGE};
+use std::sync::Arc;
 
 /// Manifest format version this build reads.
 pub const MANIFEST_VERSION: u32 = 1;
@@ -93,23 +89,32 @@ impl ChunkEntry {
     }
 }
 
-/// A chunk loaded into RAM: the whole file in a page-aligned buffer.
+/// A chunk loaded into RAM: the whole file in a page-aligned buffer, which goes back to the
+/// static data's [`Bin`] when the chunk is dropped.
 pub struct ChunkData {
-    pages: Vec<Page>,
+    buf: Option<PageBuf>,
     len: usize,
+    bin: Arc<Bin>,
 }
 
 impl ChunkData {
     /// The payload (16-byte aligned: it starts 64 bytes into a page).
     pub fn payload(&self) -> &[u8] {
-        // SAFETY: pages holds at least len initialised bytes.
-        let all = unsafe { std::slice::from_raw_parts(self.pages.as_ptr().cast::<u8>(), self.len) };
-        &all[HEADER_LEN..]
+        let all = self.buf.as_ref().map_or(&[][..], |b| b.as_slice());
+        &all[HEADER_LEN..self.len]
     }
 
     /// Bytes held.
     pub fn resident_bytes(&self) -> u64 {
         self.len as u64
+    }
+}
+
+impl Drop for ChunkData {
+    fn drop(&mut self) {
+        if let Some(buf) = self.buf.take() {
+            self.bin.give(buf);
+        }
     }
 }
 
@@ -125,6 +130,8 @@ pub struct StaticData {
     /// When the bandwidth cap next lets a read finish.
     throttle: Mutex<Instant>,
     direct_unsupported: std::sync::atomic::AtomicBool,
+    /// Buffers of dropped chunks, for the next reads (two of the largest chunk).
+    bin: Arc<Bin>,
 }
 
 impl StaticData {
@@ -137,6 +144,7 @@ impl StaticData {
             options: StorageOptions::default(),
             throttle: Mutex::new(Instant::now()),
             direct_unsupported: Default::default(),
+            bin: Arc::new(Bin::new(0)),
         }
     }
 
@@ -187,6 +195,7 @@ impl StaticData {
                 checksum,
             });
         }
+        let largest = chunks.iter().map(|c| c.resident_bytes()).max().unwrap_or(0);
         Ok(StaticData {
             manifest_path,
             chunks,
@@ -194,6 +203,8 @@ impl StaticData {
             options: StorageOptions::default(),
             throttle: Mutex::new(Instant::now()),
             direct_unsupported: Default::default(),
+            // One page more per chunk than its bytes: see `read`.
+            bin: Arc::new(Bin::new(2 * (largest as usize + 2 * PAGE))),
         })
     }
 
@@ -263,11 +274,11 @@ impl StaticData {
         let len = entry.resident_bytes() as usize;
         // One page more than needed, so that even a direct read of the last partial page and
         // the probe for trailing bytes below have room.
-        let mut pages = vec![Page([0; PAGE]); len.div_ceil(PAGE) + 1];
-        // SAFETY: Page is plain bytes; the view covers the allocation.
-        let bytes = unsafe {
-            std::slice::from_raw_parts_mut(pages.as_mut_ptr().cast::<u8>(), pages.len() * PAGE)
-        };
+        let mut buf = self
+            .bin
+            .take(len + PAGE)
+            .map_err(|e| fail(format!("cannot map {len} bytes: {e}")))?;
+        let bytes = buf.as_mut_slice();
         let mut filled = 0;
         // Direct reads must be whole pages into page-aligned memory: ask for the rest of the
         // buffer and let the file's end shorten the last read.
@@ -309,6 +320,10 @@ impl StaticData {
             )));
         }
         self.throttle(filled as u64, started);
-        Ok(ChunkData { pages, len })
+        Ok(ChunkData {
+            buf: Some(buf),
+            len,
+            bin: self.bin.clone(),
+        })
     }
 }
