@@ -302,6 +302,7 @@ impl Engine {
         let (prefetch_tx, prefetch_rx) = crossbeam_channel::unbounded::<u32>();
         let prefetch = self.pipeline.storage.prefetch && !self.data.chunks.is_empty();
         let shared = Shared {
+            backlog: rx.clone(),
             prefetch: prefetch.then_some(prefetch_tx),
             engine: self,
             cache,
@@ -529,6 +530,8 @@ struct Shared<'e> {
     start: Instant,
     /// Where the scheduler sends chunks to read ahead (`storage.prefetch`).
     prefetch: Option<Sender<u32>>,
+    /// The job buffer's receiving end, for execution threads that help drain it.
+    backlog: Receiver<Job>,
 }
 
 /// The host side of a task's output ports.
@@ -1185,6 +1188,20 @@ impl Shared<'_> {
         for job in jobs {
             tx.send(job)
                 .expect("queueing threads outlive execution threads");
+        }
+        self.drain_backlog();
+    }
+
+    /// With the transient pool over its capacity, queues jobs on this thread until it is not
+    /// (or the job buffer is empty). Jobs in the buffer cannot be spilled, only queued ones
+    /// can: when executions outpace the queueing threads, producers must help them, or the
+    /// buffer grows without bound (it held 450 MB against a 64 MiB spill threshold).
+    fn drain_backlog(&self) {
+        while self.pool.in_use() > self.pool.capacity() {
+            match self.backlog.try_recv() {
+                Ok(job) => self.queue_job(job),
+                Err(_) => return,
+            }
         }
     }
 

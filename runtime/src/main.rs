@@ -116,7 +116,20 @@ enum SplitArg {
     Median,
 }
 
+/// Serves allocations of 1 MiB and more (transient buffers of big batches) from mappings of
+/// their own, returned to the system when freed. glibc otherwise raises this threshold
+/// after the first such free and keeps later ones in its heap, where freed memory is not
+/// given back: an out-of-core run's resident size then creeps past its budgets.
+fn fixed_mmap_threshold() {
+    #[cfg(all(target_os = "linux", target_env = "gnu"))]
+    // SAFETY: mallopt only changes allocator tuning; called before any thread starts.
+    unsafe {
+        libc::mallopt(libc::M_MMAP_THRESHOLD, 1 << 20);
+    }
+}
+
 fn main() -> ExitCode {
+    fixed_mmap_threshold();
     init_logging();
     let cli = Cli::parse();
     match run(cli) {

@@ -13,11 +13,15 @@ Needs root (cgroup v1 memory controller at /sys/fs/cgroup/memory, /proc/sys/vm/d
 A baseline run that exceeds BASELINE_FACTOR x outcore's time on the same scene is stopped
 and reported as "more than" that time. `--throttle-mbps` / `--throttle-iops` cap the disk for
 both engines alike (cgroup v1 blkio), to reproduce a slower storage system such as the
-paper's 220 MB/s RAID on a fast disk.
+paper's 220 MB/s RAID on a fast disk. `--read-ahead-kb` sets the disk's read-ahead for the
+runs (restored afterwards): demand paging reads that much around every fault, so a virtual
+disk configured with a large read-ahead hides the cost of random page faults; the Linux
+default is 128.
 
 Usage: tests/bench/scaling.py [--limit-mb 1024] [--sizes 1e6,4e6,16e6,64e6,128e6]
        [--res 128] [--spp 4] [--sweep-spp 4,16,64,256,1024] [--sweep-size 16e6]
-       [--baseline-factor 12] [--out target/bench/scaling.json]
+       [--baseline-factor 12] [--throttle-mbps M] [--throttle-iops N] [--read-ahead-kb K]
+       [--append] [--out target/bench/scaling.json]
 """
 
 import argparse
@@ -58,6 +62,17 @@ def scene(triangles, res):
 
 def data_bytes(static):
     return sum(f.stat().st_size for f in static.iterdir() if f.name.startswith("chunk"))
+
+
+def read_ahead_file(path):
+    """The read-ahead setting of the disk holding `path`."""
+    st = os.stat(path)
+    dev = Path(f"/sys/dev/block/{os.major(st.st_dev)}:{os.minor(st.st_dev)}").resolve()
+    for d in (dev, dev.parent):
+        f = d / "queue" / "read_ahead_kb"
+        if f.exists():
+            return f
+    sys.exit(f"no read_ahead_kb for the disk of {path} under {dev}")
 
 
 def drop_caches():
@@ -116,15 +131,15 @@ def limited_run(cmd, limit_bytes, timeout):
 
 def render_cmd(static, engine, spp, cache_mb, threads, stats, in_flight=0):
     """The render; `in_flight` > 0 lets that many paths be under way, with transient queues
-    spilling to disk past 64 MiB."""
+    spilling to disk past 32 MiB."""
     cmd = [BIN, "render", static, "--spp", spp, "--threads", threads, "--gpus", "0",
            "--engine", engine, "--out", BENCH / "scaling.exr", "--force", "--stats", stats]
     if engine == "pipeline":
         cmd += ["--ram-cache-mb", cache_mb, "--page-cache", "drop"]
         if in_flight:
             cmd += ["--set", f"kernels.control.config.max_paths_in_flight={in_flight}",
-                    "--set", f"pools.transient_bytes={256 << 20}",
-                    "--set", f"pools.spill_above_bytes={64 << 20}",
+                    "--set", f"pools.transient_bytes={128 << 20}",
+                    "--set", f"pools.spill_above_bytes={32 << 20}",
                     "--set", f"pools.spill_dir={BENCH}"]
         else:
             cmd += ["--set", "pools.transient_bytes=134217728"]
@@ -155,9 +170,17 @@ def main():
                     help="add to the results already in --out instead of replacing them")
     ap.add_argument("--throttle-mbps", type=float, default=0)
     ap.add_argument("--throttle-iops", type=int, default=0)
+    ap.add_argument("--read-ahead-kb", type=int, default=0,
+                    help="the disk's read-ahead during the runs (0: leave it as it is)")
     ap.add_argument("--out", default=str(BENCH / "scaling.json"))
     a = ap.parse_args()
     BENCH.mkdir(parents=True, exist_ok=True)
+    ra_file = read_ahead_file(BENCH)
+    ra_before = int(ra_file.read_text())
+    if a.read_ahead_kb:
+        ra_file.write_text(f"{a.read_ahead_kb}\n")
+        import atexit
+        atexit.register(lambda: ra_file.write_text(f"{ra_before}\n"))
     if a.throttle_mbps or a.throttle_iops:
         st = os.stat(BENCH)
         THROTTLE.update(dev=f"{os.major(st.st_dev)}:{os.minor(st.st_dev)}",
@@ -171,6 +194,7 @@ def main():
     results = {"date": time.strftime("%Y-%m-%d"), "limit_bytes": limit,
                "ram_cache_mb": cache_mb, "res": a.res, "spp": a.spp, "threads": threads,
                "throttle": {"mbps": a.throttle_mbps, "iops": a.throttle_iops},
+               "read_ahead_kb": a.read_ahead_kb or ra_before,
                "machine": {"cpus": threads,
                            "ram_bytes": os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")},
                "scaling": [], "spp_sweep": []}
@@ -180,6 +204,7 @@ def main():
         results["spp_sweep"] = old.get("spp_sweep", [])
     throttled = (f", disk capped at {a.throttle_mbps:g} MB/s and {a.throttle_iops} IOPS for both"
                  if THROTTLE else "")
+    throttled += f", read-ahead {a.read_ahead_kb or ra_before} KiB"
     print(f"## Scaling under a {a.limit_mb} MiB memory limit ({a.res}x{a.res}, {a.spp} spp, "
           f"{threads} threads, outcore RAM cache {cache_mb} MiB{throttled})\n")
     print("| triangles | chunk data MB | data / limit | engine | wall s | vs outcore | "
@@ -207,7 +232,7 @@ def main():
     print(f"\n## Throughput against spp ({int(float(a.sweep_size)):,} triangles, "
           f"{data_bytes(static) / 1e6:.0f} MB, same limit)\n")
     print(f"paths in flight: {a.sweep_in_flight or 262144}"
-          f"{', queues spilling to disk past 64 MiB' if a.sweep_in_flight else ''}\n")
+          f"{', queues spilling to disk past 32 MiB' if a.sweep_in_flight else ''}\n")
     print("| spp | wall s | Mrays/s |")
     print("|---|---|---|")
     for spp in [int(s) for s in a.sweep_spp.split(",") if s]:

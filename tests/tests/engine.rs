@@ -382,6 +382,39 @@ fn storage_policies_read_the_same_data_and_the_bandwidth_cap_holds() {
 }
 
 #[test]
+fn executions_that_outpace_the_queueing_thread_help_it_so_the_job_buffer_stays_bounded() {
+    let dir = scratch("backlog");
+    let count = 200_000u64;
+    // The relay emits 8 copies of every item and the sink's queue filter is slow, so relay
+    // output piles up in the job buffer waiting for the one queueing thread: 4.6 MB at peak
+    // with a 1 MiB pool before executions helped drain it, about 2 MB since.
+    let p = json!({
+        "processors": {"cpu_threads": 2},
+        "queueing_threads": 1,
+        "pools": {"transient_bytes": 1 << 20},
+        "kernels": [
+            {"name": "src", "plugin": "fixture_relay", "config": {"mode": "source", "count": count, "batch": 4000}},
+            {"name": "relay", "plugin": "fixture_relay", "config": {"mode": "relay", "fanout": 8, "max_batch": 4000}},
+            {"name": "sink", "plugin": "fixture_relay", "config": {"mode": "sink", "queue_sleep_us": 2000}}
+        ],
+        "edges": [{"from": "src.out", "to": "relay"}, {"from": "relay.out", "to": "sink"}]
+    });
+    let r = run(p, &dir).unwrap();
+    let sink = report(&r.stats, "sink");
+    let sum: u64 = (0..count).sum();
+    assert_eq!(
+        (sink["items"].as_u64(), sink["sum"].as_u64()),
+        (Some(8 * count), Some(8 * sum))
+    );
+    let peak = r.stats["pool"]["peak_in_use_bytes"].as_u64().unwrap();
+    assert!(
+        peak < 3 << 20,
+        "the job buffer grew past the pool's budget: peak {peak} bytes"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
 fn queues_spill_to_disk_past_their_threshold_and_every_item_comes_back() {
     let dir = scratch("spill");
     let count = 400_000u64;
