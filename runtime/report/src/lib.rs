@@ -455,6 +455,21 @@ fn fig6_reads(s: &Spans) -> DrawResult<String> {
 /// A named series of points, and those of its points that are lower bounds.
 type BoundedSeries = (String, Vec<(f64, f64)>, Vec<(f64, f64)>);
 
+/// A log axis's tick value with at most three significant digits and no float noise
+/// (`0.30000000000000004` is `0.3`).
+fn tick_label(v: f64) -> String {
+    if v == 0.0 || !v.is_finite() {
+        return format!("{v}");
+    }
+    let digits = (2 - v.abs().log10().floor() as i32).max(0) as usize;
+    let s = format!("{v:.digits$}");
+    if s.contains('.') {
+        s.trim_end_matches('0').trim_end_matches('.').to_owned()
+    } else {
+        s
+    }
+}
+
 fn log_chart(
     series: &[BoundedSeries],
     x: (f64, f64),
@@ -476,6 +491,8 @@ fn log_chart(
             .configure_mesh()
             .x_desc(x_desc)
             .y_desc(y_desc)
+            .x_label_formatter(&|v| tick_label(*v))
+            .y_label_formatter(&|v| tick_label(*v))
             .draw()
             .map_err(err)?;
         for (i, (name, pts, lower_bounds)) in series.iter().enumerate() {
@@ -610,6 +627,14 @@ fn fig8(bench: &Value) -> DrawResult<String> {
 mod tests {
     use super::*;
     use serde_json::json;
+
+    #[test]
+    fn tick_labels_have_no_float_noise() {
+        assert_eq!(tick_label(0.1 + 0.2), "0.3");
+        assert_eq!(tick_label(1000.0), "1000");
+        assert_eq!(tick_label(12.5), "12.5");
+        assert_eq!(tick_label(0.0123), "0.0123");
+    }
 
     #[test]
     fn missing_inputs_are_named_not_fatal() {
