@@ -11,7 +11,7 @@
 //! Each sample number in progress has its own film slot. There are enough slots for
 //! `max_paths_in_flight` paths plus two samples of slack (so a new sample starts while the
 //! last paths of older ones finish), at least [`MIN_SLOTS`], and no more than
-//! [`SLOT_FILM_BYTES`] of slot films allow: on a small image, many samples are under way at
+//! [`SLOT_FILM_BYTES`] of slot films or [`MAX_SLOTS`] allow: on a small image, many samples are under way at
 //! once, which is what keeps chunk batches large out of core. A
 //! sample is complete when all its paths have ended and every light sample it asked for has
 //! come back; its slot is then folded into the main film. Checkpoints hold the main film and
@@ -56,13 +56,18 @@ use std::time::Instant;
 pub const MIN_SLOTS: usize = 3;
 /// Memory the slot films may take together, beyond [`MIN_SLOTS`] of them.
 pub const SLOT_FILM_BYTES: u64 = 256 << 20;
+/// Most sample numbers in progress at once, however small the image.
+pub const MAX_SLOTS: usize = 1024;
 
 /// Film slots for a `width` x `height` render with `cap` paths in flight.
 pub fn slot_count(width: u32, height: u32, cap: u64) -> usize {
     let pixels = (width as u64 * height as u64).max(1);
     let wanted = cap.div_ceil(pixels) + 2;
     let affordable = SLOT_FILM_BYTES / (pixels * Film::BYTES_PER_PIXEL);
-    wanted.min(affordable).max(MIN_SLOTS as u64) as usize
+    wanted
+        .min(affordable)
+        .min(MAX_SLOTS as u64)
+        .max(MIN_SLOTS as u64) as usize
 }
 const FREE: u32 = u32::MAX;
 
@@ -517,7 +522,7 @@ export_kernel!(Control);
 
 #[cfg(test)]
 mod tests {
-    use super::{slot_count, MIN_SLOTS};
+    use super::{slot_count, MAX_SLOTS, MIN_SLOTS};
 
     #[test]
     fn slots_cover_the_paths_in_flight_within_the_film_budget() {
@@ -527,7 +532,12 @@ mod tests {
         assert_eq!(slot_count(512, 512, 1 << 18), MIN_SLOTS);
         // An 8K image: the budget allows fewer than the minimum, which still holds.
         assert_eq!(slot_count(7680, 4320, 1 << 24), MIN_SLOTS);
-        // A tiny image with a huge cap: bounded by the film budget (24 bytes a pixel).
-        assert_eq!(slot_count(64, 64, 1 << 40), (256 << 20) / (64 * 64 * 24));
+        // A small image with a huge cap: bounded by the film budget (24 bytes a pixel)...
+        assert_eq!(
+            slot_count(128, 128, 1 << 40),
+            (256 << 20) / (128 * 128 * 24)
+        );
+        // ... and a tiny one by the slot cap.
+        assert_eq!(slot_count(1, 1, 1 << 40), MAX_SLOTS);
     }
 }
