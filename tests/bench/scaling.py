@@ -20,7 +20,7 @@ default is 128.
 
 Usage: tests/bench/scaling.py [--limit-mb 1024] [--sizes 1e6,4e6,16e6,64e6,128e6]
        [--res 128] [--spp 4] [--sweep-spp 4,16,64,256,1024] [--sweep-size 16e6]
-       [--baseline-factor 12] [--throttle-mbps M] [--throttle-iops N] [--read-ahead-kb K]
+       [--baseline-factor 12] [--in-flight N] [--throttle-mbps M] [--throttle-iops N] [--read-ahead-kb K]
        [--append] [--out target/bench/scaling.json]
 """
 
@@ -164,6 +164,8 @@ def main():
     ap.add_argument("--sweep-spp", default="4,16,64,256,1024")
     ap.add_argument("--sweep-size", default="16e6")
     ap.add_argument("--baseline-factor", type=float, default=12.0)
+    ap.add_argument("--in-flight", type=int, default=0,
+                    help="paths in flight for the scaling rows, spilling queues to disk (0: default cap)")
     ap.add_argument("--sweep-in-flight", type=int, default=0,
                     help="paths in flight for the spp sweep, spilling queues to disk (0: default cap)")
     ap.add_argument("--append", action="store_true",
@@ -193,6 +195,7 @@ def main():
     stats = BENCH / "scaling-stats.json"
     results = {"date": time.strftime("%Y-%m-%d"), "limit_bytes": limit,
                "ram_cache_mb": cache_mb, "res": a.res, "spp": a.spp, "threads": threads,
+               "in_flight": a.in_flight or 262144,
                "throttle": {"mbps": a.throttle_mbps, "iops": a.throttle_iops},
                "read_ahead_kb": a.read_ahead_kb or ra_before,
                "machine": {"cpus": threads,
@@ -205,6 +208,8 @@ def main():
     throttled = (f", disk capped at {a.throttle_mbps:g} MB/s and {a.throttle_iops} IOPS for both"
                  if THROTTLE else "")
     throttled += f", read-ahead {a.read_ahead_kb or ra_before} KiB"
+    if a.in_flight:
+        throttled += f", {a.in_flight} paths in flight with queues spilling past 32 MiB"
     print(f"## Scaling under a {a.limit_mb} MiB memory limit ({a.res}x{a.res}, {a.spp} spp, "
           f"{threads} threads, outcore RAM cache {cache_mb} MiB{throttled})\n")
     print("| triangles | chunk data MB | data / limit | engine | wall s | vs outcore | "
@@ -214,8 +219,8 @@ def main():
         static = scene(size, a.res)
         db = data_bytes(static)
         row = {"triangles": size, "data_bytes": db}
-        ours = limited_run(render_cmd(static, "pipeline", a.spp, cache_mb, threads, stats),
-                           limit, 24 * 3600)
+        ours = limited_run(render_cmd(static, "pipeline", a.spp, cache_mb, threads, stats,
+                                      a.in_flight), limit, 24 * 3600)
         ours["rays"] = rays(stats)
         base = limited_run(render_cmd(static, "incore", a.spp, cache_mb, threads, stats),
                            limit, max(60.0, a.baseline_factor * ours["wall_s"]))
