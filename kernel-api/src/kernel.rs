@@ -350,17 +350,14 @@ impl<'a> Outputs<'a> {
     }
 
     fn flush_port(&mut self, port: usize) -> Result<(), String> {
-        let Some(stage) = self.staged.get_mut(port) else {
-            return Ok(());
-        };
-        if stage.is_empty() {
+        if self.staged.get(port).is_none_or(Vec::is_empty) {
             return Ok(());
         }
-        let stage = std::mem::take(stage);
+        // Out of `self` while `reserve` borrows it; the allocation is put back for reuse.
+        let mut stage = std::mem::take(&mut self.staged[port]);
         let size = self.port_sizes[port] as usize;
-        let dst = self.reserve(port, stage.len() / size, size)?;
-        dst.copy_from_slice(&stage);
-        let mut stage = stage;
+        self.reserve(port, stage.len() / size, size)?
+            .copy_from_slice(&stage);
         stage.clear();
         self.staged[port] = stage;
         Ok(())
@@ -498,5 +495,55 @@ pub trait Kernel: Send + Sync + Sized + 'static {
     /// Called once after the run; the returned JSON text lands in the run's statistics.
     fn finish(&self) -> Result<Option<String>, String> {
         Ok(None)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use core::ffi::c_void;
+
+    /// A host sink that appends every reservation to one byte vector per port.
+    unsafe extern "C" fn reserve(ctx: *mut c_void, port: u32, count: u64) -> *mut u8 {
+        // SAFETY: ctx is the Vec<Vec<u8>> the test passes; one port of 8-byte items.
+        let ports = unsafe { &mut *ctx.cast::<Vec<Vec<u8>>>() };
+        let buf = &mut ports[port as usize];
+        let start = buf.len();
+        buf.resize(start + count as usize * 8, 0);
+        buf[start..].as_mut_ptr()
+    }
+
+    #[test]
+    fn pushed_and_extended_items_reach_the_host_in_order() {
+        let mut host: Vec<Vec<u8>> = vec![Vec::new()];
+        let mut writer = OutputWriter {
+            ctx: (&mut host as *mut Vec<Vec<u8>>).cast(),
+            reserve,
+            source_state: 0,
+            reserved: 0,
+            progress_done: 0,
+            progress_total: 0,
+        };
+        let sizes = [8u32];
+        let mut out = Outputs::new(&mut writer, &sizes);
+        // More than one stage's worth (16 KiB = 2048 items), then a slice, then more.
+        for v in 0..3000u64 {
+            out.push(0, &v).unwrap();
+        }
+        out.extend(0, &(3000..3100u64).collect::<Vec<_>>()).unwrap();
+        for v in 3100..3200u64 {
+            out.push(0, &v).unwrap();
+        }
+        assert!(
+            out.push(0, &1u32).is_err(),
+            "a 4-byte item on an 8-byte port"
+        );
+        assert!(out.push(1, &1u64).is_err(), "an undeclared port");
+        out.flush().unwrap();
+        let got: Vec<u64> = host[0]
+            .chunks_exact(8)
+            .map(|c| u64::from_le_bytes(c.try_into().unwrap()))
+            .collect();
+        assert_eq!(got, (0..3200u64).collect::<Vec<_>>());
     }
 }

@@ -368,13 +368,13 @@ impl GeometryChunk<'_> {
         let mut best: Option<Hit> = None;
         let mut limit = t_max;
         let root = self.nodes.first()?;
-        let mut t_root = br.enter(root, limit)?;
+        let mut t_node = br.enter(root, limit)?;
         // Uninitialized: zeroing 1 KiB per ray would cost as much as a short traversal.
         let mut stack = [const { MaybeUninit::<(u32, f32)>::uninit() }; STACK];
         let mut top = 0;
         let mut node = root;
         loop {
-            if t_root <= limit {
+            if t_node <= limit {
                 if node.prim_count > 0 {
                     for i in node.first..node.first + node.prim_count {
                         if let Some((t, b1, b2)) = intersect(&self.tris[i as usize], org, dir) {
@@ -406,7 +406,7 @@ impl GeometryChunk<'_> {
                     };
                     if let Some((n, t)) = next {
                         node = &self.nodes[n as usize];
-                        t_root = t;
+                        t_node = t;
                         continue;
                     }
                 }
@@ -418,7 +418,7 @@ impl GeometryChunk<'_> {
             // SAFETY: slots below the stack top were written above.
             let (n, t) = unsafe { stack[top].assume_init() };
             node = &self.nodes[n as usize];
-            t_root = t;
+            t_node = t;
         }
     }
 
