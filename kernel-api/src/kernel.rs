@@ -402,13 +402,26 @@ impl<'a> Outputs<'a> {
             Some(&declared) if declared as usize == size && size > 0 => {}
             _ => return self.extend(port, core::slice::from_ref(item)),
         }
-        let stage = &mut self.staged[port];
-        if stage.capacity() == 0 {
-            stage.reserve_exact(STAGE_BYTES.max(size));
-        }
-        stage.extend_from_slice(bytemuck::bytes_of(item));
-        if stage.len() + size > stage.capacity() {
+        if self.staged[port].capacity() - self.staged[port].len() < size {
             self.flush_port(port)?;
+            let stage = &mut self.staged[port];
+            if stage.capacity() < size {
+                stage.reserve_exact(STAGE_BYTES.max(size));
+            }
+        }
+        let stage = &mut self.staged[port];
+        let len = stage.len();
+        // A typed store, not `extend_from_slice`: the compiler inlines a fixed-size copy
+        // where the slice version calls `memmove` for every item.
+        // SAFETY: at least `size` bytes of spare capacity are checked above, and `T: Pod`
+        // may be stored at any alignment.
+        unsafe {
+            stage
+                .as_mut_ptr()
+                .add(len)
+                .cast::<T>()
+                .write_unaligned(*item);
+            stage.set_len(len + size);
         }
         Ok(())
     }

@@ -192,9 +192,17 @@ fn chunk_bvh_closest_hit_equals_brute_force() {
         let chunk = data.read(cell.chunk.unwrap()).unwrap();
         let g = GeometryChunk::parse(chunk.payload()).unwrap();
         let (min, max) = (Glam::from(cell.min), Glam::from(cell.max));
-        for _ in 0..300 {
+        for i in 0..400 {
             let org = min + (max - min) * Glam::new(u(), u(), u());
-            let dir = Glam::new(u() - 0.5, u() - 0.5, u() - 0.5).normalize();
+            let mut dir = Glam::new(u() - 0.5, u() - 0.5, u() - 0.5);
+            // A quarter of the rays run parallel to one or two axes: box tests then meet
+            // zero direction components.
+            match i % 8 {
+                0 => dir.x = 0.0,
+                1 => (dir.y, dir.z) = (-0.0, 0.0),
+                _ => {}
+            }
+            let dir = dir.normalize();
             let ray = Ray {
                 org: org.into(),
                 t_enter: 0.0,
@@ -215,7 +223,7 @@ fn chunk_bvh_closest_hit_equals_brute_force() {
             tested += 1;
         }
     }
-    assert!(tested > 1000);
+    assert!(tested > 1300);
 }
 
 #[test]

@@ -330,28 +330,51 @@ struct BoxRay {
 }
 
 impl BoxRay {
+    /// `dir`'s inverse is clamped to finite values (a zero component gives `±f32::MAX`), so
+    /// `(bound - org) * inv` is never `0 * inf = NaN`: the box test can then use plain
+    /// compare-and-select min/max, one instruction each, instead of `f32::min`'s NaN rules.
     #[inline]
-    fn new(org: Vec3, inv: Vec3) -> BoxRay {
+    fn new(org: Vec3, dir: Vec3) -> BoxRay {
+        let inv = inv_dir(dir).clamp(Vec3::splat(-f32::MAX), Vec3::splat(f32::MAX));
         BoxRay {
             org: org.into(),
             inv: inv.into(),
         }
     }
 
-    /// The entry distance into `n`'s box when the ray meets it within `[0, t_max]`: the
-    /// same arithmetic as [`slab`] (an axis where `0 * inf = NaN` does not bound the ray,
-    /// as `f32::min`/`max` ignore NaN), written per axis so it stays in registers.
+    /// The entry distance into `n`'s box when the ray meets it within `[0, t_max]`, written
+    /// per axis so it stays in registers.
     #[inline(always)]
     fn enter(&self, n: &BvhNode, t_max: f32) -> Option<f32> {
-        let mut t0 = f32::NEG_INFINITY;
-        let mut t1 = f32::INFINITY;
+        let mut t0 = 0.0f32;
+        let mut t1 = t_max;
         for a in 0..3 {
             let lo = (n.min[a] - self.org[a]) * self.inv[a];
             let hi = (n.max[a] - self.org[a]) * self.inv[a];
-            t0 = t0.max(lo.min(hi));
-            t1 = t1.min(lo.max(hi));
+            t0 = max_fast(t0, min_fast(lo, hi));
+            t1 = min_fast(t1, max_fast(lo, hi));
         }
-        (t0 <= t1 && t1 >= 0.0 && t0 <= t_max).then_some(t0)
+        (t0 <= t1).then_some(t0)
+    }
+}
+
+/// `min` for operands that are never NaN: a single `minss`.
+#[inline(always)]
+fn min_fast(a: f32, b: f32) -> f32 {
+    if a < b {
+        a
+    } else {
+        b
+    }
+}
+
+/// `max` for operands that are never NaN: a single `maxss`.
+#[inline(always)]
+fn max_fast(a: f32, b: f32) -> f32 {
+    if a > b {
+        a
+    } else {
+        b
     }
 }
 
@@ -364,7 +387,7 @@ impl GeometryChunk<'_> {
     /// traversal order, which is fixed by the chunk, so the answer is deterministic.
     pub fn closest_hit(&self, ray: &Ray, t_max: f32) -> Option<Hit> {
         let (org, dir) = (Vec3::from(ray.org), Vec3::from(ray.dir));
-        let br = BoxRay::new(org, inv_dir(dir));
+        let br = BoxRay::new(org, dir);
         let mut best: Option<Hit> = None;
         let mut limit = t_max;
         let root = self.nodes.first()?;
@@ -425,7 +448,7 @@ impl GeometryChunk<'_> {
     /// True when any triangle is hit with `0 < t < t_max`.
     pub fn any_hit(&self, ray: &Ray, t_max: f32) -> bool {
         let (org, dir) = (Vec3::from(ray.org), Vec3::from(ray.dir));
-        let br = BoxRay::new(org, inv_dir(dir));
+        let br = BoxRay::new(org, dir);
         let Some(root) = self.nodes.first() else {
             return false;
         };

@@ -53,15 +53,19 @@ fn power_heuristic(a: f32, b: f32) -> f32 {
     }
 }
 
-/// The camera rays of a tile request, one per pixel, for its sample number.
-pub fn eye_rays(req: &TileRequest, camera: &Camera, seed: u32, out: &mut Vec<RayItem>) {
-    for y in req.y0..req.y0 + req.h {
-        for x in req.x0..req.x0 + req.w {
+/// The camera rays of a tile request, one per pixel in scanline order, for its sample number.
+pub fn eye_rays<'a>(
+    req: &'a TileRequest,
+    camera: &'a Camera,
+    seed: u32,
+) -> impl Iterator<Item = RayItem> + 'a {
+    (req.y0..req.y0 + req.h).flat_map(move |y| {
+        (req.x0..req.x0 + req.w).map(move |x| {
             let pixel = y * camera.width + x;
             let jx = uniform(seed, pixel, req.sample, 0, Purpose::PixelX);
             let jy = uniform(seed, pixel, req.sample, 0, Purpose::PixelY);
             let (org, dir) = camera.ray(x as f32 + jx, y as f32 + jy);
-            out.push(RayItem {
+            RayItem {
                 ray: Ray {
                     org: org.into(),
                     t_enter: 0.0,
@@ -76,9 +80,9 @@ pub fn eye_rays(req: &TileRequest, camera: &Camera, seed: u32, out: &mut Vec<Ray
                     throughput: [1.0; 3],
                     bsdf_pdf: 0.0,
                 },
-            });
-        }
-    }
+            }
+        })
+    })
 }
 
 /// The hit record of `hit` on `chunk`'s triangle for `item`.

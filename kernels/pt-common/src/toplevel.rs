@@ -118,6 +118,25 @@ impl Partition {
             .ok_or_else(|| format!("chunk {chunk} is not a cell of the top-level partition"))
     }
 
+    /// True when a ray that leaves a cell at `t1` has left the whole partition there, so no
+    /// chunk can follow and it can retire without another queue-filter walk. A cell lies
+    /// inside the bounds, so its slab exit is at most the bounds' (the same monotone
+    /// arithmetic); for a direction with a zero component, where `0 * inf` could break that,
+    /// the answer is false and the walk decides.
+    pub fn leaves_scene_at(&self, ray: &Ray, t1: f32) -> bool {
+        let dir = Vec3::from(ray.dir);
+        if !dir.cmpne(Vec3::ZERO).all() {
+            return false;
+        }
+        let (_, b1) = slab(
+            self.bounds.0,
+            self.bounds.1,
+            Vec3::from(ray.org),
+            inv_dir(dir),
+        );
+        t1 >= b1
+    }
+
     /// The ray after a search up to its cell's exit `t1` found nothing: advanced to `t1`, if
     /// some chunk remains before its end; `None` when it is done with the scene.
     pub fn onward(&self, ray: &Ray, t1: f32) -> Option<Ray> {
@@ -243,7 +262,54 @@ impl WalkStack {
 
 #[cfg(test)]
 mod tests {
-    use super::WalkStack;
+    use super::{Partition, WalkStack};
+    use crate::items::Ray;
+    use crate::scene::{Cell, TopLevel};
+
+    /// Two cells side by side along x, `[0, 1]` and `[1, 2]` (unit height and depth).
+    fn two_cells() -> Partition {
+        let cell = |x0: f32, chunk| Cell {
+            chunk: Some(chunk),
+            min: [x0, 0.0, 0.0],
+            max: [x0 + 1.0, 1.0, 1.0],
+            triangles: 1,
+        };
+        let top = TopLevel {
+            min: [0.0; 3],
+            max: [2.0, 1.0, 1.0],
+            nodes: vec![(0, 1.0, 1, 2), (3, 0.0, 0, 0), (3, 0.0, 1, 0)],
+            cells: vec![cell(0.0, 0), cell(1.0, 1)],
+        };
+        Partition::for_geometry(&top).unwrap()
+    }
+
+    fn ray(org: [f32; 3], dir: [f32; 3]) -> Ray {
+        Ray {
+            org,
+            t_enter: 0.0,
+            dir,
+            t_max: f32::INFINITY,
+        }
+    }
+
+    #[test]
+    fn a_ray_leaves_the_scene_only_through_the_partitions_bounds() {
+        let p = two_cells();
+        let r = ray([0.5, 0.5, 0.5], [0.8, 0.36, 0.48]);
+        let t1 = p.exit(0, &r).unwrap();
+        // Out of cell 0 through its shared face with cell 1: the walk goes on.
+        assert!(!p.leaves_scene_at(&r, t1));
+        assert_eq!(p.next(&Ray { t_enter: t1, ..r }).map(|s| s.chunk), Some(1));
+        let t2 = p.exit(1, &r).unwrap();
+        assert!(p.leaves_scene_at(&r, t2));
+        assert_eq!(p.next(&Ray { t_enter: t2, ..r }), None);
+        // Out of cell 0 through a face on the bounds.
+        let up = ray([0.5, 0.5, 0.5], [-0.36, 0.8, 0.48]);
+        assert!(p.leaves_scene_at(&up, p.exit(0, &up).unwrap()));
+        // A zero direction component: the shortcut declines, the walk decides.
+        let flat = ray([1.5, 0.5, 0.5], [0.0, 0.6, 0.8]);
+        assert!(!p.leaves_scene_at(&flat, p.exit(1, &flat).unwrap()));
+    }
 
     #[test]
     fn walk_stack_is_last_in_first_out_across_its_heap_overflow() {

@@ -47,7 +47,6 @@ impl Kernel for EyeRays {
     }
 
     fn execute(&self, task: &Task<'_>, out: &mut Outputs<'_>) -> Result<(), String> {
-        let mut rays = Vec::new();
         for req in task.items.cast::<TileRequest>()? {
             if req.x0 + req.w > self.camera.width || req.y0 + req.h > self.camera.height {
                 return Err(format!(
@@ -55,9 +54,11 @@ impl Kernel for EyeRays {
                     req.x0, req.y0
                 ));
             }
-            eye_rays(req, &self.camera, self.seed, &mut rays);
+            for ray in eye_rays(req, &self.camera, self.seed) {
+                out.push(0, &ray)?;
+            }
         }
-        out.extend(0, &rays)
+        Ok(())
     }
 }
 

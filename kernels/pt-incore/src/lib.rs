@@ -241,7 +241,7 @@ pub fn render(
                         reserved: [0; 3],
                     };
                     batch.clear();
-                    integrator::eye_rays(&req, &camera, s.seed, &mut batch);
+                    batch.extend(integrator::eye_rays(&req, &camera, s.seed));
                     for item in &batch {
                         if let Err(e) = tracer.path(*item, &film, &mut local_rays) {
                             *failure.lock().unwrap() = Some(e);

@@ -5,8 +5,8 @@
 //! closest hit inside the chunk's cell; a hit goes out on `hits` (the post filter sends it to
 //! the texture stage, edge target 0, when its material is textured, else to shading, target
 //! 1); a ray that leaves the cell without a hit goes out on `continue`, back to this kernel's
-//! queues for the next chunk; a ray with no chunk left (whose queue filter finds none) goes to
-//! control on `escaped`.
+//! queues for the next chunk; a ray with no chunk left (one that left the partition's bounds,
+//! or whose queue filter finds none) goes to control on `escaped`.
 //! No configuration keys.
 //!
 //! ```json
@@ -81,25 +81,30 @@ impl Kernel for RayTrace {
     fn execute(&self, task: &Task<'_>, out: &mut Outputs<'_>) -> Result<(), String> {
         let rays = task.items.cast::<RayItem>()?;
         let Some(chunk_id) = task.chunk else {
-            let msgs: Vec<ControlMsg> = rays.iter().map(escaped).collect();
-            return out.extend(2, &msgs);
+            for item in rays {
+                out.push(2, &escaped(item))?;
+            }
+            return Ok(());
         };
         let chunk = self.checked.view(chunk_id, task.static_data)?;
         for item in rays {
             let t1 = self.partition.exit(chunk_id, &item.ray)?;
             match chunk.closest_hit(&item.ray, t1.min(item.ray.t_max)) {
                 Some(hit) => out.push(0, &make_hit(item, &chunk, &hit))?,
-                // The queue filter finds the next chunk (or none, and the ray escapes).
-                None if t1 < item.ray.t_max => out.push(
-                    1,
-                    &RayItem {
-                        ray: Ray {
-                            t_enter: t1,
-                            ..item.ray
+                // The queue filter finds the next chunk (or none, and the ray escapes); a
+                // ray that left the partition's bounds escapes now.
+                None if t1 < item.ray.t_max && !self.partition.leaves_scene_at(&item.ray, t1) => {
+                    out.push(
+                        1,
+                        &RayItem {
+                            ray: Ray {
+                                t_enter: t1,
+                                ..item.ray
+                            },
+                            ..*item
                         },
-                        ..*item
-                    },
-                )?,
+                    )?
+                }
                 None => out.push(2, &escaped(item))?,
             }
         }

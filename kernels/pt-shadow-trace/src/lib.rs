@@ -61,8 +61,10 @@ impl Kernel for ShadowTrace {
     fn execute(&self, task: &Task<'_>, out: &mut Outputs<'_>) -> Result<(), String> {
         let segments = task.items.cast::<ShadowItem>()?;
         let Some(chunk_id) = task.chunk else {
-            let msgs: Vec<ControlMsg> = segments.iter().map(|s| shadow_result(s, false)).collect();
-            return out.extend(0, &msgs);
+            for s in segments {
+                out.push(0, &shadow_result(s, false))?;
+            }
+            return Ok(());
         };
         let chunk = self.checked.view(chunk_id, task.static_data)?;
         for s in segments {
