@@ -153,48 +153,73 @@ fn fnv(bytes: &[u8], mut h: u64) -> u64 {
     h
 }
 
-/// A fingerprint of a scene input: the file's bytes and, for the files next to each model
-/// (OBJ, MTL, textures), their names, sizes and modification times.
+/// A fingerprint of a scene input: a JSON scene's bytes, plus the name, size and
+/// modification time of each file preprocessing reads (the models, the MTL files next to
+/// them, the textures those MTL files name). Only those: a render that writes its image or
+/// statistics next to the scene must find its cache again.
 fn fingerprint(input: &Path) -> Result<u64, String> {
-    let bytes =
-        std::fs::read(input).map_err(|e| format!("{}: cannot read: {e}", input.display()))?;
-    let mut h = fnv(&bytes, 0xcbf2_9ce4_8422_2325);
-    h = fnv(env!("CARGO_PKG_VERSION").as_bytes(), h);
+    let mut h = fnv(env!("CARGO_PKG_VERSION").as_bytes(), 0xcbf2_9ce4_8422_2325);
     h = fnv(&outcore_preprocess::OUTPUT_REVISION.to_le_bytes(), h);
-    let mut dirs = vec![input.parent().unwrap_or(Path::new(".")).to_owned()];
-    if input.extension().and_then(|e| e.to_str()) == Some("json") {
-        if let Ok(scene) = outcore_preprocess::scene_file::SceneFile::read(input) {
-            for p in scene.model_paths(input.parent().unwrap_or(Path::new(""))) {
-                dirs.push(p.parent().unwrap_or(Path::new(".")).to_owned());
-            }
+    let base = input.parent().unwrap_or(Path::new(""));
+    let models = if input.extension().and_then(|e| e.to_str()) == Some("json") {
+        let bytes =
+            std::fs::read(input).map_err(|e| format!("{}: cannot read: {e}", input.display()))?;
+        h = fnv(&bytes, h);
+        match outcore_preprocess::scene_file::SceneFile::read(input) {
+            Ok(scene) => scene.model_paths(base),
+            // Preprocessing reports the problem with the file.
+            Err(_) => Vec::new(),
         }
-    }
+    } else {
+        vec![input.to_owned()]
+    };
+    let mut dirs: Vec<PathBuf> = models
+        .iter()
+        .map(|m| m.parent().unwrap_or(Path::new(".")).to_owned())
+        .collect();
     dirs.sort();
     dirs.dedup();
+    let mut files = models;
     for d in dirs {
         let Ok(entries) = std::fs::read_dir(&d) else {
             continue;
         };
-        let mut files: Vec<_> = entries.flatten().collect();
-        files.sort_by_key(|e| e.file_name());
-        for e in files {
-            let name = e.file_name().to_string_lossy().to_ascii_lowercase();
-            if [".obj", ".mtl", ".png", ".jpg", ".jpeg", ".json"]
-                .iter()
-                .any(|s| name.ends_with(s))
-            {
-                if let Ok(m) = e.metadata() {
-                    let mtime = m
-                        .modified()
-                        .ok()
-                        .and_then(|t| t.duration_since(std::time::UNIX_EPOCH).ok())
-                        .map_or(0, |d| d.as_nanos());
-                    h = fnv(name.as_bytes(), h);
-                    h = fnv(&m.len().to_le_bytes(), h);
-                    h = fnv(&mtime.to_le_bytes(), h);
-                }
-            }
+        let mut mtls: Vec<PathBuf> = entries
+            .flatten()
+            .map(|e| e.path())
+            .filter(|p| {
+                p.extension()
+                    .and_then(|e| e.to_str())
+                    .is_some_and(|e| e.eq_ignore_ascii_case("mtl"))
+            })
+            .collect();
+        mtls.sort();
+        for mtl in mtls {
+            let text = std::fs::read_to_string(&mtl).unwrap_or_default();
+            let textures = text.lines().filter_map(|l| {
+                let rest = l.trim_start().strip_prefix("map_Kd")?;
+                rest.split_whitespace().last().map(|t| d.join(t))
+            });
+            let textures: Vec<PathBuf> = textures.collect();
+            files.push(mtl);
+            files.extend(textures);
         }
+    }
+    for f in files {
+        // The name, not the path: the same scene reached from another directory is the same.
+        let name = f.file_name().unwrap_or_default().to_string_lossy();
+        h = fnv(name.as_bytes(), h);
+        let Ok(m) = std::fs::metadata(&f) else {
+            h = fnv(b"missing", h);
+            continue;
+        };
+        let mtime = m
+            .modified()
+            .ok()
+            .and_then(|t| t.duration_since(std::time::UNIX_EPOCH).ok())
+            .map_or(0, |d| d.as_nanos());
+        h = fnv(&m.len().to_le_bytes(), h);
+        h = fnv(&mtime.to_le_bytes(), h);
     }
     Ok(h)
 }

@@ -442,3 +442,55 @@ fn bad_render_input_is_refused_clearly() {
         "{e}"
     );
 }
+
+/// A scene's preprocessed cache is found again after a render writes its image, preview and
+/// statistics next to the scene file, and is rebuilt when a file preprocessing reads changes.
+#[test]
+fn outputs_written_next_to_a_scene_keep_its_cache_and_changed_inputs_rebuild_it() {
+    let dir = scratch("render-cache-key");
+    let cache = dir.join("cache");
+    let assets = workspace_root().join("preprocess/assets/cornell");
+    for f in ["cornell.obj", "cornell.mtl"] {
+        std::fs::copy(assets.join(f), dir.join(f)).unwrap();
+    }
+    let scene = outcore_tests::write_json(
+        &dir,
+        "box.json",
+        &serde_json::json!({
+            "camera": {"eye": [278, 273, -800], "target": [278, 273, 0], "up": [0, 1, 0],
+                       "fov_y_deg": 39.3, "width": 16, "height": 16},
+            "models": [{"obj": "cornell.obj"}],
+        }),
+    );
+    let render = || {
+        let r = outcore_with_cache(
+            &cache,
+            &[
+                "render",
+                scene.to_str().unwrap(),
+                "--spp",
+                "1",
+                "--gpus",
+                "0",
+                "--force",
+                "--out",
+                dir.join("box.exr").to_str().unwrap(),
+                "--stats",
+                dir.join("box-stats.json").to_str().unwrap(),
+            ],
+        );
+        let err = String::from_utf8_lossy(&r.stderr).into_owned();
+        assert!(r.status.success(), "{err}");
+        err.contains("preprocessing")
+    };
+    assert!(render(), "the first render preprocesses");
+    assert!(dir.join("box.png").is_file() && dir.join("box-stats.json").is_file());
+    assert!(!render(), "its own outputs must not invalidate the cache");
+    // A changed material file is an input: the scene is preprocessed again.
+    let mtl = dir.join("cornell.mtl");
+    let mut text = std::fs::read_to_string(&mtl).unwrap();
+    text.push_str("\n# edited\n");
+    std::fs::write(&mtl, text).unwrap();
+    assert!(render(), "an edited MTL file rebuilds the cache");
+    assert!(!render());
+}
