@@ -118,6 +118,17 @@ impl Partition {
             .ok_or_else(|| format!("chunk {chunk} is not a cell of the top-level partition"))
     }
 
+    /// The partition's bounds as GPU kernel `params` words: lower corner, then upper corner,
+    /// as f32 bits (what the WGSL twin of [`Partition::leaves_scene_at`] reads).
+    pub fn bounds_params(&self) -> Vec<u32> {
+        let (min, max) = self.bounds;
+        min.to_array()
+            .into_iter()
+            .chain(max.to_array())
+            .map(f32::to_bits)
+            .collect()
+    }
+
     /// True when a ray that leaves a cell at `t1` has left the whole partition there, so no
     /// chunk can follow and it can retire without another queue-filter walk. A cell lies
     /// inside the bounds, so its slab exit is at most the bounds' (the same monotone

@@ -52,7 +52,7 @@ impl Kernel for RayTrace {
             .gpu(
                 GpuKernel {
                     wgsl: pt_common::gpu::ray_trace_wgsl(),
-                    params: Vec::new(),
+                    params: partition.bounds_params(),
                     max_outputs: vec![1; 3],
                     workgroup_size: 64,
                 },

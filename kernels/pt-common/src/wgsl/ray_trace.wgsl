@@ -1,6 +1,7 @@
 // GPU twin of `pt_ray_trace`'s execute: closest hit inside the chunk's cell, else onward to
 // the next chunk, else escaped. Ports: 0 hits (HitItem), 1 continue (RayItem), 2 escaped
-// (ControlMsg). Item layouts are `pt_common::items` in 32-bit words.
+// (ControlMsg). Item layouts are `pt_common::items` in 32-bit words. `params`: the
+// partition's bounds (`Partition::bounds_params`).
 
 const RAY_ITEM_WORDS: u32 = 16u;
 const HIT_WORDS: u32 = 36u;
@@ -62,6 +63,16 @@ fn write_hit(i: u32, src: u32, org: vec3<f32>, dir: vec3<f32>, h: Closest) {
     emit(0u, i, 0u);
 }
 
+fn bound_word(w: u32) -> f32 { return bitcast<f32>(params[w]); }
+
+// `Partition::leaves_scene_at`.
+fn leaves_scene_at(org: vec3<f32>, dir: vec3<f32>, t1: f32) -> bool {
+    if any(dir == vec3<f32>(0.0)) { return false; }
+    let mn = vec3<f32>(bound_word(0u), bound_word(1u), bound_word(2u));
+    let mx = vec3<f32>(bound_word(3u), bound_word(4u), bound_word(5u));
+    return t1 >= slab(mn, mx, org, 1.0 / dir).y;
+}
+
 fn execute(i: u32) {
     let src = in_base(i);
     if dispatch.chunk == NO_CHUNK {
@@ -75,7 +86,7 @@ fn execute(i: u32) {
     let h = closest_hit(org, dir, min(t1, t_max));
     if h.hit {
         write_hit(i, src, org, dir, h);
-    } else if t1 < t_max {
+    } else if t1 < t_max && !leaves_scene_at(org, dir, t1) {
         let o = out_base(1u, i, 0u);
         copy_in(o, src, RAY_ITEM_WORDS);
         put_f(o + 3u, t1);
