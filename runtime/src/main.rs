@@ -10,6 +10,7 @@ use std::process::ExitCode;
 mod distributed;
 mod progress;
 mod render;
+mod scene_cache;
 
 #[derive(Parser)]
 #[command(

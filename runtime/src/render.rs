@@ -4,6 +4,7 @@
 //! baseline) with a progress bar, and writes the EXR and PNG.
 
 use crate::progress::Bar;
+use crate::scene_cache;
 use outcore_runtime::{Engine, Pipeline, RunOptions};
 use pt_common::film::Image;
 use std::path::{Path, PathBuf};
@@ -117,7 +118,7 @@ const NOT_IN_KEY: &[&str] = &[
 /// The checkpoint key: a hash of the scene's manifest and of every kernel's plugin and
 /// configuration (which hold spp, depth and seed), less the keys that name files.
 fn checkpoint_key(manifest: &str, pipeline: &serde_json::Value) -> u64 {
-    let mut h = fnv(manifest.as_bytes(), 0xcbf2_9ce4_8422_2325);
+    let mut h = crate::scene_cache::fnv(manifest.as_bytes(), 0xcbf2_9ce4_8422_2325);
     for k in pipeline["kernels"].as_array().into_iter().flatten() {
         let mut config = k["config"].clone();
         if let Some(map) = config.as_object_mut() {
@@ -125,158 +126,11 @@ fn checkpoint_key(manifest: &str, pipeline: &serde_json::Value) -> u64 {
                 map.remove(*key);
             }
         }
-        h = fnv(k["name"].to_string().as_bytes(), h);
-        h = fnv(k["plugin"].to_string().as_bytes(), h);
-        h = fnv(config.to_string().as_bytes(), h);
+        h = crate::scene_cache::fnv(k["name"].to_string().as_bytes(), h);
+        h = crate::scene_cache::fnv(k["plugin"].to_string().as_bytes(), h);
+        h = crate::scene_cache::fnv(config.to_string().as_bytes(), h);
     }
     h
-}
-
-fn cache_root() -> PathBuf {
-    if let Some(d) = std::env::var_os("OUTCORE_CACHE") {
-        return PathBuf::from(d);
-    }
-    if let Some(d) = std::env::var_os("XDG_CACHE_HOME") {
-        return PathBuf::from(d).join("outcore");
-    }
-    match std::env::var_os("HOME") {
-        Some(h) => PathBuf::from(h).join(".cache/outcore"),
-        None => std::env::temp_dir().join("outcore-cache"),
-    }
-}
-
-fn fnv(bytes: &[u8], mut h: u64) -> u64 {
-    for b in bytes {
-        h ^= *b as u64;
-        h = h.wrapping_mul(0x100_0000_01b3);
-    }
-    h
-}
-
-/// A fingerprint of a scene input: a JSON scene's bytes, plus the name, size and
-/// modification time of each file preprocessing reads (the models, the MTL files next to
-/// them, the textures those MTL files name). Only those: a render that writes its image or
-/// statistics next to the scene must find its cache again.
-fn fingerprint(input: &Path) -> Result<u64, String> {
-    let mut h = fnv(env!("CARGO_PKG_VERSION").as_bytes(), 0xcbf2_9ce4_8422_2325);
-    h = fnv(&outcore_preprocess::OUTPUT_REVISION.to_le_bytes(), h);
-    let base = input.parent().unwrap_or(Path::new(""));
-    let models = if input.extension().and_then(|e| e.to_str()) == Some("json") {
-        let bytes =
-            std::fs::read(input).map_err(|e| format!("{}: cannot read: {e}", input.display()))?;
-        h = fnv(&bytes, h);
-        match outcore_preprocess::scene_file::SceneFile::read(input) {
-            Ok(scene) => scene.model_paths(base),
-            // Preprocessing reports the problem with the file.
-            Err(_) => Vec::new(),
-        }
-    } else {
-        vec![input.to_owned()]
-    };
-    let mut dirs: Vec<PathBuf> = models
-        .iter()
-        .map(|m| m.parent().unwrap_or(Path::new(".")).to_owned())
-        .collect();
-    dirs.sort();
-    dirs.dedup();
-    let mut files = models;
-    for d in dirs {
-        let Ok(entries) = std::fs::read_dir(&d) else {
-            continue;
-        };
-        let mut mtls: Vec<PathBuf> = entries
-            .flatten()
-            .map(|e| e.path())
-            .filter(|p| {
-                p.extension()
-                    .and_then(|e| e.to_str())
-                    .is_some_and(|e| e.eq_ignore_ascii_case("mtl"))
-            })
-            .collect();
-        mtls.sort();
-        for mtl in mtls {
-            let text = std::fs::read_to_string(&mtl).unwrap_or_default();
-            let textures = text.lines().filter_map(|l| {
-                let rest = l.trim_start().strip_prefix("map_Kd")?;
-                rest.split_whitespace().last().map(|t| d.join(t))
-            });
-            let textures: Vec<PathBuf> = textures.collect();
-            files.push(mtl);
-            files.extend(textures);
-        }
-    }
-    for f in files {
-        // The name, not the path: the same scene reached from another directory is the same.
-        let name = f.file_name().unwrap_or_default().to_string_lossy();
-        h = fnv(name.as_bytes(), h);
-        let Ok(m) = std::fs::metadata(&f) else {
-            h = fnv(b"missing", h);
-            continue;
-        };
-        let mtime = m
-            .modified()
-            .ok()
-            .and_then(|t| t.duration_since(std::time::UNIX_EPOCH).ok())
-            .map_or(0, |d| d.as_nanos());
-        h = fnv(&m.len().to_le_bytes(), h);
-        h = fnv(&mtime.to_le_bytes(), h);
-    }
-    Ok(h)
-}
-
-/// The static-data directory for the scene argument, preprocessing into the cache if needed.
-fn resolve_scene(scene: Option<&Path>) -> Result<PathBuf, String> {
-    let input = match scene {
-        Some(p) if p.join("manifest.json").is_file() => return Ok(p.to_owned()),
-        Some(p) if p.is_dir() => {
-            return Err(format!(
-                "{}: a directory without manifest.json is not a preprocessed scene",
-                p.display()
-            ))
-        }
-        Some(p) => p.to_owned(),
-        None => {
-            let dir = cache_root().join("bundled-cornell");
-            let scene = dir.join("cornell.json");
-            let fresh = std::fs::read_to_string(dir.join("cornell.obj"))
-                .ok()
-                .as_deref()
-                == Some(outcore_preprocess::assets::CORNELL_OBJ);
-            if !fresh || !scene.is_file() {
-                outcore_preprocess::assets::write_cornell(&dir)
-                    .map_err(|e| format!("{}: {e}", dir.display()))?;
-            }
-            scene
-        }
-    };
-    if !input.is_file() {
-        return Err(format!(
-            "{}: no such scene file or preprocessed scene directory",
-            input.display()
-        ));
-    }
-    let key = fingerprint(&input)?;
-    let stem = input
-        .file_stem()
-        .map(|s| s.to_string_lossy().into_owned())
-        .unwrap_or_default();
-    let out = cache_root()
-        .join("scenes")
-        .join(format!("{stem}-{key:016x}"));
-    if out.join("manifest.json").is_file() {
-        return Ok(out);
-    }
-    eprintln!("preprocessing {} into {}", input.display(), out.display());
-    let bar = Bar::new("preprocess");
-    let summary = outcore_preprocess::preprocess(&input, &out, &Default::default(), &|s, d, t| {
-        bar.set(s, d, t)
-    })
-    .map_err(|e| e.to_string())?;
-    bar.finish();
-    for w in &summary.warnings {
-        eprintln!("warning: {w}");
-    }
-    Ok(out)
 }
 
 fn check_output(path: &Path, explicit: bool, force: bool) -> Result<(), String> {
@@ -360,16 +214,17 @@ pub fn render(a: RenderArgs) -> Result<(), String> {
         None
     };
     #[cfg(feature = "mpi")]
-    let dir = match &distributed {
+    let scene_dir = match &distributed {
         // Rank 0 preprocesses (or finds the cache) first, so ranks never race on the cache.
-        Some(ranks) => ranks.in_turn(|| resolve_scene(a.scene.as_deref()))?,
-        None => resolve_scene(a.scene.as_deref())?,
+        Some(ranks) => ranks.in_turn(|| scene_cache::resolve(a.scene.as_deref()))?,
+        None => scene_cache::resolve(a.scene.as_deref())?,
     };
     #[cfg(not(feature = "mpi"))]
-    let dir = resolve_scene(a.scene.as_deref())?;
-    let dir = dir
+    let scene_dir = scene_cache::resolve(a.scene.as_deref())?;
+    let dir = scene_dir
+        .dir
         .canonicalize()
-        .map_err(|e| format!("{}: {e}", dir.display()))?;
+        .map_err(|e| format!("{}: {e}", scene_dir.dir.display()))?;
     let manifest = std::fs::read_to_string(dir.join("manifest.json"))
         .map_err(|e| format!("{}: {e}", dir.display()))?;
     let app: serde_json::Value = serde_json::from_str(&manifest)

@@ -444,7 +444,8 @@ fn bad_render_input_is_refused_clearly() {
 }
 
 /// A scene's preprocessed cache is found again after a render writes its image, preview and
-/// statistics next to the scene file, and is rebuilt when a file preprocessing reads changes.
+/// statistics next to the scene file, and is rebuilt when a file preprocessing reads changes;
+/// the version it replaces is removed unless a render still holds it.
 #[test]
 fn outputs_written_next_to_a_scene_keep_its_cache_and_changed_inputs_rebuild_it() {
     let dir = scratch("render-cache-key");
@@ -493,4 +494,33 @@ fn outputs_written_next_to_a_scene_keep_its_cache_and_changed_inputs_rebuild_it(
     std::fs::write(&mtl, text).unwrap();
     assert!(render(), "an edited MTL file rebuilds the cache");
     assert!(!render());
+    let scenes = cache.join("scenes");
+    let versions = || {
+        let mut v: Vec<String> = std::fs::read_dir(&scenes)
+            .unwrap()
+            .flatten()
+            .filter(|e| e.path().is_dir())
+            .map(|e| e.file_name().to_string_lossy().into_owned())
+            .collect();
+        v.sort();
+        v
+    };
+    let current = versions();
+    assert_eq!(
+        current.len(),
+        1,
+        "the earlier version is evicted: {current:?}"
+    );
+    // A version another render holds stays, and goes once it is released.
+    let held = std::fs::File::open(scenes.join(format!("{}.lock", current[0]))).unwrap();
+    held.lock_shared().unwrap();
+    std::fs::write(&mtl, std::fs::read_to_string(&mtl).unwrap() + "# again\n").unwrap();
+    assert!(render());
+    assert_eq!(versions().len(), 2, "a version in use is kept");
+    drop(held);
+    assert!(!render(), "the new version is found again");
+    assert!(!scenes.join(format!("{}.lock", current[0])).exists());
+    let left = versions();
+    assert_eq!(left.len(), 1, "the released version is evicted: {left:?}");
+    assert_ne!(left, current);
 }
