@@ -70,6 +70,8 @@ pub struct CacheStats {
     pub load_seconds: f64,
     /// Reads started ahead of need (by [`Cache::begin_prefetch`]).
     pub prefetches: u64,
+    /// Evictions made to give a prefetch room (counted in `evictions` too).
+    pub prefetch_evictions: u64,
 }
 
 /// The RAM tier of the static-data cache.
@@ -88,6 +90,7 @@ pub struct Cache {
     peak: AtomicU64,
     load_nanos: AtomicU64,
     prefetches: AtomicU64,
+    prefetch_evictions: AtomicU64,
 }
 
 /// A chunk pinned in RAM for the lifetime of the guard.
@@ -171,6 +174,7 @@ impl Cache {
             peak: AtomicU64::new(0),
             load_nanos: AtomicU64::new(0),
             prefetches: AtomicU64::new(0),
+            prefetch_evictions: AtomicU64::new(0),
         })
     }
 
@@ -179,7 +183,8 @@ impl Cache {
         self.pending.len()
     }
 
-    /// Records how many queued items currently need `chunk` (guides eviction).
+    /// Records how many queued items currently need `chunk`, over all kernels (guides
+    /// eviction).
     pub fn set_pending(&self, chunk: u32, items: u64) {
         self.pending[chunk as usize].store(items, Relaxed);
     }
@@ -286,22 +291,31 @@ impl Cache {
         }
     }
 
-    /// Reserves room for `chunk` and marks it as being read (tag T), if it is absent and fits
-    /// in the free part of the budget; then the caller reads it with
-    /// [`Cache::finish_prefetch`] on an I/O thread. False when nothing was started.
+    /// Reserves room for `chunk` and marks it as being read (tag T), if it is absent and has
+    /// pending work; then the caller reads it with [`Cache::finish_prefetch`] on an I/O
+    /// thread. False when nothing was started.
     ///
-    /// A prefetch never evicts: with the budget full, a resident chunk idle now may be the
-    /// next one needed, and reading ahead at its expense reads more in all (measured: 2.4x
-    /// the data instead of 1.2x for the join at 1/8 of its data cached).
-    pub fn begin_prefetch(&self, chunk: u32) -> bool {
+    /// Room comes from the free part of the budget and, with `evict_idle`, from resident
+    /// chunks that are unpinned and have no pending work (least recently used first), only
+    /// when that makes enough room: a prefetch never evicts a chunk queued work needs. Off by
+    /// default (`storage.prefetch_evicts_idle`): a chunk idle now is often the next one
+    /// needed, and trading it for a read ahead reads more in all (measured: 2.4x the data
+    /// for the key-value join at 1/8 of its data cached, 2.5x for the path tracer on a
+    /// scene 4x its memory limit; docs/benchmarks.md).
+    pub fn begin_prefetch(&self, chunk: u32, evict_idle: bool) -> bool {
         let i = chunk as usize;
         let need = self.data.chunks[i].resident_bytes();
+        if self.pending[i].load(Relaxed) == 0 {
+            return false;
+        }
         let mut s = self.state.lock();
         if !matches!(s.entries[i].slot, Slot::Absent) {
             return false;
         }
         if s.used + need > self.budget {
-            return false;
+            if !evict_idle || !self.evict_idle_for(&mut s, need) {
+                return false;
+            }
         }
         s.used += need;
         self.peak.fetch_max(s.used, Relaxed);
@@ -341,6 +355,40 @@ impl Cache {
         self.changed.notify_all();
     }
 
+    /// Evicts unpinned resident chunks without pending work, least recently used first, until
+    /// `need` more bytes fit; evicts nothing and returns false when they cannot make room.
+    fn evict_idle_for(&self, s: &mut CacheState, need: u64) -> bool {
+        let mut idle: Vec<(u64, usize)> = s
+            .entries
+            .iter()
+            .enumerate()
+            .filter(|&(j, e)| {
+                e.pins == 0
+                    && matches!(e.slot, Slot::Resident(_))
+                    && self.pending[j].load(Relaxed) == 0
+            })
+            .map(|(j, e)| (e.last_use, j))
+            .collect();
+        let idle_bytes: u64 = idle
+            .iter()
+            .map(|&(_, j)| self.data.chunks[j].resident_bytes())
+            .sum();
+        if s.used + need > self.budget + idle_bytes {
+            return false;
+        }
+        idle.sort_unstable();
+        for (_, j) in idle {
+            if s.used + need <= self.budget {
+                break;
+            }
+            s.entries[j].slot = Slot::Absent;
+            s.used -= self.data.chunks[j].resident_bytes();
+            self.evictions.fetch_add(1, Relaxed);
+            self.prefetch_evictions.fetch_add(1, Relaxed);
+        }
+        true
+    }
+
     /// Evicts the best unpinned resident chunk; false if there is none.
     fn evict_one(&self, s: &mut CacheState) -> bool {
         let victim = s
@@ -368,6 +416,7 @@ impl Cache {
             peak_resident_bytes: self.peak.load(Relaxed),
             load_seconds: self.load_nanos.load(Relaxed) as f64 * 1e-9,
             prefetches: self.prefetches.load(Relaxed),
+            prefetch_evictions: self.prefetch_evictions.load(Relaxed),
         }
     }
 }
@@ -465,6 +514,40 @@ pub(crate) mod tests {
         drop(cache.acquire(2).unwrap());
         assert!(cache.residency(0).ram);
         assert!(!cache.residency(1).ram);
+    }
+
+    #[test]
+    fn a_prefetch_evicts_only_idle_chunks_and_only_when_that_makes_room() {
+        let dir = write_chunks(&scratch("prefetch"), &[100, 100, 100, 100]);
+        let data = Arc::new(StaticData::open(&dir).unwrap());
+        let one = data.chunks[0].resident_bytes();
+        let cache = Cache::new(data, 2 * one).unwrap();
+        let pinned = cache.acquire(0).unwrap();
+        drop(cache.acquire(1).unwrap());
+        // Nothing queued for chunk 2: nothing to read ahead.
+        assert!(!cache.begin_prefetch(2, true));
+        cache.set_pending(2, 7);
+        // Full budget, and eviction not allowed: no room.
+        assert!(!cache.begin_prefetch(2, false));
+        // Chunk 1 has pending work: it does not go for a prefetch either.
+        cache.set_pending(1, 1);
+        assert!(!cache.begin_prefetch(2, true));
+        assert!(cache.residency(1).ram);
+        // Idle and unpinned: it goes; the pinned chunk 0 stays.
+        cache.set_pending(1, 0);
+        assert!(cache.begin_prefetch(2, true));
+        assert!(cache.residency(2).loading && !cache.residency(1).ram && cache.residency(0).ram);
+        cache.finish_prefetch(2);
+        assert!(cache.residency(2).ram);
+        // Only pinned or pending chunks are resident: no room is made.
+        cache.set_pending(2, 1);
+        cache.set_pending(3, 1);
+        assert!(!cache.begin_prefetch(3, true));
+        assert!(cache.residency(2).ram);
+        let s = cache.stats();
+        assert_eq!((s.prefetches, s.prefetch_evictions), (1, 1));
+        assert!(s.peak_resident_bytes <= 2 * one);
+        drop(pinned);
     }
 
     #[test]

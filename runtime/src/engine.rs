@@ -600,17 +600,32 @@ impl Shared<'_> {
         let buckets = self.bucket(job.data, &ids, size);
         self.job_done(job.kernel, |s| {
             let ks = &mut s.kernels[job.kernel];
+            let mut chunks = Vec::with_capacity(buckets.len());
             for (chunk, buf) in buckets {
                 let n = (buf.len() / size) as u64;
-                let q = ks.queues.entry(chunk).or_default();
-                q.push(buf, n);
+                ks.queues.entry(chunk).or_default().push(buf, n);
                 ks.queued += n;
-                if chunk != NO_STATIC_DATA {
-                    self.cache.set_pending(chunk, q.items);
-                }
+                chunks.push(chunk);
+            }
+            for chunk in chunks {
+                self.update_pending(s, chunk);
             }
             self.spill_if_needed(s);
         });
+    }
+
+    /// Tells the cache how many queued items, over all kernels, need `chunk`.
+    fn update_pending(&self, s: &State, chunk: u32) {
+        if chunk == NO_STATIC_DATA {
+            return;
+        }
+        let items = s
+            .kernels
+            .iter()
+            .filter_map(|k| k.queues.get(&chunk))
+            .map(|q| q.items)
+            .sum();
+        self.cache.set_pending(chunk, items);
     }
 
     /// Past `pools.spill_above_bytes` of transient data in RAM, moves queued blocks to the
@@ -715,7 +730,10 @@ impl Shared<'_> {
     /// it without dropping anything queued work needs.
     fn prefetch(&self, chunk: u32) {
         if let Some(tx) = &self.prefetch {
-            if self.cache.begin_prefetch(chunk) {
+            if self
+                .cache
+                .begin_prefetch(chunk, self.engine.pipeline.storage.prefetch_evicts_idle)
+            {
                 let _ = tx.send(chunk);
             }
         }
@@ -871,7 +889,7 @@ impl Shared<'_> {
                 ks.queues.remove(&key);
             }
             if let Some(chunk) = c.chunk {
-                self.cache.set_pending(chunk, left);
+                self.update_pending(s, chunk);
             }
             (Some(buf), n)
         };
@@ -1263,13 +1281,12 @@ impl Shared<'_> {
         if !ks.disabled {
             ks.disabled = true;
             ks.dropped_items += ks.queued;
-            for &chunk in ks.queues.keys() {
-                if chunk != NO_STATIC_DATA {
-                    self.cache.set_pending(chunk, 0);
-                }
-            }
+            let chunks: Vec<u32> = ks.queues.keys().copied().collect();
             ks.queues.clear();
             ks.queued = 0;
+            for chunk in chunks {
+                self.update_pending(&s, chunk);
+            }
         }
         self.settle(&mut s);
     }

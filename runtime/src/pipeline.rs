@@ -151,6 +151,10 @@ pub struct Storage {
     /// Threads doing prefetch reads.
     #[serde(default = "one")]
     pub io_threads: usize,
+    /// With the RAM budget full, a prefetch may evict resident chunks that no queued item
+    /// needs (never a pinned chunk or one with pending work).
+    #[serde(default)]
+    pub prefetch_evicts_idle: bool,
 }
 
 fn yes() -> bool {
@@ -168,6 +172,7 @@ impl Default for Storage {
             mbps: 0.0,
             prefetch: true,
             io_threads: 1,
+            prefetch_evicts_idle: false,
         }
     }
 }

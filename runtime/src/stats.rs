@@ -166,6 +166,7 @@ pub fn document(
             "peak_resident_bytes": cache.peak_resident_bytes,
             "load_seconds": cache.load_seconds,
             "prefetches": cache.prefetches,
+            "prefetch_evictions": cache.prefetch_evictions,
         },
         "storage": {
             "page_cache": format!("{:?}", engine.pipeline.storage.page_cache).to_lowercase(),

@@ -1,0 +1,90 @@
+#!/usr/bin/env python3
+"""Chunk-read policies on a scene larger than memory: outcore alone, under the same cgroup
+memory limit as scaling.py, with variants of its read settings run alternately, median of
+RUNS. Reports wall time, bytes read from storage, prefetches and the evictions prefetches
+made, so a policy's cost in extra reads shows next to its effect on time.
+
+Variants (each a set of `--set` overrides and a thread count):
+  default        prefetch into free room only, 1 I/O thread, one execution thread per core
+  evict-idle     storage.prefetch_evicts_idle=true
+  evict-idle-io4 the same with storage.io_threads=4
+  threads-2x     twice as many execution threads as cores (more demand reads in flight)
+  reads-first    the CPU category list with P&!G&!T (start a read) before P&T (wait for a
+                 chunk another thread is reading), so threads read different chunks at once
+
+Needs root (see scaling.py) and the scene scaling.py generates for --size.
+
+Usage: tests/bench/read-policy.py [--size 64e6] [--spp 64] [--in-flight 1048576]
+       [--limit-mb 1024] [--runs 3] [--variants default,evict-idle,evict-idle-io4,threads-2x,reads-first]
+"""
+
+import argparse
+import json
+import os
+import statistics
+import sys
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+import scaling  # noqa: E402
+
+CORES = os.cpu_count()
+VARIANTS = {
+    "default": ([], CORES),
+    "evict-idle": (["storage.prefetch_evicts_idle=true"], CORES),
+    "evict-idle-io4": (["storage.prefetch_evicts_idle=true", "storage.io_threads=4"], CORES),
+    "threads-2x": ([], 2 * CORES),
+    "reads-first": (['scheduler.cpu=["P&C","S&C","P&N","P&!G&!T","P&T","P&!G","S&N","S&T&!G",'
+                     '"~P&N","~P&C&!G","~P&C","S&!G","~P&T&!G","~P&!G","P&G"]'], CORES),
+}
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--size", default="64e6")
+    ap.add_argument("--spp", type=int, default=64)
+    ap.add_argument("--in-flight", type=int, default=1048576)
+    ap.add_argument("--limit-mb", type=int, default=1024)
+    ap.add_argument("--res", type=int, default=128)
+    ap.add_argument("--runs", type=int, default=3)
+    ap.add_argument("--variants", default=",".join(VARIANTS))
+    a = ap.parse_args()
+    names = a.variants.split(",")
+    for n in names:
+        if n not in VARIANTS:
+            sys.exit(f"unknown variant {n!r}; known: {', '.join(VARIANTS)}")
+    scaling.sh("cargo", "build", "--release", "--workspace", "--quiet", cwd=scaling.ROOT)
+    static = scaling.scene(int(float(a.size)), a.res)
+    stats = scaling.BENCH / "read-policy-stats.json"
+    cache_mb = a.limit_mb // 2
+    got = {n: [] for n in names}
+    for _ in range(a.runs):
+        for n in names:
+            sets, threads = VARIANTS[n]
+            cmd = scaling.render_cmd(static, "pipeline", a.spp, cache_mb, threads, stats,
+                                     a.in_flight)
+            for s in sets:
+                cmd += ["--set", s]
+            r = scaling.limited_run(cmd, a.limit_mb << 20, 24 * 3600)
+            c = json.loads(stats.read_text())["cache"]
+            got[n].append((r["wall_s"], c["storage_bytes_read"], c["prefetches"],
+                           c["prefetch_evictions"]))
+    db = scaling.data_bytes(static)
+    print(f"## Chunk-read policies ({int(float(a.size)):,} triangles, {db / 1e6:.0f} MB of chunks, "
+          f"{a.limit_mb} MiB limit, {cache_mb} MiB RAM cache, {a.res}x{a.res}, {a.spp} spp, "
+          f"{a.in_flight} paths in flight, {CORES} cores, median of {a.runs})\n")
+    print("| variant | settings | threads | wall s | vs default | GB read | prefetches | "
+          "prefetch evictions |")
+    print("|---|---|---|---|---|---|---|---|")
+    med = {n: [statistics.median(x[i] for x in got[n]) for i in range(4)] for n in names}
+    base = med[names[0]][0]
+    for n in names:
+        w, b, p, e = med[n]
+        sets, threads = VARIANTS[n]
+        shown = " ".join(f"`{x}`" for x in sets) if n != "reads-first" else "`scheduler.cpu`: P&!G&!T before P&T"
+        print(f"| {n} | {shown or '(none)'} | {threads} | {w:.1f} | {w / base:.2f}x | "
+              f"{b / 1e9:.1f} | {p:.0f} | {e:.0f} |")
+
+
+if __name__ == "__main__":
+    main()
