@@ -312,10 +312,8 @@ impl Cache {
         if !matches!(s.entries[i].slot, Slot::Absent) {
             return false;
         }
-        if s.used + need > self.budget {
-            if !evict_idle || !self.evict_idle_for(&mut s, need) {
-                return false;
-            }
+        if s.used + need > self.budget && !(evict_idle && self.evict_idle_for(&mut s, need)) {
+            return false;
         }
         s.used += need;
         self.peak.fetch_max(s.used, Relaxed);
