@@ -20,7 +20,7 @@ use crate::scene_file::{framing_camera, Placement, SceneFile};
 use crate::spill::{io_err, CellRecord, CellSpill, SpillDir, SpillTri};
 use crate::writer::{PreprocessError, StaticDataWriter};
 use glam::Vec3;
-use pt_common::geometry::{TriAttr, TriGeom};
+use pt_common::geometry::TriAttr;
 use pt_common::lights::{self, LightSource};
 use pt_common::scene::{self, Cell, Material, PreprocessStats, RenderDefaults, Scene, TopLevel};
 use pt_common::{texture, KIND_GEOMETRY, KIND_LIGHTS, KIND_TEXTURE};
@@ -486,23 +486,18 @@ pub fn preprocess(
     Ok(summary)
 }
 
-fn cell_tri(r: &CellRecord, material_pdf: &[f32]) -> (TriGeom, Option<TriAttr>) {
-    let p = r.tri.points();
-    let geom = TriGeom {
-        p0: r.tri.p[0],
+fn cell_tri(r: &CellRecord, material_pdf: &[f32]) -> chunks::ChunkTri {
+    chunks::ChunkTri {
+        p: r.tri.p,
         material: r.tri.material,
-        e1: (p[1] - p[0]).into(),
         light_pdf_area: material_pdf[r.tri.material as usize],
-        e2: (p[2] - p[0]).into(),
-        attr: 0,
-    };
-    let attr = (r.tri.flags != 0).then_some(TriAttr {
-        n: r.tri.n,
-        uv: r.tri.uv,
-        flags: r.tri.flags,
-        reserved: 0,
-    });
-    (geom, attr)
+        attr: (r.tri.flags != 0).then_some(TriAttr {
+            n: r.tri.n,
+            uv: r.tri.uv,
+            flags: r.tri.flags,
+            reserved: 0,
+        }),
+    }
 }
 
 /// The bounds of a reference's part inside its cell, padded: clipping rounds, and a few ulps

@@ -8,6 +8,7 @@ use obvhs::{bvh2::builder::build_bvh2, Boundable, BvhBuildParams};
 use pt_common::geometry::{
     self, BvhNode, GeomHeader, TriAttr, TriGeom, GEOM_MAGIC, GEOM_VERSION, MAX_BVH_DEPTH, NO_ATTR,
 };
+use std::collections::HashMap;
 
 struct Bounded(obvhs::aabb::Aabb);
 
@@ -17,16 +18,28 @@ impl Boundable for Bounded {
     }
 }
 
-/// Bytes a chunk needs per triangle reference, roughly (triangle, attributes, BVH nodes);
-/// used to size cells before the exact size is known.
+/// Bytes a chunk needs per triangle reference, roughly (triangle, its share of the vertices,
+/// attributes, BVH nodes); used to size cells before the exact size is known.
 pub fn estimated_bytes_per_ref(attr_fraction: f64) -> f64 {
-    48.0 + 64.0 * attr_fraction + 24.0
+    24.0 + 8.0 + 68.0 * attr_fraction + 24.0
+}
+
+/// A triangle reference as a chunk stores it, before its vertices are shared.
+pub struct ChunkTri {
+    /// Corners, counter-clockwise.
+    pub p: [[f32; 3]; 3],
+    /// Material index.
+    pub material: u32,
+    /// Light-selection pdf per unit area (0: not an emitter).
+    pub light_pdf_area: f32,
+    /// Vertex normals and texture coordinates, if any.
+    pub attr: Option<TriAttr>,
 }
 
 /// Builds and encodes the chunk payload of `cell` holding `count` triangle references;
 /// `bounds(i)` is the bounds of reference `i`'s part inside the cell and `tri(i)` its
-/// triangle and attributes (the triangle's `attr` field is assigned here). References are
-/// asked for by index so that no second copy of the cell's triangles is held.
+/// triangle. Corners with the same position bits become one vertex. References are asked
+/// for by index so that no second copy of the cell's triangles is held.
 /// The BVH builder's settings for a chunk of `count` triangles: leaves of at most two
 /// triangles, and reinsertion (the pass that repairs PLOC's poorest subtrees, the big
 /// quality win on scenes of large overlapping triangles such as the Cornell box) over the
@@ -43,7 +56,7 @@ pub fn encode(
     cell: &Aabb,
     count: usize,
     bounds: impl Fn(usize) -> Aabb,
-    tri: impl Fn(usize) -> (TriGeom, Option<TriAttr>),
+    tri: impl Fn(usize) -> ChunkTri,
 ) -> Result<Vec<u8>, String> {
     if count == 0 {
         return Err("a geometry chunk needs at least one triangle".into());
@@ -84,41 +97,45 @@ pub fn encode(
         return Err(format!("BVH depth {depth} exceeds {MAX_BVH_DEPTH}"));
     }
     let order = &bvh.primitive_indices;
-    let attr_count = order
-        .iter()
-        .filter(|&&i| tri(i as usize).1.is_some())
-        .count();
+    let mut vertices: Vec<[f32; 3]> = Vec::new();
+    let mut vertex_of: HashMap<[u32; 3], u32> = HashMap::new();
+    let mut tris = Vec::with_capacity(order.len());
+    let mut attrs = Vec::new();
+    for &i in order {
+        let t = tri(i as usize);
+        let v = t.p.map(|p| {
+            *vertex_of.entry(p.map(f32::to_bits)).or_insert_with(|| {
+                vertices.push(p);
+                vertices.len() as u32 - 1
+            })
+        });
+        let attr = match t.attr {
+            Some(a) => {
+                attrs.push(a);
+                attrs.len() as u32 - 1
+            }
+            None => NO_ATTR,
+        };
+        tris.push(TriGeom {
+            v,
+            material: t.material,
+            light_pdf_area: t.light_pdf_area,
+            attr,
+        });
+    }
+    drop(vertex_of);
     let header = GeomHeader {
         magic: GEOM_MAGIC,
         version: GEOM_VERSION,
-        tri_count: order.len() as u32,
-        attr_count: attr_count as u32,
+        tri_count: tris.len() as u32,
+        attr_count: attrs.len() as u32,
         node_count: nodes.len() as u32,
+        vertex_count: vertices.len() as u32,
         cell_min: cell.min.into(),
         cell_max: cell.max.into(),
         ..Default::default()
     };
-    let size = 64 + nodes.len() * 32 + order.len() * 48 + attr_count * 64;
-    let mut payload = Vec::with_capacity(size);
-    payload.extend_from_slice(bytemuck::bytes_of(&header));
-    payload.extend_from_slice(bytemuck::cast_slice(&nodes));
-    let mut next_attr = 0u32;
-    for &i in order {
-        let (mut g, a) = tri(i as usize);
-        g.attr = if a.is_some() {
-            next_attr += 1;
-            next_attr - 1
-        } else {
-            NO_ATTR
-        };
-        payload.extend_from_slice(bytemuck::bytes_of(&g));
-    }
-    for &i in order {
-        if let Some(a) = tri(i as usize).1 {
-            payload.extend_from_slice(bytemuck::bytes_of(&a));
-        }
-    }
-    debug_assert_eq!(payload.len(), size);
+    let payload = geometry::encode(&header, &nodes, &vertices, &tris, &attrs);
     geometry::GeometryChunk::parse(&payload).map_err(|e| format!("built an invalid chunk: {e}"))?;
     Ok(payload)
 }

@@ -110,8 +110,7 @@ fn triangles_land_in_exactly_the_chunks_whose_cells_they_touch() {
         );
         let g = GeometryChunk::parse(chunk.payload()).unwrap();
         for t in g.tris {
-            let p0 = Glam::from(t.p0);
-            let key = [p0, p0 + Glam::from(t.e1), p0 + Glam::from(t.e2)];
+            let key = t.v.map(|v| Glam::from(g.vertices[v as usize]));
             let bits: Vec<u32> = key
                 .iter()
                 .flat_map(|v| v.to_array())
@@ -127,7 +126,7 @@ fn triangles_land_in_exactly_the_chunks_whose_cells_they_touch() {
         geometry >= 8,
         "the soup should need several chunks, got {geometry}"
     );
-    // Every input triangle, computed as the preprocessor computes p1 and p2 back from edges.
+    // Every input triangle, its corners exactly as the OBJ gives them.
     let text = std::fs::read_to_string(dir.join("soup.obj")).unwrap();
     let verts: Vec<Glam> = text
         .lines()
@@ -143,8 +142,7 @@ fn triangles_land_in_exactly_the_chunks_whose_cells_they_touch() {
         "every triangle is stored at least once"
     );
     for tri in verts.chunks(3) {
-        let p0 = tri[0];
-        let key = [p0, p0 + (tri[1] - p0), p0 + (tri[2] - p0)];
+        let key = [tri[0], tri[1], tri[2]];
         let bits: Vec<u32> = key
             .iter()
             .flat_map(|v| v.to_array())
@@ -214,7 +212,7 @@ fn chunk_bvh_closest_hit_equals_brute_force() {
             let brute = g
                 .tris
                 .iter()
-                .filter_map(|t| intersect(t, org, dir).map(|h| h.0))
+                .filter_map(|t| intersect(&g.corners(t), org, dir).map(|h| h.0))
                 .filter(|&t| t > 0.0 && t <= t1)
                 .fold(f32::INFINITY, f32::min);
             let bvh = g.closest_hit(&ray, t1).map_or(f32::INFINITY, |h| h.t);

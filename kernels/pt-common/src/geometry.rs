@@ -1,28 +1,33 @@
 //! The geometry chunk: one cell of the top-level partition, its triangles and a BVH over
 //! them, in a flat layout that both the CPU kernels and a WGSL kernel can traverse.
 //!
-//! Payload layout (all little-endian; header, nodes and triangles are 16-byte multiples):
+//! Payload layout (all little-endian, every record a whole number of 32-bit words):
 //!
 //! | section | count | record |
 //! |---|---|---|
 //! | [`GeomHeader`] | 1 | 64 bytes: magic, version, counts, cell bounds |
 //! | [`BvhNode`] | `node_count` | 32 bytes; node 0 is the root |
-//! | [`TriGeom`] | `tri_count` | 48 bytes (Wald's 48-byte triangle with material and light pdf) |
+//! | vertices | `vertex_count` | 12 bytes: a position, `[f32; 3]` |
+//! | [`TriGeom`] | `tri_count` | 24 bytes: three vertex indices, material, light pdf, attributes |
 //! | [`TriAttr`] | `attr_count` | 68 bytes: vertex normals and texture coordinates |
 //!
 //! A leaf node (`prim_count > 0`) covers triangles `first .. first + prim_count`; an inner
 //! node's children are nodes `first` and `first + 1`. A triangle referenced by several cells
-//! is stored in each.
+//! is stored in each, with its vertices. Triangles index a vertex table instead of carrying
+//! their corners (24 + about 6 bytes per triangle of a mesh instead of 48): chunk bytes are
+//! what an out-of-core render reads again and again, so they are kept small. The edges the
+//! intersection test needs are computed on the fly, `p1 - p0` and `p2 - p0`, the same f32
+//! operations the format stored before, so hits are bit-identical.
 
 use crate::items::Ray;
 use bytemuck::{Pod, Zeroable};
 use glam::Vec3;
-use std::mem::MaybeUninit;
+use std::mem::{size_of, size_of_val, MaybeUninit};
 
 /// `GeomHeader::magic`.
 pub const GEOM_MAGIC: u32 = u32::from_le_bytes(*b"GEOM");
 /// `GeomHeader::version`.
-pub const GEOM_VERSION: u32 = 1;
+pub const GEOM_VERSION: u32 = 2;
 /// Deepest BVH (root = depth 0) a chunk may hold; preprocess guarantees it and traversal's
 /// fixed-size stack relies on it.
 pub const MAX_BVH_DEPTH: usize = 126;
@@ -47,8 +52,10 @@ pub struct GeomHeader {
     pub attr_count: u32,
     /// BVH nodes.
     pub node_count: u32,
+    /// Vertices.
+    pub vertex_count: u32,
     /// Reserved, zero.
-    pub reserved: [u32; 3],
+    pub reserved: [u32; 2],
     /// The cell's lower corner.
     pub cell_min: [f32; 3],
     /// Reserved, zero.
@@ -73,22 +80,30 @@ pub struct BvhNode {
     pub first: u32,
 }
 
-/// A triangle as vertex 0 and two edges.
+/// A triangle: its corners as indices into the chunk's vertices (counter-clockwise side is
+/// the front), material and attributes.
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
 pub struct TriGeom {
-    /// Vertex 0.
-    pub p0: [f32; 3],
+    /// Vertex indices of corners 0, 1, 2.
+    pub v: [u32; 3],
     /// Material index.
     pub material: u32,
-    /// `p1 - p0`.
-    pub e1: [f32; 3],
     /// Light-selection probability divided by area, for emitters (else 0).
     pub light_pdf_area: f32,
-    /// `p2 - p0`.
-    pub e2: [f32; 3],
     /// Index of its [`TriAttr`], or [`NO_ATTR`].
     pub attr: u32,
+}
+
+/// A triangle's corner 0 and its two edges, as the intersection test uses them.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Corners {
+    /// Corner 0.
+    pub p0: Vec3,
+    /// Corner 1 minus corner 0.
+    pub e1: Vec3,
+    /// Corner 2 minus corner 0.
+    pub e2: Vec3,
 }
 
 /// Per-vertex attributes of a triangle.
@@ -112,22 +127,32 @@ pub struct GeometryChunk<'a> {
     pub header: &'a GeomHeader,
     /// BVH nodes.
     pub nodes: &'a [BvhNode],
+    /// Vertex positions.
+    pub vertices: &'a [[f32; 3]],
     /// Triangles.
     pub tris: &'a [TriGeom],
     /// Attributes.
     pub attrs: &'a [TriAttr],
 }
 
-/// Serializes a chunk payload from its parts.
+/// Serializes a chunk payload from its parts (the header's counts must match them).
 pub fn encode(
     header: &GeomHeader,
     nodes: &[BvhNode],
+    vertices: &[[f32; 3]],
     tris: &[TriGeom],
     attrs: &[TriAttr],
 ) -> Vec<u8> {
-    let mut out = Vec::with_capacity(64 + nodes.len() * 32 + tris.len() * 48 + attrs.len() * 64);
+    let mut out = Vec::with_capacity(
+        size_of::<GeomHeader>()
+            + size_of_val(nodes)
+            + size_of_val(vertices)
+            + size_of_val(tris)
+            + size_of_val(attrs),
+    );
     out.extend_from_slice(bytemuck::bytes_of(header));
     out.extend_from_slice(bytemuck::cast_slice(nodes));
+    out.extend_from_slice(bytemuck::cast_slice(vertices));
     out.extend_from_slice(bytemuck::cast_slice(tris));
     out.extend_from_slice(bytemuck::cast_slice(attrs));
     out
@@ -161,6 +186,8 @@ impl<'a> GeometryChunk<'a> {
             ));
         }
         let nodes = section::<BvhNode>(payload, &mut at, header.node_count as usize, "BVH nodes")?;
+        let vertices =
+            section::<[f32; 3]>(payload, &mut at, header.vertex_count as usize, "vertices")?;
         let tris = section::<TriGeom>(payload, &mut at, header.tri_count as usize, "triangles")?;
         let attrs = section::<TriAttr>(payload, &mut at, header.attr_count as usize, "attributes")?;
         if at != payload.len() {
@@ -193,9 +220,20 @@ impl<'a> GeometryChunk<'a> {
                 t.attr
             ));
         }
+        if let Some(i) = tris
+            .iter()
+            .flat_map(|t| t.v)
+            .find(|&i| i as usize >= vertices.len())
+        {
+            return Err(format!(
+                "geometry chunk triangle vertex index {i} out of range ({} vertices)",
+                vertices.len()
+            ));
+        }
         Ok(GeometryChunk {
             header,
             nodes,
+            vertices,
             tris,
             attrs,
         })
@@ -211,14 +249,28 @@ impl<'a> GeometryChunk<'a> {
             return Err("not a geometry chunk of this version".into());
         }
         let nodes = section::<BvhNode>(payload, &mut at, header.node_count as usize, "BVH nodes")?;
+        let vertices =
+            section::<[f32; 3]>(payload, &mut at, header.vertex_count as usize, "vertices")?;
         let tris = section::<TriGeom>(payload, &mut at, header.tri_count as usize, "triangles")?;
         let attrs = section::<TriAttr>(payload, &mut at, header.attr_count as usize, "attributes")?;
         Ok(GeometryChunk {
             header,
             nodes,
+            vertices,
             tris,
             attrs,
         })
+    }
+
+    /// Triangle `tri`'s corner 0 and edges.
+    #[inline(always)]
+    pub fn corners(&self, tri: &TriGeom) -> Corners {
+        let p0 = Vec3::from(self.vertices[tri.v[0] as usize]);
+        Corners {
+            p0,
+            e1: Vec3::from(self.vertices[tri.v[1] as usize]) - p0,
+            e2: Vec3::from(self.vertices[tri.v[2] as usize]) - p0,
+        }
     }
 
     /// The cell's bounds.
@@ -281,16 +333,15 @@ pub fn slab(min: Vec3, max: Vec3, org: Vec3, inv_dir: Vec3) -> (f32, f32) {
 
 /// Ray-triangle distance by Möller-Trumbore, or `None`. Returns `(t, b1, b2)`.
 #[inline]
-pub fn intersect(tri: &TriGeom, org: Vec3, dir: Vec3) -> Option<(f32, f32, f32)> {
-    let e1 = Vec3::from(tri.e1);
-    let e2 = Vec3::from(tri.e2);
+pub fn intersect(c: &Corners, org: Vec3, dir: Vec3) -> Option<(f32, f32, f32)> {
+    let (e1, e2) = (c.e1, c.e2);
     let p = dir.cross(e2);
     let det = e1.dot(p);
     if det.abs() < 1e-20 {
         return None;
     }
     let inv = 1.0 / det;
-    let s = org - Vec3::from(tri.p0);
+    let s = org - c.p0;
     let b1 = s.dot(p) * inv;
     if !(0.0..=1.0).contains(&b1) {
         return None;
@@ -400,7 +451,8 @@ impl GeometryChunk<'_> {
             if t_node <= limit {
                 if node.prim_count > 0 {
                     for i in node.first..node.first + node.prim_count {
-                        if let Some((t, b1, b2)) = intersect(&self.tris[i as usize], org, dir) {
+                        let c = self.corners(&self.tris[i as usize]);
+                        if let Some((t, b1, b2)) = intersect(&c, org, dir) {
                             if t > 0.0 && t <= limit && best.is_none_or(|b| t < b.t) {
                                 best = Some(Hit { t, tri: i, b1, b2 });
                                 limit = t;
@@ -461,7 +513,8 @@ impl GeometryChunk<'_> {
         loop {
             if node.prim_count > 0 {
                 for i in node.first..node.first + node.prim_count {
-                    if let Some((t, _, _)) = intersect(&self.tris[i as usize], org, dir) {
+                    let c = self.corners(&self.tris[i as usize]);
+                    if let Some((t, _, _)) = intersect(&c, org, dir) {
                         if t > 0.0 && t < t_max {
                             return true;
                         }

@@ -78,10 +78,12 @@ mod tests {
         assert_eq!(words::<BvhNode>(), 8);
         assert_eq!(offset_of!(BvhNode, prim_count) / 4, 3);
         assert_eq!(offset_of!(BvhNode, first) / 4, 7);
-        assert_eq!(words::<TriGeom>(), 12);
+        assert_eq!(offset_of!(GeomHeader, vertex_count) / 4, 5);
+        assert_eq!(words::<[f32; 3]>(), 3);
+        assert_eq!(words::<TriGeom>(), 6);
         assert_eq!(offset_of!(TriGeom, material) / 4, 3);
-        assert_eq!(offset_of!(TriGeom, light_pdf_area) / 4, 7);
-        assert_eq!(offset_of!(TriGeom, attr) / 4, 11);
+        assert_eq!(offset_of!(TriGeom, light_pdf_area) / 4, 4);
+        assert_eq!(offset_of!(TriGeom, attr) / 4, 5);
         assert_eq!(words::<TriAttr>(), 17);
         assert_eq!(offset_of!(TriAttr, uv) / 4, 9);
         assert_eq!(offset_of!(TriAttr, flags) / 4, 15);

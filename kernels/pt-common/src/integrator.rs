@@ -88,7 +88,8 @@ pub fn eye_rays<'a>(
 /// The hit record of `hit` on `chunk`'s triangle for `item`.
 pub fn make_hit(item: &RayItem, chunk: &GeometryChunk<'_>, hit: &Hit) -> HitItem {
     let tri = &chunk.tris[hit.tri as usize];
-    let (e1, e2) = (Vec3::from(tri.e1), Vec3::from(tri.e2));
+    let c = chunk.corners(tri);
+    let (e1, e2) = (c.e1, c.e2);
     let ng = e1.cross(e2).normalize_or_zero();
     let (b0, b1, b2) = (1.0 - hit.b1 - hit.b2, hit.b1, hit.b2);
     let mut ns = ng;

@@ -7,7 +7,8 @@
 // Words of the payload header; BVH nodes start right after it.
 const GEOM_HEADER_WORDS: u32 = 16u;
 const NODE_WORDS: u32 = 8u;
-const TRI_WORDS: u32 = 12u;
+const VERTEX_WORDS: u32 = 3u;
+const TRI_WORDS: u32 = 6u;
 const ATTR_WORDS: u32 = 17u;
 const NO_ATTR: u32 = 0xffffffffu;
 const ATTR_NORMALS: u32 = 1u;
@@ -20,12 +21,21 @@ fn cv2(w: u32) -> vec2<f32> { return vec2<f32>(cf(w), cf(w + 1u)); }
 
 fn tri_count() -> u32 { return chunk[2]; }
 fn node_count() -> u32 { return chunk[4]; }
+fn vertex_count() -> u32 { return chunk[5]; }
 fn cell_min() -> vec3<f32> { return cv3(8u); }
 fn cell_max() -> vec3<f32> { return cv3(12u); }
 fn node_base(n: u32) -> u32 { return GEOM_HEADER_WORDS + n * NODE_WORDS; }
-fn tri_base(t: u32) -> u32 { return GEOM_HEADER_WORDS + node_count() * NODE_WORDS + t * TRI_WORDS; }
-fn attr_base(a: u32) -> u32 {
-    return GEOM_HEADER_WORDS + node_count() * NODE_WORDS + tri_count() * TRI_WORDS + a * ATTR_WORDS;
+fn vertex_base(v: u32) -> u32 { return GEOM_HEADER_WORDS + node_count() * NODE_WORDS + v * VERTEX_WORDS; }
+fn tri_base(t: u32) -> u32 { return vertex_base(vertex_count()) + t * TRI_WORDS; }
+fn attr_base(a: u32) -> u32 { return tri_base(tri_count()) + a * ATTR_WORDS; }
+
+// A triangle's corner 0 and edges, as `GeometryChunk::corners`.
+struct Corners { p0: vec3<f32>, e1: vec3<f32>, e2: vec3<f32> }
+
+fn corners(t: u32) -> Corners {
+    let b = tri_base(t);
+    let p0 = cv3(vertex_base(chunk[b]));
+    return Corners(p0, cv3(vertex_base(chunk[b + 1u])) - p0, cv3(vertex_base(chunk[b + 2u])) - p0);
 }
 
 // Entry and exit distances through a box, as `geometry::slab`.
@@ -49,15 +59,15 @@ struct TriHit { hit: bool, t: f32, b1: f32, b2: f32 }
 
 // Möller-Trumbore, as `geometry::intersect`.
 fn intersect(t: u32, org: vec3<f32>, dir: vec3<f32>) -> TriHit {
-    let b = tri_base(t);
-    let e1 = cv3(b + 4u);
-    let e2 = cv3(b + 8u);
+    let c = corners(t);
+    let e1 = c.e1;
+    let e2 = c.e2;
     let p = cross(dir, e2);
     let det = dot(e1, p);
     let miss = TriHit(false, 0.0, 0.0, 0.0);
     if abs(det) < 1e-20 { return miss; }
     let inv = 1.0 / det;
-    let s = org - cv3(b);
+    let s = org - c.p0;
     let b1 = dot(s, p) * inv;
     if !(b1 >= 0.0 && b1 <= 1.0) { return miss; }
     let q = cross(s, e1);

@@ -19,14 +19,15 @@ fn escaped(i: u32, src: u32) {
 // `integrator::make_hit`.
 fn write_hit(i: u32, src: u32, org: vec3<f32>, dir: vec3<f32>, h: Closest) {
     let tb = tri_base(h.tri);
-    let e1 = cv3(tb + 4u);
-    let e2 = cv3(tb + 8u);
+    let c = corners(h.tri);
+    let e1 = c.e1;
+    let e2 = c.e2;
     let ng = normalize_or_zero(cross(e1, e2));
     let b0 = 1.0 - h.b1 - h.b2;
     var ns = ng;
     var uv = vec2<f32>(h.b1, h.b2);
     var dpdu = e1;
-    let attr = chunk[tb + 11u];
+    let attr = chunk[tb + 5u];
     if attr != NO_ATTR {
         let a = attr_base(attr);
         let flags = chunk[a + 15u];
@@ -54,7 +55,7 @@ fn write_hit(i: u32, src: u32, org: vec3<f32>, dir: vec3<f32>, h: Closest) {
     put_v3(o + 16u, ng);
     put_u(o + 19u, chunk[tb + 3u]);
     put_v3(o + 20u, ns);
-    out[o + 23u] = chunk[tb + 7u];
+    out[o + 23u] = chunk[tb + 4u];
     put_f(o + 24u, uv.x);
     put_f(o + 25u, uv.y);
     zero_out(o + 26u, 6u);
