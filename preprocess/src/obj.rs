@@ -109,6 +109,63 @@ fn bad_face_line(file: &Path) -> Option<(usize, String)> {
     None
 }
 
+/// Which triangles' faces gave all their vertices a normal (bit 0) and a texture coordinate
+/// (bit 1).
+///
+/// tobj makes up the normal or texture coordinate of a vertex that has none whenever the
+/// file holds any (it repeats the previous one), so a face without `vn` in a file that has
+/// some would be shaded with another face's normals. Only a file that mixes faces with and
+/// without them needs more than `Uniform` (every face agrees, tobj's arrays can be trusted):
+/// one entry per triangle tobj makes (a face of n vertices makes n - 2), in file order, which
+/// is tobj's order.
+enum FaceAttributes {
+    Uniform,
+    PerTriangle(Vec<u8>),
+}
+
+const FACE_NORMALS: u8 = 1;
+const FACE_UV: u8 = 2;
+
+fn face_attributes(obj: &Path) -> std::io::Result<FaceAttributes> {
+    use std::io::BufRead;
+    let scan = |mut each: Box<dyn FnMut(usize, u8) + '_>| -> std::io::Result<()> {
+        for line in std::io::BufReader::new(std::fs::File::open(obj)?).lines() {
+            let line = line?;
+            let Some(rest) = line.trim_start().strip_prefix("f ") else {
+                continue;
+            };
+            let mut n = 0;
+            let mut flags = FACE_NORMALS | FACE_UV;
+            for word in rest.split_whitespace() {
+                n += 1;
+                let mut parts = word.split('/');
+                parts.next();
+                if parts.next().is_none_or(str::is_empty) {
+                    flags &= !FACE_UV;
+                }
+                if parts.next().is_none_or(str::is_empty) {
+                    flags &= !FACE_NORMALS;
+                }
+            }
+            each(n, flags);
+        }
+        Ok(())
+    };
+    let (mut all, mut any) = (FACE_NORMALS | FACE_UV, 0);
+    scan(Box::new(|_, f| {
+        all &= f;
+        any |= f;
+    }))?;
+    if all == any {
+        return Ok(FaceAttributes::Uniform);
+    }
+    let mut per = Vec::new();
+    scan(Box::new(|n, f| {
+        per.extend(std::iter::repeat_n(f, n.saturating_sub(2)))
+    }))?;
+    Ok(FaceAttributes::PerTriangle(per))
+}
+
 fn color(c: Option<[f32; 3]>, what: &str, mtl: &str) -> Result<[f32; 3], String> {
     let c = c.unwrap_or([0.0; 3]);
     if c.iter().any(|v| !v.is_finite() || *v < 0.0) {
@@ -235,8 +292,19 @@ pub fn load_model(
             .map(|t| scene_dir.join(t)),
     );
 
+    let faces = face_attributes(obj)
+        .map_err(|e| PreprocessError::new(obj, format!("cannot read model: {e}")))?;
+    let tobj_triangles: usize = models.iter().map(|m| m.mesh.indices.len() / 3).sum();
+    // Faces tobj split otherwise than n - 2 triangles each (syntax the scan does not know):
+    // no face's normals or texture coordinates can be trusted then, so none are used.
+    let per_triangle = match &faces {
+        FaceAttributes::Uniform => None,
+        FaceAttributes::PerTriangle(p) if p.len() == tobj_triangles => Some(&p[..]),
+        FaceAttributes::PerTriangle(_) => Some(&[][..]),
+    };
     let mut counts = LoadCounts::default();
     let mut vertex_base = 0usize;
+    let mut triangle_base = 0usize;
     for model in &models {
         let mesh = &model.mesh;
         let pos = |i: u32| -> Vec3 {
@@ -260,9 +328,16 @@ pub fn load_model(
         }
         vertex_base += mesh.positions.len() / 3;
         let material = mesh.material_id.map_or(default_id, |m| m as u32);
-        let has_n = !mesh.normal_indices.is_empty() && !mesh.normals.is_empty();
-        let has_uv = !mesh.texcoord_indices.is_empty() && !mesh.texcoords.is_empty();
+        let mesh_n = !mesh.normal_indices.is_empty() && !mesh.normals.is_empty();
+        let mesh_uv = !mesh.texcoord_indices.is_empty() && !mesh.texcoords.is_empty();
+        let base = triangle_base;
+        triangle_base += mesh.indices.len() / 3;
         for f in 0..mesh.indices.len() / 3 {
+            let given = per_triangle.map_or(FACE_NORMALS | FACE_UV, |p| {
+                p.get(base + f).copied().unwrap_or(0)
+            });
+            let has_n = mesh_n && given & FACE_NORMALS != 0;
+            let has_uv = mesh_uv && given & FACE_UV != 0;
             let idx = [
                 mesh.indices[3 * f],
                 mesh.indices[3 * f + 1],

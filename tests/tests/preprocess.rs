@@ -344,3 +344,54 @@ fn degenerate_triangles_are_dropped_and_counted() {
         "one real triangle plus the default light's two"
     );
 }
+
+/// A face without `vn` in a file whose other faces have normals is shaded flat: tobj fills in
+/// another face's normal for it, which must not reach the chunk.
+#[test]
+fn faces_without_normals_beside_faces_with_them_keep_none() {
+    let dir = scratch("pre-mixed-normals");
+    std::fs::write(
+        dir.join("mixed.mtl"),
+        "newmtl lit\nKd 0.5 0.5 0.5\nKe 1 1 1\nnewmtl plain\nKd 0.5 0.5 0.5\n",
+    )
+    .unwrap();
+    // A triangle with a normal, then a quad and a triangle without (a quad is two triangles,
+    // so the faces after it must still line up), then a triangle with normals again.
+    std::fs::write(
+        dir.join("mixed.obj"),
+        "mtllib mixed.mtl\nv 0 0 0\nv 1 0 0\nv 0 1 0\nv 1 1 0\nv 0 0 1\nv 1 0 1\nv 0 1 1\n\
+         vn 0 0 1\nvn 1 0 0\nusemtl lit\nf 1//1 2//1 3//1\nusemtl plain\nf 1 2 4 3\n\
+         f 5 6 7\nusemtl lit\nf 5//2 6//2 7//2\n",
+    )
+    .unwrap();
+    let out = dir.join("static");
+    let r = preprocess(&dir.join("mixed.obj"), &out, &[]);
+    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+    let (scene, data) = chunks(&out);
+    let lit = scene
+        .materials
+        .iter()
+        .position(|m| m.ke != [0.0; 3])
+        .unwrap() as u32;
+    let (mut with, mut without) = (Vec::new(), 0);
+    for cell in &scene.top.cells {
+        let Some(id) = cell.chunk else { continue };
+        let chunk = data.read(id).unwrap();
+        let g = GeometryChunk::parse(chunk.payload()).unwrap();
+        for t in g.tris {
+            let normals = (t.attr != pt_common::geometry::NO_ATTR)
+                .then(|| g.attrs[t.attr as usize])
+                .filter(|a| a.flags & pt_common::geometry::ATTR_NORMALS != 0)
+                .map(|a| a.n[0]);
+            if t.material == lit {
+                with.push(normals.expect("a face with vn keeps its normals"));
+            } else {
+                assert_eq!(normals, None, "a face without vn got normals");
+                without += 1;
+            }
+        }
+    }
+    with.sort_by(|a, b| a.partial_cmp(b).unwrap());
+    assert_eq!(with, vec![[0.0, 0.0, 1.0], [1.0, 0.0, 0.0]]);
+    assert_eq!(without, 3);
+}
