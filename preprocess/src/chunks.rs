@@ -40,14 +40,21 @@ pub struct ChunkTri {
 /// `bounds(i)` is the bounds of reference `i`'s part inside the cell and `tri(i)` its
 /// triangle. Corners with the same position bits become one vertex. References are asked
 /// for by index so that no second copy of the cell's triangles is held.
-/// The BVH builder's settings for a chunk of `count` triangles: leaves of at most two
-/// triangles, and reinsertion (the pass that repairs PLOC's poorest subtrees, the big
-/// quality win on scenes of large overlapping triangles such as the Cornell box) over the
-/// whole tree for small chunks, capped at about 64K candidate nodes for large ones so
-/// preprocessing time stays linear.
+/// Chunks of more triangles than this take leaves of up to four triangles instead of two.
+const LARGE_CHUNK_TRIANGLES: usize = 65536;
+
+/// The BVH builder's settings for a chunk of `count` triangles: reinsertion (the pass that
+/// repairs PLOC's poorest subtrees, the big quality win on scenes of large overlapping
+/// triangles such as the Cornell box) over the whole tree for small chunks, capped at about
+/// 64K candidate nodes for large ones so preprocessing time stays linear; leaves of at most
+/// two triangles in small chunks and four in large ones. Large chunks are what out-of-core
+/// scenes are made of, and their bytes are read again and again: four per leaf needs about
+/// 45 % fewer nodes (on a generated 4M-triangle scene 0.64 instead of 1.16 nodes per triangle),
+/// with no measurable cost on the 69K-triangle bunny-in-box, while on the Cornell box two per
+/// leaf is 5-10 % faster.
 fn bvh_params(count: usize) -> BvhBuildParams {
     let mut params = BvhBuildParams::medium_build();
-    params.max_prims_per_leaf = 2;
+    params.max_prims_per_leaf = if count > LARGE_CHUNK_TRIANGLES { 4 } else { 2 };
     params.reinsertion_batch_ratio = (65536.0 / count as f32).clamp(0.05, 1.0);
     params
 }
