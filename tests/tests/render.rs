@@ -422,7 +422,7 @@ fn bad_render_input_is_refused_clearly() {
     let cached = std::fs::read_dir(&scene)
         .unwrap()
         .map(|e| e.unwrap().path())
-        .find(|p| p.to_string_lossy().contains("dark-"))
+        .find(|p| p.is_dir() && p.to_string_lossy().contains("dark-"))
         .unwrap();
     let chunk = cached.join("chunk-000000.bin");
     let mut bytes = std::fs::read(&chunk).unwrap();
@@ -439,6 +439,26 @@ fn bad_render_input_is_refused_clearly() {
     ]);
     assert!(
         e.contains("chunk-000000.bin") && e.contains("corrupt"),
+        "{e}"
+    );
+    // A scene preprocessed by an older build is refused with what to do about it.
+    let manifest = cached.join("manifest.json");
+    let mut m: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&manifest).unwrap()).unwrap();
+    m["application"]["pt"]["format"] = serde_json::json!(1);
+    std::fs::write(&manifest, m.to_string()).unwrap();
+    let e = err(&[
+        "render",
+        cached.to_str().unwrap(),
+        "--spp",
+        "1",
+        "--out",
+        dir.join("old.exr").to_str().unwrap(),
+    ]);
+    assert!(
+        e.contains(&*cached.to_string_lossy())
+            && e.contains("scene format 1")
+            && e.contains("outcore preprocess"),
         "{e}"
     );
 }

@@ -4,8 +4,9 @@
 
 use serde::{Deserialize, Serialize};
 
-/// Version of this section's layout.
-pub const SCENE_FORMAT: u32 = 1;
+/// Version of the preprocessed scene: this section's layout and the chunk formats it names
+/// (2: geometry chunks whose triangles index a vertex table).
+pub const SCENE_FORMAT: u32 = 2;
 
 /// A pinhole camera.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -187,7 +188,9 @@ impl Scene {
             serde_json::from_value(pt.clone()).map_err(|e| format!("application.pt: {e}"))?;
         if scene.format != SCENE_FORMAT {
             return Err(format!(
-                "scene format {}, this build reads {SCENE_FORMAT}",
+                "preprocessed as scene format {}, this build reads format {SCENE_FORMAT}: run \
+                 `outcore preprocess` on the scene again (`outcore render SCENE.json` does that \
+                 into its cache by itself)",
                 scene.format
             ));
         }
