@@ -300,7 +300,7 @@ impl Cache {
     /// when that makes enough room: a prefetch never evicts a chunk queued work needs. Off by
     /// default (`storage.prefetch_evicts_idle`): a chunk idle now is often the next one
     /// needed, and trading it for a read ahead reads more in all (measured: 2.4x the data
-    /// for the key-value join at 1/8 of its data cached, 2.5x for the path tracer on a
+    /// for the key-value join at 1/8 of its data cached, 2.3-2.5x for the path tracer on a
     /// scene 4x its memory limit; docs/benchmarks.md).
     pub fn begin_prefetch(&self, chunk: u32, evict_idle: bool) -> bool {
         let i = chunk as usize;
