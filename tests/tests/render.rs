@@ -429,14 +429,17 @@ fn bad_render_input_is_refused_clearly() {
     let n = bytes.len();
     bytes[n - 5] ^= 0xff;
     std::fs::write(&chunk, bytes).unwrap();
-    let e = err(&[
-        "render",
-        cached.to_str().unwrap(),
-        "--spp",
-        "1",
-        "--out",
-        dir.join("z.exr").to_str().unwrap(),
-    ]);
+    let render_cached = |out: &str| {
+        err(&[
+            "render",
+            cached.to_str().unwrap(),
+            "--spp",
+            "1",
+            "--out",
+            dir.join(out).to_str().unwrap(),
+        ])
+    };
+    let e = render_cached("z.exr");
     assert!(
         e.contains("chunk-000000.bin") && e.contains("corrupt"),
         "{e}"
@@ -447,14 +450,7 @@ fn bad_render_input_is_refused_clearly() {
         serde_json::from_str(&std::fs::read_to_string(&manifest).unwrap()).unwrap();
     m["application"]["pt"]["format"] = serde_json::json!(1);
     std::fs::write(&manifest, m.to_string()).unwrap();
-    let e = err(&[
-        "render",
-        cached.to_str().unwrap(),
-        "--spp",
-        "1",
-        "--out",
-        dir.join("old.exr").to_str().unwrap(),
-    ]);
+    let e = render_cached("old.exr");
     assert!(
         e.contains(&*cached.to_string_lossy())
             && e.contains("scene format 1")
