@@ -95,7 +95,8 @@ echo
 echo "## Transient spill (1M-triangle scene, 64 MiB transient pool, 4M paths in flight allowed, median of $runs)"
 echo
 small=target/bench/gen-1000000-static
-[ -d "$small" ] || { target/release/outcore generate --triangles 1000000 --out target/bench/gen-1000000.json >/dev/null 2>&1; target/release/outcore preprocess target/bench/gen-1000000.json --out "$small" >/dev/null 2>&1; }
+[ -f target/bench/gen-1000000.json ] || target/release/outcore generate --triangles 1000000 --out target/bench/gen-1000000.json >/dev/null
+[ -d "$small" ] || target/release/outcore preprocess target/bench/gen-1000000.json --out "$small" >/dev/null
 printf '| spill above | wall s | MB spilled | pool peak MB | command |\n|---|---|---|---|---|\n'
 declare -A wall=() sp=() pk=()
 for r in $(seq "$runs"); do
