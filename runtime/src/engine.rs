@@ -112,6 +112,7 @@ impl Engine {
             Some(dir) => StaticData::open(&dir)?.with_options(crate::static_data::StorageOptions {
                 page_cache: pipeline.storage.page_cache,
                 mbps: pipeline.storage.mbps,
+                read_segments: pipeline.storage.read_segments,
             }),
             None => StaticData::empty(),
         };

@@ -155,6 +155,14 @@ pub struct Storage {
     /// needs (never a pinned chunk or one with pending work).
     #[serde(default)]
     pub prefetch_evicts_idle: bool,
+    /// A chunk read is split into up to this many segments of at least 1 MiB, read
+    /// concurrently; 1 = one sequential read.
+    #[serde(default = "eight")]
+    pub read_segments: usize,
+}
+
+fn eight() -> usize {
+    8
 }
 
 fn yes() -> bool {
@@ -173,6 +181,7 @@ impl Default for Storage {
             prefetch: true,
             io_threads: 1,
             prefetch_evicts_idle: false,
+            read_segments: eight(),
         }
     }
 }
@@ -378,6 +387,12 @@ impl Pipeline {
             return err(
                 "storage.io_threads",
                 "must be at least 1 with prefetch on".into(),
+            );
+        }
+        if !(1..=64).contains(&self.storage.read_segments) {
+            return err(
+                "storage.read_segments",
+                format!("is {}; must be 1 to 64", self.storage.read_segments),
             );
         }
         if self.queueing_threads == 0 {

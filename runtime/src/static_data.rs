@@ -14,7 +14,7 @@ use crate::error::{Error, Result};
 use outcore_kernel_api::chunk::{self, HEADER_LEN};
 use parking_lot::Mutex;
 use serde::Deserialize;
-use std::io::Read;
+use std::os::unix::fs::FileExt;
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
@@ -39,7 +39,14 @@ pub struct StorageOptions {
     pub page_cache: PageCache,
     /// Aggregate read bandwidth cap in MB/s (10^6 bytes); 0 = none.
     pub mbps: f64,
+    /// A chunk read is split into up to this many segments of at least [`MIN_SEGMENT`]
+    /// bytes, read concurrently; 0 or 1 = one sequential read.
+    pub read_segments: usize,
 }
+
+/// The smallest segment a chunk read is split into: below this, more requests in flight
+/// cost more than they gain.
+pub const MIN_SEGMENT: usize = 1 << 20;
 
 use crate::chunk_memory::{Bin, PageBuf, PAGE};
 use std::sync::Arc;
@@ -268,7 +275,7 @@ impl StaticData {
         let path = &entry.path;
         let fail = |m: String| Error::static_data(path, format!("chunk {id}: {m}"));
         let started = Instant::now();
-        let (mut file, direct) = self
+        let (file, direct) = self
             .open_chunk(path)
             .map_err(|e| fail(format!("cannot open: {e}")))?;
         let len = entry.resident_bytes() as usize;
@@ -279,21 +286,16 @@ impl StaticData {
             .take(len + PAGE)
             .map_err(|e| fail(format!("cannot map {len} bytes: {e}")))?;
         let bytes = buf.as_mut_slice();
-        let mut filled = 0;
         // Direct reads must be whole pages into page-aligned memory: ask for the rest of the
         // buffer and let the file's end shorten the last read.
         let want = if direct { bytes.len() } else { len + 1 };
-        while filled < want {
-            match file.read(&mut bytes[filled..want]) {
-                Ok(0) => break,
-                Ok(n) => filled += n,
-                Err(e) if e.kind() == std::io::ErrorKind::Interrupted => {}
-                Err(e) => return Err(fail(format!("read failed: {e}"))),
-            }
-            if direct && filled % PAGE != 0 {
-                break;
-            }
-        }
+        let filled = read_segments(
+            &file,
+            &mut bytes[..want],
+            direct,
+            self.options.read_segments,
+        )
+        .map_err(|e| fail(format!("read failed: {e}")))?;
         let trailing = filled > len;
         let filled = filled.min(len);
         if self.options.page_cache != PageCache::Use && !direct {
@@ -303,13 +305,13 @@ impl StaticData {
         }
         let bytes = &bytes[..filled];
         let header = chunk::decode_header(bytes).map_err(|e| fail(e.to_string()))?;
-        let found = (filled - HEADER_LEN.min(filled)) as u64 + u64::from(trailing);
+        let found = (filled - HEADER_LEN.min(filled)) as u64;
         chunk::verify_payload(&header, &bytes[HEADER_LEN.min(filled)..filled])
             .map_err(|e| fail(e.to_string()))?;
         if trailing || header.payload_len != entry.payload_bytes {
             return Err(fail(format!(
-                "payload is {found}{} bytes, the manifest expects {}",
-                if trailing { "+" } else { "" },
+                "payload is {}{found} bytes, the manifest expects {}",
+                if trailing { "more than " } else { "" },
                 entry.payload_bytes
             )));
         }
@@ -325,5 +327,164 @@ impl StaticData {
             len,
             bin: self.bin.clone(),
         })
+    }
+}
+
+/// Fills `bytes` from the start of `file` and returns how many bytes the file had for it
+/// (fewer at its end). With `segments` > 1 the range is split into page-aligned segments of
+/// at least [`MIN_SEGMENT`] bytes, each read on a thread of its own: a virtual or networked
+/// disk serves several requests in flight faster than one stream (docs/benchmarks.md,
+/// "Chunk-read policies").
+fn read_segments(
+    file: &std::fs::File,
+    bytes: &mut [u8],
+    direct: bool,
+    segments: usize,
+) -> std::io::Result<usize> {
+    let count = segments.clamp(1, (bytes.len() / MIN_SEGMENT).max(1));
+    if count == 1 {
+        return read_range(file, bytes, 0, direct);
+    }
+    let step = bytes.len().div_ceil(count).next_multiple_of(PAGE);
+    let got: Vec<std::io::Result<usize>> = std::thread::scope(|s| {
+        let mut parts = bytes.chunks_mut(step).enumerate();
+        let (_, first) = parts.next().expect("a non-empty range");
+        let others: Vec<_> = parts
+            .map(|(i, part)| s.spawn(move || read_range(file, part, (i * step) as u64, direct)))
+            .collect();
+        let mut got = vec![read_range(file, first, 0, direct)];
+        got.extend(
+            others
+                .into_iter()
+                .map(|h| h.join().expect("a segment read panicked")),
+        );
+        got
+    });
+    // The file's bytes run up to the end of the first short segment (its end of file); the
+    // caller's length check reports a file that changed under the read.
+    let mut filled = 0;
+    for (i, g) in got.into_iter().enumerate() {
+        let n = g?;
+        filled += n;
+        if n < step.min(bytes.len() - i * step) {
+            break;
+        }
+    }
+    Ok(filled)
+}
+
+/// Reads `bytes.len()` bytes at `offset` or up to the end of the file: the count read.
+fn read_range(
+    file: &std::fs::File,
+    bytes: &mut [u8],
+    offset: u64,
+    direct: bool,
+) -> std::io::Result<usize> {
+    let mut filled = 0;
+    while filled < bytes.len() {
+        match file.read_at(&mut bytes[filled..], offset + filled as u64) {
+            Ok(0) => break,
+            Ok(n) => filled += n,
+            Err(e) if e.kind() == std::io::ErrorKind::Interrupted => {}
+            Err(e) => return Err(e),
+        }
+        if direct && filled % PAGE != 0 {
+            break;
+        }
+    }
+    Ok(filled)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A directory with one chunk of `size` payload bytes that differ from position to
+    /// position, so a segment read into the wrong place changes the data.
+    fn one_chunk(name: &str, size: usize) -> (PathBuf, Vec<u8>) {
+        let dir =
+            std::env::temp_dir().join(format!("outcore-static-{name}-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).unwrap();
+        let payload: Vec<u8> = (0..size as u64)
+            .map(|i| (i.wrapping_mul(0x9e37_79b9) >> 11) as u8)
+            .collect();
+        let mut bytes = Vec::new();
+        chunk::write_chunk(&mut bytes, 4, 0, &payload).unwrap();
+        std::fs::write(dir.join("c0.bin"), bytes).unwrap();
+        let manifest = serde_json::json!({"format_version": 1, "chunks": [{
+            "id": 0, "file": "c0.bin", "kind": 4, "bytes": size,
+            "checksum": format!("{:016x}", chunk::checksum(&payload))}]});
+        std::fs::write(dir.join("manifest.json"), manifest.to_string()).unwrap();
+        (dir, payload)
+    }
+
+    fn with(page_cache: PageCache, read_segments: usize) -> StorageOptions {
+        StorageOptions {
+            page_cache,
+            mbps: 0.0,
+            read_segments,
+        }
+    }
+
+    #[test]
+    fn segmented_reads_return_the_chunk_under_every_page_cache_policy() {
+        // Not a whole number of pages or segments, so the last segment is short.
+        let (dir, payload) = one_chunk("segments", 5 * MIN_SEGMENT + 12345);
+        for policy in [PageCache::Use, PageCache::Drop, PageCache::Bypass] {
+            for segments in [1, 2, 3, 8, 64] {
+                let data = StaticData::open(&dir)
+                    .unwrap()
+                    .with_options(with(policy, segments));
+                let chunk = data.read(0).unwrap();
+                assert!(
+                    chunk.payload() == payload,
+                    "{policy:?}, {segments} segments: payload differs"
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn segmented_reads_find_corruption_and_files_that_changed_size() {
+        let (dir, payload) = one_chunk("corrupt", 4 * MIN_SEGMENT);
+        let file = dir.join("c0.bin");
+        let good = std::fs::read(&file).unwrap();
+        let data = StaticData::open(&dir)
+            .unwrap()
+            .with_options(with(PageCache::Use, 4));
+        // A flipped byte in the third segment.
+        let mut bad = good.clone();
+        bad[HEADER_LEN + 2 * MIN_SEGMENT + 77] ^= 1;
+        std::fs::write(&file, &bad).unwrap();
+        let err = data
+            .read(0)
+            .err()
+            .expect("a corrupt chunk is refused")
+            .to_string();
+        assert!(err.contains("c0.bin") && err.contains("checksum"), "{err}");
+        // One byte more than the manifest says (after `open` checked the size).
+        let mut longer = good.clone();
+        longer.push(0);
+        std::fs::write(&file, &longer).unwrap();
+        let err = data
+            .read(0)
+            .err()
+            .expect("a longer chunk is refused")
+            .to_string();
+        assert!(
+            err.contains(&format!("more than {} bytes", payload.len())),
+            "{err}"
+        );
+        // Cut inside the second segment.
+        std::fs::write(&file, &good[..HEADER_LEN + MIN_SEGMENT + 5]).unwrap();
+        let err = data
+            .read(0)
+            .err()
+            .expect("a shorter chunk is refused")
+            .to_string();
+        assert!(err.contains("c0.bin"), "{err}");
+        std::fs::write(&file, &good).unwrap();
+        assert!(data.read(0).unwrap().payload() == payload);
     }
 }

@@ -172,6 +172,9 @@ pub fn document(
             "page_cache": format!("{:?}", engine.pipeline.storage.page_cache).to_lowercase(),
             "mbps": engine.pipeline.storage.mbps,
             "prefetch": engine.pipeline.storage.prefetch,
+            "io_threads": engine.pipeline.storage.io_threads,
+            "prefetch_evicts_idle": engine.pipeline.storage.prefetch_evicts_idle,
+            "read_segments": engine.pipeline.storage.read_segments,
         },
         "static_data": {
             "chunks": engine.data.chunks.len(),

@@ -5,12 +5,18 @@ RUNS. Reports wall time, bytes read from storage, prefetches and the evictions p
 made, so a policy's cost in extra reads shows next to its effect on time.
 
 Variants (each a set of `--set` overrides and a thread count):
-  default        prefetch into free room only, 1 I/O thread, one execution thread per core
+  default        scaling.py's settings: O_DIRECT reads (storage.page_cache=bypass), each
+                 split into up to 8 concurrent segments of at least 1 MiB, prefetch into
+                 free room only, 1 I/O thread, one execution thread per core
   evict-idle     storage.prefetch_evicts_idle=true
   evict-idle-io4 the same with storage.io_threads=4
   threads-2x     twice as many execution threads as cores (more demand reads in flight)
   reads-first    the CPU category list with P&!G&!T (start a read) before P&T (wait for a
                  chunk another thread is reading), so threads read different chunks at once
+  one-segment    storage.read_segments=1: each chunk read is one sequential request
+  drop           storage.page_cache=drop: buffered reads whose pages are dropped after
+                 each read, instead of O_DIRECT
+  drop-one-segment  both
 
 Needs root (see scaling.py) and the scene scaling.py generates for --size.
 
@@ -36,6 +42,9 @@ VARIANTS = {
     "threads-2x": ([], 2 * CORES),
     "reads-first": (['scheduler.cpu=["P&C","S&C","P&N","P&!G&!T","P&T","P&!G","S&N","S&T&!G",'
                      '"~P&N","~P&C&!G","~P&C","S&!G","~P&T&!G","~P&!G","P&G"]'], CORES),
+    "one-segment": (["storage.read_segments=1"], CORES),
+    "drop": (["storage.page_cache=drop"], CORES),
+    "drop-one-segment": (["storage.page_cache=drop", "storage.read_segments=1"], CORES),
 }
 
 
