@@ -6,7 +6,8 @@ use crate::partition::Aabb;
 use glam::Vec3A;
 use obvhs::{bvh2::builder::build_bvh2, Boundable, BvhBuildParams};
 use pt_common::geometry::{
-    self, BvhNode, GeomHeader, TriAttr, TriGeom, GEOM_MAGIC, GEOM_VERSION, MAX_BVH_DEPTH, NO_ATTR,
+    self, BvhFrame, BvhNode, GeomHeader, TriAttr, TriGeom, GEOM_MAGIC, GEOM_VERSION, MAX_BVH_DEPTH,
+    MAX_LEAF_TRIANGLES, MAX_LINK_INDEX, NO_ATTR,
 };
 use std::collections::HashMap;
 
@@ -21,7 +22,16 @@ impl Boundable for Bounded {
 /// Bytes a chunk needs per triangle reference, roughly (triangle, its share of the vertices,
 /// attributes, BVH nodes); used to size cells before the exact size is known.
 pub fn estimated_bytes_per_ref(attr_fraction: f64) -> f64 {
-    24.0 + 8.0 + 68.0 * attr_fraction + 24.0
+    24.0 + 8.0 + 68.0 * attr_fraction + 12.0
+}
+
+/// A BVH node as built, its box exact; quantized last.
+#[derive(Clone, Copy)]
+struct BuiltNode {
+    min: glam::Vec3,
+    max: glam::Vec3,
+    prim_count: u32,
+    first: u32,
 }
 
 /// A triangle reference as a chunk stores it, before its vertices are shared.
@@ -80,10 +90,10 @@ pub fn encode(
     let params = bvh_params(count);
     let bvh = build_bvh2(&prims, params, &mut Default::default());
     drop(prims);
-    let mut nodes: Vec<BvhNode> = bvh
+    let mut nodes: Vec<BuiltNode> = bvh
         .nodes
         .iter()
-        .map(|n| BvhNode {
+        .map(|n| BuiltNode {
             min: n.aabb.min.into(),
             prim_count: n.prim_count,
             max: n.aabb.max.into(),
@@ -103,6 +113,26 @@ pub fn encode(
     if depth > MAX_BVH_DEPTH {
         return Err(format!("BVH depth {depth} exceeds {MAX_BVH_DEPTH}"));
     }
+    if nodes.len() > MAX_LINK_INDEX as usize || count > MAX_LINK_INDEX as usize {
+        return Err(format!(
+            "{} BVH nodes over {count} triangles: a chunk holds at most {MAX_LINK_INDEX} of either",
+            nodes.len()
+        ));
+    }
+    if let Some(n) = nodes.iter().find(|n| n.prim_count > MAX_LEAF_TRIANGLES) {
+        return Err(format!(
+            "a BVH leaf of {} triangles (at most {MAX_LEAF_TRIANGLES})",
+            n.prim_count
+        ));
+    }
+    let frame = BvhFrame::around(nodes[0].min, nodes[0].max);
+    let nodes: Vec<BvhNode> = nodes
+        .iter()
+        .map(|n| {
+            let (qmin, qmax) = frame.quantize(n.min, n.max);
+            BvhNode::new(qmin, qmax, n.first, n.prim_count)
+        })
+        .collect();
     let order = &bvh.primitive_indices;
     let mut vertices: Vec<[f32; 3]> = Vec::new();
     let mut vertex_of: HashMap<[u32; 3], u32> = HashMap::new();
@@ -140,6 +170,8 @@ pub fn encode(
         vertex_count: vertices.len() as u32,
         cell_min: cell.min.into(),
         cell_max: cell.max.into(),
+        bvh_origin: frame.origin.into(),
+        bvh_scale: frame.scale.into(),
         ..Default::default()
     };
     let payload = geometry::encode(&header, &nodes, &vertices, &tris, &attrs);
@@ -149,7 +181,7 @@ pub fn encode(
 
 /// The same tree with every node's children stored after it (in pairs), which the chunk
 /// format requires so that a reader can prove traversal terminates.
-fn parents_first(nodes: &[BvhNode]) -> Vec<BvhNode> {
+fn parents_first(nodes: &[BuiltNode]) -> Vec<BuiltNode> {
     let mut out = vec![nodes[0]];
     let mut queue = vec![(0usize, 0usize)];
     while let Some((old, new)) = queue.pop() {
@@ -166,7 +198,7 @@ fn parents_first(nodes: &[BvhNode]) -> Vec<BvhNode> {
     out
 }
 
-fn bvh_depth(nodes: &[BvhNode]) -> usize {
+fn bvh_depth(nodes: &[BuiltNode]) -> usize {
     let mut max = 0;
     let mut stack = vec![(0usize, 0usize)];
     while let Some((i, d)) = stack.pop() {

@@ -3,8 +3,9 @@
 
 Generates scenes of increasing size with `outcore generate`, renders each at a small fixed
 resolution and spp inside a cgroup v1 memory limit (page cache included, so the OS cannot
-absorb what does not fit), with (a) outcore, its RAM cache inside the limit and chunk pages
-dropped after each read, and (b) the `--engine incore` baseline over memory-mapped files.
+absorb what does not fit), with (a) outcore, its RAM cache inside the limit and chunks read
+past the page cache (`--page-cache bypass`, O_DIRECT; `--page-cache drop` for buffered reads
+whose pages are dropped), and (b) the `--engine incore` baseline over memory-mapped files.
 Records wall time, bytes read from storage (rusage block input) and peak memory (the
 cgroup's max usage), prints Markdown tables and writes every number to a JSON file that
 `outcore report --bench` plots.
@@ -21,12 +22,13 @@ default is 128.
 Usage: tests/bench/scaling.py [--limit-mb 1024] [--sizes 1e6,4e6,16e6,64e6,128e6]
        [--res 128] [--spp 4] [--sweep-spp 4,16,64,256,1024] [--sweep-size 16e6]
        [--baseline-factor 12] [--in-flight N] [--throttle-mbps M] [--throttle-iops N] [--read-ahead-kb K]
-       [--append] [--out target/bench/scaling.json]
+       [--page-cache bypass|drop] [--append] [--out target/bench/scaling.json]
 """
 
 import argparse
 import json
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -45,14 +47,28 @@ def sh(*args, **kw):
     return subprocess.run([str(a) for a in args], check=True, **kw)
 
 
+def scene_format():
+    """The preprocessed-scene format this checkout writes (`pt_common::scene::SCENE_FORMAT`)."""
+    src = (ROOT / "kernels/pt-common/src/scene.rs").read_text()
+    return int(re.search(r"pub const SCENE_FORMAT: u32 = (\d+);", src).group(1))
+
+
 def scene(triangles, res):
-    """Generate and preprocess a scene of about `triangles` at `res` x `res` (cached)."""
+    """Generate and preprocess a scene of about `triangles` at `res` x `res` (cached; a
+    generated scene is kept, and preprocessed again when its chunks are of an older format)."""
     name = f"scale-{triangles}-{res}"
     static = BENCH / f"{name}-static"
-    if (static / "manifest.json").exists():
-        return static
+    manifest = static / "manifest.json"
+    if manifest.exists():
+        found = json.loads(manifest.read_text())["application"]["pt"]["format"]
+        if found == scene_format():
+            return static
+        print(f"{static}: scene format {found}, preprocessing again for format {scene_format()}",
+              file=sys.stderr)
     js = BENCH / f"{name}.json"
-    sh(BIN, "generate", "--triangles", triangles, "--out", js, "--force", stdout=subprocess.DEVNULL)
+    if not (js.exists() and (BENCH / f"{name}-models").is_dir()):
+        sh(BIN, "generate", "--triangles", triangles, "--out", js, "--force",
+           stdout=subprocess.DEVNULL)
     doc = json.loads(js.read_text())
     doc["camera"]["width"] = doc["camera"]["height"] = res
     js.write_text(json.dumps(doc))
@@ -129,13 +145,16 @@ def limited_run(cmd, limit_bytes, timeout):
             "finished": finished}
 
 
+PAGE_CACHE = "bypass"
+
+
 def render_cmd(static, engine, spp, cache_mb, threads, stats, in_flight=0):
     """The render; `in_flight` > 0 lets that many paths be under way, with transient queues
-    spilling to disk past 32 MiB."""
+    spilling to disk past 32 MiB. outcore reads chunks with the `PAGE_CACHE` policy."""
     cmd = [BIN, "render", static, "--spp", spp, "--threads", threads, "--gpus", "0",
            "--engine", engine, "--out", BENCH / "scaling.exr", "--force", "--stats", stats]
     if engine == "pipeline":
-        cmd += ["--ram-cache-mb", cache_mb, "--page-cache", "drop"]
+        cmd += ["--ram-cache-mb", cache_mb, "--page-cache", PAGE_CACHE]
         if in_flight:
             cmd += ["--set", f"kernels.control.config.max_paths_in_flight={in_flight}",
                     "--set", f"pools.transient_bytes={128 << 20}",
@@ -174,8 +193,12 @@ def main():
     ap.add_argument("--throttle-iops", type=int, default=0)
     ap.add_argument("--read-ahead-kb", type=int, default=0,
                     help="the disk's read-ahead during the runs (0: leave it as it is)")
+    ap.add_argument("--page-cache", choices=["bypass", "drop"], default="bypass",
+                    help="how outcore's chunk reads treat the page cache")
     ap.add_argument("--out", default=str(BENCH / "scaling.json"))
     a = ap.parse_args()
+    global PAGE_CACHE
+    PAGE_CACHE = a.page_cache
     BENCH.mkdir(parents=True, exist_ok=True)
     ra_file = read_ahead_file(BENCH)
     ra_before = int(ra_file.read_text())

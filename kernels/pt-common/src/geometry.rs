@@ -5,8 +5,8 @@
 //!
 //! | section | count | record |
 //! |---|---|---|
-//! | [`GeomHeader`] | 1 | 64 bytes: magic, version, counts, cell bounds |
-//! | [`BvhNode`] | `node_count` | 32 bytes; node 0 is the root |
+//! | [`GeomHeader`] | 1 | 96 bytes: magic, version, counts, cell bounds, BVH frame |
+//! | [`BvhNode`] | `node_count` | 16 bytes: quantized box and link; node 0 is the root |
 //! | vertices | `vertex_count` | 12 bytes: a position, `[f32; 3]` |
 //! | [`TriGeom`] | `tri_count` | 24 bytes: three vertex indices, material, light pdf, attributes |
 //! | [`TriAttr`] | `attr_count` | 68 bytes: vertex normals and texture coordinates |
@@ -18,6 +18,13 @@
 //! what an out-of-core render reads again and again, so they are kept small. The edges the
 //! intersection test needs are computed on the fly, `p1 - p0` and `p2 - p0`, the same f32
 //! operations the format stored before, so hits are bit-identical.
+//!
+//! Node boxes are quantized to 16 bits per bound in the chunk's [`BvhFrame`] (the root's box
+//! divided into 65535 steps per axis), rounded outwards with a step to spare, so a quantized
+//! box always contains the exact one: traversal may open a few more nodes, but the triangles
+//! it tests are exact, so it finds the same closest hits (a tie between triangles at the same
+//! distance may go the other way, by visiting order). That halves the nodes, the largest section
+//! after the triangles (32 to 16 bytes).
 
 use crate::items::Ray;
 use bytemuck::{Pod, Zeroable};
@@ -27,10 +34,16 @@ use std::mem::{size_of, size_of_val, MaybeUninit};
 /// `GeomHeader::magic`.
 pub const GEOM_MAGIC: u32 = u32::from_le_bytes(*b"GEOM");
 /// `GeomHeader::version`.
-pub const GEOM_VERSION: u32 = 2;
+pub const GEOM_VERSION: u32 = 3;
 /// Deepest BVH (root = depth 0) a chunk may hold; preprocess guarantees it and traversal's
 /// fixed-size stack relies on it.
 pub const MAX_BVH_DEPTH: usize = 126;
+/// The most triangles a BVH leaf may hold (the width of [`BvhNode`]'s count field).
+pub const MAX_LEAF_TRIANGLES: u32 = 15;
+/// The largest triangle or node index a [`BvhNode`] link can hold.
+pub const MAX_LINK_INDEX: u32 = (1 << 28) - 1;
+/// Quantization steps per axis of a [`BvhFrame`].
+const STEPS: u16 = u16::MAX;
 /// `TriGeom::attr` of a triangle without attributes.
 pub const NO_ATTR: u32 = u32::MAX;
 /// `TriAttr::flags`: the normals are valid.
@@ -64,20 +77,137 @@ pub struct GeomHeader {
     pub cell_max: [f32; 3],
     /// Reserved, zero.
     pub reserved3: u32,
+    /// The BVH frame's origin ([`BvhFrame::origin`]).
+    pub bvh_origin: [f32; 3],
+    /// Reserved, zero.
+    pub reserved4: u32,
+    /// The BVH frame's step per axis ([`BvhFrame::scale`]).
+    pub bvh_scale: [f32; 3],
+    /// Reserved, zero.
+    pub reserved5: u32,
 }
 
-/// A BVH2 node.
+/// A BVH2 node: its box in steps of the chunk's [`BvhFrame`], and a link.
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
 pub struct BvhNode {
-    /// Bounds, lower corner.
-    pub min: [f32; 3],
+    /// Lower corner, quantized (rounded down).
+    pub qmin: [u16; 3],
+    /// Upper corner, quantized (rounded up).
+    pub qmax: [u16; 3],
+    /// `first << 4 | prim_count`: `prim_count` is 0 for an inner node, else the number of
+    /// triangles in the leaf; `first` is the first child (inner) or first triangle (leaf).
+    pub link: u32,
+}
+
+impl BvhNode {
+    /// A node with box `(qmin, qmax)`; `first` at most [`MAX_LINK_INDEX`] and `prim_count` at
+    /// most [`MAX_LEAF_TRIANGLES`].
+    pub fn new(qmin: [u16; 3], qmax: [u16; 3], first: u32, prim_count: u32) -> BvhNode {
+        assert!(first <= MAX_LINK_INDEX && prim_count <= MAX_LEAF_TRIANGLES);
+        BvhNode {
+            qmin,
+            qmax,
+            link: first << 4 | prim_count,
+        }
+    }
+
     /// 0 for an inner node, else the number of triangles in the leaf.
-    pub prim_count: u32,
-    /// Bounds, upper corner.
-    pub max: [f32; 3],
-    /// First child (inner) or first triangle (leaf).
-    pub first: u32,
+    #[inline(always)]
+    pub fn prim_count(&self) -> u32 {
+        self.link & MAX_LEAF_TRIANGLES
+    }
+
+    /// First child (inner node) or first triangle (leaf).
+    #[inline(always)]
+    pub fn first(&self) -> u32 {
+        self.link >> 4
+    }
+}
+
+/// The grid a chunk's node boxes are quantized to: bound `q` on an axis stands for
+/// `origin + q * scale` on it, `q` in `0..=65535`.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct BvhFrame {
+    /// The root box's lower corner.
+    pub origin: Vec3,
+    /// One step per axis; 0 on an axis where the root box is flat.
+    pub scale: Vec3,
+}
+
+impl BvhFrame {
+    /// The frame of root box `(min, max)`: its last step reaches at least `max`, whether
+    /// `origin + q * scale` is rounded once (a fused multiply-add) or twice.
+    pub fn around(min: Vec3, max: Vec3) -> BvhFrame {
+        let mut scale = [0.0f32; 3];
+        for a in 0..3 {
+            let (lo, hi) = (min[a], max[a]);
+            if hi > lo {
+                let mut s = ((f64::from(hi) - f64::from(lo)) / f64::from(STEPS)) as f32;
+                while !(lo + f32::from(STEPS) * s >= hi && exact(lo, STEPS, s) >= f64::from(hi)) {
+                    s = s.next_up();
+                }
+                scale[a] = s;
+            }
+        }
+        BvhFrame {
+            origin: min,
+            scale: Vec3::from(scale),
+        }
+    }
+
+    /// The frame a chunk's header holds.
+    pub fn of(header: &GeomHeader) -> BvhFrame {
+        BvhFrame {
+            origin: Vec3::from(header.bvh_origin),
+            scale: Vec3::from(header.bvh_scale),
+        }
+    }
+
+    /// Box `(min, max)`, which must lie inside the root box, in steps: rounded outwards one
+    /// step more than needed, then checked, so that dequantizing gives a box containing it
+    /// however the multiply-add is rounded.
+    pub fn quantize(&self, min: Vec3, max: Vec3) -> ([u16; 3], [u16; 3]) {
+        let (mut qmin, mut qmax) = ([0u16; 3], [0u16; 3]);
+        for a in 0..3 {
+            let (o, s) = (self.origin[a], self.scale[a]);
+            if s == 0.0 {
+                continue;
+            }
+            let steps = |v: f32| (f64::from(v) - f64::from(o)) / f64::from(s);
+            let mut lo = (steps(min[a]).floor() - 1.0).clamp(0.0, f64::from(STEPS)) as u16;
+            // Step 0 is the origin, at or below every box in the frame.
+            while lo > 0
+                && !(o + f32::from(lo) * s <= min[a] && exact(o, lo, s) <= f64::from(min[a]))
+            {
+                lo -= 1;
+            }
+            let mut hi = (steps(max[a]).ceil() + 1.0).clamp(0.0, f64::from(STEPS)) as u16;
+            // The last step reaches the root box's upper corner (`around`).
+            while hi < STEPS
+                && !(o + f32::from(hi) * s >= max[a] && exact(o, hi, s) >= f64::from(max[a]))
+            {
+                hi += 1;
+            }
+            (qmin[a], qmax[a]) = (lo, hi);
+        }
+        (qmin, qmax)
+    }
+
+    /// Node `n`'s box in space.
+    pub fn dequantize(&self, n: &BvhNode) -> (Vec3, Vec3) {
+        let at = |q: [u16; 3]| {
+            Vec3::from(std::array::from_fn::<f32, 3, _>(|a| {
+                self.origin[a] + f32::from(q[a]) * self.scale[a]
+            }))
+        };
+        (at(n.qmin), at(n.qmax))
+    }
+}
+
+/// `origin + q * scale` without rounding to f32 (the product of two f32 is exact in f64).
+fn exact(origin: f32, q: u16, scale: f32) -> f64 {
+    f64::from(origin) + f64::from(q) * f64::from(scale)
 }
 
 /// A triangle: its corners as indices into the chunk's vertices (counter-clockwise side is
@@ -201,11 +331,18 @@ impl<'a> GeometryChunk<'a> {
                 "geometry chunk has triangles but no BVH, or a BVH but no triangles".into(),
             );
         }
+        let frame = [header.bvh_origin, header.bvh_scale].concat();
+        if frame.iter().any(|v| !v.is_finite()) || header.bvh_scale.iter().any(|&s| s < 0.0) {
+            return Err(format!(
+                "geometry chunk BVH frame {frame:?} is not finite and positive"
+            ));
+        }
         for (i, n) in nodes.iter().enumerate() {
-            let ok = if n.prim_count == 0 {
-                (n.first as usize) > i && (n.first as usize + 1) < nodes.len()
+            let (first, prims) = (n.first() as usize, n.prim_count() as usize);
+            let ok = if prims == 0 {
+                first > i && first + 1 < nodes.len()
             } else {
-                n.first as usize + n.prim_count as usize <= tris.len()
+                first + prims <= tris.len()
             };
             if !ok {
                 return Err(format!("geometry chunk BVH node {i} points out of range"));
@@ -271,6 +408,11 @@ impl<'a> GeometryChunk<'a> {
             e1: Vec3::from(self.vertices[tri.v[1] as usize]) - p0,
             e2: Vec3::from(self.vertices[tri.v[2] as usize]) - p0,
         }
+    }
+
+    /// The frame the node boxes are quantized in.
+    pub fn frame(&self) -> BvhFrame {
+        BvhFrame::of(self.header)
     }
 
     /// The cell's bounds.
@@ -373,10 +515,12 @@ pub fn inv_dir(dir: Vec3) -> Vec3 {
     Vec3::ONE / dir
 }
 
-/// A ray prepared for box tests.
+/// A ray prepared for box tests against one chunk's quantized nodes.
 #[derive(Clone, Copy)]
 struct BoxRay {
-    org: [f32; 3],
+    /// The frame's origin relative to the ray's: a bound `q` is at `q * scale + from_org`.
+    from_org: [f32; 3],
+    scale: [f32; 3],
     inv: [f32; 3],
 }
 
@@ -385,10 +529,11 @@ impl BoxRay {
     /// `(bound - org) * inv` is never `0 * inf = NaN`: the box test can then use plain
     /// compare-and-select min/max, one instruction each, instead of `f32::min`'s NaN rules.
     #[inline]
-    fn new(org: Vec3, dir: Vec3) -> BoxRay {
+    fn new(org: Vec3, dir: Vec3, frame: &BvhFrame) -> BoxRay {
         let inv = inv_dir(dir).clamp(Vec3::splat(-f32::MAX), Vec3::splat(f32::MAX));
         BoxRay {
-            org: org.into(),
+            from_org: (frame.origin - org).into(),
+            scale: frame.scale.into(),
             inv: inv.into(),
         }
     }
@@ -400,8 +545,8 @@ impl BoxRay {
         let mut t0 = 0.0f32;
         let mut t1 = t_max;
         for a in 0..3 {
-            let lo = (n.min[a] - self.org[a]) * self.inv[a];
-            let hi = (n.max[a] - self.org[a]) * self.inv[a];
+            let lo = (f32::from(n.qmin[a]) * self.scale[a] + self.from_org[a]) * self.inv[a];
+            let hi = (f32::from(n.qmax[a]) * self.scale[a] + self.from_org[a]) * self.inv[a];
             t0 = max_fast(t0, min_fast(lo, hi));
             t1 = min_fast(t1, max_fast(lo, hi));
         }
@@ -438,7 +583,7 @@ impl GeometryChunk<'_> {
     /// traversal order, which is fixed by the chunk, so the answer is deterministic.
     pub fn closest_hit(&self, ray: &Ray, t_max: f32) -> Option<Hit> {
         let (org, dir) = (Vec3::from(ray.org), Vec3::from(ray.dir));
-        let br = BoxRay::new(org, dir);
+        let br = BoxRay::new(org, dir, &self.frame());
         let mut best: Option<Hit> = None;
         let mut limit = t_max;
         let root = self.nodes.first()?;
@@ -449,8 +594,8 @@ impl GeometryChunk<'_> {
         let mut node = root;
         loop {
             if t_node <= limit {
-                if node.prim_count > 0 {
-                    for i in node.first..node.first + node.prim_count {
+                if node.prim_count() > 0 {
+                    for i in node.first()..node.first() + node.prim_count() {
                         let c = self.corners(&self.tris[i as usize]);
                         if let Some((t, b1, b2)) = intersect(&c, org, dir) {
                             if t > 0.0 && t <= limit && best.is_none_or(|b| t < b.t) {
@@ -460,7 +605,7 @@ impl GeometryChunk<'_> {
                         }
                     }
                 } else {
-                    let (a, b) = (node.first, node.first + 1);
+                    let (a, b) = (node.first(), node.first() + 1);
                     let ta = br.enter(&self.nodes[a as usize], limit);
                     let tb = br.enter(&self.nodes[b as usize], limit);
                     // Descend into the near child now; the far one waits on the stack.
@@ -500,7 +645,7 @@ impl GeometryChunk<'_> {
     /// True when any triangle is hit with `0 < t < t_max`.
     pub fn any_hit(&self, ray: &Ray, t_max: f32) -> bool {
         let (org, dir) = (Vec3::from(ray.org), Vec3::from(ray.dir));
-        let br = BoxRay::new(org, dir);
+        let br = BoxRay::new(org, dir, &self.frame());
         let Some(root) = self.nodes.first() else {
             return false;
         };
@@ -511,8 +656,8 @@ impl GeometryChunk<'_> {
         let mut top = 0;
         let mut node = root;
         loop {
-            if node.prim_count > 0 {
-                for i in node.first..node.first + node.prim_count {
+            if node.prim_count() > 0 {
+                for i in node.first()..node.first() + node.prim_count() {
                     let c = self.corners(&self.tris[i as usize]);
                     if let Some((t, _, _)) = intersect(&c, org, dir) {
                         if t > 0.0 && t < t_max {
@@ -521,7 +666,7 @@ impl GeometryChunk<'_> {
                     }
                 }
             } else {
-                let (a, b) = (node.first, node.first + 1);
+                let (a, b) = (node.first(), node.first() + 1);
                 let ha = br.enter(&self.nodes[a as usize], t_max).is_some();
                 let hb = br.enter(&self.nodes[b as usize], t_max).is_some();
                 match (ha, hb) {
@@ -548,6 +693,71 @@ impl GeometryChunk<'_> {
             top -= 1;
             // SAFETY: slots below the stack top were written above.
             node = &self.nodes[unsafe { stack[top].assume_init() } as usize];
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Quantized boxes contain the exact ones, rounded once (a fused multiply-add, as GPUs
+    /// may evaluate the WGSL) or twice (as the CPU does), on ordinary, tiny, offset and flat
+    /// frames.
+    #[test]
+    fn quantized_boxes_contain_the_exact_boxes() {
+        let mut state = 7u32;
+        let mut next = move || {
+            state = crate::rng::pcg(state);
+            (state >> 8) as f32 / (1u32 << 24) as f32
+        };
+        let frames = [
+            (Vec3::new(-1.0, -2.0, -3.0), Vec3::new(1.0, 2.0, 3.0)),
+            (Vec3::splat(1000.0), Vec3::splat(1000.001)),
+            (Vec3::new(-5e4, 3.0, 0.0), Vec3::new(7e4, 3.0, 1e-3)),
+        ];
+        for (root_min, root_max) in frames {
+            let frame = BvhFrame::around(root_min, root_max);
+            let whole = frame.quantize(root_min, root_max);
+            for a in 0..3 {
+                let top = frame.origin[a] + f32::from(whole.1[a]) * frame.scale[a];
+                assert!(top >= root_max[a], "axis {a}: {top} < {}", root_max[a]);
+            }
+            for _ in 0..20000 {
+                let mut pick = || {
+                    Vec3::from(std::array::from_fn::<f32, 3, _>(|a| {
+                        root_min[a] + (root_max[a] - root_min[a]) * next()
+                    }))
+                };
+                let (p, q) = (pick(), pick());
+                let (min, max) = (p.min(q).max(root_min), p.max(q).min(root_max));
+                let (qmin, qmax) = frame.quantize(min, max);
+                let node = BvhNode::new(qmin, qmax, 0, 1);
+                let (lo, hi) = frame.dequantize(&node);
+                assert!(
+                    lo.cmple(min).all() && hi.cmpge(max).all(),
+                    "{min} {max}: {lo} {hi}"
+                );
+                for a in 0..3 {
+                    let (o, s) = (frame.origin[a], frame.scale[a]);
+                    let fused_lo = f32::from(qmin[a]).mul_add(s, o);
+                    let fused_hi = f32::from(qmax[a]).mul_add(s, o);
+                    assert!(fused_lo <= min[a] && fused_hi >= max[a], "axis {a}, fused");
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn node_links_round_trip() {
+        for (first, prims) in [
+            (0, 0),
+            (1, 2),
+            (MAX_LINK_INDEX, MAX_LEAF_TRIANGLES),
+            (12345, 0),
+        ] {
+            let n = BvhNode::new([1, 2, 3], [4, 5, 6], first, prims);
+            assert_eq!((n.first(), n.prim_count()), (first, prims));
         }
     }
 }

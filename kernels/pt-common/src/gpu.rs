@@ -70,14 +70,17 @@ mod tests {
     /// The constants and offsets the WGSL hard-codes.
     #[test]
     fn wgsl_word_offsets_match_the_rust_layouts() {
-        assert_eq!(words::<GeomHeader>(), 16);
+        assert_eq!(words::<GeomHeader>(), 24);
+        assert_eq!(offset_of!(GeomHeader, bvh_origin) / 4, 16);
+        assert_eq!(offset_of!(GeomHeader, bvh_scale) / 4, 20);
         assert_eq!(offset_of!(GeomHeader, tri_count) / 4, 2);
         assert_eq!(offset_of!(GeomHeader, node_count) / 4, 4);
         assert_eq!(offset_of!(GeomHeader, cell_min) / 4, 8);
         assert_eq!(offset_of!(GeomHeader, cell_max) / 4, 12);
-        assert_eq!(words::<BvhNode>(), 8);
-        assert_eq!(offset_of!(BvhNode, prim_count) / 4, 3);
-        assert_eq!(offset_of!(BvhNode, first) / 4, 7);
+        assert_eq!(words::<BvhNode>(), 4);
+        assert_eq!(offset_of!(BvhNode, qmin), 0);
+        assert_eq!(offset_of!(BvhNode, qmax), 6);
+        assert_eq!(offset_of!(BvhNode, link) / 4, 3);
         assert_eq!(offset_of!(GeomHeader, vertex_count) / 4, 5);
         assert_eq!(words::<[f32; 3]>(), 3);
         assert_eq!(words::<TriGeom>(), 6);

@@ -5,8 +5,8 @@
 // Expects the host prelude (`chunk`, `input`, `out` bindings) and `io.wgsl` before it.
 
 // Words of the payload header; BVH nodes start right after it.
-const GEOM_HEADER_WORDS: u32 = 16u;
-const NODE_WORDS: u32 = 8u;
+const GEOM_HEADER_WORDS: u32 = 24u;
+const NODE_WORDS: u32 = 4u;
 const VERTEX_WORDS: u32 = 3u;
 const TRI_WORDS: u32 = 6u;
 const ATTR_WORDS: u32 = 17u;
@@ -24,6 +24,8 @@ fn node_count() -> u32 { return chunk[4]; }
 fn vertex_count() -> u32 { return chunk[5]; }
 fn cell_min() -> vec3<f32> { return cv3(8u); }
 fn cell_max() -> vec3<f32> { return cv3(12u); }
+fn bvh_origin() -> vec3<f32> { return cv3(16u); }
+fn bvh_scale() -> vec3<f32> { return cv3(20u); }
 fn node_base(n: u32) -> u32 { return GEOM_HEADER_WORDS + n * NODE_WORDS; }
 fn vertex_base(v: u32) -> u32 { return GEOM_HEADER_WORDS + node_count() * NODE_WORDS + v * VERTEX_WORDS; }
 fn tri_base(t: u32) -> u32 { return vertex_base(vertex_count()) + t * TRI_WORDS; }
@@ -49,9 +51,18 @@ fn slab(mn: vec3<f32>, mx: vec3<f32>, org: vec3<f32>, inv: vec3<f32>) -> vec2<f3
 
 struct NodeHit { hit: bool, t0: f32 }
 
+// A node's box: six 16-bit steps of the chunk's BVH frame in its first three words, as
+// `BvhFrame::dequantize`.
 fn node_hit(n: u32, org: vec3<f32>, inv: vec3<f32>, t_max: f32) -> NodeHit {
     let b = node_base(n);
-    let s = slab(cv3(b), cv3(b + 4u), org, inv);
+    let w0 = chunk[b];
+    let w1 = chunk[b + 1u];
+    let w2 = chunk[b + 2u];
+    let qmin = vec3<f32>(f32(w0 & 0xffffu), f32(w0 >> 16u), f32(w1 & 0xffffu));
+    let qmax = vec3<f32>(f32(w1 >> 16u), f32(w2 & 0xffffu), f32(w2 >> 16u));
+    let o = bvh_origin();
+    let sc = bvh_scale();
+    let s = slab(o + qmin * sc, o + qmax * sc, org, inv);
     return NodeHit(s.x <= s.y && s.y >= 0.0 && s.x <= t_max, s.x);
 }
 
@@ -91,8 +102,8 @@ fn closest_hit(org: vec3<f32>, dir: vec3<f32>, t_max: f32) -> Closest {
         let n = stack[top];
         if !node_hit(n, org, inv, limit).hit { continue; }
         let b = node_base(n);
-        let prims = chunk[b + 3u];
-        let first = chunk[b + 7u];
+        let prims = chunk[b + 3u] & 15u;
+        let first = chunk[b + 3u] >> 4u;
         if prims > 0u {
             for (var i = first; i < first + prims; i++) {
                 let h = intersect(i, org, dir);
@@ -136,8 +147,8 @@ fn any_hit(org: vec3<f32>, dir: vec3<f32>, t_max: f32) -> bool {
         let n = stack[top];
         if !node_hit(n, org, inv, t_max).hit { continue; }
         let b = node_base(n);
-        let prims = chunk[b + 3u];
-        let first = chunk[b + 7u];
+        let prims = chunk[b + 3u] & 15u;
+        let first = chunk[b + 3u] >> 4u;
         if prims > 0u {
             for (var i = first; i < first + prims; i++) {
                 let h = intersect(i, org, dir);
