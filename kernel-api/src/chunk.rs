@@ -110,29 +110,71 @@ impl std::error::Error for ChunkError {}
 /// 64-bit checksum of `bytes`. Every step is a bijection of the running state, so any change
 /// confined to one 8-byte word always changes the result; it is for corruption, not security.
 pub fn checksum(bytes: &[u8]) -> u64 {
-    const K: u64 = 0x9e37_79b9_7f4a_7c15;
-    // Four independent lanes keep the multiplier pipeline busy.
-    let mut lanes = [K, K ^ 1, K ^ 2, K ^ 3];
-    let mut blocks = bytes.chunks_exact(32);
-    for block in &mut blocks {
-        for (lane, word) in lanes.iter_mut().zip(block.chunks_exact(8)) {
-            let w = u64::from_le_bytes(word.try_into().unwrap());
-            *lane = (*lane ^ w).wrapping_mul(K);
-            *lane ^= *lane >> 31;
+    Checksum::new().finish(bytes)
+}
+
+const MIX: u64 = 0x9e37_79b9_7f4a_7c15;
+
+/// [`checksum`] computed piece by piece, so a reader can check the parts of a file it has
+/// while it reads the rest: [`Checksum::blocks`] takes whole 32-byte blocks, in order, and
+/// [`Checksum::finish`] the rest.
+#[derive(Clone, Copy, Debug)]
+pub struct Checksum {
+    lanes: [u64; 4],
+    len: u64,
+}
+
+impl Default for Checksum {
+    fn default() -> Self {
+        Checksum::new()
+    }
+}
+
+impl Checksum {
+    /// The state before any byte.
+    pub fn new() -> Checksum {
+        Checksum {
+            lanes: [MIX, MIX ^ 1, MIX ^ 2, MIX ^ 3],
+            len: 0,
         }
     }
-    let mut hash = bytes.len() as u64;
-    for lane in lanes {
-        hash = (hash ^ lane).wrapping_mul(K);
-        hash ^= hash >> 29;
+
+    /// Feeds `bytes`, a whole number of 32-byte blocks (panics otherwise).
+    #[inline]
+    pub fn blocks(&mut self, bytes: &[u8]) {
+        assert!(
+            bytes.len() % 32 == 0,
+            "Checksum::blocks takes whole 32-byte blocks"
+        );
+        // Four independent lanes keep the multiplier pipeline busy.
+        for block in bytes.chunks_exact(32) {
+            for (lane, word) in self.lanes.iter_mut().zip(block.chunks_exact(8)) {
+                let w = u64::from_le_bytes(word.try_into().unwrap());
+                *lane = (*lane ^ w).wrapping_mul(MIX);
+                *lane ^= *lane >> 31;
+            }
+        }
+        self.len += bytes.len() as u64;
     }
-    for word in blocks.remainder().chunks(8) {
-        let mut padded = [0u8; 8];
-        padded[..word.len()].copy_from_slice(word);
-        hash = (hash ^ u64::from_le_bytes(padded)).wrapping_mul(K);
-        hash ^= hash >> 29;
+
+    /// Feeds the last bytes, any number, and returns the checksum of everything fed.
+    pub fn finish(mut self, rest: &[u8]) -> u64 {
+        let whole = rest.len() / 32 * 32;
+        self.blocks(&rest[..whole]);
+        let tail = &rest[whole..];
+        let mut hash = self.len + tail.len() as u64;
+        for lane in self.lanes {
+            hash = (hash ^ lane).wrapping_mul(MIX);
+            hash ^= hash >> 29;
+        }
+        for word in tail.chunks(8) {
+            let mut padded = [0u8; 8];
+            padded[..word.len()].copy_from_slice(word);
+            hash = (hash ^ u64::from_le_bytes(padded)).wrapping_mul(MIX);
+            hash ^= hash >> 29;
+        }
+        hash
     }
-    hash
 }
 
 /// The header for `payload`.
@@ -188,13 +230,23 @@ pub fn decode_header(bytes: &[u8]) -> Result<ChunkHeader, ChunkError> {
 
 /// Checks a payload against its header.
 pub fn verify_payload(header: &ChunkHeader, payload: &[u8]) -> Result<(), ChunkError> {
-    if payload.len() as u64 != header.payload_len {
+    verify_payload_with(header, payload.len() as u64, || checksum(payload))
+}
+
+/// [`verify_payload`] for a payload of `len` bytes whose checksum `sum` gives (asked for only
+/// when the length is right), for a reader that computed it piece by piece ([`Checksum`]).
+pub fn verify_payload_with(
+    header: &ChunkHeader,
+    len: u64,
+    sum: impl FnOnce() -> u64,
+) -> Result<(), ChunkError> {
+    if len != header.payload_len {
         return Err(ChunkError::PayloadLength {
             expected: header.payload_len,
-            found: payload.len() as u64,
+            found: len,
         });
     }
-    let found = checksum(payload);
+    let found = sum();
     if found != header.checksum {
         return Err(ChunkError::PayloadChecksum {
             expected: header.checksum,
@@ -207,6 +259,22 @@ pub fn verify_payload(header: &ChunkHeader, payload: &[u8]) -> Result<(), ChunkE
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The checksum is part of the chunk format: existing files must keep verifying.
+    #[test]
+    fn checksum_is_stable_and_the_same_piece_by_piece() {
+        let bytes: Vec<u8> = (0..1000u32).map(|i| (i * 7 % 251) as u8).collect();
+        assert_eq!(checksum(&bytes), 0x6948_47bd_a881_7207);
+        for split in [0, 32, 64, 96, 992] {
+            let mut c = Checksum::new();
+            c.blocks(&bytes[..split]);
+            assert_eq!(
+                c.finish(&bytes[split..]),
+                checksum(&bytes),
+                "split at {split}"
+            );
+        }
+    }
 
     fn chunk(payload: &[u8]) -> Vec<u8> {
         let mut v = Vec::new();

@@ -289,11 +289,24 @@ impl StaticData {
         // Direct reads must be whole pages into page-aligned memory: ask for the rest of the
         // buffer and let the file's end shorten the last read.
         let want = if direct { bytes.len() } else { len + 1 };
+        // The payload's checksum is taken segment by segment as each arrives, while later
+        // segments are still being read; `hashed` is where the payload fed to it ends.
+        let mut sum = chunk::Checksum::new();
+        let mut hashed = HEADER_LEN;
         let filled = read_segments(
             &file,
             &mut bytes[..want],
             direct,
             self.options.read_segments,
+            |offset, segment| {
+                let end = (offset + segment.len()).min(len);
+                if offset <= hashed && hashed < end {
+                    let part = &segment[hashed - offset..end - offset];
+                    let whole = part.len() / 32 * 32;
+                    sum.blocks(&part[..whole]);
+                    hashed += whole;
+                }
+            },
         )
         .map_err(|e| fail(format!("read failed: {e}")))?;
         let trailing = filled > len;
@@ -306,8 +319,15 @@ impl StaticData {
         let bytes = &bytes[..filled];
         let header = chunk::decode_header(bytes).map_err(|e| fail(e.to_string()))?;
         let found = (filled - HEADER_LEN.min(filled)) as u64;
-        chunk::verify_payload(&header, &bytes[HEADER_LEN.min(filled)..filled])
-            .map_err(|e| fail(e.to_string()))?;
+        let payload = &bytes[HEADER_LEN.min(filled)..filled];
+        chunk::verify_payload_with(&header, payload.len() as u64, || {
+            if filled == len {
+                sum.finish(&bytes[hashed..len])
+            } else {
+                chunk::checksum(payload)
+            }
+        })
+        .map_err(|e| fail(e.to_string()))?;
         if trailing || header.payload_len != entry.payload_bytes {
             return Err(fail(format!(
                 "payload is {}{found} bytes, the manifest expects {}",
@@ -334,43 +354,60 @@ impl StaticData {
 /// (fewer at its end). With `segments` > 1 the range is split into page-aligned segments of
 /// at least [`MIN_SEGMENT`] bytes, each read on a thread of its own: a virtual or networked
 /// disk serves several requests in flight faster than one stream (docs/benchmarks.md,
-/// "Chunk-read policies").
+/// "Chunk-read policies"). `arrived(offset, bytes)` is called with each segment's bytes in
+/// file order, as soon as it and those before it are read, up to the end of the file.
 fn read_segments(
     file: &std::fs::File,
     bytes: &mut [u8],
     direct: bool,
     segments: usize,
+    mut arrived: impl FnMut(usize, &[u8]),
 ) -> std::io::Result<usize> {
     let count = segments.clamp(1, (bytes.len() / MIN_SEGMENT).max(1));
     if count == 1 {
-        return read_range(file, bytes, 0, direct);
+        let n = read_range(file, bytes, 0, direct)?;
+        arrived(0, &bytes[..n]);
+        return Ok(n);
     }
     let step = bytes.len().div_ceil(count).next_multiple_of(PAGE);
-    let got: Vec<std::io::Result<usize>> = std::thread::scope(|s| {
-        let mut parts = bytes.chunks_mut(step).enumerate();
-        let (_, first) = parts.next().expect("a non-empty range");
+    std::thread::scope(|s| {
+        let mut parts = bytes.chunks_mut(step);
+        let first = parts.next().expect("a non-empty range");
         let others: Vec<_> = parts
-            .map(|(i, part)| s.spawn(move || read_range(file, part, (i * step) as u64, direct)))
+            .enumerate()
+            .map(|(i, part)| {
+                let offset = ((i + 1) * step) as u64;
+                s.spawn(move || (read_range(file, part, offset, direct), part))
+            })
             .collect();
-        let mut got = vec![read_range(file, first, 0, direct)];
-        got.extend(
+        let first = (read_range(file, first, 0, direct), first);
+        let segments = std::iter::once(first).chain(
             others
                 .into_iter()
                 .map(|h| h.join().expect("a segment read panicked")),
         );
-        got
-    });
-    // The file's bytes run up to the end of the first short segment (its end of file); the
-    // caller's length check reports a file that changed under the read.
-    let mut filled = 0;
-    for (i, g) in got.into_iter().enumerate() {
-        let n = g?;
-        filled += n;
-        if n < step.min(bytes.len() - i * step) {
-            break;
+        // The file's bytes run up to the end of the first short segment (its end of file);
+        // the caller's length check reports a file that changed under the read. Every
+        // segment's thread is joined, whatever an earlier one found.
+        let mut filled = 0;
+        let mut ended = false;
+        let mut error = None;
+        for (i, (got, part)) in segments.enumerate() {
+            match got {
+                _ if ended || error.is_some() => {}
+                Ok(n) => {
+                    arrived(i * step, &part[..n]);
+                    filled += n;
+                    ended = n < part.len();
+                }
+                Err(e) => error = Some(e),
+            }
         }
-    }
-    Ok(filled)
+        match error {
+            Some(e) => Err(e),
+            None => Ok(filled),
+        }
+    })
 }
 
 /// Reads `bytes.len()` bytes at `offset` or up to the end of the file: the count read.
@@ -447,7 +484,7 @@ mod tests {
 
     #[test]
     fn segmented_reads_find_corruption_and_files_that_changed_size() {
-        let (dir, payload) = one_chunk("corrupt", 4 * MIN_SEGMENT);
+        let (dir, payload) = one_chunk("corrupt", 4 * MIN_SEGMENT + 21);
         let file = dir.join("c0.bin");
         let good = std::fs::read(&file).unwrap();
         let data = StaticData::open(&dir)
@@ -463,6 +500,15 @@ mod tests {
             .expect("a corrupt chunk is refused")
             .to_string();
         assert!(err.contains("c0.bin") && err.contains("checksum"), "{err}");
+        // Flipped bytes in the first block and the last (the checksum is taken segment by
+        // segment as they arrive, and the rest after them).
+        for at in [HEADER_LEN, good.len() - 1] {
+            let mut bad = good.clone();
+            bad[at] ^= 0x80;
+            std::fs::write(&file, &bad).unwrap();
+            let err = data.read(0).err().expect("a corrupt chunk is refused");
+            assert!(err.to_string().contains("checksum"), "byte {at}: {err}");
+        }
         // One byte more than the manifest says (after `open` checked the size).
         let mut longer = good.clone();
         longer.push(0);

@@ -256,6 +256,8 @@ def main():
                   f"{r['peak_bytes'] / 1e6:.0f} |")
         sys.stdout.flush()
         Path(a.out).write_text(json.dumps(results, indent=1))
+    if not a.sweep_spp:
+        return
     static = scene(int(float(a.sweep_size)), a.res)
     print(f"\n## Throughput against spp ({int(float(a.sweep_size)):,} triangles, "
           f"{data_bytes(static) / 1e6:.0f} MB, same limit)\n")
