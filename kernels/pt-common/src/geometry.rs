@@ -515,26 +515,31 @@ pub fn inv_dir(dir: Vec3) -> Vec3 {
     Vec3::ONE / dir
 }
 
-/// A ray prepared for box tests against one chunk's quantized nodes.
+/// A ray prepared for box tests against one chunk's quantized nodes: bound `q` on an axis is
+/// met at `t = q * step + base`, that is `(origin + q * scale - org) / dir`, one multiply-add.
 #[derive(Clone, Copy)]
 struct BoxRay {
-    /// The frame's origin relative to the ray's: a bound `q` is at `q * scale + from_org`.
-    from_org: [f32; 3],
-    scale: [f32; 3],
-    inv: [f32; 3],
+    step: [f32; 3],
+    base: [f32; 3],
 }
 
+/// The largest inverse direction component a box test uses. Well below `f32::MAX`, so that
+/// `scale * inv` and `(origin - org) * inv` stay finite for any scene extent below 1e18 and a
+/// zero component cannot make `inf - inf`; a direction component below 1e-20 of a unit
+/// direction moves the ray less than 1e-14 over 1e6 units, so no box test can tell.
+const INV_DIR_LIMIT: f32 = 1e20;
+
 impl BoxRay {
-    /// `dir`'s inverse is clamped to finite values (a zero component gives `±f32::MAX`), so
-    /// `(bound - org) * inv` is never `0 * inf = NaN`: the box test can then use plain
-    /// compare-and-select min/max, one instruction each, instead of `f32::min`'s NaN rules.
+    /// Both per-axis terms are clamped to finite values, so `q * step + base` is never NaN:
+    /// the box test can then use plain compare-and-select min/max, one instruction each,
+    /// instead of `f32::min`'s NaN rules.
     #[inline]
     fn new(org: Vec3, dir: Vec3, frame: &BvhFrame) -> BoxRay {
-        let inv = inv_dir(dir).clamp(Vec3::splat(-f32::MAX), Vec3::splat(f32::MAX));
+        let finite = |v: Vec3| v.clamp(Vec3::splat(-f32::MAX), Vec3::splat(f32::MAX));
+        let inv = inv_dir(dir).clamp(Vec3::splat(-INV_DIR_LIMIT), Vec3::splat(INV_DIR_LIMIT));
         BoxRay {
-            from_org: (frame.origin - org).into(),
-            scale: frame.scale.into(),
-            inv: inv.into(),
+            step: finite(frame.scale * inv).into(),
+            base: finite((frame.origin - org) * inv).into(),
         }
     }
 
@@ -545,8 +550,8 @@ impl BoxRay {
         let mut t0 = 0.0f32;
         let mut t1 = t_max;
         for a in 0..3 {
-            let lo = (f32::from(n.qmin[a]) * self.scale[a] + self.from_org[a]) * self.inv[a];
-            let hi = (f32::from(n.qmax[a]) * self.scale[a] + self.from_org[a]) * self.inv[a];
+            let lo = f32::from(n.qmin[a]) * self.step[a] + self.base[a];
+            let hi = f32::from(n.qmax[a]) * self.step[a] + self.base[a];
             t0 = max_fast(t0, min_fast(lo, hi));
             t1 = min_fast(t1, max_fast(lo, hi));
         }
