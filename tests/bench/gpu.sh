@@ -16,10 +16,16 @@ mkdir -p target/bench
 export OUTCORE_CACHE=$PWD/target/bench/cache
 big=target/bench/gen-$n.json
 [ -f "$big" ] || target/release/outcore generate --triangles "$n" --out "$big" >/dev/null 2>&1
-[ -d "target/bench/gen-$n-static" ] || target/release/outcore preprocess "$big" --out "target/bench/gen-$n-static" >/dev/null 2>&1
-# The bundled Cornell box, preprocessed into the cache by a first render.
+# A kept scene is preprocessed again when its chunks are of an older format.
+format=$(sed -n 's/^pub const SCENE_FORMAT: u32 = \([0-9]*\);/\1/p' kernels/pt-common/src/scene.rs)
+found=$(python3 -c 'import json,sys; print(json.load(open(sys.argv[1]))["application"]["pt"]["format"])' \
+  "target/bench/gen-$n-static/manifest.json" 2>/dev/null || echo none)
+[ "$found" = "$format" ] || target/release/outcore preprocess "$big" --out "target/bench/gen-$n-static" --force >/dev/null 2>&1
+# The bundled Cornell box, preprocessed into the cache by a first render. The version this
+# build's renders hold carries a lock file; versions cached by older builds may linger.
 target/release/outcore render --spp 1 --gpus 0 --out target/bench/warm.exr --force >/dev/null 2>&1
-cornell=$(ls -d "$OUTCORE_CACHE"/scenes/cornell-*/ | head -1)
+cornell=$(ls -t "$OUTCORE_CACHE"/scenes/cornell-*.lock | head -1)
+cornell=${cornell%.lock}
 gpus=$(target/release/outcore-bench-rays "$cornell" 4096 1 2>/dev/null | grep -c '"gpu ' || true)
 [ "$gpus" -gt 0 ] || { echo "no Vulkan adapter: install a driver (mesa-vulkan-drivers for lavapipe)" >&2; exit 1; }
 echo "## Ray-kernel throughput ($rays random rays, median of $runs)"

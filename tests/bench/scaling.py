@@ -22,7 +22,7 @@ default is 128.
 Usage: tests/bench/scaling.py [--limit-mb 1024] [--sizes 1e6,4e6,16e6,64e6,128e6]
        [--res 128] [--spp 4] [--sweep-spp 4,16,64,256,1024] [--sweep-size 16e6]
        [--baseline-factor 12] [--in-flight N] [--throttle-mbps M] [--throttle-iops N] [--read-ahead-kb K]
-       [--page-cache bypass|drop] [--append] [--out target/bench/scaling.json]
+       [--runs 1] [--page-cache bypass|drop] [--append] [--out target/bench/scaling.json]
 """
 
 import argparse
@@ -193,6 +193,8 @@ def main():
     ap.add_argument("--throttle-iops", type=int, default=0)
     ap.add_argument("--read-ahead-kb", type=int, default=0,
                     help="the disk's read-ahead during the runs (0: leave it as it is)")
+    ap.add_argument("--runs", type=int, default=1,
+                    help="outcore runs per size (the median is reported; the baseline runs once)")
     ap.add_argument("--page-cache", choices=["bypass", "drop"], default="bypass",
                     help="how outcore's chunk reads treat the page cache")
     ap.add_argument("--out", default=str(BENCH / "scaling.json"))
@@ -233,6 +235,8 @@ def main():
     throttled += f", read-ahead {a.read_ahead_kb or ra_before} KiB"
     if a.in_flight:
         throttled += f", {a.in_flight} paths in flight with queues spilling past 32 MiB"
+    if a.runs > 1:
+        throttled += f", outcore median of {a.runs} runs"
     print(f"## Scaling under a {a.limit_mb} MiB memory limit ({a.res}x{a.res}, {a.spp} spp, "
           f"{threads} threads, outcore RAM cache {cache_mb} MiB{throttled})\n")
     print("| triangles | chunk data MB | data / limit | engine | wall s | vs outcore | "
@@ -242,8 +246,12 @@ def main():
         static = scene(size, a.res)
         db = data_bytes(static)
         row = {"triangles": size, "data_bytes": db}
-        ours = limited_run(render_cmd(static, "pipeline", a.spp, cache_mb, threads, stats,
-                                      a.in_flight), limit, 24 * 3600)
+        runs = [limited_run(render_cmd(static, "pipeline", a.spp, cache_mb, threads, stats,
+                                       a.in_flight), limit, 24 * 3600)
+                for _ in range(a.runs)]
+        # The run of median time stands for the size; every time is kept.
+        ours = sorted(runs, key=lambda r: r["wall_s"])[len(runs) // 2]
+        ours["wall_s_runs"] = [r["wall_s"] for r in runs]
         ours["rays"] = rays(stats)
         base = limited_run(render_cmd(static, "incore", a.spp, cache_mb, threads, stats),
                            limit, max(60.0, a.baseline_factor * ours["wall_s"]))
