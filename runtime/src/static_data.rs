@@ -490,46 +490,36 @@ mod tests {
         let data = StaticData::open(&dir)
             .unwrap()
             .with_options(with(PageCache::Use, 4));
-        // A flipped byte in the third segment.
-        let mut bad = good.clone();
-        bad[HEADER_LEN + 2 * MIN_SEGMENT + 77] ^= 1;
-        std::fs::write(&file, &bad).unwrap();
-        let err = data
-            .read(0)
-            .err()
-            .expect("a corrupt chunk is refused")
-            .to_string();
-        assert!(err.contains("c0.bin") && err.contains("checksum"), "{err}");
-        // Flipped bytes in the first block and the last (the checksum is taken segment by
-        // segment as they arrive, and the rest after them).
-        for at in [HEADER_LEN, good.len() - 1] {
+        let refused = |what: &str| data.read(0).err().expect(what).to_string();
+        // Flipped bytes in the first block, the third segment and the last block (the
+        // checksum is taken segment by segment as they arrive, and the rest after them).
+        for at in [
+            HEADER_LEN,
+            HEADER_LEN + 2 * MIN_SEGMENT + 77,
+            good.len() - 1,
+        ] {
             let mut bad = good.clone();
             bad[at] ^= 0x80;
             std::fs::write(&file, &bad).unwrap();
-            let err = data.read(0).err().expect("a corrupt chunk is refused");
-            assert!(err.to_string().contains("checksum"), "byte {at}: {err}");
+            let err = refused("a corrupt chunk is refused");
+            assert!(
+                err.contains("c0.bin") && err.contains("checksum"),
+                "byte {at}: {err}"
+            );
         }
         // One byte more than the manifest says (after `open` checked the size).
         let mut longer = good.clone();
         longer.push(0);
         std::fs::write(&file, &longer).unwrap();
-        let err = data
-            .read(0)
-            .err()
-            .expect("a longer chunk is refused")
-            .to_string();
+        let err = refused("a longer chunk is refused");
         assert!(
             err.contains(&format!("more than {} bytes", payload.len())),
             "{err}"
         );
         // Cut inside the second segment.
         std::fs::write(&file, &good[..HEADER_LEN + MIN_SEGMENT + 5]).unwrap();
-        let err = data
-            .read(0)
-            .err()
-            .expect("a shorter chunk is refused")
-            .to_string();
-        assert!(err.contains("c0.bin"), "{err}");
+        let err = refused("a shorter chunk is refused");
+        assert!(err.contains("c0.bin") && err.contains("truncated"), "{err}");
         std::fs::write(&file, &good).unwrap();
         assert!(data.read(0).unwrap().payload() == payload);
     }
