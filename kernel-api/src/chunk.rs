@@ -143,7 +143,7 @@ impl Checksum {
     #[inline]
     pub fn blocks(&mut self, bytes: &[u8]) {
         assert!(
-            bytes.len() % 32 == 0,
+            bytes.len().is_multiple_of(32),
             "Checksum::blocks takes whole 32-byte blocks"
         );
         // Four independent lanes keep the multiplier pipeline busy.
