@@ -109,11 +109,17 @@ impl Engine {
     pub fn build(pipeline: Pipeline) -> Result<Engine> {
         let file = pipeline.source_path.clone();
         let data = match pipeline.static_data_dir() {
-            Some(dir) => StaticData::open(&dir)?.with_options(crate::static_data::StorageOptions {
-                page_cache: pipeline.storage.page_cache,
-                mbps: pipeline.storage.mbps,
-                read_segments: pipeline.storage.read_segments,
-            }),
+            Some(dir) => {
+                let data = StaticData::open(&dir)?;
+                let bytes = data.chunks.iter().map(|c| c.resident_bytes()).sum();
+                let options = crate::static_data::StorageOptions {
+                    page_cache: (pipeline.storage.page_cache)
+                        .resolve(bytes, pipeline.cache.ram_bytes),
+                    mbps: pipeline.storage.mbps,
+                    read_segments: pipeline.storage.read_segments,
+                };
+                data.with_options(options)
+            }
             None => StaticData::empty(),
         };
         let mut kernels = Vec::with_capacity(pipeline.kernels.len());

@@ -137,8 +137,8 @@ impl Default for Cache {
 #[derive(Clone, Debug, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Storage {
-    /// `"use"` (default), `"drop"` (fadvise DONTNEED after each read) or `"bypass"`
-    /// (O_DIRECT).
+    /// `"auto"` (default: bypass when the static data is larger than the RAM cache, else
+    /// use), `"use"`, `"drop"` (fadvise DONTNEED after each read) or `"bypass"` (O_DIRECT).
     #[serde(default)]
     pub page_cache: crate::static_data::PageCache,
     /// Aggregate chunk-read bandwidth cap in MB/s; 0 = none.

@@ -56,8 +56,9 @@ pub struct RenderArgs {
     /// Cap chunk reads at this many MB/s in all (e.g. 220, the paper's RAID).
     #[arg(long, value_name = "MBPS")]
     pub storage_mbps: Option<f64>,
-    /// Page-cache policy of chunk reads: use, drop (fadvise) or bypass (O_DIRECT).
-    #[arg(long, value_name = "use|drop|bypass")]
+    /// Page-cache policy of chunk reads: auto (bypass when the scene is larger than the RAM
+    /// cache, else use; the default), use, drop (fadvise) or bypass (O_DIRECT).
+    #[arg(long, value_name = "auto|use|drop|bypass")]
     pub page_cache: Option<String>,
     /// Random seed.
     #[arg(long, default_value_t = 0)]

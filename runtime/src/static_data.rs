@@ -22,8 +22,12 @@ use std::time::{Duration, Instant};
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum PageCache {
-    /// Ordinary buffered reads; the OS may keep the file pages.
+    /// [`PageCache::Bypass`] when the static data is larger than the RAM cache (out of core,
+    /// the OS would keep a second copy of chunks the cache has to evict, and direct reads in
+    /// segments are faster), else [`PageCache::Use`]. Resolved by [`PageCache::resolve`].
     #[default]
+    Auto,
+    /// Ordinary buffered reads; the OS may keep the file pages.
     Use,
     /// Buffered reads, then `posix_fadvise(DONTNEED)`: the pages are dropped after each read.
     Drop,
@@ -32,10 +36,22 @@ pub enum PageCache {
     Bypass,
 }
 
+impl PageCache {
+    /// The policy for static data of `data_bytes` read through a RAM cache of `cache_bytes`.
+    pub fn resolve(self, data_bytes: u64, cache_bytes: u64) -> PageCache {
+        match self {
+            PageCache::Auto if data_bytes > cache_bytes => PageCache::Bypass,
+            PageCache::Auto => PageCache::Use,
+            other => other,
+        }
+    }
+}
+
 /// How the static data is read.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct StorageOptions {
-    /// Page-cache policy.
+    /// Page-cache policy ([`PageCache::Auto`] is read as [`PageCache::Use`]; the engine
+    /// resolves it first).
     pub page_cache: PageCache,
     /// Aggregate read bandwidth cap in MB/s (10^6 bytes); 0 = none.
     pub mbps: f64,
@@ -311,7 +327,7 @@ impl StaticData {
         .map_err(|e| fail(format!("read failed: {e}")))?;
         let trailing = filled > len;
         let filled = filled.min(len);
-        if self.options.page_cache != PageCache::Use && !direct {
+        if !matches!(self.options.page_cache, PageCache::Use | PageCache::Auto) && !direct {
             use std::os::fd::AsRawFd;
             // SAFETY: a valid descriptor; advice has no memory effects.
             unsafe { libc::posix_fadvise(file.as_raw_fd(), 0, 0, libc::POSIX_FADV_DONTNEED) };

@@ -169,7 +169,8 @@ pub fn document(
             "prefetch_evictions": cache.prefetch_evictions,
         },
         "storage": {
-            "page_cache": format!("{:?}", engine.pipeline.storage.page_cache).to_lowercase(),
+            // The policy reads used: `auto` resolved.
+            "page_cache": format!("{:?}", engine.data.options().page_cache).to_lowercase(),
             "mbps": engine.pipeline.storage.mbps,
             "prefetch": engine.pipeline.storage.prefetch,
             "io_threads": engine.pipeline.storage.io_threads,

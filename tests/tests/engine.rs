@@ -342,12 +342,22 @@ fn storage_policies_read_the_same_data_and_the_bandwidth_cap_holds() {
             .fold((0, 0), |a, b| (a.0 + b.0, a.1 + b.1));
         r as f64 / t as f64
     };
-    for (page_cache, prefetch) in [("use", false), ("drop", true), ("bypass", true)] {
+    // `auto` reads past the page cache when the data is larger than the RAM cache (here 4x),
+    // and through it when the data fits.
+    for (page_cache, prefetch, budget, resolved) in [
+        ("use", false, total / 4, "use"),
+        ("drop", true, total / 4, "drop"),
+        ("bypass", true, total / 4, "bypass"),
+        ("auto", true, total / 4, "bypass"),
+        ("auto", false, total, "use"),
+    ] {
         files.iter().for_each(|f| evict_from_page_cache(f));
-        let mut p = kv_pipeline(keys, 2, total / 4);
+        let mut p = kv_pipeline(keys, 2, budget);
         p["storage"] = json!({"page_cache": page_cache, "prefetch": prefetch});
         let r = run(p, &dir).unwrap();
         assert_eq!(report(&r.stats, "sink"), expected, "{page_cache}");
+        assert_eq!(r.stats["storage"]["page_cache"], resolved, "{page_cache}");
+        let page_cache = resolved;
         let prefetches = r.stats["cache"]["prefetches"].as_u64().unwrap();
         assert_eq!(
             prefetches > 0,
