@@ -153,7 +153,7 @@ pub struct StaticData {
     /// When the bandwidth cap next lets a read finish.
     throttle: Mutex<Instant>,
     direct_unsupported: std::sync::atomic::AtomicBool,
-    /// Buffers of dropped chunks, for the next reads (two of the largest chunk).
+    /// Buffers of dropped chunks, for the next reads (two of the largest chunk's size).
     bin: Arc<Bin>,
 }
 
@@ -167,7 +167,7 @@ impl StaticData {
             options: StorageOptions::default(),
             throttle: Mutex::new(Instant::now()),
             direct_unsupported: Default::default(),
-            bin: Arc::new(Bin::new(0)),
+            bin: Arc::new(Bin::new(0, 0)),
         }
     }
 
@@ -227,7 +227,10 @@ impl StaticData {
             throttle: Mutex::new(Instant::now()),
             direct_unsupported: Default::default(),
             // One page more per chunk than its bytes: see `read`.
-            bin: Arc::new(Bin::new(2 * (largest as usize + 2 * PAGE))),
+            bin: Arc::new(Bin::new(
+                2 * (largest as usize + 2 * PAGE),
+                largest as usize + 2 * PAGE,
+            )),
         })
     }
 

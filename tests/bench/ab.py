@@ -1,0 +1,79 @@
+#!/usr/bin/env python3
+"""A/B of two outcore builds on the scaling scenes: the same render as scaling.py (same
+cgroup memory limit, cache, paths in flight and read policy), the two builds run
+alternately, RUNS rounds, medians reported. For a code change whose effect is smaller than
+the run-to-run noise of one build (the bytes a run reads vary by up to 1.7x between runs).
+
+The baseline is a directory holding another build's `outcore` and its plugin `lib*.so`
+files, for example:
+
+    git stash && cargo build --release --workspace && mkdir -p /tmp/base \\
+        && cp target/release/outcore target/release/lib*.so /tmp/base && git stash pop
+
+The candidate is this checkout's target/release (built first). Needs root (see scaling.py)
+and the scenes scaling.py generates for the sizes.
+
+Usage: tests/bench/ab.py --baseline DIR [--sizes 106e6,4e6] [--runs 5] [--spp 64]
+       [--in-flight 1048576] [--limit-mb 1024] [--set KEY=VALUE ...]
+"""
+
+import argparse
+import json
+import statistics
+import sys
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+import scaling  # noqa: E402
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--baseline", required=True, help="directory of the baseline build")
+    ap.add_argument("--sizes", default="106e6,4e6")
+    ap.add_argument("--runs", type=int, default=5)
+    ap.add_argument("--spp", type=int, default=64)
+    ap.add_argument("--in-flight", type=int, default=1048576)
+    ap.add_argument("--limit-mb", type=int, default=1024)
+    ap.add_argument("--res", type=int, default=128)
+    ap.add_argument("--set", action="append", default=[], help="override for both builds")
+    a = ap.parse_args()
+    base = Path(a.baseline) / "outcore"
+    if not base.is_file():
+        sys.exit(f"{base}: no outcore binary there (see --help for how to make a baseline)")
+    scaling.sh("cargo", "build", "--release", "--workspace", "--quiet", cwd=scaling.ROOT)
+    builds = {"baseline": base, "candidate": scaling.ROOT / "target/release/outcore"}
+    stats = scaling.BENCH / "ab-stats.json"
+    got = {}
+    sizes = [int(float(s)) for s in a.sizes.split(",")]
+    statics = {n: scaling.scene(n, a.res) for n in sizes}
+    for _ in range(a.runs):
+        for n in sizes:
+            for name, binary in builds.items():
+                scaling.BIN = binary
+                cmd = scaling.render_cmd(statics[n], "pipeline", a.spp, a.limit_mb // 2,
+                                         scaling.os.cpu_count(), stats, a.in_flight)
+                for s in a.set:
+                    cmd += ["--set", s]
+                r = scaling.limited_run(cmd, a.limit_mb << 20, 24 * 3600)
+                read = json.loads(stats.read_text())["cache"]["storage_bytes_read"]
+                got.setdefault((n, name), []).append((r["wall_s"], read / 1e9))
+                print(f"{n / 1e6:g}M {name}: {r['wall_s']:.2f} s, {read / 1e9:.1f} GB read",
+                      flush=True)
+    print("\n| triangles | build | median wall s | runs | median GB read |")
+    print("|---|---|---|---|---|")
+    for n in sizes:
+        med = {}
+        for name in builds:
+            runs = got[(n, name)]
+            med[name] = statistics.median(w for w, _ in runs)
+            print(f"| {n / 1e6:g}M | {name} | {med[name]:.2f} | "
+                  f"{', '.join(f'{w:.2f}' for w, _ in runs)} | "
+                  f"{statistics.median(g for _, g in runs):.1f} |")
+        print(f"| {n / 1e6:g}M | baseline / candidate | {med['baseline'] / med['candidate']:.2f}x | | |")
+    out = scaling.BENCH / "ab.json"
+    out.write_text(json.dumps({f"{n}/{b}": v for (n, b), v in got.items()}, indent=1))
+
+
+if __name__ == "__main__":
+    main()
