@@ -297,6 +297,17 @@ impl Engine {
         self.kernels.iter().map(|k| k.name.as_str()).collect()
     }
 
+    /// Threads that run queue filters: `queueing_threads`, or with 0 one per execution
+    /// thread. One thread for two CPU threads fell behind on the path tracer: its job buffer
+    /// held 1000-3000 jobs, so the scheduler chose chunk reads for the small part of the
+    /// work it could see, and a run read up to 1.8x the bytes (docs/benchmarks.md).
+    pub fn queueing_threads(&self) -> usize {
+        match self.pipeline.queueing_threads {
+            0 => (self.cpu_threads + self.gpus.len()).max(1),
+            n => n,
+        }
+    }
+
     /// Runs the pipeline to completion.
     pub fn run(&self, options: RunOptions) -> Result<RunReport> {
         let cache = Cache::new(self.data.clone(), self.pipeline.cache.ram_bytes)?;
@@ -334,13 +345,13 @@ impl Engine {
             kernels = ?self.kernel_names(),
             cpu_threads = self.cpu_threads,
             gpus = self.gpus.len(),
-            queueing_threads = self.pipeline.queueing_threads,
+            queueing_threads = self.queueing_threads(),
             chunks = self.data.chunks.len(),
             ram_cache_bytes = self.pipeline.cache.ram_bytes,
             "run starting"
         );
         std::thread::scope(|scope| {
-            for q in 0..self.pipeline.queueing_threads {
+            for q in 0..self.queueing_threads() {
                 let rx = rx.clone();
                 let shared = &shared;
                 std::thread::Builder::new()

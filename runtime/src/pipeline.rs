@@ -28,8 +28,8 @@ pub struct Pipeline {
     /// Processors to run on.
     #[serde(default)]
     pub processors: Processors,
-    /// Threads running queue filters.
-    #[serde(default = "default_queueing_threads")]
+    /// Threads running queue filters; 0 = one per execution thread (CPU threads and GPUs).
+    #[serde(default)]
     pub queueing_threads: usize,
     /// Static-data cache budgets.
     #[serde(default)]
@@ -325,9 +325,6 @@ impl Default for Scheduler {
     }
 }
 
-fn default_queueing_threads() -> usize {
-    1
-}
 fn default_ram_bytes() -> u64 {
     1 << 30
 }
@@ -394,9 +391,6 @@ impl Pipeline {
                 "storage.read_segments",
                 format!("is {}; must be 1 to 64", self.storage.read_segments),
             );
-        }
-        if self.queueing_threads == 0 {
-            return err("queueing_threads", "must be at least 1".into());
         }
         if self.cache.ram_bytes == 0 {
             return err("cache.ram_bytes", "must be positive".into());

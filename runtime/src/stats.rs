@@ -154,6 +154,7 @@ pub fn document(
             "cpu_threads": engine.cpu_threads,
             "gpus": engine.gpus.len(),
             "gpu": engine.gpus.iter().map(gpu_document).collect::<Vec<_>>(),
+            "queueing_threads": engine.queueing_threads(),
         },
         "kernels": kernels,
         "scheduler": scheduler,

@@ -425,6 +425,25 @@ fn executions_that_outpace_the_queueing_thread_help_it_so_the_job_buffer_stays_b
 }
 
 #[test]
+fn queueing_threads_default_to_one_per_execution_thread() {
+    let dir = scratch("queueing-threads");
+    for (set, threads, expected) in [(None, 3, 3), (Some(0), 2, 2), (Some(1), 3, 1)] {
+        let mut p = relay_chain(1000, json!({"mode": "relay"}), threads);
+        if let Some(n) = set {
+            p["queueing_threads"] = json!(n);
+        }
+        let r = run(p, &dir).unwrap();
+        assert_eq!(report(&r.stats, "sink")["items"].as_u64(), Some(1000));
+        assert_eq!(
+            r.stats["processors"]["queueing_threads"].as_u64(),
+            Some(expected),
+            "queueing_threads {set:?} with {threads} CPU threads"
+        );
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
 fn queues_spill_to_disk_past_their_threshold_and_every_item_comes_back() {
     let dir = scratch("spill");
     let count = 400_000u64;
