@@ -404,6 +404,8 @@ pub fn preprocess(
     // Pass 5: one geometry chunk per non-empty cell, splitting cells that come out too large.
     let mut cell_chunk: Vec<Option<u32>> = vec![None; tree.cells.len()];
     let mut cell_refs: Vec<u64> = vec![0; tree.cells.len()];
+    let mut cell_geometry: Vec<Vec<pt_common::scene::BoxBounds>> =
+        vec![Vec::new(); tree.cells.len()];
     let mut pending: Vec<(u32, Vec<CellRecord>)> = Vec::new();
     let original = tree.cells.len();
     for cell in 0..original {
@@ -413,7 +415,7 @@ pub fn preprocess(
                 continue;
             }
             let cell_box = tree.cells[c as usize];
-            let payload = chunks::encode(
+            let (payload, boxes) = chunks::encode(
                 &cell_box,
                 recs.len(),
                 |i| padded_bounds(&recs[i]),
@@ -425,6 +427,7 @@ pub fn preprocess(
                     let (l, r) = partition::split_leaf(&mut tree, c, axis, at);
                     cell_chunk.resize(tree.cells.len(), None);
                     cell_refs.resize(tree.cells.len(), 0);
+                    cell_geometry.resize(tree.cells.len(), Vec::new());
                     let (lb, rb) = (tree.cells[l as usize], tree.cells[r as usize]);
                     let (lr, rr) = (reclip(&recs, &lb), reclip(&recs, &rb));
                     pending.push((r, rr));
@@ -435,6 +438,7 @@ pub fn preprocess(
             summary.references += recs.len() as u64;
             summary.bytes += payload.len() as u64;
             cell_refs[c as usize] = recs.len() as u64;
+            cell_geometry[c as usize] = boxes;
             let bounds = Some([cell_box.min.into(), cell_box.max.into()]);
             cell_chunk[c as usize] =
                 Some(writer.add_chunk_with_bounds(KIND_GEOMETRY, &payload, bounds)?);
@@ -456,6 +460,7 @@ pub fn preprocess(
                 min: b.min.into(),
                 max: b.max.into(),
                 triangles: cell_refs[i],
+                geometry: std::mem::take(&mut cell_geometry[i]),
             })
             .collect(),
     };

@@ -46,10 +46,6 @@ pub struct ChunkTri {
     pub attr: Option<TriAttr>,
 }
 
-/// Builds and encodes the chunk payload of `cell` holding `count` triangle references;
-/// `bounds(i)` is the bounds of reference `i`'s part inside the cell and `tri(i)` its
-/// triangle. Corners with the same position bits become one vertex. References are asked
-/// for by index so that no second copy of the cell's triangles is held.
 /// Chunks of more triangles than this take leaves of up to four triangles instead of two.
 const LARGE_CHUNK_TRIANGLES: usize = 65536;
 
@@ -69,12 +65,17 @@ fn bvh_params(count: usize) -> BvhBuildParams {
     params
 }
 
+/// Builds and encodes the chunk payload of `cell` holding `count` triangle references, and
+/// returns it with the boxes of its BVH a few levels below the root (which together hold
+/// every reference's bounds: the cell's `geometry` in the scene); `bounds(i)` is the bounds
+/// of reference `i`'s part inside the cell and `tri(i)` its triangle. Corners with the same position bits become one vertex. References are asked
+/// for by index so that no second copy of the cell's triangles is held.
 pub fn encode(
     cell: &Aabb,
     count: usize,
     bounds: impl Fn(usize) -> Aabb,
     tri: impl Fn(usize) -> ChunkTri,
-) -> Result<Vec<u8>, String> {
+) -> Result<(Vec<u8>, Vec<pt_common::scene::BoxBounds>), String> {
     if count == 0 {
         return Err("a geometry chunk needs at least one triangle".into());
     }
@@ -125,6 +126,7 @@ pub fn encode(
             n.prim_count
         ));
     }
+    let boxes = geometry_boxes(&nodes);
     let frame = BvhFrame::around(nodes[0].min, nodes[0].max);
     let nodes: Vec<BvhNode> = nodes
         .iter()
@@ -176,7 +178,30 @@ pub fn encode(
     };
     let payload = geometry::encode(&header, &nodes, &vertices, &tris, &attrs);
     geometry::GeometryChunk::parse(&payload).map_err(|e| format!("built an invalid chunk: {e}"))?;
-    Ok(payload)
+    Ok((payload, boxes))
+}
+
+/// Levels below the root whose node boxes stand for a chunk's geometry in the scene. Deeper
+/// boxes leave out more empty space but cost more tests per cell in every queue filter: on
+/// the generated 106M-triangle scene (docs/benchmarks.md) 3, 5 and 7 levels read 11.3, 10.0
+/// and 9.4 GB in 8.0, 7.3 and 8.0 s, against 15.9 GB in 9.7 s without boxes.
+const GEOMETRY_BOX_DEPTH: usize = 5;
+
+/// The exact boxes of the nodes `GEOMETRY_BOX_DEPTH` levels below the root (and of the leaves
+/// above that level): at most 32 boxes that together hold every reference's bounds.
+fn geometry_boxes(nodes: &[BuiltNode]) -> Vec<pt_common::scene::BoxBounds> {
+    let mut out = Vec::new();
+    let mut stack = vec![(0usize, 0usize)];
+    while let Some((i, depth)) = stack.pop() {
+        let n = &nodes[i];
+        if n.prim_count > 0 || depth == GEOMETRY_BOX_DEPTH {
+            out.push([n.min.into(), n.max.into()]);
+        } else {
+            stack.push((n.first as usize + 1, depth + 1));
+            stack.push((n.first as usize, depth + 1));
+        }
+    }
+    out
 }
 
 /// The same tree with every node's children stored after it (in pairs), which the chunk

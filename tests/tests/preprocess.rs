@@ -224,6 +224,138 @@ fn chunk_bvh_closest_hit_equals_brute_force() {
     assert!(tested > 1300);
 }
 
+/// Clusters of small triangles with empty space between them, on the same 1/64 grid.
+fn clusters(dir: &Path, clusters: usize, per_cluster: usize) -> PathBuf {
+    let mut x = 999u32;
+    let mut next = |range: f32| {
+        x = pt_common::rng::pcg(x);
+        (x % 4096) as f32 / 4096.0 * range
+    };
+    let mut obj = String::new();
+    let mut v = 0;
+    for _ in 0..clusters {
+        let centre = [next(64.0), next(64.0), next(64.0)];
+        for _ in 0..per_cluster {
+            for _ in 0..3 {
+                let p: Vec<f32> = centre
+                    .iter()
+                    .map(|c| ((c + next(1.0)) * 64.0).round() / 64.0)
+                    .collect();
+                obj += &format!("v {} {} {}\n", p[0], p[1], p[2]);
+            }
+            obj += &format!("f {} {} {}\n", v + 1, v + 2, v + 3);
+            v += 3;
+        }
+    }
+    std::fs::write(dir.join("clusters.obj"), obj).unwrap();
+    let scene = serde_json::json!({
+        "camera": {"eye": [32, 32, -90], "target": [32, 32, 32], "up": [0, 1, 0], "fov_y_deg": 40, "width": 64, "height": 64},
+        "models": [{"obj": "clusters.obj"}],
+    });
+    let p = dir.join("clusters.json");
+    std::fs::write(&p, scene.to_string()).unwrap();
+    p
+}
+
+/// Follows `ray` from chunk to chunk as the ray kernels do: the closest hit's distance and
+/// the number of chunks searched.
+fn walk(
+    partition: &pt_common::toplevel::Partition,
+    chunks: &BTreeMap<u32, GeometryChunk<'_>>,
+    mut ray: Ray,
+) -> (f32, usize) {
+    let mut visits = 0;
+    while let Some(step) = partition.next(&ray) {
+        visits += 1;
+        let hit = chunks[&step.chunk].closest_hit(&ray, step.t1.min(ray.t_max));
+        if let Some(h) = hit {
+            return (h.t, visits);
+        }
+        ray.t_enter = step.t1;
+    }
+    (f32::INFINITY, visits)
+}
+
+#[test]
+fn rays_skip_cells_whose_geometry_they_miss_and_find_the_same_closest_hits() {
+    let dir = scratch("pre-skip");
+    let input = clusters(&dir, 120, 40);
+    let out = dir.join("static");
+    let r = preprocess(&input, &out, &["--chunk-mb", "0.01"]);
+    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+    let (scene, data) = chunks(&out);
+    let loaded: Vec<_> = scene
+        .top
+        .cells
+        .iter()
+        .filter_map(|c| c.chunk)
+        .map(|id| (id, data.read(id).unwrap()))
+        .collect();
+    let views: BTreeMap<u32, GeometryChunk<'_>> = loaded
+        .iter()
+        .map(|(id, c)| (*id, GeometryChunk::parse(c.payload()).unwrap()))
+        .collect();
+    assert!(views.len() > 20, "{} chunks", views.len());
+    let skipping = pt_common::toplevel::Partition::for_geometry(&scene.top).unwrap();
+    let mut top = scene.top.clone();
+    assert!(top
+        .cells
+        .iter()
+        .all(|c| c.chunk.is_some() != c.geometry.is_empty()));
+    for c in &mut top.cells {
+        c.geometry.clear();
+    }
+    let entering = pt_common::toplevel::Partition::for_geometry(&top).unwrap();
+    let mut x = 5u32;
+    let mut u = || {
+        x = pt_common::rng::pcg(x);
+        (x >> 8) as f32 / 16_777_216.0
+    };
+    let (mut hits, mut skipped_visits, mut entered_visits) = (0, 0, 0);
+    let centroids: Vec<Glam> = views
+        .values()
+        .flat_map(|g| g.tris.iter().map(move |t| g.corners(t)))
+        .map(|c| c.p0 + (c.e1 + c.e2) / 3.0)
+        .collect();
+    for i in 0..3000 {
+        let org = Glam::new(u(), u(), u()) * 64.0;
+        // Half the rays aim at a triangle, so that many hit; the rest go anywhere.
+        let mut dir = if i % 2 == 0 {
+            centroids[(u() * centroids.len() as f32) as usize % centroids.len()] - org
+        } else {
+            Glam::new(u() - 0.5, u() - 0.5, u() - 0.5)
+        };
+        if i % 8 == 1 {
+            dir.y = 0.0;
+        }
+        let dir = dir.normalize();
+        let ray = Ray {
+            org: org.into(),
+            t_enter: 0.0,
+            dir: dir.into(),
+            t_max: if i % 4 == 0 { 20.0 } else { f32::INFINITY },
+        };
+        let brute = views
+            .values()
+            .flat_map(|g| g.tris.iter().map(move |t| g.corners(t)))
+            .filter_map(|c| intersect(&c, org, dir).map(|h| h.0))
+            .filter(|&t| t > 0.0 && t <= ray.t_max)
+            .fold(f32::INFINITY, f32::min);
+        let (t, visits) = walk(&skipping, &views, ray);
+        let (t_entering, all_visits) = walk(&entering, &views, ray);
+        assert_eq!(t, brute, "ray {i}: {org} {dir}");
+        assert_eq!(t_entering, brute, "ray {i} without geometry boxes");
+        hits += usize::from(brute.is_finite());
+        skipped_visits += visits;
+        entered_visits += all_visits;
+    }
+    assert!(hits > 300, "{hits} hits");
+    assert!(
+        2 * skipped_visits < entered_visits,
+        "{skipped_visits} chunk searches with geometry boxes, {entered_visits} without"
+    );
+}
+
 #[test]
 fn the_same_input_gives_the_same_bytes() {
     let dir = scratch("pre-determinism");

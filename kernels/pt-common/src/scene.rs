@@ -7,7 +7,7 @@ use serde::{Deserialize, Serialize};
 /// Version of the preprocessed scene: this section's layout and the chunk formats it names
 /// (2: geometry chunks whose triangles index a vertex table; 3: their BVH boxes quantized to
 /// 16 bits).
-pub const SCENE_FORMAT: u32 = 3;
+pub const SCENE_FORMAT: u32 = 4;
 
 /// A pinhole camera.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -113,6 +113,9 @@ pub struct Lights {
     pub total_power: f32,
 }
 
+/// An axis-aligned box: lower and upper corner.
+pub type BoxBounds = [[f32; 3]; 2];
+
 /// One leaf cell of the top-level partition.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -125,6 +128,12 @@ pub struct Cell {
     pub max: [f32; 3],
     /// Triangle references in the cell.
     pub triangles: u64,
+    /// Boxes (lower and upper corner) that together hold all of the chunk's geometry: its
+    /// BVH's nodes a few levels below the root, which leave out much of the cell's empty
+    /// space. A ray whose part in the cell misses every one has nothing to hit there and
+    /// skips the chunk without reading it. Empty for an empty cell.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub geometry: Vec<BoxBounds>,
 }
 
 /// A top-level kd-tree node: `[axis, split, left, right]` for an inner node (axis 0..2),

@@ -17,6 +17,8 @@ pub struct Partition {
     nodes: Vec<(u32, f32, u32, u32)>,
     /// Per cell: chunk (or `u32::MAX`), lower and upper corner.
     cells: Vec<(u32, Vec3, Vec3)>,
+    /// Per cell: the boxes that hold its chunk's geometry (none recorded: always entered).
+    geometry: Vec<Vec<(Vec3, Vec3)>>,
     /// Per chunk: its cell's lower and upper corner.
     chunk_cells: Vec<Option<(Vec3, Vec3)>>,
     bounds: (Vec3, Vec3),
@@ -48,6 +50,24 @@ impl Partition {
             }
             cells.push((c.chunk.unwrap_or(u32::MAX), min, max));
         }
+        // Padded by a few ulps of the coordinates' magnitude, so that a ray along a face of the
+        // box (a flat wall's) is inside it, as it is inside the chunk's own outward-rounded
+        // root box, rather than on its edge.
+        let geometry = top
+            .cells
+            .iter()
+            .map(|c| {
+                c.geometry
+                    .iter()
+                    .map(|&[min, max]| {
+                        let (min, max) = (Vec3::from(min), Vec3::from(max));
+                        let magnitude = min.abs().max(max.abs()).max_element();
+                        let pad = Vec3::splat(1e-6 * (1.0 + magnitude));
+                        (min - pad, max + pad)
+                    })
+                    .collect()
+            })
+            .collect();
         for (i, &(axis, _, l, r)) in top.nodes.iter().enumerate() {
             let ok = match axis {
                 0..=2 => {
@@ -69,6 +89,7 @@ impl Partition {
         Ok(Partition {
             nodes: top.nodes.clone(),
             cells,
+            geometry,
             chunk_cells,
             bounds: (Vec3::from(top.min), Vec3::from(top.max)),
         })
@@ -158,8 +179,36 @@ impl Partition {
         (t1 < ray.t_max && self.next(&next).is_some()).then_some(next)
     }
 
-    /// The first non-empty cell along `ray` whose exit lies beyond `ray.t_enter` and whose
-    /// entry is before `ray.t_max`.
+    /// False when the part `[t0, t1]` of a ray in `cell` misses every box of the cell's
+    /// geometry, so that nothing in the cell can be hit. The box tests are widened like the
+    /// walk's pruning, so rounding can only keep a cell, never skip one with a hit.
+    #[inline]
+    fn reaches_geometry(&self, cell: usize, org: Vec3, inv: Vec3, t0: f32, t1: f32) -> bool {
+        let boxes = &self.geometry[cell];
+        if boxes.is_empty() {
+            return true;
+        }
+        // A clamped inverse, as the chunks' own box tests use (`geometry::BoxRay`): a ray in
+        // the plane of a flat box's face along a zero direction component then meets it, as
+        // it does the chunk's root node, where `0 * inf` would make the slab miss.
+        let inv = inv.clamp(Vec3::splat(-1e20), Vec3::splat(1e20));
+        // Infinite ends stay as they are: widening them would make NaN.
+        let widen = |t: f32| {
+            if t.is_finite() {
+                t.abs() * 1e-5 + 1e-6
+            } else {
+                0.0
+            }
+        };
+        boxes.iter().any(|&(min, max)| {
+            let (g0, g1) = slab(min, max, org, inv);
+            let (g0, g1) = (g0 - widen(g0), g1 + widen(g1));
+            !(g0 > g1 || g1 < t0 || g0 > t1)
+        })
+    }
+
+    /// The first non-empty cell along `ray` whose exit lies beyond `ray.t_enter`, whose
+    /// entry is before `ray.t_max`, and whose geometry the ray's part in it reaches.
     pub fn next(&self, ray: &Ray) -> Option<Step> {
         let org = Vec3::from(ray.org);
         let dir = Vec3::from(ray.dir);
@@ -168,7 +217,16 @@ impl Partition {
             // One cell (a scene in one chunk): no walk, just the leaf's acceptance test.
             let (chunk, min, max) = self.cells[cell as usize];
             let (c0, c1) = slab(min, max, org, inv);
-            let inside = c0 <= c1 && c1 > ray.t_enter && c0 <= ray.t_max;
+            let inside = c0 <= c1
+                && c1 > ray.t_enter
+                && c0 <= ray.t_max
+                && self.reaches_geometry(
+                    cell as usize,
+                    org,
+                    inv,
+                    c0.max(ray.t_enter),
+                    c1.min(ray.t_max),
+                );
             return (chunk != u32::MAX && inside && ray.t_enter <= ray.t_max).then_some(Step {
                 chunk,
                 t0: c0.max(ray.t_enter),
@@ -193,7 +251,17 @@ impl Partition {
                     continue;
                 }
                 let (c0, c1) = slab(min, max, org, inv);
-                if c0 <= c1 && c1 > ray.t_enter && c0 <= ray.t_max {
+                if c0 <= c1
+                    && c1 > ray.t_enter
+                    && c0 <= ray.t_max
+                    && self.reaches_geometry(
+                        left as usize,
+                        org,
+                        inv,
+                        c0.max(ray.t_enter),
+                        c1.min(ray.t_max),
+                    )
+                {
                     return Some(Step {
                         chunk,
                         t0: c0.max(ray.t_enter),
@@ -279,11 +347,21 @@ mod tests {
 
     /// Two cells side by side along x, `[0, 1]` and `[1, 2]` (unit height and depth).
     fn two_cells() -> Partition {
+        two_cells_with(Vec::new())
+    }
+
+    /// The same, with cell 1's geometry in the boxes `geometry`.
+    fn two_cells_with(geometry: Vec<crate::scene::BoxBounds>) -> Partition {
         let cell = |x0: f32, chunk| Cell {
             chunk: Some(chunk),
             min: [x0, 0.0, 0.0],
             max: [x0 + 1.0, 1.0, 1.0],
             triangles: 1,
+            geometry: if chunk == 1 {
+                geometry.clone()
+            } else {
+                Vec::new()
+            },
         };
         let top = TopLevel {
             min: [0.0; 3],
@@ -320,6 +398,43 @@ mod tests {
         // A zero direction component: the shortcut declines, the walk decides.
         let flat = ray([1.5, 0.5, 0.5], [0.0, 0.6, 0.8]);
         assert!(!p.leaves_scene_at(&flat, p.exit(1, &flat).unwrap()));
+    }
+
+    #[test]
+    fn a_ray_skips_a_cell_whose_geometry_its_part_there_misses() {
+        // Two boxes; the second one, high in the cell, is only there to be missed.
+        let p = two_cells_with(vec![
+            [[1.4, 0.4, 0.4], [1.6, 0.6, 0.6]],
+            [[1.8, 0.95, 0.0], [1.9, 1.0, 0.1]],
+        ]);
+        let after_cell_0 = |r: Ray| Ray {
+            t_enter: p.exit(0, &r).unwrap(),
+            ..r
+        };
+        let next = |r: Ray| p.next(&after_cell_0(r)).map(|s| s.chunk);
+        // Through the geometry's box: cell 1 is next, with its whole interval.
+        let through = ray([0.5, 0.5, 0.5], [1.0, 0.0, 0.0]);
+        let step = p.next(&after_cell_0(through)).unwrap();
+        assert_eq!((step.chunk, step.t0, step.t1), (1, 0.5, 1.5));
+        // Past it: nothing to hit in cell 1, so the ray is done with the scene.
+        assert_eq!(next(ray([0.5, 0.9, 0.5], [1.0, 0.0, 0.0])), None);
+        assert_eq!(next(ray([0.5, 0.5, 0.5], [0.6, 0.0, 0.8])), None);
+        // Towards it but ending before it (a shadow ray): skipped too.
+        let short = Ray {
+            t_max: 0.8,
+            ..through
+        };
+        assert_eq!(next(short), None);
+        // Along the box's face with zero direction components: kept, never skipped.
+        assert_eq!(next(ray([0.5, 0.4, 0.6], [1.0, 0.0, 0.0])), Some(1));
+        // Without a recorded box the cell is always entered.
+        let plain = two_cells();
+        let r = ray([0.5, 0.9, 0.5], [1.0, 0.0, 0.0]);
+        let r = Ray {
+            t_enter: plain.exit(0, &r).unwrap(),
+            ..r
+        };
+        assert_eq!(plain.next(&r).map(|s| s.chunk), Some(1));
     }
 
     #[test]
