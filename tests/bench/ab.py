@@ -2,7 +2,8 @@
 """A/B of two outcore builds on the scaling scenes: the same render as scaling.py (same
 cgroup memory limit, cache, paths in flight and read policy), the two builds run
 alternately, RUNS rounds, medians reported. For a code change whose effect is smaller than
-the run-to-run noise of one build (the bytes a run reads vary by up to 1.7x between runs).
+the run-to-run noise of one build (with one queueing thread, the bytes a run read varied by
+up to 1.8x between runs).
 
 The baseline is a directory holding another build's `outcore` and its plugin `lib*.so`
 files, for example:
