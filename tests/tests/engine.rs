@@ -449,10 +449,12 @@ fn queues_spill_to_disk_past_their_threshold_and_every_item_comes_back() {
     let count = 400_000u64;
     // A fast source and a slow relay, with 1 MiB of transient RAM: sources pause while half
     // of it is in use, so without spilling the relay's backlog stays under 512 KiB; with
-    // spilling past 256 KiB it grows on disk instead.
+    // spilling past 256 KiB it grows on disk instead. One queueing thread, as the sizes
+    // below were set for (with one per execution thread the volume spilled is near 2 MB).
     let pipeline = |threshold: u64| {
         json!({
             "processors": {"cpu_threads": 2},
+            "queueing_threads": 1,
             "pools": {"transient_bytes": 1 << 20, "spill_above_bytes": threshold, "spill_dir": "."},
             "kernels": [
                 {"name": "src", "plugin": "fixture_relay", "config": {"mode": "source", "count": count, "batch": 4000}},
