@@ -179,6 +179,25 @@ impl Partition {
         (t1 < ray.t_max && self.next(&next).is_some()).then_some(next)
     }
 
+    /// The leaf test of the walk: `cell`'s step for `ray` if the cell has a chunk, the ray's
+    /// part in it lies past `t_enter` and before `t_max`, and that part reaches the cell's
+    /// geometry.
+    #[inline]
+    fn accept(&self, cell: usize, ray: &Ray, org: Vec3, inv: Vec3) -> Option<Step> {
+        let (chunk, min, max) = self.cells[cell];
+        if chunk == u32::MAX {
+            return None;
+        }
+        let (c0, c1) = slab(min, max, org, inv);
+        let (t0, t1) = (c0.max(ray.t_enter), c1.min(ray.t_max));
+        let inside = c0 <= c1 && c1 > ray.t_enter && c0 <= ray.t_max;
+        (inside && self.reaches_geometry(cell, org, inv, t0, t1)).then_some(Step {
+            chunk,
+            t0,
+            t1: c1,
+        })
+    }
+
     /// False when the part `[t0, t1]` of a ray in `cell` misses every box of the cell's
     /// geometry, so that nothing in the cell can be hit. The box tests are widened like the
     /// walk's pruning, so rounding can only keep a cell, never skip one with a hit.
@@ -215,23 +234,9 @@ impl Partition {
         let inv = inv_dir(dir);
         if let [(3, _, cell, _)] = self.nodes[..] {
             // One cell (a scene in one chunk): no walk, just the leaf's acceptance test.
-            let (chunk, min, max) = self.cells[cell as usize];
-            let (c0, c1) = slab(min, max, org, inv);
-            let inside = c0 <= c1
-                && c1 > ray.t_enter
-                && c0 <= ray.t_max
-                && self.reaches_geometry(
-                    cell as usize,
-                    org,
-                    inv,
-                    c0.max(ray.t_enter),
-                    c1.min(ray.t_max),
-                );
-            return (chunk != u32::MAX && inside && ray.t_enter <= ray.t_max).then_some(Step {
-                chunk,
-                t0: c0.max(ray.t_enter),
-                t1: c1,
-            });
+            return self
+                .accept(cell as usize, ray, org, inv)
+                .filter(|_| ray.t_enter <= ray.t_max);
         }
         let (b0, b1) = slab(self.bounds.0, self.bounds.1, org, inv);
         let (lo, hi) = (b0.max(ray.t_enter), b1.min(ray.t_max));
@@ -246,27 +251,8 @@ impl Partition {
         while let Some((node, t0, t1)) = stack.pop() {
             let (axis, split, left, right) = self.nodes[node as usize];
             if axis == 3 {
-                let (chunk, min, max) = self.cells[left as usize];
-                if chunk == u32::MAX {
-                    continue;
-                }
-                let (c0, c1) = slab(min, max, org, inv);
-                if c0 <= c1
-                    && c1 > ray.t_enter
-                    && c0 <= ray.t_max
-                    && self.reaches_geometry(
-                        left as usize,
-                        org,
-                        inv,
-                        c0.max(ray.t_enter),
-                        c1.min(ray.t_max),
-                    )
-                {
-                    return Some(Step {
-                        chunk,
-                        t0: c0.max(ray.t_enter),
-                        t1: c1,
-                    });
+                if let Some(step) = self.accept(left as usize, ray, org, inv) {
+                    return Some(step);
                 }
                 continue;
             }
