@@ -180,10 +180,10 @@ impl Partition {
     }
 
     /// The leaf test of the walk: `cell`'s step for `ray` if the cell has a chunk, the ray's
-    /// part in it lies past `t_enter` and before `t_max`, and that part reaches the cell's
-    /// geometry.
+    /// part in it lies past `t_enter` and before `t_max`, and (with `boxes`) that part reaches
+    /// the cell's geometry.
     #[inline]
-    fn accept(&self, cell: usize, ray: &Ray, org: Vec3, inv: Vec3) -> Option<Step> {
+    fn accept(&self, cell: usize, ray: &Ray, org: Vec3, inv: Vec3, boxes: bool) -> Option<Step> {
         let (chunk, min, max) = self.cells[cell];
         if chunk == u32::MAX {
             return None;
@@ -191,7 +191,7 @@ impl Partition {
         let (c0, c1) = slab(min, max, org, inv);
         let (t0, t1) = (c0.max(ray.t_enter), c1.min(ray.t_max));
         let inside = c0 <= c1 && c1 > ray.t_enter && c0 <= ray.t_max;
-        (inside && self.reaches_geometry(cell, org, inv, t0, t1)).then_some(Step {
+        (inside && (!boxes || self.reaches_geometry(cell, org, inv, t0, t1))).then_some(Step {
             chunk,
             t0,
             t1: c1,
@@ -233,9 +233,12 @@ impl Partition {
         let dir = Vec3::from(ray.dir);
         let inv = inv_dir(dir);
         if let [(3, _, cell, _)] = self.nodes[..] {
-            // One cell (a scene in one chunk): no walk, just the leaf's acceptance test.
+            // One cell (a scene in one chunk): no walk, just the leaf's acceptance test, without
+            // the geometry boxes: skipping the only chunk saves no read or queue hop, only a
+            // search that its own root box ends at once, and up to 32 box tests per ray cost
+            // the Cornell box 15 % of its render time.
             return self
-                .accept(cell as usize, ray, org, inv)
+                .accept(cell as usize, ray, org, inv, false)
                 .filter(|_| ray.t_enter <= ray.t_max);
         }
         let (b0, b1) = slab(self.bounds.0, self.bounds.1, org, inv);
@@ -251,7 +254,7 @@ impl Partition {
         while let Some((node, t0, t1)) = stack.pop() {
             let (axis, split, left, right) = self.nodes[node as usize];
             if axis == 3 {
-                if let Some(step) = self.accept(left as usize, ray, org, inv) {
+                if let Some(step) = self.accept(left as usize, ray, org, inv, true) {
                     return Some(step);
                 }
                 continue;
