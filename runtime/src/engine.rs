@@ -474,6 +474,8 @@ struct State {
     /// The run stopped early because [`Engine::cancel`] was set.
     cancelled: bool,
     next_task: u64,
+    /// Where the read sweep is (`storage.read_order = "sweep"`).
+    sweep: scheduler::Sweep,
 }
 
 impl State {
@@ -505,6 +507,7 @@ impl State {
             done: false,
             cancelled: false,
             next_task: 0,
+            sweep: Default::default(),
         }
     }
 
@@ -746,15 +749,18 @@ impl Shared<'_> {
 
     /// Starts reading `chunk` ahead of need, if prefetch is on and the cache has room for
     /// it without dropping anything queued work needs.
-    fn prefetch(&self, chunk: u32) {
+    /// True when the read started.
+    fn prefetch(&self, chunk: u32) -> bool {
         if let Some(tx) = &self.prefetch {
             if self
                 .cache
                 .begin_prefetch(chunk, self.engine.pipeline.storage.prefetch_evicts_idle)
             {
                 let _ = tx.send(chunk);
+                return true;
             }
         }
+        false
     }
 
     fn execution_thread(&self, p: ProcessorId, tx: Sender<Job>) {
@@ -809,8 +815,12 @@ impl Shared<'_> {
         let quiet =
             s.pending_jobs == 0 && s.executing == 0 && s.kernels.iter().all(|k| k.queued == 0);
         let mut candidates = Vec::new();
-        // The absent chunk with the most queued items: the one to read ahead.
-        let mut absent_best: Option<(u64, u32)> = None;
+        let sweep = (self.engine.pipeline.storage.read_order == scheduler::ReadOrder::Sweep)
+            .then_some(s.sweep);
+        let chunk_count = self.cache.chunk_count() as u32;
+        // The absent chunk to read ahead: the one with the most queued items, or, when no
+        // queue that needs a read is large, the next in the sweep. Keys order ascending.
+        let mut absent_best: Option<((bool, u64), u32)> = None;
         for (k, ks) in s.kernels.iter().enumerate() {
             let kernel = &self.engine.kernels[k];
             if ks.disabled || !scheduler::eligible(&kernel.spec, kind, ks.running) {
@@ -822,13 +832,22 @@ impl Shared<'_> {
             for (&chunk, q) in &ks.queues {
                 let chunk = (chunk != NO_STATIC_DATA).then_some(chunk);
                 let residency = chunk.map(|c| self.cache.residency(c));
+                let tags = Tags::of(&kernel.spec, Some(q.items), residency, p);
+                let mut sweep_rank = 0;
                 if let (Some(c), Some(r)) = (chunk, residency) {
                     let absent = !r.ram && !r.loading && r.gpu.is_none();
-                    if absent && absent_best.is_none_or(|(n, _)| n < q.items) {
-                        absent_best = Some((q.items, c));
+                    let small = tags.class == Class::S;
+                    if absent && small {
+                        sweep_rank = sweep.map_or(0, |w| w.rank(c, chunk_count));
+                    }
+                    let key = match sweep {
+                        Some(_) if small => (true, sweep_rank as u64),
+                        _ => (false, u64::MAX - q.items),
+                    };
+                    if absent && absent_best.is_none_or(|(k, _)| key < k) {
+                        absent_best = Some((key, c));
                     }
                 }
-                let tags = Tags::of(&kernel.spec, Some(q.items), residency, p);
                 // Lazy storage access: a small batch is not worth a chunk read while more
                 // items for this kernel are still in the job buffer.
                 let needs_read = !(tags.n || tags.c || tags.t || tags.g);
@@ -841,6 +860,7 @@ impl Shared<'_> {
                     items: q.items,
                     pump: false,
                     tags,
+                    sweep: sweep_rank,
                 });
             }
             let pumpable = match ks.source {
@@ -856,15 +876,21 @@ impl Shared<'_> {
                     items: 0,
                     pump: true,
                     tags: Tags::of(&kernel.spec, None, None, p),
+                    sweep: 0,
                 });
             }
         }
         if let Some((_, chunk)) = absent_best {
-            self.prefetch(chunk);
+            if self.prefetch(chunk) {
+                s.sweep.visit(chunk);
+            }
         }
         let table = &self.engine.tables[kind as usize];
         let (i, category) = scheduler::pick(table, &candidates)?;
         let c = candidates[i];
+        if let (Some(chunk), false) = (c.chunk, c.tags.n || c.tags.c || c.tags.t || c.tags.g) {
+            s.sweep.visit(chunk);
+        }
         let id = s.next_task;
         s.next_task += 1;
         s.executing += 1;

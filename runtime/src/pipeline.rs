@@ -159,6 +159,10 @@ pub struct Storage {
     /// concurrently; 1 = one sequential read.
     #[serde(default = "eight")]
     pub read_segments: usize,
+    /// Which absent chunk to read when every queue that needs one is below its kernel's
+    /// efficient batch: `"sweep"` (default) or `"largest"`.
+    #[serde(default)]
+    pub read_order: crate::scheduler::ReadOrder,
 }
 
 fn eight() -> usize {
@@ -182,6 +186,7 @@ impl Default for Storage {
             io_threads: 1,
             prefetch_evicts_idle: false,
             read_segments: eight(),
+            read_order: Default::default(),
         }
     }
 }

@@ -215,6 +215,51 @@ pub struct Candidate {
     pub pump: bool,
     /// The candidate's tags for the asking processor.
     pub tags: Tags,
+    /// Secondary order inside a category, before the workload: a small batch whose chunk
+    /// must be read gets its place in the read sweep ([`Sweep::rank`]); everything else 0.
+    pub sweep: u32,
+}
+
+/// Which absent chunk to read first when the queues that need one are all small.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Deserialize, serde::Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum ReadOrder {
+    /// The one with the most queued items (the paper's tie rule).
+    Largest,
+    /// The next one in chunk-id order from the last read, reversing at the ends like a disk
+    /// elevator. Chunk ids follow the partition's spatial order, so a pass carries a ray
+    /// through every cell it crosses in the pass's direction instead of one per read.
+    #[default]
+    Sweep,
+}
+
+/// The position of the read sweep: the last chunk read and the direction of travel.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct Sweep {
+    at: u32,
+    down: bool,
+}
+
+impl Sweep {
+    /// How far the sweep travels from where it is to reach `chunk` (of `chunks`): ahead in
+    /// its direction first, then back the other way after the turn.
+    pub fn rank(&self, chunk: u32, chunks: u32) -> u32 {
+        let last = chunks.saturating_sub(1);
+        match self.down {
+            false if chunk >= self.at => chunk - self.at,
+            false => (last - self.at) + (last - chunk),
+            true if chunk <= self.at => self.at - chunk,
+            true => self.at + chunk,
+        }
+    }
+
+    /// Moves the sweep to `chunk`, turning if that lies behind it.
+    pub fn visit(&mut self, chunk: u32) {
+        if chunk != self.at {
+            self.down = chunk < self.at;
+        }
+        self.at = chunk;
+    }
 }
 
 /// The best candidate and its category index.
@@ -227,6 +272,7 @@ pub fn pick(table: &[Category], candidates: &[Candidate]) -> Option<(usize, usiz
             let c = &candidates[i];
             (
                 cat,
+                c.sweep,
                 std::cmp::Reverse(c.items),
                 c.kernel,
                 c.chunk.unwrap_or(u32::MAX),
@@ -300,6 +346,7 @@ mod tests {
                 items: 1,
                 pump: false,
                 tags: *tags,
+                sweep: 0,
             }];
             for (j, (_, other)) in all.iter().enumerate() {
                 if categorize(&table, other) > i {
@@ -309,6 +356,7 @@ mod tests {
                         items: 1000,
                         pump: false,
                         tags: *other,
+                        sweep: 0,
                     });
                 }
             }
@@ -367,8 +415,32 @@ mod tests {
             items,
             pump: false,
             tags,
+            sweep: 0,
         };
         assert_eq!(pick(&table, &[c(0, 5), c(1, 50), c(2, 7)]), Some((1, 0)));
+    }
+
+    #[test]
+    fn the_sweep_serves_what_lies_ahead_then_turns() {
+        let pending = [2u32, 7, 9, 3];
+        let mut sweep = Sweep::default();
+        sweep.visit(5);
+        let mut order = Vec::new();
+        let mut left = pending.to_vec();
+        while let Some(i) = (0..left.len()).min_by_key(|&i| sweep.rank(left[i], 10)) {
+            let c = left.swap_remove(i);
+            sweep.visit(c);
+            order.push(c);
+        }
+        assert_eq!(order, [7, 9, 3, 2]);
+        // Going down from 2: 2 itself, then those below, then the rest in the order the
+        // climb after the turn reaches them.
+        let ranks: Vec<u32> = (0..10).map(|c| sweep.rank(c, 10)).collect();
+        assert_eq!(ranks, [2, 1, 0, 5, 6, 7, 8, 9, 10, 11]);
+        // At the top it turns as well.
+        sweep.visit(9);
+        assert_eq!(sweep.rank(9, 10), 0);
+        assert!(sweep.rank(8, 10) < sweep.rank(0, 10));
     }
 
     #[test]

@@ -7,7 +7,10 @@ made, so a policy's cost in extra reads shows next to its effect on time.
 Variants (each a set of `--set` overrides and a thread count):
   default        scaling.py's settings: O_DIRECT reads (storage.page_cache=bypass), each
                  split into up to 8 concurrent segments of at least 1 MiB, prefetch into
-                 free room only, 1 I/O thread, one execution thread per core
+                 free room only, 1 I/O thread, one execution thread per core, small
+                 batches' chunks read in a sweep over chunk ids (storage.read_order=sweep)
+  largest-first  storage.read_order=largest: the absent chunk with the most queued items
+                 first, however small (the paper's tie rule)
   evict-idle     storage.prefetch_evicts_idle=true
   evict-idle-io4 the same with storage.io_threads=4
   threads-2x     twice as many execution threads as cores (more demand reads in flight)
@@ -37,6 +40,7 @@ import scaling  # noqa: E402
 CORES = os.cpu_count()
 VARIANTS = {
     "default": ([], CORES),
+    "largest-first": (['storage.read_order="largest"'], CORES),
     "evict-idle": (["storage.prefetch_evicts_idle=true"], CORES),
     "evict-idle-io4": (["storage.prefetch_evicts_idle=true", "storage.io_threads=4"], CORES),
     "threads-2x": ([], 2 * CORES),

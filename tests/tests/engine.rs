@@ -120,6 +120,72 @@ fn the_join_is_exact_for_every_thread_count_and_cache_budget() {
     }
 }
 
+/// The chunk ids of the run's storage reads in the order they happened (from its trace).
+fn read_sequence(r: &outcore_runtime::RunReport) -> Vec<u64> {
+    let trace = r.trace.as_ref().expect("a traced run");
+    let mut reads: Vec<(f64, u64)> = trace["traceEvents"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter(|e| e["name"] == "read chunk")
+        .map(|e| {
+            (
+                e["ts"].as_f64().unwrap(),
+                e["args"]["chunk"].as_u64().unwrap(),
+            )
+        })
+        .collect();
+    reads.sort_by(|a, b| a.0.total_cmp(&b.0));
+    reads.into_iter().map(|(_, c)| c).collect()
+}
+
+/// How often a sequence of chunk ids changes direction.
+fn turns(ids: &[u64]) -> usize {
+    let steps: Vec<bool> = ids
+        .windows(2)
+        .filter(|w| w[0] != w[1])
+        .map(|w| w[1] > w[0])
+        .collect();
+    steps.windows(2).filter(|w| w[0] != w[1]).count()
+}
+
+#[test]
+fn small_batches_are_read_in_a_sweep_and_both_read_orders_give_the_exact_join() {
+    let (key_space, keys) = (200_000, 300_000);
+    let dir = kv_data("kv-sweep", key_space, 12_500);
+    let (items, found, sum) = kv_common::expected(7, keys, key_space);
+    let expected = json!({"items": items, "found": found, "checksum": format!("{sum:016x}")});
+    let data = outcore_runtime::static_data::StaticData::open(&dir.join("data")).unwrap();
+    let chunk = data
+        .chunks
+        .iter()
+        .map(|c| c.resident_bytes())
+        .max()
+        .unwrap();
+    let mut seen = Vec::new();
+    for order in ["sweep", "largest"] {
+        let mut p = kv_pipeline(keys, 1, chunk);
+        // Every queue below the efficient batch, and every read on demand (a prefetch is
+        // not traced as a read), so each read is the read order's pick.
+        p["kernels"][1]["config"] = json!({"min_batch": 1 << 30});
+        p["storage"] = json!({"prefetch": false, "read_order": order});
+        // A small pool keeps the source from emitting every key at once, so the chunks are
+        // read over several passes.
+        p["pools"] = json!({"transient_bytes": 1 << 20});
+        let r = run(p, &dir).unwrap();
+        assert_eq!(report(&r.stats, "sink"), expected, "read order {order}");
+        assert_eq!(r.stats["storage"]["read_order"], order);
+        let reads = read_sequence(&r);
+        seen.push((order, reads.len(), turns(&reads)));
+    }
+    let (_, reads, sweep_turns) = seen[0];
+    assert!(reads > 32, "{seen:?}");
+    // A sweep turns only at the end of a pass, after up to 15 steps over 16 chunks.
+    assert!(sweep_turns * 8 <= reads, "{seen:?}");
+    let (_, _, largest_turns) = seen[1];
+    assert!(largest_turns > sweep_turns, "{seen:?}");
+}
+
 #[test]
 fn a_corrupt_chunk_fails_the_run_naming_the_file() {
     let dir = kv_data("kv-corrupt", 20_000, 5_000);
