@@ -8,7 +8,7 @@
 use crate::geometry::{inv_dir, slab};
 use crate::items::Ray;
 use crate::scene::TopLevel;
-use glam::Vec3;
+use glam::{Vec3, Vec4};
 use std::mem::MaybeUninit;
 
 /// The top-level partition, ready for queries.
@@ -18,7 +18,7 @@ pub struct Partition {
     /// Per cell: chunk (or `u32::MAX`), lower and upper corner.
     cells: Vec<(u32, Vec3, Vec3)>,
     /// Per cell: the boxes that hold its chunk's geometry (none recorded: always entered).
-    geometry: Vec<Vec<(Vec3, Vec3)>>,
+    geometry: Vec<BoxGroups>,
     /// Per chunk: its cell's lower and upper corner.
     chunk_cells: Vec<Option<(Vec3, Vec3)>>,
     bounds: (Vec3, Vec3),
@@ -57,7 +57,8 @@ impl Partition {
             .cells
             .iter()
             .map(|c| {
-                c.geometry
+                let padded: Vec<(Vec3, Vec3)> = c
+                    .geometry
                     .iter()
                     .map(|&[min, max]| {
                         let (min, max) = (Vec3::from(min), Vec3::from(max));
@@ -65,7 +66,8 @@ impl Partition {
                         let pad = Vec3::splat(1e-6 * (1.0 + magnitude));
                         (min - pad, max + pad)
                     })
-                    .collect()
+                    .collect();
+                BoxGroups::new(&padded)
             })
             .collect();
         for (i, &(axis, _, l, r)) in top.nodes.iter().enumerate() {
@@ -204,26 +206,15 @@ impl Partition {
     #[inline]
     fn reaches_geometry(&self, cell: usize, org: Vec3, inv: Vec3, t0: f32, t1: f32) -> bool {
         let boxes = &self.geometry[cell];
-        if boxes.is_empty() {
+        if boxes.0.is_empty() {
             return true;
         }
         // A clamped inverse, as the chunks' own box tests use (`geometry::BoxRay`): a ray in
         // the plane of a flat box's face along a zero direction component then meets it, as
-        // it does the chunk's root node, where `0 * inf` would make the slab miss.
+        // it does the chunk's root node, where `0 * inf` would make the slab miss. With it
+        // and finite boxes no slab term is NaN.
         let inv = inv.clamp(Vec3::splat(-1e20), Vec3::splat(1e20));
-        // Infinite ends stay as they are: widening them would make NaN.
-        let widen = |t: f32| {
-            if t.is_finite() {
-                t.abs() * 1e-5 + 1e-6
-            } else {
-                0.0
-            }
-        };
-        boxes.iter().any(|&(min, max)| {
-            let (g0, g1) = slab(min, max, org, inv);
-            let (g0, g1) = (g0 - widen(g0), g1 + widen(g1));
-            !(g0 > g1 || g1 < t0 || g0 > t1)
-        })
+        boxes.reached(org, inv, t0, t1)
     }
 
     /// The first non-empty cell along `ray` whose exit lies beyond `ray.t_enter`, whose
@@ -286,6 +277,65 @@ impl Partition {
     }
 }
 
+/// A cell's geometry boxes, four to a group in structure-of-arrays form, so that a group's
+/// slab tests are a few 4-wide instructions (this runs for every cell a ray's walk enters,
+/// in every queue filter). A short last group repeats its last box.
+#[derive(Clone, Debug, Default)]
+struct BoxGroups(Vec<BoxGroup>);
+
+#[derive(Clone, Copy, Debug)]
+struct BoxGroup {
+    /// Lower corners' x, y and z, one box per lane.
+    min: [Vec4; 3],
+    /// Upper corners' x, y and z.
+    max: [Vec4; 3],
+}
+
+impl BoxGroups {
+    fn new(boxes: &[(Vec3, Vec3)]) -> BoxGroups {
+        BoxGroups(
+            boxes
+                .chunks(4)
+                .map(|g| {
+                    let lanes = |f: fn(&(Vec3, Vec3)) -> Vec3, axis: usize| {
+                        Vec4::from_array(std::array::from_fn(|i| f(&g[i.min(g.len() - 1)])[axis]))
+                    };
+                    BoxGroup {
+                        min: [0, 1, 2].map(|a| lanes(|b| b.0, a)),
+                        max: [0, 1, 2].map(|a| lanes(|b| b.1, a)),
+                    }
+                })
+                .collect(),
+        )
+    }
+
+    /// True when the part `[t0, t1]` of the ray from `org` with (clamped, finite) inverse
+    /// direction `inv` meets a box: the slab test of `geometry::slab`, each end widened by
+    /// a relative epsilon (infinite ends stay as they are: widening them would make NaN).
+    #[inline]
+    fn reached(&self, org: Vec3, inv: Vec3, t0: f32, t1: f32) -> bool {
+        let o = [org.x, org.y, org.z].map(Vec4::splat);
+        let d = [inv.x, inv.y, inv.z].map(Vec4::splat);
+        let (t0, t1) = (Vec4::splat(t0), Vec4::splat(t1));
+        let widen = |t: Vec4| {
+            Vec4::select(
+                t.is_finite_mask(),
+                t.abs() * 1e-5 + Vec4::splat(1e-6),
+                Vec4::ZERO,
+            )
+        };
+        self.0.iter().any(|g| {
+            let a = [0, 1, 2].map(|i| (g.min[i] - o[i]) * d[i]);
+            let b = [0, 1, 2].map(|i| (g.max[i] - o[i]) * d[i]);
+            let lo = a[0].min(b[0]).max(a[1].min(b[1])).max(a[2].min(b[2]));
+            let hi = a[0].max(b[0]).min(a[1].max(b[1])).min(a[2].max(b[2]));
+            let (g0, g1) = (lo - widen(lo), hi + widen(hi));
+            let miss = g0.cmpgt(g1) | g1.cmplt(t0) | g0.cmpgt(t1);
+            !miss.all()
+        })
+    }
+}
+
 /// The kd-tree walk's stack of `(node, t0, t1)`: inline for any realistic depth (this runs
 /// once per ray per queue filter, where a heap allocation would cost more than the walk),
 /// on the heap past it.
@@ -330,7 +380,7 @@ impl WalkStack {
 
 #[cfg(test)]
 mod tests {
-    use super::{Partition, WalkStack};
+    use super::{BoxGroups, Partition, WalkStack};
     use crate::items::Ray;
     use crate::scene::{Cell, TopLevel};
 
@@ -387,6 +437,73 @@ mod tests {
         // A zero direction component: the shortcut declines, the walk decides.
         let flat = ray([1.5, 0.5, 0.5], [0.0, 0.6, 0.8]);
         assert!(!p.leaves_scene_at(&flat, p.exit(1, &flat).unwrap()));
+    }
+
+    #[test]
+    fn four_wide_box_tests_answer_as_one_box_at_a_time() {
+        use crate::geometry::slab;
+        use glam::Vec3;
+        let u = |i: u32, k: u32| crate::rng::uniform(11, i, k, 0, crate::rng::Purpose::LightU);
+        let widen = |t: f32| {
+            if t.is_finite() {
+                t.abs() * 1e-5 + 1e-6
+            } else {
+                0.0
+            }
+        };
+        let (mut met, mut missed) = (0, 0);
+        for n in 1..=9u32 {
+            // Small boxes in the unit cube, some flat along an axis.
+            let boxes: Vec<(Vec3, Vec3)> = (0..n)
+                .map(|b| {
+                    let lo = Vec3::new(u(b, 0), u(b, 1), u(b, 2)) * 0.8;
+                    let size = Vec3::new(u(b, 3), u(b, 4), u(b, 5)) * 0.2;
+                    let size = if b % 3 == 0 {
+                        size * Vec3::new(1.0, 0.0, 1.0)
+                    } else {
+                        size
+                    };
+                    (lo, lo + size)
+                })
+                .collect();
+            let groups = BoxGroups::new(&boxes);
+            for r in 0..400u32 {
+                let i = n * 1000 + r;
+                let org = Vec3::new(u(i, 6), u(i, 7), u(i, 8)) * 3.0 - 1.0;
+                // Half of them aimed near a box, the rest anywhere.
+                let (lo, hi) = boxes[r as usize % boxes.len()];
+                let jitter = Vec3::new(u(i, 9), u(i, 10), u(i, 11)) * 1.4 - 0.2;
+                let near = lo + (hi - lo) * jitter;
+                let mut dir = if r % 2 == 0 {
+                    near - org
+                } else {
+                    Vec3::new(u(i, 9), u(i, 10), u(i, 11)) * 2.0 - 1.0
+                };
+                if r % 5 == 0 {
+                    dir.y = 0.0;
+                }
+                let dir = dir;
+                let inv =
+                    crate::geometry::inv_dir(dir).clamp(Vec3::splat(-1e20), Vec3::splat(1e20));
+                let (t0, t1) = (u(i, 12), 1.0 + 3.0 * u(i, 13));
+                let one_at_a_time = boxes.iter().any(|&(min, max)| {
+                    let (g0, g1) = slab(min, max, org, inv);
+                    let (g0, g1) = (g0 - widen(g0), g1 + widen(g1));
+                    !(g0 > g1 || g1 < t0 || g0 > t1)
+                });
+                assert_eq!(
+                    groups.reached(org, inv, t0, t1),
+                    one_at_a_time,
+                    "{n} boxes, ray {r}"
+                );
+                if one_at_a_time {
+                    met += 1;
+                } else {
+                    missed += 1;
+                }
+            }
+        }
+        assert!(met > 200 && missed > 200, "met {met}, missed {missed}");
     }
 
     #[test]
