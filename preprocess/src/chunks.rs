@@ -184,7 +184,9 @@ pub fn encode(
 /// Levels below the root whose node boxes stand for a chunk's geometry in the scene. Deeper
 /// boxes leave out more empty space but cost more tests per cell in every queue filter: on
 /// the generated 106M-triangle scene (docs/benchmarks.md) 3, 5 and 7 levels read 11.3, 10.0
-/// and 9.4 GB in 8.0, 7.3 and 8.0 s, against 15.9 GB in 9.7 s without boxes.
+/// and 9.4 GB in 8.0, 7.3 and 8.0 s, against 15.9 GB in 9.7 s without boxes; with the
+/// boxes tested four at a time, 6 levels are within noise of 5 and 7 cost more
+/// (`tests/bench/geometry-depth.py`).
 const GEOMETRY_BOX_DEPTH: usize = 5;
 
 /// The exact boxes of the nodes `GEOMETRY_BOX_DEPTH` levels below the root (and of the leaves
