@@ -20,6 +20,9 @@ Variants (each a set of `--set` overrides and a thread count):
   drop           storage.page_cache=drop: buffered reads whose pages are dropped after
                  each read, instead of O_DIRECT
   drop-one-segment  both
+  no-spill       pools.spill_above_bytes=0 with a 384 MiB transient pool: queues stay in RAM
+                 (what spilling costs; on a scene larger than memory this may not fit the
+                 limit)
 
 Needs root (see scaling.py) and the scene scaling.py generates for --size.
 
@@ -49,6 +52,7 @@ VARIANTS = {
     "one-segment": (["storage.read_segments=1"], CORES),
     "drop": (["storage.page_cache=drop"], CORES),
     "drop-one-segment": (["storage.page_cache=drop", "storage.read_segments=1"], CORES),
+    "no-spill": (["pools.spill_above_bytes=0", f"pools.transient_bytes={384 << 20}"], CORES),
 }
 
 
