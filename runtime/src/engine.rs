@@ -668,7 +668,7 @@ impl Shared<'_> {
             };
             if s.spill.is_none() {
                 let dir = self.engine.pipeline.spill_dir();
-                match crate::spill::SpillFile::create(&dir) {
+                match crate::spill::SpillFile::create(&dir, limit) {
                     Ok(f) => s.spill = Some(f),
                     Err(e) => {
                         s.failure.get_or_insert(e);

@@ -149,7 +149,7 @@ mod tests {
     #[test]
     fn spilled_blocks_come_back_in_order_and_free_their_ram() {
         let pool = Pool::new(1 << 24);
-        let mut spill = SpillFile::create(&std::env::temp_dir()).unwrap();
+        let mut spill = SpillFile::create(&std::env::temp_dir(), 0).unwrap();
         let mut q = Queue::default();
         for i in 0..20u32 {
             q.push(block(&pool, i * 5000..(i + 1) * 5000), 5000);

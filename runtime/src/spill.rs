@@ -5,12 +5,20 @@
 //!
 //! The file is created in `pools.spill_dir` (default: the system temporary directory) and
 //! unlinked at once, so nothing is left behind, whatever happens to the process. Space is
-//! reused when every spilled block has been read back. Written blocks are flushed and their
-//! pages dropped from the page cache, and so are blocks read back: under a memory limit that
-//! counts the page cache (a cgroup), a spill file must not fill memory by other means.
+//! reused when every spilled block has been read back.
+//!
+//! Under a memory limit that counts the page cache (a cgroup), a spill file must not fill
+//! memory by other means, so its pages are dropped from the page cache once on disk, and
+//! so are blocks read back. Writing a block only starts its write-out; the file keeps at
+//! most a window of bytes (the spill threshold) written but not yet dropped, and waits for
+//! the oldest to reach the disk only past it. Waiting for each write to reach the disk
+//! held the engine's lock for the whole write: on a scene that fits in memory, spilling
+//! took 40 % of the render (docs/benchmarks.md). A block read back while still in the
+//! window comes from memory.
 
 use crate::error::{Error, Result};
 use crate::pool::{Buf, Pool};
+use std::collections::VecDeque;
 use std::fs::File;
 use std::os::unix::fs::FileExt;
 use std::path::{Path, PathBuf};
@@ -23,6 +31,12 @@ pub(crate) struct SpillFile {
     end: u64,
     /// Bytes of blocks still on disk.
     live: u64,
+    /// Ranges written whose pages may still be in the page cache, oldest first.
+    unflushed: VecDeque<(u64, u64)>,
+    /// Their bytes.
+    unflushed_bytes: u64,
+    /// Most bytes `unflushed` may hold.
+    window: u64,
     /// Counters for stats.
     pub(crate) written: u64,
     pub(crate) read: u64,
@@ -30,8 +44,9 @@ pub(crate) struct SpillFile {
 }
 
 impl SpillFile {
-    /// Creates (and unlinks) a spill file in `dir`.
-    pub(crate) fn create(dir: &Path) -> Result<SpillFile> {
+    /// Creates (and unlinks) a spill file in `dir` that keeps at most `window` bytes of
+    /// written blocks in the page cache.
+    pub(crate) fn create(dir: &Path, window: u64) -> Result<SpillFile> {
         let path = dir.join(format!("outcore-spill-{}-{:x}", std::process::id(), {
             use std::time::{SystemTime, UNIX_EPOCH};
             SystemTime::now()
@@ -50,24 +65,58 @@ impl SpillFile {
             path,
             end: 0,
             live: 0,
+            unflushed: VecDeque::new(),
+            unflushed_bytes: 0,
+            window,
             written: 0,
             read: 0,
             peak: 0,
         })
     }
 
-    /// Appends `bytes`; returns their offset.
+    /// Appends `bytes`; returns their offset. Their write-out starts now; past the window,
+    /// the oldest written blocks are waited for and dropped from the page cache.
     pub(crate) fn write(&mut self, bytes: &[u8]) -> Result<u64> {
         let at = self.end;
+        let len = bytes.len() as u64;
         self.file
             .write_all_at(bytes, at)
             .map_err(|e| Error::io(&self.path, format!("spill write failed: {e}")))?;
-        self.drop_pages(at, bytes.len() as u64, true);
+        self.start_write_out(at, len);
+        self.unflushed.push_back((at, len));
+        self.unflushed_bytes += len;
+        while self.unflushed_bytes > self.window {
+            let Some((offset, len)) = self.unflushed.pop_front() else {
+                break;
+            };
+            self.unflushed_bytes -= len;
+            self.drop_pages(offset, len, true);
+        }
         self.end += bytes.len() as u64;
         self.live += bytes.len() as u64;
         self.written += bytes.len() as u64;
         self.peak = self.peak.max(self.end);
         Ok(at)
+    }
+
+    /// Bytes written whose pages may still be in the page cache.
+    #[cfg(test)]
+    pub(crate) fn unflushed_bytes(&self) -> u64 {
+        self.unflushed_bytes
+    }
+
+    /// Starts writing a range out to disk without waiting for it. Advice only, as below.
+    fn start_write_out(&self, offset: u64, len: u64) {
+        use std::os::fd::AsRawFd;
+        // SAFETY: a plain system call on a valid descriptor; no memory is passed.
+        unsafe {
+            libc::sync_file_range(
+                self.file.as_raw_fd(),
+                offset as i64,
+                len as i64,
+                libc::SYNC_FILE_RANGE_WRITE,
+            );
+        }
     }
 
     /// Drops the page-cache pages of a range, writing them out first if `dirty`. Advice only:
@@ -101,10 +150,43 @@ impl SpillFile {
         self.read += len as u64;
         self.live -= len as u64;
         if self.live == 0 {
-            // Everything came back: start over at the beginning, giving the space back.
+            // Everything came back: start over at the beginning, giving the space back (and
+            // with it every page still cached).
             self.end = 0;
             let _ = self.file.set_len(0);
+            self.unflushed.clear();
+            self.unflushed_bytes = 0;
         }
         Ok(buf)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn blocks_come_back_intact_and_at_most_the_window_waits_in_the_page_cache() {
+        let pool = Pool::new(1 << 24);
+        let window = 3 * 4096;
+        let mut spill = SpillFile::create(&std::env::temp_dir(), window).unwrap();
+        let block = |i: u8| vec![i; 4096 + i as usize];
+        let mut at = Vec::new();
+        for i in 0..8u8 {
+            at.push(spill.write(&block(i)).unwrap());
+            assert!(spill.unflushed_bytes() <= window, "block {i}");
+        }
+        assert!(
+            spill.unflushed_bytes() > 0,
+            "the newest blocks stay in the window"
+        );
+        for (i, &offset) in at.iter().enumerate().rev() {
+            let expected = block(i as u8);
+            let got = spill.read(&pool, offset, expected.len()).unwrap();
+            assert_eq!(got.as_slice(), &expected[..], "block {i}");
+        }
+        // Everything came back: the file starts over, with nothing left cached.
+        assert_eq!(spill.unflushed_bytes(), 0);
+        assert_eq!(spill.write(&block(9)).unwrap(), 0);
     }
 }
