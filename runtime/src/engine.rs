@@ -536,6 +536,8 @@ struct Task {
     /// source can never be fed.
     quiet_pump: bool,
     items: Option<Buf>,
+    /// Spilled ranges of `items` still to be read back (outside the lock, before it runs).
+    spilled: Option<(crate::spill::SpillReader, Vec<crate::spill::PendingRead>)>,
     count: u64,
     category: usize,
 }
@@ -792,7 +794,12 @@ impl Shared<'_> {
                         .wait_for(&mut s, std::time::Duration::from_millis(50));
                 }
             };
-            let Some(task) = task else { break };
+            let Some(mut task) = task else { break };
+            if let Err(e) = self.read_spilled(&mut task) {
+                self.fail(e);
+                self.task_done(&task, None, 0);
+                continue;
+            }
             if p.kind == ProcessorKind::Gpu {
                 if !self.run_gpu_task(task, p, &tx, &mut events) {
                     self.retire_gpu(p);
@@ -896,8 +903,8 @@ impl Shared<'_> {
         s.executing += 1;
         let ks = &mut s.kernels[c.kernel];
         ks.running += 1;
-        let (items, count) = if c.pump {
-            (None, 0)
+        let (items, count, spilled) = if c.pump {
+            (None, 0, None)
         } else {
             let size = self.engine.kernels[c.kernel].spec.input_item_size as usize;
             let cap = match kind {
@@ -916,15 +923,7 @@ impl Shared<'_> {
             let ks = &mut s.kernels[c.kernel];
             let q = ks.queues.get_mut(&key).expect("candidate queue");
             let most = if cap == 0 { q.items } else { q.items.min(cap) };
-            let (buf, n) = match q.take(&self.pool, most as usize, size, s.spill.as_mut()) {
-                Ok(taken) => taken,
-                Err(e) => {
-                    ks.running -= 1;
-                    s.executing -= 1;
-                    s.failure.get_or_insert(e);
-                    return None;
-                }
-            };
+            let (buf, n, reads) = q.take(&self.pool, most as usize, size);
             let n = n as u64;
             q.items -= n;
             ks.queued -= n;
@@ -935,7 +934,11 @@ impl Shared<'_> {
             if let Some(chunk) = c.chunk {
                 self.update_pending(s, chunk);
             }
-            (Some(buf), n)
+            let spilled = (!reads.is_empty()).then(|| {
+                let file = s.spill.as_ref().expect("spilled blocks imply a spill file");
+                (file.reader(), reads)
+            });
+            (Some(buf), n, spilled)
         };
         Some(Task {
             id,
@@ -944,9 +947,26 @@ impl Shared<'_> {
             pump: c.pump,
             quiet_pump: c.pump && quiet,
             items,
+            spilled,
             count,
             category,
         })
+    }
+
+    /// Reads a task's spilled items back into its batch, without the lock, then reports the
+    /// ranges read (under it), which frees their space in the spill file.
+    fn read_spilled(&self, task: &mut Task) -> Result<()> {
+        let Some((reader, reads)) = task.spilled.take() else {
+            return Ok(());
+        };
+        let buf = task.items.as_mut().expect("spilled reads go into a batch");
+        let result = reads.iter().try_for_each(|r| reader.read_into(buf, r));
+        let mut s = self.state.lock();
+        let file = s.spill.as_mut().expect("spilled blocks imply a spill file");
+        for r in &reads {
+            file.finish_read(r);
+        }
+        result
     }
 
     fn run_task(&self, task: Task, p: ProcessorId, tx: &Sender<Job>, events: &mut Vec<TraceEvent>) {

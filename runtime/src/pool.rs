@@ -177,6 +177,12 @@ impl Buf {
         unsafe { std::slice::from_raw_parts(self.words.as_ptr().cast(), self.len) }
     }
 
+    /// The bytes in use, writable.
+    pub fn as_mut_slice(&mut self) -> &mut [u8] {
+        // SAFETY: as in `as_slice`; `&mut self` makes the view unique.
+        unsafe { std::slice::from_raw_parts_mut(self.words.as_mut_ptr().cast(), self.len) }
+    }
+
     /// Grows the used length by `n` bytes (zeroed only if never written before) and returns them.
     pub fn extend_uninit(&mut self, n: usize) -> &mut [u8] {
         let needed = self.len + n;

@@ -4,7 +4,7 @@
 
 use crate::error::Result;
 use crate::pool::{Buf, Pool};
-use crate::spill::SpillFile;
+use crate::spill::{PendingRead, SpillFile};
 use std::collections::VecDeque;
 
 /// A queued block: in RAM (with the offset of its first unconsumed byte) or spilled.
@@ -58,29 +58,17 @@ impl Queue {
         Ok(freed)
     }
 
-    /// Brings the front block back into RAM if it was spilled.
-    fn load_front(&mut self, pool: &Pool, spill: Option<&mut SpillFile>) -> Result<()> {
-        if let Some(&Block::Disk { offset, len }) = self.blocks.front() {
-            let spill = spill.expect("a spilled block implies a spill file");
-            let buf = spill.read(pool, offset, len)?;
-            self.ram_bytes += len;
-            self.blocks[0] = Block::Ram(buf, 0);
-        }
-        Ok(())
-    }
-
     /// Takes at most `most` items (of `size` bytes) from the front as one contiguous buffer,
-    /// and their count. A whole front block that holds at least half of that is handed over
-    /// as it is; otherwise items are copied together from the front blocks. The caller
-    /// lowers `items`.
+    /// their count, and the spilled ranges still to be read into it (the caller reads them
+    /// outside the engine's lock: [`crate::spill::SpillReader`]). A whole front block in RAM
+    /// that holds at least half of that is handed over as it is; otherwise items are copied
+    /// together from the front blocks. The caller lowers `items`.
     pub(crate) fn take(
         &mut self,
         pool: &Pool,
         most: usize,
         size: usize,
-        mut spill: Option<&mut SpillFile>,
-    ) -> Result<(Buf, usize)> {
-        self.load_front(pool, spill.as_deref_mut())?;
+    ) -> (Buf, usize, Vec<PendingRead>) {
         if let Some(Block::Ram(front, 0)) = self.blocks.front() {
             let k = front.len() / size;
             if k <= most && 2 * k >= most {
@@ -88,25 +76,43 @@ impl Queue {
                     unreachable!("front checked above")
                 };
                 self.ram_bytes -= buf.len();
-                return Ok((buf, k));
+                return (buf, k, Vec::new());
             }
         }
         let want = most * size;
         let mut out = pool.get(want);
+        let mut reads = Vec::new();
         while out.len() < want {
-            self.load_front(pool, spill.as_deref_mut())?;
-            let Some(Block::Ram(block, offset)) = self.blocks.front_mut() else {
-                panic!("queue holds the counted items");
-            };
-            let take = (block.len() - *offset).min(want - out.len());
-            out.extend_from_slice(&block.as_slice()[*offset..*offset + take]);
-            *offset += take;
-            if *offset == block.len() {
-                self.ram_bytes -= block.len();
-                self.blocks.pop_front();
+            match self.blocks.front_mut() {
+                Some(Block::Ram(block, offset)) => {
+                    let take = (block.len() - *offset).min(want - out.len());
+                    out.extend_from_slice(&block.as_slice()[*offset..*offset + take]);
+                    *offset += take;
+                    if *offset == block.len() {
+                        self.ram_bytes -= block.len();
+                        self.blocks.pop_front();
+                    }
+                }
+                Some(Block::Disk { offset, len }) => {
+                    // Whole items: the block and the batch are both multiples of `size`.
+                    let take = (*len).min(want - out.len());
+                    let at = out.len();
+                    out.extend_uninit(take);
+                    reads.push(PendingRead {
+                        at,
+                        offset: *offset,
+                        len: take,
+                    });
+                    *offset += take as u64;
+                    *len -= take;
+                    if *len == 0 {
+                        self.blocks.pop_front();
+                    }
+                }
+                None => panic!("queue holds the counted items"),
             }
         }
-        Ok((out, most))
+        (out, most, reads)
     }
 }
 
@@ -138,7 +144,8 @@ mod tests {
         q.push(block(&pool, 20_000..20_005), 5);
         let mut seen = Vec::new();
         while q.items > 0 {
-            let (b, n) = q.take(&pool, 7000.min(q.items as usize), 4, None).unwrap();
+            let (b, n, reads) = q.take(&pool, 7000.min(q.items as usize), 4);
+            assert!(reads.is_empty());
             assert_eq!(values(&b).len(), n);
             q.items -= n as u64;
             seen.extend(values(&b));
@@ -162,10 +169,13 @@ mod tests {
         );
         assert_eq!(q.ram_bytes, before - freed);
         let mut seen = Vec::new();
+        let reader = spill.reader();
         while q.items > 0 {
-            let (b, n) = q
-                .take(&pool, 7000.min(q.items as usize), 4, Some(&mut spill))
-                .unwrap();
+            let (mut b, n, reads) = q.take(&pool, 7000.min(q.items as usize), 4);
+            for r in &reads {
+                reader.read_into(&mut b, r).unwrap();
+                spill.finish_read(r);
+            }
             q.items -= n as u64;
             seen.extend(values(&b));
         }

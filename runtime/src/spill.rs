@@ -15,17 +15,52 @@
 //! held the engine's lock for the whole write: on a scene that fits in memory, spilling
 //! took 40 % of the render (docs/benchmarks.md). A block read back while still in the
 //! window comes from memory.
+//!
+//! Reading back happens outside the lock: taking items from a queue only records which
+//! spilled ranges go where in the batch ([`PendingRead`]); the thread that runs the task
+//! reads them ([`SpillReader`]) and then reports them read ([`SpillFile::finish_read`]),
+//! which is when their space may be reused.
 
 use crate::error::{Error, Result};
-use crate::pool::{Buf, Pool};
+use crate::pool::Buf;
 use std::collections::VecDeque;
 use std::fs::File;
 use std::os::unix::fs::FileExt;
 use std::path::{Path, PathBuf};
+use std::sync::Arc;
+
+/// A spilled range a taken batch still has to read: `len` bytes at `offset` in the file, into
+/// the batch buffer at `at`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub(crate) struct PendingRead {
+    pub(crate) at: usize,
+    pub(crate) offset: u64,
+    pub(crate) len: usize,
+}
+
+/// Reads spilled ranges without the spill file's bookkeeping (so without the engine's lock).
+#[derive(Clone)]
+pub(crate) struct SpillReader {
+    file: Arc<File>,
+    path: PathBuf,
+}
+
+impl SpillReader {
+    /// Reads `r` into `buf` at `r.at`.
+    pub(crate) fn read_into(&self, buf: &mut Buf, r: &PendingRead) -> Result<()> {
+        let dst = buf
+            .as_mut_slice()
+            .get_mut(r.at..r.at + r.len)
+            .expect("a pending read lies inside its batch");
+        self.file
+            .read_exact_at(dst, r.offset)
+            .map_err(|e| Error::io(&self.path, format!("spill read failed: {e}")))
+    }
+}
 
 /// The run's spill file.
 pub(crate) struct SpillFile {
-    file: File,
+    file: Arc<File>,
     path: PathBuf,
     /// Append position.
     end: u64,
@@ -61,7 +96,7 @@ impl SpillFile {
             .map_err(|e| Error::io(&path, format!("cannot create the spill file: {e}")))?;
         let _ = std::fs::remove_file(&path);
         Ok(SpillFile {
-            file,
+            file: Arc::new(file),
             path,
             end: 0,
             live: 0,
@@ -140,15 +175,21 @@ impl SpillFile {
         }
     }
 
-    /// Reads back `len` bytes written at `offset` into a pool buffer and frees their space.
-    pub(crate) fn read(&mut self, pool: &Pool, offset: u64, len: usize) -> Result<Buf> {
-        let mut buf = pool.get(len);
-        self.file
-            .read_exact_at(buf.extend_uninit(len), offset)
-            .map_err(|e| Error::io(&self.path, format!("spill read failed: {e}")))?;
-        self.drop_pages(offset, len as u64, false);
-        self.read += len as u64;
-        self.live -= len as u64;
+    /// The handle threads read spilled ranges with.
+    pub(crate) fn reader(&self) -> SpillReader {
+        SpillReader {
+            file: self.file.clone(),
+            path: self.path.clone(),
+        }
+    }
+
+    /// Records `r` as read back: drops its pages and frees its space. Once every spilled
+    /// byte is back, the file starts over at the beginning; a range must not be reported
+    /// before its read has finished.
+    pub(crate) fn finish_read(&mut self, r: &PendingRead) {
+        self.drop_pages(r.offset, r.len as u64, false);
+        self.read += r.len as u64;
+        self.live -= r.len as u64;
         if self.live == 0 {
             // Everything came back: start over at the beginning, giving the space back (and
             // with it every page still cached).
@@ -157,13 +198,13 @@ impl SpillFile {
             self.unflushed.clear();
             self.unflushed_bytes = 0;
         }
-        Ok(buf)
     }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::pool::Pool;
 
     #[test]
     fn blocks_come_back_intact_and_at_most_the_window_waits_in_the_page_cache() {
@@ -180,10 +221,19 @@ mod tests {
             spill.unflushed_bytes() > 0,
             "the newest blocks stay in the window"
         );
+        let reader = spill.reader();
         for (i, &offset) in at.iter().enumerate().rev() {
             let expected = block(i as u8);
-            let got = spill.read(&pool, offset, expected.len()).unwrap();
+            let r = PendingRead {
+                at: 0,
+                offset,
+                len: expected.len(),
+            };
+            let mut got = pool.get(r.len);
+            got.extend_uninit(r.len);
+            reader.read_into(&mut got, &r).unwrap();
             assert_eq!(got.as_slice(), &expected[..], "block {i}");
+            spill.finish_read(&r);
         }
         // Everything came back: the file starts over, with nothing left cached.
         assert_eq!(spill.unflushed_bytes(), 0);
