@@ -312,10 +312,7 @@ impl Engine {
     pub fn run(&self, options: RunOptions) -> Result<RunReport> {
         let cache = Cache::new(self.data.clone(), self.pipeline.cache.ram_bytes)?;
         let pools = &self.pipeline.pools;
-        let pool = match pools.spill_above_bytes {
-            0 => Pool::new(pools.transient_bytes),
-            spill => Pool::with_free_limit(pools.transient_bytes, spill.min(pools.transient_bytes)),
-        };
+        let pool = Pool::new(pools.transient_bytes);
         let (tx, rx) = crossbeam_channel::unbounded::<Job>();
         let (prefetch_tx, prefetch_rx) = crossbeam_channel::unbounded::<u32>();
         let prefetch = self.pipeline.storage.prefetch && !self.data.chunks.is_empty();

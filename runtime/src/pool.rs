@@ -5,6 +5,11 @@
 //! hard wall: the engine stops pumping sources while more than half of it is in use, which
 //! bounds the work in flight; a request past the capacity is still served (refusing it
 //! mid-task could deadlock the pipeline) and counted as over-capacity in the statistics.
+//! A returned buffer is kept for reuse while the bytes in use and on the free lists stay
+//! within the capacity, and goes back to the system past it: so the pool's memory follows
+//! its budget, and when queues spill to disk, what they free is reused instead of being
+//! given back and faulted in again (which cost the 4M-triangle scaling run 13 % of its
+//! time when only the spill threshold's worth was kept).
 
 use parking_lot::Mutex;
 use std::sync::atomic::{AtomicU64, Ordering::Relaxed};
@@ -28,8 +33,6 @@ fn class_bytes(class: usize) -> usize {
 
 struct PoolInner {
     capacity: u64,
-    /// Most bytes kept on the free lists.
-    free_limit: u64,
     free: Mutex<Vec<Vec<Vec<Block>>>>,
     free_bytes: AtomicU64,
     in_use: AtomicU64,
@@ -63,17 +66,9 @@ pub struct Pool {
 impl Pool {
     /// A pool with a budget of `capacity` bytes.
     pub fn new(capacity: u64) -> Pool {
-        Pool::with_free_limit(capacity, capacity)
-    }
-
-    /// A pool with a budget of `capacity` bytes that keeps at most `free_limit` bytes of
-    /// returned buffers for reuse (the rest goes back to the system: with queues spilling
-    /// to disk, RAM is meant to shrink).
-    pub fn with_free_limit(capacity: u64, free_limit: u64) -> Pool {
         Pool {
             inner: Arc::new(PoolInner {
                 capacity,
-                free_limit,
                 free: Mutex::new(vec![Vec::new(); CLASSES]),
                 free_bytes: AtomicU64::new(0),
                 in_use: AtomicU64::new(0),
@@ -139,9 +134,9 @@ impl Pool {
     fn put(&self, words: Vec<Block>) {
         let bytes = words.len() * 16;
         let inner = &self.inner;
-        inner.in_use.fetch_sub(bytes as u64, Relaxed);
-        // Keep at most `free_limit` bytes on the free lists; give the rest back to the system.
-        if inner.free_bytes.load(Relaxed) + bytes as u64 <= inner.free_limit {
+        let in_use = inner.in_use.fetch_sub(bytes as u64, Relaxed) - bytes as u64;
+        // Keep it while in-use and free bytes fit the capacity; else back to the system.
+        if in_use + inner.free_bytes.load(Relaxed) + bytes as u64 <= inner.capacity {
             inner.free_bytes.fetch_add(bytes as u64, Relaxed);
             inner.free.lock()[class_of(bytes)].push(words);
         }
@@ -233,5 +228,31 @@ mod tests {
         let s = pool.stats();
         assert_eq!(s.reuses, 1);
         assert_eq!(s.peak_in_use_bytes, 4096 + 8192);
+    }
+
+    #[test]
+    fn returned_buffers_are_kept_only_while_in_use_and_free_fit_the_capacity() {
+        let pool = Pool::new(64 << 10);
+        let held: Vec<Buf> = (0..12).map(|_| pool.get(4096)).collect();
+        let mut big = pool.get(16 << 10);
+        big.extend_from_slice(&[1; 100]);
+        assert_eq!(pool.in_use(), (48 + 16) << 10);
+        // 48 KiB in use: the 16 KiB buffer fits beside it and is kept.
+        drop(big);
+        let again = pool.get(16 << 10);
+        assert_eq!(pool.stats().reuses, 1);
+        drop(again);
+        // Past the capacity nothing more is kept: 48 KiB in use, 16 KiB free, and another
+        // 16 KiB buffer (over capacity while held) goes back to the system when returned.
+        let extra = pool.get(16 << 10);
+        assert_eq!(pool.stats().reuses, 2);
+        let over = pool.get(16 << 10);
+        assert_eq!(pool.stats().over_capacity_requests, 1);
+        drop(over);
+        drop(extra);
+        drop(held);
+        let kept = pool.inner.free_bytes.load(Relaxed);
+        assert!(kept <= 64 << 10, "{kept} bytes kept");
+        assert_eq!(kept, 64 << 10, "everything that fits is kept");
     }
 }
