@@ -541,10 +541,14 @@ fn queues_spill_to_disk_past_their_threshold_and_every_item_comes_back() {
         );
     }
     let s = &spilled.stats["spill"];
+    // The backlog went past what RAM allows: more than the threshold sat on disk at once,
+    // and more than the whole pool went through the file (how much more depends on how
+    // fast the source runs against the relay, so on the machine's load).
     let written = s["bytes_written"].as_u64().unwrap();
+    let on_disk = s["peak_file_bytes"].as_u64().unwrap();
     assert!(
-        written > 2 << 20,
-        "the backlog went past what RAM allows: {written} bytes spilled: {s}"
+        on_disk > 256 << 10 && written > 1 << 20,
+        "{written} bytes spilled, at most {on_disk} on disk at once: {s}"
     );
     assert_eq!(
         s["bytes_read"], s["bytes_written"],
