@@ -747,8 +747,7 @@ impl Shared<'_> {
     }
 
     /// Starts reading `chunk` ahead of need, if prefetch is on and the cache has room for
-    /// it without dropping anything queued work needs.
-    /// True when the read started.
+    /// it without dropping anything queued work needs; true when the read started.
     fn prefetch(&self, chunk: u32) -> bool {
         if let Some(tx) = &self.prefetch {
             if self

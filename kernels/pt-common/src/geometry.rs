@@ -753,6 +753,64 @@ mod tests {
         }
     }
 
+    /// A chunk of two triangles under a root and two leaves, then the same with one index
+    /// broken at a time: each is refused, naming the entry.
+    #[test]
+    fn a_chunk_with_an_index_out_of_range_is_refused_naming_it() {
+        let header = GeomHeader {
+            magic: GEOM_MAGIC,
+            version: GEOM_VERSION,
+            tri_count: 2,
+            attr_count: 1,
+            node_count: 3,
+            vertex_count: 4,
+            bvh_scale: [1e-4; 3],
+            ..Default::default()
+        };
+        let nodes = [
+            BvhNode::new([0; 3], [9; 3], 1, 0),
+            BvhNode::new([0; 3], [9; 3], 0, 1),
+            BvhNode::new([0; 3], [9; 3], 1, 1),
+        ];
+        let vertices = [
+            [0.0, 0.0, 0.0],
+            [1.0, 0.0, 0.0],
+            [0.0, 1.0, 0.0],
+            [1.0, 1.0, 0.0],
+        ];
+        let tri = |v: [u32; 3], attr: u32| TriGeom {
+            v,
+            material: 0,
+            light_pdf_area: 0.0,
+            attr,
+        };
+        let tris = [tri([0, 1, 2], NO_ATTR), tri([1, 3, 2], 0)];
+        let attrs = [TriAttr::default()];
+        let parse = |nodes: &[BvhNode], tris: &[TriGeom]| {
+            GeometryChunk::parse(&encode(&header, nodes, &vertices, tris, &attrs)).map(|_| ())
+        };
+        parse(&nodes, &tris).unwrap();
+        let mut backwards = nodes;
+        backwards[2] = BvhNode::new([0; 3], [9; 3], 0, 0);
+        assert_eq!(
+            parse(&backwards, &tris).unwrap_err(),
+            "geometry chunk BVH node 2 points out of range"
+        );
+        let mut past_the_end = nodes;
+        past_the_end[1] = BvhNode::new([0; 3], [9; 3], 1, 2);
+        assert!(parse(&past_the_end, &tris).unwrap_err().contains("node 1"));
+        let bad_vertex = [tris[0], tri([1, 7, 2], 0)];
+        assert_eq!(
+            parse(&nodes, &bad_vertex).unwrap_err(),
+            "geometry chunk triangle vertex index 7 out of range (4 vertices)"
+        );
+        let bad_attr = [tri([0, 1, 2], 3), tris[1]];
+        assert_eq!(
+            parse(&nodes, &bad_attr).unwrap_err(),
+            "geometry chunk triangle attribute index 3 out of range"
+        );
+    }
+
     #[test]
     fn node_links_round_trip() {
         for (first, prims) in [
