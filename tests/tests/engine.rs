@@ -78,21 +78,28 @@ fn kv_pipeline(keys: u64, threads: usize, ram_bytes: u64) -> Value {
     })
 }
 
-#[test]
-fn the_join_is_exact_for_every_thread_count_and_cache_budget() {
-    let (key_space, keys) = (200_000, 300_000);
-    let dir = kv_data("kv-budgets", key_space, 12_500);
-    let (items, found, sum) = kv_common::expected(7, keys, key_space);
+/// Keys looked up by the join tests, over 16 chunks of key-value data.
+const JOIN_KEY_SPACE: u64 = 200_000;
+const JOIN_KEYS: u64 = 300_000;
+
+/// The join tests' data in a scratch directory `name`, the sink report an exact join gives,
+/// and each chunk's resident size.
+fn join_case(name: &str) -> (PathBuf, Value, Vec<u64>) {
+    let dir = kv_data(name, JOIN_KEY_SPACE, 12_500);
+    let (items, found, sum) = kv_common::expected(7, JOIN_KEYS, JOIN_KEY_SPACE);
     let expected = json!({"items": items, "found": found, "checksum": format!("{sum:016x}")});
     let data = outcore_runtime::static_data::StaticData::open(&dir.join("data")).unwrap();
-    let chunk = data
-        .chunks
-        .iter()
-        .map(|c| c.resident_bytes())
-        .max()
-        .unwrap();
-    let total: u64 = data.chunks.iter().map(|c| c.resident_bytes()).sum();
-    assert_eq!(data.chunks.len(), 16);
+    let sizes = data.chunks.iter().map(|c| c.resident_bytes()).collect();
+    (dir, expected, sizes)
+}
+
+#[test]
+fn the_join_is_exact_for_every_thread_count_and_cache_budget() {
+    let keys = JOIN_KEYS;
+    let (dir, expected, sizes) = join_case("kv-budgets");
+    let chunk = *sizes.iter().max().unwrap();
+    let total: u64 = sizes.iter().sum();
+    assert_eq!(sizes.len(), 16);
     for threads in [1, 2] {
         for budget in [chunk, total / 8, total / 2, total] {
             let r = run(kv_pipeline(keys, threads, budget), &dir).unwrap();
@@ -151,20 +158,11 @@ fn turns(ids: &[u64]) -> usize {
 
 #[test]
 fn small_batches_are_read_in_a_sweep_and_both_read_orders_give_the_exact_join() {
-    let (key_space, keys) = (200_000, 300_000);
-    let dir = kv_data("kv-sweep", key_space, 12_500);
-    let (items, found, sum) = kv_common::expected(7, keys, key_space);
-    let expected = json!({"items": items, "found": found, "checksum": format!("{sum:016x}")});
-    let data = outcore_runtime::static_data::StaticData::open(&dir.join("data")).unwrap();
-    let chunk = data
-        .chunks
-        .iter()
-        .map(|c| c.resident_bytes())
-        .max()
-        .unwrap();
+    let (dir, expected, sizes) = join_case("kv-sweep");
+    let chunk = *sizes.iter().max().unwrap();
     let mut seen = Vec::new();
     for order in ["sweep", "largest"] {
-        let mut p = kv_pipeline(keys, 1, chunk);
+        let mut p = kv_pipeline(JOIN_KEYS, 1, chunk);
         // Every queue below the efficient batch, and every read on demand (a prefetch is
         // not traced as a read), so each read is the read order's pick.
         p["kernels"][1]["config"] = json!({"min_batch": 1 << 30});
