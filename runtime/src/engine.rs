@@ -37,6 +37,11 @@ use std::collections::BTreeMap;
 use std::sync::Arc;
 use std::time::Instant;
 
+/// Bytes of a queue's front block from which a CPU task takes it whole, without a copy.
+/// Per-task costs are microseconds, per-item costs tens of nanoseconds: a block this size
+/// amortizes its task, and copying blocks together for a bigger batch would cost more.
+const WHOLE_BLOCK_BYTES: usize = 256 << 10;
+
 /// A pipeline ready to run: plugins loaded and initialised, static data opened, edges resolved.
 pub struct Engine {
     pub(crate) pipeline: Pipeline,
@@ -918,8 +923,15 @@ impl Shared<'_> {
             let key = c.chunk.unwrap_or(NO_STATIC_DATA);
             let ks = &mut s.kernels[c.kernel];
             let q = ks.queues.get_mut(&key).expect("candidate queue");
-            let most = if cap == 0 { q.items } else { q.items.min(cap) };
-            let (buf, n, reads) = q.take(&self.pool, most as usize, size);
+            let most = if cap == 0 { q.items } else { q.items.min(cap) } as usize;
+            // A front block big enough to be worth a task on its own goes as it is, not
+            // copied into a fuller batch: for a CPU from WHOLE_BLOCK_BYTES, for a GPU (whose
+            // tasks pay per dispatch) from half a batch.
+            let whole = match kind {
+                ProcessorKind::Cpu => (WHOLE_BLOCK_BYTES / size).clamp(1, most),
+                ProcessorKind::Gpu => most.div_ceil(2),
+            };
+            let (buf, n, reads) = q.take(&self.pool, most, whole, size);
             let n = n as u64;
             q.items -= n;
             ks.queued -= n;

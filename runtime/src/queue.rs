@@ -61,17 +61,18 @@ impl Queue {
     /// Takes at most `most` items (of `size` bytes) from the front as one contiguous buffer,
     /// their count, and the spilled ranges still to be read into it (the caller reads them
     /// outside the engine's lock: [`crate::spill::SpillReader`]). A whole front block in RAM
-    /// that holds at least half of that is handed over as it is; otherwise items are copied
+    /// of `whole` to `most` items is handed over as it is; otherwise items are copied
     /// together from the front blocks. The caller lowers `items`.
     pub(crate) fn take(
         &mut self,
         pool: &Pool,
         most: usize,
+        whole: usize,
         size: usize,
     ) -> (Buf, usize, Vec<PendingRead>) {
         if let Some(Block::Ram(front, 0)) = self.blocks.front() {
             let k = front.len() / size;
-            if k <= most && 2 * k >= most {
+            if k <= most && k >= whole {
                 let Some(Block::Ram(buf, _)) = self.blocks.pop_front() else {
                     unreachable!("front checked above")
                 };
@@ -144,13 +145,37 @@ mod tests {
         q.push(block(&pool, 20_000..20_005), 5);
         let mut seen = Vec::new();
         while q.items > 0 {
-            let (b, n, reads) = q.take(&pool, 7000.min(q.items as usize), 4);
+            let (b, n, reads) = q.take(&pool, 7000.min(q.items as usize), 3500, 4);
             assert!(reads.is_empty());
             assert_eq!(values(&b).len(), n);
             q.items -= n as u64;
             seen.extend(values(&b));
         }
         assert_eq!(seen, (0..20_005).collect::<Vec<_>>());
+    }
+
+    #[test]
+    fn a_front_block_of_whole_to_most_items_is_handed_over_without_a_copy() {
+        let pool = Pool::new(1 << 24);
+        let mut q = Queue::default();
+        let first = block(&pool, 0..5000);
+        let first_at = first.as_slice().as_ptr();
+        q.push(first, 5000);
+        q.push(block(&pool, 5000..10_000), 5000);
+        let second = match q.blocks.back() {
+            Some(Block::Ram(b, 0)) => b.as_slice().as_ptr(),
+            _ => unreachable!("pushed in RAM"),
+        };
+        // 5000 items, within [whole, most]: the block itself.
+        let (b, n, _) = q.take(&pool, 7000, 4000, 4);
+        assert_eq!(b.as_slice().as_ptr(), first_at, "handed over, not copied");
+        assert_eq!((n, values(&b)), (5000, (0..5000).collect::<Vec<_>>()));
+        q.items -= n as u64;
+        // Below `whole`: copied into a batch of `most` (here all that is left).
+        let (b, n, _) = q.take(&pool, 5000, 6000, 4);
+        assert_eq!(n, 5000);
+        assert_ne!(b.as_slice().as_ptr(), second, "copied, not handed over");
+        assert_eq!(values(&b), (5000..10_000).collect::<Vec<_>>());
     }
 
     #[test]
@@ -171,7 +196,7 @@ mod tests {
         let mut seen = Vec::new();
         let reader = spill.reader();
         while q.items > 0 {
-            let (mut b, n, reads) = q.take(&pool, 7000.min(q.items as usize), 4);
+            let (mut b, n, reads) = q.take(&pool, 7000.min(q.items as usize), 3500, 4);
             for r in &reads {
                 reader.read_into(&mut b, r).unwrap();
                 spill.finish_read(r);

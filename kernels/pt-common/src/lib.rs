@@ -30,5 +30,10 @@ pub const KIND_GEOMETRY: u32 = 0x5054_0001;
 pub const KIND_TEXTURE: u32 = 0x5054_0002;
 /// Chunk kind of the light table.
 pub const KIND_LIGHTS: u32 = 0x5054_0003;
+
+/// Most items in one CPU task of a path-tracing stage. As large as the biggest jobs the
+/// stages emit (a control task's continuation rays), so that a queued job is usually run as
+/// it arrived rather than copied out piece by piece into smaller batches.
+pub const CPU_BATCH_MAX: u32 = 65536;
 /// The vector library the item and chunk types are built on.
 pub use glam;

@@ -47,7 +47,7 @@ impl Kernel for LightSample {
         let mut spec = KernelSpec::new(std::mem::size_of::<HitItem>() as u32)
             .port("shadow_rays", std::mem::size_of::<ShadowItem>() as u32)
             .port("occluded", std::mem::size_of::<ControlMsg>() as u32)
-            .cpu_batch(64, 16384)
+            .cpu_batch(64, pt_common::CPU_BATCH_MAX)
             .gpu(
                 GpuKernel {
                     wgsl: pt_common::gpu::light_sample_wgsl(),

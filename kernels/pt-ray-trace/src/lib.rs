@@ -48,7 +48,7 @@ impl Kernel for RayTrace {
             .port("hits", std::mem::size_of::<HitItem>() as u32)
             .port("continue", std::mem::size_of::<RayItem>() as u32)
             .port("escaped", std::mem::size_of::<ControlMsg>() as u32)
-            .cpu_batch(256, 16384)
+            .cpu_batch(256, pt_common::CPU_BATCH_MAX)
             .gpu(
                 GpuKernel {
                     wgsl: pt_common::gpu::ray_trace_wgsl(),

@@ -42,7 +42,7 @@ impl Kernel for Shade {
         let mut spec = KernelSpec::new(std::mem::size_of::<HitItem>() as u32)
             .port("results", std::mem::size_of::<ControlMsg>() as u32)
             .port("light_requests", std::mem::size_of::<HitItem>() as u32)
-            .cpu_batch(64, 16384)
+            .cpu_batch(64, pt_common::CPU_BATCH_MAX)
             .gpu(
                 GpuKernel {
                     wgsl: pt_common::gpu::shade_wgsl(),

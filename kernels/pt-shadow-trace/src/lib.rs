@@ -35,7 +35,7 @@ impl Kernel for ShadowTrace {
         let mut spec = KernelSpec::new(std::mem::size_of::<ShadowItem>() as u32)
             .port("results", std::mem::size_of::<ControlMsg>() as u32)
             .port("continue", std::mem::size_of::<ShadowItem>() as u32)
-            .cpu_batch(256, 16384)
+            .cpu_batch(256, pt_common::CPU_BATCH_MAX)
             .gpu(
                 GpuKernel {
                     wgsl: pt_common::gpu::shadow_trace_wgsl(),
