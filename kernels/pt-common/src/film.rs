@@ -58,11 +58,16 @@ impl Film {
     }
 
     /// Adds another film's sums into this one (exact: integer addition) and clears it.
+    ///
+    /// Neither film may be written meanwhile (an add racing with it may be lost): the
+    /// caller absorbs a finished sample's film into the main one under its lock. Plain loads
+    /// and stores, not read-modify-writes: this runs once per channel per sample.
     pub fn absorb(&self, other: &Film) {
         for (mine, theirs) in self.sums.iter().zip(&other.sums) {
-            let v = theirs.swap(0, Relaxed);
+            let v = theirs.load(Relaxed);
             if v != 0 {
-                mine.fetch_add(v, Relaxed);
+                theirs.store(0, Relaxed);
+                mine.store(mine.load(Relaxed) + v, Relaxed);
             }
         }
     }
@@ -185,6 +190,24 @@ mod tests {
         assert!(Checkpoint::read(&d)
             .unwrap_err()
             .contains("not a checkpoint"));
+    }
+
+    #[test]
+    fn absorbing_adds_the_sums_and_clears_the_other_film() {
+        let (main, slot) = (Film::new(2, 1), Film::new(2, 1));
+        main.add(0, [1.0, 0.0, 2.0]);
+        slot.add(0, [0.5, 0.25, 0.0]);
+        slot.add(1, [3.0, 0.0, 0.0]);
+        let expected: Vec<i64> = main
+            .sums()
+            .iter()
+            .zip(slot.sums())
+            .map(|(a, b)| a + b)
+            .collect();
+        main.absorb(&slot);
+        assert_eq!(main.sums(), expected);
+        assert!(slot.sums().iter().all(|&v| v == 0));
+        assert!(expected.iter().filter(|&&v| v != 0).count() >= 4);
     }
 
     #[test]

@@ -446,22 +446,26 @@ impl Kernel for Control {
         }
         let pixels = self.width * self.height;
         let mut finished = 0u64;
-        let mut touched: Vec<u32> = Vec::new();
+        // Per sample touched: (index, light requests minus results, paths ended). Summed
+        // here and applied once per task: two shared atomics per message cost more than
+        // the rest of the bookkeeping.
+        let mut touched: Vec<(u32, i64, u64)> = Vec::new();
         for msg in task.items.cast::<ControlMsg>()? {
             let pixel = msg.next.path.pixel;
             if pixel >= pixels {
                 return Err(format!("message for pixel {pixel}, the image has {pixels}"));
             }
             let (idx, slot) = self.slot_of(msg.next.path.sample)?;
-            if touched.last() != Some(&idx) {
-                touched.push(idx);
+            if touched.last().is_none_or(|t| t.0 != idx) {
+                touched.push((idx, 0, 0));
             }
+            let counts = touched.last_mut().expect("pushed above");
             slot.film.add(pixel, msg.contribution);
             let ended = match msg.kind {
                 MSG_ESCAPED => true,
                 MSG_SHADED => {
                     if msg.flags & MSG_LIGHT_REQUESTED != 0 {
-                        slot.pending_lights.fetch_add(1, SeqCst);
+                        counts.1 += 1;
                     }
                     match continue_path(msg, self.max_depth, self.seed) {
                         Some(ray) => {
@@ -472,20 +476,38 @@ impl Kernel for Control {
                     }
                 }
                 MSG_LIGHT | MSG_OCCLUDED => {
-                    slot.pending_lights.fetch_sub(1, SeqCst);
+                    counts.1 -= 1;
                     false
                 }
                 other => return Err(format!("unknown message kind {other}")),
             };
             if ended {
-                slot.finished_paths.fetch_add(1, SeqCst);
+                counts.2 += 1;
                 finished += 1;
             }
         }
         self.in_flight.fetch_sub(finished, Relaxed);
-        touched.sort_unstable();
-        touched.dedup();
-        for idx in touched {
+        touched.sort_unstable_by_key(|t| t.0);
+        touched.dedup_by(|later, kept| {
+            let same = later.0 == kept.0;
+            if same {
+                kept.1 += later.1;
+                kept.2 += later.2;
+            }
+            same
+        });
+        for &(idx, lights, ended) in &touched {
+            let slot = &self.slots[idx as usize % self.slots.len()];
+            // Lights first: a sample whose last path ending is seen complete must already
+            // count the light requests of the messages that ended it.
+            if lights != 0 {
+                slot.pending_lights.fetch_add(lights, SeqCst);
+            }
+            if ended != 0 {
+                slot.finished_paths.fetch_add(ended, SeqCst);
+            }
+        }
+        for &(idx, _, _) in &touched {
             self.try_complete(idx)?;
         }
         let done = self.finished.fetch_add(finished, Relaxed) + finished;
