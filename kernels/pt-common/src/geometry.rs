@@ -304,6 +304,39 @@ fn section<'a, T: Pod>(
     bytemuck::try_cast_slice(part).map_err(|e| format!("geometry chunk {what}: {e}"))
 }
 
+/// Whether every node's link is in range: an inner node's children are a pair after it
+/// (so traversal always moves forward and ends), a leaf's triangles lie inside `tri_count`.
+/// Every chunk a kernel meets is checked once, so out of core this runs over gigabytes:
+/// written without early exits or branches, in `u32`, so that it vectorizes.
+fn links_in_range(nodes: &[BvhNode], tri_count: usize) -> bool {
+    let (Ok(len), Ok(tris)) = (u32::try_from(nodes.len()), u32::try_from(tri_count)) else {
+        return false;
+    };
+    let mut ok = true;
+    for (i, n) in (0..len).zip(nodes) {
+        // `first` < 2^28 and `prims` < 16, so neither sum overflows.
+        let (first, prims) = (n.first(), n.prim_count());
+        let inner = (first > i) & (first + 1 < len);
+        let leaf = first + prims <= tris;
+        ok &= if prims == 0 { inner } else { leaf };
+    }
+    ok
+}
+
+/// Whether every triangle's vertex indices are below `vertex_count` and its attribute index
+/// is [`NO_ATTR`] or below `attr_count`; one pass, vectorizable like [`links_in_range`].
+fn indices_in_range(tris: &[TriGeom], vertex_count: usize, attr_count: usize) -> bool {
+    let (Ok(verts), Ok(attrs)) = (u32::try_from(vertex_count), u32::try_from(attr_count)) else {
+        return tris.is_empty();
+    };
+    let (mut highest, mut bad_attr) = (0u32, false);
+    for t in tris {
+        highest = highest.max(t.v[0]).max(t.v[1]).max(t.v[2]);
+        bad_attr |= (t.attr != NO_ATTR) & (t.attr >= attrs);
+    }
+    (tris.is_empty() || highest < verts) && !bad_attr
+}
+
 impl<'a> GeometryChunk<'a> {
     /// Views a payload, checking magic, version, sizes and index ranges.
     pub fn parse(payload: &'a [u8]) -> Result<Self, String> {
@@ -337,35 +370,41 @@ impl<'a> GeometryChunk<'a> {
                 "geometry chunk BVH frame {frame:?} is not finite and positive"
             ));
         }
-        for (i, n) in nodes.iter().enumerate() {
-            let (first, prims) = (n.first() as usize, n.prim_count() as usize);
-            let ok = if prims == 0 {
-                first > i && first + 1 < nodes.len()
-            } else {
-                first + prims <= tris.len()
-            };
-            if !ok {
-                return Err(format!("geometry chunk BVH node {i} points out of range"));
+        // The fast checks below answer only yes or no; the loops after them find the
+        // culprit for the message.
+        if !links_in_range(nodes, tris.len()) {
+            for (i, n) in nodes.iter().enumerate() {
+                let (first, prims) = (n.first() as usize, n.prim_count() as usize);
+                let ok = if prims == 0 {
+                    first > i && first + 1 < nodes.len()
+                } else {
+                    first + prims <= tris.len()
+                };
+                if !ok {
+                    return Err(format!("geometry chunk BVH node {i} points out of range"));
+                }
             }
         }
-        if let Some(t) = tris
-            .iter()
-            .find(|t| t.attr != NO_ATTR && t.attr as usize >= attrs.len())
-        {
-            return Err(format!(
-                "geometry chunk triangle attribute index {} out of range",
-                t.attr
-            ));
-        }
-        if let Some(i) = tris
-            .iter()
-            .flat_map(|t| t.v)
-            .find(|&i| i as usize >= vertices.len())
-        {
-            return Err(format!(
-                "geometry chunk triangle vertex index {i} out of range ({} vertices)",
-                vertices.len()
-            ));
+        if !indices_in_range(tris, vertices.len(), attrs.len()) {
+            if let Some(t) = tris
+                .iter()
+                .find(|t| t.attr != NO_ATTR && t.attr as usize >= attrs.len())
+            {
+                return Err(format!(
+                    "geometry chunk triangle attribute index {} out of range",
+                    t.attr
+                ));
+            }
+            if let Some(i) = tris
+                .iter()
+                .flat_map(|t| t.v)
+                .find(|&i| i as usize >= vertices.len())
+            {
+                return Err(format!(
+                    "geometry chunk triangle vertex index {i} out of range ({} vertices)",
+                    vertices.len()
+                ));
+            }
         }
         Ok(GeometryChunk {
             header,
@@ -799,6 +838,13 @@ mod tests {
         let mut past_the_end = nodes;
         past_the_end[1] = BvhNode::new([0; 3], [9; 3], 1, 2);
         assert!(parse(&past_the_end, &tris).unwrap_err().contains("node 1"));
+        // At the boundaries: children 2 and 3 of three nodes, vertex 4 of four.
+        let mut one_past = nodes;
+        one_past[0] = BvhNode::new([0; 3], [9; 3], 2, 0);
+        assert!(parse(&one_past, &tris).unwrap_err().contains("node 0"));
+        assert!(parse(&nodes, &[tris[0], tri([4, 1, 2], 0)])
+            .unwrap_err()
+            .contains("vertex index 4 out of range"));
         let bad_vertex = [tris[0], tri([1, 7, 2], 0)];
         assert_eq!(
             parse(&nodes, &bad_vertex).unwrap_err(),
