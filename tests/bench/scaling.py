@@ -91,6 +91,45 @@ def read_ahead_file(path):
     sys.exit(f"no read_ahead_kb for the disk of {path} under {dev}")
 
 
+def disk_read_gbps(static, most=2 << 30, threads=8, block=1 << 20):
+    """The disk's read bandwidth in GB/s: up to `most` bytes of `static`'s chunk files read
+    with O_DIRECT (past the page cache, as outcore reads them) in `block`-sized pieces,
+    `threads` at a time. The out-of-core rows are bound by it; it varies over time on a
+    shared virtual disk, so it is taken before and after the runs."""
+    import mmap
+    import threading
+    pieces = []
+    for f in sorted(static.glob("chunk*")):
+        size = f.stat().st_size
+        pieces += [(f, off) for off in range(0, size - block + 1, block)]
+    pieces = pieces[: most // block]
+    lock, it, total = threading.Lock(), iter(pieces), [0]
+
+    def reader():
+        buf, fds = mmap.mmap(-1, block), {}
+        while True:
+            with lock:
+                piece = next(it, None)
+            if piece is None:
+                break
+            f, off = piece
+            if f not in fds:
+                fds[f] = os.open(f, os.O_RDONLY | os.O_DIRECT)
+            n = os.preadv(fds[f], [buf], off)
+            with lock:
+                total[0] += n
+        for fd in fds.values():
+            os.close(fd)
+
+    start = time.monotonic()
+    workers = [threading.Thread(target=reader) for _ in range(threads)]
+    for w in workers:
+        w.start()
+    for w in workers:
+        w.join()
+    return total[0] / (time.monotonic() - start) / 1e9
+
+
 def drop_caches():
     os.sync()
     Path("/proc/sys/vm/drop_caches").write_text("1\n")
@@ -239,11 +278,18 @@ def main():
         throttled += f", outcore median of {a.runs} runs"
     print(f"## Scaling under a {a.limit_mb} MiB memory limit ({a.res}x{a.res}, {a.spp} spp, "
           f"{threads} threads, outcore RAM cache {cache_mb} MiB{throttled})\n")
+    sizes = [int(float(s)) for s in a.sizes.split(",") if s]
+    statics = {size: scene(size, a.res) for size in sizes}
+    if sizes:
+        largest = statics[max(sizes)]
+        results["machine"]["disk_read_gbps"] = [disk_read_gbps(largest)]
+        print(f"disk read bandwidth (O_DIRECT, 8 x 1 MiB): "
+              f"{results['machine']['disk_read_gbps'][0]:.2f} GB/s before the runs\n")
     print("| triangles | chunk data MB | data / limit | engine | wall s | vs outcore | "
           "storage MB read | peak MB |")
     print("|---|---|---|---|---|---|---|---|")
-    for size in [int(float(s)) for s in a.sizes.split(",") if s]:
-        static = scene(size, a.res)
+    for size in sizes:
+        static = statics[size]
         db = data_bytes(static)
         row = {"triangles": size, "data_bytes": db}
         runs = [limited_run(render_cmd(static, "pipeline", a.spp, cache_mb, threads, stats,
@@ -263,6 +309,11 @@ def main():
                   f"{more}{r['wall_s'] / ours['wall_s']:.2f}x | {r['read_bytes'] / 1e6:.0f} | "
                   f"{r['peak_bytes'] / 1e6:.0f} |")
         sys.stdout.flush()
+        Path(a.out).write_text(json.dumps(results, indent=1))
+    if sizes:
+        results["machine"]["disk_read_gbps"].append(disk_read_gbps(largest))
+        print(f"\ndisk read bandwidth: {results['machine']['disk_read_gbps'][1]:.2f} GB/s "
+              f"after the runs")
         Path(a.out).write_text(json.dumps(results, indent=1))
     if not a.sweep_spp:
         return
