@@ -312,15 +312,23 @@ fn links_in_range(nodes: &[BvhNode], tri_count: usize) -> bool {
     let (Ok(len), Ok(tris)) = (u32::try_from(nodes.len()), u32::try_from(tri_count)) else {
         return false;
     };
-    let mut ok = true;
-    for (i, n) in (0..len).zip(nodes) {
-        // `first` < 2^28 and `prims` < 16, so neither sum overflows.
-        let (first, prims) = (n.first(), n.prim_count());
-        let inner = (first > i) & (first + 1 < len);
-        let leaf = first + prims <= tris;
-        ok &= if prims == 0 { inner } else { leaf };
+    (0..len)
+        .zip(nodes)
+        .fold(true, |ok, (i, n)| ok & link_in_range(i, n, len, tris))
+}
+
+/// Node `i`'s link, of `len` nodes over `tris` triangles, as [`links_in_range`] checks it.
+#[inline(always)]
+fn link_in_range(i: u32, n: &BvhNode, len: u32, tris: u32) -> bool {
+    // `first` < 2^28 and `prims` < 16, so neither sum overflows.
+    let (first, prims) = (n.first(), n.prim_count());
+    let inner = (first > i) & (first + 1 < len);
+    let leaf = first + prims <= tris;
+    if prims == 0 {
+        inner
+    } else {
+        leaf
     }
-    ok
 }
 
 /// Whether every triangle's vertex indices are below `vertex_count` and its attribute index
@@ -373,16 +381,14 @@ impl<'a> GeometryChunk<'a> {
         // The fast checks below answer only yes or no; the loops after them find the
         // culprit for the message.
         if !links_in_range(nodes, tris.len()) {
-            for (i, n) in nodes.iter().enumerate() {
-                let (first, prims) = (n.first() as usize, n.prim_count() as usize);
-                let ok = if prims == 0 {
-                    first > i && first + 1 < nodes.len()
-                } else {
-                    first + prims <= tris.len()
-                };
-                if !ok {
-                    return Err(format!("geometry chunk BVH node {i} points out of range"));
-                }
+            // Counts fit in u32 (the header's fields are u32), so the fast check's
+            // arithmetic names the same node.
+            let (len, tri_count) = (nodes.len() as u32, tris.len() as u32);
+            if let Some(i) = (0..len)
+                .zip(nodes)
+                .position(|(i, n)| !link_in_range(i, n, len, tri_count))
+            {
+                return Err(format!("geometry chunk BVH node {i} points out of range"));
             }
         }
         if !indices_in_range(tris, vertices.len(), attrs.len()) {
