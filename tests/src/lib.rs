@@ -61,12 +61,38 @@ pub fn workspace_root() -> PathBuf {
         .to_owned()
 }
 
-/// A fresh, empty scratch directory unique to `name` and this process.
-pub fn scratch(name: &str) -> PathBuf {
+/// A scratch directory: removed when the test that made it passes, kept for a look when it
+/// fails (dropped while panicking). It dereferences to its path.
+#[derive(Debug)]
+pub struct Scratch(PathBuf);
+
+impl std::ops::Deref for Scratch {
+    type Target = Path;
+    fn deref(&self) -> &Path {
+        &self.0
+    }
+}
+
+impl AsRef<Path> for Scratch {
+    fn as_ref(&self) -> &Path {
+        &self.0
+    }
+}
+
+impl Drop for Scratch {
+    fn drop(&mut self) {
+        if !std::thread::panicking() {
+            let _ = std::fs::remove_dir_all(&self.0);
+        }
+    }
+}
+
+/// A fresh, empty scratch directory unique to `name` and this process (see [`Scratch`]).
+pub fn scratch(name: &str) -> Scratch {
     let d = std::env::temp_dir().join(format!("outcore-test-{name}-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&d);
     std::fs::create_dir_all(&d).expect("create scratch dir");
-    d
+    Scratch(d)
 }
 
 /// Runs `outcore` with `args`, with plugins found next to the binary and scene caches in a
@@ -93,4 +119,19 @@ pub fn write_json(dir: &Path, name: &str, json: &serde_json::Value) -> PathBuf {
     let p = dir.join(name);
     std::fs::write(&p, serde_json::to_string_pretty(json).unwrap()).unwrap();
     p
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_scratch_directory_is_removed_when_its_test_passes() {
+        let dir = scratch("removed");
+        std::fs::write(dir.join("file"), b"x").unwrap();
+        let path = dir.to_path_buf();
+        assert!(path.join("file").is_file());
+        drop(dir);
+        assert!(!path.exists());
+    }
 }

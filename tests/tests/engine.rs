@@ -2,7 +2,7 @@
 //! and cache budgets, the serial constraint, storage efficiency, statistics and traces.
 
 use outcore_runtime::{Engine, Pipeline, RunOptions};
-use outcore_tests::{outcore, scratch, target_dir, write_json};
+use outcore_tests::{outcore, scratch, target_dir, write_json, Scratch};
 use serde_json::{json, Value};
 use std::path::{Path, PathBuf};
 
@@ -58,7 +58,7 @@ fn serial_kernels_never_run_twice_at_once() {
     assert_eq!(report(&parallel.stats, "relay")["max_concurrency"], 2);
 }
 
-fn kv_data(name: &str, key_space: u64, keys_per_chunk: u64) -> PathBuf {
+fn kv_data(name: &str, key_space: u64, keys_per_chunk: u64) -> Scratch {
     let dir = scratch(name);
     kv_common::generate(&dir.join("data"), key_space, keys_per_chunk, false).unwrap();
     dir
@@ -84,7 +84,7 @@ const JOIN_KEYS: u64 = 300_000;
 
 /// The join tests' data in a scratch directory `name`, the sink report an exact join gives,
 /// and each chunk's resident size.
-fn join_case(name: &str) -> (PathBuf, Value, Vec<u64>) {
+fn join_case(name: &str) -> (Scratch, Value, Vec<u64>) {
     let dir = kv_data(name, JOIN_KEY_SPACE, 12_500);
     let (items, found, sum) = kv_common::expected(7, JOIN_KEYS, JOIN_KEY_SPACE);
     let expected = json!({"items": items, "found": found, "checksum": format!("{sum:016x}")});
