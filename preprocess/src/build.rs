@@ -224,6 +224,7 @@ pub fn preprocess(
                 nv: 1.0,
                 ke: [4.0; 3],
                 texture: None,
+                light_pdf_area: 0.0,
             });
             texture_paths.push(None);
             for p in [
@@ -398,7 +399,9 @@ pub fn preprocess(
         }
         _ => 0.0,
     };
-    let material_pdf: Vec<f32> = materials.iter().map(pdf_area).collect();
+    for m in &mut materials {
+        m.light_pdf_area = pdf_area(m);
+    }
     drop(light_sources);
 
     // Pass 5: one geometry chunk per non-empty cell, splitting cells that come out too large.
@@ -419,7 +422,7 @@ pub fn preprocess(
                 &cell_box,
                 recs.len(),
                 |i| padded_bounds(&recs[i]),
-                |i| cell_tri(&recs[i], &material_pdf),
+                |i| cell_tri(&recs[i]),
             )
             .map_err(|e| PreprocessError::new(out, format!("cell {c}: {e}")))?;
             if payload.len() as u64 > opts.chunk_bytes && recs.len() > 1 {
@@ -491,11 +494,10 @@ pub fn preprocess(
     Ok(summary)
 }
 
-fn cell_tri(r: &CellRecord, material_pdf: &[f32]) -> chunks::ChunkTri {
+fn cell_tri(r: &CellRecord) -> chunks::ChunkTri {
     chunks::ChunkTri {
         p: r.tri.p,
         material: r.tri.material,
-        light_pdf_area: material_pdf[r.tri.material as usize],
         attr: (r.tri.flags != 0).then_some(TriAttr {
             n: r.tri.n,
             uv: r.tri.uv,

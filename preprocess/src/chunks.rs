@@ -40,8 +40,6 @@ pub struct ChunkTri {
     pub p: [[f32; 3]; 3],
     /// Material index.
     pub material: u32,
-    /// Light-selection pdf per unit area (0: not an emitter).
-    pub light_pdf_area: f32,
     /// Vertex normals and texture coordinates, if any.
     pub attr: Option<TriAttr>,
 }
@@ -158,7 +156,6 @@ pub fn encode(
         tris.push(TriGeom {
             v,
             material: t.material,
-            light_pdf_area: t.light_pdf_area,
             attr,
         });
     }

@@ -54,6 +54,7 @@ fn default_material() -> Material {
         nv: 1.0,
         ke: [0.0; 3],
         texture: None,
+        light_pdf_area: 0.0,
     }
 }
 
@@ -229,6 +230,7 @@ pub fn load_model(
             nv: m.shininess.unwrap_or(1.0),
             ke: color(m.emissive, "Ke", &m.name).map_err(fail)?,
             texture: None,
+            light_pdf_area: 0.0,
         };
         for (key, slot) in [("as_nu", &mut mat.nu), ("as_nv", &mut mat.nv)] {
             if let Some(v) = m.unknown_param.get(key) {

@@ -12,10 +12,12 @@ files, for example:
         && cp target/release/outcore target/release/lib*.so /tmp/base && git stash pop
 
 The candidate is this checkout's target/release (built first). Needs root (see scaling.py)
-and the scenes scaling.py generates for the sizes.
+and the scenes scaling.py generates for the sizes. When the two builds read different scene
+formats, `--baseline-scenes DIR` names where the baseline's preprocessed scenes are (the same
+directory names as under target/bench, e.g. a copy moved aside before the format changed).
 
 Usage: tests/bench/ab.py --baseline DIR [--sizes 106e6,4e6] [--runs 5] [--spp 64]
-       [--in-flight 1048576] [--limit-mb 1024] [--set KEY=VALUE ...]
+       [--in-flight 1048576] [--limit-mb 1024] [--set KEY=VALUE ...] [--baseline-scenes DIR]
 """
 
 import argparse
@@ -38,6 +40,7 @@ def main():
     ap.add_argument("--limit-mb", type=int, default=1024)
     ap.add_argument("--res", type=int, default=128)
     ap.add_argument("--set", action="append", default=[], help="override for both builds")
+    ap.add_argument("--baseline-scenes", help="the baseline's preprocessed scenes, if elsewhere")
     a = ap.parse_args()
     base = Path(a.baseline) / "outcore"
     if not base.is_file():
@@ -47,12 +50,19 @@ def main():
     stats = scaling.BENCH / "ab-stats.json"
     got = {}
     sizes = [int(float(s)) for s in a.sizes.split(",")]
-    statics = {n: scaling.scene(n, a.res) for n in sizes}
+    statics = {(n, "candidate"): scaling.scene(n, a.res) for n in sizes}
+    for n in sizes:
+        own = statics[(n, "candidate")]
+        if a.baseline_scenes:
+            own = Path(a.baseline_scenes) / own.name
+            if not (own / "manifest.json").is_file():
+                sys.exit(f"{own}: no preprocessed scene there for the baseline")
+        statics[(n, "baseline")] = own
     for _ in range(a.runs):
         for n in sizes:
             for name, binary in builds.items():
                 scaling.BIN = binary
-                cmd = scaling.render_cmd(statics[n], "pipeline", a.spp, a.limit_mb // 2,
+                cmd = scaling.render_cmd(statics[(n, name)], "pipeline", a.spp, a.limit_mb // 2,
                                          scaling.os.cpu_count(), stats, a.in_flight)
                 for s in a.set:
                     cmd += ["--set", s]

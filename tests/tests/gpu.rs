@@ -153,7 +153,7 @@ fn gpu_ray_trace_matches_its_cpu_twin_on_random_rays() {
             hits += 1;
             assert_eq!(c.path, g.path);
             assert_eq!(c.material, g.material, "ray {id}");
-            assert_eq!(c.light_pdf_area, g.light_pdf_area, "ray {id}");
+            assert_eq!(c.reserved4, g.reserved4, "ray {id}");
             assert_eq!((c.ray.org, c.ray.dir), (g.ray.org, g.ray.dir));
             assert!(
                 close(c.ray.t_max, g.ray.t_max, 1e-4),

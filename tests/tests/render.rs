@@ -444,11 +444,20 @@ fn bad_render_input_is_refused_clearly() {
         e.contains("chunk-000000.bin") && e.contains("corrupt"),
         "{e}"
     );
-    // A scene preprocessed by an older build is refused with what to do about it.
+    // A scene preprocessed by an older build is refused with what to do about it, even where
+    // its fields are not this format's.
     let manifest = cached.join("manifest.json");
     let mut m: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(&manifest).unwrap()).unwrap();
     m["application"]["pt"]["format"] = serde_json::json!(1);
+    m["application"]["pt"]["retired_field"] = serde_json::json!(0);
+    for material in m["application"]["pt"]["materials"].as_array_mut().unwrap() {
+        material
+            .as_object_mut()
+            .unwrap()
+            .remove("light_pdf_area")
+            .unwrap();
+    }
     std::fs::write(&manifest, m.to_string()).unwrap();
     let e = render_cached("old.exr");
     assert!(

@@ -8,16 +8,18 @@
 //! | [`GeomHeader`] | 1 | 96 bytes: magic, version, counts, cell bounds, BVH frame |
 //! | [`BvhNode`] | `node_count` | 16 bytes: quantized box and link; node 0 is the root |
 //! | vertices | `vertex_count` | 12 bytes: a position, `[f32; 3]` |
-//! | [`TriGeom`] | `tri_count` | 24 bytes: three vertex indices, material, light pdf, attributes |
+//! | [`TriGeom`] | `tri_count` | 20 bytes: three vertex indices, material, attributes |
 //! | [`TriAttr`] | `attr_count` | 68 bytes: vertex normals and texture coordinates |
 //!
 //! A leaf node (`prim_count > 0`) covers triangles `first .. first + prim_count`; an inner
 //! node's children are nodes `first` and `first + 1`. A triangle referenced by several cells
 //! is stored in each, with its vertices. Triangles index a vertex table instead of carrying
-//! their corners (24 + about 6 bytes per triangle of a mesh instead of 48): chunk bytes are
+//! their corners (20 + about 6 bytes per triangle of a mesh instead of 48): chunk bytes are
 //! what an out-of-core render reads again and again, so they are kept small. The edges the
 //! intersection test needs are computed on the fly, `p1 - p0` and `p2 - p0`, the same f32
-//! operations the format stored before, so hits are bit-identical.
+//! operations the format stored before, so hits are bit-identical. What depends only on the
+//! material (the light-sampling pdf of an emitter) lives in the scene's material table, not
+//! in every triangle.
 //!
 //! Node boxes are quantized to 16 bits per bound in the chunk's [`BvhFrame`] (the root's box
 //! divided into 65535 steps per axis), rounded outwards with a step to spare, so a quantized
@@ -34,7 +36,7 @@ use std::mem::{size_of, size_of_val, MaybeUninit};
 /// `GeomHeader::magic`.
 pub const GEOM_MAGIC: u32 = u32::from_le_bytes(*b"GEOM");
 /// `GeomHeader::version`.
-pub const GEOM_VERSION: u32 = 3;
+pub const GEOM_VERSION: u32 = 4;
 /// Deepest BVH (root = depth 0) a chunk may hold; preprocess guarantees it and traversal's
 /// fixed-size stack relies on it.
 pub const MAX_BVH_DEPTH: usize = 126;
@@ -219,8 +221,6 @@ pub struct TriGeom {
     pub v: [u32; 3],
     /// Material index.
     pub material: u32,
-    /// Light-selection probability divided by area, for emitters (else 0).
-    pub light_pdf_area: f32,
     /// Index of its [`TriAttr`], or [`NO_ATTR`].
     pub attr: u32,
 }
@@ -826,7 +826,6 @@ mod tests {
         let tri = |v: [u32; 3], attr: u32| TriGeom {
             v,
             material: 0,
-            light_pdf_area: 0.0,
             attr,
         };
         let tris = [tri([0, 1, 2], NO_ATTR), tri([1, 3, 2], 0)];

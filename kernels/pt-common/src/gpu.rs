@@ -37,7 +37,7 @@ pub fn light_sample_wgsl() -> String {
 }
 
 /// The `params` words of the shading kernels: `[max_depth, seed, materials, 0]`, then per
-/// material `kd, flags, ks, nu, ke, nv` and four zero words (flags: 1 emissive, 2 glossy,
+/// material `kd, flags, ks, nu, ke, nv, light_pdf_area` and three zero words (flags: 1 emissive, 2 glossy,
 /// 4 reflects).
 pub fn shading_params(s: &crate::integrator::Shading) -> Vec<u32> {
     let mut w = vec![s.max_depth, s.seed, s.materials.len() as u32, 0];
@@ -52,7 +52,8 @@ pub fn shading_params(s: &crate::integrator::Shading) -> Vec<u32> {
         w.push(f(m.nu));
         w.extend(m.ke.map(f));
         w.push(f(m.nv));
-        w.extend([0; 4]);
+        w.push(f(m.light_pdf_area));
+        w.extend([0; 3]);
     }
     w
 }
@@ -83,10 +84,9 @@ mod tests {
         assert_eq!(offset_of!(BvhNode, link) / 4, 3);
         assert_eq!(offset_of!(GeomHeader, vertex_count) / 4, 5);
         assert_eq!(words::<[f32; 3]>(), 3);
-        assert_eq!(words::<TriGeom>(), 6);
+        assert_eq!(words::<TriGeom>(), 5);
         assert_eq!(offset_of!(TriGeom, material) / 4, 3);
-        assert_eq!(offset_of!(TriGeom, light_pdf_area) / 4, 4);
-        assert_eq!(offset_of!(TriGeom, attr) / 4, 5);
+        assert_eq!(offset_of!(TriGeom, attr) / 4, 4);
         assert_eq!(words::<TriAttr>(), 17);
         assert_eq!(offset_of!(TriAttr, uv) / 4, 9);
         assert_eq!(offset_of!(TriAttr, flags) / 4, 15);
@@ -95,7 +95,7 @@ mod tests {
         assert_eq!(offset_of!(HitItem, ng) / 4, 16);
         assert_eq!(offset_of!(HitItem, material) / 4, 19);
         assert_eq!(offset_of!(HitItem, ns) / 4, 20);
-        assert_eq!(offset_of!(HitItem, light_pdf_area) / 4, 23);
+        assert_eq!(offset_of!(HitItem, reserved4) / 4, 23);
         assert_eq!(offset_of!(HitItem, uv) / 4, 24);
         assert_eq!(offset_of!(HitItem, tangent) / 4, 32);
         assert_eq!(words::<ControlMsg>(), 24);

@@ -132,7 +132,7 @@ pub fn make_hit(item: &RayItem, chunk: &GeometryChunk<'_>, hit: &Hit) -> HitItem
         ng: ng.into(),
         material: tri.material,
         ns: ns.into(),
-        light_pdf_area: tri.light_pdf_area,
+        reserved4: 0,
         uv,
         flags: 0,
         reserved: 0,
@@ -201,9 +201,9 @@ pub fn shade(h: &HitItem, s: &Shading) -> Result<ControlMsg, String> {
     let throughput = Vec3::from(h.path.throughput);
     let cos_light = Vec3::from(h.ng).dot(wo);
     if m.is_emissive() && cos_light > 0.0 {
-        let weight = if h.path.bsdf_pdf > 0.0 && h.light_pdf_area > 0.0 {
+        let weight = if h.path.bsdf_pdf > 0.0 && m.light_pdf_area > 0.0 {
             let t = h.ray.t_max;
-            let light_pdf = h.light_pdf_area * t * t / cos_light;
+            let light_pdf = m.light_pdf_area * t * t / cos_light;
             power_heuristic(h.path.bsdf_pdf, light_pdf)
         } else {
             1.0

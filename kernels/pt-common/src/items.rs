@@ -83,8 +83,8 @@ pub struct HitItem {
     pub material: u32,
     /// Shading normal (unit).
     pub ns: [f32; 3],
-    /// Light-selection pdf per unit area of the hit triangle (0: not an emitter).
-    pub light_pdf_area: f32,
+    /// Reserved, zero.
+    pub reserved4: u32,
     /// Texture coordinates.
     pub uv: [f32; 2],
     /// [`HIT_ALBEDO_SET`].

@@ -7,7 +7,7 @@ use serde::{Deserialize, Serialize};
 /// Version of the preprocessed scene: this section's layout and the chunk formats it names
 /// (2: geometry chunks whose triangles index a vertex table; 3: their BVH boxes quantized to
 /// 16 bits).
-pub const SCENE_FORMAT: u32 = 4;
+pub const SCENE_FORMAT: u32 = 5;
 
 /// A pinhole camera.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -64,6 +64,11 @@ pub struct Material {
     pub ke: [f32; 3],
     /// Diffuse texture index (replaces `kd`), if any.
     pub texture: Option<u32>,
+    /// For an emitter, the probability density per unit area with which light sampling
+    /// picks a point on one of its triangles (selection by power, then uniform by area, so
+    /// the same for all of them); 0 otherwise. Set by preprocessing, which knows the lights;
+    /// shading needs it for multiple importance sampling when a path hits the emitter.
+    pub light_pdf_area: f32,
 }
 
 impl Material {
@@ -194,16 +199,19 @@ impl Scene {
         let app: serde_json::Value =
             serde_json::from_str(text).map_err(|e| format!("application JSON: {e}"))?;
         let pt = app.get("pt").ok_or("the static data is not a path-tracing scene (no application.pt): make it with `outcore preprocess`")?;
-        let scene: Scene =
-            serde_json::from_value(pt.clone()).map_err(|e| format!("application.pt: {e}"))?;
-        if scene.format != SCENE_FORMAT {
+        // The format first: another format's fields would fail the parse with a message
+        // about a field instead of the one that says what to do.
+        let format = pt.get("format").and_then(serde_json::Value::as_u64);
+        if format != Some(SCENE_FORMAT as u64) {
+            let found = format.map_or_else(|| "no".to_owned(), |f| f.to_string());
             return Err(format!(
-                "preprocessed as scene format {}, this build reads format {SCENE_FORMAT}: run \
-                 `outcore preprocess` on the scene again (`outcore render SCENE.json` does that \
-                 into its cache by itself)",
-                scene.format
+                "preprocessed as scene format {found}, this build reads format {SCENE_FORMAT}: \
+                 run `outcore preprocess` on the scene again (`outcore render SCENE.json` does \
+                 that into its cache by itself)"
             ));
         }
+        let scene: Scene =
+            serde_json::from_value(pt.clone()).map_err(|e| format!("application.pt: {e}"))?;
         Ok(scene)
     }
 }

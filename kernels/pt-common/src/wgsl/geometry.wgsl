@@ -8,7 +8,7 @@
 const GEOM_HEADER_WORDS: u32 = 24u;
 const NODE_WORDS: u32 = 4u;
 const VERTEX_WORDS: u32 = 3u;
-const TRI_WORDS: u32 = 6u;
+const TRI_WORDS: u32 = 5u;
 const ATTR_WORDS: u32 = 17u;
 const NO_ATTR: u32 = 0xffffffffu;
 const ATTR_NORMALS: u32 = 1u;

@@ -27,7 +27,7 @@ fn write_hit(i: u32, src: u32, org: vec3<f32>, dir: vec3<f32>, h: Closest) {
     var ns = ng;
     var uv = vec2<f32>(h.b1, h.b2);
     var dpdu = e1;
-    let attr = chunk[tb + 5u];
+    let attr = chunk[tb + 4u];
     if attr != NO_ATTR {
         let a = attr_base(attr);
         let flags = chunk[a + 15u];
@@ -55,7 +55,7 @@ fn write_hit(i: u32, src: u32, org: vec3<f32>, dir: vec3<f32>, h: Closest) {
     put_v3(o + 16u, ng);
     put_u(o + 19u, chunk[tb + 3u]);
     put_v3(o + 20u, ns);
-    out[o + 23u] = chunk[tb + 4u];
+    put_u(o + 23u, 0u);
     put_f(o + 24u, uv.x);
     put_f(o + 25u, uv.y);
     zero_out(o + 26u, 6u);

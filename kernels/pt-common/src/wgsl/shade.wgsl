@@ -7,7 +7,7 @@ fn execute(i: u32) {
     let wo = -hit_dir(h);
     let throughput = inv3(h + 12u);
     let bsdf_pdf_prev = inf_(h + 15u);
-    let light_pdf_area = inf_(h + 23u);
+    let light_pdf_area = m.light_pdf_area;
     let cos_light = dot(inv3(h + 16u), wo);
     var contribution = vec3<f32>(0.0);
     if (m.flags & MAT_EMISSIVE) != 0u && cos_light > 0.0 {

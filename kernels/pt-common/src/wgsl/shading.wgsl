@@ -31,16 +31,16 @@ fn pv3(w: u32) -> vec3<f32> { return vec3<f32>(pf(w), pf(w + 1u), pf(w + 2u)); }
 fn max_depth() -> u32 { return params[0]; }
 fn seed() -> u32 { return params[1]; }
 
-struct Material { kd: vec3<f32>, flags: u32, ks: vec3<f32>, nu: f32, ke: vec3<f32>, nv: f32 }
+struct Material { kd: vec3<f32>, flags: u32, ks: vec3<f32>, nu: f32, ke: vec3<f32>, nv: f32, light_pdf_area: f32 }
 
 // A material index out of range reads as black and non-reflecting (the CPU twin reports it
 // as an error; preprocess never writes one).
 fn material(m: u32) -> Material {
     if m >= params[2] {
-        return Material(vec3<f32>(0.0), 0u, vec3<f32>(0.0), 0.0, vec3<f32>(0.0), 0.0);
+        return Material(vec3<f32>(0.0), 0u, vec3<f32>(0.0), 0.0, vec3<f32>(0.0), 0.0, 0.0);
     }
     let b = 4u + m * 16u;
-    return Material(pv3(b), params[b + 3u], pv3(b + 4u), pf(b + 7u), pv3(b + 8u), pf(b + 11u));
+    return Material(pv3(b), params[b + 3u], pv3(b + 4u), pf(b + 7u), pv3(b + 8u), pf(b + 11u), pf(b + 12u));
 }
 
 // `rng::pcg` and `rng::uniform`.
