@@ -137,6 +137,7 @@ pub fn encode(
     let mut vertices: Vec<[f32; 3]> = Vec::new();
     let mut vertex_of: HashMap<[u32; 3], u32> = HashMap::new();
     let mut tris = Vec::with_capacity(order.len());
+    let mut attr_index = Vec::with_capacity(order.len());
     let mut attrs = Vec::new();
     for &i in order {
         let t = tri(i as usize);
@@ -146,20 +147,23 @@ pub fn encode(
                 vertices.len() as u32 - 1
             })
         });
-        let attr = match t.attr {
+        attr_index.push(match t.attr {
             Some(a) => {
                 attrs.push(a);
                 attrs.len() as u32 - 1
             }
             None => NO_ATTR,
-        };
+        });
         tris.push(TriGeom {
             v,
             material: t.material,
-            attr,
         });
     }
     drop(vertex_of);
+    // With attributes on none or on all of the triangles, record t is triangle t's: no index.
+    if attrs.is_empty() || attrs.len() == tris.len() {
+        attr_index.clear();
+    }
     let header = GeomHeader {
         magic: GEOM_MAGIC,
         version: GEOM_VERSION,
@@ -167,13 +171,14 @@ pub fn encode(
         attr_count: attrs.len() as u32,
         node_count: nodes.len() as u32,
         vertex_count: vertices.len() as u32,
+        attr_index_count: attr_index.len() as u32,
         cell_min: cell.min.into(),
         cell_max: cell.max.into(),
         bvh_origin: frame.origin.into(),
         bvh_scale: frame.scale.into(),
         ..Default::default()
     };
-    let payload = geometry::encode(&header, &nodes, &vertices, &tris, &attrs);
+    let payload = geometry::encode(&header, &nodes, &vertices, &tris, &attr_index, &attrs);
     geometry::GeometryChunk::parse(&payload).map_err(|e| format!("built an invalid chunk: {e}"))?;
     Ok((payload, boxes))
 }

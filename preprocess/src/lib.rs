@@ -27,5 +27,5 @@ pub use build::{preprocess, Options, Split, Summary};
 /// Changes whenever the same input would be preprocessed into different chunks (a new BVH
 /// builder setting, a layout change): caches of preprocessed scenes key on it, so they are
 /// rebuilt rather than reused.
-pub const OUTPUT_REVISION: u32 = 7;
+pub const OUTPUT_REVISION: u32 = 8;
 pub use writer::{PreprocessError, StaticDataWriter};

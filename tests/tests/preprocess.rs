@@ -510,9 +510,9 @@ fn faces_without_normals_beside_faces_with_them_keep_none() {
         let Some(id) = cell.chunk else { continue };
         let chunk = data.read(id).unwrap();
         let g = GeometryChunk::parse(chunk.payload()).unwrap();
-        for t in g.tris {
-            let normals = (t.attr != pt_common::geometry::NO_ATTR)
-                .then(|| g.attrs[t.attr as usize])
+        for (i, t) in g.tris.iter().enumerate() {
+            let normals = g
+                .attr(i as u32)
                 .filter(|a| a.flags & pt_common::geometry::ATTR_NORMALS != 0)
                 .map(|a| a.n[0]);
             if t.material == lit {

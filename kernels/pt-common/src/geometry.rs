@@ -8,13 +8,19 @@
 //! | [`GeomHeader`] | 1 | 96 bytes: magic, version, counts, cell bounds, BVH frame |
 //! | [`BvhNode`] | `node_count` | 16 bytes: quantized box and link; node 0 is the root |
 //! | vertices | `vertex_count` | 12 bytes: a position, `[f32; 3]` |
-//! | [`TriGeom`] | `tri_count` | 20 bytes: three vertex indices, material, attributes |
+//! | [`TriGeom`] | `tri_count` | 16 bytes: three vertex indices and a material |
+//! | attribute index | `attr_index_count` | 4 bytes: a triangle's [`TriAttr`], or [`NO_ATTR`] |
 //! | [`TriAttr`] | `attr_count` | 68 bytes: vertex normals and texture coordinates |
+//!
+//! Which attribute record a triangle has depends on the chunk: none when `attr_count` is 0;
+//! record `t` for triangle `t` when every triangle has one (`attr_count == tri_count`, no
+//! index); else the index, one entry per triangle (`attr_index_count == tri_count`). Most
+//! chunks are of the first two kinds, so their triangles carry no index.
 //!
 //! A leaf node (`prim_count > 0`) covers triangles `first .. first + prim_count`; an inner
 //! node's children are nodes `first` and `first + 1`. A triangle referenced by several cells
 //! is stored in each, with its vertices. Triangles index a vertex table instead of carrying
-//! their corners (20 + about 6 bytes per triangle of a mesh instead of 48): chunk bytes are
+//! their corners (16 + about 6 bytes per triangle of a mesh instead of 48): chunk bytes are
 //! what an out-of-core render reads again and again, so they are kept small. The edges the
 //! intersection test needs are computed on the fly, `p1 - p0` and `p2 - p0`, the same f32
 //! operations the format stored before, so hits are bit-identical. What depends only on the
@@ -36,7 +42,7 @@ use std::mem::{size_of, size_of_val, MaybeUninit};
 /// `GeomHeader::magic`.
 pub const GEOM_MAGIC: u32 = u32::from_le_bytes(*b"GEOM");
 /// `GeomHeader::version`.
-pub const GEOM_VERSION: u32 = 4;
+pub const GEOM_VERSION: u32 = 5;
 /// Deepest BVH (root = depth 0) a chunk may hold; preprocess guarantees it and traversal's
 /// fixed-size stack relies on it.
 pub const MAX_BVH_DEPTH: usize = 126;
@@ -69,8 +75,11 @@ pub struct GeomHeader {
     pub node_count: u32,
     /// Vertices.
     pub vertex_count: u32,
+    /// Entries of the attribute index: 0, or `tri_count` when only some triangles have
+    /// attributes.
+    pub attr_index_count: u32,
     /// Reserved, zero.
-    pub reserved: [u32; 2],
+    pub reserved: u32,
     /// The cell's lower corner.
     pub cell_min: [f32; 3],
     /// Reserved, zero.
@@ -213,7 +222,7 @@ fn exact(origin: f32, q: u16, scale: f32) -> f64 {
 }
 
 /// A triangle: its corners as indices into the chunk's vertices (counter-clockwise side is
-/// the front), material and attributes.
+/// the front) and its material; its attributes are found by [`GeometryChunk::attr`].
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
 pub struct TriGeom {
@@ -221,8 +230,6 @@ pub struct TriGeom {
     pub v: [u32; 3],
     /// Material index.
     pub material: u32,
-    /// Index of its [`TriAttr`], or [`NO_ATTR`].
-    pub attr: u32,
 }
 
 /// A triangle's corner 0 and its two edges, as the intersection test uses them.
@@ -261,6 +268,8 @@ pub struct GeometryChunk<'a> {
     pub vertices: &'a [[f32; 3]],
     /// Triangles.
     pub tris: &'a [TriGeom],
+    /// Each triangle's attribute record, when only some have one; else empty.
+    pub attr_index: &'a [u32],
     /// Attributes.
     pub attrs: &'a [TriAttr],
 }
@@ -271,6 +280,7 @@ pub fn encode(
     nodes: &[BvhNode],
     vertices: &[[f32; 3]],
     tris: &[TriGeom],
+    attr_index: &[u32],
     attrs: &[TriAttr],
 ) -> Vec<u8> {
     let mut out = Vec::with_capacity(
@@ -278,12 +288,14 @@ pub fn encode(
             + size_of_val(nodes)
             + size_of_val(vertices)
             + size_of_val(tris)
+            + size_of_val(attr_index)
             + size_of_val(attrs),
     );
     out.extend_from_slice(bytemuck::bytes_of(header));
     out.extend_from_slice(bytemuck::cast_slice(nodes));
     out.extend_from_slice(bytemuck::cast_slice(vertices));
     out.extend_from_slice(bytemuck::cast_slice(tris));
+    out.extend_from_slice(bytemuck::cast_slice(attr_index));
     out.extend_from_slice(bytemuck::cast_slice(attrs));
     out
 }
@@ -331,16 +343,25 @@ fn link_in_range(i: u32, n: &BvhNode, len: u32, tris: u32) -> bool {
     }
 }
 
-/// Whether every triangle's vertex indices are below `vertex_count` and its attribute index
-/// is [`NO_ATTR`] or below `attr_count`; one pass, vectorizable like [`links_in_range`].
-fn indices_in_range(tris: &[TriGeom], vertex_count: usize, attr_count: usize) -> bool {
+/// Whether every triangle's vertex indices are below `vertex_count`, and every attribute
+/// index [`NO_ATTR`] or below `attr_count`; one pass each, vectorizable like
+/// [`links_in_range`].
+fn indices_in_range(
+    tris: &[TriGeom],
+    vertex_count: usize,
+    attr_index: &[u32],
+    attr_count: usize,
+) -> bool {
     let (Ok(verts), Ok(attrs)) = (u32::try_from(vertex_count), u32::try_from(attr_count)) else {
         return tris.is_empty();
     };
-    let (mut highest, mut bad_attr) = (0u32, false);
+    let mut highest = 0u32;
     for t in tris {
         highest = highest.max(t.v[0]).max(t.v[1]).max(t.v[2]);
-        bad_attr |= (t.attr != NO_ATTR) & (t.attr >= attrs);
+    }
+    let mut bad_attr = false;
+    for &a in attr_index {
+        bad_attr |= (a != NO_ATTR) & (a >= attrs);
     }
     (tris.is_empty() || highest < verts) && !bad_attr
 }
@@ -360,6 +381,12 @@ impl<'a> GeometryChunk<'a> {
         let vertices =
             section::<[f32; 3]>(payload, &mut at, header.vertex_count as usize, "vertices")?;
         let tris = section::<TriGeom>(payload, &mut at, header.tri_count as usize, "triangles")?;
+        let attr_index = section::<u32>(
+            payload,
+            &mut at,
+            header.attr_index_count as usize,
+            "attribute index entries",
+        )?;
         let attrs = section::<TriAttr>(payload, &mut at, header.attr_count as usize, "attributes")?;
         if at != payload.len() {
             return Err(format!(
@@ -371,6 +398,14 @@ impl<'a> GeometryChunk<'a> {
             return Err(
                 "geometry chunk has triangles but no BVH, or a BVH but no triangles".into(),
             );
+        }
+        let (t, i, a) = (tris.len(), attr_index.len(), attrs.len());
+        if !(i == t || (i == 0 && (a == 0 || a == t))) {
+            return Err(format!(
+                "geometry chunk of {t} triangles has {i} attribute index entries and {a} \
+                 attribute records (the index has one entry per triangle, or without it there \
+                 is one record per triangle or none)"
+            ));
         }
         let frame = [header.bvh_origin, header.bvh_scale].concat();
         if frame.iter().any(|v| !v.is_finite()) || header.bvh_scale.iter().any(|&s| s < 0.0) {
@@ -391,14 +426,13 @@ impl<'a> GeometryChunk<'a> {
                 return Err(format!("geometry chunk BVH node {i} points out of range"));
             }
         }
-        if !indices_in_range(tris, vertices.len(), attrs.len()) {
-            if let Some(t) = tris
+        if !indices_in_range(tris, vertices.len(), attr_index, attrs.len()) {
+            if let Some(a) = attr_index
                 .iter()
-                .find(|t| t.attr != NO_ATTR && t.attr as usize >= attrs.len())
+                .find(|&&a| a != NO_ATTR && a as usize >= attrs.len())
             {
                 return Err(format!(
-                    "geometry chunk triangle attribute index {} out of range",
-                    t.attr
+                    "geometry chunk triangle attribute index {a} out of range"
                 ));
             }
             if let Some(i) = tris
@@ -417,6 +451,7 @@ impl<'a> GeometryChunk<'a> {
             nodes,
             vertices,
             tris,
+            attr_index,
             attrs,
         })
     }
@@ -434,14 +469,31 @@ impl<'a> GeometryChunk<'a> {
         let vertices =
             section::<[f32; 3]>(payload, &mut at, header.vertex_count as usize, "vertices")?;
         let tris = section::<TriGeom>(payload, &mut at, header.tri_count as usize, "triangles")?;
+        let attr_index = section::<u32>(
+            payload,
+            &mut at,
+            header.attr_index_count as usize,
+            "attribute index entries",
+        )?;
         let attrs = section::<TriAttr>(payload, &mut at, header.attr_count as usize, "attributes")?;
         Ok(GeometryChunk {
             header,
             nodes,
             vertices,
             tris,
+            attr_index,
             attrs,
         })
+    }
+
+    /// Triangle `tri`'s attributes, if it has any (see the module docs for where they are).
+    #[inline]
+    pub fn attr(&self, tri: u32) -> Option<&TriAttr> {
+        if self.attr_index.is_empty() {
+            self.attrs.get(tri as usize)
+        } else {
+            self.attrs.get(*self.attr_index.get(tri as usize)? as usize)
+        }
     }
 
     /// Triangle `tri`'s corner 0 and edges.
@@ -809,6 +861,7 @@ mod tests {
             attr_count: 1,
             node_count: 3,
             vertex_count: 4,
+            attr_index_count: 2,
             bvh_scale: [1e-4; 3],
             ..Default::default()
         };
@@ -823,16 +876,15 @@ mod tests {
             [0.0, 1.0, 0.0],
             [1.0, 1.0, 0.0],
         ];
-        let tri = |v: [u32; 3], attr: u32| TriGeom {
-            v,
-            material: 0,
-            attr,
-        };
-        let tris = [tri([0, 1, 2], NO_ATTR), tri([1, 3, 2], 0)];
+        let tri = |v: [u32; 3]| TriGeom { v, material: 0 };
+        let tris = [tri([0, 1, 2]), tri([1, 3, 2])];
+        let attr_index = [NO_ATTR, 0];
         let attrs = [TriAttr::default()];
-        let parse = |nodes: &[BvhNode], tris: &[TriGeom]| {
-            GeometryChunk::parse(&encode(&header, nodes, &vertices, tris, &attrs)).map(|_| ())
+        let parse_with = |nodes: &[BvhNode], tris: &[TriGeom], attr_index: &[u32]| {
+            GeometryChunk::parse(&encode(&header, nodes, &vertices, tris, attr_index, &attrs))
+                .map(|_| ())
         };
+        let parse = |nodes: &[BvhNode], tris: &[TriGeom]| parse_with(nodes, tris, &attr_index);
         parse(&nodes, &tris).unwrap();
         let mut backwards = nodes;
         backwards[2] = BvhNode::new([0; 3], [9; 3], 0, 0);
@@ -847,19 +899,84 @@ mod tests {
         let mut one_past = nodes;
         one_past[0] = BvhNode::new([0; 3], [9; 3], 2, 0);
         assert!(parse(&one_past, &tris).unwrap_err().contains("node 0"));
-        assert!(parse(&nodes, &[tris[0], tri([4, 1, 2], 0)])
+        assert!(parse(&nodes, &[tris[0], tri([4, 1, 2])])
             .unwrap_err()
             .contains("vertex index 4 out of range"));
-        let bad_vertex = [tris[0], tri([1, 7, 2], 0)];
+        let bad_vertex = [tris[0], tri([1, 7, 2])];
         assert_eq!(
             parse(&nodes, &bad_vertex).unwrap_err(),
             "geometry chunk triangle vertex index 7 out of range (4 vertices)"
         );
-        let bad_attr = [tri([0, 1, 2], 3), tris[1]];
         assert_eq!(
-            parse(&nodes, &bad_attr).unwrap_err(),
+            parse_with(&nodes, &tris, &[3, 0]).unwrap_err(),
             "geometry chunk triangle attribute index 3 out of range"
         );
+        // Without an index, one record per triangle or none.
+        let unindexed = |attr_count: u32, attrs: &[TriAttr]| {
+            let header = GeomHeader {
+                attr_index_count: 0,
+                attr_count,
+                ..header
+            };
+            GeometryChunk::parse(&encode(&header, &nodes, &vertices, &tris, &[], attrs))
+                .map(|g| (0..2).map(|t| g.attr(t).is_some()).collect::<Vec<_>>())
+        };
+        assert_eq!(unindexed(0, &[]).unwrap(), [false, false]);
+        let two = [TriAttr::default(); 2];
+        assert_eq!(unindexed(2, &two).unwrap(), [true, true]);
+        assert!(unindexed(1, &attrs)
+            .unwrap_err()
+            .contains("0 attribute index entries and 1 attribute records"));
+    }
+
+    /// Each triangle finds its own record, by the index or by its position.
+    #[test]
+    fn a_triangle_finds_its_attributes_by_the_index_or_its_position() {
+        let record = |flags: u32| TriAttr {
+            flags,
+            ..TriAttr::default()
+        };
+        let header = |attr_index_count, attr_count| GeomHeader {
+            magic: GEOM_MAGIC,
+            version: GEOM_VERSION,
+            tri_count: 3,
+            attr_count,
+            node_count: 1,
+            vertex_count: 3,
+            attr_index_count,
+            bvh_scale: [1e-4; 3],
+            ..Default::default()
+        };
+        let nodes = [BvhNode::new([0; 3], [9; 3], 0, 3)];
+        let vertices = [[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]];
+        let tris = [TriGeom {
+            v: [0, 1, 2],
+            material: 0,
+        }; 3];
+        let flags = |payload: &[u8]| {
+            let g = GeometryChunk::parse(payload).unwrap();
+            (0..3)
+                .map(|t| g.attr(t).map(|a| a.flags))
+                .collect::<Vec<_>>()
+        };
+        let indexed = encode(
+            &header(3, 2),
+            &nodes,
+            &vertices,
+            &tris,
+            &[1, NO_ATTR, 0],
+            &[record(5), record(6)],
+        );
+        assert_eq!(flags(&indexed), [Some(6), None, Some(5)]);
+        let by_position = encode(
+            &header(0, 3),
+            &nodes,
+            &vertices,
+            &tris,
+            &[],
+            &[record(1), record(2), record(3)],
+        );
+        assert_eq!(flags(&by_position), [Some(1), Some(2), Some(3)]);
     }
 
     #[test]

@@ -84,9 +84,10 @@ mod tests {
         assert_eq!(offset_of!(BvhNode, link) / 4, 3);
         assert_eq!(offset_of!(GeomHeader, vertex_count) / 4, 5);
         assert_eq!(words::<[f32; 3]>(), 3);
-        assert_eq!(words::<TriGeom>(), 5);
+        assert_eq!(words::<TriGeom>(), 4);
         assert_eq!(offset_of!(TriGeom, material) / 4, 3);
-        assert_eq!(offset_of!(TriGeom, attr) / 4, 4);
+        assert_eq!(offset_of!(GeomHeader, attr_count) / 4, 3);
+        assert_eq!(offset_of!(GeomHeader, attr_index_count) / 4, 6);
         assert_eq!(words::<TriAttr>(), 17);
         assert_eq!(offset_of!(TriAttr, uv) / 4, 9);
         assert_eq!(offset_of!(TriAttr, flags) / 4, 15);

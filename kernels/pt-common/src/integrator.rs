@@ -11,7 +11,7 @@
 
 use crate::bsdf::{Bsdf, Frame};
 use crate::camera::Camera;
-use crate::geometry::{GeometryChunk, Hit, ATTR_NORMALS, ATTR_UV, NO_ATTR};
+use crate::geometry::{GeometryChunk, Hit, ATTR_NORMALS, ATTR_UV};
 use crate::items::*;
 use crate::lights::LightTable;
 use crate::rng::{uniform, Purpose};
@@ -95,8 +95,7 @@ pub fn make_hit(item: &RayItem, chunk: &GeometryChunk<'_>, hit: &Hit) -> HitItem
     let mut ns = ng;
     let mut uv = [b1, b2];
     let mut dpdu = e1;
-    if tri.attr != NO_ATTR {
-        let a = &chunk.attrs[tri.attr as usize];
+    if let Some(a) = chunk.attr(hit.tri) {
         if a.flags & ATTR_NORMALS != 0 {
             let n = Vec3::from(a.n[0]) * b0 + Vec3::from(a.n[1]) * b1 + Vec3::from(a.n[2]) * b2;
             if n.length_squared() > 0.0 {

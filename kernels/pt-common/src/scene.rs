@@ -7,7 +7,7 @@ use serde::{Deserialize, Serialize};
 /// Version of the preprocessed scene: this section's layout and the chunk formats it names
 /// (2: geometry chunks whose triangles index a vertex table; 3: their BVH boxes quantized to
 /// 16 bits).
-pub const SCENE_FORMAT: u32 = 5;
+pub const SCENE_FORMAT: u32 = 6;
 
 /// A pinhole camera.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]

@@ -8,7 +8,7 @@
 const GEOM_HEADER_WORDS: u32 = 24u;
 const NODE_WORDS: u32 = 4u;
 const VERTEX_WORDS: u32 = 3u;
-const TRI_WORDS: u32 = 5u;
+const TRI_WORDS: u32 = 4u;
 const ATTR_WORDS: u32 = 17u;
 const NO_ATTR: u32 = 0xffffffffu;
 const ATTR_NORMALS: u32 = 1u;
@@ -20,8 +20,10 @@ fn cv3(w: u32) -> vec3<f32> { return vec3<f32>(cf(w), cf(w + 1u), cf(w + 2u)); }
 fn cv2(w: u32) -> vec2<f32> { return vec2<f32>(cf(w), cf(w + 1u)); }
 
 fn tri_count() -> u32 { return chunk[2]; }
+fn attr_count() -> u32 { return chunk[3]; }
 fn node_count() -> u32 { return chunk[4]; }
 fn vertex_count() -> u32 { return chunk[5]; }
+fn attr_index_count() -> u32 { return chunk[6]; }
 fn cell_min() -> vec3<f32> { return cv3(8u); }
 fn cell_max() -> vec3<f32> { return cv3(12u); }
 fn bvh_origin() -> vec3<f32> { return cv3(16u); }
@@ -29,7 +31,15 @@ fn bvh_scale() -> vec3<f32> { return cv3(20u); }
 fn node_base(n: u32) -> u32 { return GEOM_HEADER_WORDS + n * NODE_WORDS; }
 fn vertex_base(v: u32) -> u32 { return GEOM_HEADER_WORDS + node_count() * NODE_WORDS + v * VERTEX_WORDS; }
 fn tri_base(t: u32) -> u32 { return vertex_base(vertex_count()) + t * TRI_WORDS; }
-fn attr_base(a: u32) -> u32 { return tri_base(tri_count()) + a * ATTR_WORDS; }
+fn attr_index_base() -> u32 { return tri_base(tri_count()); }
+fn attr_base(a: u32) -> u32 { return attr_index_base() + attr_index_count() + a * ATTR_WORDS; }
+
+// `GeometryChunk::attr`: triangle t's attribute record, or NO_ATTR.
+fn attr_of(t: u32) -> u32 {
+    if attr_index_count() != 0u { return chunk[attr_index_base() + t]; }
+    if attr_count() != 0u { return t; }
+    return NO_ATTR;
+}
 
 // A triangle's corner 0 and edges, as `GeometryChunk::corners`.
 struct Corners { p0: vec3<f32>, e1: vec3<f32>, e2: vec3<f32> }

@@ -27,7 +27,7 @@ fn write_hit(i: u32, src: u32, org: vec3<f32>, dir: vec3<f32>, h: Closest) {
     var ns = ng;
     var uv = vec2<f32>(h.b1, h.b2);
     var dpdu = e1;
-    let attr = chunk[tb + 4u];
+    let attr = attr_of(h.tri);
     if attr != NO_ATTR {
         let a = attr_base(attr);
         let flags = chunk[a + 15u];
