@@ -74,6 +74,22 @@ pub struct CacheStats {
     pub prefetch_evictions: u64,
 }
 
+/// What a prefetch may evict to make room ([`Cache::begin_prefetch`]).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum PrefetchRoom {
+    /// Nothing: only free room.
+    Free,
+    /// Chunks no queued item needs (`storage.prefetch_evicts_idle`).
+    Idle,
+    /// Chunks with under 1/[`LIGHTER`] of the prefetched chunk's pending items (the engine
+    /// allows it when the processors are about to run out of work in RAM:
+    /// `storage.prefetch_when_dry`).
+    LighterChunks,
+}
+
+/// See [`PrefetchRoom::LighterChunks`].
+pub const LIGHTER: u64 = 4;
+
 /// The RAM tier of the static-data cache.
 pub struct Cache {
     data: Arc<StaticData>,
@@ -91,6 +107,8 @@ pub struct Cache {
     load_nanos: AtomicU64,
     prefetches: AtomicU64,
     prefetch_evictions: AtomicU64,
+    /// Prefetches begun and not yet finished.
+    prefetching: AtomicU64,
 }
 
 /// A chunk pinned in RAM for the lifetime of the guard.
@@ -175,6 +193,7 @@ impl Cache {
             load_nanos: AtomicU64::new(0),
             prefetches: AtomicU64::new(0),
             prefetch_evictions: AtomicU64::new(0),
+            prefetching: AtomicU64::new(0),
         })
     }
 
@@ -295,24 +314,29 @@ impl Cache {
     /// pending work; then the caller reads it with [`Cache::finish_prefetch`] on an I/O
     /// thread. False when nothing was started.
     ///
-    /// Room comes from the free part of the budget and, with `evict_idle`, from resident
-    /// chunks that are unpinned and have no pending work (least recently used first), only
-    /// when that makes enough room: a prefetch never evicts a chunk queued work needs. Off by
-    /// default (`storage.prefetch_evicts_idle`): a chunk idle now is often the next one
-    /// needed, and trading it for a read ahead reads more in all (measured: 2.4x the data
-    /// for the key-value join at 1/8 of its data cached, 2.3-2.5x for the path tracer on a
-    /// scene 4x its memory limit; docs/benchmarks.md).
-    pub fn begin_prefetch(&self, chunk: u32, evict_idle: bool) -> bool {
+    /// Room comes from the free part of the budget, and `room` says what else a prefetch may
+    /// evict to make it, only when that makes enough room: resident chunks that are unpinned
+    /// and have little or no pending work, fewest pending items first, then least recently
+    /// used.
+    pub fn begin_prefetch(&self, chunk: u32, room: PrefetchRoom) -> bool {
         let i = chunk as usize;
         let need = self.data.chunks[i].resident_bytes();
-        if self.pending[i].load(Relaxed) == 0 {
+        let pending = self.pending[i].load(Relaxed);
+        if pending == 0 {
             return false;
         }
         let mut s = self.state.lock();
         if !matches!(s.entries[i].slot, Slot::Absent) {
             return false;
         }
-        if s.used + need > self.budget && !(evict_idle && self.evict_idle_for(&mut s, need)) {
+        let evictable = match room {
+            PrefetchRoom::Free => None,
+            PrefetchRoom::Idle => Some(0),
+            PrefetchRoom::LighterChunks => Some((pending - 1) / LIGHTER),
+        };
+        if s.used + need > self.budget
+            && !evictable.is_some_and(|most| self.evict_for(&mut s, need, most))
+        {
             return false;
         }
         s.used += need;
@@ -320,7 +344,13 @@ impl Cache {
         s.entries[i].slot = Slot::Loading;
         self.misses.fetch_add(1, Relaxed);
         self.prefetches.fetch_add(1, Relaxed);
+        self.prefetching.fetch_add(1, Relaxed);
         true
+    }
+
+    /// Prefetches begun and not yet finished.
+    pub fn prefetching(&self) -> u64 {
+        self.prefetching.load(Relaxed)
     }
 
     /// Reads a chunk [`Cache::begin_prefetch`] reserved and makes it resident (unpinned). A
@@ -349,33 +379,32 @@ impl Cache {
                 s.used -= need;
             }
         }
+        self.prefetching.fetch_sub(1, Relaxed);
         drop(s);
         self.changed.notify_all();
     }
 
-    /// Evicts unpinned resident chunks without pending work, least recently used first, until
-    /// `need` more bytes fit; evicts nothing and returns false when they cannot make room.
-    fn evict_idle_for(&self, s: &mut CacheState, need: u64) -> bool {
-        let mut idle: Vec<(u64, usize)> = s
+    /// Evicts unpinned resident chunks with at most `most_pending` pending items, fewest first
+    /// and then least recently used, until `need` more bytes fit; evicts nothing and returns
+    /// false when they cannot make room.
+    fn evict_for(&self, s: &mut CacheState, need: u64, most_pending: u64) -> bool {
+        let mut idle: Vec<(u64, u64, usize)> = s
             .entries
             .iter()
             .enumerate()
-            .filter(|&(j, e)| {
-                e.pins == 0
-                    && matches!(e.slot, Slot::Resident(_))
-                    && self.pending[j].load(Relaxed) == 0
-            })
-            .map(|(j, e)| (e.last_use, j))
+            .filter(|&(_, e)| e.pins == 0 && matches!(e.slot, Slot::Resident(_)))
+            .map(|(j, e)| (self.pending[j].load(Relaxed), e.last_use, j))
+            .filter(|&(pending, _, _)| pending <= most_pending)
             .collect();
         let idle_bytes: u64 = idle
             .iter()
-            .map(|&(_, j)| self.data.chunks[j].resident_bytes())
+            .map(|&(_, _, j)| self.data.chunks[j].resident_bytes())
             .sum();
         if s.used + need > self.budget + idle_bytes {
             return false;
         }
         idle.sort_unstable();
-        for (_, j) in idle {
+        for (_, _, j) in idle {
             if s.used + need <= self.budget {
                 break;
             }
@@ -523,28 +552,52 @@ pub(crate) mod tests {
         let pinned = cache.acquire(0).unwrap();
         drop(cache.acquire(1).unwrap());
         // Nothing queued for chunk 2: nothing to read ahead.
-        assert!(!cache.begin_prefetch(2, true));
+        assert!(!cache.begin_prefetch(2, PrefetchRoom::Idle));
         cache.set_pending(2, 7);
         // Full budget, and eviction not allowed: no room.
-        assert!(!cache.begin_prefetch(2, false));
+        assert!(!cache.begin_prefetch(2, PrefetchRoom::Free));
         // Chunk 1 has pending work: it does not go for a prefetch either.
         cache.set_pending(1, 1);
-        assert!(!cache.begin_prefetch(2, true));
+        assert!(!cache.begin_prefetch(2, PrefetchRoom::Idle));
         assert!(cache.residency(1).ram);
         // Idle and unpinned: it goes; the pinned chunk 0 stays.
         cache.set_pending(1, 0);
-        assert!(cache.begin_prefetch(2, true));
+        assert!(cache.begin_prefetch(2, PrefetchRoom::Idle));
         assert!(cache.residency(2).loading && !cache.residency(1).ram && cache.residency(0).ram);
         cache.finish_prefetch(2);
         assert!(cache.residency(2).ram);
         // Only pinned or pending chunks are resident: no room is made.
         cache.set_pending(2, 1);
         cache.set_pending(3, 1);
-        assert!(!cache.begin_prefetch(3, true));
+        assert!(!cache.begin_prefetch(3, PrefetchRoom::Idle));
         assert!(cache.residency(2).ram);
         let s = cache.stats();
         assert_eq!((s.prefetches, s.prefetch_evictions), (1, 1));
         assert!(s.peak_resident_bytes <= 2 * one);
+        drop(pinned);
+    }
+
+    #[test]
+    fn a_prefetch_for_a_dry_spell_evicts_only_chunks_with_a_quarter_of_its_work() {
+        let dir = write_chunks(&scratch("lighter"), &[100, 100, 100]);
+        let data = Arc::new(StaticData::open(&dir).unwrap());
+        let one = data.chunks[0].resident_bytes();
+        let cache = Cache::new(data, 2 * one).unwrap();
+        let pinned = cache.acquire(0).unwrap();
+        drop(cache.acquire(1).unwrap());
+        cache.set_pending(1, 3);
+        // 3 pending items are not under a quarter of 12.
+        cache.set_pending(2, 12);
+        assert!(!cache.begin_prefetch(2, PrefetchRoom::LighterChunks));
+        assert!(!cache.begin_prefetch(2, PrefetchRoom::Idle));
+        assert!(cache.residency(1).ram && cache.prefetching() == 0);
+        // They are under a quarter of 13.
+        cache.set_pending(2, 13);
+        assert!(cache.begin_prefetch(2, PrefetchRoom::LighterChunks));
+        assert!(cache.residency(2).loading && !cache.residency(1).ram && cache.residency(0).ram);
+        assert_eq!(cache.prefetching(), 1);
+        cache.finish_prefetch(2);
+        assert!(cache.residency(2).ram && cache.prefetching() == 0);
         drop(pinned);
     }
 

@@ -19,7 +19,7 @@
 //! are queued, and a task's outputs are sent before its `executing` count is lowered, so the
 //! termination test never sees an empty system while work is in transit.
 
-use crate::cache::Cache;
+use crate::cache::{Cache, PrefetchRoom};
 use crate::error::{Error, Result};
 use crate::gpu::{ChunkArg, Gpu, GpuCount, GpuSettings};
 use crate::pipeline::{OnError, Pipeline};
@@ -752,13 +752,19 @@ impl Shared<'_> {
     }
 
     /// Starts reading `chunk` ahead of need, if prefetch is on and the cache has room for
-    /// it without dropping anything queued work needs; true when the read started.
-    fn prefetch(&self, chunk: u32) -> bool {
+    /// it (see [`PrefetchRoom`]; `dry`: the processors are about to run out of work in RAM);
+    /// true when the read started.
+    fn prefetch(&self, chunk: u32, dry: bool) -> bool {
         if let Some(tx) = &self.prefetch {
-            if self
-                .cache
-                .begin_prefetch(chunk, self.engine.pipeline.storage.prefetch_evicts_idle)
-            {
+            let storage = &self.engine.pipeline.storage;
+            let room = if dry {
+                PrefetchRoom::LighterChunks
+            } else if storage.prefetch_evicts_idle {
+                PrefetchRoom::Idle
+            } else {
+                PrefetchRoom::Free
+            };
+            if self.cache.begin_prefetch(chunk, room) {
                 let _ = tx.send(chunk);
                 return true;
             }
@@ -889,7 +895,12 @@ impl Shared<'_> {
             }
         }
         if let Some((_, chunk)) = absent_best {
-            if self.prefetch(chunk) {
+            let dry = self.engine.pipeline.storage.prefetch_when_dry
+                && self.cache.prefetching() == 0
+                && !candidates
+                    .iter()
+                    .any(|c| c.tags.class == Class::P && (c.tags.c || c.tags.n || c.tags.t));
+            if self.prefetch(chunk, dry) {
                 s.sweep.visit(chunk);
             }
         }

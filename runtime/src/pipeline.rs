@@ -155,6 +155,12 @@ pub struct Storage {
     /// needs (never a pinned chunk or one with pending work).
     #[serde(default)]
     pub prefetch_evicts_idle: bool,
+    /// When no queue in RAM holds a full batch for the asking processor and no prefetch is
+    /// under way, a prefetch may evict resident chunks with under a quarter of its pending
+    /// items (never a pinned chunk): the read a processor would soon start anyway, begun
+    /// while there is still work in RAM.
+    #[serde(default)]
+    pub prefetch_when_dry: bool,
     /// A chunk read is split into up to this many segments of at least 1 MiB, read
     /// concurrently; 1 = one sequential read.
     #[serde(default = "eight")]
@@ -185,6 +191,7 @@ impl Default for Storage {
             prefetch: true,
             io_threads: 1,
             prefetch_evicts_idle: false,
+            prefetch_when_dry: false,
             read_segments: eight(),
             read_order: Default::default(),
         }

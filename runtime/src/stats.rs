@@ -176,6 +176,7 @@ pub fn document(
             "prefetch": engine.pipeline.storage.prefetch,
             "io_threads": engine.pipeline.storage.io_threads,
             "prefetch_evicts_idle": engine.pipeline.storage.prefetch_evicts_idle,
+            "prefetch_when_dry": engine.pipeline.storage.prefetch_when_dry,
             "read_segments": engine.pipeline.storage.read_segments,
             "read_order": engine.pipeline.storage.read_order,
         },

@@ -13,6 +13,8 @@ Variants (each a set of `--set` overrides and a thread count):
                  first, however small (the paper's tie rule)
   evict-idle     storage.prefetch_evicts_idle=true
   evict-idle-io4 the same with storage.io_threads=4
+  when-dry       storage.prefetch_when_dry=true: with no full batch left in RAM, a prefetch
+                 may evict chunks with under a quarter of its pending items
   threads-2x     twice as many execution threads as cores (more demand reads in flight)
   reads-first    the CPU category list with P&!G&!T (start a read) before P&T (wait for a
                  chunk another thread is reading), so threads read different chunks at once
@@ -46,6 +48,7 @@ VARIANTS = {
     "largest-first": (['storage.read_order="largest"'], CORES),
     "evict-idle": (["storage.prefetch_evicts_idle=true"], CORES),
     "evict-idle-io4": (["storage.prefetch_evicts_idle=true", "storage.io_threads=4"], CORES),
+    "when-dry": (["storage.prefetch_when_dry=true"], CORES),
     "threads-2x": ([], 2 * CORES),
     "reads-first": (['scheduler.cpu=["P&C","S&C","P&N","P&!G&!T","P&T","P&!G","S&N","S&T&!G",'
                      '"~P&N","~P&C&!G","~P&C","S&!G","~P&T&!G","~P&!G","P&G"]'], CORES),
