@@ -499,6 +499,7 @@ mod tests {
                 );
             }
         }
+        std::fs::remove_dir_all(&dir).unwrap();
     }
 
     #[test]
@@ -541,5 +542,6 @@ mod tests {
         assert!(err.contains("c0.bin") && err.contains("truncated"), "{err}");
         std::fs::write(&file, &good).unwrap();
         assert!(data.read(0).unwrap().payload() == payload);
+        std::fs::remove_dir_all(&dir).unwrap();
     }
 }
