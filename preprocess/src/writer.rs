@@ -212,5 +212,6 @@ mod tests {
         drop(w);
         assert_eq!(std::fs::read_dir(&d).unwrap().count(), 1);
         assert!(out.join("manifest.json").exists());
+        std::fs::remove_dir_all(&d).unwrap();
     }
 }

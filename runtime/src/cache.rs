@@ -453,9 +453,30 @@ pub(crate) mod tests {
     use super::*;
     use std::path::{Path, PathBuf};
 
-    /// Writes `sizes.len()` chunks whose payload bytes are all `id as u8` and a manifest.
-    pub(crate) fn write_chunks(dir: &Path, sizes: &[usize]) -> PathBuf {
-        std::fs::create_dir_all(dir).unwrap();
+    /// A test's chunk directory, removed when the test passes (kept for a look when it fails).
+    struct ScratchChunks(PathBuf);
+
+    impl std::ops::Deref for ScratchChunks {
+        type Target = Path;
+        fn deref(&self) -> &Path {
+            &self.0
+        }
+    }
+
+    impl Drop for ScratchChunks {
+        fn drop(&mut self) {
+            if !std::thread::panicking() {
+                let _ = std::fs::remove_dir_all(&self.0);
+            }
+        }
+    }
+
+    /// Writes `sizes.len()` chunks whose payload bytes are all `id as u8` and a manifest into
+    /// a fresh directory named after the test.
+    fn write_chunks(name: &str, sizes: &[usize]) -> ScratchChunks {
+        let dir = std::env::temp_dir().join(format!("outcore-cache-{name}-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).unwrap();
         let mut table = Vec::new();
         for (id, &size) in sizes.iter().enumerate() {
             let payload = vec![id as u8; size];
@@ -470,19 +491,13 @@ pub(crate) mod tests {
         }
         let manifest = serde_json::json!({"format_version": 1, "chunks": table});
         std::fs::write(dir.join("manifest.json"), manifest.to_string()).unwrap();
-        dir.to_owned()
-    }
-
-    fn scratch(name: &str) -> PathBuf {
-        let d = std::env::temp_dir().join(format!("outcore-cache-{name}-{}", std::process::id()));
-        let _ = std::fs::remove_dir_all(&d);
-        d
+        ScratchChunks(dir)
     }
 
     #[test]
     fn randomized_workload_never_exceeds_the_budget() {
         let sizes: Vec<usize> = (0..12).map(|i| 1000 + (i * 7919) % 5000).collect();
-        let dir = write_chunks(&scratch("random"), &sizes);
+        let dir = write_chunks("random", &sizes);
         let data = Arc::new(StaticData::open(&dir).unwrap());
         let largest = data
             .chunks
@@ -530,7 +545,7 @@ pub(crate) mod tests {
 
     #[test]
     fn eviction_prefers_chunks_without_pending_work() {
-        let dir = write_chunks(&scratch("pending"), &[100, 100, 100]);
+        let dir = write_chunks("pending", &[100, 100, 100]);
         let data = Arc::new(StaticData::open(&dir).unwrap());
         let one = data.chunks[0].resident_bytes();
         let cache = Cache::new(data, 2 * one).unwrap();
@@ -545,7 +560,7 @@ pub(crate) mod tests {
 
     #[test]
     fn a_prefetch_evicts_only_idle_chunks_and_only_when_that_makes_room() {
-        let dir = write_chunks(&scratch("prefetch"), &[100, 100, 100, 100]);
+        let dir = write_chunks("prefetch", &[100, 100, 100, 100]);
         let data = Arc::new(StaticData::open(&dir).unwrap());
         let one = data.chunks[0].resident_bytes();
         let cache = Cache::new(data, 2 * one).unwrap();
@@ -579,7 +594,7 @@ pub(crate) mod tests {
 
     #[test]
     fn a_prefetch_for_a_dry_spell_evicts_only_chunks_with_a_quarter_of_its_work() {
-        let dir = write_chunks(&scratch("lighter"), &[100, 100, 100]);
+        let dir = write_chunks("lighter", &[100, 100, 100]);
         let data = Arc::new(StaticData::open(&dir).unwrap());
         let one = data.chunks[0].resident_bytes();
         let cache = Cache::new(data, 2 * one).unwrap();
@@ -603,7 +618,7 @@ pub(crate) mod tests {
 
     #[test]
     fn a_chunk_larger_than_the_budget_is_refused_up_front() {
-        let dir = write_chunks(&scratch("big"), &[100, 5000]);
+        let dir = write_chunks("big", &[100, 5000]);
         let data = Arc::new(StaticData::open(&dir).unwrap());
         let e = Cache::new(data, 1000).err().expect("refused").to_string();
         assert!(e.contains("c1.bin") && e.contains("cache.ram_bytes"), "{e}");
@@ -611,7 +626,7 @@ pub(crate) mod tests {
 
     #[test]
     fn corrupt_and_truncated_chunks_name_the_file() {
-        let dir = write_chunks(&scratch("corrupt"), &[100, 100]);
+        let dir = write_chunks("corrupt", &[100, 100]);
         let path = dir.join("c1.bin");
         let mut bytes = std::fs::read(&path).unwrap();
         bytes[64 + 50] ^= 1;

@@ -190,6 +190,7 @@ mod tests {
         assert!(Checkpoint::read(&d)
             .unwrap_err()
             .contains("not a checkpoint"));
+        std::fs::remove_file(&d).unwrap();
     }
 
     #[test]
