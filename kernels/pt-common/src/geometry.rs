@@ -369,25 +369,15 @@ fn indices_in_range(
 impl<'a> GeometryChunk<'a> {
     /// Views a payload, checking magic, version, sizes and index ranges.
     pub fn parse(payload: &'a [u8]) -> Result<Self, String> {
-        let mut at = 0;
-        let header: &GeomHeader = &section::<GeomHeader>(payload, &mut at, 1, "header")?[0];
-        if header.magic != GEOM_MAGIC || header.version != GEOM_VERSION {
-            return Err(format!(
-                "not a geometry chunk of version {GEOM_VERSION} (magic {:08x}, version {})",
-                header.magic, header.version
-            ));
-        }
-        let nodes = section::<BvhNode>(payload, &mut at, header.node_count as usize, "BVH nodes")?;
-        let vertices =
-            section::<[f32; 3]>(payload, &mut at, header.vertex_count as usize, "vertices")?;
-        let tris = section::<TriGeom>(payload, &mut at, header.tri_count as usize, "triangles")?;
-        let attr_index = section::<u32>(
-            payload,
-            &mut at,
-            header.attr_index_count as usize,
-            "attribute index entries",
-        )?;
-        let attrs = section::<TriAttr>(payload, &mut at, header.attr_count as usize, "attributes")?;
+        let (chunk, at) = Self::sections(payload)?;
+        let GeometryChunk {
+            header,
+            nodes,
+            vertices,
+            tris,
+            attr_index,
+            attrs,
+        } = chunk;
         if at != payload.len() {
             return Err(format!(
                 "geometry chunk has {} trailing bytes",
@@ -446,24 +436,26 @@ impl<'a> GeometryChunk<'a> {
                 ));
             }
         }
-        Ok(GeometryChunk {
-            header,
-            nodes,
-            vertices,
-            tris,
-            attr_index,
-            attrs,
-        })
+        Ok(chunk)
     }
 
     /// Views a payload checking only its header and section sizes, not the BVH's indices:
     /// for callers that must not touch every page up front (a bad index is then a bounds
     /// panic, never undefined behaviour).
     pub fn parse_lazy(payload: &'a [u8]) -> Result<Self, String> {
+        Self::sections(payload).map(|(chunk, _)| chunk)
+    }
+
+    /// The header (magic and version checked) and the sections it sizes, with the offset
+    /// where the last one ends.
+    fn sections(payload: &'a [u8]) -> Result<(Self, usize), String> {
         let mut at = 0;
         let header: &GeomHeader = &section::<GeomHeader>(payload, &mut at, 1, "header")?[0];
         if header.magic != GEOM_MAGIC || header.version != GEOM_VERSION {
-            return Err("not a geometry chunk of this version".into());
+            return Err(format!(
+                "not a geometry chunk of version {GEOM_VERSION} (magic {:08x}, version {})",
+                header.magic, header.version
+            ));
         }
         let nodes = section::<BvhNode>(payload, &mut at, header.node_count as usize, "BVH nodes")?;
         let vertices =
@@ -476,14 +468,15 @@ impl<'a> GeometryChunk<'a> {
             "attribute index entries",
         )?;
         let attrs = section::<TriAttr>(payload, &mut at, header.attr_count as usize, "attributes")?;
-        Ok(GeometryChunk {
+        let chunk = GeometryChunk {
             header,
             nodes,
             vertices,
             tris,
             attr_index,
             attrs,
-        })
+        };
+        Ok((chunk, at))
     }
 
     /// Triangle `tri`'s attributes, if it has any (see the module docs for where they are).
