@@ -418,14 +418,17 @@ pub fn preprocess(
                 continue;
             }
             let cell_box = tree.cells[c as usize];
-            let (payload, boxes) = chunks::encode(
+            let encoded = chunks::encode(
                 &cell_box,
                 recs.len(),
                 |i| padded_bounds(&recs[i]),
                 |i| cell_tri(&recs[i]),
             )
             .map_err(|e| PreprocessError::new(out, format!("cell {c}: {e}")))?;
-            if payload.len() as u64 > opts.chunk_bytes && recs.len() > 1 {
+            let too_large = encoded
+                .as_ref()
+                .is_none_or(|(payload, _)| payload.len() as u64 > opts.chunk_bytes);
+            if too_large && recs.len() > 1 {
                 if let Some((axis, at)) = split_plane(&cell_box, &recs) {
                     let (l, r) = partition::split_leaf(&mut tree, c, axis, at);
                     cell_chunk.resize(tree.cells.len(), None);
@@ -438,6 +441,17 @@ pub fn preprocess(
                     continue;
                 }
             }
+            let Some((payload, boxes)) = encoded else {
+                return Err(PreprocessError::new(
+                    out,
+                    format!(
+                        "cell {c}: its {} triangles have more than {} distinct corners, the \
+                         most a geometry chunk can index, and the cell cannot be split",
+                        recs.len(),
+                        pt_common::geometry::MAX_VERTICES
+                    ),
+                ));
+            };
             summary.references += recs.len() as u64;
             summary.bytes += payload.len() as u64;
             cell_refs[c as usize] = recs.len() as u64;

@@ -7,7 +7,7 @@ use glam::Vec3A;
 use obvhs::{bvh2::builder::build_bvh2, Boundable, BvhBuildParams};
 use pt_common::geometry::{
     self, BvhFrame, BvhNode, GeomHeader, TriAttr, TriGeom, GEOM_MAGIC, GEOM_VERSION, MAX_BVH_DEPTH,
-    MAX_LEAF_TRIANGLES, MAX_LINK_INDEX, NO_ATTR,
+    MAX_LEAF_TRIANGLES, MAX_LINK_INDEX, MAX_VERTICES, NO_ATTR,
 };
 use std::collections::HashMap;
 
@@ -24,6 +24,9 @@ impl Boundable for Bounded {
 pub fn estimated_bytes_per_ref(attr_fraction: f64) -> f64 {
     24.0 + 8.0 + 68.0 * attr_fraction + 12.0
 }
+
+/// A chunk payload and the boxes of its BVH a few levels below the root.
+pub type Encoded = (Vec<u8>, Vec<pt_common::scene::BoxBounds>);
 
 /// A BVH node as built, its box exact; quantized last.
 #[derive(Clone, Copy)]
@@ -66,14 +69,16 @@ fn bvh_params(count: usize) -> BvhBuildParams {
 /// Builds and encodes the chunk payload of `cell` holding `count` triangle references, and
 /// returns it with the boxes of its BVH a few levels below the root (which together hold
 /// every reference's bounds: the cell's `geometry` in the scene); `bounds(i)` is the bounds
-/// of reference `i`'s part inside the cell and `tri(i)` its triangle. Corners with the same position bits become one vertex. References are asked
-/// for by index so that no second copy of the cell's triangles is held.
+/// of reference `i`'s part inside the cell and `tri(i)` its triangle. Corners with the same
+/// position bits become one vertex. References are asked for by index so that no second copy
+/// of the cell's triangles is held. `None`: the triangles have more distinct corners than a
+/// chunk can index ([`MAX_VERTICES`]), and the cell must be split.
 pub fn encode(
     cell: &Aabb,
     count: usize,
     bounds: impl Fn(usize) -> Aabb,
     tri: impl Fn(usize) -> ChunkTri,
-) -> Result<(Vec<u8>, Vec<pt_common::scene::BoxBounds>), String> {
+) -> Result<Option<Encoded>, String> {
     if count == 0 {
         return Err("a geometry chunk needs at least one triangle".into());
     }
@@ -137,6 +142,7 @@ pub fn encode(
     let mut vertices: Vec<[f32; 3]> = Vec::new();
     let mut vertex_of: HashMap<[u32; 3], u32> = HashMap::new();
     let mut tris = Vec::with_capacity(order.len());
+    let mut materials = Vec::with_capacity(order.len());
     let mut attr_index = Vec::with_capacity(order.len());
     let mut attrs = Vec::new();
     for &i in order {
@@ -154,12 +160,15 @@ pub fn encode(
             }
             None => NO_ATTR,
         });
-        tris.push(TriGeom {
-            v,
-            material: t.material,
-        });
+        tris.push(v);
+        materials.push(t.material);
     }
     drop(vertex_of);
+    if vertices.len() > MAX_VERTICES {
+        return Ok(None);
+    }
+    let tris: Vec<TriGeom> = tris.into_iter().map(TriGeom::new).collect();
+    let material_runs = geometry::material_runs(materials);
     // With attributes on none or on all of the triangles, record t is triangle t's: no index.
     if attrs.is_empty() || attrs.len() == tris.len() {
         attr_index.clear();
@@ -172,15 +181,24 @@ pub fn encode(
         node_count: nodes.len() as u32,
         vertex_count: vertices.len() as u32,
         attr_index_count: attr_index.len() as u32,
+        material_run_count: material_runs.len() as u32,
         cell_min: cell.min.into(),
         cell_max: cell.max.into(),
         bvh_origin: frame.origin.into(),
         bvh_scale: frame.scale.into(),
         ..Default::default()
     };
-    let payload = geometry::encode(&header, &nodes, &vertices, &tris, &attr_index, &attrs);
+    let payload = geometry::encode(
+        &header,
+        &nodes,
+        &vertices,
+        &tris,
+        &material_runs,
+        &attr_index,
+        &attrs,
+    );
     geometry::GeometryChunk::parse(&payload).map_err(|e| format!("built an invalid chunk: {e}"))?;
-    Ok((payload, boxes))
+    Ok(Some((payload, boxes)))
 }
 
 /// Levels below the root whose node boxes stand for a chunk's geometry in the scene. Deeper

@@ -26,6 +26,9 @@ pub use build::{preprocess, Options, Split, Summary};
 
 /// Changes whenever the same input would be preprocessed into different chunks (a new BVH
 /// builder setting, a layout change): caches of preprocessed scenes key on it, so they are
-/// rebuilt rather than reused.
-pub const OUTPUT_REVISION: u32 = 8;
+/// rebuilt rather than reused. (They key on [`SCENE_FORMAT`] as well, so a format change
+/// alone is enough.)
+pub const OUTPUT_REVISION: u32 = 9;
+
+pub use pt_common::scene::SCENE_FORMAT;
 pub use writer::{PreprocessError, StaticDataWriter};

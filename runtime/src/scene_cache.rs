@@ -41,6 +41,7 @@ pub(crate) fn fnv(bytes: &[u8], mut h: u64) -> u64 {
 fn fingerprint(input: &Path) -> Result<u64, String> {
     let mut h = fnv(env!("CARGO_PKG_VERSION").as_bytes(), 0xcbf2_9ce4_8422_2325);
     h = fnv(&outcore_preprocess::OUTPUT_REVISION.to_le_bytes(), h);
+    h = fnv(&outcore_preprocess::SCENE_FORMAT.to_le_bytes(), h);
     let base = input.parent().unwrap_or(Path::new(""));
     let models = if input.extension().and_then(|e| e.to_str()) == Some("json") {
         let bytes =

@@ -110,7 +110,7 @@ fn triangles_land_in_exactly_the_chunks_whose_cells_they_touch() {
         );
         let g = GeometryChunk::parse(chunk.payload()).unwrap();
         for t in g.tris {
-            let key = t.v.map(|v| Glam::from(g.vertices[v as usize]));
+            let key = t.v().map(|v| Glam::from(g.vertices[v as usize]));
             let bits: Vec<u32> = key
                 .iter()
                 .flat_map(|v| v.to_array())
@@ -510,12 +510,12 @@ fn faces_without_normals_beside_faces_with_them_keep_none() {
         let Some(id) = cell.chunk else { continue };
         let chunk = data.read(id).unwrap();
         let g = GeometryChunk::parse(chunk.payload()).unwrap();
-        for (i, t) in g.tris.iter().enumerate() {
+        for i in 0..g.tris.len() as u32 {
             let normals = g
-                .attr(i as u32)
+                .attr(i)
                 .filter(|a| a.flags & pt_common::geometry::ATTR_NORMALS != 0)
                 .map(|a| a.n[0]);
-            if t.material == lit {
+            if g.material(i) == lit {
                 with.push(normals.expect("a face with vn keeps its normals"));
             } else {
                 assert_eq!(normals, None, "a face without vn got normals");
@@ -526,4 +526,33 @@ fn faces_without_normals_beside_faces_with_them_keep_none() {
     with.sort_by(|a, b| a.partial_cmp(b).unwrap());
     assert_eq!(with, vec![[0.0, 0.0, 1.0], [1.0, 0.0, 0.0]]);
     assert_eq!(without, 3);
+}
+
+/// A cell whose triangles have more distinct corners than a chunk can index (2^21) is split,
+/// however large the chunk size allows it to be.
+#[test]
+fn a_cell_with_more_corners_than_a_chunk_can_index_is_split() {
+    use pt_common::geometry::MAX_VERTICES;
+    let dir = scratch("pre-vertex-limit");
+    let input = soup(&dir, 720_000);
+    let out = dir.join("static");
+    let r = preprocess(&input, &out, &["--chunk-mb", "256"]);
+    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+    let (scene, data) = chunks(&out);
+    let mut vertices = Vec::new();
+    for id in scene.top.cells.iter().filter_map(|c| c.chunk) {
+        let chunk = data.read(id).unwrap();
+        vertices.push(
+            GeometryChunk::parse(chunk.payload())
+                .unwrap()
+                .vertices
+                .len(),
+        );
+    }
+    assert!(
+        vertices.iter().sum::<usize>() > MAX_VERTICES,
+        "the soup needs more vertices than one chunk holds: {vertices:?}"
+    );
+    assert!(vertices.len() >= 2, "{vertices:?}");
+    assert!(vertices.iter().all(|&v| v <= MAX_VERTICES), "{vertices:?}");
 }

@@ -8,7 +8,8 @@
 //! | [`GeomHeader`] | 1 | 96 bytes: magic, version, counts, cell bounds, BVH frame |
 //! | [`BvhNode`] | `node_count` | 16 bytes: quantized box and link; node 0 is the root |
 //! | vertices | `vertex_count` | 12 bytes: a position, `[f32; 3]` |
-//! | [`TriGeom`] | `tri_count` | 16 bytes: three vertex indices and a material |
+//! | [`TriGeom`] | `tri_count` | 8 bytes: three 21-bit vertex indices |
+//! | [`MaterialRun`] | `material_run_count` | 8 bytes: a first triangle and its material |
 //! | attribute index | `attr_index_count` | 4 bytes: a triangle's [`TriAttr`], or [`NO_ATTR`] |
 //! | [`TriAttr`] | `attr_count` | 68 bytes: vertex normals and texture coordinates |
 //!
@@ -20,8 +21,12 @@
 //! A leaf node (`prim_count > 0`) covers triangles `first .. first + prim_count`; an inner
 //! node's children are nodes `first` and `first + 1`. A triangle referenced by several cells
 //! is stored in each, with its vertices. Triangles index a vertex table instead of carrying
-//! their corners (16 + about 6 bytes per triangle of a mesh instead of 48): chunk bytes are
-//! what an out-of-core render reads again and again, so they are kept small. The edges the
+//! their corners (8 + about 6 bytes per triangle of a mesh instead of 48): chunk bytes are
+//! what an out-of-core render reads again and again, so they are kept small. The three
+//! indices are packed in 21 bits each (a chunk holds at most [`MAX_VERTICES`] vertices), and
+//! a triangle's material is not stored with it: triangles in BVH order come in long runs of
+//! one material (one mesh's leaves are neighbours), so the chunk lists where each run starts,
+//! and only a hit looks its material up. The edges the
 //! intersection test needs are computed on the fly, `p1 - p0` and `p2 - p0`, the same f32
 //! operations the format stored before, so hits are bit-identical. What depends only on the
 //! material (the light-sampling pdf of an emitter) lives in the scene's material table, not
@@ -42,7 +47,7 @@ use std::mem::{size_of, size_of_val, MaybeUninit};
 /// `GeomHeader::magic`.
 pub const GEOM_MAGIC: u32 = u32::from_le_bytes(*b"GEOM");
 /// `GeomHeader::version`.
-pub const GEOM_VERSION: u32 = 5;
+pub const GEOM_VERSION: u32 = 6;
 /// Deepest BVH (root = depth 0) a chunk may hold; preprocess guarantees it and traversal's
 /// fixed-size stack relies on it.
 pub const MAX_BVH_DEPTH: usize = 126;
@@ -50,9 +55,13 @@ pub const MAX_BVH_DEPTH: usize = 126;
 pub const MAX_LEAF_TRIANGLES: u32 = 15;
 /// The largest triangle or node index a [`BvhNode`] link can hold.
 pub const MAX_LINK_INDEX: u32 = (1 << 28) - 1;
+/// The most vertices a chunk may hold: [`TriGeom`] packs each index in 21 bits.
+pub const MAX_VERTICES: usize = 1 << VERTEX_INDEX_BITS;
+const VERTEX_INDEX_BITS: u32 = 21;
+const VERTEX_INDEX_MASK: u32 = (1 << VERTEX_INDEX_BITS) - 1;
 /// Quantization steps per axis of a [`BvhFrame`].
 const STEPS: u16 = u16::MAX;
-/// `TriGeom::attr` of a triangle without attributes.
+/// An attribute index entry of a triangle without attributes.
 pub const NO_ATTR: u32 = u32::MAX;
 /// `TriAttr::flags`: the normals are valid.
 pub const ATTR_NORMALS: u32 = 1;
@@ -78,8 +87,8 @@ pub struct GeomHeader {
     /// Entries of the attribute index: 0, or `tri_count` when only some triangles have
     /// attributes.
     pub attr_index_count: u32,
-    /// Reserved, zero.
-    pub reserved: u32,
+    /// [`MaterialRun`] records: at least 1 when there are triangles.
+    pub material_run_count: u32,
     /// The cell's lower corner.
     pub cell_min: [f32; 3],
     /// Reserved, zero.
@@ -222,14 +231,55 @@ fn exact(origin: f32, q: u16, scale: f32) -> f64 {
 }
 
 /// A triangle: its corners as indices into the chunk's vertices (counter-clockwise side is
-/// the front) and its material; its attributes are found by [`GeometryChunk::attr`].
+/// the front), 21 bits each, `v0 | v1 << 21` in the first word and `v1 >> 11 | v2 << 10` in
+/// the second (its top bit zero). Its material is [`GeometryChunk::material`], its attributes
+/// [`GeometryChunk::attr`].
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
 pub struct TriGeom {
+    /// The packed indices.
+    pub packed: [u32; 2],
+}
+
+impl TriGeom {
+    /// The triangle of corners `v`, each below [`MAX_VERTICES`].
+    pub fn new(v: [u32; 3]) -> TriGeom {
+        assert!(v.iter().all(|&i| (i as usize) < MAX_VERTICES));
+        TriGeom {
+            packed: [v[0] | v[1] << 21, v[1] >> 11 | v[2] << 10],
+        }
+    }
+
     /// Vertex indices of corners 0, 1, 2.
-    pub v: [u32; 3],
+    #[inline(always)]
+    pub fn v(&self) -> [u32; 3] {
+        let [a, b] = self.packed;
+        [a & VERTEX_INDEX_MASK, a >> 21 | (b & 0x3ff) << 11, b >> 10]
+    }
+}
+
+/// Triangles `first ..` up to the next run's `first` have material `material`.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Pod, Zeroable)]
+pub struct MaterialRun {
+    /// The run's first triangle.
+    pub first: u32,
     /// Material index.
     pub material: u32,
+}
+
+/// The runs of `materials`, triangle by triangle.
+pub fn material_runs(materials: impl IntoIterator<Item = u32>) -> Vec<MaterialRun> {
+    let mut runs: Vec<MaterialRun> = Vec::new();
+    for (t, m) in materials.into_iter().enumerate() {
+        if runs.last().is_none_or(|r| r.material != m) {
+            runs.push(MaterialRun {
+                first: t as u32,
+                material: m,
+            });
+        }
+    }
+    runs
 }
 
 /// A triangle's corner 0 and its two edges, as the intersection test uses them.
@@ -268,6 +318,8 @@ pub struct GeometryChunk<'a> {
     pub vertices: &'a [[f32; 3]],
     /// Triangles.
     pub tris: &'a [TriGeom],
+    /// Where each material's run of triangles starts, ascending from triangle 0.
+    pub material_runs: &'a [MaterialRun],
     /// Each triangle's attribute record, when only some have one; else empty.
     pub attr_index: &'a [u32],
     /// Attributes.
@@ -280,6 +332,7 @@ pub fn encode(
     nodes: &[BvhNode],
     vertices: &[[f32; 3]],
     tris: &[TriGeom],
+    material_runs: &[MaterialRun],
     attr_index: &[u32],
     attrs: &[TriAttr],
 ) -> Vec<u8> {
@@ -288,6 +341,7 @@ pub fn encode(
             + size_of_val(nodes)
             + size_of_val(vertices)
             + size_of_val(tris)
+            + size_of_val(material_runs)
             + size_of_val(attr_index)
             + size_of_val(attrs),
     );
@@ -295,6 +349,7 @@ pub fn encode(
     out.extend_from_slice(bytemuck::cast_slice(nodes));
     out.extend_from_slice(bytemuck::cast_slice(vertices));
     out.extend_from_slice(bytemuck::cast_slice(tris));
+    out.extend_from_slice(bytemuck::cast_slice(material_runs));
     out.extend_from_slice(bytemuck::cast_slice(attr_index));
     out.extend_from_slice(bytemuck::cast_slice(attrs));
     out
@@ -357,7 +412,8 @@ fn indices_in_range(
     };
     let mut highest = 0u32;
     for t in tris {
-        highest = highest.max(t.v[0]).max(t.v[1]).max(t.v[2]);
+        let [a, b, c] = t.v();
+        highest = highest.max(a).max(b).max(c);
     }
     let mut bad_attr = false;
     for &a in attr_index {
@@ -375,6 +431,7 @@ impl<'a> GeometryChunk<'a> {
             nodes,
             vertices,
             tris,
+            material_runs,
             attr_index,
             attrs,
         } = chunk;
@@ -388,6 +445,24 @@ impl<'a> GeometryChunk<'a> {
             return Err(
                 "geometry chunk has triangles but no BVH, or a BVH but no triangles".into(),
             );
+        }
+        if vertices.len() > MAX_VERTICES {
+            return Err(format!(
+                "geometry chunk has {} vertices (at most {MAX_VERTICES})",
+                vertices.len()
+            ));
+        }
+        let runs_ascend = material_runs.windows(2).all(|w| w[0].first < w[1].first);
+        let runs_cover = match (material_runs.first(), material_runs.last()) {
+            (Some(first), Some(last)) => first.first == 0 && (last.first as usize) < tris.len(),
+            _ => tris.is_empty(),
+        };
+        if !(runs_ascend && runs_cover) {
+            return Err(format!(
+                "geometry chunk of {} triangles has material runs that do not start at \
+                 triangle 0 and ascend within the triangles",
+                tris.len()
+            ));
         }
         let (t, i, a) = (tris.len(), attr_index.len(), attrs.len());
         if !(i == t || (i == 0 && (a == 0 || a == t))) {
@@ -427,7 +502,7 @@ impl<'a> GeometryChunk<'a> {
             }
             if let Some(i) = tris
                 .iter()
-                .flat_map(|t| t.v)
+                .flat_map(|t| t.v())
                 .find(|&i| i as usize >= vertices.len())
             {
                 return Err(format!(
@@ -461,6 +536,12 @@ impl<'a> GeometryChunk<'a> {
         let vertices =
             section::<[f32; 3]>(payload, &mut at, header.vertex_count as usize, "vertices")?;
         let tris = section::<TriGeom>(payload, &mut at, header.tri_count as usize, "triangles")?;
+        let material_runs = section::<MaterialRun>(
+            payload,
+            &mut at,
+            header.material_run_count as usize,
+            "material runs",
+        )?;
         let attr_index = section::<u32>(
             payload,
             &mut at,
@@ -473,6 +554,7 @@ impl<'a> GeometryChunk<'a> {
             nodes,
             vertices,
             tris,
+            material_runs,
             attr_index,
             attrs,
         };
@@ -489,14 +571,22 @@ impl<'a> GeometryChunk<'a> {
         }
     }
 
+    /// Triangle `tri`'s material: that of the last run starting at or before it.
+    #[inline]
+    pub fn material(&self, tri: u32) -> u32 {
+        let run = self.material_runs.partition_point(|r| r.first <= tri);
+        self.material_runs[run.saturating_sub(1)].material
+    }
+
     /// Triangle `tri`'s corner 0 and edges.
     #[inline(always)]
     pub fn corners(&self, tri: &TriGeom) -> Corners {
-        let p0 = Vec3::from(self.vertices[tri.v[0] as usize]);
+        let [v0, v1, v2] = tri.v();
+        let p0 = Vec3::from(self.vertices[v0 as usize]);
         Corners {
             p0,
-            e1: Vec3::from(self.vertices[tri.v[1] as usize]) - p0,
-            e2: Vec3::from(self.vertices[tri.v[2] as usize]) - p0,
+            e1: Vec3::from(self.vertices[v1 as usize]) - p0,
+            e2: Vec3::from(self.vertices[v2 as usize]) - p0,
         }
     }
 
@@ -855,9 +945,11 @@ mod tests {
             node_count: 3,
             vertex_count: 4,
             attr_index_count: 2,
+            material_run_count: 1,
             bvh_scale: [1e-4; 3],
             ..Default::default()
         };
+        let runs = [MaterialRun::default()];
         let nodes = [
             BvhNode::new([0; 3], [9; 3], 1, 0),
             BvhNode::new([0; 3], [9; 3], 0, 1),
@@ -869,13 +961,15 @@ mod tests {
             [0.0, 1.0, 0.0],
             [1.0, 1.0, 0.0],
         ];
-        let tri = |v: [u32; 3]| TriGeom { v, material: 0 };
+        let tri = TriGeom::new;
         let tris = [tri([0, 1, 2]), tri([1, 3, 2])];
         let attr_index = [NO_ATTR, 0];
         let attrs = [TriAttr::default()];
         let parse_with = |nodes: &[BvhNode], tris: &[TriGeom], attr_index: &[u32]| {
-            GeometryChunk::parse(&encode(&header, nodes, &vertices, tris, attr_index, &attrs))
-                .map(|_| ())
+            GeometryChunk::parse(&encode(
+                &header, nodes, &vertices, tris, &runs, attr_index, &attrs,
+            ))
+            .map(|_| ())
         };
         let parse = |nodes: &[BvhNode], tris: &[TriGeom]| parse_with(nodes, tris, &attr_index);
         parse(&nodes, &tris).unwrap();
@@ -911,8 +1005,16 @@ mod tests {
                 attr_count,
                 ..header
             };
-            GeometryChunk::parse(&encode(&header, &nodes, &vertices, &tris, &[], attrs))
-                .map(|g| (0..2).map(|t| g.attr(t).is_some()).collect::<Vec<_>>())
+            GeometryChunk::parse(&encode(
+                &header,
+                &nodes,
+                &vertices,
+                &tris,
+                &runs,
+                &[],
+                attrs,
+            ))
+            .map(|g| (0..2).map(|t| g.attr(t).is_some()).collect::<Vec<_>>())
         };
         assert_eq!(unindexed(0, &[]).unwrap(), [false, false]);
         let two = [TriAttr::default(); 2];
@@ -937,15 +1039,14 @@ mod tests {
             node_count: 1,
             vertex_count: 3,
             attr_index_count,
+            material_run_count: 1,
             bvh_scale: [1e-4; 3],
             ..Default::default()
         };
+        let runs = [MaterialRun::default()];
         let nodes = [BvhNode::new([0; 3], [9; 3], 0, 3)];
         let vertices = [[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]];
-        let tris = [TriGeom {
-            v: [0, 1, 2],
-            material: 0,
-        }; 3];
+        let tris = [TriGeom::new([0, 1, 2]); 3];
         let flags = |payload: &[u8]| {
             let g = GeometryChunk::parse(payload).unwrap();
             (0..3)
@@ -957,6 +1058,7 @@ mod tests {
             &nodes,
             &vertices,
             &tris,
+            &runs,
             &[1, NO_ATTR, 0],
             &[record(5), record(6)],
         );
@@ -966,6 +1068,7 @@ mod tests {
             &nodes,
             &vertices,
             &tris,
+            &runs,
             &[],
             &[record(1), record(2), record(3)],
         );
@@ -982,6 +1085,62 @@ mod tests {
         ] {
             let n = BvhNode::new([1, 2, 3], [4, 5, 6], first, prims);
             assert_eq!((n.first(), n.prim_count()), (first, prims));
+        }
+    }
+
+    #[test]
+    fn packed_vertex_indices_round_trip() {
+        let top = MAX_VERTICES as u32 - 1;
+        for v in [
+            [0, 0, 0],
+            [1, 2, 3],
+            [top, 0, top],
+            [0, top, 0],
+            [top; 3],
+            [2047, 2048, 1 << 20],
+        ] {
+            let t = TriGeom::new(v);
+            assert_eq!(t.v(), v);
+            assert_eq!(t.packed[1] >> 31, 0, "{v:?}: the spare bit is zero");
+        }
+    }
+
+    /// A triangle takes the material of the last run starting at or before it; runs that do
+    /// not start at triangle 0, do not ascend or start past the last triangle are refused.
+    #[test]
+    fn a_triangle_finds_its_material_in_the_runs() {
+        let runs = material_runs([4, 4, 7, 7, 7, 4, 9]);
+        let first = |r: &[MaterialRun]| r.iter().map(|r| (r.first, r.material)).collect::<Vec<_>>();
+        assert_eq!(first(&runs), [(0, 4), (2, 7), (5, 4), (6, 9)]);
+        let tris = [TriGeom::new([0, 1, 2]); 7];
+        let nodes = [BvhNode::new([0; 3], [9; 3], 0, 7)];
+        let vertices = [[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]];
+        let chunk = |runs: &[MaterialRun]| {
+            let header = GeomHeader {
+                magic: GEOM_MAGIC,
+                version: GEOM_VERSION,
+                tri_count: 7,
+                node_count: 1,
+                vertex_count: 3,
+                material_run_count: runs.len() as u32,
+                bvh_scale: [1e-4; 3],
+                ..Default::default()
+            };
+            encode(&header, &nodes, &vertices, &tris, runs, &[], &[])
+        };
+        let payload = chunk(&runs);
+        let g = GeometryChunk::parse(&payload).unwrap();
+        let materials: Vec<u32> = (0..7).map(|t| g.material(t)).collect();
+        assert_eq!(materials, [4, 4, 7, 7, 7, 4, 9]);
+        let run = |first, material| MaterialRun { first, material };
+        for bad in [
+            vec![],
+            vec![run(1, 4)],
+            vec![run(0, 4), run(3, 5), run(3, 6)],
+            vec![run(0, 4), run(7, 5)],
+        ] {
+            let err = GeometryChunk::parse(&chunk(&bad)).unwrap_err();
+            assert!(err.contains("material runs"), "{bad:?}: {err}");
         }
     }
 }

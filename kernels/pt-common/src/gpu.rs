@@ -60,7 +60,7 @@ pub fn shading_params(s: &crate::integrator::Shading) -> Vec<u32> {
 
 #[cfg(test)]
 mod tests {
-    use crate::geometry::{BvhNode, GeomHeader, TriAttr, TriGeom};
+    use crate::geometry::{BvhNode, GeomHeader, MaterialRun, TriAttr, TriGeom};
     use crate::items::{ControlMsg, HitItem, RayItem, ShadowItem};
     use std::mem::{offset_of, size_of};
 
@@ -84,8 +84,10 @@ mod tests {
         assert_eq!(offset_of!(BvhNode, link) / 4, 3);
         assert_eq!(offset_of!(GeomHeader, vertex_count) / 4, 5);
         assert_eq!(words::<[f32; 3]>(), 3);
-        assert_eq!(words::<TriGeom>(), 4);
-        assert_eq!(offset_of!(TriGeom, material) / 4, 3);
+        assert_eq!(words::<TriGeom>(), 2);
+        assert_eq!(words::<MaterialRun>(), 2);
+        assert_eq!(offset_of!(MaterialRun, material) / 4, 1);
+        assert_eq!(offset_of!(GeomHeader, material_run_count) / 4, 7);
         assert_eq!(offset_of!(GeomHeader, attr_count) / 4, 3);
         assert_eq!(offset_of!(GeomHeader, attr_index_count) / 4, 6);
         assert_eq!(words::<TriAttr>(), 17);

@@ -129,7 +129,7 @@ pub fn make_hit(item: &RayItem, chunk: &GeometryChunk<'_>, hit: &Hit) -> HitItem
         ray,
         path: item.path,
         ng: ng.into(),
-        material: tri.material,
+        material: chunk.material(hit.tri),
         ns: ns.into(),
         reserved4: 0,
         uv,

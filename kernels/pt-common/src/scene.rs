@@ -6,8 +6,8 @@ use serde::{Deserialize, Serialize};
 
 /// Version of the preprocessed scene: this section's layout and the chunk formats it names
 /// (2: geometry chunks whose triangles index a vertex table; 3: their BVH boxes quantized to
-/// 16 bits).
-pub const SCENE_FORMAT: u32 = 6;
+/// 16 bits; 7: vertex indices packed in 21 bits, materials in runs).
+pub const SCENE_FORMAT: u32 = 7;
 
 /// A pinhole camera.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]

@@ -8,7 +8,8 @@
 const GEOM_HEADER_WORDS: u32 = 24u;
 const NODE_WORDS: u32 = 4u;
 const VERTEX_WORDS: u32 = 3u;
-const TRI_WORDS: u32 = 4u;
+const TRI_WORDS: u32 = 2u;
+const RUN_WORDS: u32 = 2u;
 const ATTR_WORDS: u32 = 17u;
 const NO_ATTR: u32 = 0xffffffffu;
 const ATTR_NORMALS: u32 = 1u;
@@ -24,6 +25,7 @@ fn attr_count() -> u32 { return chunk[3]; }
 fn node_count() -> u32 { return chunk[4]; }
 fn vertex_count() -> u32 { return chunk[5]; }
 fn attr_index_count() -> u32 { return chunk[6]; }
+fn material_run_count() -> u32 { return chunk[7]; }
 fn cell_min() -> vec3<f32> { return cv3(8u); }
 fn cell_max() -> vec3<f32> { return cv3(12u); }
 fn bvh_origin() -> vec3<f32> { return cv3(16u); }
@@ -31,7 +33,8 @@ fn bvh_scale() -> vec3<f32> { return cv3(20u); }
 fn node_base(n: u32) -> u32 { return GEOM_HEADER_WORDS + n * NODE_WORDS; }
 fn vertex_base(v: u32) -> u32 { return GEOM_HEADER_WORDS + node_count() * NODE_WORDS + v * VERTEX_WORDS; }
 fn tri_base(t: u32) -> u32 { return vertex_base(vertex_count()) + t * TRI_WORDS; }
-fn attr_index_base() -> u32 { return tri_base(tri_count()); }
+fn run_base(r: u32) -> u32 { return tri_base(tri_count()) + r * RUN_WORDS; }
+fn attr_index_base() -> u32 { return run_base(material_run_count()); }
 fn attr_base(a: u32) -> u32 { return attr_index_base() + attr_index_count() + a * ATTR_WORDS; }
 
 // `GeometryChunk::attr`: triangle t's attribute record, or NO_ATTR.
@@ -44,10 +47,29 @@ fn attr_of(t: u32) -> u32 {
 // A triangle's corner 0 and edges, as `GeometryChunk::corners`.
 struct Corners { p0: vec3<f32>, e1: vec3<f32>, e2: vec3<f32> }
 
-fn corners(t: u32) -> Corners {
+// `TriGeom::v`: the three 21-bit vertex indices of triangle t.
+fn tri_vertices(t: u32) -> vec3<u32> {
     let b = tri_base(t);
-    let p0 = cv3(vertex_base(chunk[b]));
-    return Corners(p0, cv3(vertex_base(chunk[b + 1u])) - p0, cv3(vertex_base(chunk[b + 2u])) - p0);
+    let w0 = chunk[b];
+    let w1 = chunk[b + 1u];
+    return vec3<u32>(w0 & 0x1fffffu, (w0 >> 21u) | ((w1 & 0x3ffu) << 11u), w1 >> 10u);
+}
+
+fn corners(t: u32) -> Corners {
+    let v = tri_vertices(t);
+    let p0 = cv3(vertex_base(v.x));
+    return Corners(p0, cv3(vertex_base(v.y)) - p0, cv3(vertex_base(v.z)) - p0);
+}
+
+// `GeometryChunk::material`: the material of the last run starting at or before triangle t.
+fn tri_material(t: u32) -> u32 {
+    var lo = 0u;
+    var hi = material_run_count();
+    while lo < hi {
+        let mid = (lo + hi) / 2u;
+        if chunk[run_base(mid)] <= t { lo = mid + 1u; } else { hi = mid; }
+    }
+    return chunk[run_base(max(lo, 1u) - 1u) + 1u];
 }
 
 // Entry and exit distances through a box, as `geometry::slab`.

@@ -18,7 +18,6 @@ fn escaped(i: u32, src: u32) {
 
 // `integrator::make_hit`.
 fn write_hit(i: u32, src: u32, org: vec3<f32>, dir: vec3<f32>, h: Closest) {
-    let tb = tri_base(h.tri);
     let c = corners(h.tri);
     let e1 = c.e1;
     let e2 = c.e2;
@@ -53,7 +52,7 @@ fn write_hit(i: u32, src: u32, org: vec3<f32>, dir: vec3<f32>, h: Closest) {
     copy_in(o, src, RAY_ITEM_WORDS);
     put_f(o + 7u, h.t);
     put_v3(o + 16u, ng);
-    put_u(o + 19u, chunk[tb + 3u]);
+    put_u(o + 19u, tri_material(h.tri));
     put_v3(o + 20u, ns);
     put_u(o + 23u, 0u);
     put_f(o + 24u, uv.x);
