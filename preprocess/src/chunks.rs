@@ -47,22 +47,30 @@ pub struct ChunkTri {
     pub attr: Option<TriAttr>,
 }
 
-/// Chunks of more triangles than this take leaves of up to four triangles instead of two.
+/// Chunks of more triangles than this take larger leaves (see [`bvh_params`]).
 const LARGE_CHUNK_TRIANGLES: usize = 65536;
 
 /// The BVH builder's settings for a chunk of `count` triangles: reinsertion (the pass that
 /// repairs PLOC's poorest subtrees, the big quality win on scenes of large overlapping
 /// triangles such as the Cornell box) over the whole tree for small chunks, capped at about
 /// 64K candidate nodes for large ones so preprocessing time stays linear; leaves of at most
-/// two triangles in small chunks and four in large ones. Large chunks are what out-of-core
-/// scenes are made of, and their bytes are read again and again: four per leaf needs about
-/// 45 % fewer nodes (on a generated 4M-triangle scene 0.64 instead of 1.16 nodes per triangle),
-/// with no measurable cost on the 69K-triangle bunny-in-box, while on the Cornell box two per
-/// leaf is 5-10 % faster.
+/// two triangles in small chunks, and in large ones up to eight, with the collapse pass
+/// pricing a node visit at twice obvhs's default so that it makes them. Large chunks are
+/// what out-of-core scenes are made of, and their bytes are read again and again: on a
+/// generated 4M-triangle scene they take 0.35 nodes per triangle, against 0.65 with up to
+/// four per leaf and 1.16 with two, and the chunks 0.81x the bytes of four per leaf
+/// (docs/benchmarks.md, "Larger leaves in large chunks"); while on the Cornell box two per
+/// leaf is 5-10 % faster than four.
 fn bvh_params(count: usize) -> BvhBuildParams {
     let mut params = BvhBuildParams::medium_build();
-    params.max_prims_per_leaf = if count > LARGE_CHUNK_TRIANGLES { 4 } else { 2 };
     params.reinsertion_batch_ratio = (65536.0 / count as f32).clamp(0.05, 1.0);
+    if count > LARGE_CHUNK_TRIANGLES {
+        params.max_prims_per_leaf = 8;
+        params.collapse_traversal_cost =
+            2.0 * BvhBuildParams::medium_build().collapse_traversal_cost;
+    } else {
+        params.max_prims_per_leaf = 2;
+    }
     params
 }
 

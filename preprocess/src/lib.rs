@@ -28,7 +28,7 @@ pub use build::{preprocess, Options, Split, Summary};
 /// builder setting, a layout change): caches of preprocessed scenes key on it, so they are
 /// rebuilt rather than reused. (They key on [`SCENE_FORMAT`] as well, so a format change
 /// alone is enough.)
-pub const OUTPUT_REVISION: u32 = 9;
+pub const OUTPUT_REVISION: u32 = 10;
 
 pub use pt_common::scene::SCENE_FORMAT;
 pub use writer::{PreprocessError, StaticDataWriter};
