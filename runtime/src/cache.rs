@@ -16,7 +16,7 @@
 use crate::error::{Error, Result};
 use crate::static_data::{ChunkData, StaticData};
 use parking_lot::{Condvar, Mutex};
-use std::sync::atomic::{AtomicU64, Ordering::Relaxed};
+use std::sync::atomic::{AtomicU64, AtomicU8, Ordering::Relaxed};
 use std::sync::Arc;
 use std::time::Instant;
 
@@ -38,6 +38,21 @@ enum Slot {
     Loading,
     Resident(Arc<ChunkData>),
 }
+
+impl Slot {
+    /// The value [`Cache::located`] mirrors this slot as.
+    fn location(&self) -> u8 {
+        match self {
+            Slot::Absent => ABSENT,
+            Slot::Loading => LOADING,
+            Slot::Resident(_) => RESIDENT,
+        }
+    }
+}
+
+const ABSENT: u8 = 0;
+const LOADING: u8 = 1;
+const RESIDENT: u8 = 2;
 
 struct Entry {
     slot: Slot,
@@ -85,6 +100,9 @@ pub enum PrefetchRoom {
     /// allows it when the processors are about to run out of work in RAM:
     /// `storage.prefetch_when_dry`).
     LighterChunks,
+    /// Chunks with no more pending items than the prefetched one (the engine allows it when
+    /// a processor has no work in RAM: `storage.read_ahead_when_idle`).
+    NoMoreWork,
 }
 
 /// See [`PrefetchRoom::LighterChunks`].
@@ -97,6 +115,9 @@ pub struct Cache {
     state: Mutex<CacheState>,
     changed: Condvar,
     pending: Vec<AtomicU64>,
+    /// Per chunk: where its slot is (`ABSENT`, `LOADING`, `RESIDENT`), written under the
+    /// state lock with the slot, so that the scheduler reads residency without the lock.
+    located: Vec<AtomicU8>,
     /// Per chunk: the GPU holding it, or `NO_GPU`.
     gpu_owner: Vec<std::sync::atomic::AtomicU32>,
     hits: AtomicU64,
@@ -182,6 +203,7 @@ impl Cache {
             }),
             changed: Condvar::new(),
             pending: (0..n).map(|_| AtomicU64::new(0)).collect(),
+            located: (0..n).map(|_| AtomicU8::new(ABSENT)).collect(),
             gpu_owner: (0..n)
                 .map(|_| std::sync::atomic::AtomicU32::new(NO_GPU))
                 .collect(),
@@ -212,19 +234,18 @@ impl Cache {
     pub fn residency(&self, chunk: u32) -> Residency {
         let owner = self.gpu_owner[chunk as usize].load(Relaxed);
         let gpu = (owner != NO_GPU).then_some(owner);
-        let s = self.state.lock();
-        let r = match s.entries[chunk as usize].slot {
-            Slot::Absent => Residency::default(),
-            Slot::Loading => Residency {
-                loading: true,
-                ..Residency::default()
-            },
-            Slot::Resident(_) => Residency {
-                ram: true,
-                ..Residency::default()
-            },
-        };
-        Residency { gpu, ..r }
+        let at = self.located[chunk as usize].load(Relaxed);
+        Residency {
+            ram: at == RESIDENT,
+            loading: at == LOADING,
+            gpu,
+        }
+    }
+
+    /// Puts `slot` in entry `i` and mirrors where that leaves the chunk in `located`.
+    fn set_slot(&self, s: &mut CacheState, i: usize, slot: Slot) {
+        self.located[i].store(slot.location(), Relaxed);
+        s.entries[i].slot = slot;
     }
 
     /// Records which GPU's tier holds `chunk` (`None`: no GPU's).
@@ -272,7 +293,7 @@ impl Cache {
                     }
                     s.used += need;
                     self.peak.fetch_max(s.used, Relaxed);
-                    s.entries[i].slot = Slot::Loading;
+                    self.set_slot(&mut s, i, Slot::Loading);
                     self.misses.fetch_add(1, Relaxed);
                     drop(s);
                     let started = Instant::now();
@@ -284,8 +305,8 @@ impl Cache {
                     match loaded {
                         Ok(data) => {
                             let data = Arc::new(data);
+                            self.set_slot(&mut s, i, Slot::Resident(data.clone()));
                             let e = &mut s.entries[i];
-                            e.slot = Slot::Resident(data.clone());
                             e.pins += 1;
                             e.last_use = now;
                             drop(s);
@@ -298,7 +319,7 @@ impl Cache {
                             });
                         }
                         Err(err) => {
-                            s.entries[i].slot = Slot::Absent;
+                            self.set_slot(&mut s, i, Slot::Absent);
                             s.used -= need;
                             drop(s);
                             self.changed.notify_all();
@@ -333,6 +354,7 @@ impl Cache {
             PrefetchRoom::Free => None,
             PrefetchRoom::Idle => Some(0),
             PrefetchRoom::LighterChunks => Some((pending - 1) / LIGHTER),
+            PrefetchRoom::NoMoreWork => Some(pending),
         };
         if s.used + need > self.budget
             && !evictable.is_some_and(|most| self.evict_for(&mut s, need, most))
@@ -341,7 +363,7 @@ impl Cache {
         }
         s.used += need;
         self.peak.fetch_max(s.used, Relaxed);
-        s.entries[i].slot = Slot::Loading;
+        self.set_slot(&mut s, i, Slot::Loading);
         self.misses.fetch_add(1, Relaxed);
         self.prefetches.fetch_add(1, Relaxed);
         self.prefetching.fetch_add(1, Relaxed);
@@ -367,15 +389,14 @@ impl Cache {
         let mut s = self.state.lock();
         s.clock += 1;
         let now = s.clock;
-        let e = &mut s.entries[i];
         match loaded {
             Ok(data) => {
-                e.slot = Slot::Resident(Arc::new(data));
-                e.last_use = now;
+                self.set_slot(&mut s, i, Slot::Resident(Arc::new(data)));
+                s.entries[i].last_use = now;
             }
             Err(err) => {
                 tracing::debug!("prefetch of chunk {chunk} failed: {err}");
-                e.slot = Slot::Absent;
+                self.set_slot(&mut s, i, Slot::Absent);
                 s.used -= need;
             }
         }
@@ -408,7 +429,7 @@ impl Cache {
             if s.used + need <= self.budget {
                 break;
             }
-            s.entries[j].slot = Slot::Absent;
+            self.set_slot(s, j, Slot::Absent);
             s.used -= self.data.chunks[j].resident_bytes();
             self.evictions.fetch_add(1, Relaxed);
             self.prefetch_evictions.fetch_add(1, Relaxed);
@@ -426,7 +447,7 @@ impl Cache {
             .min_by_key(|(i, e)| (self.pending[*i].load(Relaxed), e.last_use))
             .map(|(i, _)| i);
         let Some(v) = victim else { return false };
-        s.entries[v].slot = Slot::Absent;
+        self.set_slot(s, v, Slot::Absent);
         s.used -= self.data.chunks[v].resident_bytes();
         self.evictions.fetch_add(1, Relaxed);
         true
@@ -613,6 +634,35 @@ pub(crate) mod tests {
         assert_eq!(cache.prefetching(), 1);
         cache.finish_prefetch(2);
         assert!(cache.residency(2).ram && cache.prefetching() == 0);
+        drop(pinned);
+    }
+
+    #[test]
+    fn an_idle_read_ahead_evicts_only_chunks_with_no_more_work_than_it() {
+        let dir = write_chunks("no-more-work", &[100, 100, 100, 100]);
+        let data = Arc::new(StaticData::open(&dir).unwrap());
+        let one = data.chunks[0].resident_bytes();
+        let cache = Cache::new(data, 2 * one).unwrap();
+        let pinned = cache.acquire(0).unwrap();
+        drop(cache.acquire(1).unwrap());
+        cache.set_pending(1, 5);
+        // Chunk 1 has more pending items than chunk 2 would bring: it stays.
+        cache.set_pending(2, 4);
+        assert!(!cache.begin_prefetch(2, PrefetchRoom::NoMoreWork));
+        assert!(cache.residency(1).ram && !cache.residency(2).loading);
+        // As many: it goes, and the pinned chunk 0 stays however little work it has.
+        cache.set_pending(2, 5);
+        assert!(cache.begin_prefetch(2, PrefetchRoom::NoMoreWork));
+        assert!(cache.residency(2).loading && !cache.residency(1).ram && cache.residency(0).ram);
+        // Reserved room counts: with chunk 2 in flight and chunk 0 pinned, a second read
+        // ahead finds nothing to evict.
+        cache.set_pending(3, 9);
+        assert!(!cache.begin_prefetch(3, PrefetchRoom::NoMoreWork));
+        cache.finish_prefetch(2);
+        assert!(cache.residency(2).ram && cache.prefetching() == 0);
+        let s = cache.stats();
+        assert_eq!((s.prefetches, s.prefetch_evictions), (1, 1));
+        assert!(s.peak_resident_bytes <= 2 * one);
         drop(pinned);
     }
 

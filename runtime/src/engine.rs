@@ -740,7 +740,14 @@ impl Shared<'_> {
     fn io_thread(&self, rx: Receiver<u32>) {
         loop {
             match rx.recv_timeout(std::time::Duration::from_millis(20)) {
-                Ok(chunk) => self.cache.finish_prefetch(chunk),
+                Ok(chunk) => {
+                    self.cache.finish_prefetch(chunk);
+                    // The chunk's queues may now be runnable (`S&C`): wake the processors
+                    // waiting for work. Taking the lock first means a processor that found
+                    // nothing before the read finished is already waiting, so it is woken.
+                    drop(self.state.lock());
+                    self.work.notify_all();
+                }
                 Err(crossbeam_channel::RecvTimeoutError::Timeout) => {
                     if self.state.lock().stopped() {
                         break;
@@ -751,19 +758,69 @@ impl Shared<'_> {
         }
     }
 
-    /// Starts reading `chunk` ahead of need, if prefetch is on and the cache has room for
-    /// it (see [`PrefetchRoom`]; `dry`: the processors are about to run out of work in RAM);
-    /// true when the read started.
-    fn prefetch(&self, chunk: u32, dry: bool) -> bool {
+    /// The scheduler's reads ahead of need, for a processor that found `candidates`, with
+    /// `absent` the absent chunks that queued items need (by [`Shared::schedule`]'s keys).
+    ///
+    /// Normally one: the best absent chunk, into free room (or as
+    /// `storage.prefetch_evicts_idle` and `storage.prefetch_when_dry` allow). With
+    /// `storage.read_ahead_when_idle` and nothing for the processor in RAM, the best absent
+    /// chunks up to `storage.io_threads` reads in flight, each making room from chunks with
+    /// no more pending work; their candidates are then tagged T, so the processor waits for a
+    /// read in flight rather than starting one of its own.
+    fn read_ahead(
+        &self,
+        s: &mut State,
+        candidates: &mut [Candidate],
+        absent: &mut [((bool, u64), u32)],
+    ) {
+        let storage = &self.engine.pipeline.storage;
+        let idle = storage.read_ahead_when_idle
+            && !candidates.iter().any(|c| c.tags.c || c.tags.n || c.tags.g);
+        if idle {
+            let mut slots = storage
+                .io_threads
+                .saturating_sub(self.cache.prefetching() as usize);
+            // Several kernels may queue for one chunk: it is read once.
+            absent.sort_unstable();
+            for &(_, chunk) in absent.iter() {
+                if slots == 0 {
+                    break;
+                }
+                if self.prefetch(chunk, PrefetchRoom::NoMoreWork) {
+                    slots -= 1;
+                    s.sweep.visit(chunk);
+                    for c in candidates.iter_mut().filter(|c| c.chunk == Some(chunk)) {
+                        c.tags.t = true;
+                    }
+                }
+            }
+            return;
+        }
+        // The first best, as the scan met them.
+        let Some(&(_, chunk)) = absent.iter().min_by_key(|(key, _)| *key) else {
+            return;
+        };
+        let dry = storage.prefetch_when_dry
+            && self.cache.prefetching() == 0
+            && !candidates
+                .iter()
+                .any(|c| c.tags.class == Class::P && (c.tags.c || c.tags.n || c.tags.t));
+        let room = if dry {
+            PrefetchRoom::LighterChunks
+        } else if storage.prefetch_evicts_idle {
+            PrefetchRoom::Idle
+        } else {
+            PrefetchRoom::Free
+        };
+        if self.prefetch(chunk, room) {
+            s.sweep.visit(chunk);
+        }
+    }
+
+    /// Starts reading `chunk` ahead of need, if prefetch is on and the cache can make `room`
+    /// for it ([`PrefetchRoom`]); true when the read started.
+    fn prefetch(&self, chunk: u32, room: PrefetchRoom) -> bool {
         if let Some(tx) = &self.prefetch {
-            let storage = &self.engine.pipeline.storage;
-            let room = if dry {
-                PrefetchRoom::LighterChunks
-            } else if storage.prefetch_evicts_idle {
-                PrefetchRoom::Idle
-            } else {
-                PrefetchRoom::Free
-            };
             if self.cache.begin_prefetch(chunk, room) {
                 let _ = tx.send(chunk);
                 return true;
@@ -832,9 +889,10 @@ impl Shared<'_> {
         let sweep = (self.engine.pipeline.storage.read_order == scheduler::ReadOrder::Sweep)
             .then_some(s.sweep);
         let chunk_count = self.cache.chunk_count() as u32;
-        // The absent chunk to read ahead: the one with the most queued items, or, when no
-        // queue that needs a read is large, the next in the sweep. Keys order ascending.
-        let mut absent_best: Option<((bool, u64), u32)> = None;
+        // The absent chunks to read ahead, best first: the one with the most queued items, or,
+        // when no queue that needs a read is large, the next in the sweep. Keys order
+        // ascending.
+        let mut absent_queues: Vec<((bool, u64), u32)> = Vec::new();
         for (k, ks) in s.kernels.iter().enumerate() {
             let kernel = &self.engine.kernels[k];
             if ks.disabled || !scheduler::eligible(&kernel.spec, kind, ks.running) {
@@ -858,8 +916,8 @@ impl Shared<'_> {
                         Some(_) if small => (true, sweep_rank as u64),
                         _ => (false, u64::MAX - q.items),
                     };
-                    if absent && absent_best.is_none_or(|(k, _)| key < k) {
-                        absent_best = Some((key, c));
+                    if absent {
+                        absent_queues.push((key, c));
                     }
                 }
                 // Lazy storage access: a small batch is not worth a chunk read while more
@@ -894,16 +952,7 @@ impl Shared<'_> {
                 });
             }
         }
-        if let Some((_, chunk)) = absent_best {
-            let dry = self.engine.pipeline.storage.prefetch_when_dry
-                && self.cache.prefetching() == 0
-                && !candidates
-                    .iter()
-                    .any(|c| c.tags.class == Class::P && (c.tags.c || c.tags.n || c.tags.t));
-            if self.prefetch(chunk, dry) {
-                s.sweep.visit(chunk);
-            }
-        }
+        self.read_ahead(s, &mut candidates, &mut absent_queues);
         let table = &self.engine.tables[kind as usize];
         let (i, category) = scheduler::pick(table, &candidates)?;
         let c = candidates[i];

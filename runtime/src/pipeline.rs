@@ -148,8 +148,9 @@ pub struct Storage {
     /// processors execute.
     #[serde(default = "yes")]
     pub prefetch: bool,
-    /// Threads doing prefetch reads.
-    #[serde(default = "one")]
+    /// Threads doing prefetch reads: how many reads may be in flight besides the
+    /// processors' own.
+    #[serde(default = "four")]
     pub io_threads: usize,
     /// With the RAM budget full, a prefetch may evict resident chunks that no queued item
     /// needs (never a pinned chunk or one with pending work).
@@ -161,6 +162,12 @@ pub struct Storage {
     /// while there is still work in RAM.
     #[serde(default)]
     pub prefetch_when_dry: bool,
+    /// When a processor finds no work in RAM, it starts reads of the next chunks in line on
+    /// the I/O threads (up to `io_threads` in flight), each making room from unpinned chunks
+    /// with no more pending work than it, and then waits for one, instead of reading a single
+    /// chunk itself: the reads a run ends with, mostly for a few paths each, go in parallel.
+    #[serde(default = "yes")]
+    pub read_ahead_when_idle: bool,
     /// A chunk read is split into up to this many segments of at least 1 MiB, read
     /// concurrently; 1 = one sequential read.
     #[serde(default = "eight")]
@@ -179,8 +186,8 @@ fn yes() -> bool {
     true
 }
 
-fn one() -> usize {
-    1
+fn four() -> usize {
+    4
 }
 
 impl Default for Storage {
@@ -189,9 +196,10 @@ impl Default for Storage {
             page_cache: Default::default(),
             mbps: 0.0,
             prefetch: true,
-            io_threads: 1,
+            io_threads: four(),
             prefetch_evicts_idle: false,
             prefetch_when_dry: false,
+            read_ahead_when_idle: true,
             read_segments: eight(),
             read_order: Default::default(),
         }

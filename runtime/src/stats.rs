@@ -177,6 +177,7 @@ pub fn document(
             "io_threads": engine.pipeline.storage.io_threads,
             "prefetch_evicts_idle": engine.pipeline.storage.prefetch_evicts_idle,
             "prefetch_when_dry": engine.pipeline.storage.prefetch_when_dry,
+            "read_ahead_when_idle": engine.pipeline.storage.read_ahead_when_idle,
             "read_segments": engine.pipeline.storage.read_segments,
             "read_order": engine.pipeline.storage.read_order,
         },

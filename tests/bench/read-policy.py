@@ -7,14 +7,20 @@ made, so a policy's cost in extra reads shows next to its effect on time.
 Variants (each a set of `--set` overrides and a thread count):
   default        scaling.py's settings: O_DIRECT reads (storage.page_cache=bypass), each
                  split into up to 8 concurrent segments of at least 1 MiB, prefetch into
-                 free room only, 1 I/O thread, one execution thread per core, small
-                 batches' chunks read in a sweep over chunk ids (storage.read_order=sweep)
+                 free room, 4 I/O threads that a thread with no work in RAM starts reads
+                 ahead on (storage.read_ahead_when_idle), one execution thread per core,
+                 small batches' chunks read in a sweep over chunk ids
+                 (storage.read_order=sweep)
   largest-first  storage.read_order=largest: the absent chunk with the most queued items
                  first, however small (the paper's tie rule)
   evict-idle     storage.prefetch_evicts_idle=true
   evict-idle-io4 the same with storage.io_threads=4
   when-dry       storage.prefetch_when_dry=true: with no full batch left in RAM, a prefetch
                  may evict chunks with under a quarter of its pending items
+  own-reads      storage.read_ahead_when_idle=false, storage.io_threads=1 (the default until
+                 2026-12-16): a thread with no work in RAM reads the chunk it picked itself,
+                 instead of starting up to io_threads reads ahead and waiting for one
+  io8            storage.io_threads=8: up to 8 reads ahead in flight instead of 4
   threads-2x     twice as many execution threads as cores (more demand reads in flight)
   reads-first    the CPU category list with P&!G&!T (start a read) before P&T (wait for a
                  chunk another thread is reading), so threads read different chunks at once
@@ -49,6 +55,8 @@ VARIANTS = {
     "evict-idle": (["storage.prefetch_evicts_idle=true"], CORES),
     "evict-idle-io4": (["storage.prefetch_evicts_idle=true", "storage.io_threads=4"], CORES),
     "when-dry": (["storage.prefetch_when_dry=true"], CORES),
+    "own-reads": (["storage.read_ahead_when_idle=false", "storage.io_threads=1"], CORES),
+    "io8": (["storage.io_threads=8"], CORES),
     "threads-2x": ([], 2 * CORES),
     "reads-first": (['scheduler.cpu=["P&C","S&C","P&N","P&!G&!T","P&T","P&!G","S&N","S&T&!G",'
                      '"~P&N","~P&C&!G","~P&C","S&!G","~P&T&!G","~P&!G","P&G"]'], CORES),

@@ -139,6 +139,42 @@ fn images_are_bit_identical_across_threads_cache_sizes_and_engines() {
         "t2-small-cache.exr",
         &["--threads", "2", "--ram-cache-mb", &one_chunk],
     );
+    // Reads ahead of idle processors (the default) put several reads in flight; without
+    // them each processor reads for itself.
+    let three_chunks = format!("{}", 3.0 * largest);
+    let ahead_stats = dir.join("t2-read-ahead.stats.json");
+    let (_, ahead) = render(
+        "t2-read-ahead.exr",
+        &[
+            "--threads",
+            "2",
+            "--ram-cache-mb",
+            &three_chunks,
+            "--set",
+            "storage.io_threads=3",
+            "--stats",
+            ahead_stats.to_str().unwrap(),
+        ],
+    );
+    let (_, no_ahead) = render(
+        "t2-no-read-ahead.exr",
+        &[
+            "--threads",
+            "2",
+            "--ram-cache-mb",
+            &three_chunks,
+            "--set",
+            "storage.read_ahead_when_idle=false",
+        ],
+    );
+    let stats: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&ahead_stats).unwrap()).unwrap();
+    let cache = &stats["cache"];
+    assert!(
+        cache["prefetch_evictions"].as_u64().unwrap() > 0
+            && stats["storage"]["read_ahead_when_idle"] == true,
+        "with three chunks cached, reads ahead of idle processors evict: {cache}"
+    );
     let (_, incore) = render("incore.exr", &["--threads", "2", "--engine", "incore"]);
     assert!(
         !log.contains("misses 0"),
@@ -150,8 +186,19 @@ fn images_are_bit_identical_across_threads_cache_sizes_and_engines() {
         bits(&small),
         "1 thread, all cached vs 2 threads, one chunk cached"
     );
+    assert_eq!(bits(&base), bits(&ahead), "reads ahead of idle processors");
+    assert_eq!(
+        bits(&base),
+        bits(&no_ahead),
+        "no reads ahead of idle processors"
+    );
     assert_eq!(bits(&base), bits(&incore), "pipeline vs in-core baseline");
-    for other in ["t2-small-cache.exr", "incore.exr"] {
+    for other in [
+        "t2-small-cache.exr",
+        "t2-read-ahead.exr",
+        "t2-no-read-ahead.exr",
+        "incore.exr",
+    ] {
         assert!(
             std::fs::read(dir.join("t1.exr")).unwrap() == std::fs::read(dir.join(other)).unwrap(),
             "EXR file bytes of {other}"
