@@ -377,8 +377,8 @@ impl Cache {
 
     /// Reads a chunk [`Cache::begin_prefetch`] reserved and makes it resident (unpinned). A
     /// failed read leaves it absent: the task that needs it reads it again and reports the
-    /// error.
-    pub fn finish_prefetch(&self, chunk: u32) {
+    /// error. The bytes read, or `None` when the read failed.
+    pub fn finish_prefetch(&self, chunk: u32) -> Option<u64> {
         let i = chunk as usize;
         let need = self.data.chunks[i].resident_bytes();
         let started = Instant::now();
@@ -389,20 +389,23 @@ impl Cache {
         let mut s = self.state.lock();
         s.clock += 1;
         let now = s.clock;
-        match loaded {
+        let read = match loaded {
             Ok(data) => {
                 self.set_slot(&mut s, i, Slot::Resident(Arc::new(data)));
                 s.entries[i].last_use = now;
+                Some(need)
             }
             Err(err) => {
                 tracing::debug!("prefetch of chunk {chunk} failed: {err}");
                 self.set_slot(&mut s, i, Slot::Absent);
                 s.used -= need;
+                None
             }
-        }
+        };
         self.prefetching.fetch_sub(1, Relaxed);
         drop(s);
         self.changed.notify_all();
+        read
     }
 
     /// Evicts unpinned resident chunks with at most `most_pending` pending items, fewest first

@@ -368,7 +368,7 @@ impl Engine {
                     let shared = &shared;
                     std::thread::Builder::new()
                         .name(format!("io-{t}"))
-                        .spawn_scoped(scope, move || shared.io_thread(rx))
+                        .spawn_scoped(scope, move || shared.io_thread(t as u32, rx))
                         .expect("spawn I/O thread");
                 }
             }
@@ -434,9 +434,14 @@ impl Engine {
             "bytes_read": read,
             "peak_file_bytes": peak,
         });
+        let io_threads = if prefetch {
+            self.pipeline.storage.io_threads
+        } else {
+            0
+        };
         let trace = shared
             .trace
-            .map(|t| crate::stats::trace_document(self, t.into_inner()));
+            .map(|t| crate::stats::trace_document(self, io_threads, t.into_inner()));
         tracing::info!(wall_seconds = wall, "run finished");
         Ok(RunReport {
             stats,
@@ -736,12 +741,17 @@ impl Shared<'_> {
         self.work.notify_all();
     }
 
-    /// Reads the chunks the scheduler asks to prefetch until the run stops.
-    fn io_thread(&self, rx: Receiver<u32>) {
+    /// I/O thread `t`: reads the chunks the scheduler asks to prefetch until the run stops.
+    fn io_thread(&self, t: u32, rx: Receiver<u32>) {
+        let mut events = Vec::new();
         loop {
             match rx.recv_timeout(std::time::Duration::from_millis(20)) {
                 Ok(chunk) => {
-                    self.cache.finish_prefetch(chunk);
+                    let started = Instant::now();
+                    let read = self.cache.finish_prefetch(chunk);
+                    if let (Some(bytes), true) = (read, self.trace.is_some()) {
+                        events.push(TraceEvent::io(t, &self.start, started, chunk, bytes));
+                    }
                     // The chunk's queues may now be runnable (`S&C`): wake the processors
                     // waiting for work. Taking the lock first means a processor that found
                     // nothing before the read finished is already waiting, so it is woken.
@@ -755,6 +765,9 @@ impl Shared<'_> {
                 }
                 Err(crossbeam_channel::RecvTimeoutError::Disconnected) => break,
             }
+        }
+        if let Some(trace) = &self.trace {
+            trace.lock().extend(events);
         }
     }
 

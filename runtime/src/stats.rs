@@ -221,10 +221,9 @@ fn gpu_document(g: &crate::gpu::Gpu) -> Value {
     })
 }
 
-/// One span on a processor's track.
+/// One span on a processor's or an I/O thread's track.
 pub struct TraceEvent {
-    tid: u32,
-    kind: ProcessorKind,
+    track: Track,
     name: String,
     start_us: f64,
     dur_us: f64,
@@ -234,7 +233,45 @@ pub struct TraceEvent {
     bytes: Option<u64>,
 }
 
+/// Whose track a span is on.
+#[derive(Clone, Copy)]
+enum Track {
+    Processor(ProcessorId),
+    /// An I/O thread's (prefetch reads), by index.
+    Io(u32),
+}
+
+impl Track {
+    /// The trace's thread id: CPUs from 0, GPUs from 1000, I/O threads from 2000.
+    fn tid(self) -> u32 {
+        match self {
+            Track::Processor(p) => (p.kind as u32) * 1000 + p.index,
+            Track::Io(t) => 2000 + t,
+        }
+    }
+}
+
 impl TraceEvent {
+    /// A prefetch read of `chunk` (`bytes`) by I/O thread `thread`, from `started` until now.
+    pub fn io(
+        thread: u32,
+        origin: &Instant,
+        started: Instant,
+        chunk: u32,
+        bytes: u64,
+    ) -> TraceEvent {
+        TraceEvent {
+            track: Track::Io(thread),
+            name: "prefetch chunk".to_owned(),
+            start_us: started.duration_since(*origin).as_secs_f64() * 1e6,
+            dur_us: started.elapsed().as_secs_f64() * 1e6,
+            task: 0,
+            chunk: Some(chunk),
+            items: 0,
+            bytes: Some(bytes),
+        }
+    }
+
     /// The same span, recording `bytes` read from storage.
     pub fn with_bytes(mut self, bytes: u64) -> TraceEvent {
         self.bytes = Some(bytes);
@@ -252,8 +289,7 @@ impl TraceEvent {
         items: u64,
     ) -> TraceEvent {
         TraceEvent {
-            tid: p.index,
-            kind: p.kind,
+            track: Track::Processor(p),
             name: name.to_owned(),
             start_us: start.duration_since(*origin).as_secs_f64() * 1e6,
             dur_us: dur.as_secs_f64() * 1e6,
@@ -279,23 +315,40 @@ impl TraceEvent {
     }
 }
 
-/// The Chrome trace-event document: one track (thread) per processor.
-pub fn trace_document(engine: &Engine, mut events: Vec<TraceEvent>) -> Value {
+/// The Chrome trace-event document: one track (thread) per processor, and one per I/O
+/// thread (`io_threads`, 0 when prefetch was off).
+pub fn trace_document(engine: &Engine, io_threads: usize, mut events: Vec<TraceEvent>) -> Value {
     events.sort_by(|a, b| a.start_us.total_cmp(&b.start_us));
-    let tid = |kind: ProcessorKind, index: u32| (kind as u32) * 1000 + index;
-    let mut out: Vec<Value> = (0..engine.cpu_threads as u32)
-        .map(|i| {
-            json!({"name": "thread_name", "ph": "M", "pid": 1, "tid": tid(ProcessorKind::Cpu, i),
-                   "args": {"name": format!("cpu {i}")}})
+    let name = |track: Track, name: String| json!({"name": "thread_name", "ph": "M", "pid": 1, "tid": track.tid(), "args": {"name": name}});
+    let cpu = |index| {
+        Track::Processor(ProcessorId {
+            kind: ProcessorKind::Cpu,
+            index,
         })
+    };
+    let gpu = |index| {
+        Track::Processor(ProcessorId {
+            kind: ProcessorKind::Gpu,
+            index,
+        })
+    };
+    let mut out: Vec<Value> = (0..engine.cpu_threads as u32)
+        .map(|i| name(cpu(i), format!("cpu {i}")))
         .collect();
-    out.extend(engine.gpus.iter().map(|g| {
-        json!({"name": "thread_name", "ph": "M", "pid": 1, "tid": tid(ProcessorKind::Gpu, g.index),
-               "args": {"name": format!("gpu {}: {}", g.index, g.name)}})
-    }));
+    out.extend(
+        engine
+            .gpus
+            .iter()
+            .map(|g| name(gpu(g.index), format!("gpu {}: {}", g.index, g.name))),
+    );
+    out.extend((0..io_threads as u32).map(|t| name(Track::Io(t), format!("io {t}"))));
     out.extend(events.into_iter().map(|e| {
+        let cat = match e.track {
+            Track::Processor(_) => "task",
+            Track::Io(_) => "io",
+        };
         json!({
-            "name": e.name, "cat": "task", "ph": "X", "pid": 1, "tid": tid(e.kind, e.tid),
+            "name": e.name, "cat": cat, "ph": "X", "pid": 1, "tid": e.track.tid(),
             "ts": e.start_us, "dur": e.dur_us,
             "args": match e.bytes {
                 Some(b) => json!({"task": e.task, "chunk": e.chunk, "bytes": b}),

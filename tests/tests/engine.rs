@@ -267,9 +267,33 @@ fn cli_writes_stats_and_a_trace_with_one_track_per_processor() {
     );
     let t: Value = serde_json::from_str(&std::fs::read_to_string(&trace).unwrap()).unwrap();
     let events = t["traceEvents"].as_array().unwrap();
-    let tracks: Vec<&Value> = events.iter().filter(|e| e["ph"] == "M").collect();
-    assert_eq!(tracks.len(), 2);
+    let tracks: Vec<&str> = events
+        .iter()
+        .filter(|e| e["ph"] == "M")
+        .map(|e| e["args"]["name"].as_str().unwrap())
+        .collect();
+    assert_eq!(
+        tracks,
+        ["cpu 0", "cpu 1", "io 0", "io 1", "io 2", "io 3"],
+        "a track per processor and per I/O thread"
+    );
     let spans: Vec<&Value> = events.iter().filter(|e| e["ph"] == "X").collect();
+    let traced_reads: u64 = spans
+        .iter()
+        .filter(|e| e["name"] == "read chunk" || e["name"] == "prefetch chunk")
+        .map(|e| e["args"]["bytes"].as_u64().unwrap())
+        .sum();
+    assert_eq!(
+        traced_reads,
+        s["cache"]["storage_bytes_read"].as_u64().unwrap(),
+        "every storage read is a span, a processor's or an I/O thread's"
+    );
+    assert!(
+        spans
+            .iter()
+            .any(|e| e["name"] == "prefetch chunk" && e["tid"].as_u64().unwrap() >= 2000),
+        "prefetches are on the I/O threads' tracks"
+    );
     assert_eq!(
         spans.iter().filter(|e| e["name"] == "lookup").count() as u64,
         s["kernels"]["lookup"]["cpu"]["tasks"].as_u64().unwrap()

@@ -438,7 +438,7 @@ fn fig6_cache(s: &Spans) -> DrawResult<String> {
 fn fig6_reads(s: &Spans) -> DrawResult<String> {
     let width = (s.end / BINS as f64).max(1e-9);
     let mb = s.binned(
-        |n, _| n == "read chunk",
+        |n, _| n == "read chunk" || n == "prefetch chunk",
         |_, b| b.unwrap_or(0.0) / 1e6 / width,
         true,
     );
@@ -446,7 +446,7 @@ fn fig6_reads(s: &Spans) -> DrawResult<String> {
     line_chart(
         &[("storage reads".into(), bin_centres(s, mb))],
         "seconds",
-        "MB/s read (task reads)",
+        "MB/s read (tasks and prefetches)",
         top.max(1.0),
         s.end,
     )
