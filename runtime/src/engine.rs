@@ -50,6 +50,8 @@ pub struct Engine {
     pub(crate) routes: Vec<Vec<Vec<usize>>>,
     pub(crate) data: Arc<StaticData>,
     pub(crate) tables: [Vec<Category>; 2],
+    /// `tables`, indexed for the scheduler's pick.
+    indexes: [scheduler::CategoryIndex; 2],
     pub(crate) cpu_threads: usize,
     /// GPU processors, one per opened adapter.
     pub(crate) gpus: Vec<Gpu>,
@@ -254,10 +256,11 @@ impl Engine {
                 .map(|c| Category::parse(c).expect("validated"))
                 .collect()
         };
-        let tables = [
+        let tables: [Vec<Category>; 2] = [
             parse(&pipeline.scheduler.cpu),
             parse(&pipeline.scheduler.gpu),
         ];
+        let indexes = tables.each_ref().map(|t| scheduler::CategoryIndex::new(t));
         let n_kernels = kernels.len();
         let cpu_threads = match pipeline.processors.cpu_threads {
             0 => std::thread::available_parallelism().map_or(1, |n| n.get()),
@@ -269,6 +272,7 @@ impl Engine {
             routes,
             data: Arc::new(data),
             tables,
+            indexes,
             cpu_threads,
             gpus,
             progress: Arc::new(Progress::new(n_kernels)),
@@ -966,8 +970,8 @@ impl Shared<'_> {
             }
         }
         self.read_ahead(s, &mut candidates, &mut absent_queues);
-        let table = &self.engine.tables[kind as usize];
-        let (i, category) = scheduler::pick(table, &candidates)?;
+        let index = &self.engine.indexes[kind as usize];
+        let (i, category) = scheduler::pick_indexed(index, &candidates)?;
         let c = candidates[i];
         if let (Some(chunk), false) = (c.chunk, c.tags.n || c.tags.c || c.tags.t || c.tags.g) {
             s.sweep.visit(chunk);

@@ -192,6 +192,61 @@ pub fn categorize(table: &[Category], tags: &Tags) -> usize {
         .unwrap_or(table.len())
 }
 
+/// A category list with the category of every possible tag combination worked out ahead,
+/// so that [`CategoryIndex::categorize`] is one lookup where [`categorize`] tries the list's
+/// categories in turn (the scheduler categorizes every queue on every pick).
+#[derive(Clone, Debug)]
+pub struct CategoryIndex {
+    of: Vec<u16>,
+}
+
+impl CategoryIndex {
+    /// The index of `table` (at most `u16::MAX` categories).
+    pub fn new(table: &[Category]) -> CategoryIndex {
+        let of = (0..COMBINATIONS)
+            .map(|i| {
+                let c = categorize(table, &tags_of_index(i));
+                u16::try_from(c).expect("a category list of at most 65535 entries")
+            })
+            .collect();
+        CategoryIndex { of }
+    }
+
+    /// What [`categorize`] says for `tags` on this index's list.
+    #[inline]
+    pub fn categorize(&self, tags: &Tags) -> usize {
+        self.of[index_of_tags(tags)] as usize
+    }
+}
+
+/// Tag combinations: three classes times five location flags.
+const COMBINATIONS: usize = 3 << 5;
+
+fn index_of_tags(t: &Tags) -> usize {
+    let class = match t.class {
+        Class::P => 0,
+        Class::S => 1,
+        Class::NotP => 2,
+    };
+    class << 5
+        | usize::from(t.n) << 4
+        | usize::from(t.g) << 3
+        | usize::from(t.o) << 2
+        | usize::from(t.c) << 1
+        | usize::from(t.t)
+}
+
+fn tags_of_index(i: usize) -> Tags {
+    Tags {
+        class: [Class::P, Class::S, Class::NotP][i >> 5],
+        n: i & 16 != 0,
+        g: i & 8 != 0,
+        o: i & 4 != 0,
+        c: i & 2 != 0,
+        t: i & 1 != 0,
+    }
+}
+
 /// Constraints no category ordering can express: a kernel without an implementation for
 /// `kind` is never given to it, and a serial kernel already running is not given again.
 pub fn eligible(spec: &KernelSpec, kind: ProcessorKind, running: usize) -> bool {
@@ -264,10 +319,15 @@ impl Sweep {
 
 /// The best candidate and its category index.
 pub fn pick(table: &[Category], candidates: &[Candidate]) -> Option<(usize, usize)> {
+    pick_indexed(&CategoryIndex::new(table), candidates)
+}
+
+/// [`pick`] with the category list's [`CategoryIndex`].
+pub fn pick_indexed(index: &CategoryIndex, candidates: &[Candidate]) -> Option<(usize, usize)> {
     candidates
         .iter()
         .enumerate()
-        .map(|(i, c)| (i, categorize(table, &c.tags)))
+        .map(|(i, c)| (i, index.categorize(&c.tags)))
         .min_by_key(|&(i, cat)| {
             let c = &candidates[i];
             (
@@ -283,6 +343,20 @@ pub fn pick(table: &[Category], candidates: &[Candidate]) -> Option<(usize, usiz
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_category_index_agrees_with_the_list_on_every_tag_combination() {
+        let custom = table(&["S&T&!G", "~P", "P&!C&!T", "N"]);
+        let lists = [table(TABLE1_CPU), table(TABLE1_GPU), custom, Vec::new()];
+        for list in &lists {
+            let index = CategoryIndex::new(list);
+            for i in 0..COMBINATIONS {
+                let tags = tags_of_index(i);
+                assert_eq!(index_of_tags(&tags), i);
+                assert_eq!(index.categorize(&tags), categorize(list, &tags), "{tags:?}");
+            }
+        }
+    }
     use crate::pipeline::{TABLE1_CPU, TABLE1_GPU};
     use outcore_kernel_api::ProcessorSet;
 

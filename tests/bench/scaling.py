@@ -11,8 +11,9 @@ cgroup's max usage), prints Markdown tables and writes every number to a JSON fi
 `outcore report --bench` plots.
 
 Needs root (cgroup v1 memory controller at /sys/fs/cgroup/memory, /proc/sys/vm/drop_caches).
-A baseline run that exceeds BASELINE_FACTOR x outcore's time on the same scene is stopped
-and reported as "more than" that time. `--throttle-mbps` / `--throttle-iops` cap the disk for
+outcore's runs (`--runs`) go round the sizes in turn, so a drift in the machine's speed falls
+on every size alike. A baseline run that exceeds BASELINE_FACTOR x outcore's time on the same
+scene is stopped and reported as "more than" that time. `--throttle-mbps` / `--throttle-iops` cap the disk for
 both engines alike (cgroup v1 blkio), to reproduce a slower storage system such as the
 paper's 220 MB/s RAID on a fast disk. `--read-ahead-kb` sets the disk's read-ahead for the
 runs (restored afterwards): demand paging reads that much around every fault, so a virtual
@@ -288,17 +289,24 @@ def main():
     print("| triangles | chunk data MB | data / limit | engine | wall s | vs outcore | "
           "storage MB read | peak MB |")
     print("|---|---|---|---|---|---|---|---|")
+    # outcore's runs go round the sizes, one run of each per round, so that a drift in the
+    # machine's speed (a shared virtual disk's is large) falls on every size alike and the
+    # ratios between sizes hold.
+    runs_of = {size: [] for size in sizes}
+    for _ in range(a.runs):
+        for size in sizes:
+            r = limited_run(render_cmd(statics[size], "pipeline", a.spp, cache_mb, threads,
+                                       stats, a.in_flight), limit, 24 * 3600)
+            r["rays"] = rays(stats)
+            runs_of[size].append(r)
     for size in sizes:
         static = statics[size]
         db = data_bytes(static)
         row = {"triangles": size, "data_bytes": db}
-        runs = [limited_run(render_cmd(static, "pipeline", a.spp, cache_mb, threads, stats,
-                                       a.in_flight), limit, 24 * 3600)
-                for _ in range(a.runs)]
+        runs = runs_of[size]
         # The run of median time stands for the size; every time is kept.
         ours = sorted(runs, key=lambda r: r["wall_s"])[len(runs) // 2]
         ours["wall_s_runs"] = [r["wall_s"] for r in runs]
-        ours["rays"] = rays(stats)
         base = limited_run(render_cmd(static, "incore", a.spp, cache_mb, threads, stats),
                            limit, max(60.0, a.baseline_factor * ours["wall_s"]))
         row["outcore"], row["incore"] = ours, base
