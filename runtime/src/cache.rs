@@ -7,7 +7,9 @@
 //!   read again, by the others (the scheduler's T tag);
 //! - a pinned chunk (in use by a task) is never evicted; among unpinned chunks the victim is
 //!   the one with the least pending work (queued items that need it), then the least recently
-//!   used, so the cache keeps what the queues are about to ask for.
+//!   used, so the cache keeps what the queues are about to ask for;
+//! - a prefetch never evicts a chunk another prefetch brought in until a task has pinned it,
+//!   so reads ahead cannot evict each other's chunks before their work runs.
 //!
 //! The GPU tier (one `gpu::VramTier` per device) sits above this one: a device uploads a
 //! chunk from here and publishes that it holds it with [`Cache::set_gpu_owner`], which
@@ -58,6 +60,9 @@ struct Entry {
     slot: Slot,
     pins: u32,
     last_use: u64,
+    /// Read ahead and not pinned since: no prefetch evicts it, so reads ahead cannot undo
+    /// each other before their work runs.
+    fresh: bool,
 }
 
 struct CacheState {
@@ -94,15 +99,13 @@ pub struct CacheStats {
 pub enum PrefetchRoom {
     /// Nothing: only free room.
     Free,
-    /// Chunks no queued item needs (`storage.prefetch_evicts_idle`).
+    /// Chunks no queued item needs (`storage.prefetch_evicts_idle`, and the reads ahead of
+    /// `storage.read_ahead_when_idle`).
     Idle,
     /// Chunks with under 1/[`LIGHTER`] of the prefetched chunk's pending items (the engine
     /// allows it when the processors are about to run out of work in RAM:
     /// `storage.prefetch_when_dry`).
     LighterChunks,
-    /// Chunks with no more pending items than the prefetched one (the engine allows it when
-    /// a processor has no work in RAM: `storage.read_ahead_when_idle`).
-    NoMoreWork,
 }
 
 /// See [`PrefetchRoom::LighterChunks`].
@@ -191,6 +194,7 @@ impl Cache {
                 slot: Slot::Absent,
                 pins: 0,
                 last_use: 0,
+                fresh: false,
             })
             .collect();
         Ok(Cache {
@@ -245,6 +249,7 @@ impl Cache {
     /// Puts `slot` in entry `i` and mirrors where that leaves the chunk in `located`.
     fn set_slot(&self, s: &mut CacheState, i: usize, slot: Slot) {
         self.located[i].store(slot.location(), Relaxed);
+        s.entries[i].fresh = false;
         s.entries[i].slot = slot;
     }
 
@@ -273,6 +278,7 @@ impl Cache {
                     let e = &mut s.entries[i];
                     e.pins += 1;
                     e.last_use = now;
+                    e.fresh = false;
                     self.hits.fetch_add(1, Relaxed);
                     return Ok(ChunkGuard {
                         cache: self,
@@ -354,7 +360,6 @@ impl Cache {
             PrefetchRoom::Free => None,
             PrefetchRoom::Idle => Some(0),
             PrefetchRoom::LighterChunks => Some((pending - 1) / LIGHTER),
-            PrefetchRoom::NoMoreWork => Some(pending),
         };
         if s.used + need > self.budget
             && !evictable.is_some_and(|most| self.evict_for(&mut s, need, most))
@@ -393,6 +398,7 @@ impl Cache {
             Ok(data) => {
                 self.set_slot(&mut s, i, Slot::Resident(Arc::new(data)));
                 s.entries[i].last_use = now;
+                s.entries[i].fresh = true;
                 Some(need)
             }
             Err(err) => {
@@ -410,13 +416,14 @@ impl Cache {
 
     /// Evicts unpinned resident chunks with at most `most_pending` pending items, fewest first
     /// and then least recently used, until `need` more bytes fit; evicts nothing and returns
-    /// false when they cannot make room.
+    /// false when they cannot make room. A chunk read ahead and not pinned since is not
+    /// evicted: its work has not run yet.
     fn evict_for(&self, s: &mut CacheState, need: u64, most_pending: u64) -> bool {
         let mut idle: Vec<(u64, u64, usize)> = s
             .entries
             .iter()
             .enumerate()
-            .filter(|&(_, e)| e.pins == 0 && matches!(e.slot, Slot::Resident(_)))
+            .filter(|&(_, e)| e.pins == 0 && !e.fresh && matches!(e.slot, Slot::Resident(_)))
             .map(|(j, e)| (self.pending[j].load(Relaxed), e.last_use, j))
             .filter(|&(pending, _, _)| pending <= most_pending)
             .collect();
@@ -641,32 +648,28 @@ pub(crate) mod tests {
     }
 
     #[test]
-    fn an_idle_read_ahead_evicts_only_chunks_with_no_more_work_than_it() {
-        let dir = write_chunks("no-more-work", &[100, 100, 100, 100]);
+    fn a_chunk_read_ahead_is_not_evicted_by_another_read_ahead_before_its_work_runs() {
+        let dir = write_chunks("fresh", &[100, 100, 100]);
         let data = Arc::new(StaticData::open(&dir).unwrap());
         let one = data.chunks[0].resident_bytes();
-        let cache = Cache::new(data, 2 * one).unwrap();
-        let pinned = cache.acquire(0).unwrap();
-        drop(cache.acquire(1).unwrap());
-        cache.set_pending(1, 5);
-        // Chunk 1 has more pending items than chunk 2 would bring: it stays.
-        cache.set_pending(2, 4);
-        assert!(!cache.begin_prefetch(2, PrefetchRoom::NoMoreWork));
-        assert!(cache.residency(1).ram && !cache.residency(2).loading);
-        // As many: it goes, and the pinned chunk 0 stays however little work it has.
-        cache.set_pending(2, 5);
-        assert!(cache.begin_prefetch(2, PrefetchRoom::NoMoreWork));
-        assert!(cache.residency(2).loading && !cache.residency(1).ram && cache.residency(0).ram);
-        // Reserved room counts: with chunk 2 in flight and chunk 0 pinned, a second read
-        // ahead finds nothing to evict.
-        cache.set_pending(3, 9);
-        assert!(!cache.begin_prefetch(3, PrefetchRoom::NoMoreWork));
-        cache.finish_prefetch(2);
-        assert!(cache.residency(2).ram && cache.prefetching() == 0);
+        let cache = Cache::new(data, one).unwrap();
+        cache.set_pending(0, 1);
+        assert!(cache.begin_prefetch(0, PrefetchRoom::Idle));
+        cache.finish_prefetch(0);
+        // Chunk 0's queue has moved on (no pending items), but nothing has run on it yet.
+        cache.set_pending(0, 0);
+        cache.set_pending(1, 1);
+        assert!(!cache.begin_prefetch(1, PrefetchRoom::Idle));
+        assert!(!cache.begin_prefetch(1, PrefetchRoom::LighterChunks));
+        assert!(cache.residency(0).ram);
+        // Once a task has pinned it, it may go.
+        drop(cache.acquire(0).unwrap());
+        assert!(cache.begin_prefetch(1, PrefetchRoom::Idle));
+        assert!(!cache.residency(0).ram && cache.residency(1).loading);
+        cache.finish_prefetch(1);
         let s = cache.stats();
-        assert_eq!((s.prefetches, s.prefetch_evictions), (1, 1));
-        assert!(s.peak_resident_bytes <= 2 * one);
-        drop(pinned);
+        assert_eq!((s.prefetches, s.prefetch_evictions), (2, 1));
+        assert!(s.peak_resident_bytes <= one);
     }
 
     #[test]

@@ -455,6 +455,17 @@ impl Engine {
     }
 }
 
+/// A queue on a chunk that is not in RAM, as [`Shared::schedule`] found it.
+struct AbsentQueue {
+    /// Read order, ascending: small batches (`true`) by their place in the sweep, after large
+    /// ones by most queued items.
+    key: (bool, u64),
+    chunk: u32,
+    /// A small batch whose kernel still has a batch's worth of items coming: not read ahead
+    /// for yet.
+    wait: bool,
+}
+
 /// Items bound for one kernel.
 struct Job {
     kernel: usize,
@@ -465,6 +476,8 @@ struct KernelState {
     queues: BTreeMap<u32, Queue>,
     /// Jobs bound for this kernel that are in the job buffer, not yet queue-filtered.
     incoming_jobs: usize,
+    /// The items of those jobs.
+    incoming_items: u64,
     queued: u64,
     running: usize,
     disabled: bool,
@@ -497,6 +510,7 @@ impl State {
             .map(|k| KernelState {
                 queues: BTreeMap::new(),
                 incoming_jobs: 0,
+                incoming_items: 0,
                 queued: 0,
                 running: 0,
                 disabled: false,
@@ -605,7 +619,7 @@ impl Shared<'_> {
             ks.disabled || s.failure.is_some()
         };
         if skip {
-            self.job_done(job.kernel, |_| {});
+            self.job_done(job.kernel, count as u64, |_| {});
             return;
         }
         let mut ids = vec![0u32; count];
@@ -615,7 +629,7 @@ impl Shared<'_> {
             .queue_filter(job.kernel, count as u64, started.elapsed());
         if let Err(m) = filtered {
             self.kernel_failed(job.kernel, "queue filter".into(), m);
-            self.job_done(job.kernel, |_| {});
+            self.job_done(job.kernel, count as u64, |_| {});
             return;
         }
         let chunks = self.cache.chunk_count();
@@ -628,11 +642,11 @@ impl Shared<'_> {
                 "queue filter".into(),
                 format!("returned chunk id {bad}, but the static data has {chunks} chunks"),
             );
-            self.job_done(job.kernel, |_| {});
+            self.job_done(job.kernel, count as u64, |_| {});
             return;
         }
         let buckets = self.bucket(job.data, &ids, size);
-        self.job_done(job.kernel, |s| {
+        self.job_done(job.kernel, count as u64, |s| {
             let ks = &mut s.kernels[job.kernel];
             let mut chunks = Vec::with_capacity(buckets.len());
             for (chunk, buf) in buckets {
@@ -727,13 +741,14 @@ impl Shared<'_> {
         out.into_iter().collect()
     }
 
-    /// Finishes a job for kernel `k` under the state lock: applies `f`, lowers the pending
-    /// counts, wakes workers.
-    fn job_done(&self, k: usize, f: impl FnOnce(&mut State)) {
+    /// Finishes a job of `items` items for kernel `k` under the state lock: applies `f`,
+    /// lowers the pending counts, wakes workers.
+    fn job_done(&self, k: usize, items: u64, f: impl FnOnce(&mut State)) {
         let mut s = self.state.lock();
         f(&mut s);
         s.pending_jobs -= 1;
         s.kernels[k].incoming_jobs -= 1;
+        s.kernels[k].incoming_items -= items;
         self.settle(&mut s);
     }
 
@@ -781,15 +796,12 @@ impl Shared<'_> {
     /// Normally one: the best absent chunk, into free room (or as
     /// `storage.prefetch_evicts_idle` and `storage.prefetch_when_dry` allow). With
     /// `storage.read_ahead_when_idle` and nothing for the processor in RAM, the best absent
-    /// chunks up to `storage.io_threads` reads in flight, each making room from chunks with
-    /// no more pending work; their candidates are then tagged T, so the processor waits for a
-    /// read in flight rather than starting one of its own.
-    fn read_ahead(
-        &self,
-        s: &mut State,
-        candidates: &mut [Candidate],
-        absent: &mut [((bool, u64), u32)],
-    ) {
+    /// chunks up to `storage.io_threads` reads in flight, each into free room or room made by
+    /// evicting chunks no queued item needs; their candidates are then tagged T, so the
+    /// processor waits for a read in flight rather than starting one of its own. Where no
+    /// such room is, the processor reads as it would without the option: evicting a chunk
+    /// that queued work still needs is left to one read at a time.
+    fn read_ahead(&self, s: &mut State, candidates: &mut [Candidate], absent: &mut [AbsentQueue]) {
         let storage = &self.engine.pipeline.storage;
         let idle = storage.read_ahead_when_idle
             && !candidates.iter().any(|c| c.tags.c || c.tags.n || c.tags.g);
@@ -798,12 +810,13 @@ impl Shared<'_> {
                 .io_threads
                 .saturating_sub(self.cache.prefetching() as usize);
             // Several kernels may queue for one chunk: it is read once.
-            absent.sort_unstable();
-            for &(_, chunk) in absent.iter() {
+            absent.sort_unstable_by_key(|a| (a.key, a.chunk));
+            for a in absent.iter().filter(|a| !a.wait) {
+                let chunk = a.chunk;
                 if slots == 0 {
                     break;
                 }
-                if self.prefetch(chunk, PrefetchRoom::NoMoreWork) {
+                if self.prefetch(chunk, PrefetchRoom::Idle) {
                     slots -= 1;
                     s.sweep.visit(chunk);
                     for c in candidates.iter_mut().filter(|c| c.chunk == Some(chunk)) {
@@ -814,7 +827,7 @@ impl Shared<'_> {
             return;
         }
         // The first best, as the scan met them.
-        let Some(&(_, chunk)) = absent.iter().min_by_key(|(key, _)| *key) else {
+        let Some(chunk) = absent.iter().min_by_key(|a| a.key).map(|a| a.chunk) else {
             return;
         };
         let dry = storage.prefetch_when_dry
@@ -906,10 +919,8 @@ impl Shared<'_> {
         let sweep = (self.engine.pipeline.storage.read_order == scheduler::ReadOrder::Sweep)
             .then_some(s.sweep);
         let chunk_count = self.cache.chunk_count() as u32;
-        // The absent chunks to read ahead, best first: the one with the most queued items, or,
-        // when no queue that needs a read is large, the next in the sweep. Keys order
-        // ascending.
-        let mut absent_queues: Vec<((bool, u64), u32)> = Vec::new();
+        // The queues on absent chunks, to choose reads ahead from.
+        let mut absent_queues: Vec<AbsentQueue> = Vec::new();
         for (k, ks) in s.kernels.iter().enumerate() {
             let kernel = &self.engine.kernels[k];
             if ks.disabled || !scheduler::eligible(&kernel.spec, kind, ks.running) {
@@ -922,6 +933,16 @@ impl Shared<'_> {
                 let chunk = (chunk != NO_STATIC_DATA).then_some(chunk);
                 let residency = chunk.map(|c| self.cache.residency(c));
                 let tags = Tags::of(&kernel.spec, Some(q.items), residency, p);
+                // Lazy storage access: a small batch is not worth a chunk read while more
+                // items for this kernel are still in the job buffer.
+                let needs_read = !(tags.n || tags.c || tags.t || tags.g);
+                let lazy = needs_read && tags.class == Class::S && ks.incoming_jobs > 0;
+                // Nor read ahead for, while a batch's worth of items is still coming.
+                let min_batch = match kind {
+                    ProcessorKind::Cpu => kernel.spec.min_batch_cpu,
+                    ProcessorKind::Gpu => kernel.spec.min_batch_gpu,
+                } as u64;
+                let wait_ahead = lazy && ks.incoming_items >= min_batch;
                 let mut sweep_rank = 0;
                 if let (Some(c), Some(r)) = (chunk, residency) {
                     let absent = !r.ram && !r.loading && r.gpu.is_none();
@@ -934,13 +955,14 @@ impl Shared<'_> {
                         _ => (false, u64::MAX - q.items),
                     };
                     if absent {
-                        absent_queues.push((key, c));
+                        absent_queues.push(AbsentQueue {
+                            key,
+                            chunk: c,
+                            wait: wait_ahead,
+                        });
                     }
                 }
-                // Lazy storage access: a small batch is not worth a chunk read while more
-                // items for this kernel are still in the job buffer.
-                let needs_read = !(tags.n || tags.c || tags.t || tags.g);
-                if needs_read && tags.class == Class::S && ks.incoming_jobs > 0 {
+                if lazy {
                     continue;
                 }
                 candidates.push(Candidate {
@@ -1220,6 +1242,7 @@ impl Shared<'_> {
                     let mut s = self.state.lock();
                     s.pending_jobs += 1;
                     s.kernels[task.kernel].incoming_jobs += 1;
+                    s.kernels[task.kernel].incoming_items += task.count;
                     drop(s);
                     tx.send(Job {
                         kernel: task.kernel,
@@ -1349,7 +1372,10 @@ impl Shared<'_> {
         let mut s = self.state.lock();
         s.pending_jobs += jobs.len();
         for job in &jobs {
-            s.kernels[job.kernel].incoming_jobs += 1;
+            let size = self.engine.kernels[job.kernel].spec.input_item_size as usize;
+            let ks = &mut s.kernels[job.kernel];
+            ks.incoming_jobs += 1;
+            ks.incoming_items += (job.data.len() / size.max(1)) as u64;
         }
         drop(s);
         for job in jobs {

@@ -163,9 +163,10 @@ pub struct Storage {
     #[serde(default)]
     pub prefetch_when_dry: bool,
     /// When a processor finds no work in RAM, it starts reads of the next chunks in line on
-    /// the I/O threads (up to `io_threads` in flight), each making room from unpinned chunks
-    /// with no more pending work than it, and then waits for one, instead of reading a single
-    /// chunk itself: the reads a run ends with, mostly for a few paths each, go in parallel.
+    /// the I/O threads (up to `io_threads` in flight) and waits for one, instead of reading a
+    /// single chunk itself: the reads a run ends with, mostly for a few paths each, go in
+    /// parallel. A read ahead makes room only from chunks no queued item needs, and waits
+    /// while a batch's worth of a small queue's kernel's items is still being queued.
     #[serde(default = "yes")]
     pub read_ahead_when_idle: bool,
     /// A chunk read is split into up to this many segments of at least 1 MiB, read
