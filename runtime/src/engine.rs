@@ -474,9 +474,8 @@ struct Job {
 
 struct KernelState {
     queues: BTreeMap<u32, Queue>,
-    /// Jobs bound for this kernel that are in the job buffer, not yet queue-filtered.
-    incoming_jobs: usize,
-    /// The items of those jobs.
+    /// Items bound for this kernel that are in the job buffer, not yet queue-filtered (a job
+    /// holds at least one).
     incoming_items: u64,
     queued: u64,
     running: usize,
@@ -509,7 +508,6 @@ impl State {
             .iter()
             .map(|k| KernelState {
                 queues: BTreeMap::new(),
-                incoming_jobs: 0,
                 incoming_items: 0,
                 queued: 0,
                 running: 0,
@@ -747,7 +745,6 @@ impl Shared<'_> {
         let mut s = self.state.lock();
         f(&mut s);
         s.pending_jobs -= 1;
-        s.kernels[k].incoming_jobs -= 1;
         s.kernels[k].incoming_items -= items;
         self.settle(&mut s);
     }
@@ -936,7 +933,7 @@ impl Shared<'_> {
                 // Lazy storage access: a small batch is not worth a chunk read while more
                 // items for this kernel are still in the job buffer.
                 let needs_read = !(tags.n || tags.c || tags.t || tags.g);
-                let lazy = needs_read && tags.class == Class::S && ks.incoming_jobs > 0;
+                let lazy = needs_read && tags.class == Class::S && ks.incoming_items > 0;
                 // Nor read ahead for, while a batch's worth of items is still coming.
                 let min_batch = match kind {
                     ProcessorKind::Cpu => kernel.spec.min_batch_cpu,
@@ -1241,7 +1238,6 @@ impl Shared<'_> {
                 if let Some(items) = task.items.take() {
                     let mut s = self.state.lock();
                     s.pending_jobs += 1;
-                    s.kernels[task.kernel].incoming_jobs += 1;
                     s.kernels[task.kernel].incoming_items += task.count;
                     drop(s);
                     tx.send(Job {
@@ -1373,9 +1369,7 @@ impl Shared<'_> {
         s.pending_jobs += jobs.len();
         for job in &jobs {
             let size = self.engine.kernels[job.kernel].spec.input_item_size as usize;
-            let ks = &mut s.kernels[job.kernel];
-            ks.incoming_jobs += 1;
-            ks.incoming_items += (job.data.len() / size.max(1)) as u64;
+            s.kernels[job.kernel].incoming_items += (job.data.len() / size) as u64;
         }
         drop(s);
         for job in jobs {
