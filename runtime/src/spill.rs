@@ -95,6 +95,15 @@ impl SpillFile {
             .open(&path)
             .map_err(|e| Error::io(&path, format!("cannot create the spill file: {e}")))?;
         let _ = std::fs::remove_file(&path);
+        // Read-backs are scattered: without this, the kernel read ahead of each one (up to
+        // the device's read_ahead_kb, megabytes on a disk tuned for streaming) and filled
+        // the page cache with blocks not yet wanted, which no drop covered: 100-200 MB
+        // against a 32 MiB window under a memory limit (docs/benchmarks.md).
+        // SAFETY: a plain system call on a valid descriptor; advice only.
+        unsafe {
+            use std::os::fd::AsRawFd;
+            libc::posix_fadvise(file.as_raw_fd(), 0, 0, libc::POSIX_FADV_RANDOM);
+        }
         Ok(SpillFile {
             file: Arc::new(file),
             path,
@@ -156,8 +165,19 @@ impl SpillFile {
 
     /// Drops the page-cache pages of a range, writing them out first if `dirty`. Advice only:
     /// failure changes nothing but memory use.
+    ///
+    /// The range is widened to whole pages: `POSIX_FADV_DONTNEED` drops only the pages a
+    /// range covers entirely, and blocks and reads start and end anywhere, so each would
+    /// leave up to two pages behind. Dropping a page that a neighbour still uses costs that
+    /// neighbour at most a page read: a clean page is on disk, and a dirty one is written
+    /// out first (`dirty`) or not dropped at all.
     fn drop_pages(&self, offset: u64, len: u64, dirty: bool) {
         use std::os::fd::AsRawFd;
+        let (offset, len) = whole_pages(offset, len);
+        if len == 0 {
+            // To the advice calls, a length of 0 means to the end of the file.
+            return;
+        }
         let fd = self.file.as_raw_fd();
         // SAFETY: plain system calls on a valid descriptor; no memory is passed.
         unsafe {
@@ -201,10 +221,96 @@ impl SpillFile {
     }
 }
 
+/// The smallest run of whole pages that covers `len` bytes at `offset`.
+fn whole_pages(offset: u64, len: u64) -> (u64, u64) {
+    const PAGE: u64 = crate::chunk_memory::PAGE as u64;
+    if len == 0 {
+        return (offset, 0);
+    }
+    let start = offset / PAGE * PAGE;
+    let end = (offset + len).div_ceil(PAGE) * PAGE;
+    (start, end - start)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
     use crate::pool::Pool;
+
+    #[test]
+    fn pages_are_dropped_whole_around_ranges_that_start_and_end_inside_pages() {
+        assert_eq!(whole_pages(0, 4096), (0, 4096));
+        assert_eq!(whole_pages(100, 10), (0, 4096));
+        assert_eq!(whole_pages(4000, 200), (0, 8192));
+        assert_eq!(whole_pages(8192, 4097), (8192, 8192));
+        assert_eq!(whole_pages(12_345, 0), (12_345, 0));
+    }
+
+    /// Which pages of `file`'s first `len` bytes are in the page cache (`mincore`).
+    fn cached_pages(file: &File, len: usize) -> Vec<bool> {
+        use std::os::fd::AsRawFd;
+        let page = crate::chunk_memory::PAGE;
+        let mut v = vec![0u8; len.div_ceil(page)];
+        // SAFETY: a fresh read-only shared mapping of the file, unmapped before returning;
+        // `v` has one byte per page of it.
+        unsafe {
+            let p = libc::mmap(
+                std::ptr::null_mut(),
+                len,
+                libc::PROT_READ,
+                libc::MAP_SHARED,
+                file.as_raw_fd(),
+                0,
+            );
+            assert_ne!(p, libc::MAP_FAILED);
+            assert_eq!(libc::mincore(p, len, v.as_mut_ptr()), 0);
+            libc::munmap(p, len);
+        }
+        v.iter().map(|&b| b & 1 == 1).collect()
+    }
+
+    #[test]
+    fn blocks_read_back_in_order_bring_no_other_block_into_the_page_cache() {
+        // The package directory, on the disk the crate is built on: a memory file system
+        // would keep every page whatever the advice.
+        let dir = std::env::current_dir().unwrap();
+        let block = 64 << 10;
+        let mut spill = SpillFile::create(&dir, 0).unwrap();
+        let at: Vec<u64> = (0..32u8)
+            .map(|i| spill.write(&vec![i; block]).unwrap())
+            .collect();
+        let len = 32 * block;
+        let cached = |spill: &SpillFile| -> Vec<usize> {
+            let pages = cached_pages(&spill.file, len);
+            (0..pages.len()).filter(|&p| pages[p]).collect()
+        };
+        assert_eq!(
+            cached(&spill),
+            Vec::<usize>::new(),
+            "a window of 0 drops each block once written"
+        );
+        // Queues take their blocks in the order they were spilled: a sequential read, which
+        // the kernel reads ahead of unless told otherwise.
+        let pool = Pool::new(1 << 24);
+        let reader = spill.reader();
+        for (i, &offset) in at.iter().enumerate().take(16) {
+            let r = PendingRead {
+                at: 0,
+                offset,
+                len: block,
+            };
+            let mut got = pool.get(block);
+            got.extend_uninit(block);
+            reader.read_into(&mut got, &r).unwrap();
+            assert!(got.as_slice().iter().all(|&b| b == i as u8));
+            spill.finish_read(&r);
+            assert_eq!(
+                cached(&spill),
+                Vec::<usize>::new(),
+                "after reading block {i}"
+            );
+        }
+    }
 
     #[test]
     fn blocks_come_back_intact_and_at_most_the_window_waits_in_the_page_cache() {
