@@ -428,14 +428,14 @@ impl Engine {
         );
         let mut stats = stats;
         stats["cancelled"] = state.cancelled.into();
-        let (written, read, peak) = state
-            .spill
-            .as_ref()
-            .map_or((0, 0, 0), |f| (f.written, f.read, f.peak));
+        let (written, read, taken, peak) = state.spill.as_ref().map_or((0, 0, 0, 0), |f| {
+            (f.written, f.read, f.taken_while_writing, f.peak)
+        });
         stats["spill"] = serde_json::json!({
             "threshold_bytes": self.pipeline.pools.spill_above_bytes,
             "bytes_written": written,
             "bytes_read": read,
+            "bytes_taken_while_writing": taken,
             "peak_file_bytes": peak,
         });
         let io_threads = if prefetch {
@@ -466,6 +466,22 @@ struct AbsentQueue {
     wait: bool,
 }
 
+/// Queued blocks taken out of RAM under the lock, to be written to the spill file without
+/// it.
+struct SpillWrites {
+    io: crate::spill::SpillIo,
+    blocks: Vec<SpillWrite>,
+}
+
+/// A block of kernel `kernel`'s queue for `chunk`, to be written at `offset`; the queue holds
+/// the other reference to `data` until the write is recorded.
+struct SpillWrite {
+    kernel: usize,
+    chunk: u32,
+    offset: u64,
+    data: Arc<Buf>,
+}
+
 /// Items bound for one kernel.
 struct Job {
     kernel: usize,
@@ -488,6 +504,8 @@ struct State {
     kernels: Vec<KernelState>,
     /// Where queued blocks go past `pools.spill_above_bytes` (created on first use).
     spill: Option<crate::spill::SpillFile>,
+    /// Bytes of queued blocks being written to the spill file, still in the pool until then.
+    spill_writing: u64,
     /// GPU processors that failed and take no more tasks.
     retired_gpus: Vec<u32>,
     pending_jobs: usize,
@@ -523,6 +541,7 @@ impl State {
         State {
             kernels,
             spill: None,
+            spill_writing: 0,
             retired_gpus: Vec::new(),
             pending_jobs: 0,
             executing: 0,
@@ -560,7 +579,7 @@ struct Task {
     quiet_pump: bool,
     items: Option<Buf>,
     /// Spilled ranges of `items` still to be read back (outside the lock, before it runs).
-    spilled: Option<(crate::spill::SpillReader, Vec<crate::spill::PendingRead>)>,
+    spilled: Option<(crate::spill::SpillIo, Vec<crate::spill::PendingRead>)>,
     count: u64,
     category: usize,
 }
@@ -644,6 +663,7 @@ impl Shared<'_> {
             return;
         }
         let buckets = self.bucket(job.data, &ids, size);
+        let mut spilled = None;
         self.job_done(job.kernel, count as u64, |s| {
             let ks = &mut s.kernels[job.kernel];
             let mut chunks = Vec::with_capacity(buckets.len());
@@ -656,8 +676,11 @@ impl Shared<'_> {
             for chunk in chunks {
                 self.update_pending(s, chunk);
             }
-            self.spill_if_needed(s);
+            spilled = self.spill_if_needed(s);
         });
+        if let Some(writes) = spilled {
+            self.write_spilled(writes);
+        }
     }
 
     /// Tells the cache how many queued items, over all kernels, need `chunk`.
@@ -674,22 +697,25 @@ impl Shared<'_> {
         self.cache.set_pending(chunk, items);
     }
 
-    /// Past `pools.spill_above_bytes` of transient data in RAM, moves queued blocks to the
-    /// spill file, largest queues first, until under it (or nothing more can move).
-    fn spill_if_needed(&self, s: &mut State) {
+    /// Past `pools.spill_above_bytes` of transient data in RAM, starts moving queued blocks
+    /// to the spill file, largest queues first, until under it (or nothing more can move).
+    /// The blocks are returned for the caller to write once it has released the lock
+    /// ([`Shared::write_spilled`]); blocks already on their way do not count as in RAM.
+    fn spill_if_needed(&self, s: &mut State) -> Option<SpillWrites> {
         let limit = self.engine.pipeline.pools.spill_above_bytes;
         if limit == 0 || s.failure.is_some() {
-            return;
+            return None;
         }
-        while self.pool.in_use() > limit {
+        let mut blocks = Vec::new();
+        while self.pool.in_use().saturating_sub(s.spill_writing) > limit {
             let biggest = s
                 .kernels
                 .iter()
                 .enumerate()
                 .flat_map(|(k, ks)| ks.queues.iter().map(move |(&c, q)| (q.ram_bytes, k, c)))
                 .max();
-            let Some((bytes, k, c)) = biggest.filter(|b| b.0 > 0) else {
-                return;
+            let Some((bytes, kernel, chunk)) = biggest.filter(|b| b.0 > 0) else {
+                break;
             };
             if s.spill.is_none() {
                 let dir = self.engine.pipeline.spill_dir();
@@ -697,24 +723,75 @@ impl Shared<'_> {
                     Ok(f) => s.spill = Some(f),
                     Err(e) => {
                         s.failure.get_or_insert(e);
-                        return;
+                        break;
                     }
                 }
             }
             let file = s.spill.as_mut().expect("created above");
-            let q = s.kernels[k].queues.get_mut(&c).expect("queue found above");
-            match q.spill(file) {
-                Ok(0) => {
-                    tracing::debug!("queue of {bytes} bytes has only its front block in RAM");
-                    return;
-                }
-                Ok(_) => {}
-                Err(e) => {
-                    s.failure.get_or_insert(e);
-                    return;
-                }
+            let q = s.kernels[kernel]
+                .queues
+                .get_mut(&chunk)
+                .expect("queue found above");
+            let writes = q.spill(file);
+            if writes.is_empty() {
+                tracing::debug!("queue of {bytes} bytes has only its front block in RAM");
+                break;
+            }
+            for (offset, data) in writes {
+                s.spill_writing += data.len() as u64;
+                blocks.push(SpillWrite {
+                    kernel,
+                    chunk,
+                    offset,
+                    data,
+                });
             }
         }
+        if blocks.is_empty() {
+            return None;
+        }
+        let io = s
+            .spill
+            .as_ref()
+            .expect("spilled blocks imply a spill file")
+            .io();
+        Some(SpillWrites { io, blocks })
+    }
+
+    /// Writes blocks [`Shared::spill_if_needed`] took out of RAM, without the lock; then,
+    /// under it, records them written, which frees their memory; then, without it again,
+    /// waits for the oldest writes past the spill window to reach the disk.
+    fn write_spilled(&self, writes: SpillWrites) {
+        let results: Vec<Result<()>> = writes
+            .blocks
+            .iter()
+            .map(|b| writes.io.write(b.data.as_slice(), b.offset))
+            .collect();
+        let settle = {
+            let mut s = self.state.lock();
+            let mut settle = Vec::new();
+            for (b, result) in writes.blocks.iter().zip(results) {
+                let len = b.data.len() as u64;
+                s.spill_writing -= len;
+                if let Err(e) = result {
+                    // The block stays in memory, where its items are still taken from.
+                    s.failure.get_or_insert(e);
+                    self.work.notify_all();
+                    continue;
+                }
+                let taken = s.kernels[b.kernel]
+                    .queues
+                    .get_mut(&b.chunk)
+                    .and_then(|q| q.wrote(b.offset));
+                let file = s.spill.as_mut().expect("spilled blocks imply a spill file");
+                settle.extend(file.wrote(b.offset, len));
+                file.discard(taken.map_or(len, |t| t as u64));
+            }
+            settle
+        };
+        let io = writes.io.clone();
+        drop(writes);
+        io.settle(&settle);
     }
 
     /// Splits a job's items by chunk id, moving the buffer whole when they all agree.
@@ -1040,7 +1117,7 @@ impl Shared<'_> {
             }
             let spilled = (!reads.is_empty()).then(|| {
                 let file = s.spill.as_ref().expect("spilled blocks imply a spill file");
-                (file.reader(), reads)
+                (file.io(), reads)
             });
             (Some(buf), n, spilled)
         };

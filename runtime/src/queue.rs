@@ -2,15 +2,27 @@
 //! stored as the blocks their jobs arrived in, so that queueing rarely copies. Blocks behind
 //! the front may be spilled to disk ([`crate::spill`]) and come back when they reach it.
 
-use crate::error::Result;
 use crate::pool::{Buf, Pool};
 use crate::spill::{PendingRead, SpillFile};
 use std::collections::VecDeque;
+use std::sync::Arc;
 
-/// A queued block: in RAM (with the offset of its first unconsumed byte) or spilled.
+/// A queued block: in RAM (with the offset of its first unconsumed byte), on its way to the
+/// spill file, or spilled.
 enum Block {
     Ram(Buf, usize),
-    Disk { offset: u64, len: usize },
+    /// Being written to the spill file at `offset` by the thread that spilled it, which
+    /// holds the other reference to `buf`. Items taken meanwhile are copied from `buf`, from
+    /// byte `taken` on.
+    Writing {
+        buf: Arc<Buf>,
+        taken: usize,
+        offset: u64,
+    },
+    Disk {
+        offset: u64,
+        len: usize,
+    },
 }
 
 /// Jobs up to this size are copied into the queue's last block when it has room (so queues
@@ -43,19 +55,50 @@ impl Queue {
         self.items += n;
     }
 
-    /// Moves every RAM block but the front one to `spill`; returns the bytes freed.
-    pub(crate) fn spill(&mut self, spill: &mut SpillFile) -> Result<usize> {
-        let mut freed = 0;
+    /// Starts moving every RAM block but the front one to `spill`: reserves their place in
+    /// the file and returns each offset with the block, for the caller to write
+    /// ([`crate::spill::SpillIo::write`]) and then report with [`Queue::wrote`]. The blocks
+    /// no longer count in `ram_bytes`.
+    pub(crate) fn spill(&mut self, spill: &mut SpillFile) -> Vec<(u64, Arc<Buf>)> {
+        let mut writes = Vec::new();
         for block in self.blocks.iter_mut().skip(1) {
-            if let Block::Ram(buf, 0) = block {
-                let len = buf.len();
-                let offset = spill.write(buf.as_slice())?;
-                *block = Block::Disk { offset, len };
-                freed += len;
+            if !matches!(block, Block::Ram(_, 0)) {
+                continue;
             }
+            let moving = std::mem::replace(block, Block::Disk { offset: 0, len: 0 });
+            let Block::Ram(buf, _) = moving else {
+                unreachable!("matched above")
+            };
+            let buf = Arc::new(buf);
+            let offset = spill.reserve(buf.len() as u64);
+            self.ram_bytes -= buf.len();
+            writes.push((offset, buf.clone()));
+            *block = Block::Writing {
+                buf,
+                taken: 0,
+                offset,
+            };
         }
-        self.ram_bytes -= freed;
-        Ok(freed)
+        writes
+    }
+
+    /// Records the block being written at `offset` as on disk; returns how many of its
+    /// bytes were taken from memory meanwhile (which the file will never be asked for), or
+    /// `None` when all of them were and the block is gone.
+    pub(crate) fn wrote(&mut self, offset: u64) -> Option<usize> {
+        let block = self
+            .blocks
+            .iter_mut()
+            .find(|b| matches!(b, Block::Writing { offset: o, .. } if *o == offset))?;
+        let Block::Writing { buf, taken, .. } = block else {
+            unreachable!("found above")
+        };
+        let taken = *taken;
+        *block = Block::Disk {
+            offset: offset + taken as u64,
+            len: buf.len() - taken,
+        };
+        Some(taken)
     }
 
     /// Takes at most `most` items (of `size` bytes) from the front as one contiguous buffer,
@@ -91,6 +134,14 @@ impl Queue {
                     *offset += take;
                     if *offset == block.len() {
                         self.ram_bytes -= block.len();
+                        self.blocks.pop_front();
+                    }
+                }
+                Some(Block::Writing { buf, taken, .. }) => {
+                    let take = (buf.len() - *taken).min(want - out.len());
+                    out.extend_from_slice(&buf.as_slice()[*taken..*taken + take]);
+                    *taken += take;
+                    if *taken == buf.len() {
                         self.blocks.pop_front();
                     }
                 }
@@ -178,6 +229,21 @@ mod tests {
         assert_eq!(values(&b), (5000..10_000).collect::<Vec<_>>());
     }
 
+    /// Writes what `q.spill` handed out and reports it, as the engine does.
+    fn spill_all(q: &mut Queue, spill: &mut SpillFile) -> usize {
+        let writes = q.spill(spill);
+        let io = spill.io();
+        for (offset, buf) in &writes {
+            io.write(buf.as_slice(), *offset).unwrap();
+            io.settle(&spill.wrote(*offset, buf.len() as u64));
+            match q.wrote(*offset) {
+                Some(taken) => spill.discard(taken as u64),
+                None => spill.discard(buf.len() as u64),
+            }
+        }
+        writes.iter().map(|(_, b)| b.len()).sum()
+    }
+
     #[test]
     fn spilled_blocks_come_back_in_order_and_free_their_ram() {
         let pool = Pool::new(1 << 24);
@@ -187,18 +253,22 @@ mod tests {
             q.push(block(&pool, i * 5000..(i + 1) * 5000), 5000);
         }
         let before = q.ram_bytes;
-        let freed = q.spill(&mut spill).unwrap();
+        let freed = spill_all(&mut q, &mut spill);
         assert!(
             freed >= before * 9 / 10,
             "{freed} of {before} bytes spilled"
         );
         assert_eq!(q.ram_bytes, before - freed);
+        assert!(
+            pool.in_use() <= (before - freed + (64 << 10)) as u64,
+            "the spilled blocks' memory is back in the pool"
+        );
         let mut seen = Vec::new();
-        let reader = spill.reader();
+        let io = spill.io();
         while q.items > 0 {
             let (mut b, n, reads) = q.take(&pool, 7000.min(q.items as usize), 3500, 4);
             for r in &reads {
-                reader.read_into(&mut b, r).unwrap();
+                io.read_into(&mut b, r).unwrap();
                 spill.finish_read(r);
             }
             q.items -= n as u64;
@@ -207,5 +277,57 @@ mod tests {
         assert_eq!(seen, (0..100_000).collect::<Vec<_>>());
         assert_eq!(q.ram_bytes, 0);
         assert_eq!(spill.read, spill.written);
+    }
+
+    #[test]
+    fn items_taken_while_their_block_is_being_written_come_from_memory() {
+        let pool = Pool::new(1 << 24);
+        let mut spill = SpillFile::create(&std::env::temp_dir(), 0).unwrap();
+        let mut q = Queue::default();
+        for i in 0..4u32 {
+            q.push(block(&pool, i * 5000..(i + 1) * 5000), 5000);
+        }
+        // Blocks 1 to 3 are on their way to the file: nothing written yet.
+        let writes = q.spill(&mut spill);
+        assert_eq!(writes.len(), 3);
+        // The front block and half of block 1, all from memory.
+        let (b, n, reads) = q.take(&pool, 7500, 100_000, 4);
+        assert!(
+            reads.is_empty(),
+            "nothing is read from a block not yet written"
+        );
+        assert_eq!(values(&b), (0..7500).collect::<Vec<_>>());
+        q.items -= n as u64;
+        // Block 1 is taken whole before its write is reported.
+        let (b, n, reads) = q.take(&pool, 2500, 100_000, 4);
+        assert!(reads.is_empty());
+        assert_eq!(values(&b), (7500..10_000).collect::<Vec<_>>());
+        q.items -= n as u64;
+        let io = spill.io();
+        for (offset, buf) in &writes {
+            io.write(buf.as_slice(), *offset).unwrap();
+            spill.wrote(*offset, buf.len() as u64);
+        }
+        assert_eq!(q.wrote(writes[0].0), None, "block 1 is gone");
+        spill.discard(writes[0].1.len() as u64);
+        assert_eq!(q.wrote(writes[1].0), Some(0));
+        // Half of block 2, then the rest of it and block 3, from the file.
+        let mut seen = Vec::new();
+        for most in [2500, 7500] {
+            let (mut b, n, reads) = q.take(&pool, most, 100_000, 4);
+            for r in &reads {
+                io.read_into(&mut b, r).unwrap();
+                spill.finish_read(r);
+            }
+            q.items -= n as u64;
+            seen.extend(values(&b));
+            if most == 2500 {
+                // Block 3 is reported written after part of block 2 was read back.
+                assert_eq!(q.wrote(writes[2].0), Some(0));
+            }
+        }
+        assert_eq!(seen, (10_000..20_000).collect::<Vec<_>>());
+        assert_eq!(q.items, 0);
+        assert_eq!(spill.read + writes[0].1.len() as u64, spill.written);
     }
 }

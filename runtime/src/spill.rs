@@ -16,10 +16,17 @@
 //! took 40 % of the render (docs/benchmarks.md). A block read back while still in the
 //! window comes from memory.
 //!
-//! Reading back happens outside the lock: taking items from a queue only records which
-//! spilled ranges go where in the batch ([`PendingRead`]); the thread that runs the task
-//! reads them ([`SpillReader`]) and then reports them read ([`SpillFile::finish_read`]),
-//! which is when their space may be reused.
+//! Neither writing nor reading back happens under the engine's lock. Spilling a block only
+//! reserves its place in the file ([`SpillFile::reserve`]); the thread that spilled it
+//! writes it ([`SpillIo::write`]) once the lock is released, then records it written
+//! ([`SpillFile::wrote`]), and waits for the oldest writes past the window
+//! ([`SpillIo::settle`]) without the lock again. Until then the block's items stay in
+//! memory, where a task that takes them reads them. Holding the lock for the writes stalled
+//! every thread for about 0.6 s of a render that spilled 300-500 MB (docs/benchmarks.md).
+//! Taking items from a queue only records which spilled ranges go where in the batch
+//! ([`PendingRead`]); the thread that runs the task reads them ([`SpillIo::read_into`]) and
+//! then reports them read ([`SpillFile::finish_read`]), which is when their space may be
+//! reused.
 
 use crate::error::{Error, Result};
 use crate::pool::Buf;
@@ -38,14 +45,32 @@ pub(crate) struct PendingRead {
     pub(crate) len: usize,
 }
 
-/// Reads spilled ranges without the spill file's bookkeeping (so without the engine's lock).
+/// Reads and writes the spill file without its bookkeeping (so without the engine's lock).
 #[derive(Clone)]
-pub(crate) struct SpillReader {
+pub(crate) struct SpillIo {
     file: Arc<File>,
     path: PathBuf,
 }
 
-impl SpillReader {
+impl SpillIo {
+    /// Writes `bytes` at `offset` (reserved with [`SpillFile::reserve`]) and starts their
+    /// write-out to disk without waiting for it.
+    pub(crate) fn write(&self, bytes: &[u8], offset: u64) -> Result<()> {
+        self.file
+            .write_all_at(bytes, offset)
+            .map_err(|e| Error::io(&self.path, format!("spill write failed: {e}")))?;
+        start_write_out(&self.file, offset, bytes.len() as u64);
+        Ok(())
+    }
+
+    /// Waits for the write-out of ranges [`SpillFile::wrote`] let go of, and drops their
+    /// pages from the page cache.
+    pub(crate) fn settle(&self, ranges: &[(u64, u64)]) {
+        for &(offset, len) in ranges {
+            drop_pages(&self.file, offset, len, true);
+        }
+    }
+
     /// Reads `r` into `buf` at `r.at`.
     pub(crate) fn read_into(&self, buf: &mut Buf, r: &PendingRead) -> Result<()> {
         let dst = buf
@@ -75,6 +100,9 @@ pub(crate) struct SpillFile {
     /// Counters for stats.
     pub(crate) written: u64,
     pub(crate) read: u64,
+    /// Bytes written whose items were taken from memory while the write was under way, so
+    /// never read back: `written` = `read` + this once every block is taken.
+    pub(crate) taken_while_writing: u64,
     pub(crate) peak: u64,
 }
 
@@ -114,32 +142,55 @@ impl SpillFile {
             window,
             written: 0,
             read: 0,
+            taken_while_writing: 0,
             peak: 0,
         })
     }
 
-    /// Appends `bytes`; returns their offset. Their write-out starts now; past the window,
-    /// the oldest written blocks are waited for and dropped from the page cache.
-    pub(crate) fn write(&mut self, bytes: &[u8]) -> Result<u64> {
+    /// Reserves `len` bytes at the end of the file for a block; returns their offset. The
+    /// caller writes them ([`SpillIo::write`]) and then reports them with
+    /// [`SpillFile::wrote`]; until then the file does not start over.
+    pub(crate) fn reserve(&mut self, len: u64) -> u64 {
         let at = self.end;
-        let len = bytes.len() as u64;
-        self.file
-            .write_all_at(bytes, at)
-            .map_err(|e| Error::io(&self.path, format!("spill write failed: {e}")))?;
-        self.start_write_out(at, len);
-        self.unflushed.push_back((at, len));
+        self.end += len;
+        self.live += len;
+        self.written += len;
+        self.peak = self.peak.max(self.end);
+        at
+    }
+
+    /// Records `len` bytes at `offset` as written; returns the oldest written ranges past
+    /// the window, whose write-out the caller waits for and whose pages it drops
+    /// ([`SpillIo::settle`]).
+    pub(crate) fn wrote(&mut self, offset: u64, len: u64) -> Vec<(u64, u64)> {
+        self.unflushed.push_back((offset, len));
         self.unflushed_bytes += len;
+        let mut settle = Vec::new();
         while self.unflushed_bytes > self.window {
             let Some((offset, len)) = self.unflushed.pop_front() else {
                 break;
             };
             self.unflushed_bytes -= len;
-            self.drop_pages(offset, len, true);
+            settle.push((offset, len));
         }
-        self.end += bytes.len() as u64;
-        self.live += bytes.len() as u64;
-        self.written += bytes.len() as u64;
-        self.peak = self.peak.max(self.end);
+        settle
+    }
+
+    /// Frees `len` bytes of spilled blocks that will never be read back: their items were
+    /// taken from memory while the block was being written.
+    pub(crate) fn discard(&mut self, len: u64) {
+        self.live -= len;
+        self.taken_while_writing += len;
+        self.start_over_if_empty();
+    }
+
+    /// Appends `bytes` at once, as the engine does in three steps; returns their offset.
+    #[cfg(test)]
+    pub(crate) fn write(&mut self, bytes: &[u8]) -> Result<u64> {
+        let at = self.reserve(bytes.len() as u64);
+        let io = self.io();
+        io.write(bytes, at)?;
+        io.settle(&self.wrote(at, bytes.len() as u64));
         Ok(at)
     }
 
@@ -149,55 +200,9 @@ impl SpillFile {
         self.unflushed_bytes
     }
 
-    /// Starts writing a range out to disk without waiting for it. Advice only, as below.
-    fn start_write_out(&self, offset: u64, len: u64) {
-        use std::os::fd::AsRawFd;
-        // SAFETY: a plain system call on a valid descriptor; no memory is passed.
-        unsafe {
-            libc::sync_file_range(
-                self.file.as_raw_fd(),
-                offset as i64,
-                len as i64,
-                libc::SYNC_FILE_RANGE_WRITE,
-            );
-        }
-    }
-
-    /// Drops the page-cache pages of a range, writing them out first if `dirty`. Advice only:
-    /// failure changes nothing but memory use.
-    ///
-    /// The range is widened to whole pages: `POSIX_FADV_DONTNEED` drops only the pages a
-    /// range covers entirely, and blocks and reads start and end anywhere, so each would
-    /// leave up to two pages behind. Dropping a page that a neighbour still uses costs that
-    /// neighbour at most a page read: a clean page is on disk, and a dirty one is written
-    /// out first (`dirty`) or not dropped at all.
-    fn drop_pages(&self, offset: u64, len: u64, dirty: bool) {
-        use std::os::fd::AsRawFd;
-        let (offset, len) = whole_pages(offset, len);
-        if len == 0 {
-            // To the advice calls, a length of 0 means to the end of the file.
-            return;
-        }
-        let fd = self.file.as_raw_fd();
-        // SAFETY: plain system calls on a valid descriptor; no memory is passed.
-        unsafe {
-            if dirty {
-                libc::sync_file_range(
-                    fd,
-                    offset as i64,
-                    len as i64,
-                    libc::SYNC_FILE_RANGE_WAIT_BEFORE
-                        | libc::SYNC_FILE_RANGE_WRITE
-                        | libc::SYNC_FILE_RANGE_WAIT_AFTER,
-                );
-            }
-            libc::posix_fadvise(fd, offset as i64, len as i64, libc::POSIX_FADV_DONTNEED);
-        }
-    }
-
-    /// The handle threads read spilled ranges with.
-    pub(crate) fn reader(&self) -> SpillReader {
-        SpillReader {
+    /// The handle threads read and write the file with.
+    pub(crate) fn io(&self) -> SpillIo {
+        SpillIo {
             file: self.file.clone(),
             path: self.path.clone(),
         }
@@ -207,17 +212,68 @@ impl SpillFile {
     /// byte is back, the file starts over at the beginning; a range must not be reported
     /// before its read has finished.
     pub(crate) fn finish_read(&mut self, r: &PendingRead) {
-        self.drop_pages(r.offset, r.len as u64, false);
+        drop_pages(&self.file, r.offset, r.len as u64, false);
         self.read += r.len as u64;
         self.live -= r.len as u64;
+        self.start_over_if_empty();
+    }
+
+    fn start_over_if_empty(&mut self) {
         if self.live == 0 {
-            // Everything came back: start over at the beginning, giving the space back (and
+            // Nothing left to read back: start over at the beginning, giving the space back (and
             // with it every page still cached).
             self.end = 0;
             let _ = self.file.set_len(0);
             self.unflushed.clear();
             self.unflushed_bytes = 0;
         }
+    }
+}
+
+/// Starts writing a range of `file` out to disk without waiting for it. Advice only, as
+/// below.
+fn start_write_out(file: &File, offset: u64, len: u64) {
+    use std::os::fd::AsRawFd;
+    // SAFETY: a plain system call on a valid descriptor; no memory is passed.
+    unsafe {
+        libc::sync_file_range(
+            file.as_raw_fd(),
+            offset as i64,
+            len as i64,
+            libc::SYNC_FILE_RANGE_WRITE,
+        );
+    }
+}
+
+/// Drops the page-cache pages of a range of `file`, writing them out first if `dirty`.
+/// Advice only: failure changes nothing but memory use.
+///
+/// The range is widened to whole pages: `POSIX_FADV_DONTNEED` drops only the pages a range
+/// covers entirely, and blocks and reads start and end anywhere, so each would leave up to
+/// two pages behind. Dropping a page that a neighbour still uses costs that neighbour at
+/// most a page read: a clean page is on disk, and a dirty one is written out first
+/// (`dirty`) or not dropped at all.
+fn drop_pages(file: &File, offset: u64, len: u64, dirty: bool) {
+    use std::os::fd::AsRawFd;
+    let (offset, len) = whole_pages(offset, len);
+    if len == 0 {
+        // To the advice calls, a length of 0 means to the end of the file.
+        return;
+    }
+    let fd = file.as_raw_fd();
+    // SAFETY: plain system calls on a valid descriptor; no memory is passed.
+    unsafe {
+        if dirty {
+            libc::sync_file_range(
+                fd,
+                offset as i64,
+                len as i64,
+                libc::SYNC_FILE_RANGE_WAIT_BEFORE
+                    | libc::SYNC_FILE_RANGE_WRITE
+                    | libc::SYNC_FILE_RANGE_WAIT_AFTER,
+            );
+        }
+        libc::posix_fadvise(fd, offset as i64, len as i64, libc::POSIX_FADV_DONTNEED);
     }
 }
 
@@ -292,7 +348,7 @@ mod tests {
         // Queues take their blocks in the order they were spilled: a sequential read, which
         // the kernel reads ahead of unless told otherwise.
         let pool = Pool::new(1 << 24);
-        let reader = spill.reader();
+        let reader = spill.io();
         for (i, &offset) in at.iter().enumerate().take(16) {
             let r = PendingRead {
                 at: 0,
@@ -327,7 +383,7 @@ mod tests {
             spill.unflushed_bytes() > 0,
             "the newest blocks stay in the window"
         );
-        let reader = spill.reader();
+        let reader = spill.io();
         for (i, &offset) in at.iter().enumerate().rev() {
             let expected = block(i as u8);
             let r = PendingRead {

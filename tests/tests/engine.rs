@@ -572,9 +572,11 @@ fn queues_spill_to_disk_past_their_threshold_and_every_item_comes_back() {
         on_disk > 256 << 10 && written > 1 << 20,
         "{written} bytes spilled, at most {on_disk} on disk at once: {s}"
     );
+    // Items of a block being written are taken from memory; the rest are read back.
     assert_eq!(
-        s["bytes_read"], s["bytes_written"],
-        "everything spilled came back"
+        s["bytes_read"].as_u64().unwrap() + s["bytes_taken_while_writing"].as_u64().unwrap(),
+        written,
+        "everything spilled came back: {s}"
     );
     assert_eq!(held.stats["spill"]["bytes_written"], 0);
     let peak = spilled.stats["pool"]["peak_in_use_bytes"].as_u64().unwrap();
