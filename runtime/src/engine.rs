@@ -6,7 +6,8 @@
 //!
 //! 1. a job (items bound for one kernel) arrives in the job buffer (a channel);
 //! 2. a queueing thread runs that kernel's queue filter and appends the items to the kernel's
-//!    per-chunk queues;
+//!    per-chunk queues (for a kernel whose filter costs nanoseconds per item, the thread that
+//!    produced the items does this itself: `pipeline.queue_inline_below_ns`);
 //! 3. an idle execution thread locks the engine state, builds a candidate per non-empty queue
 //!    (plus a pump per unfinished source), lets [`scheduler::pick`] choose, takes up to a
 //!    batch of items, and unlocks;
@@ -41,6 +42,10 @@ use std::time::Instant;
 /// Per-task costs are microseconds, per-item costs tens of nanoseconds: a block this size
 /// amortizes its task, and copying blocks together for a bigger batch would cost more.
 const WHOLE_BLOCK_BYTES: usize = 256 << 10;
+
+/// Items a kernel's queue filter runs on the queueing threads before its cost per item
+/// decides whether outputs bound for it are queued inline ([`Shared::queue_inline`]).
+const INLINE_AFTER_ITEMS: u64 = 4096;
 
 /// A pipeline ready to run: plugins loaded and initialised, static data opened, edges resolved.
 pub struct Engine {
@@ -619,11 +624,13 @@ impl OutputSink for PortBuffers<'_> {
 impl Shared<'_> {
     fn queueing_thread(&self, rx: Receiver<Job>) {
         for job in rx {
-            self.queue_job(job);
+            self.queue_job(job, false);
         }
     }
 
-    fn queue_job(&self, job: Job) {
+    /// Queue-filters a job and appends its items to their queues; `inline` when the thread
+    /// that produced it does this (for the stats).
+    fn queue_job(&self, job: Job, inline: bool) {
         let kernel = &self.engine.kernels[job.kernel];
         let size = kernel.spec.input_item_size as usize;
         let count = job.data.len() / size;
@@ -643,7 +650,7 @@ impl Shared<'_> {
         let started = Instant::now();
         let filtered = kernel.queue_filter(job.data.as_slice(), &mut ids);
         self.counters
-            .queue_filter(job.kernel, count as u64, started.elapsed());
+            .queue_filter(job.kernel, count as u64, started.elapsed(), inline);
         if let Err(m) = filtered {
             self.kernel_failed(job.kernel, "queue filter".into(), m);
             self.job_done(job.kernel, count as u64, |_| {});
@@ -1450,10 +1457,29 @@ impl Shared<'_> {
         }
         drop(s);
         for job in jobs {
-            tx.send(job)
-                .expect("queueing threads outlive execution threads");
+            if self.queue_inline(job.kernel) {
+                self.queue_job(job, true);
+            } else {
+                tx.send(job)
+                    .expect("queueing threads outlive execution threads");
+            }
         }
         self.drain_backlog();
+    }
+
+    /// True when outputs bound for kernel `k` are cheaper to queue-filter on this thread than
+    /// to hand to a queueing thread: its filter has cost less than `queue_inline_below_ns`
+    /// per item over its first [`INLINE_AFTER_ITEMS`] items. A hop through the job buffer
+    /// costs microseconds per job (a wake-up, another thread's turn on a core, the items
+    /// read from another core's cache); a filter that only says "no static data", or picks
+    /// the only cell of a one-chunk scene, costs nanoseconds per item.
+    fn queue_inline(&self, k: usize) -> bool {
+        let below = self.engine.pipeline.queue_inline_below_ns;
+        below > 0.0
+            && self
+                .counters
+                .queue_filter_nanos_per_item(k, INLINE_AFTER_ITEMS)
+                .is_some_and(|ns| ns < below)
     }
 
     /// With the transient pool over its capacity, queues jobs on this thread until it is not
@@ -1463,7 +1489,7 @@ impl Shared<'_> {
     fn drain_backlog(&self) {
         while self.pool.in_use() > self.pool.capacity() {
             match self.backlog.try_recv() {
-                Ok(job) => self.queue_job(job),
+                Ok(job) => self.queue_job(job, false),
                 Err(_) => return,
             }
         }

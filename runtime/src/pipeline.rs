@@ -31,6 +31,11 @@ pub struct Pipeline {
     /// Threads running queue filters; 0 = one per execution thread (CPU threads and GPUs).
     #[serde(default)]
     pub queueing_threads: usize,
+    /// Outputs bound for a kernel whose queue filter has cost less than this many
+    /// nanoseconds per item are queued by the thread that produced them, not through the
+    /// job buffer; 0: never.
+    #[serde(default = "default_queue_inline_below_ns")]
+    pub queue_inline_below_ns: f64,
     /// Static-data cache budgets.
     #[serde(default)]
     pub cache: Cache,
@@ -346,6 +351,9 @@ impl Default for Scheduler {
     }
 }
 
+fn default_queue_inline_below_ns() -> f64 {
+    50.0
+}
 fn default_ram_bytes() -> u64 {
     1 << 30
 }
@@ -411,6 +419,12 @@ impl Pipeline {
             return err(
                 "storage.read_segments",
                 format!("is {}; must be 1 to 64", self.storage.read_segments),
+            );
+        }
+        if !(self.queue_inline_below_ns >= 0.0 && self.queue_inline_below_ns.is_finite()) {
+            return err(
+                "queue_inline_below_ns",
+                "must be 0 (never) or a positive number of nanoseconds".into(),
             );
         }
         if self.cache.ram_bytes == 0 {

@@ -26,6 +26,8 @@ struct KernelCounters {
     ports: Vec<AtomicU64>,
     filtered_items: AtomicU64,
     filter_nanos: AtomicU64,
+    /// Of `filtered_items`, those queue-filtered by the thread that produced them.
+    inline_items: AtomicU64,
 }
 
 /// All counters of a run.
@@ -74,11 +76,22 @@ impl Counters {
         self.kernels[k].ports[port].fetch_add(items, Relaxed);
     }
 
-    /// Records one queue-filter call.
-    pub fn queue_filter(&self, k: usize, items: u64, time: Duration) {
+    /// Kernel `k`'s queue filter's mean cost per item so far, once it has filtered at least
+    /// `min_items` items.
+    pub fn queue_filter_nanos_per_item(&self, k: usize, min_items: u64) -> Option<f64> {
+        let c = &self.kernels[k];
+        let items = c.filtered_items.load(Relaxed);
+        (items >= min_items.max(1)).then(|| c.filter_nanos.load(Relaxed) as f64 / items as f64)
+    }
+
+    /// Records one queue-filter call; `inline` when the producing thread ran it.
+    pub fn queue_filter(&self, k: usize, items: u64, time: Duration, inline: bool) {
         let c = &self.kernels[k];
         c.filtered_items.fetch_add(items, Relaxed);
         c.filter_nanos.fetch_add(time.as_nanos() as u64, Relaxed);
+        if inline {
+            c.inline_items.fetch_add(items, Relaxed);
+        }
     }
 }
 
@@ -127,6 +140,10 @@ pub fn document(
         entry.insert(
             "queue_filter_seconds".into(),
             (c.filter_nanos.load(Relaxed) as f64 * 1e-9).into(),
+        );
+        entry.insert(
+            "queue_filter_inline_items".into(),
+            c.inline_items.load(Relaxed).into(),
         );
         entry.insert("disabled".into(), kernel_state[k].0.into());
         entry.insert("dropped_items".into(), kernel_state[k].1.into());

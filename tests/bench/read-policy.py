@@ -31,6 +31,8 @@ Variants (each a set of `--set` overrides and a thread count):
   no-spill       pools.spill_above_bytes=0 with a 384 MiB transient pool: queues stay in RAM
                  (what spilling costs; on a scene larger than memory this may not fit the
                  limit)
+  no-spill-same-pool  pools.spill_above_bytes=0 with the default 128 MiB pool: only the
+                 spilling differs (sources pause sooner instead)
 
 Needs root (see scaling.py) and the scene scaling.py generates for --size.
 
@@ -64,6 +66,8 @@ VARIANTS = {
     "drop": (["storage.page_cache=drop"], CORES),
     "drop-one-segment": (["storage.page_cache=drop", "storage.read_segments=1"], CORES),
     "no-spill": (["pools.spill_above_bytes=0", f"pools.transient_bytes={384 << 20}"], CORES),
+    # The same pool as the default (scaling.py's 128 MiB), so only the spilling differs.
+    "no-spill-same-pool": (["pools.spill_above_bytes=0"], CORES),
 }
 
 

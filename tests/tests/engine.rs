@@ -513,6 +513,52 @@ fn executions_that_outpace_the_queueing_thread_help_it_so_the_job_buffer_stays_b
 }
 
 #[test]
+fn outputs_for_a_cheap_queue_filter_skip_the_job_buffer_and_the_rest_go_through_it() {
+    let dir = scratch("queue-inline");
+    let count = 400_000u64;
+    // The relay's filter costs nanoseconds per item; the sink's sleeps 1 ms per job of at
+    // most 4000 items, so at least 250 ns per item. The source pauses while half the 1 MiB
+    // pool is in use, so it cannot emit everything before the first jobs are measured.
+    let pipeline = |below: f64| {
+        json!({
+            "processors": {"cpu_threads": 2},
+            "queue_inline_below_ns": below,
+            "pools": {"transient_bytes": 1 << 20},
+            "kernels": [
+                {"name": "src", "plugin": "fixture_relay", "config": {"mode": "source", "count": count, "batch": 4000}},
+                {"name": "relay", "plugin": "fixture_relay", "config": {"mode": "relay", "max_batch": 4000}},
+                {"name": "sink", "plugin": "fixture_relay", "config": {"mode": "sink", "queue_sleep_us": 1000}}
+            ],
+            "edges": [{"from": "src.out", "to": "relay"}, {"from": "relay.out", "to": "sink"}]
+        })
+    };
+    let sum: u64 = (0..count).sum();
+    let items = |r: &outcore_runtime::RunReport, k: &str, what: &str| {
+        r.stats["kernels"][k][what].as_u64().unwrap()
+    };
+    let inline = run(pipeline(50.0), &dir).unwrap();
+    let buffered = run(pipeline(0.0), &dir).unwrap();
+    for r in [&inline, &buffered] {
+        let sink = report(&r.stats, "sink");
+        assert_eq!(
+            (sink["items"].as_u64(), sink["sum"].as_u64()),
+            (Some(count), Some(sum))
+        );
+        assert_eq!(items(r, "relay", "queue_filter_items"), count);
+        assert_eq!(items(r, "sink", "queue_filter_inline_items"), 0);
+    }
+    // The relay's first 4096 items (a job or two) are measured on a queueing thread.
+    let relay_inline = items(&inline, "relay", "queue_filter_inline_items");
+    assert!(
+        relay_inline > 0 && relay_inline <= count - 4096,
+        "{relay_inline} of the relay's {count} items queued inline: {}",
+        inline.stats["kernels"]["relay"]
+    );
+    assert_eq!(items(&buffered, "relay", "queue_filter_inline_items"), 0);
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
 fn queueing_threads_default_to_one_per_execution_thread() {
     let dir = scratch("queueing-threads");
     for (set, threads, expected) in [(None, 3, 3), (Some(0), 2, 2), (Some(1), 3, 1)] {
@@ -537,12 +583,14 @@ fn queues_spill_to_disk_past_their_threshold_and_every_item_comes_back() {
     let count = 400_000u64;
     // A fast source and a slow relay, with 1 MiB of transient RAM: sources pause while half
     // of it is in use, so without spilling the relay's backlog stays under 512 KiB; with
-    // spilling past 256 KiB it grows on disk instead. One queueing thread, as the sizes
-    // below were set for (with one per execution thread the volume spilled is near 2 MB).
+    // spilling past 256 KiB it grows on disk instead. One queueing thread and every job
+    // through it, as the sizes below were set for (with one per execution thread the volume
+    // spilled is near 2 MB).
     let pipeline = |threshold: u64| {
         json!({
             "processors": {"cpu_threads": 2},
             "queueing_threads": 1,
+            "queue_inline_below_ns": 0,
             "pools": {"transient_bytes": 1 << 20, "spill_above_bytes": threshold, "spill_dir": "."},
             "kernels": [
                 {"name": "src", "plugin": "fixture_relay", "config": {"mode": "source", "count": count, "batch": 4000}},
