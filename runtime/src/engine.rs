@@ -123,7 +123,8 @@ impl Engine {
         let data = match pipeline.static_data_dir() {
             Some(dir) => {
                 let data = StaticData::open(&dir)?;
-                let bytes = data.chunks.iter().map(|c| c.resident_bytes()).sum();
+                let bytes: u64 = data.chunks.iter().map(|c| c.resident_bytes()).sum();
+                warn_of_memory_limit(&pipeline, bytes);
                 let options = crate::static_data::StorageOptions {
                     page_cache: (pipeline.storage.page_cache)
                         .resolve(bytes, pipeline.cache.ram_bytes),
@@ -457,6 +458,21 @@ impl Engine {
             trace,
             cancelled: state.cancelled,
         })
+    }
+}
+
+/// Warns when the RAM the pipeline budgets for (as much of the RAM cache as `data_bytes` of
+/// static data can fill, the transient pool, the spill window) comes near the process's
+/// memory limit, past which the kernel would kill the run without a message.
+fn warn_of_memory_limit(pipeline: &Pipeline, data_bytes: u64) {
+    let Some(limit) = crate::memory_limit::memory_limit() else {
+        return;
+    };
+    let budgets = pipeline.cache.ram_bytes.min(data_bytes)
+        + pipeline.pools.transient_bytes
+        + pipeline.pools.spill_above_bytes;
+    if let Some(warning) = crate::memory_limit::budget_warning(budgets, limit) {
+        tracing::warn!("{}: {warning}", pipeline.source_path.display());
     }
 }
 

@@ -10,6 +10,7 @@
 //! - [`static_data`]: the manifest and verified chunk reads;
 //! - `chunk_memory`: the mapped, recycled buffers resident chunks live in;
 //! - [`cache`]: the RAM tier of the static-data cache (budget, pins, eviction);
+//! - [`memory_limit`]: the process's cgroup memory limit, and a warning for budgets near it;
 //! - [`scheduler`]: tags, categories (Table 1) and the pick;
 //! - [`engine`]: job buffer, queueing and execution threads, routing, termination;
 //! - [`pool`]: transient buffers; `queue`: the per-(kernel, chunk) queues;
@@ -20,6 +21,7 @@ mod chunk_memory;
 pub mod engine;
 pub mod error;
 pub mod gpu;
+pub mod memory_limit;
 pub mod pipeline;
 pub mod plugin;
 pub mod pool;

@@ -1,0 +1,149 @@
+//! The memory limit the process runs under (its cgroup's), and a warning when a pipeline's
+//! budgets leave too little of it for everything else.
+//!
+//! Past a cgroup's limit (v1 `memory.limit_in_bytes`, v2 `memory.max`; both count the page
+//! cache) the kernel kills the process, and the run ends without a message. The RAM cache,
+//! the transient pool and the spill window are budgets the pipeline sets; the rest of the
+//! process (its code and plugins, job buffers, chunk reads in flight, heap) took up to 250 MB
+//! at the peak of the scaling renders (docs/benchmarks.md). A 768 MiB cache beside a 128 MiB
+//! pool under a 1 GiB limit was killed; 640 MiB reached the limit and survived on page-cache
+//! reclaim.
+
+use std::path::{Path, PathBuf};
+
+/// Budgets above this share of the limit get a warning: the rest of the process needs the
+/// remaining quarter.
+const WARN_ABOVE: f64 = 0.75;
+
+/// The tightest memory limit of the cgroups this process is in, if any is set.
+pub fn memory_limit() -> Option<u64> {
+    let own = std::fs::read_to_string("/proc/self/cgroup").ok()?;
+    limit_in(Path::new("/sys/fs/cgroup"), &own)
+}
+
+/// The tightest limit for the cgroups listed in `proc_cgroup` (the format of
+/// `/proc/self/cgroup`) under the cgroup file systems mounted at `root`, over each group and
+/// its ancestors (a v1 limit applies to everything below it).
+fn limit_in(root: &Path, proc_cgroup: &str) -> Option<u64> {
+    let mut tightest: Option<u64> = None;
+    for line in proc_cgroup.lines() {
+        let mut fields = line.splitn(3, ':');
+        let (Some(_), Some(controllers), Some(path)) =
+            (fields.next(), fields.next(), fields.next())
+        else {
+            continue;
+        };
+        let (dir, file) = if controllers.is_empty() {
+            (root.to_path_buf(), "memory.max")
+        } else if controllers.split(',').any(|c| c == "memory") {
+            (root.join("memory"), "memory.limit_in_bytes")
+        } else {
+            continue;
+        };
+        let mut group = PathBuf::from(path.trim_start_matches('/'));
+        loop {
+            if let Some(limit) = read_limit(&dir.join(&group).join(file)) {
+                tightest = Some(tightest.map_or(limit, |t| t.min(limit)));
+            }
+            if !group.pop() {
+                break;
+            }
+        }
+    }
+    tightest
+}
+
+/// A limit file's value; `None` for "max" (v2) or the near-2^63 value v1 shows for no limit.
+fn read_limit(file: &Path) -> Option<u64> {
+    let text = std::fs::read_to_string(file).ok()?;
+    let limit: u64 = text.trim().parse().ok()?;
+    (limit < 1 << 60).then_some(limit)
+}
+
+/// A warning when `budgets` bytes (RAM cache, transient pool, spill window) leave less than a
+/// quarter of a `limit`-byte memory limit for the rest of the process.
+pub fn budget_warning(budgets: u64, limit: u64) -> Option<String> {
+    if (budgets as f64) <= WARN_ABOVE * limit as f64 {
+        return None;
+    }
+    let mib = |b: u64| b >> 20;
+    Some(format!(
+        "the RAM cache, transient pool and spill window budgets ({} MiB) leave {} MiB of this \
+         process's {} MiB memory limit (its cgroup's) for everything else; past the limit the \
+         kernel kills the run without a message. Lower cache.ram_bytes (--ram-cache-mb) or \
+         pools.transient_bytes",
+        mib(budgets),
+        mib(limit.saturating_sub(budgets)),
+        mib(limit)
+    ))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn write(path: &Path, text: &str) {
+        std::fs::create_dir_all(path.parent().unwrap()).unwrap();
+        std::fs::write(path, text).unwrap();
+    }
+
+    fn scratch(name: &str) -> PathBuf {
+        let dir = std::env::temp_dir().join(format!(
+            "outcore-memory-limit-{name}-{}",
+            std::process::id()
+        ));
+        let _ = std::fs::remove_dir_all(&dir);
+        dir
+    }
+
+    #[test]
+    fn a_v1_limit_is_the_tightest_on_the_way_up_and_unlimited_groups_are_ignored() {
+        let root = scratch("v1");
+        let memory = root.join("memory");
+        write(
+            &memory.join("memory.limit_in_bytes"),
+            "9223372036854771712\n",
+        );
+        write(&memory.join("a/memory.limit_in_bytes"), "2147483648\n");
+        write(
+            &memory.join("a/b/memory.limit_in_bytes"),
+            "9223372036854771712\n",
+        );
+        let own = "9:pids:/\n4:memory:/a/b\n1:cpu,cpuacct:/\n0::/\n";
+        assert_eq!(limit_in(&root, own), Some(2 << 30));
+        write(&memory.join("a/b/memory.limit_in_bytes"), "1073741824\n");
+        assert_eq!(limit_in(&root, own), Some(1 << 30));
+        // No memory controller line and no v2 file: no limit.
+        assert_eq!(limit_in(&root, "9:pids:/\n"), None);
+        let _ = std::fs::remove_dir_all(&root);
+    }
+
+    #[test]
+    fn a_v2_limit_is_read_from_memory_max_and_max_means_none() {
+        let root = scratch("v2");
+        write(&root.join("user.slice/memory.max"), "max\n");
+        assert_eq!(limit_in(&root, "0::/user.slice\n"), None);
+        write(&root.join("user.slice/job/memory.max"), "536870912\n");
+        assert_eq!(limit_in(&root, "0::/user.slice/job\n"), Some(512 << 20));
+        // A container's own group is the root of its view.
+        write(&root.join("memory.max"), "805306368\n");
+        assert_eq!(limit_in(&root, "0::/\n"), Some(768 << 20));
+        let _ = std::fs::remove_dir_all(&root);
+    }
+
+    #[test]
+    fn budgets_past_three_quarters_of_the_limit_are_warned_about() {
+        let gib = 1 << 30;
+        // The scaling benchmark's budgets: 512 MiB cache, 128 MiB pool, 32 MiB window.
+        assert_eq!(budget_warning(672 << 20, gib), None);
+        let warning = budget_warning(928 << 20, gib).expect("a 768 MiB cache warns");
+        assert!(
+            warning.contains("(928 MiB) leave 96 MiB of this process's 1024 MiB"),
+            "{warning}"
+        );
+        assert!(warning.contains("--ram-cache-mb"), "{warning}");
+        assert!(budget_warning(2 * gib, gib)
+            .unwrap()
+            .contains("leave 0 MiB"));
+    }
+}
