@@ -43,6 +43,10 @@ use std::time::Instant;
 /// amortizes its task, and copying blocks together for a bigger batch would cost more.
 const WHOLE_BLOCK_BYTES: usize = 256 << 10;
 
+/// What the prefetch channel carries to stop an I/O thread (no chunk has this id: it is
+/// [`NO_STATIC_DATA`]).
+const STOP_IO: u32 = NO_STATIC_DATA;
+
 /// Items a kernel's queue filter runs on the queueing threads before its cost per item
 /// decides whether outputs bound for it are queued inline ([`Shared::queue_inline`]).
 const INLINE_AFTER_ITEMS: u64 = 4096;
@@ -391,19 +395,35 @@ impl Engine {
                 kind: ProcessorKind::Gpu,
                 index: g.index,
             });
-            for p in cpus.chain(gpus) {
-                let tx = tx.clone();
-                let shared = &shared;
-                let name = match p.kind {
-                    ProcessorKind::Cpu => format!("cpu-{}", p.index),
-                    ProcessorKind::Gpu => format!("gpu-{}", p.index),
-                };
-                std::thread::Builder::new()
-                    .name(name)
-                    .spawn_scoped(scope, move || shared.execution_thread(p, tx))
-                    .expect("spawn execution thread");
-            }
+            let executors: Vec<_> = cpus
+                .chain(gpus)
+                .map(|p| {
+                    let tx = tx.clone();
+                    let shared = &shared;
+                    let name = match p.kind {
+                        ProcessorKind::Cpu => format!("cpu-{}", p.index),
+                        ProcessorKind::Gpu => format!("gpu-{}", p.index),
+                    };
+                    std::thread::Builder::new()
+                        .name(name)
+                        .spawn_scoped(scope, move || shared.execution_thread(p, tx))
+                        .expect("spawn execution thread")
+                })
+                .collect();
             drop(tx);
+            // Once every execution thread has ended, nothing can ask for a read: the I/O
+            // threads finish the reads already asked for, then stop.
+            let ended: Vec<_> = executors.into_iter().map(|h| h.join()).collect();
+            if let Some(tx) = &shared.prefetch {
+                for _ in 0..self.pipeline.storage.io_threads {
+                    let _ = tx.send(STOP_IO);
+                }
+            }
+            for outcome in ended {
+                if let Err(panic) = outcome {
+                    std::panic::resume_unwind(panic);
+                }
+            }
         });
         let wall = shared.start.elapsed().as_secs_f64();
         let state = shared.state.into_inner();
@@ -857,30 +877,21 @@ impl Shared<'_> {
         self.work.notify_all();
     }
 
-    /// I/O thread `t`: reads the chunks the scheduler asks to prefetch until the run stops.
+    /// I/O thread `t`: reads the chunks the scheduler asks to prefetch until it is told to
+    /// stop ([`STOP_IO`], sent once every execution thread has ended).
     fn io_thread(&self, t: u32, rx: Receiver<u32>) {
         let mut events = Vec::new();
-        loop {
-            match rx.recv_timeout(std::time::Duration::from_millis(20)) {
-                Ok(chunk) => {
-                    let started = Instant::now();
-                    let read = self.cache.finish_prefetch(chunk);
-                    if let (Some(bytes), true) = (read, self.trace.is_some()) {
-                        events.push(TraceEvent::io(t, &self.start, started, chunk, bytes));
-                    }
-                    // The chunk's queues may now be runnable (`S&C`): wake the processors
-                    // waiting for work. Taking the lock first means a processor that found
-                    // nothing before the read finished is already waiting, so it is woken.
-                    drop(self.state.lock());
-                    self.work.notify_all();
-                }
-                Err(crossbeam_channel::RecvTimeoutError::Timeout) => {
-                    if self.state.lock().stopped() {
-                        break;
-                    }
-                }
-                Err(crossbeam_channel::RecvTimeoutError::Disconnected) => break,
+        for chunk in rx.iter().take_while(|&c| c != STOP_IO) {
+            let started = Instant::now();
+            let read = self.cache.finish_prefetch(chunk);
+            if let (Some(bytes), true) = (read, self.trace.is_some()) {
+                events.push(TraceEvent::io(t, &self.start, started, chunk, bytes));
             }
+            // The chunk's queues may now be runnable (`S&C`): wake the processors waiting
+            // for work. Taking the lock first means a processor that found nothing before
+            // the read finished is already waiting, so it is woken.
+            drop(self.state.lock());
+            self.work.notify_all();
         }
         if let Some(trace) = &self.trace {
             trace.lock().extend(events);
