@@ -12,12 +12,30 @@ use serde_json::{json, Map, Value};
 use std::sync::atomic::{AtomicU64, Ordering::Relaxed};
 use std::time::{Duration, Instant};
 
+/// Batch-size buckets of the per-kind histogram: bucket `b` holds tasks of `2^(b-1) < items
+/// <= 2^b` items (bucket 0: one item or none), the last one everything larger.
+const BATCH_BUCKETS: usize = 25;
+
+fn batch_bucket(items: u64) -> usize {
+    let b = (64 - items.saturating_sub(1).leading_zeros()) as usize;
+    b.min(BATCH_BUCKETS - 1)
+}
+
+#[derive(Default)]
+struct Bucket {
+    tasks: AtomicU64,
+    items: AtomicU64,
+    nanos: AtomicU64,
+}
+
 #[derive(Default)]
 struct KindCounters {
     tasks: AtomicU64,
     items_in: AtomicU64,
     items_out: AtomicU64,
     nanos: AtomicU64,
+    /// The same tasks by batch size: where small batches' per-item cost shows.
+    batches: [Bucket; BATCH_BUCKETS],
 }
 
 #[derive(Default)]
@@ -68,6 +86,10 @@ impl Counters {
         c.items_in.fetch_add(items_in, Relaxed);
         c.items_out.fetch_add(items_out, Relaxed);
         c.nanos.fetch_add(time.as_nanos() as u64, Relaxed);
+        let b = &c.batches[batch_bucket(items_in)];
+        b.tasks.fetch_add(1, Relaxed);
+        b.items.fetch_add(items_in, Relaxed);
+        b.nanos.fetch_add(time.as_nanos() as u64, Relaxed);
         self.picks[kind as usize][category].fetch_add(1, Relaxed);
     }
 
@@ -93,6 +115,29 @@ impl Counters {
             c.inline_items.fetch_add(items, Relaxed);
         }
     }
+}
+
+/// The non-empty buckets of a batch histogram, smallest first, each with its upper bound.
+fn batches(buckets: &[Bucket; BATCH_BUCKETS]) -> Value {
+    let rows = buckets
+        .iter()
+        .enumerate()
+        .filter(|(_, b)| b.tasks.load(Relaxed) > 0)
+        .map(|(i, b)| {
+            let max_items = if i + 1 == BATCH_BUCKETS {
+                Value::Null
+            } else {
+                (1u64 << i).into()
+            };
+            json!({
+                "max_items": max_items,
+                "tasks": b.tasks.load(Relaxed),
+                "items": b.items.load(Relaxed),
+                "execute_seconds": b.nanos.load(Relaxed) as f64 * 1e-9,
+            })
+        })
+        .collect();
+    Value::Array(rows)
 }
 
 fn kind_name(kind: usize) -> &'static str {
@@ -122,6 +167,7 @@ pub fn document(
                     "items_in": kc.items_in.load(Relaxed),
                     "items_out": kc.items_out.load(Relaxed),
                     "execute_seconds": kc.nanos.load(Relaxed) as f64 * 1e-9,
+                    "batches": batches(&kc.batches),
                 }),
             );
         }
@@ -374,4 +420,54 @@ pub fn trace_document(engine: &Engine, io_threads: usize, mut events: Vec<TraceE
         })
     }));
     json!({ "traceEvents": out, "displayTimeUnit": "ms" })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn batch_buckets_hold_the_powers_of_two_they_end_at() {
+        assert_eq!(batch_bucket(0), 0);
+        assert_eq!(batch_bucket(1), 0);
+        assert_eq!(batch_bucket(2), 1);
+        assert_eq!(batch_bucket(3), 2);
+        assert_eq!(batch_bucket(64), 6);
+        assert_eq!(batch_bucket(65), 7);
+        assert_eq!(batch_bucket(1 << 23), 23);
+        assert_eq!(batch_bucket((1 << 23) + 1), 24);
+        assert_eq!(batch_bucket(u64::MAX), BATCH_BUCKETS - 1);
+    }
+
+    #[test]
+    fn the_batch_histogram_lists_each_task_once_under_its_size() {
+        let c = Counters::new(&[1], [1, 1]);
+        let ms = Duration::from_millis(1);
+        for items in [1, 40, 64, 65, 1 << 30] {
+            c.task(0, ProcessorKind::Cpu, items, 0, ms, 0);
+        }
+        let rows = batches(&c.kernels[0].per_kind[0].batches);
+        let rows = rows.as_array().unwrap();
+        let summary: Vec<(Value, u64, u64)> = rows
+            .iter()
+            .map(|r| {
+                (
+                    r["max_items"].clone(),
+                    r["tasks"].as_u64().unwrap(),
+                    r["items"].as_u64().unwrap(),
+                )
+            })
+            .collect();
+        assert_eq!(
+            summary,
+            vec![
+                (1.into(), 1, 1),
+                (64.into(), 2, 104),
+                (128.into(), 1, 65),
+                (Value::Null, 1, 1 << 30),
+            ]
+        );
+        assert!((rows[1]["execute_seconds"].as_f64().unwrap() - 0.002).abs() < 1e-9);
+        assert_eq!(batches(&c.kernels[0].per_kind[1].batches), json!([]));
+    }
 }
