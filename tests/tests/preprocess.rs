@@ -556,3 +556,44 @@ fn a_cell_with_more_corners_than_a_chunk_can_index_is_split() {
     assert!(vertices.len() >= 2, "{vertices:?}");
     assert!(vertices.iter().all(|&v| v <= MAX_VERTICES), "{vertices:?}");
 }
+
+#[test]
+fn the_scene_reads_from_the_manifest_as_written_and_bad_sections_are_named() {
+    let dir = scratch("pre-app");
+    let input = soup(&dir, 500);
+    let out = dir.join("static");
+    let r = preprocess(&input, &out, &["--chunk-mb", "0.02"]);
+    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+    let (scene, data) = chunks(&out);
+    let app: serde_json::Value = serde_json::from_str(&data.application_json).unwrap();
+    // What the preprocessor wrote, field for field.
+    let written: Scene = serde_json::from_value(app["pt"].clone()).unwrap();
+    assert_eq!(scene, written);
+    assert!(scene.top.cells.len() > 1, "{} cells", scene.top.cells.len());
+
+    let with = |edit: &dyn Fn(&mut serde_json::Value)| {
+        let mut v = app.clone();
+        edit(&mut v);
+        Scene::from_application_json(&v.to_string()).unwrap_err()
+    };
+    let old = with(&|v| v["pt"]["format"] = 1.into());
+    assert!(
+        old.contains("preprocessed as scene format 1") && old.contains("outcore preprocess"),
+        "{old}"
+    );
+    let none = with(&|v| v["pt"]["format"] = serde_json::Value::Null);
+    assert!(none.contains("scene format no"), "{none}");
+    let other = with(&|v| {
+        v.as_object_mut().unwrap().remove("pt");
+    });
+    assert!(other.contains("not a path-tracing scene"), "{other}");
+    let missing = with(&|v| {
+        v["pt"].as_object_mut().unwrap().remove("camera");
+    });
+    assert!(
+        missing.starts_with("application.pt:") && missing.contains("camera"),
+        "{missing}"
+    );
+    let garbled = Scene::from_application_json("{\"pt\": ").unwrap_err();
+    assert!(garbled.starts_with("application JSON:"), "{garbled}");
+}

@@ -196,12 +196,28 @@ pub struct Scene {
 impl Scene {
     /// Reads the `pt` section from a manifest's `application` JSON text.
     pub fn from_application_json(text: &str) -> Result<Scene, String> {
-        let app: serde_json::Value =
+        // Parsed into the typed structs directly, in two passes: a first one that skips
+        // everything but the format, then the scene. Through a `serde_json::Value` (and a copy
+        // of the `pt` subtree) every kernel's start-up took 60-90 ms on a 938-cell scene's
+        // 2.9 MB of JSON, seven kernels in a row.
+        #[derive(Deserialize)]
+        struct Probe {
+            pt: Option<FormatProbe>,
+        }
+        #[derive(Deserialize)]
+        struct FormatProbe {
+            format: Option<serde_json::Value>,
+        }
+        #[derive(Deserialize)]
+        struct Application {
+            pt: Scene,
+        }
+        let probe: Probe =
             serde_json::from_str(text).map_err(|e| format!("application JSON: {e}"))?;
-        let pt = app.get("pt").ok_or("the static data is not a path-tracing scene (no application.pt): make it with `outcore preprocess`")?;
+        let pt = probe.pt.ok_or("the static data is not a path-tracing scene (no application.pt): make it with `outcore preprocess`")?;
         // The format first: another format's fields would fail the parse with a message
         // about a field instead of the one that says what to do.
-        let format = pt.get("format").and_then(serde_json::Value::as_u64);
+        let format = pt.format.as_ref().and_then(serde_json::Value::as_u64);
         if format != Some(SCENE_FORMAT as u64) {
             let found = format.map_or_else(|| "no".to_owned(), |f| f.to_string());
             return Err(format!(
@@ -210,9 +226,12 @@ impl Scene {
                  that into its cache by itself)"
             ));
         }
-        let scene: Scene =
-            serde_json::from_value(pt.clone()).map_err(|e| format!("application.pt: {e}"))?;
-        Ok(scene)
+        let app: Application = serde_json::from_str(text).map_err(|e| {
+            // serde_json's path-less message names the line and column of the manifest's
+            // application text.
+            format!("application.pt: {e}")
+        })?;
+        Ok(app.pt)
     }
 }
 
