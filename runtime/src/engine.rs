@@ -498,13 +498,23 @@ fn warn_of_memory_limit(pipeline: &Pipeline, data_bytes: u64) {
 
 /// A queue on a chunk that is not in RAM, as [`Shared::schedule`] found it.
 struct AbsentQueue {
-    /// Read order, ascending: small batches (`true`) by their place in the sweep, after large
-    /// ones by most queued items.
-    key: (bool, u64),
+    /// Read order, ascending: large batches first, by most queued items, then small batches
+    /// by their place in the sweep ([`AbsentQueue::order`]). One integer, where a `(bool,
+    /// u64)` pair made the scan for the first minimum stall on its stack copies (a quarter of
+    /// the pick's time on a scene of 938 chunks).
+    key: u128,
     chunk: u32,
     /// A small batch whose kernel still has a batch's worth of items coming: not read ahead
     /// for yet.
     wait: bool,
+}
+
+impl AbsentQueue {
+    /// The read-order key of a queue: `small` (below its kernel's efficient batch) after
+    /// every large one, each ordered by `rank` ascending.
+    fn order(small: bool, rank: u64) -> u128 {
+        u128::from(small) << 64 | u128::from(rank)
+    }
 }
 
 /// Queued blocks taken out of RAM under the lock, to be written to the spill file without
@@ -558,6 +568,11 @@ struct State {
     next_task: u64,
     /// Where the read sweep is (`storage.read_order = "sweep"`).
     sweep: scheduler::Sweep,
+    /// The pick's candidate lists, kept between picks: a pick lists every queue, about 2000
+    /// of them on a scene of 938 chunks, and growing fresh vectors to that on every pick
+    /// cost more than filling them.
+    scratch_candidates: Vec<Candidate>,
+    scratch_absent: Vec<AbsentQueue>,
 }
 
 impl State {
@@ -591,6 +606,8 @@ impl State {
             cancelled: false,
             next_task: 0,
             sweep: Default::default(),
+            scratch_candidates: Vec::new(),
+            scratch_absent: Vec::new(),
         }
     }
 
@@ -1018,17 +1035,33 @@ impl Shared<'_> {
 
     /// The on-demand pick for processor `p`; called with the state locked.
     fn schedule(&self, s: &mut State, p: ProcessorId) -> Option<Task> {
+        let mut candidates = std::mem::take(&mut s.scratch_candidates);
+        let mut absent = std::mem::take(&mut s.scratch_absent);
+        candidates.clear();
+        absent.clear();
+        let task = self.schedule_with(s, p, &mut candidates, &mut absent);
+        s.scratch_candidates = candidates;
+        s.scratch_absent = absent;
+        task
+    }
+
+    /// [`Shared::schedule`] with empty candidate lists to fill.
+    fn schedule_with(
+        &self,
+        s: &mut State,
+        p: ProcessorId,
+        candidates: &mut Vec<Candidate>,
+        absent_queues: &mut Vec<AbsentQueue>,
+    ) -> Option<Task> {
         let kind = p.kind;
         let source_room = self.pool.in_use() <= self.pool.capacity() / 2;
         // A waiting source is pumped only when nothing else could bring it input.
         let quiet =
             s.pending_jobs == 0 && s.executing == 0 && s.kernels.iter().all(|k| k.queued == 0);
-        let mut candidates = Vec::new();
         let sweep = (self.engine.pipeline.storage.read_order == scheduler::ReadOrder::Sweep)
             .then_some(s.sweep);
         let chunk_count = self.cache.chunk_count() as u32;
-        // The queues on absent chunks, to choose reads ahead from.
-        let mut absent_queues: Vec<AbsentQueue> = Vec::new();
+        // `absent_queues` gathers the queues on absent chunks, to choose reads ahead from.
         for (k, ks) in s.kernels.iter().enumerate() {
             let kernel = &self.engine.kernels[k];
             if ks.disabled || !scheduler::eligible(&kernel.spec, kind, ks.running) {
@@ -1059,8 +1092,8 @@ impl Shared<'_> {
                         sweep_rank = sweep.map_or(0, |w| w.rank(c, chunk_count));
                     }
                     let key = match sweep {
-                        Some(_) if small => (true, sweep_rank as u64),
-                        _ => (false, u64::MAX - q.items),
+                        Some(_) if small => AbsentQueue::order(true, sweep_rank as u64),
+                        _ => AbsentQueue::order(false, u64::MAX - q.items),
                     };
                     if absent {
                         absent_queues.push(AbsentQueue {
@@ -1099,9 +1132,9 @@ impl Shared<'_> {
                 });
             }
         }
-        self.read_ahead(s, &mut candidates, &mut absent_queues);
+        self.read_ahead(s, candidates, absent_queues);
         let index = &self.engine.indexes[kind as usize];
-        let (i, category) = scheduler::pick_indexed(index, &candidates)?;
+        let (i, category) = scheduler::pick_indexed(index, candidates)?;
         let c = candidates[i];
         if let (Some(chunk), false) = (c.chunk, c.tags.n || c.tags.c || c.tags.t || c.tags.g) {
             s.sweep.visit(chunk);
@@ -1623,5 +1656,38 @@ fn data_ref(bytes: &[u8]) -> DataRef {
         location: abi::LOCATION_CPU,
         device: 0,
         size: bytes.len() as u64,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::AbsentQueue;
+
+    #[test]
+    fn reads_ahead_go_to_large_batches_by_size_then_small_ones_by_sweep_place() {
+        // (small, queued items, sweep rank) as the pick's scan keys them.
+        let queues = [
+            (true, 3, 7),
+            (false, 500, 0),
+            (true, 9, 2),
+            (false, 90_000, 0),
+            (true, 1, u32::MAX),
+            (false, 257, 0),
+        ];
+        let mut keyed: Vec<(u128, usize)> = queues
+            .iter()
+            .enumerate()
+            .map(|(i, &(small, items, rank))| {
+                let key = if small {
+                    AbsentQueue::order(true, u64::from(rank))
+                } else {
+                    AbsentQueue::order(false, u64::MAX - items)
+                };
+                (key, i)
+            })
+            .collect();
+        keyed.sort();
+        let order: Vec<usize> = keyed.iter().map(|&(_, i)| i).collect();
+        assert_eq!(order, [3, 1, 5, 2, 0, 4]);
     }
 }
