@@ -67,21 +67,30 @@ def main():
                 for s in a.set:
                     cmd += ["--set", s]
                 r = scaling.limited_run(cmd, a.limit_mb << 20, 24 * 3600)
-                read = json.loads(stats.read_text())["cache"]["storage_bytes_read"]
-                got.setdefault((n, name), []).append((r["wall_s"], read / 1e9))
-                print(f"{n / 1e6:g}M {name}: {r['wall_s']:.2f} s, {read / 1e9:.1f} GB read",
-                      flush=True)
-    print("\n| triangles | build | median wall s | runs | median GB read |")
-    print("|---|---|---|---|---|")
+                doc = json.loads(stats.read_text())
+                read = doc["cache"]["storage_bytes_read"]
+                kernels = doc["kernels"].values()
+                execute = sum(k["cpu"]["execute_seconds"] + k["gpu"]["execute_seconds"]
+                              for k in kernels)
+                filters = sum(k["queue_filter_seconds"] for k in kernels)
+                got.setdefault((n, name), []).append((r["wall_s"], read / 1e9, execute, filters))
+                print(f"{n / 1e6:g}M {name}: {r['wall_s']:.2f} s, {read / 1e9:.1f} GB read, "
+                      f"kernels {execute:.2f} s, queue filters {filters:.2f} s", flush=True)
+    print("\n| triangles | build | median wall s | runs | median GB read "
+          "| median kernel execute s | median queue filter s |")
+    print("|---|---|---|---|---|---|---|")
     for n in sizes:
         med = {}
         for name in builds:
             runs = got[(n, name)]
-            med[name] = statistics.median(w for w, _ in runs)
+            med[name] = statistics.median(r[0] for r in runs)
             print(f"| {n / 1e6:g}M | {name} | {med[name]:.2f} | "
-                  f"{', '.join(f'{w:.2f}' for w, _ in runs)} | "
-                  f"{statistics.median(g for _, g in runs):.1f} |")
-        print(f"| {n / 1e6:g}M | baseline / candidate | {med['baseline'] / med['candidate']:.2f}x | | |")
+                  f"{', '.join(f'{r[0]:.2f}' for r in runs)} | "
+                  f"{statistics.median(r[1] for r in runs):.1f} | "
+                  f"{statistics.median(r[2] for r in runs):.2f} | "
+                  f"{statistics.median(r[3] for r in runs):.2f} |")
+        print(f"| {n / 1e6:g}M | baseline / candidate | {med['baseline'] / med['candidate']:.2f}x "
+              "| | | | |")
     out = scaling.BENCH / "ab.json"
     out.write_text(json.dumps({f"{n}/{b}": v for (n, b), v in got.items()}, indent=1))
 
