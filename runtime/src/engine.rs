@@ -568,11 +568,6 @@ struct State {
     next_task: u64,
     /// Where the read sweep is (`storage.read_order = "sweep"`).
     sweep: scheduler::Sweep,
-    /// The pick's candidate lists, kept between picks: a pick lists every queue, about 2000
-    /// of them on a scene of 938 chunks, and growing fresh vectors to that on every pick
-    /// cost more than filling them.
-    scratch_candidates: Vec<Candidate>,
-    scratch_absent: Vec<AbsentQueue>,
 }
 
 impl State {
@@ -606,8 +601,6 @@ impl State {
             cancelled: false,
             next_task: 0,
             sweep: Default::default(),
-            scratch_candidates: Vec::new(),
-            scratch_absent: Vec::new(),
         }
     }
 
@@ -1035,33 +1028,17 @@ impl Shared<'_> {
 
     /// The on-demand pick for processor `p`; called with the state locked.
     fn schedule(&self, s: &mut State, p: ProcessorId) -> Option<Task> {
-        let mut candidates = std::mem::take(&mut s.scratch_candidates);
-        let mut absent = std::mem::take(&mut s.scratch_absent);
-        candidates.clear();
-        absent.clear();
-        let task = self.schedule_with(s, p, &mut candidates, &mut absent);
-        s.scratch_candidates = candidates;
-        s.scratch_absent = absent;
-        task
-    }
-
-    /// [`Shared::schedule`] with empty candidate lists to fill.
-    fn schedule_with(
-        &self,
-        s: &mut State,
-        p: ProcessorId,
-        candidates: &mut Vec<Candidate>,
-        absent_queues: &mut Vec<AbsentQueue>,
-    ) -> Option<Task> {
         let kind = p.kind;
         let source_room = self.pool.in_use() <= self.pool.capacity() / 2;
         // A waiting source is pumped only when nothing else could bring it input.
         let quiet =
             s.pending_jobs == 0 && s.executing == 0 && s.kernels.iter().all(|k| k.queued == 0);
+        let mut candidates = Vec::new();
         let sweep = (self.engine.pipeline.storage.read_order == scheduler::ReadOrder::Sweep)
             .then_some(s.sweep);
         let chunk_count = self.cache.chunk_count() as u32;
-        // `absent_queues` gathers the queues on absent chunks, to choose reads ahead from.
+        // The queues on absent chunks, to choose reads ahead from.
+        let mut absent_queues: Vec<AbsentQueue> = Vec::new();
         for (k, ks) in s.kernels.iter().enumerate() {
             let kernel = &self.engine.kernels[k];
             if ks.disabled || !scheduler::eligible(&kernel.spec, kind, ks.running) {
@@ -1132,9 +1109,9 @@ impl Shared<'_> {
                 });
             }
         }
-        self.read_ahead(s, candidates, absent_queues);
+        self.read_ahead(s, &mut candidates, &mut absent_queues);
         let index = &self.engine.indexes[kind as usize];
-        let (i, category) = scheduler::pick_indexed(index, candidates)?;
+        let (i, category) = scheduler::pick_indexed(index, &candidates)?;
         let c = candidates[i];
         if let (Some(chunk), false) = (c.chunk, c.tags.n || c.tags.c || c.tags.t || c.tags.g) {
             s.sweep.visit(chunk);

@@ -197,9 +197,9 @@ impl Scene {
     /// Reads the `pt` section from a manifest's `application` JSON text.
     pub fn from_application_json(text: &str) -> Result<Scene, String> {
         // Parsed into the typed structs directly, in two passes: a first one that skips
-        // everything but the format, then the scene. Through a `serde_json::Value` (and a copy
-        // of the `pt` subtree) every kernel's start-up took 60-90 ms on a 938-cell scene's
-        // 2.9 MB of JSON, seven kernels in a row.
+        // everything but the format, then the scene. Through a `serde_json::Value` and a copy
+        // of its `pt` subtree, the seven kernels' start-up on a 938-cell scene (2.9 MB of
+        // JSON) took twice as long: 0.7 s where it now takes 0.35.
         #[derive(Deserialize)]
         struct Probe {
             pt: Option<FormatProbe>,
