@@ -13,7 +13,7 @@ use core::ffi::c_void;
 use core::mem::{align_of, offset_of, size_of};
 
 /// Version of this ABI. A host refuses a plugin whose root carries another version.
-pub const ABI_VERSION: u32 = 2;
+pub const ABI_VERSION: u32 = 3;
 
 /// Name of the one symbol a plugin exports: `extern "C" fn() -> *const KernelRoot`.
 pub const ROOT_SYMBOL: &[u8] = b"outcore_kernel_root\0";
@@ -219,8 +219,12 @@ pub struct OutputWriter {
     pub ctx: *mut c_void,
     /// Reserves room for `count` more items on `port` and returns where to write them
     /// (`count * item_size` bytes), or null if the port is unknown or memory ran out.
-    /// The pointer is valid until the next `reserve` call on the same port.
+    /// The pointer is valid until the next `reserve` or `unreserve` call on the same port.
     pub reserve: unsafe extern "C" fn(ctx: *mut c_void, port: u32, count: u64) -> *mut u8,
+    /// Gives back the last `count` items of the latest `reserve` on `port`, unwritten: the
+    /// host drops them. Returns [`STATUS_OK`], or [`STATUS_ERROR`] when the port is unknown
+    /// or `count` exceeds what that `reserve` returned.
+    pub unreserve: unsafe extern "C" fn(ctx: *mut c_void, port: u32, count: u64) -> i32,
     /// Set by a source kernel after a pump: [`SOURCE_MORE`] (the default), [`SOURCE_DONE`]
     /// or [`SOURCE_WAIT`].
     pub source_state: u32,
@@ -383,6 +387,7 @@ const LAYOUT_WORDS: &[u64] = &layout_words![
     OutputWriter {
         ctx,
         reserve,
+        unreserve,
         source_state,
         reserved,
         progress_done,

@@ -175,7 +175,7 @@ pub mod __private {
                 items: Items::new(data(&desc.items)?, hosted.input_item_size),
                 static_data: data(&desc.static_data)?,
             };
-            let mut outputs = Outputs::new(&mut *out, &hosted.port_sizes);
+            let mut outputs = Outputs::new(&mut *out, &hosted.port_sizes, desc.item_count as usize);
             hosted.kernel.execute(&task, &mut outputs)?;
             outputs.flush()
         })

@@ -322,44 +322,103 @@ pub struct Task<'a> {
 
 /// Where `execute` writes its output items, per port.
 ///
-/// [`Outputs::push`] stages items in a small per-port buffer that goes to the host in bulk
-/// (when full, before an [`Outputs::extend`] on the same port, and when `execute` returns),
-/// so a kernel can emit item by item without collecting them first. Order within a port is
-/// kept.
+/// [`Outputs::push`] writes each item straight into room the host reserved on that port (a
+/// window of a few kilobytes, reserved again when full), so a kernel can emit item by item
+/// without collecting or copying them. The unused end of a port's window goes back to the
+/// host before an [`Outputs::extend`] on the same port and when `execute` returns. Order
+/// within a port is kept.
 pub struct Outputs<'a> {
     writer: &'a mut OutputWriter,
     port_sizes: &'a [u32],
-    staged: Vec<Vec<u8>>,
+    windows: Vec<Window>,
+    /// Items of a port's first window: one per input item, within [`WINDOW_BYTES`].
+    first_window_items: usize,
 }
 
-/// Bytes staged per port before they go to the host: small enough to stay in cache.
-const STAGE_BYTES: usize = 16 << 10;
+/// Room reserved on one port and not yet written: `next..end` in host memory.
+#[derive(Clone, Copy)]
+struct Window {
+    next: *mut u8,
+    end: *mut u8,
+    /// Whether the port had a window before (later windows are full size).
+    opened: bool,
+}
+
+impl Window {
+    const CLOSED: Window = Window {
+        next: core::ptr::null_mut(),
+        end: core::ptr::null_mut(),
+        opened: false,
+    };
+
+    fn room(&self) -> usize {
+        self.end as usize - self.next as usize
+    }
+}
+
+/// Bytes of a port's window after its first: small enough that the unused end given back at
+/// the end of a task is little, large enough that reserving is rare.
+const WINDOW_BYTES: usize = 16 << 10;
 
 impl<'a> Outputs<'a> {
-    pub(crate) fn new(writer: &'a mut OutputWriter, port_sizes: &'a [u32]) -> Self {
+    /// Outputs of a task of `inputs` items.
+    pub(crate) fn new(writer: &'a mut OutputWriter, port_sizes: &'a [u32], inputs: usize) -> Self {
         Outputs {
             writer,
             port_sizes,
-            staged: vec![Vec::new(); port_sizes.len()],
+            windows: vec![Window::CLOSED; port_sizes.len()],
+            first_window_items: inputs.max(1),
         }
     }
 
-    /// Hands every port's staged items to the host.
+    /// Gives every port's unwritten room back to the host.
     pub(crate) fn flush(&mut self) -> Result<(), String> {
-        (0..self.staged.len()).try_for_each(|port| self.flush_port(port))
+        (0..self.windows.len()).try_for_each(|port| self.close_window(port))
     }
 
-    fn flush_port(&mut self, port: usize) -> Result<(), String> {
-        if self.staged.get(port).is_none_or(Vec::is_empty) {
+    fn close_window(&mut self, port: usize) -> Result<(), String> {
+        let Some(w) = self.windows.get_mut(port) else {
+            return Ok(());
+        };
+        let unused = w.room() / self.port_sizes[port].max(1) as usize;
+        *w = Window {
+            opened: w.opened,
+            ..Window::CLOSED
+        };
+        if unused == 0 {
             return Ok(());
         }
-        // Out of `self` while `reserve` borrows it; the allocation is put back for reuse.
-        let mut stage = std::mem::take(&mut self.staged[port]);
-        let size = self.port_sizes[port] as usize;
-        self.reserve(port, stage.len() / size, size)?
-            .copy_from_slice(&stage);
-        stage.clear();
-        self.staged[port] = stage;
+        // SAFETY: the host's unreserve takes back the unwritten end of this port's latest
+        // reservation; nothing points into it any more.
+        let status =
+            unsafe { (self.writer.unreserve)(self.writer.ctx, port as u32, unused as u64) };
+        if status != abi::STATUS_OK {
+            return Err(format!(
+                "host refused to take back {unused} unused items on port {port}"
+            ));
+        }
+        Ok(())
+    }
+
+    /// Closes `port`'s window and reserves a new one for items of `size` bytes.
+    #[cold]
+    fn open_window(&mut self, port: usize, size: usize) -> Result<(), String> {
+        self.close_window(port)?;
+        let most = (WINDOW_BYTES / size).max(1);
+        let count = if self.windows[port].opened {
+            most
+        } else {
+            self.first_window_items.min(most)
+        };
+        let room = self.reserve(port, count, size)?;
+        let next = room.as_mut_ptr();
+        // SAFETY: `room` is `count * size` bytes long.
+        let end = unsafe { next.add(room.len()) };
+        self.windows[port] = Window {
+            next,
+            end,
+            opened: true,
+        };
         Ok(())
     }
 
@@ -382,7 +441,8 @@ impl<'a> Outputs<'a> {
             return Ok(&mut []);
         }
         // SAFETY: the host's reserve returns null or a writable region of count * item_size
-        // bytes that stays valid until the next reserve on this port, which needs &mut self.
+        // bytes that stays valid until the next reserve or unreserve on this port, which
+        // need &mut self.
         unsafe {
             let ptr = (self.writer.reserve)(self.writer.ctx, port as u32, count as u64);
             if ptr.is_null() {
@@ -394,7 +454,7 @@ impl<'a> Outputs<'a> {
         }
     }
 
-    /// Appends one item to `port` (staged; see [`Outputs`]).
+    /// Appends one item to `port`, written in place (see [`Outputs`]).
     #[inline]
     pub fn push<T: Pod>(&mut self, port: usize, item: &T) -> Result<(), String> {
         let size = core::mem::size_of::<T>();
@@ -402,33 +462,25 @@ impl<'a> Outputs<'a> {
             Some(&declared) if declared as usize == size && size > 0 => {}
             _ => return self.extend(port, core::slice::from_ref(item)),
         }
-        if self.staged[port].capacity() - self.staged[port].len() < size {
-            self.flush_port(port)?;
-            let stage = &mut self.staged[port];
-            if stage.capacity() < size {
-                stage.reserve_exact(STAGE_BYTES.max(size));
-            }
+        if self.windows[port].room() < size {
+            self.open_window(port, size)?;
         }
-        let stage = &mut self.staged[port];
-        let len = stage.len();
-        // A typed store, not `extend_from_slice`: the compiler inlines a fixed-size copy
-        // where the slice version calls `memmove` for every item.
-        // SAFETY: at least `size` bytes of spare capacity are checked above, and `T: Pod`
+        let w = &mut self.windows[port];
+        // A typed store, not a slice copy: the compiler inlines a fixed-size store where
+        // `copy_from_slice` calls `memmove` for every item.
+        // SAFETY: the window has at least `size` bytes of room, checked above, in memory
+        // the host reserved for this port and touches only in reserve/unreserve; `T: Pod`
         // may be stored at any alignment.
         unsafe {
-            stage
-                .as_mut_ptr()
-                .add(len)
-                .cast::<T>()
-                .write_unaligned(*item);
-            stage.set_len(len + size);
+            w.next.cast::<T>().write_unaligned(*item);
+            w.next = w.next.add(size);
         }
         Ok(())
     }
 
     /// Appends items to `port`.
     pub fn extend<T: Pod>(&mut self, port: usize, items: &[T]) -> Result<(), String> {
-        self.flush_port(port)?;
+        self.close_window(port)?;
         let dst = self.reserve(port, items.len(), core::mem::size_of::<T>())?;
         dst.copy_from_slice(bytemuck::cast_slice(items));
         Ok(())
@@ -447,7 +499,7 @@ impl<'a> Outputs<'a> {
                 bytes.len()
             ));
         }
-        self.flush_port(port)?;
+        self.close_window(port)?;
         let dst = self.reserve(port, bytes.len() / size, size)?;
         dst.copy_from_slice(bytes);
         Ok(())
@@ -469,6 +521,14 @@ impl<'a> Outputs<'a> {
     pub fn progress(&mut self, done: u64, total: u64) {
         self.writer.progress_done = done;
         self.writer.progress_total = total;
+    }
+}
+
+/// A task that ends early (an error, a panic) still gives its unwritten room back, so the
+/// host never holds reserved bytes nobody wrote.
+impl Drop for Outputs<'_> {
+    fn drop(&mut self) {
+        let _ = self.flush();
     }
 }
 
@@ -516,30 +576,69 @@ mod tests {
     use super::*;
     use core::ffi::c_void;
 
-    /// A host sink that appends every reservation to one byte vector per port.
+    /// A host sink that appends every reservation to one byte vector per port (8-byte
+    /// items), filled with a marker byte so that unwritten room would show.
+    struct Host {
+        ports: Vec<Vec<u8>>,
+        /// Items of the latest reservation per port.
+        last: Vec<usize>,
+        reserves: usize,
+    }
+
     unsafe extern "C" fn reserve(ctx: *mut c_void, port: u32, count: u64) -> *mut u8 {
-        // SAFETY: ctx is the Vec<Vec<u8>> the test passes; one port of 8-byte items.
-        let ports = unsafe { &mut *ctx.cast::<Vec<Vec<u8>>>() };
-        let buf = &mut ports[port as usize];
+        // SAFETY: ctx is the Host the test passes.
+        let host = unsafe { &mut *ctx.cast::<Host>() };
+        host.reserves += 1;
+        host.last[port as usize] = count as usize;
+        let buf = &mut host.ports[port as usize];
         let start = buf.len();
-        buf.resize(start + count as usize * 8, 0);
+        buf.resize(start + count as usize * 8, 0xEE);
         buf[start..].as_mut_ptr()
     }
 
-    #[test]
-    fn pushed_and_extended_items_reach_the_host_in_order() {
-        let mut host: Vec<Vec<u8>> = vec![Vec::new()];
-        let mut writer = OutputWriter {
-            ctx: (&mut host as *mut Vec<Vec<u8>>).cast(),
+    unsafe extern "C" fn unreserve(ctx: *mut c_void, port: u32, count: u64) -> i32 {
+        // SAFETY: as above.
+        let host = unsafe { &mut *ctx.cast::<Host>() };
+        let last = &mut host.last[port as usize];
+        if count as usize > *last {
+            return abi::STATUS_ERROR;
+        }
+        *last -= count as usize;
+        let buf = &mut host.ports[port as usize];
+        buf.truncate(buf.len() - count as usize * 8);
+        abi::STATUS_OK
+    }
+
+    fn writer(host: &mut Host) -> OutputWriter {
+        OutputWriter {
+            ctx: (host as *mut Host).cast(),
             reserve,
+            unreserve,
             source_state: 0,
             reserved: 0,
             progress_done: 0,
             progress_total: 0,
+        }
+    }
+
+    fn items(bytes: &[u8]) -> Vec<u64> {
+        bytes
+            .chunks_exact(8)
+            .map(|c| u64::from_le_bytes(c.try_into().unwrap()))
+            .collect()
+    }
+
+    #[test]
+    fn pushed_and_extended_items_reach_the_host_in_order() {
+        let mut host = Host {
+            ports: vec![Vec::new(), Vec::new()],
+            last: vec![0; 2],
+            reserves: 0,
         };
-        let sizes = [8u32];
-        let mut out = Outputs::new(&mut writer, &sizes);
-        // More than one stage's worth (16 KiB = 2048 items), then a slice, then more.
+        let mut writer = writer(&mut host);
+        let sizes = [8u32, 8];
+        let mut out = Outputs::new(&mut writer, &sizes, 100);
+        // More than one window's worth (16 KiB = 2048 items), then a slice, then more.
         for v in 0..3000u64 {
             out.push(0, &v).unwrap();
         }
@@ -547,16 +646,55 @@ mod tests {
         for v in 3100..3200u64 {
             out.push(0, &v).unwrap();
         }
+        out.push(1, &7u64).unwrap();
         assert!(
             out.push(0, &1u32).is_err(),
             "a 4-byte item on an 8-byte port"
         );
-        assert!(out.push(1, &1u64).is_err(), "an undeclared port");
+        assert!(out.push(2, &1u64).is_err(), "an undeclared port");
         out.flush().unwrap();
-        let got: Vec<u64> = host[0]
-            .chunks_exact(8)
-            .map(|c| u64::from_le_bytes(c.try_into().unwrap()))
-            .collect();
-        assert_eq!(got, (0..3200u64).collect::<Vec<_>>());
+        drop(out);
+        assert_eq!(items(&host.ports[0]), (0..3200u64).collect::<Vec<_>>());
+        assert_eq!(items(&host.ports[1]), [7]);
+        // Port 0: a first window of 100 items, two of 2048, the slice, one more window;
+        // port 1: one window. Not one reservation per item.
+        assert_eq!(host.reserves, 6);
+    }
+
+    #[test]
+    fn a_task_that_stops_early_leaves_no_unwritten_room_with_the_host() {
+        let mut host = Host {
+            ports: vec![Vec::new()],
+            last: vec![0],
+            reserves: 0,
+        };
+        let mut writer = writer(&mut host);
+        let sizes = [8u32];
+        let mut out = Outputs::new(&mut writer, &sizes, 4096);
+        for v in 0..10u64 {
+            out.push(0, &v).unwrap();
+        }
+        // No flush: the kernel returned an error or panicked.
+        drop(out);
+        assert_eq!(items(&host.ports[0]), (0..10u64).collect::<Vec<_>>());
+    }
+
+    #[test]
+    fn a_host_that_refuses_the_unused_room_back_is_an_error() {
+        unsafe extern "C" fn refuse(_: *mut c_void, _: u32, _: u64) -> i32 {
+            abi::STATUS_ERROR
+        }
+        let mut host = Host {
+            ports: vec![Vec::new()],
+            last: vec![0],
+            reserves: 0,
+        };
+        let mut writer = writer(&mut host);
+        writer.unreserve = refuse;
+        let sizes = [8u32];
+        let mut out = Outputs::new(&mut writer, &sizes, 16);
+        out.push(0, &1u64).unwrap();
+        let err = out.flush().unwrap_err();
+        assert!(err.contains("15 unused items on port 0"), "{err}");
     }
 }

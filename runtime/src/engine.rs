@@ -32,7 +32,7 @@ use crate::static_data::StaticData;
 use crate::stats::{Counters, TraceEvent};
 use crossbeam_channel::{Receiver, Sender};
 use outcore_kernel_api::abi::{self, DataRef, TaskDesc};
-use outcore_kernel_api::{ProcessorKind, DISCARD, NO_STATIC_DATA};
+use outcore_kernel_api::{KernelSpec, ProcessorKind, DISCARD, NO_STATIC_DATA};
 use parking_lot::{Condvar, Mutex};
 use std::collections::BTreeMap;
 use std::sync::Arc;
@@ -655,7 +655,21 @@ struct PortBuffers<'a> {
     pool: &'a Pool,
     sizes: Vec<usize>,
     bufs: Vec<Option<Buf>>,
+    /// Per port: items of the latest reservation that may still be given back.
+    reserved: Vec<usize>,
     size_hint: usize,
+}
+
+impl<'a> PortBuffers<'a> {
+    fn new(pool: &'a Pool, spec: &KernelSpec, bufs: Vec<Option<Buf>>, size_hint: usize) -> Self {
+        PortBuffers {
+            pool,
+            sizes: spec.ports.iter().map(|p| p.item_size as usize).collect(),
+            bufs,
+            reserved: vec![0; spec.ports.len()],
+            size_hint,
+        }
+    }
 }
 
 impl OutputSink for PortBuffers<'_> {
@@ -663,7 +677,23 @@ impl OutputSink for PortBuffers<'_> {
         let size = *self.sizes.get(port)?;
         let buf = self.bufs[port]
             .get_or_insert_with(|| self.pool.get((count * size).max(self.size_hint * size)));
+        self.reserved[port] = count;
         Some(buf.extend_uninit(count * size))
+    }
+
+    fn unreserve(&mut self, port: usize, count: usize) -> bool {
+        let (Some(&size), Some(reserved)) = (self.sizes.get(port), self.reserved.get_mut(port))
+        else {
+            return false;
+        };
+        if count > *reserved {
+            return false;
+        }
+        *reserved -= count;
+        if let Some(buf) = &mut self.bufs[port] {
+            buf.truncate(buf.len() - count * size);
+        }
+        true
     }
 }
 
@@ -1220,17 +1250,12 @@ impl Shared<'_> {
             item_count: task.count,
             static_data: data_ref(static_data),
         };
-        let mut outputs = PortBuffers {
-            pool: &self.pool,
-            sizes: kernel
-                .spec
-                .ports
-                .iter()
-                .map(|p| p.item_size as usize)
-                .collect(),
-            bufs: (0..kernel.spec.ports.len()).map(|_| None).collect(),
-            size_hint: (task.count as usize).max(64),
-        };
+        let mut outputs = PortBuffers::new(
+            &self.pool,
+            &kernel.spec,
+            (0..kernel.spec.ports.len()).map(|_| None).collect(),
+            (task.count as usize).max(64),
+        );
         let started = Instant::now();
         let result = kernel.execute(&desc, &mut outputs);
         let elapsed = started.elapsed();
@@ -1391,17 +1416,7 @@ impl Shared<'_> {
             elapsed,
             task.category,
         );
-        let outputs = PortBuffers {
-            pool: &self.pool,
-            sizes: kernel
-                .spec
-                .ports
-                .iter()
-                .map(|p| p.item_size as usize)
-                .collect(),
-            bufs,
-            size_hint: 0,
-        };
+        let outputs = PortBuffers::new(&self.pool, &kernel.spec, bufs, 0);
         self.route(task.kernel, outputs, tx);
         let executed = Executed {
             source: SourceState::More,
@@ -1666,5 +1681,29 @@ mod tests {
         keyed.sort();
         let order: Vec<usize> = keyed.iter().map(|&(_, i)| i).collect();
         assert_eq!(order, [3, 1, 5, 2, 0, 4]);
+    }
+
+    #[test]
+    fn a_port_takes_back_only_the_unwritten_end_of_its_latest_reservation() {
+        use super::{OutputSink, PortBuffers};
+        let pool = crate::pool::Pool::new(1 << 20);
+        let spec = outcore_kernel_api::KernelSpec::new(4)
+            .port("a", 8)
+            .port("b", 4);
+        let mut ports = PortBuffers::new(&pool, &spec, vec![None, None], 16);
+        ports.reserve(0, 10).unwrap().fill(1);
+        ports.reserve(0, 5).unwrap().fill(2);
+        assert!(!ports.unreserve(0, 6), "more than the latest reservation");
+        assert!(ports.unreserve(0, 3));
+        assert!(ports.unreserve(0, 2));
+        assert!(!ports.unreserve(0, 1), "that reservation is used up");
+        assert!(!ports.unreserve(2, 0), "an undeclared port");
+        assert!(
+            ports.unreserve(1, 0),
+            "nothing back from a port never reserved"
+        );
+        let a = ports.bufs[0].as_ref().unwrap();
+        assert_eq!(a.len(), 80);
+        assert!(a.as_slice().iter().all(|&b| b == 1));
     }
 }

@@ -239,6 +239,7 @@ impl HostKernel {
         let mut writer = OutputWriter {
             ctx: (&mut ctx as *mut &mut dyn OutputSink).cast(),
             reserve: reserve_trampoline,
+            unreserve: unreserve_trampoline,
             source_state: abi::SOURCE_MORE,
             reserved: 0,
             progress_done: 0,
@@ -321,6 +322,11 @@ pub struct Executed {
 pub trait OutputSink {
     /// Room for `count` more items on `port`, or `None` if the port does not exist.
     fn reserve(&mut self, port: usize, count: usize) -> Option<&mut [u8]>;
+
+    /// Drops the last `count` items of the latest [`OutputSink::reserve`] on `port`, which
+    /// the kernel did not write; false if the port does not exist or `count` is more than
+    /// that reservation's items.
+    fn unreserve(&mut self, port: usize, count: usize) -> bool;
 }
 
 unsafe extern "C" fn reserve_trampoline(ctx: *mut c_void, port: u32, count: u64) -> *mut u8 {
@@ -333,6 +339,18 @@ unsafe extern "C" fn reserve_trampoline(ctx: *mut c_void, port: u32, count: u64)
         }
     }));
     result.unwrap_or(std::ptr::null_mut())
+}
+
+unsafe extern "C" fn unreserve_trampoline(ctx: *mut c_void, port: u32, count: u64) -> i32 {
+    let result = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+        // SAFETY: as in `reserve_trampoline`.
+        let sink = unsafe { &mut **ctx.cast::<&mut dyn OutputSink>() };
+        sink.unreserve(port as usize, count as usize)
+    }));
+    match result {
+        Ok(true) => abi::STATUS_OK,
+        _ => abi::STATUS_ERROR,
+    }
 }
 
 fn spec_from_info(info: &KernelInfo) -> std::result::Result<KernelSpec, String> {

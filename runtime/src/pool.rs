@@ -195,6 +195,11 @@ impl Buf {
         }
     }
 
+    /// Shortens the used length to `len` bytes (no-op if it is shorter already).
+    pub fn truncate(&mut self, len: usize) {
+        self.len = self.len.min(len);
+    }
+
     /// Appends bytes.
     pub fn extend_from_slice(&mut self, bytes: &[u8]) {
         self.extend_uninit(bytes.len()).copy_from_slice(bytes);

@@ -50,6 +50,8 @@ pub struct Twin {
 struct Sink {
     sizes: Vec<usize>,
     bufs: Vec<Vec<u8>>,
+    /// Per port: items of the latest reservation that may still be given back.
+    reserved: Vec<usize>,
 }
 
 impl OutputSink for Sink {
@@ -58,7 +60,22 @@ impl OutputSink for Sink {
         let b = &mut self.bufs[port];
         let at = b.len();
         b.resize(at + count * size, 0);
+        self.reserved[port] = count;
         Some(&mut b[at..])
+    }
+
+    fn unreserve(&mut self, port: usize, count: usize) -> bool {
+        let (Some(&size), Some(reserved)) = (self.sizes.get(port), self.reserved.get_mut(port))
+        else {
+            return false;
+        };
+        if count > *reserved {
+            return false;
+        }
+        *reserved -= count;
+        let b = &mut self.bufs[port];
+        b.truncate(b.len() - count * size);
+        true
     }
 }
 
@@ -159,6 +176,7 @@ impl Twin {
             .collect();
         let mut sink = Sink {
             bufs: vec![Vec::new(); sizes.len()],
+            reserved: vec![0; sizes.len()],
             sizes,
         };
         self.kernel.execute(&desc, &mut sink).expect("CPU execute");
