@@ -3,7 +3,7 @@
 
 use outcore_runtime::static_data::StaticData;
 use outcore_tests::{outcore, scratch, workspace_root};
-use pt_common::geometry::{intersect, GeometryChunk};
+use pt_common::geometry::{intersect, GeometryChunk, SmallChunkTable, SMALL_CHUNK_TRIANGLES};
 use pt_common::items::Ray;
 use pt_common::scene::Scene;
 use std::collections::{BTreeMap, BTreeSet};
@@ -222,6 +222,87 @@ fn chunk_bvh_closest_hit_equals_brute_force() {
         }
     }
     assert!(tested > 1300);
+}
+
+#[test]
+fn small_chunks_are_searched_by_their_table_with_the_bvh_s_hits() {
+    let mut x = 11u32;
+    let mut u = || {
+        x = pt_common::rng::pcg(x);
+        (x >> 8) as f32 / 16_777_216.0
+    };
+    for (name, triangles) in [("pre-small", 50), ("pre-not-small", 200)] {
+        let dir = scratch(name);
+        let input = soup(&dir, triangles);
+        let out = dir.join("static");
+        assert!(preprocess(&input, &out, &[]).status.success());
+        let (scene, data) = chunks(&out);
+        let mut small_chunks = 0;
+        for cell in scene.top.cells.iter().filter(|c| c.chunk.is_some()) {
+            let chunk = data.read(cell.chunk.unwrap()).unwrap();
+            let g = GeometryChunk::parse(chunk.payload()).unwrap();
+            let Some(table) = SmallChunkTable::of(&g) else {
+                assert!(
+                    g.tris.len() > SMALL_CHUNK_TRIANGLES,
+                    "{} triangles",
+                    g.tris.len()
+                );
+                continue;
+            };
+            assert!(g.tris.len() <= SMALL_CHUNK_TRIANGLES);
+            small_chunks += 1;
+            let small = g.with_table(Some(&table));
+            let (min, max) = (Glam::from(cell.min), Glam::from(cell.max));
+            let mut hits = 0;
+            for i in 0..4000 {
+                let org = min + (max - min) * Glam::new(u(), u(), u());
+                let mut dir = Glam::new(u() - 0.5, u() - 0.5, u() - 0.5);
+                match i % 8 {
+                    0 => dir.x = 0.0,
+                    1 => (dir.y, dir.z) = (-0.0, 0.0),
+                    // Most of the others aim at a point of a triangle, so that most rays
+                    // hit and many hit near edges shared with a neighbour.
+                    2..=6 => {
+                        let c = g.corners(&g.tris[i % g.tris.len()]);
+                        let (a, b) = (u(), u());
+                        let (a, b) = if a + b > 1.0 {
+                            (1.0 - a, 1.0 - b)
+                        } else {
+                            (a, b)
+                        };
+                        dir = c.p0 + c.e1 * a + c.e2 * b - org;
+                    }
+                    _ => {}
+                }
+                let dir = dir.normalize();
+                let ray = Ray {
+                    org: org.into(),
+                    t_enter: 0.0,
+                    dir: dir.into(),
+                    t_max: f32::INFINITY,
+                };
+                let (_, t1) = pt_common::geometry::slab(min, max, org, Glam::ONE / dir);
+                let (bvh, table) = (g.closest_hit(&ray, t1), small.closest_hit(&ray, t1));
+                assert_eq!(bvh.map(|h| h.t), table.map(|h| h.t), "ray {org} {dir}");
+                if let (Some(b), Some(t)) = (bvh, table) {
+                    // The same triangle gives the same numbers; another one only at a tie.
+                    if b.tri == t.tri {
+                        assert_eq!(b, t);
+                    }
+                    hits += 1;
+                }
+                for limit in [t1, t1.next_up(), bvh.map_or(t1, |h| h.t)] {
+                    assert_eq!(g.any_hit(&ray, limit), small.any_hit(&ray, limit));
+                }
+            }
+            assert!(hits > 2000, "{hits} hits");
+        }
+        assert_eq!(
+            small_chunks > 0,
+            triangles <= SMALL_CHUNK_TRIANGLES,
+            "{name}"
+        );
+    }
 }
 
 /// Clusters of small triangles with empty space between them, on the same 1/64 grid.

@@ -38,6 +38,10 @@
 //! it tests are exact, so it finds the same closest hits (a tie between triangles at the same
 //! distance may go the other way, by visiting order). That halves the nodes, the largest section
 //! after the triangles (32 to 16 bytes).
+//!
+//! A chunk of at most [`SMALL_CHUNK_TRIANGLES`] triangles is searched without its BVH, by a
+//! [`SmallChunkTable`] built once per kernel ([`CheckedChunks::view`]): in such a chunk a ray
+//! meets most nodes anyway, and eight triangles tested at once cost less than the walk.
 
 use crate::items::Ray;
 use bytemuck::{Pod, Zeroable};
@@ -324,6 +328,9 @@ pub struct GeometryChunk<'a> {
     pub attr_index: &'a [u32],
     /// Attributes.
     pub attrs: &'a [TriAttr],
+    /// The chunk's triangles as a [`SmallChunkTable`], searched instead of the BVH; only for
+    /// chunks of at most [`SMALL_CHUNK_TRIANGLES`] ([`GeometryChunk::with_table`]).
+    pub table: Option<&'a SmallChunkTable>,
 }
 
 /// Serializes a chunk payload from its parts (the header's counts must match them).
@@ -434,6 +441,7 @@ impl<'a> GeometryChunk<'a> {
             material_runs,
             attr_index,
             attrs,
+            table: _,
         } = chunk;
         if at != payload.len() {
             return Err(format!(
@@ -557,6 +565,7 @@ impl<'a> GeometryChunk<'a> {
             material_runs,
             attr_index,
             attrs,
+            table: None,
         };
         Ok((chunk, at))
     }
@@ -590,6 +599,12 @@ impl<'a> GeometryChunk<'a> {
         }
     }
 
+    /// This view searching `table` (built from this chunk by [`SmallChunkTable::of`])
+    /// instead of the BVH.
+    pub fn with_table(self, table: Option<&'a SmallChunkTable>) -> GeometryChunk<'a> {
+        GeometryChunk { table, ..self }
+    }
+
     /// The frame the node boxes are quantized in.
     pub fn frame(&self) -> BvhFrame {
         BvhFrame::of(self.header)
@@ -611,6 +626,7 @@ impl<'a> GeometryChunk<'a> {
 /// re-checking its whole BVH on every task would cost more than the task for small batches.
 pub struct CheckedChunks {
     checked: Vec<std::sync::atomic::AtomicBool>,
+    tables: Vec<std::sync::OnceLock<Option<SmallChunkTable>>>,
 }
 
 impl CheckedChunks {
@@ -620,22 +636,27 @@ impl CheckedChunks {
             checked: (0..chunks)
                 .map(|_| std::sync::atomic::AtomicBool::new(false))
                 .collect(),
+            tables: (0..chunks).map(|_| std::sync::OnceLock::new()).collect(),
         }
     }
 
-    /// The view of chunk `id`'s payload, fully checked the first time.
-    pub fn view<'a>(&self, id: u32, payload: &'a [u8]) -> Result<GeometryChunk<'a>, String> {
+    /// The view of chunk `id`'s payload, fully checked the first time; a small chunk's view
+    /// searches its [`SmallChunkTable`], built on first use.
+    pub fn view<'a>(&'a self, id: u32, payload: &'a [u8]) -> Result<GeometryChunk<'a>, String> {
         use std::sync::atomic::Ordering::{Acquire, Release};
         let flag = self
             .checked
             .get(id as usize)
             .ok_or_else(|| format!("chunk {id} is out of range"))?;
-        if flag.load(Acquire) {
-            return GeometryChunk::parse_lazy(payload);
-        }
-        let chunk = GeometryChunk::parse(payload).map_err(|e| format!("chunk {id}: {e}"))?;
-        flag.store(true, Release);
-        Ok(chunk)
+        let chunk = if flag.load(Acquire) {
+            GeometryChunk::parse_lazy(payload)?
+        } else {
+            let chunk = GeometryChunk::parse(payload).map_err(|e| format!("chunk {id}: {e}"))?;
+            flag.store(true, Release);
+            chunk
+        };
+        let table = self.tables[id as usize].get_or_init(|| SmallChunkTable::of(&chunk));
+        Ok(chunk.with_table(table.as_ref()))
     }
 }
 
@@ -674,6 +695,135 @@ pub fn intersect(c: &Corners, org: Vec3, dir: Vec3) -> Option<(f32, f32, f32)> {
         return None;
     }
     Some((e2.dot(q) * inv, b1, b2))
+}
+
+/// Chunks of at most this many triangles are searched by [`SmallChunkTable`] rather than
+/// through their BVH.
+pub const SMALL_CHUNK_TRIANGLES: usize = 64;
+
+/// Triangles searched together, one per SIMD lane (AVX2 holds eight `f32`).
+const LANES: usize = 8;
+
+/// One group of [`LANES`] triangles, structure of arrays: corner 0, edge 1 and edge 2, each
+/// per axis.
+#[derive(Clone, Copy)]
+#[repr(C, align(32))]
+struct TriangleLanes {
+    p0: [[f32; LANES]; 3],
+    e1: [[f32; LANES]; 3],
+    e2: [[f32; LANES]; 3],
+}
+
+/// A small chunk's triangles laid out to be tested all at once, [`LANES`] at a time.
+///
+/// A ray meets most of a small chunk's BVH nodes anyway (in the Cornell box, a room seen from
+/// inside, every ray starts within every wall's node), so testing each triangle without the
+/// tree costs less than walking it. Each lane does [`intersect`]'s float operations in its
+/// order, so every triangle gives the same distance and barycentrics as through the BVH; only
+/// between triangles at exactly the same distance may the other one win, by visiting order.
+/// Lanes past the last triangle are degenerate and never hit.
+pub struct SmallChunkTable {
+    groups: Vec<TriangleLanes>,
+}
+
+/// Per lane: whether triangle lane `l` of `g` is hit within `(0, t_max]`, and at what
+/// `(t, b1, b2)`. Branch-free over the lanes, so the compiler vectorizes it.
+#[inline(always)]
+fn intersect_lanes(
+    g: &TriangleLanes,
+    org: Vec3,
+    dir: Vec3,
+    t_max: f32,
+) -> ([bool; LANES], [f32; LANES], [f32; LANES], [f32; LANES]) {
+    let (mut hit, mut t, mut b1, mut b2) =
+        ([false; LANES], [0.0; LANES], [0.0; LANES], [0.0; LANES]);
+    for l in 0..LANES {
+        let e1 = Vec3::new(g.e1[0][l], g.e1[1][l], g.e1[2][l]);
+        let e2 = Vec3::new(g.e2[0][l], g.e2[1][l], g.e2[2][l]);
+        let p0 = Vec3::new(g.p0[0][l], g.p0[1][l], g.p0[2][l]);
+        let p = dir.cross(e2);
+        let det = e1.dot(p);
+        let inv = 1.0 / det;
+        let s = org - p0;
+        let u = s.dot(p) * inv;
+        let q = s.cross(e1);
+        let v = dir.dot(q) * inv;
+        let d = e2.dot(q) * inv;
+        // `intersect`'s tests, with the same outcome for NaN (a NaN `det` fails there at
+        // `u`, here at once).
+        hit[l] = (det.abs() >= 1e-20)
+            & (0.0..=1.0).contains(&u)
+            & !(v < 0.0 || u + v > 1.0)
+            & (d > 0.0)
+            & (d <= t_max);
+        (t[l], b1[l], b2[l]) = (d, u, v);
+    }
+    (hit, t, b1, b2)
+}
+
+impl std::fmt::Debug for SmallChunkTable {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(
+            f,
+            "SmallChunkTable({} groups of {LANES})",
+            self.groups.len()
+        )
+    }
+}
+
+impl SmallChunkTable {
+    /// The table of `chunk`'s triangles, or `None` when it has more than
+    /// [`SMALL_CHUNK_TRIANGLES`] (or none).
+    pub fn of(chunk: &GeometryChunk<'_>) -> Option<SmallChunkTable> {
+        if chunk.tris.is_empty() || chunk.tris.len() > SMALL_CHUNK_TRIANGLES {
+            return None;
+        }
+        let empty = TriangleLanes {
+            p0: [[0.0; LANES]; 3],
+            e1: [[0.0; LANES]; 3],
+            e2: [[0.0; LANES]; 3],
+        };
+        let mut groups = vec![empty; chunk.tris.len().div_ceil(LANES)];
+        for (i, tri) in chunk.tris.iter().enumerate() {
+            let c = chunk.corners(tri);
+            let (g, l) = (&mut groups[i / LANES], i % LANES);
+            for a in 0..3 {
+                g.p0[a][l] = c.p0[a];
+                g.e1[a][l] = c.e1[a];
+                g.e2[a][l] = c.e2[a];
+            }
+        }
+        Some(SmallChunkTable { groups })
+    }
+
+    /// The closest hit with `0 < t <= t_max`, the first triangle in chunk order on a tie.
+    pub fn closest_hit(&self, org: Vec3, dir: Vec3, t_max: f32) -> Option<Hit> {
+        let mut best: Option<Hit> = None;
+        let mut limit = t_max;
+        for (gi, g) in self.groups.iter().enumerate() {
+            let (hit, t, b1, b2) = intersect_lanes(g, org, dir, limit);
+            for l in 0..LANES {
+                if hit[l] && best.is_none_or(|b| t[l] < b.t) {
+                    best = Some(Hit {
+                        t: t[l],
+                        tri: (gi * LANES + l) as u32,
+                        b1: b1[l],
+                        b2: b2[l],
+                    });
+                    limit = t[l];
+                }
+            }
+        }
+        best
+    }
+
+    /// True when any triangle is hit with `0 < t < t_max`.
+    pub fn any_hit(&self, org: Vec3, dir: Vec3, t_max: f32) -> bool {
+        self.groups.iter().any(|g| {
+            let (hit, t, _, _) = intersect_lanes(g, org, dir, t_max);
+            (0..LANES).any(|l| hit[l] & (t[l] < t_max))
+        })
+    }
 }
 
 /// The closest hit found in a chunk.
@@ -768,6 +918,9 @@ impl GeometryChunk<'_> {
     /// traversal order, which is fixed by the chunk, so the answer is deterministic.
     pub fn closest_hit(&self, ray: &Ray, t_max: f32) -> Option<Hit> {
         let (org, dir) = (Vec3::from(ray.org), Vec3::from(ray.dir));
+        if let Some(table) = self.table {
+            return table.closest_hit(org, dir, t_max);
+        }
         let br = BoxRay::new(org, dir, &self.frame());
         let mut best: Option<Hit> = None;
         let mut limit = t_max;
@@ -830,6 +983,9 @@ impl GeometryChunk<'_> {
     /// True when any triangle is hit with `0 < t < t_max`.
     pub fn any_hit(&self, ray: &Ray, t_max: f32) -> bool {
         let (org, dir) = (Vec3::from(ray.org), Vec3::from(ray.dir));
+        if let Some(table) = self.table {
+            return table.any_hit(org, dir, t_max);
+        }
         let br = BoxRay::new(org, dir, &self.frame());
         let Some(root) = self.nodes.first() else {
             return false;

@@ -13,7 +13,7 @@
 use memmap2::Mmap;
 use pt_common::camera::Camera;
 use pt_common::film::{Film, Image};
-use pt_common::geometry::GeometryChunk;
+use pt_common::geometry::{GeometryChunk, SmallChunkTable};
 use pt_common::integrator::{self, Shading};
 use pt_common::items::{HitItem, Ray, RayItem, ShadowItem, TileRequest, HIT_ALBEDO_SET};
 use pt_common::lights::LightTable;
@@ -189,6 +189,16 @@ pub fn render(
             geometry[c as usize] = Some(GeometryChunk::parse_lazy(mapped.payload(c))?);
         }
     }
+    // Small chunks are searched as the pipeline's kernels search them, so the images match.
+    let tables: Vec<Option<SmallChunkTable>> = geometry
+        .iter()
+        .map(|g| g.as_ref().and_then(SmallChunkTable::of))
+        .collect();
+    let geometry: Vec<Option<GeometryChunk<'_>>> = geometry
+        .into_iter()
+        .zip(&tables)
+        .map(|(g, t)| g.map(|g| g.with_table(t.as_ref())))
+        .collect();
     let lights = match &scene.lights {
         Some(l) => Some(LightTable::parse(mapped.payload(l.chunk))?),
         None => None,

@@ -1,0 +1,49 @@
+#!/usr/bin/env bash
+# A/B of two outcore builds on the Mitsuba peer scenes: alternating renders of
+# target/peers/SCENE.json (written by tests/bench/mitsuba-peer.sh) by the baseline build in
+# BASELINE_DIR and by this tree's release build, at 512x512, SPP spp, max depth 8, CPU
+# threads only. Prints each run's engine time (from the stats), the medians and their
+# ratio, and whether the two builds' last images are byte-identical.
+# Usage: tests/bench/peer-ab.sh BASELINE_DIR [SCENE] [SPP] [ROUNDS]
+#   BASELINE_DIR holds the baseline's outcore binary and its lib*.so plugins, e.g. from
+#   git stash && cargo build --release --workspace && cp target/release/{outcore,lib*.so} DIR
+set -euo pipefail
+cd "$(dirname "$0")/../.."
+base=${1:?usage: tests/bench/peer-ab.sh BASELINE_DIR [SCENE] [SPP] [ROUNDS]}
+scene=${2:-cornell}
+spp=${3:-64}
+rounds=${4:-4}
+work=target/peers
+[ -x "$base/outcore" ] || { echo "$base/outcore: no baseline binary there" >&2; exit 1; }
+[ -e "$work/$scene.json" ] || { echo "$work/$scene.json: missing; run tests/bench/mitsuba-peer.sh once first" >&2; exit 1; }
+cargo build --release --workspace --quiet
+export OUTCORE_CACHE=$PWD/$work/cache
+out=$work/ab
+mkdir -p "$out"
+: > "$out/times"
+for r in $(seq "$rounds"); do
+  for build in baseline candidate; do
+    bin=target/release/outcore
+    [ "$build" = baseline ] && bin=$base/outcore
+    "$bin" render "$work/$scene.json" --spp "$spp" --max-depth 8 --gpus 0 \
+      --out "$out/$scene-$build.exr" --stats "$out/stats-$build.json" --force >/dev/null 2>&1 \
+      || { echo "$build: render failed" >&2; exit 1; }
+    t=$(python3 -c 'import json,sys; print(json.load(open(sys.argv[1]))["wall_seconds"])' "$out/stats-$build.json")
+    echo "round $r $build: $t s"
+    echo "$build $t" >> "$out/times"
+  done
+done
+python3 - "$out/times" "$scene" "$spp" <<'PY'
+import statistics, sys
+runs = {}
+for line in open(sys.argv[1]):
+    build, t = line.split()
+    runs.setdefault(build, []).append(float(t))
+b, c = (statistics.median(runs[k]) for k in ("baseline", "candidate"))
+print(f"{sys.argv[2]}, {sys.argv[3]} spp: baseline {b:.2f} s, candidate {c:.2f} s (medians of {len(runs['baseline'])}), candidate / baseline {c / b:.3f}")
+PY
+if cmp -s "$out/$scene-baseline.exr" "$out/$scene-candidate.exr"; then
+  echo "images: byte-identical"
+else
+  echo "images: differ"
+fi
