@@ -169,6 +169,20 @@ fn triangles_land_in_exactly_the_chunks_whose_cells_they_touch() {
     }
 }
 
+/// The ray from `org` along `dir` (normalized, returned too) and where it leaves the cell
+/// `min..max`: a chunk answers for the part of a ray inside its cell.
+fn cell_ray(org: Glam, dir: Glam, min: Glam, max: Glam) -> (Ray, Glam, f32) {
+    let dir = dir.normalize();
+    let ray = Ray {
+        org: org.into(),
+        t_enter: 0.0,
+        dir: dir.into(),
+        t_max: f32::INFINITY,
+    };
+    let (_, t1) = pt_common::geometry::slab(min, max, org, Glam::ONE / dir);
+    (ray, dir, t1)
+}
+
 #[test]
 fn chunk_bvh_closest_hit_equals_brute_force() {
     let dir = scratch("pre-bvh");
@@ -200,15 +214,7 @@ fn chunk_bvh_closest_hit_equals_brute_force() {
                 1 => (dir.y, dir.z) = (-0.0, 0.0),
                 _ => {}
             }
-            let dir = dir.normalize();
-            let ray = Ray {
-                org: org.into(),
-                t_enter: 0.0,
-                dir: dir.into(),
-                t_max: f32::INFINITY,
-            };
-            // The chunk answers for the part of the ray inside its cell.
-            let (_, t1) = pt_common::geometry::slab(min, max, org, Glam::ONE / dir);
+            let (ray, dir, t1) = cell_ray(org, dir, min, max);
             let brute = g
                 .tris
                 .iter()
@@ -274,14 +280,7 @@ fn small_chunks_are_searched_by_their_table_with_the_bvh_s_hits() {
                     }
                     _ => {}
                 }
-                let dir = dir.normalize();
-                let ray = Ray {
-                    org: org.into(),
-                    t_enter: 0.0,
-                    dir: dir.into(),
-                    t_max: f32::INFINITY,
-                };
-                let (_, t1) = pt_common::geometry::slab(min, max, org, Glam::ONE / dir);
+                let (ray, dir, t1) = cell_ray(org, dir, min, max);
                 let (bvh, table) = (g.closest_hit(&ray, t1), small.closest_hit(&ray, t1));
                 assert_eq!(bvh.map(|h| h.t), table.map(|h| h.t), "ray {org} {dir}");
                 if let (Some(b), Some(t)) = (bvh, table) {
