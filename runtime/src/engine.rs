@@ -43,6 +43,35 @@ use std::time::Instant;
 /// amortizes its task, and copying blocks together for a bigger batch would cost more.
 const WHOLE_BLOCK_BYTES: usize = 256 << 10;
 
+/// The fewest bytes a queue must have behind its front block to be spilled while the
+/// transient pool is within its capacity ([`spill_floor`]). Spilling any queue gave a
+/// scene 4x the RAM limit batches whose items came back in about ten reads of a few KB
+/// each: its execution threads waited 2.6-3.2 s in all for them, and 0.2-0.3 s with this
+/// floor, for about as many bytes spilled (docs/benchmarks.md).
+const SPILL_MIN_BYTES: usize = 256 << 10;
+
+/// The fewest bytes behind its front block that make a queue worth spilling, with `in_use`
+/// bytes of the transient pool's `capacity` taken: [`SPILL_MIN_BYTES`], or any when the
+/// pool is over its capacity (RAM's bound comes first). Late in a run most queues are
+/// small, and their blocks would come back as many small reads, each waiting behind the
+/// chunk reads for the disk.
+fn spill_floor(in_use: u64, capacity: u64) -> usize {
+    if in_use > capacity {
+        1
+    } else {
+        SPILL_MIN_BYTES
+    }
+}
+
+/// Of `(spillable bytes, kernel, chunk)` per queue, the one to spill: the most bytes, at
+/// least `floor`.
+fn spill_victim(
+    queues: impl Iterator<Item = (usize, usize, u32)>,
+    floor: usize,
+) -> Option<(usize, usize, u32)> {
+    queues.max().filter(|q| q.0 >= floor)
+}
+
 /// What the prefetch channel carries to stop an I/O thread (no chunk has this id: it is
 /// [`NO_STATIC_DATA`]).
 const STOP_IO: u32 = NO_STATIC_DATA;
@@ -454,15 +483,26 @@ impl Engine {
         );
         let mut stats = stats;
         stats["cancelled"] = state.cancelled.into();
-        let (written, read, taken, peak) = state.spill.as_ref().map_or((0, 0, 0, 0), |f| {
-            (f.written, f.read, f.taken_while_writing, f.peak)
-        });
+        let (written, read, taken, peak, calls, wait) =
+            state.spill.as_ref().map_or((0, 0, 0, 0, 0, 0.0), |f| {
+                let wait = f.read_wait.as_secs_f64();
+                (
+                    f.written,
+                    f.read,
+                    f.taken_while_writing,
+                    f.peak,
+                    f.read_calls,
+                    wait,
+                )
+            });
         stats["spill"] = serde_json::json!({
             "threshold_bytes": self.pipeline.pools.spill_above_bytes,
             "bytes_written": written,
             "bytes_read": read,
             "bytes_taken_while_writing": taken,
             "peak_file_bytes": peak,
+            "read_calls": calls,
+            "read_wait_seconds": wait,
         });
         let io_threads = if prefetch {
             self.pipeline.storage.io_threads
@@ -781,9 +821,11 @@ impl Shared<'_> {
     }
 
     /// Past `pools.spill_above_bytes` of transient data in RAM, starts moving queued blocks
-    /// to the spill file, largest queues first, until under it (or nothing more can move).
-    /// The blocks are returned for the caller to write once it has released the lock
-    /// ([`Shared::write_spilled`]); blocks already on their way do not count as in RAM.
+    /// to the spill file, largest queues first, until under it (or nothing more can move):
+    /// only queues with at least [`SPILL_MIN_BYTES`] behind their front block, unless the
+    /// pool is over its capacity. The blocks are returned for the caller to write once it
+    /// has released the lock ([`Shared::write_spilled`]); blocks already on their way do not
+    /// count as in RAM.
     fn spill_if_needed(&self, s: &mut State) -> Option<SpillWrites> {
         let limit = self.engine.pipeline.pools.spill_above_bytes;
         if limit == 0 || s.failure.is_some() {
@@ -791,13 +833,13 @@ impl Shared<'_> {
         }
         let mut blocks = Vec::new();
         while self.pool.in_use().saturating_sub(s.spill_writing) > limit {
-            let biggest = s
-                .kernels
-                .iter()
-                .enumerate()
-                .flat_map(|(k, ks)| ks.queues.iter().map(move |(&c, q)| (q.ram_bytes, k, c)))
-                .max();
-            let Some((bytes, kernel, chunk)) = biggest.filter(|b| b.0 > 0) else {
+            let queues = s.kernels.iter().enumerate().flat_map(|(k, ks)| {
+                ks.queues
+                    .iter()
+                    .map(move |(&c, q)| (q.spillable_bytes(), k, c))
+            });
+            let floor = spill_floor(self.pool.in_use(), self.pool.capacity());
+            let Some((bytes, kernel, chunk)) = spill_victim(queues, floor) else {
                 break;
             };
             if s.spill.is_none() {
@@ -1215,13 +1257,17 @@ impl Shared<'_> {
             return Ok(());
         };
         let buf = task.items.as_mut().expect("spilled reads go into a batch");
-        let result = reads.iter().try_for_each(|r| reader.read_into(buf, r));
+        let started = Instant::now();
+        let result = reader.read_all_into(buf, &reads);
+        let waited = started.elapsed();
         let mut s = self.state.lock();
         let file = s.spill.as_mut().expect("spilled blocks imply a spill file");
         for r in &reads {
             file.finish_read(r);
         }
-        result
+        file.read_calls += *result.as_ref().unwrap_or(&0);
+        file.read_wait += waited;
+        result.map(|_| ())
     }
 
     fn run_task(&self, task: Task, p: ProcessorId, tx: &Sender<Job>, events: &mut Vec<TraceEvent>) {
@@ -1681,6 +1727,25 @@ mod tests {
         keyed.sort();
         let order: Vec<usize> = keyed.iter().map(|&(_, i)| i).collect();
         assert_eq!(order, [3, 1, 5, 2, 0, 4]);
+    }
+
+    #[test]
+    fn small_queues_are_spilled_only_past_the_pool_s_capacity() {
+        use super::{spill_floor, spill_victim, SPILL_MIN_BYTES};
+        let small = [(SPILL_MIN_BYTES - 1, 0, 3), (4096, 1, 9), (0, 2, 1)];
+        let within = spill_floor(100, 200);
+        assert_eq!(spill_victim(small.into_iter(), within), None);
+        let over = spill_floor(201, 200);
+        assert_eq!(
+            spill_victim(small.into_iter(), over),
+            Some((SPILL_MIN_BYTES - 1, 0, 3))
+        );
+        // Nothing behind the front block: nothing to spill, even over capacity.
+        assert_eq!(spill_victim([(0, 0, 0)].into_iter(), over), None);
+        let mixed = small
+            .into_iter()
+            .chain([(SPILL_MIN_BYTES, 4, 2), (1 << 20, 5, 7)]);
+        assert_eq!(spill_victim(mixed, within), Some((1 << 20, 5, 7)));
     }
 
     #[test]

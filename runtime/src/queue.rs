@@ -55,6 +55,14 @@ impl Queue {
         self.items += n;
     }
 
+    /// Bytes [`Queue::spill`] would move: those of the RAM blocks behind the front one.
+    pub(crate) fn spillable_bytes(&self) -> usize {
+        match self.blocks.front() {
+            Some(Block::Ram(front, _)) => self.ram_bytes - front.len(),
+            _ => self.ram_bytes,
+        }
+    }
+
     /// Starts moving every RAM block but the front one to `spill`: reserves their place in
     /// the file and returns each offset with the block, for the caller to write
     /// ([`crate::spill::SpillIo::write`]) and then report with [`Queue::wrote`]. The blocks
@@ -265,18 +273,45 @@ mod tests {
         );
         let mut seen = Vec::new();
         let io = spill.io();
+        let (mut ranges, mut calls) = (0, 0);
         while q.items > 0 {
             let (mut b, n, reads) = q.take(&pool, 7000.min(q.items as usize), 3500, 4);
+            // The blocks were spilled together, so one batch's ranges lie end to end in the
+            // file as in the batch: one read each.
+            let issued = io.read_all_into(&mut b, &reads).unwrap();
+            assert_eq!(issued, u64::from(!reads.is_empty()), "{reads:?}");
             for r in &reads {
-                io.read_into(&mut b, r).unwrap();
                 spill.finish_read(r);
             }
+            ranges += reads.len();
+            calls += issued;
             q.items -= n as u64;
             seen.extend(values(&b));
         }
+        assert!(ranges as u64 > calls, "{ranges} ranges in {calls} reads");
         assert_eq!(seen, (0..100_000).collect::<Vec<_>>());
         assert_eq!(q.ram_bytes, 0);
         assert_eq!(spill.read, spill.written);
+    }
+
+    #[test]
+    fn only_the_blocks_behind_the_front_one_can_be_spilled() {
+        let pool = Pool::new(1 << 24);
+        let mut spill = SpillFile::create(&std::env::temp_dir(), 0).unwrap();
+        let mut q = Queue::default();
+        q.push(block(&pool, 0..5000), 5000);
+        assert_eq!(q.spillable_bytes(), 0, "a lone front block stays");
+        q.push(block(&pool, 5000..10_000), 5000);
+        q.push(block(&pool, 10_000..15_000), 5000);
+        assert_eq!(q.spillable_bytes(), 2 * 20_000);
+        assert_eq!(spill_all(&mut q, &mut spill), 2 * 20_000);
+        assert_eq!(q.spillable_bytes(), 0);
+        // Part of the front taken: the rest of it still stays.
+        let (_, n, reads) = q.take(&pool, 100, 5000, 4);
+        assert!(reads.is_empty());
+        q.items -= n as u64;
+        q.push(block(&pool, 15_000..15_010), 10);
+        assert_eq!(q.spillable_bytes(), 40);
     }
 
     #[test]

@@ -1,6 +1,7 @@
 //! Spilling of queued transient data to disk (`pools.spill_above_bytes`): when the transient
-//! pool holds more than the threshold, queueing moves queue blocks, largest queues first, into
-//! one anonymous spill file, and a task taking items reads them back. So the work in flight
+//! pool holds more than the threshold, queueing moves queue blocks, largest queues first
+//! (and, within the pool's capacity, only queues with at least 256 KiB to move), into one
+//! anonymous spill file, and a task taking items reads them back. So the work in flight
 //! (paths, for the path tracer) is bounded by disk, not RAM.
 //!
 //! The file is created in `pools.spill_dir` (default: the system temporary directory) and
@@ -77,10 +78,43 @@ impl SpillIo {
             .as_mut_slice()
             .get_mut(r.at..r.at + r.len)
             .expect("a pending read lies inside its batch");
+        self.read_exact_at(dst, r.offset)
+    }
+
+    /// Reads every range of a batch into `buf`, ranges that follow each other both in the
+    /// file and in the batch as one read; returns the number of reads.
+    pub(crate) fn read_all_into(&self, buf: &mut Buf, reads: &[PendingRead]) -> Result<u64> {
+        let runs = coalesce(reads);
+        for r in &runs {
+            self.read_into(buf, r)?;
+        }
+        Ok(runs.len() as u64)
+    }
+
+    fn read_exact_at(&self, dst: &mut [u8], offset: u64) -> Result<()> {
         self.file
-            .read_exact_at(dst, r.offset)
+            .read_exact_at(dst, offset)
             .map_err(|e| Error::io(&self.path, format!("spill read failed: {e}")))
     }
+}
+
+/// `reads` sorted by their place in the batch, with each range that continues the one
+/// before it both in the file and in the batch merged into it.
+fn coalesce(reads: &[PendingRead]) -> Vec<PendingRead> {
+    let mut sorted = reads.to_vec();
+    sorted.sort_unstable_by_key(|r| r.at);
+    let mut runs: Vec<PendingRead> = Vec::with_capacity(sorted.len());
+    for r in sorted {
+        match runs.last_mut() {
+            Some(last)
+                if last.at + last.len == r.at && last.offset + last.len as u64 == r.offset =>
+            {
+                last.len += r.len;
+            }
+            _ => runs.push(r),
+        }
+    }
+    runs
 }
 
 /// The run's spill file.
@@ -104,6 +138,9 @@ pub(crate) struct SpillFile {
     /// never read back: `written` = `read` + this once every block is taken.
     pub(crate) taken_while_writing: u64,
     pub(crate) peak: u64,
+    /// Reads issued to bring blocks back, and the time tasks waited for them.
+    pub(crate) read_calls: u64,
+    pub(crate) read_wait: std::time::Duration,
 }
 
 impl SpillFile {
@@ -144,6 +181,8 @@ impl SpillFile {
             read: 0,
             taken_while_writing: 0,
             peak: 0,
+            read_calls: 0,
+            read_wait: std::time::Duration::ZERO,
         })
     }
 
@@ -366,6 +405,35 @@ mod tests {
                 "after reading block {i}"
             );
         }
+    }
+
+    #[test]
+    fn ranges_that_continue_each_other_in_file_and_batch_are_read_as_one() {
+        let pool = Pool::new(1 << 24);
+        let mut spill = SpillFile::create(&std::env::temp_dir(), 0).unwrap();
+        let block = |i: u8| vec![i; 1000 + i as usize];
+        let at: Vec<u64> = (0..4u8).map(|i| spill.write(&block(i)).unwrap()).collect();
+        let len = |i: usize| block(i as u8).len();
+        // Batch: blocks 0 and 1 end to end (one read), then block 3 (elsewhere in the file),
+        // then block 2, which follows block 1 in the file but not in the batch.
+        let order = [0usize, 1, 3, 2];
+        let mut reads = Vec::new();
+        let mut place = 0;
+        for &i in &order {
+            reads.push(PendingRead {
+                at: place,
+                offset: at[i],
+                len: len(i),
+            });
+            place += len(i);
+        }
+        let mut got = pool.get(place);
+        got.extend_uninit(place);
+        // Given in any order, they are read by their place in the batch.
+        reads.swap(0, 3);
+        assert_eq!(spill.io().read_all_into(&mut got, &reads).unwrap(), 3);
+        let expected: Vec<u8> = order.iter().flat_map(|&i| block(i as u8)).collect();
+        assert_eq!(got.as_slice(), &expected[..]);
     }
 
     #[test]

@@ -73,12 +73,17 @@ def main():
                 execute = sum(k["cpu"]["execute_seconds"] + k["gpu"]["execute_seconds"]
                               for k in kernels)
                 filters = sum(k["queue_filter_seconds"] for k in kernels)
-                got.setdefault((n, name), []).append((r["wall_s"], read / 1e9, execute, filters))
+                # Builds before the spill's read counters have no such field.
+                spill_wait = doc.get("spill", {}).get("read_wait_seconds")
+                got.setdefault((n, name), []).append(
+                    (r["wall_s"], read / 1e9, execute, filters, spill_wait))
                 print(f"{n / 1e6:g}M {name}: {r['wall_s']:.2f} s, {read / 1e9:.1f} GB read, "
-                      f"kernels {execute:.2f} s, queue filters {filters:.2f} s", flush=True)
+                      f"kernels {execute:.2f} s, queue filters {filters:.2f} s, "
+                      f"spill read-back wait {spill_wait if spill_wait is not None else '-'} s",
+                      flush=True)
     print("\n| triangles | build | median wall s | runs | median GB read "
-          "| median kernel execute s | median queue filter s |")
-    print("|---|---|---|---|---|---|---|")
+          "| median kernel execute s | median queue filter s | median spill read-back wait s |")
+    print("|---|---|---|---|---|---|---|---|")
     for n in sizes:
         med = {}
         for name in builds:
@@ -88,11 +93,17 @@ def main():
                   f"{', '.join(f'{r[0]:.2f}' for r in runs)} | "
                   f"{statistics.median(r[1] for r in runs):.1f} | "
                   f"{statistics.median(r[2] for r in runs):.2f} | "
-                  f"{statistics.median(r[3] for r in runs):.2f} |")
+                  f"{statistics.median(r[3] for r in runs):.2f} | "
+                  f"{spill_median(runs)} |")
         print(f"| {n / 1e6:g}M | baseline / candidate | {med['baseline'] / med['candidate']:.2f}x "
-              "| | | | |")
+              "| | | | | |")
     out = scaling.BENCH / "ab.json"
     out.write_text(json.dumps({f"{n}/{b}": v for (n, b), v in got.items()}, indent=1))
+
+
+def spill_median(runs):
+    waits = [r[4] for r in runs if r[4] is not None]
+    return f"{statistics.median(waits):.2f}" if waits else "-"
 
 
 if __name__ == "__main__":

@@ -626,7 +626,15 @@ fn queues_spill_to_disk_past_their_threshold_and_every_item_comes_back() {
         written,
         "everything spilled came back: {s}"
     );
+    // Each read back is counted, with the time tasks waited for it.
+    let calls = s["read_calls"].as_u64().unwrap();
+    let wait = s["read_wait_seconds"].as_f64().unwrap();
+    assert!(
+        calls > 0 && calls <= s["bytes_read"].as_u64().unwrap() && wait > 0.0,
+        "{s}"
+    );
     assert_eq!(held.stats["spill"]["bytes_written"], 0);
+    assert_eq!(held.stats["spill"]["read_calls"], 0);
     let peak = spilled.stats["pool"]["peak_in_use_bytes"].as_u64().unwrap();
     assert!(
         peak < 2 << 20,
