@@ -46,7 +46,7 @@ const WHOLE_BLOCK_BYTES: usize = 256 << 10;
 /// The fewest bytes a queue must have behind its front block to be spilled while the
 /// transient pool is within its capacity ([`spill_floor`]). Spilling any queue gave a
 /// scene 4x the RAM limit batches whose items came back in about ten reads of a few KB
-/// each: its execution threads waited 2.6-3.2 s in all for them, and 0.2-0.3 s with this
+/// each: its execution threads waited 2.6-3.3 s in all for them, and 0.3 s with this
 /// floor, for about as many bytes spilled (docs/benchmarks.md).
 const SPILL_MIN_BYTES: usize = 256 << 10;
 
