@@ -228,7 +228,7 @@ pub struct Pools {
     #[serde(default = "default_gpu_scratch_bytes")]
     pub gpu_scratch_bytes: u64,
     /// Past this many bytes of transient data in RAM, queued blocks move to a spill file
-    /// (0 = never).
+    /// (0 = never); below `transient_bytes`, only from queues with 256 KiB or more to move.
     #[serde(default)]
     pub spill_above_bytes: u64,
     /// Directory of the spill file, relative to the pipeline file (default: the system
