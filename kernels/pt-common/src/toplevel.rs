@@ -116,6 +116,26 @@ impl Partition {
     /// The queue-filter answer for each ray: the chunk of its next step, or
     /// `outcore_kernel_api::NO_STATIC_DATA` (`u32::MAX`) when it has left the scene.
     pub fn queue_ids<'r>(&self, rays: impl Iterator<Item = &'r Ray>, ids: &mut [u32]) {
+        if let [(3, _, cell, _)] = self.nodes[..] {
+            // One cell (a scene in one chunk, seen from inside, like the Cornell box): a ray
+            // that starts strictly inside it, at t = 0, enters it at once, which is what the
+            // slab test would find at the cost of three divisions.
+            let (chunk, min, max) = self.cells[cell as usize];
+            for (r, id) in rays.zip(ids) {
+                let (o, d) = (Vec3::from(r.org), Vec3::from(r.dir));
+                let starts_inside = o.cmpgt(min).all()
+                    && o.cmplt(max).all()
+                    && !d.is_nan()
+                    && r.t_enter <= 0.0
+                    && 0.0 <= r.t_max;
+                *id = if chunk != u32::MAX && starts_inside {
+                    chunk
+                } else {
+                    self.next(r).map_or(u32::MAX, |s| s.chunk)
+                };
+            }
+            return;
+        }
         for (r, id) in rays.zip(ids) {
             *id = self.next(r).map_or(u32::MAX, |s| s.chunk);
         }
@@ -541,6 +561,60 @@ mod tests {
             ..r
         };
         assert_eq!(plain.next(&r).map(|s| s.chunk), Some(1));
+    }
+
+    #[test]
+    fn one_cell_queue_ids_answer_as_the_walk_does() {
+        let top = TopLevel {
+            min: [0.0; 3],
+            max: [1.0, 2.0, 1.0],
+            nodes: vec![(3, 0.0, 0, 0)],
+            cells: vec![Cell {
+                chunk: Some(0),
+                min: [0.0; 3],
+                max: [1.0, 2.0, 1.0],
+                triangles: 1,
+                geometry: Vec::new(),
+            }],
+        };
+        let p = Partition::for_geometry(&top).unwrap();
+        // Origins inside, on the faces and outside; directions along and between the axes,
+        // zero components of both signs; segments that start late or end before 0.
+        let coords = [-0.5, 0.0, 1e-7, 0.25, 0.999_999_9, 1.0, 1.5, 2.0, 2.5];
+        let dirs = [
+            [1.0, 0.0, 0.0],
+            [-1.0, -0.0, 0.0],
+            [0.0, 1.0, -0.0],
+            [0.6, -0.8, 0.0],
+            [-0.48, 0.6, 0.64],
+            [f32::NAN, 0.0, 1.0],
+        ];
+        let (mut rays, mut fast_path) = (Vec::new(), 0);
+        for &x in &coords {
+            for &y in &coords {
+                for &z in &coords {
+                    for d in dirs {
+                        for (t_enter, t_max) in [(0.0, f32::INFINITY), (0.5, 3.0), (0.0, -1.0)] {
+                            rays.push(Ray {
+                                org: [x, y, z],
+                                t_enter,
+                                dir: d,
+                                t_max,
+                            });
+                            fast_path +=
+                                (x > 0.0 && x < 1.0 && y > 0.0 && y < 2.0 && z > 0.0 && z < 1.0)
+                                    as usize;
+                        }
+                    }
+                }
+            }
+        }
+        assert!(fast_path > 100, "the cases must reach the shortcut");
+        let mut ids = vec![7; rays.len()];
+        p.queue_ids(rays.iter(), &mut ids);
+        for (r, id) in rays.iter().zip(ids) {
+            assert_eq!(id, p.next(r).map_or(u32::MAX, |s| s.chunk), "{r:?}");
+        }
     }
 
     #[test]
