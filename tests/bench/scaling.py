@@ -23,7 +23,14 @@ default is 128.
 Usage: tests/bench/scaling.py [--limit-mb 1024] [--sizes 1e6,4e6,16e6,64e6,128e6]
        [--res 128] [--spp 4] [--sweep-spp 4,16,64,256,1024] [--sweep-size 16e6]
        [--baseline-factor 12] [--in-flight N] [--throttle-mbps M] [--throttle-iops N] [--read-ahead-kb K]
-       [--runs 1] [--page-cache bypass|drop] [--append] [--out target/bench/scaling.json]
+       [--runs 1] [--page-cache bypass|drop] [--in-memory-sizes 220e6] [--append]
+       [--out target/bench/scaling.json]
+
+`--in-memory-sizes` renders those sizes a second way in the same rounds: with no memory
+limit beyond the machine's and a RAM cache that holds the whole scene, caches dropped as
+before, so every chunk is still read once. The two times of one scene separate what the
+memory limit costs from what the larger scene costs by itself (more bytes to read once,
+deeper searches, more cells to walk), which the comparison with a smaller scene mixes.
 """
 
 import argparse
@@ -214,6 +221,43 @@ def rays(stats):
                for n in ("ray_trace", "shadow_trace"))
 
 
+def median_run(runs):
+    """The run of median time stands for its row; every time is kept with it."""
+    ours = dict(sorted(runs, key=lambda r: r["wall_s"])[len(runs) // 2])
+    ours["wall_s_runs"] = [r["wall_s"] for r in runs]
+    return ours
+
+
+def in_memory_run(static, a, threads, stats, ram):
+    """outcore on `static` with a RAM cache a quarter larger than its chunks and a memory
+    limit of 80 % of the machine's RAM, so that nothing is evicted or read twice."""
+    cache_mb = max(a.limit_mb // 2, int(data_bytes(static) * 1.25) >> 20)
+    limit = int(ram * 0.8)
+    if (cache_mb << 20) + (512 << 20) > limit:
+        sys.exit(f"{static}: a cache of {cache_mb} MiB does not fit in 80 % of this machine's RAM")
+    r = limited_run(render_cmd(static, "pipeline", a.spp, cache_mb, threads, stats,
+                               a.in_flight), limit, 24 * 3600)
+    r["rays"], r["ram_cache_mb"], r["limit_bytes"] = rays(stats), cache_mb, limit
+    return r
+
+
+def print_in_memory(rows, sizes):
+    """The table of what the limit costs: each in-memory size against itself under the
+    limit, and against the smallest size under the limit."""
+    first = [r for r in rows if r["triangles"] == min(sizes)][-1]["outcore"]["wall_s"]
+    print("\n| triangles | outcore under the limit s | outcore, cache holds the scene, no limit s | "
+          "cost of the limit | in memory vs smallest size | storage MB read in memory | peak MB in memory |")
+    print("|---|---|---|---|---|---|---|")
+    for row in rows:
+        mem = row.get("outcore_in_memory")
+        if not mem:
+            continue
+        lim = row["outcore"]["wall_s"]
+        print(f"| {row['triangles']:,} | {lim:.2f} | {mem['wall_s']:.2f} | {lim / mem['wall_s']:.2f}x | "
+              f"{mem['wall_s'] / first:.2f}x | {mem['read_bytes'] / 1e6:.0f} | {mem['peak_bytes'] / 1e6:.0f} |")
+    sys.stdout.flush()
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--limit-mb", type=int, default=1024)
@@ -237,6 +281,8 @@ def main():
                     help="outcore runs per size (the median is reported; the baseline runs once)")
     ap.add_argument("--page-cache", choices=["bypass", "drop"], default="bypass",
                     help="how outcore's chunk reads treat the page cache")
+    ap.add_argument("--in-memory-sizes", default="",
+                    help="sizes also rendered without the limit, with a cache that holds the scene")
     ap.add_argument("--out", default=str(BENCH / "scaling.json"))
     a = ap.parse_args()
     global PAGE_CACHE
@@ -293,23 +339,32 @@ def main():
     # machine's speed (a shared virtual disk's is large) falls on every size alike and the
     # ratios between sizes hold.
     runs_of = {size: [] for size in sizes}
+    in_memory = [int(float(s)) for s in a.in_memory_sizes.split(",") if s]
+    for size in in_memory:
+        if size not in statics:
+            sys.exit(f"--in-memory-sizes: {size} is not one of --sizes")
+    in_memory_runs = {size: [] for size in in_memory}
+    ram = results["machine"]["ram_bytes"]
     for _ in range(a.runs):
         for size in sizes:
             r = limited_run(render_cmd(statics[size], "pipeline", a.spp, cache_mb, threads,
                                        stats, a.in_flight), limit, 24 * 3600)
             r["rays"] = rays(stats)
             runs_of[size].append(r)
+            if size in in_memory:
+                r = in_memory_run(statics[size], a, threads, stats, ram)
+                in_memory_runs[size].append(r)
     for size in sizes:
         static = statics[size]
         db = data_bytes(static)
         row = {"triangles": size, "data_bytes": db}
         runs = runs_of[size]
-        # The run of median time stands for the size; every time is kept.
-        ours = sorted(runs, key=lambda r: r["wall_s"])[len(runs) // 2]
-        ours["wall_s_runs"] = [r["wall_s"] for r in runs]
+        ours = median_run(runs)
         base = limited_run(render_cmd(static, "incore", a.spp, cache_mb, threads, stats),
                            limit, max(60.0, a.baseline_factor * ours["wall_s"]))
         row["outcore"], row["incore"] = ours, base
+        if in_memory_runs.get(size):
+            row["outcore_in_memory"] = median_run(in_memory_runs[size])
         results["scaling"].append(row)
         for name, r in (("outcore", ours), ("incore (mmap)", base)):
             more = "" if r["finished"] else "> "
@@ -318,6 +373,8 @@ def main():
                   f"{r['peak_bytes'] / 1e6:.0f} |")
         sys.stdout.flush()
         Path(a.out).write_text(json.dumps(results, indent=1))
+    if in_memory:
+        print_in_memory(results["scaling"], sizes)
     if sizes:
         results["machine"]["disk_read_gbps"].append(disk_read_gbps(largest))
         print(f"\ndisk read bandwidth: {results['machine']['disk_read_gbps'][1]:.2f} GB/s "

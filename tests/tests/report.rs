@@ -56,7 +56,7 @@ fn the_report_loads_in_a_browser_with_every_figure() {
             "limit_bytes": 1u64 << 30,
             "scaling": [
                 {"triangles": 1000000, "data_bytes": 72e6, "outcore": {"wall_s": 0.4, "finished": true}, "incore": {"wall_s": 0.2, "finished": true}},
-                {"triangles": 64000000, "data_bytes": 4.2e9, "outcore": {"wall_s": 20.0, "finished": true}, "incore": {"wall_s": 240.0, "finished": false}}
+                {"triangles": 64000000, "data_bytes": 4.2e9, "outcore": {"wall_s": 20.0, "finished": true}, "outcore_in_memory": {"wall_s": 15.0, "finished": true}, "incore": {"wall_s": 240.0, "finished": false}}
             ],
             "spp_sweep": [{"spp": 4, "rays": 1e6, "wall_s": 2.0}, {"spp": 64, "rays": 1.6e7, "wall_s": 10.0}]
         }),

@@ -6,7 +6,7 @@
 //! - Figure 6: processor utilisation over time, cache hit rate over time, storage reads over
 //!   time;
 //! - Figure 7: render time against scene size under a memory limit, outcore against the
-//!   memory-mapped baseline;
+//!   memory-mapped baseline, and outcore without the limit where the results have such runs;
 //! - Figure 8 (bottom): throughput against samples per pixel.
 //!
 //! Every figure is a `<figure id="figN...">` holding one `<svg>`; a figure whose input was
@@ -496,7 +496,8 @@ fn log_chart(
             .draw()
             .map_err(err)?;
         for (i, (name, pts, lower_bounds)) in series.iter().enumerate() {
-            let color = Palette99::pick(i).to_rgba();
+            // Palette99's third colour is a yellow that a thin line on white hides.
+            let color = Palette99::pick(if i >= 2 { i + 1 } else { i }).to_rgba();
             chart
                 .draw_series(LineSeries::new(pts.iter().copied(), color.stroke_width(2)))
                 .map_err(err)?
@@ -534,7 +535,14 @@ fn fig7(bench: &Value) -> DrawResult<String> {
     let limit = bench["limit_bytes"].as_f64().unwrap_or(1.0);
     let mut series = Vec::new();
     let (mut lo, mut hi) = (f64::MAX, 0f64);
-    for (key, label) in [("outcore", "outcore"), ("incore", "incore (mmap baseline)")] {
+    for (key, label) in [
+        ("outcore", "outcore"),
+        ("incore", "incore (mmap baseline)"),
+        (
+            "outcore_in_memory",
+            "outcore, no limit, cache holds the scene",
+        ),
+    ] {
         let (mut done, mut stopped) = (Vec::new(), Vec::new());
         for r in rows {
             let x = r["data_bytes"].as_f64().unwrap_or(0.0) / limit;
@@ -553,7 +561,10 @@ fn fig7(bench: &Value) -> DrawResult<String> {
         let mut all = done.clone();
         all.extend(&stopped);
         all.sort_by(|a, b| a.0.total_cmp(&b.0));
-        series.push((label.to_owned(), all, stopped));
+        // The in-memory runs are optional (`scaling.py --in-memory-sizes`).
+        if !all.is_empty() || key != "outcore_in_memory" {
+            series.push((label.to_owned(), all, stopped));
+        }
     }
     let xs: Vec<f64> = rows
         .iter()
@@ -653,6 +664,25 @@ mod tests {
             "only Figure 5 can be drawn"
         );
         assert!(page.contains("--trace") && page.contains("scaling.py"));
+    }
+
+    #[test]
+    fn figure_7_draws_in_memory_runs_only_where_the_results_have_them() {
+        let row = |tris: f64, bytes: f64, t: f64| {
+            json!({"triangles": tris, "data_bytes": bytes,
+                   "outcore": {"wall_s": t, "finished": true},
+                   "incore": {"wall_s": 3.0 * t, "finished": true}})
+        };
+        let mut bench = json!({"limit_bytes": 1u64 << 30,
+                               "scaling": [row(4e6, 8e7, 4.0), row(2.2e8, 4.3e9, 11.0)]});
+        let label = "outcore, no limit, cache holds the scene";
+        assert!(!fig7(&bench).unwrap().contains(label));
+        bench["scaling"][1]["outcore_in_memory"] = json!({"wall_s": 9.5, "finished": true});
+        let svg = fig7(&bench).unwrap();
+        assert!(
+            svg.contains(label),
+            "no legend entry for the in-memory runs"
+        );
     }
 
     #[test]
