@@ -9,8 +9,9 @@
 //! survivors' continuation rays on port `rays`.
 //!
 //! Each sample number in progress has its own film slot. There are enough slots for
-//! `max_paths_in_flight` paths plus two samples of slack (so a new sample starts while the
-//! last paths of older ones finish), at least [`MIN_SLOTS`], and no more than
+//! [`SLOTS_PER_CAP_SAMPLE`] times as many samples as `max_paths_in_flight` paths make, plus
+//! two (so new samples start while the last paths of older ones finish), at least
+//! [`MIN_SLOTS`], and no more than
 //! [`SLOT_FILM_BYTES`] of slot films or [`MAX_SLOTS`] allow: on a small image, many samples are under way at
 //! once, which is what keeps chunk batches large out of core. A
 //! sample is complete when all its paths have ended and every light sample it asked for has
@@ -58,11 +59,18 @@ pub const MIN_SLOTS: usize = 3;
 pub const SLOT_FILM_BYTES: u64 = 256 << 20;
 /// Most sample numbers in progress at once, however small the image.
 pub const MAX_SLOTS: usize = 1024;
+/// Slots for each sample's worth of the cap on paths in flight. A sample holds its slot
+/// until its last path ends, and out of core the last paths of a sample can wait long in
+/// small queues; with one slot per sample of the cap, such samples held every slot and
+/// admission stopped with the pipeline far below the cap (256 spp on the 220M-triangle
+/// scene read 4.5 KB of chunks a ray; with four, 0.8 KB, 2.2x the throughput:
+/// docs/benchmarks.md).
+pub const SLOTS_PER_CAP_SAMPLE: u64 = 4;
 
 /// Film slots for a `width` x `height` render with `cap` paths in flight.
 pub fn slot_count(width: u32, height: u32, cap: u64) -> usize {
     let pixels = (width as u64 * height as u64).max(1);
-    let wanted = cap.div_ceil(pixels) + 2;
+    let wanted = cap.div_ceil(pixels) * SLOTS_PER_CAP_SAMPLE + 2;
     let affordable = SLOT_FILM_BYTES / (pixels * Film::BYTES_PER_PIXEL);
     wanted
         .min(affordable)
@@ -548,10 +556,11 @@ mod tests {
 
     #[test]
     fn slots_cover_the_paths_in_flight_within_the_film_budget() {
-        // 262144 paths over 16384 pixels: 16 samples under way, plus two of slack.
-        assert_eq!(slot_count(128, 128, 1 << 18), 18);
+        // 262144 paths over 16384 pixels: 16 samples fill the cap; four times as many
+        // slots, plus two.
+        assert_eq!(slot_count(128, 128, 1 << 18), 66);
         // A large image: one sample covers the cap.
-        assert_eq!(slot_count(512, 512, 1 << 18), MIN_SLOTS);
+        assert_eq!(slot_count(512, 512, 1 << 18), 6);
         // An 8K image: the budget allows fewer than the minimum, which still holds.
         assert_eq!(slot_count(7680, 4320, 1 << 24), MIN_SLOTS);
         // A small image with a huge cap: bounded by the film budget (24 bytes a pixel)...
