@@ -63,8 +63,8 @@ pub const MAX_SLOTS: usize = 1024;
 /// until its last path ends, and out of core the last paths of a sample can wait long in
 /// small queues; with one slot per sample of the cap, such samples held every slot and
 /// admission stopped with the pipeline far below the cap (256 spp on the 220M-triangle
-/// scene read 4.5 KB of chunks a ray; with four, 0.8 KB, 2.2x the throughput:
-/// docs/benchmarks.md).
+/// scene read 4.0 KB of chunks a ray; with four, 0.75 KB, and it took half the time:
+/// docs/benchmarks.md, "Throughput against spp").
 pub const SLOTS_PER_CAP_SAMPLE: u64 = 4;
 
 /// Film slots for a `width` x `height` render with `cap` paths in flight.
