@@ -714,6 +714,15 @@ struct TriangleLanes {
     e2: [[f32; LANES]; 3],
 }
 
+impl TriangleLanes {
+    /// Every lane a degenerate triangle at the origin, never hit.
+    const DEGENERATE: TriangleLanes = TriangleLanes {
+        p0: [[0.0; LANES]; 3],
+        e1: [[0.0; LANES]; 3],
+        e2: [[0.0; LANES]; 3],
+    };
+}
+
 /// A small chunk's triangles laid out to be tested all at once, [`LANES`] at a time.
 ///
 /// A ray meets most of a small chunk's BVH nodes anyway (in the Cornell box, a room seen from
@@ -778,12 +787,7 @@ impl SmallChunkTable {
         if chunk.tris.is_empty() || chunk.tris.len() > SMALL_CHUNK_TRIANGLES {
             return None;
         }
-        let empty = TriangleLanes {
-            p0: [[0.0; LANES]; 3],
-            e1: [[0.0; LANES]; 3],
-            e2: [[0.0; LANES]; 3],
-        };
-        let mut groups = vec![empty; chunk.tris.len().div_ceil(LANES)];
+        let mut groups = vec![TriangleLanes::DEGENERATE; chunk.tris.len().div_ceil(LANES)];
         for (i, tri) in chunk.tris.iter().enumerate() {
             let c = chunk.corners(tri);
             let (g, l) = (&mut groups[i / LANES], i % LANES);
@@ -851,6 +855,11 @@ pub fn inv_dir(dir: Vec3) -> Vec3 {
 struct BoxRay {
     step: [f32; 3],
     base: [f32; 3],
+    /// `step` and `base` twice, `[x, y, z, 0, x, y, z, 0]`, for [`BoxRay::enter_pair`].
+    #[cfg(all(target_arch = "x86_64", target_feature = "avx2"))]
+    step8: std::arch::x86_64::__m256,
+    #[cfg(all(target_arch = "x86_64", target_feature = "avx2"))]
+    base8: std::arch::x86_64::__m256,
 }
 
 /// The largest inverse direction component a box test uses. Well below `f32::MAX`, so that
@@ -867,9 +876,77 @@ impl BoxRay {
     fn new(org: Vec3, dir: Vec3, frame: &BvhFrame) -> BoxRay {
         let finite = |v: Vec3| v.clamp(Vec3::splat(-f32::MAX), Vec3::splat(f32::MAX));
         let inv = inv_dir(dir).clamp(Vec3::splat(-INV_DIR_LIMIT), Vec3::splat(INV_DIR_LIMIT));
+        let step: [f32; 3] = finite(frame.scale * inv).into();
+        let base: [f32; 3] = finite((frame.origin - org) * inv).into();
+        #[cfg(all(target_arch = "x86_64", target_feature = "avx2"))]
+        // SAFETY: AVX2 is enabled at compile time.
+        let (step8, base8) = unsafe {
+            use std::arch::x86_64::_mm256_setr_ps;
+            let twice = |v: [f32; 3]| _mm256_setr_ps(v[0], v[1], v[2], 0.0, v[0], v[1], v[2], 0.0);
+            (twice(step), twice(base))
+        };
         BoxRay {
-            step: finite(frame.scale * inv).into(),
-            base: finite((frame.origin - org) * inv).into(),
+            step,
+            base,
+            #[cfg(all(target_arch = "x86_64", target_feature = "avx2"))]
+            step8,
+            #[cfg(all(target_arch = "x86_64", target_feature = "avx2"))]
+            base8,
+        }
+    }
+
+    /// [`BoxRay::enter`] for an inner node's two children at once.
+    #[cfg(not(all(target_arch = "x86_64", target_feature = "avx2")))]
+    #[inline(always)]
+    fn enter_pair(&self, pair: &[BvhNode; 2], t_max: f32) -> (Option<f32>, Option<f32>) {
+        (self.enter(&pair[0], t_max), self.enter(&pair[1], t_max))
+    }
+
+    /// [`BoxRay::enter`] for an inner node's two children at once, with AVX2: one node per
+    /// 128-bit half, its bounds in lanes 0-2 and a zero in lane 3, which stands for the
+    /// search's `t = 0` on the near side and is replaced by `t_max` on the far side. The
+    /// same multiplies, adds, compares and selects as [`BoxRay::enter`], so the same
+    /// answers for any `t_max` but NaN: only the order in which the three axes' minima and
+    /// maxima are taken differs, and for values that are never NaN that changes at most the
+    /// sign of a zero entry distance, which no comparison sees. (A NaN `t_max` may open other
+    /// nodes, but no triangle is hit within a NaN distance either way.)
+    #[cfg(all(target_arch = "x86_64", target_feature = "avx2"))]
+    #[inline(always)]
+    fn enter_pair(&self, pair: &[BvhNode; 2], t_max: f32) -> (Option<f32>, Option<f32>) {
+        use std::arch::x86_64::*;
+        const _: () = assert!(size_of::<[BvhNode; 2]>() == 32);
+        // SAFETY: AVX2 is enabled at compile time; the load reads the 32 bytes of `pair`.
+        unsafe {
+            let raw = _mm256_loadu_si256(pair.as_ptr().cast());
+            // Per half: u16 bounds 0-2 (`qmin`) or 3-5 (`qmax`) widened to u32 lanes 0-2,
+            // lane 3 zero (an index with its top bit set writes a zero byte).
+            let z = -128i8;
+            #[rustfmt::skip]
+            let (lo_bytes, hi_bytes) = (
+                _mm256_setr_epi8(0, 1, z, z, 2, 3, z, z, 4, 5, z, z, z, z, z, z,
+                                 0, 1, z, z, 2, 3, z, z, 4, 5, z, z, z, z, z, z),
+                _mm256_setr_epi8(6, 7, z, z, 8, 9, z, z, 10, 11, z, z, z, z, z, z,
+                                 6, 7, z, z, 8, 9, z, z, 10, 11, z, z, z, z, z, z),
+            );
+            let bound = |bytes| {
+                let q = _mm256_cvtepi32_ps(_mm256_shuffle_epi8(raw, bytes));
+                _mm256_add_ps(_mm256_mul_ps(q, self.step8), self.base8)
+            };
+            let (lo, hi) = (bound(lo_bytes), bound(hi_bytes));
+            let near = _mm256_min_ps(lo, hi);
+            let far = _mm256_blend_ps::<0b1000_1000>(_mm256_max_ps(lo, hi), _mm256_set1_ps(t_max));
+            // Largest near and smallest far distance of each half, in all its lanes.
+            let near = _mm256_max_ps(near, _mm256_permute_ps::<0b01_00_11_10>(near));
+            let near = _mm256_max_ps(near, _mm256_permute_ps::<0b10_11_00_01>(near));
+            let far = _mm256_min_ps(far, _mm256_permute_ps::<0b01_00_11_10>(far));
+            let far = _mm256_min_ps(far, _mm256_permute_ps::<0b10_11_00_01>(far));
+            let met = _mm256_movemask_ps(_mm256_cmp_ps::<_CMP_LE_OQ>(near, far));
+            let t_a = _mm256_cvtss_f32(near);
+            let t_b = _mm_cvtss_f32(_mm256_extractf128_ps::<1>(near));
+            (
+                (met & 1 != 0).then_some(t_a),
+                (met & 0x10 != 0).then_some(t_b),
+            )
         }
     }
 
@@ -913,6 +990,144 @@ fn max_fast(a: f32, b: f32) -> f32 {
 /// popped node beyond the current closest hit is skipped without touching its box again.
 const STACK: usize = MAX_BVH_DEPTH + 2;
 
+/// Leaves of at least this many triangles are tested [`LANES`] at a time
+/// ([`GeometryChunk::leaf_lanes`]); smaller ones, one by one. Large chunks have leaves of up
+/// to eight (the preprocessor's `bvh_params`), small ones of at most two.
+const LEAF_LANES_FROM: u32 = 3;
+
+impl GeometryChunk<'_> {
+    /// Inner node `n`'s two children, adjacent in the node array.
+    #[inline(always)]
+    fn children(&self, n: &BvhNode) -> &[BvhNode; 2] {
+        let first = n.first() as usize;
+        self.nodes[first..first + 2]
+            .try_into()
+            .expect("a range of two is two nodes")
+    }
+
+    /// Triangles `first .. first + count` (`count` at most [`LANES`]) gathered into lanes;
+    /// lanes past `count` stay degenerate (zero edges), which [`intersect_lanes`] never hits.
+    #[cfg(not(all(target_arch = "x86_64", target_feature = "avx2")))]
+    #[inline(always)]
+    fn leaf_lanes(&self, first: u32, count: u32) -> TriangleLanes {
+        let mut g = TriangleLanes::DEGENERATE;
+        for l in 0..count as usize {
+            let c = self.corners(&self.tris[first as usize + l]);
+            for a in 0..3 {
+                g.p0[a][l] = c.p0[a];
+                g.e1[a][l] = c.e1[a];
+                g.e2[a][l] = c.e2[a];
+            }
+        }
+        g
+    }
+
+    /// [`Self::leaf_lanes`] with AVX2: each corner is loaded whole and four at a time are
+    /// transposed in registers, so the lanes are written by full-width stores that the search
+    /// reads back at once (lane-by-lane stores would stall that read until they retire). The
+    /// edges are the same f32 subtractions as [`Self::corners`].
+    #[cfg(all(target_arch = "x86_64", target_feature = "avx2"))]
+    #[inline(always)]
+    fn leaf_lanes(&self, first: u32, count: u32) -> TriangleLanes {
+        use std::arch::x86_64::*;
+        // SAFETY: AVX2 is enabled at compile time (the cfg above). Every load reads the
+        // three floats of a vertex reached through a bounds-checked index (the masked-off
+        // fourth lane is not read); the stores write the 32-byte-aligned fields of `g`.
+        unsafe {
+            let xyz = _mm_setr_epi32(-1, -1, -1, 0);
+            let mut corner = [[_mm_setzero_ps(); LANES]; 3];
+            let leaf = &self.tris[first as usize..(first + count) as usize];
+            for (l, tri) in leaf.iter().enumerate() {
+                for (lanes, v) in corner.iter_mut().zip(tri.v()) {
+                    let p: &[f32; 3] = &self.vertices[v as usize];
+                    lanes[l] = _mm_maskload_ps(p.as_ptr(), xyz);
+                }
+            }
+            // Four `[x, y, z, 0]` to `[x0..x3]`, `[y0..y3]`, `[z0..z3]`.
+            let transpose = |c: &[__m128]| {
+                let (xy01, xy23) = (_mm_unpacklo_ps(c[0], c[1]), _mm_unpacklo_ps(c[2], c[3]));
+                let (z01, z23) = (_mm_unpackhi_ps(c[0], c[1]), _mm_unpackhi_ps(c[2], c[3]));
+                [
+                    _mm_movelh_ps(xy01, xy23),
+                    _mm_movehl_ps(xy23, xy01),
+                    _mm_movelh_ps(z01, z23),
+                ]
+            };
+            let axes = |c: &[__m128; LANES]| {
+                let (lo, hi) = (transpose(&c[..4]), transpose(&c[4..]));
+                [0, 1, 2].map(|a| _mm256_set_m128(hi[a], lo[a]))
+            };
+            let (p0, p1, p2) = (axes(&corner[0]), axes(&corner[1]), axes(&corner[2]));
+            let mut g = TriangleLanes::DEGENERATE;
+            for a in 0..3 {
+                _mm256_store_ps(g.p0[a].as_mut_ptr(), p0[a]);
+                _mm256_store_ps(g.e1[a].as_mut_ptr(), _mm256_sub_ps(p1[a], p0[a]));
+                _mm256_store_ps(g.e2[a].as_mut_ptr(), _mm256_sub_ps(p2[a], p0[a]));
+            }
+            g
+        }
+    }
+
+    /// Tests `leaf`'s triangles for a hit closer than `best` within `(0, limit]`, updating
+    /// both. Either way each triangle gets [`intersect`]'s float operations and the first of
+    /// equally close triangles wins, so the answer does not depend on which way is taken.
+    #[inline(always)]
+    fn leaf_closest_hit(
+        &self,
+        leaf: &BvhNode,
+        org: Vec3,
+        dir: Vec3,
+        best: &mut Option<Hit>,
+        limit: &mut f32,
+    ) {
+        let (first, count) = (leaf.first(), leaf.prim_count());
+        if count < LEAF_LANES_FROM {
+            for i in first..first + count {
+                let c = self.corners(&self.tris[i as usize]);
+                if let Some((t, b1, b2)) = intersect(&c, org, dir) {
+                    if t > 0.0 && t <= *limit && best.is_none_or(|b| t < b.t) {
+                        *best = Some(Hit { t, tri: i, b1, b2 });
+                        *limit = t;
+                    }
+                }
+            }
+            return;
+        }
+        for group in (first..first + count).step_by(LANES) {
+            let n = (first + count - group).min(LANES as u32);
+            let (hit, t, b1, b2) = intersect_lanes(&self.leaf_lanes(group, n), org, dir, *limit);
+            for l in 0..LANES {
+                if hit[l] && best.is_none_or(|b| t[l] < b.t) {
+                    *best = Some(Hit {
+                        t: t[l],
+                        tri: group + l as u32,
+                        b1: b1[l],
+                        b2: b2[l],
+                    });
+                    *limit = t[l];
+                }
+            }
+        }
+    }
+
+    /// Whether any of `leaf`'s triangles is hit within `(0, t_max)`.
+    #[inline(always)]
+    fn leaf_any_hit(&self, leaf: &BvhNode, org: Vec3, dir: Vec3, t_max: f32) -> bool {
+        let (first, count) = (leaf.first(), leaf.prim_count());
+        if count < LEAF_LANES_FROM {
+            return (first..first + count).any(|i| {
+                let c = self.corners(&self.tris[i as usize]);
+                intersect(&c, org, dir).is_some_and(|(t, _, _)| t > 0.0 && t < t_max)
+            });
+        }
+        (first..first + count).step_by(LANES).any(|group| {
+            let n = (first + count - group).min(LANES as u32);
+            let (hit, t, _, _) = intersect_lanes(&self.leaf_lanes(group, n), org, dir, t_max);
+            (0..LANES).any(|l| hit[l] & (t[l] < t_max))
+        })
+    }
+}
+
 impl GeometryChunk<'_> {
     /// The closest triangle hit with `0 < t <= t_max`. Ties keep the first triangle in
     /// traversal order, which is fixed by the chunk, so the answer is deterministic.
@@ -933,19 +1148,10 @@ impl GeometryChunk<'_> {
         loop {
             if t_node <= limit {
                 if node.prim_count() > 0 {
-                    for i in node.first()..node.first() + node.prim_count() {
-                        let c = self.corners(&self.tris[i as usize]);
-                        if let Some((t, b1, b2)) = intersect(&c, org, dir) {
-                            if t > 0.0 && t <= limit && best.is_none_or(|b| t < b.t) {
-                                best = Some(Hit { t, tri: i, b1, b2 });
-                                limit = t;
-                            }
-                        }
-                    }
+                    self.leaf_closest_hit(node, org, dir, &mut best, &mut limit);
                 } else {
                     let (a, b) = (node.first(), node.first() + 1);
-                    let ta = br.enter(&self.nodes[a as usize], limit);
-                    let tb = br.enter(&self.nodes[b as usize], limit);
+                    let (ta, tb) = br.enter_pair(self.children(node), limit);
                     // Descend into the near child now; the far one waits on the stack.
                     let next = match (ta, tb) {
                         (Some(x), Some(y)) => {
@@ -998,18 +1204,13 @@ impl GeometryChunk<'_> {
         let mut node = root;
         loop {
             if node.prim_count() > 0 {
-                for i in node.first()..node.first() + node.prim_count() {
-                    let c = self.corners(&self.tris[i as usize]);
-                    if let Some((t, _, _)) = intersect(&c, org, dir) {
-                        if t > 0.0 && t < t_max {
-                            return true;
-                        }
-                    }
+                if self.leaf_any_hit(node, org, dir, t_max) {
+                    return true;
                 }
             } else {
                 let (a, b) = (node.first(), node.first() + 1);
-                let ha = br.enter(&self.nodes[a as usize], t_max).is_some();
-                let hb = br.enter(&self.nodes[b as usize], t_max).is_some();
+                let (ta, tb) = br.enter_pair(self.children(node), t_max);
+                let (ha, hb) = (ta.is_some(), tb.is_some());
                 match (ha, hb) {
                     (true, true) => {
                         stack[top].write(b);
@@ -1229,6 +1430,143 @@ mod tests {
             &[record(1), record(2), record(3)],
         );
         assert_eq!(flags(&by_position), [Some(1), Some(2), Some(3)]);
+    }
+
+    /// One random number in `[0, 1)` after another.
+    fn uniforms(seed: u32) -> impl FnMut() -> f32 {
+        let mut state = seed;
+        move || {
+            state = crate::rng::pcg(state);
+            (state >> 8) as f32 / (1u32 << 24) as f32
+        }
+    }
+
+    /// An inner node's two children give the same entry distances tested together
+    /// ([`BoxRay::enter_pair`]) as one at a time, over random boxes (flat ones among them),
+    /// rays with zero direction components of both signs, and limits of zero, finite and
+    /// infinite.
+    #[test]
+    fn a_child_pair_is_entered_as_each_child_alone() {
+        let mut u = uniforms(11);
+        let frame = BvhFrame::around(Vec3::new(-2.0, 0.0, 5.0), Vec3::new(3.0, 0.5, 9.0));
+        let mut q = || (u() * 65536.0) as u16;
+        let mut nodes = Vec::new();
+        for i in 0..400 {
+            // Lower bounds in the frame's lower half, upper ones in its upper half: boxes
+            // large enough that about half the rays meet them.
+            let mut lo = [q() / 2, q() / 2, q() / 2];
+            let hi = [32768 + q() / 2, 32768 + q() / 2, 32768 + q() / 2];
+            if i % 5 == 0 {
+                lo[i % 3] = hi[i % 3];
+            }
+            nodes.push(BvhNode::new(lo, hi, 0, 1));
+        }
+        let mut u = uniforms(12);
+        let mut met = [0; 2];
+        for i in 0..4000 {
+            // From in and around the frame towards a point in it.
+            let at = |u: &mut dyn FnMut() -> f32, grow: f32| {
+                Vec3::new(u(), u(), u()) * (1.0 + 2.0 * grow) - grow
+            };
+            let (size, low) = (Vec3::new(5.0, 0.5, 4.0), Vec3::new(-2.0, 0.0, 5.0));
+            let org = low + size * at(&mut u, 0.5);
+            let mut dir = low + size * at(&mut u, 0.0) - org;
+            match i % 6 {
+                0 => dir.x = 0.0,
+                1 => (dir.y, dir.z) = (-0.0, 0.0),
+                _ => {}
+            }
+            let t_max = [f32::INFINITY, 0.0, 20.0 * u()][i % 3];
+            let br = BoxRay::new(org, dir, &frame);
+            let pair: &[BvhNode; 2] = nodes[i % 399..i % 399 + 2].try_into().unwrap();
+            let alone = (br.enter(&pair[0], t_max), br.enter(&pair[1], t_max));
+            assert_eq!(
+                br.enter_pair(pair, t_max),
+                alone,
+                "ray {org} {dir} to {t_max}"
+            );
+            met[usize::from(alone.0.is_some())] += 1;
+        }
+        assert!(met[0] > 500 && met[1] > 500, "{met:?}");
+    }
+
+    /// Leaves of one to fifteen triangles, searched in lanes or one by one
+    /// ([`LEAF_LANES_FROM`]), find what a search of every triangle in order finds: the
+    /// nearest hit within the limit, the first of two equally near (a leaf repeats some of
+    /// its triangles), with the same distance and barycentrics; and any hit just when there
+    /// is one short of the limit.
+    #[test]
+    fn leaves_of_any_size_find_what_every_triangle_in_order_finds() {
+        let mut u = uniforms(21);
+        let mut hits = 0;
+        for (n1, n2) in [(1, 2), (3, 8), (8, 15), (15, 4), (7, 7), (9, 1), (2, 6)] {
+            let count = n1 + n2;
+            let vertices: Vec<[f32; 3]> = (0..3 * count).map(|_| [u(), u(), u()]).collect();
+            let tris: Vec<TriGeom> = (0..count)
+                .map(|t| {
+                    // Every fourth triangle repeats the one before it: a tie.
+                    let c = if t % 4 == 3 { t - 1 } else { t };
+                    TriGeom::new([3 * c, 3 * c + 1, 3 * c + 2])
+                })
+                .collect();
+            let frame = BvhFrame::around(Vec3::ZERO, Vec3::ONE);
+            let (lo, hi) = frame.quantize(Vec3::ZERO, Vec3::ONE);
+            let nodes = [
+                BvhNode::new(lo, hi, 1, 0),
+                BvhNode::new(lo, hi, 0, n1),
+                BvhNode::new(lo, hi, n1, n2),
+            ];
+            let header = GeomHeader {
+                magic: GEOM_MAGIC,
+                version: GEOM_VERSION,
+                tri_count: count,
+                node_count: 3,
+                vertex_count: vertices.len() as u32,
+                material_run_count: 1,
+                bvh_origin: frame.origin.into(),
+                bvh_scale: frame.scale.into(),
+                ..Default::default()
+            };
+            let runs = [MaterialRun::default()];
+            let payload = encode(&header, &nodes, &vertices, &tris, &runs, &[], &[]);
+            let g = GeometryChunk::parse(&payload).unwrap();
+            for i in 0..600 {
+                let org = Vec3::new(3.0 * u() - 1.0, 3.0 * u() - 1.0, 3.0 * u() - 1.0);
+                let mut dir = (Vec3::new(u(), u(), u()) - org).normalize();
+                if i % 7 == 0 {
+                    dir.y = 0.0;
+                }
+                let t_max = if i % 2 == 0 { f32::INFINITY } else { 2.0 * u() };
+                let mut want: Option<Hit> = None;
+                for (t, tri) in g.tris.iter().enumerate() {
+                    if let Some((d, b1, b2)) = intersect(&g.corners(tri), org, dir) {
+                        if d > 0.0 && d <= t_max && want.is_none_or(|w| d < w.t) {
+                            want = Some(Hit {
+                                t: d,
+                                tri: t as u32,
+                                b1,
+                                b2,
+                            });
+                        }
+                    }
+                }
+                let ray = Ray {
+                    org: org.into(),
+                    t_enter: 0.0,
+                    dir: dir.into(),
+                    t_max,
+                };
+                assert_eq!(
+                    g.closest_hit(&ray, t_max),
+                    want,
+                    "leaves {n1}, {n2}: ray {i}"
+                );
+                let short = want.is_some_and(|w| w.t < t_max);
+                assert_eq!(g.any_hit(&ray, t_max), short, "leaves {n1}, {n2}: ray {i}");
+                hits += usize::from(want.is_some());
+            }
+        }
+        assert!(hits > 1000, "{hits} hits");
     }
 
     #[test]
