@@ -41,7 +41,10 @@
 //!
 //! A chunk of at most [`SMALL_CHUNK_TRIANGLES`] triangles is searched without its BVH, by a
 //! [`SmallChunkTable`] built once per kernel ([`CheckedChunks::view`]): in such a chunk a ray
-//! meets most nodes anyway, and eight triangles tested at once cost less than the walk.
+//! meets most nodes anyway, and eight triangles tested at once cost less than the walk. In
+//! larger chunks, built with leaves of up to eight triangles, the BVH search tests a leaf's
+//! triangles in the same eight lanes and, where AVX2 is enabled at build time, an inner
+//! node's two children in one vector; each gives the scalar tests' exact numbers.
 
 use crate::items::Ray;
 use bytemuck::{Pod, Zeroable};
