@@ -23,7 +23,8 @@ default is 128.
 Usage: tests/bench/scaling.py [--limit-mb 1024] [--sizes 1e6,4e6,16e6,64e6,128e6]
        [--res 128] [--spp 4] [--sweep-spp 4,16,64,256,1024] [--sweep-size 16e6]
        [--baseline-factor 12] [--in-flight N] [--throttle-mbps M] [--throttle-iops N] [--read-ahead-kb K]
-       [--runs 1] [--page-cache bypass|drop] [--in-memory-sizes 220e6] [--append]
+       [--runs 1] [--page-cache bypass|drop] [--in-memory-sizes 220e6] [--transient-mb 128]
+       [--append]
        [--out target/bench/scaling.json]
 
 `--in-memory-sizes` renders those sizes a second way in the same rounds: with no memory
@@ -193,22 +194,25 @@ def limited_run(cmd, limit_bytes, timeout):
 
 
 PAGE_CACHE = "bypass"
+# outcore's transient pool (`pools.transient_bytes`), MiB: `--transient-mb`.
+TRANSIENT_MB = 128
 
 
 def render_cmd(static, engine, spp, cache_mb, threads, stats, in_flight=0):
     """The render; `in_flight` > 0 lets that many paths be under way, with transient queues
-    spilling to disk past 32 MiB. outcore reads chunks with the `PAGE_CACHE` policy."""
+    spilling to disk past 32 MiB. outcore reads chunks with the `PAGE_CACHE` policy and
+    keeps transient items in a pool of `TRANSIENT_MB`."""
     cmd = [BIN, "render", static, "--spp", spp, "--threads", threads, "--gpus", "0",
            "--engine", engine, "--out", BENCH / "scaling.exr", "--force", "--stats", stats]
     if engine == "pipeline":
         cmd += ["--ram-cache-mb", cache_mb, "--page-cache", PAGE_CACHE]
         if in_flight:
             cmd += ["--set", f"kernels.control.config.max_paths_in_flight={in_flight}",
-                    "--set", f"pools.transient_bytes={128 << 20}",
+                    "--set", f"pools.transient_bytes={TRANSIENT_MB << 20}",
                     "--set", f"pools.spill_above_bytes={32 << 20}",
                     "--set", f"pools.spill_dir={BENCH}"]
         else:
-            cmd += ["--set", "pools.transient_bytes=134217728"]
+            cmd += ["--set", f"pools.transient_bytes={TRANSIENT_MB << 20}"]
     return cmd
 
 
@@ -283,10 +287,14 @@ def main():
                     help="how outcore's chunk reads treat the page cache")
     ap.add_argument("--in-memory-sizes", default="",
                     help="sizes also rendered without the limit, with a cache that holds the scene")
+    ap.add_argument("--transient-mb", type=int, default=128,
+                    help="outcore's transient pool; below a 1 GiB limit a smaller pool leaves "
+                         "the process room beside its cache (half the limit)")
     ap.add_argument("--out", default=str(BENCH / "scaling.json"))
     a = ap.parse_args()
-    global PAGE_CACHE
+    global PAGE_CACHE, TRANSIENT_MB
     PAGE_CACHE = a.page_cache
+    TRANSIENT_MB = a.transient_mb
     BENCH.mkdir(parents=True, exist_ok=True)
     ra_file = read_ahead_file(BENCH)
     ra_before = int(ra_file.read_text())
@@ -305,7 +313,8 @@ def main():
     threads = os.cpu_count()
     stats = BENCH / "scaling-stats.json"
     results = {"date": time.strftime("%Y-%m-%d"), "limit_bytes": limit,
-               "ram_cache_mb": cache_mb, "res": a.res, "spp": a.spp, "threads": threads,
+               "ram_cache_mb": cache_mb, "transient_mb": a.transient_mb, "res": a.res,
+               "spp": a.spp, "threads": threads,
                "in_flight": a.in_flight or 262144,
                "throttle": {"mbps": a.throttle_mbps, "iops": a.throttle_iops},
                "read_ahead_kb": a.read_ahead_kb or ra_before,
@@ -324,7 +333,8 @@ def main():
     if a.runs > 1:
         throttled += f", outcore median of {a.runs} runs"
     print(f"## Scaling under a {a.limit_mb} MiB memory limit ({a.res}x{a.res}, {a.spp} spp, "
-          f"{threads} threads, outcore RAM cache {cache_mb} MiB{throttled})\n")
+          f"{threads} threads, outcore RAM cache {cache_mb} MiB, transient pool "
+          f"{a.transient_mb} MiB{throttled})\n")
     sizes = [int(float(s)) for s in a.sizes.split(",") if s]
     statics = {size: scene(size, a.res) for size in sizes}
     if sizes:
