@@ -1014,8 +1014,9 @@ impl GeometryChunk<'_> {
     #[inline(always)]
     fn leaf_lanes(&self, first: u32, count: u32) -> TriangleLanes {
         let mut g = TriangleLanes::DEGENERATE;
-        for l in 0..count as usize {
-            let c = self.corners(&self.tris[first as usize + l]);
+        let leaf = &self.tris[first as usize..(first + count) as usize];
+        for (l, tri) in leaf.iter().enumerate() {
+            let c = self.corners(tri);
             for a in 0..3 {
                 g.p0[a][l] = c.p0[a];
                 g.e1[a][l] = c.e1[a];
