@@ -13,7 +13,7 @@ use core::ffi::c_void;
 use core::mem::{align_of, offset_of, size_of};
 
 /// Version of this ABI. A host refuses a plugin whose root carries another version.
-pub const ABI_VERSION: u32 = 3;
+pub const ABI_VERSION: u32 = 4;
 
 /// Name of the one symbol a plugin exports: `extern "C" fn() -> *const KernelRoot`.
 pub const ROOT_SYMBOL: &[u8] = b"outcore_kernel_root\0";
@@ -167,6 +167,9 @@ pub struct KernelInfo {
     pub flags: u32,
     /// Reserved, zero.
     pub reserved: u32,
+    /// Bytes of host RAM the kernel itself holds for the run (films, tables), beyond the
+    /// items and chunks the runtime manages; counted against the process's memory limit.
+    pub host_memory_bytes: u64,
     /// The GPU implementation ([`GpuProgram::NONE`] without [`PROCESSOR_GPU`]).
     pub gpu: GpuProgram,
 }
@@ -364,6 +367,7 @@ const LAYOUT_WORDS: &[u64] = &layout_words![
         max_batch_gpu,
         flags,
         reserved,
+        host_memory_bytes,
         gpu
     },
     InitArgs {

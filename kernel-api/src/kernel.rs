@@ -85,6 +85,9 @@ pub struct KernelSpec {
     pub serial: bool,
     /// The GPU implementation, if any (set with [`KernelSpec::gpu`]).
     pub gpu: Option<GpuKernel>,
+    /// Bytes of host RAM the kernel holds for the run itself (set with
+    /// [`KernelSpec::host_memory`]).
+    pub host_memory_bytes: u64,
 }
 
 /// A kernel's GPU implementation: a WGSL body the host wraps in its binding prelude (see
@@ -117,6 +120,7 @@ impl KernelSpec {
             source: false,
             serial: false,
             gpu: None,
+            host_memory_bytes: 0,
         }
     }
 
@@ -148,6 +152,15 @@ impl KernelSpec {
     /// Marks the kernel as serial-only.
     pub fn serial(mut self) -> Self {
         self.serial = true;
+        self
+    }
+
+    /// Declares the host RAM the kernel holds for the run beyond the items and chunks the
+    /// runtime manages: films, lookup tables, anything sized by the config or the scene.
+    /// The runtime counts it with its own budgets against the process's memory limit (a run
+    /// past a cgroup's limit is killed without a message) and reports it in the statistics.
+    pub fn host_memory(mut self, bytes: u64) -> Self {
+        self.host_memory_bytes = bytes;
         self
     }
 
@@ -244,6 +257,7 @@ impl KernelSpec {
             max_batch_gpu: self.max_batch_gpu,
             flags,
             reserved: 0,
+            host_memory_bytes: self.host_memory_bytes,
             gpu,
         })
     }

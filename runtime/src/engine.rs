@@ -153,11 +153,12 @@ impl Engine {
     /// Loads everything a pipeline names and checks that it fits together.
     pub fn build(pipeline: Pipeline) -> Result<Engine> {
         let file = pipeline.source_path.clone();
+        let mut data_bytes = 0;
         let data = match pipeline.static_data_dir() {
             Some(dir) => {
                 let data = StaticData::open(&dir)?;
                 let bytes: u64 = data.chunks.iter().map(|c| c.resident_bytes()).sum();
-                warn_of_memory_limit(&pipeline, bytes);
+                data_bytes = bytes;
                 let options = crate::static_data::StorageOptions {
                     page_cache: (pipeline.storage.page_cache)
                         .resolve(bytes, pipeline.cache.ram_bytes),
@@ -179,6 +180,7 @@ impl Engine {
                 &data.application_json,
             )?);
         }
+        warn_of_memory_limit(&pipeline, data_bytes, &kernels);
         let mut routes: Vec<Vec<Vec<usize>>> = kernels
             .iter()
             .map(|k| vec![Vec::new(); k.spec.ports.len()])
@@ -521,17 +523,43 @@ impl Engine {
     }
 }
 
-/// Warns when the RAM the pipeline budgets for (as much of the RAM cache as `data_bytes` of
-/// static data can fill, the transient pool, the spill window) comes near the process's
+/// The RAM a run sets aside, named: as much of the RAM cache as `data_bytes` of static data
+/// can fill, the transient pool, the spill window, and what each kernel declares it holds.
+fn memory_budgets(
+    pipeline: &Pipeline,
+    data_bytes: u64,
+    kernels: &[HostKernel],
+) -> Vec<crate::memory_limit::Budget> {
+    use crate::memory_limit::Budget;
+    let mut budgets = vec![
+        Budget {
+            what: "the RAM cache".into(),
+            bytes: pipeline.cache.ram_bytes.min(data_bytes),
+        },
+        Budget {
+            what: "the transient pool".into(),
+            bytes: pipeline.pools.transient_bytes,
+        },
+        Budget {
+            what: "the spill window".into(),
+            bytes: pipeline.pools.spill_above_bytes,
+        },
+    ];
+    budgets.extend(kernels.iter().map(|k| Budget {
+        what: format!("kernel {}'s own memory", k.name),
+        bytes: k.spec.host_memory_bytes,
+    }));
+    budgets
+}
+
+/// Warns when the RAM the run budgets for ([`memory_budgets`]) comes near the process's
 /// memory limit, past which the kernel would kill the run without a message.
-fn warn_of_memory_limit(pipeline: &Pipeline, data_bytes: u64) {
+fn warn_of_memory_limit(pipeline: &Pipeline, data_bytes: u64, kernels: &[HostKernel]) {
     let Some(limit) = crate::memory_limit::memory_limit() else {
         return;
     };
-    let budgets = pipeline.cache.ram_bytes.min(data_bytes)
-        + pipeline.pools.transient_bytes
-        + pipeline.pools.spill_above_bytes;
-    if let Some(warning) = crate::memory_limit::budget_warning(budgets, limit) {
+    let budgets = memory_budgets(pipeline, data_bytes, kernels);
+    if let Some(warning) = crate::memory_limit::budget_warning(&budgets, limit) {
         tracing::warn!("{}: {warning}", pipeline.source_path.display());
     }
 }

@@ -3,7 +3,8 @@
 //!
 //! Past a cgroup's limit (v1 `memory.limit_in_bytes`, v2 `memory.max`; both count the page
 //! cache) the kernel kills the process, and the run ends without a message. The RAM cache,
-//! the transient pool and the spill window are budgets the pipeline sets; the rest of the
+//! the transient pool and the spill window are budgets the pipeline sets, and kernels declare
+//! the memory they hold themselves (`KernelSpec::host_memory`: the path tracer's films); the rest of the
 //! process (its code and plugins, job buffers, chunk reads in flight, heap) took about 220 MB
 //! at the peak of the scaling renders (docs/benchmarks.md). A 768 MiB cache beside a 128 MiB
 //! pool under a 1 GiB limit was killed; 640 MiB reached the limit and survived on page-cache
@@ -60,20 +61,39 @@ fn read_limit(file: &Path) -> Option<u64> {
     (limit < 1 << 60).then_some(limit)
 }
 
-/// A warning when `budgets` bytes (RAM cache, transient pool, spill window) leave less than a
-/// quarter of a `limit`-byte memory limit for the rest of the process.
-pub fn budget_warning(budgets: u64, limit: u64) -> Option<String> {
-    if (budgets as f64) <= WARN_ABOVE * limit as f64 {
+/// One thing a run sets RAM aside for: what it is (as the warning names it) and its bytes.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct Budget {
+    /// "the RAM cache", "kernel control's own memory", ...
+    pub what: String,
+    /// Bytes.
+    pub bytes: u64,
+}
+
+/// A warning when the `budgets` (RAM cache, transient pool, spill window, the memory
+/// kernels declare) leave less than a quarter of a `limit`-byte memory limit for the rest of
+/// the process. The warning lists every budget, largest first.
+pub fn budget_warning(budgets: &[Budget], limit: u64) -> Option<String> {
+    let total: u64 = budgets.iter().map(|b| b.bytes).sum();
+    if (total as f64) <= WARN_ABOVE * limit as f64 {
         return None;
     }
     let mib = |b: u64| b >> 20;
+    let mut named: Vec<&Budget> = budgets.iter().filter(|b| b.bytes > 0).collect();
+    named.sort_by_key(|b| std::cmp::Reverse(b.bytes));
+    let list = named
+        .iter()
+        .map(|b| format!("{} {} MiB", b.what, mib(b.bytes)))
+        .collect::<Vec<_>>()
+        .join(", ");
     Some(format!(
-        "the RAM cache, transient pool and spill window budgets ({} MiB) leave {} MiB of this \
-         process's {} MiB memory limit (its cgroup's) for everything else; past the limit the \
-         kernel kills the run without a message. Lower cache.ram_bytes (--ram-cache-mb) or \
-         pools.transient_bytes",
-        mib(budgets),
-        mib(limit.saturating_sub(budgets)),
+        "the run's budgets ({list}; {} MiB in all) leave {} MiB of this process's {} MiB \
+         memory limit (its cgroup's) for everything else; past the limit the kernel kills the \
+         run without a message. Lower cache.ram_bytes (--ram-cache-mb), \
+         pools.transient_bytes, or the config that sizes a kernel's own memory (its docs say \
+         which)",
+        mib(total),
+        mib(limit.saturating_sub(total)),
         mib(limit)
     ))
 }
@@ -132,17 +152,32 @@ mod tests {
     }
 
     #[test]
-    fn budgets_past_three_quarters_of_the_limit_are_warned_about() {
+    fn budgets_past_three_quarters_of_the_limit_are_warned_about_naming_each() {
         let gib = 1 << 30;
+        let budget = |what: &str, mib: u64| Budget {
+            what: what.into(),
+            bytes: mib << 20,
+        };
         // The scaling benchmark's budgets: 512 MiB cache, 128 MiB pool, 32 MiB window.
-        assert_eq!(budget_warning(672 << 20, gib), None);
-        let warning = budget_warning(928 << 20, gib).expect("a 768 MiB cache warns");
+        let mut budgets = vec![
+            budget("the RAM cache", 512),
+            budget("the transient pool", 128),
+            budget("the spill window", 32),
+        ];
+        assert_eq!(budget_warning(&budgets, gib), None);
+        // A kernel's own memory tips it over.
+        budgets.push(budget("kernel control's own memory", 256));
+        let warning = budget_warning(&budgets, gib).expect("928 MiB of budgets warn");
         assert!(
-            warning.contains("(928 MiB) leave 96 MiB of this process's 1024 MiB"),
+            warning.contains(
+                "(the RAM cache 512 MiB, kernel control's own memory 256 MiB, the transient \
+                 pool 128 MiB, the spill window 32 MiB; 928 MiB in all) leave 96 MiB of this \
+                 process's 1024 MiB"
+            ),
             "{warning}"
         );
         assert!(warning.contains("--ram-cache-mb"), "{warning}");
-        assert!(budget_warning(2 * gib, gib)
+        assert!(budget_warning(&[budget("the RAM cache", 2048)], gib)
             .unwrap()
             .contains("leave 0 MiB"));
     }

@@ -412,6 +412,7 @@ fn spec_from_info(info: &KernelInfo) -> std::result::Result<KernelSpec, String> 
         max_batch_gpu: info.max_batch_gpu,
         source,
         serial: info.flags & abi::FLAG_SERIAL != 0,
+        host_memory_bytes: info.host_memory_bytes,
     })
 }
 

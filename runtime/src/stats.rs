@@ -191,6 +191,10 @@ pub fn document(
             "queue_filter_inline_items".into(),
             c.inline_items.load(Relaxed).into(),
         );
+        entry.insert(
+            "host_memory_bytes".into(),
+            kernel.spec.host_memory_bytes.into(),
+        );
         entry.insert("disabled".into(), kernel_state[k].0.into());
         entry.insert("dropped_items".into(), kernel_state[k].1.into());
         let report = reports[k]

@@ -169,6 +169,16 @@ fn images_are_bit_identical_across_threads_cache_sizes_and_engines() {
     );
     let stats: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(&ahead_stats).unwrap()).unwrap();
+    // The control kernel declares its films (one per sample slot, plus the main film, 24
+    // bytes a pixel on this 96x96 image) across the ABI to the runtime's memory accounting.
+    let films = stats["kernels"]["control"]["host_memory_bytes"]
+        .as_u64()
+        .unwrap();
+    let film = 96 * 96 * pt_common::film::Film::BYTES_PER_PIXEL;
+    assert!(
+        films.is_multiple_of(film) && (4..=1025).contains(&(films / film)),
+        "control declares whole films, at least three slots and the main one: {films} bytes"
+    );
     let cache = &stats["cache"];
     assert!(
         cache["prefetch_evictions"].as_u64().unwrap() > 0

@@ -13,7 +13,9 @@
 //! two (so new samples start while the last paths of older ones finish), at least
 //! [`MIN_SLOTS`], and no more than
 //! [`SLOT_FILM_BYTES`] of slot films or [`MAX_SLOTS`] allow: on a small image, many samples are under way at
-//! once, which is what keeps chunk batches large out of core. A
+//! once, which is what keeps chunk batches large out of core. The films (24 bytes a pixel
+//! each) are the kernel's own memory, declared to the runtime's memory-limit warning
+//! ([`films_bytes`]): `max_paths_in_flight` sizes them. A
 //! sample is complete when all its paths have ended and every light sample it asked for has
 //! come back; its slot is then folded into the main film. Checkpoints hold the main film and
 //! the set of complete samples, so a resumed render computes exactly the missing samples and
@@ -77,6 +79,13 @@ pub fn slot_count(width: u32, height: u32, cap: u64) -> usize {
         .min(MAX_SLOTS as u64)
         .max(MIN_SLOTS as u64) as usize
 }
+
+/// The host RAM of the films of a `width` x `height` render with `slots` film slots: theirs
+/// and the main film's (what the kernel declares to the runtime's memory-limit warning).
+pub fn films_bytes(width: u32, height: u32, slots: usize) -> u64 {
+    (slots as u64 + 1) * width as u64 * height as u64 * Film::BYTES_PER_PIXEL
+}
+
 const FREE: u32 = u32::MAX;
 
 #[derive(Deserialize)]
@@ -404,11 +413,13 @@ impl Kernel for Control {
         let exhausted = std::sync::atomic::AtomicBool::new(work.is_none());
         let tiles_x = width.div_ceil(c.tile);
         let tiles_per_sample = tiles_x as u64 * height.div_ceil(c.tile) as u64;
+        let slot_count = slot_count(width, height, c.max_paths_in_flight);
         let spec = KernelSpec::new(std::mem::size_of::<ControlMsg>() as u32)
             .port("tiles", std::mem::size_of::<TileRequest>() as u32)
             .port("rays", std::mem::size_of::<RayItem>() as u32)
-            .source();
-        let slots = (0..slot_count(width, height, c.max_paths_in_flight))
+            .source()
+            .host_memory(films_bytes(width, height, slot_count));
+        let slots = (0..slot_count)
             .map(|_| Slot {
                 sample: AtomicU32::new(FREE),
                 film: Film::new(width, height),
@@ -552,7 +563,14 @@ export_kernel!(Control);
 
 #[cfg(test)]
 mod tests {
-    use super::{slot_count, MAX_SLOTS, MIN_SLOTS};
+    use super::{films_bytes, slot_count, MAX_SLOTS, MIN_SLOTS};
+
+    #[test]
+    fn the_declared_memory_is_every_slot_film_and_the_main_one() {
+        // The scaling benchmark's 128x128 image with 262144 paths in flight: 66 slots.
+        assert_eq!(films_bytes(128, 128, 66), 67 * 128 * 128 * 24);
+        assert_eq!(films_bytes(1, 1, MAX_SLOTS), (MAX_SLOTS as u64 + 1) * 24);
+    }
 
     #[test]
     fn slots_cover_the_paths_in_flight_within_the_film_budget() {
