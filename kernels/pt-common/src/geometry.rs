@@ -1573,6 +1573,86 @@ mod tests {
         assert!(hits > 1000, "{hits} hits");
     }
 
+    /// A small chunk's table finds what testing every triangle in order finds, ties (a
+    /// triangle repeated in another group and lane) going to the first in chunk order.
+    #[test]
+    fn a_small_chunk_table_finds_what_every_triangle_in_order_finds() {
+        let mut u = uniforms(5);
+        let mut hits = 0;
+        for count in [1u32, 7, 8, 9, 23, SMALL_CHUNK_TRIANGLES as u32] {
+            let vertices: Vec<[f32; 3]> = (0..3 * count).map(|_| [u(), u(), u()]).collect();
+            let tris: Vec<TriGeom> = (0..count)
+                .map(|t| {
+                    // Every fifth triangle repeats one eleven before it: a tie across groups
+                    // and lanes.
+                    let c = if t % 5 == 4 && t >= 11 { t - 11 } else { t };
+                    TriGeom::new([3 * c, 3 * c + 1, 3 * c + 2])
+                })
+                .collect();
+            let frame = BvhFrame::around(Vec3::ZERO, Vec3::ONE);
+            let (lo, hi) = frame.quantize(Vec3::ZERO, Vec3::ONE);
+            // Any valid tree will do (the table ignores it): leaves of up to eight.
+            let mut nodes = vec![BvhNode::new(lo, hi, 0, 0)];
+            let mut todo = vec![(0, 0, count)];
+            while let Some((at, first, end)) = todo.pop() {
+                if end - first <= 8 {
+                    nodes[at] = BvhNode::new(lo, hi, first, end - first);
+                } else {
+                    let child = nodes.len();
+                    nodes[at] = BvhNode::new(lo, hi, child as u32, 0);
+                    nodes.extend([nodes[at]; 2]);
+                    let mid = (first + end) / 2;
+                    todo.extend([(child, first, mid), (child + 1, mid, end)]);
+                }
+            }
+            let header = GeomHeader {
+                magic: GEOM_MAGIC,
+                version: GEOM_VERSION,
+                tri_count: count,
+                node_count: nodes.len() as u32,
+                vertex_count: vertices.len() as u32,
+                material_run_count: 1,
+                bvh_origin: frame.origin.into(),
+                bvh_scale: frame.scale.into(),
+                ..Default::default()
+            };
+            let payload = encode(
+                &header,
+                &nodes,
+                &vertices,
+                &tris,
+                &[MaterialRun::default()],
+                &[],
+                &[],
+            );
+            let g = GeometryChunk::parse(&payload).unwrap();
+            let table = SmallChunkTable::of(&g).expect("a small chunk");
+            for i in 0..800 {
+                let org = Vec3::new(3.0 * u() - 1.0, 3.0 * u() - 1.0, 3.0 * u() - 1.0);
+                let dir = (Vec3::new(u(), u(), u()) - org).normalize();
+                let t_max = if i % 2 == 0 { f32::INFINITY } else { 2.0 * u() };
+                let mut want: Option<Hit> = None;
+                for (t, tri) in g.tris.iter().enumerate() {
+                    if let Some((d, b1, b2)) = intersect(&g.corners(tri), org, dir) {
+                        if d > 0.0 && d <= t_max && want.is_none_or(|w| d < w.t) {
+                            want = Some(Hit {
+                                t: d,
+                                tri: t as u32,
+                                b1,
+                                b2,
+                            });
+                        }
+                    }
+                }
+                assert_eq!(table.closest_hit(org, dir, t_max), want, "{count}: ray {i}");
+                let short = want.is_some_and(|w| w.t < t_max);
+                assert_eq!(table.any_hit(org, dir, t_max), short, "{count}: ray {i}");
+                hits += usize::from(want.is_some());
+            }
+        }
+        assert!(hits > 1000, "{hits} hits");
+    }
+
     #[test]
     fn node_links_round_trip() {
         for (first, prims) in [
