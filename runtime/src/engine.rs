@@ -180,6 +180,7 @@ impl Engine {
                 &data.application_json,
             )?);
         }
+        log_auto_budgets(&pipeline);
         warn_of_memory_limit(&pipeline, data_bytes, &kernels);
         let mut routes: Vec<Vec<Vec<usize>>> = kernels
             .iter()
@@ -550,6 +551,23 @@ fn memory_budgets(
         bytes: k.spec.host_memory_bytes,
     }));
     budgets
+}
+
+/// Says what the budgets left to `"auto"` came to, and from what memory.
+fn log_auto_budgets(pipeline: &Pipeline) {
+    for &name in &pipeline.auto_budgets {
+        let bytes = match name {
+            "cache.ram_bytes" => pipeline.cache.ram_bytes,
+            _ => pipeline.pools.transient_bytes,
+        };
+        match pipeline.memory {
+            Some(m) => tracing::info!("{name} = auto: {} MiB, for {}", bytes >> 20, m.describe()),
+            None => tracing::info!(
+                "{name} = auto: {} MiB (the machine's memory is unknown)",
+                bytes >> 20
+            ),
+        }
+    }
 }
 
 /// Warns when the RAM the run budgets for ([`memory_budgets`]) comes near the process's

@@ -1,5 +1,6 @@
-//! The memory limit the process runs under (its cgroup's), and a warning when a pipeline's
-//! budgets leave too little of it for everything else.
+//! The memory limit the process runs under (its cgroup's), the budgets `"auto"` derives from
+//! it (or from physical memory), and a warning when a pipeline's budgets leave too little of
+//! it for everything else.
 //!
 //! Past a cgroup's limit (v1 `memory.limit_in_bytes`, v2 `memory.max`; both count the page
 //! cache) the kernel kills the process, and the run ends without a message. The RAM cache,
@@ -59,6 +60,73 @@ fn read_limit(file: &Path) -> Option<u64> {
     let text = std::fs::read_to_string(file).ok()?;
     let limit: u64 = text.trim().parse().ok()?;
     (limit < 1 << 60).then_some(limit)
+}
+
+/// The memory a run may use: the process's memory limit when it has one, else the machine's
+/// physical memory.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct MachineMemory {
+    /// Bytes.
+    pub bytes: u64,
+    /// Whether `bytes` is a cgroup's limit (else physical memory).
+    pub limited: bool,
+}
+
+impl MachineMemory {
+    /// The limit if there is one, else `MemTotal` from `/proc/meminfo`; `None` when neither
+    /// can be read.
+    pub fn of_this_process() -> Option<MachineMemory> {
+        if let Some(bytes) = memory_limit() {
+            return Some(MachineMemory {
+                bytes,
+                limited: true,
+            });
+        }
+        let meminfo = std::fs::read_to_string("/proc/meminfo").ok()?;
+        Some(MachineMemory {
+            bytes: mem_total(&meminfo)?,
+            limited: false,
+        })
+    }
+
+    /// What it is, for messages: "the 512 MiB memory limit" or "the 24105 MiB of RAM".
+    pub fn describe(&self) -> String {
+        if self.limited {
+            format!("the {} MiB memory limit", self.bytes >> 20)
+        } else {
+            format!("the {} MiB of RAM", self.bytes >> 20)
+        }
+    }
+}
+
+/// `MemTotal` of a `/proc/meminfo` text, in bytes.
+fn mem_total(meminfo: &str) -> Option<u64> {
+    let line = meminfo.lines().find(|l| l.starts_with("MemTotal:"))?;
+    let kib: u64 = line.split_whitespace().nth(1)?.parse().ok()?;
+    Some(kib << 10)
+}
+
+/// Share of the run's memory that `"auto"` gives the RAM cache (`cache.ram_bytes`).
+pub const AUTO_RAM_CACHE_SHARE: f64 = 0.4;
+/// Share that `"auto"` gives the transient pool (`pools.transient_bytes`), up to
+/// [`AUTO_TRANSIENT_MAX`].
+pub const AUTO_TRANSIENT_SHARE: f64 = 0.15;
+/// The most `"auto"` gives the transient pool: past it, paths in flight stop shortening
+/// chunk reads (docs/benchmarks.md) and the cache makes better use of the memory.
+pub const AUTO_TRANSIENT_MAX: u64 = 1 << 30;
+/// The least `"auto"` gives either budget.
+pub const AUTO_MIN: u64 = 16 << 20;
+
+/// The `"auto"` budgets for `memory`: `(RAM cache, transient pool)` bytes. Together with the
+/// films of the path tracer's default settings and the rest of the process they stay under
+/// three quarters of a memory limit down to about 256 MiB (so the start-up warning stays
+/// quiet), and leave most of an unlimited machine's RAM to the cache.
+pub fn auto_budgets(memory: MachineMemory) -> (u64, u64) {
+    let share = |s: f64| ((memory.bytes as f64 * s) as u64).max(AUTO_MIN);
+    (
+        share(AUTO_RAM_CACHE_SHARE),
+        share(AUTO_TRANSIENT_SHARE).min(AUTO_TRANSIENT_MAX),
+    )
 }
 
 /// One thing a run sets RAM aside for: what it is (as the warning names it) and its bytes.
@@ -149,6 +217,42 @@ mod tests {
         write(&root.join("memory.max"), "805306368\n");
         assert_eq!(limit_in(&root, "0::/\n"), Some(768 << 20));
         let _ = std::fs::remove_dir_all(&root);
+    }
+
+    #[test]
+    fn auto_budgets_are_shares_of_the_limit_or_the_ram() {
+        let mib = |m: u64| m << 20;
+        let limited = |m| MachineMemory {
+            bytes: mib(m),
+            limited: true,
+        };
+        // The scaling benchmark's 512 MiB limit: 204 MiB of cache, 76 MiB of pool.
+        assert_eq!(
+            auto_budgets(limited(512)),
+            (
+                (mib(512) as f64 * 0.4) as u64,
+                (mib(512) as f64 * 0.15) as u64
+            )
+        );
+        // A large machine: the cache grows with it, the pool stops at 1 GiB.
+        let ram = MachineMemory {
+            bytes: mib(256 << 10),
+            limited: false,
+        };
+        let (cache, pool) = auto_budgets(ram);
+        assert_eq!(
+            (cache, pool),
+            ((mib(256 << 10) as f64 * 0.4) as u64, 1 << 30)
+        );
+        // A tiny limit still gets workable budgets.
+        assert_eq!(auto_budgets(limited(32)), (mib(16), mib(16)));
+        assert_eq!(limited(512).describe(), "the 512 MiB memory limit");
+        assert_eq!(ram.describe(), "the 262144 MiB of RAM");
+        assert_eq!(
+            mem_total("MemFree: 1 kB\nMemTotal:       24683532 kB\n"),
+            Some(24683532 << 10)
+        );
+        assert_eq!(mem_total("MemFree: 1 kB\n"), None);
     }
 
     #[test]

@@ -2,6 +2,7 @@
 //! of every problem. See `docs/pipeline.md` for the field reference.
 
 use crate::error::{Error, Result};
+use crate::memory_limit::MachineMemory;
 use serde::Deserialize;
 use serde_json::Value;
 use std::path::{Path, PathBuf};
@@ -64,6 +65,14 @@ pub struct Pipeline {
     /// The pipeline file's path (not part of the JSON).
     #[serde(skip)]
     pub source_path: PathBuf,
+    /// The budgets given as `"auto"` or left out (`"cache.ram_bytes"`, `"pools.transient_bytes"`),
+    /// which [`Pipeline::from_value`] sized from [`Pipeline::memory`].
+    #[serde(skip)]
+    pub auto_budgets: Vec<&'static str>,
+    /// The memory the automatic budgets were sized from (`None`: it could not be read, and
+    /// they took fixed defaults).
+    #[serde(skip)]
+    pub memory: Option<MachineMemory>,
 }
 
 /// `processors`.
@@ -388,8 +397,21 @@ impl Pipeline {
     }
 
     /// Parses and validates a pipeline from a JSON value; `path` only names it in errors.
+    /// The budgets that may be `"auto"` ([`AUTO_BUDGETS`]) and are, or are left out, are
+    /// sized for this process's memory ([`MachineMemory::of_this_process`]).
     pub fn from_value(value: Value, path: &Path) -> Result<Pipeline> {
-        let pipeline: Pipeline = serde_path_to_error::deserialize(value).map_err(|e| {
+        Self::from_value_for(value, path, MachineMemory::of_this_process())
+    }
+
+    /// [`Pipeline::from_value`] with the automatic budgets sized for `memory`.
+    pub fn from_value_for(
+        mut value: Value,
+        path: &Path,
+        memory: Option<MachineMemory>,
+    ) -> Result<Pipeline> {
+        let auto = resolve_auto_budgets(&mut value, memory)
+            .map_err(|(at, m)| Error::pipeline(path, &at, m))?;
+        let mut pipeline: Pipeline = serde_path_to_error::deserialize(value).map_err(|e| {
             let at = e.path().to_string();
             Error::pipeline(
                 path,
@@ -398,6 +420,8 @@ impl Pipeline {
             )
         })?;
         pipeline.validate(path)?;
+        pipeline.auto_budgets = auto;
+        pipeline.memory = memory;
         Ok(pipeline)
     }
 
@@ -514,6 +538,51 @@ impl Pipeline {
     }
 }
 
+/// The budgets that may be `"auto"`, as `(section, key)`, in the order of
+/// [`crate::memory_limit::auto_budgets`]'s pair: the RAM cache, the transient pool.
+pub const AUTO_BUDGETS: [(&str, &str); 2] = [("cache", "ram_bytes"), ("pools", "transient_bytes")];
+
+/// Replaces each of [`AUTO_BUDGETS`] that is `"auto"` or absent with its size for `memory`
+/// (the fixed defaults when it is unknown), and returns their dotted names. Another string
+/// is an error naming the key.
+fn resolve_auto_budgets(
+    value: &mut Value,
+    memory: Option<MachineMemory>,
+) -> std::result::Result<Vec<&'static str>, (String, String)> {
+    let Some(root) = value.as_object_mut() else {
+        return Ok(Vec::new());
+    };
+    let (cache, pool) = memory.map_or(
+        (default_ram_bytes(), default_transient_bytes()),
+        crate::memory_limit::auto_budgets,
+    );
+    let names = ["cache.ram_bytes", "pools.transient_bytes"];
+    let mut auto = Vec::new();
+    for (((section, key), bytes), name) in AUTO_BUDGETS.into_iter().zip([cache, pool]).zip(names) {
+        let Some(map) = root
+            .entry(section)
+            .or_insert_with(empty_object)
+            .as_object_mut()
+        else {
+            continue;
+        };
+        match map.get(key) {
+            None => {}
+            Some(Value::String(w)) if w == "auto" => {}
+            Some(Value::String(w)) => {
+                return Err((
+                    name.to_owned(),
+                    format!("{w:?}: expected a number of bytes or \"auto\""),
+                ))
+            }
+            Some(_) => continue,
+        }
+        map.insert(key.to_owned(), bytes.into());
+        auto.push(name);
+    }
+    Ok(auto)
+}
+
 /// Applies one `--set key.path=value` override. Path segments index objects by key, arrays
 /// by number, and arrays of named objects (like `kernels`) by their `name`. The value is
 /// parsed as JSON, or taken as a string when it is not valid JSON.
@@ -579,6 +648,41 @@ mod tests {
         assert_eq!(v["cache"]["ram_bytes"], 100);
         assert!(apply_override(&mut v, "kernels.zz.config=1").is_err());
         assert!(apply_override(&mut v, "novalue").is_err());
+    }
+
+    #[test]
+    fn auto_or_absent_budgets_are_sized_for_the_memory_and_numbers_are_kept() {
+        let doc = |cache: Value, pools: Value| {
+            json!({"cache": cache, "pools": pools,
+                   "kernels": [{"name": "a", "plugin": "x"}], "edges": []})
+        };
+        let gib = MachineMemory {
+            bytes: 1 << 30,
+            limited: true,
+        };
+        let (cache, pool) = crate::memory_limit::auto_budgets(gib);
+        let limit = Some(gib);
+        let load = |v: Value, m| Pipeline::from_value_for(v, Path::new("p.json"), m);
+        let p = load(doc(json!({"ram_bytes": "auto"}), json!({})), limit).unwrap();
+        assert_eq!((p.cache.ram_bytes, p.pools.transient_bytes), (cache, pool));
+        assert_eq!(p.auto_budgets, ["cache.ram_bytes", "pools.transient_bytes"]);
+        let p = load(doc(json!({"ram_bytes": 12345}), json!({})), limit).unwrap();
+        assert_eq!((p.cache.ram_bytes, p.pools.transient_bytes), (12345, pool));
+        assert_eq!(p.auto_budgets, ["pools.transient_bytes"]);
+        // Memory unknown: the fixed defaults.
+        let p = load(doc(json!({}), json!({"transient_bytes": "auto"})), None).unwrap();
+        assert_eq!(
+            (p.cache.ram_bytes, p.pools.transient_bytes),
+            (1 << 30, 1 << 30)
+        );
+        let e = load(doc(json!({"ram_bytes": "lots"}), json!({})), limit)
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("cache.ram_bytes")
+                && e.contains("\"lots\": expected a number of bytes or \"auto\""),
+            "{e}"
+        );
     }
 
     #[test]

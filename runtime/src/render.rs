@@ -50,7 +50,8 @@ pub struct RenderArgs {
     /// hardware adapter; the pipeline's default).
     #[arg(long, value_name = "N|auto")]
     pub gpus: Option<String>,
-    /// RAM budget of the static-data cache in MiB.
+    /// RAM budget of the static-data cache in MiB [default: 40 % of the memory limit, or
+    /// of the RAM without one].
     #[arg(long)]
     pub ram_cache_mb: Option<f64>,
     /// Cap chunk reads at this many MB/s in all (e.g. 220, the paper's RAID).

@@ -254,6 +254,11 @@ pub fn document(
             "storage_bytes_read_per_data_byte":
                 if data_bytes == 0 { 0.0 } else { cache.bytes_read as f64 / data_bytes as f64 },
         },
+        "memory": {
+            "bytes": engine.pipeline.memory.map(|m| m.bytes),
+            "limited": engine.pipeline.memory.map(|m| m.limited),
+            "auto_budgets": engine.pipeline.auto_budgets,
+        },
         "pool": {
             "capacity_bytes": pool.capacity_bytes,
             "peak_in_use_bytes": pool.peak_in_use_bytes,

@@ -179,6 +179,19 @@ fn images_are_bit_identical_across_threads_cache_sizes_and_engines() {
         films.is_multiple_of(film) && (4..=1025).contains(&(films / film)),
         "control declares whole films, at least three slots and the main one: {films} bytes"
     );
+    // --ram-cache-mb is the user's; the bundled pipeline leaves the pool to "auto": 15 % of
+    // the process's memory (its limit, or the RAM), within 16 MiB and 1 GiB.
+    let memory = &stats["memory"];
+    assert_eq!(
+        memory["auto_budgets"],
+        serde_json::json!(["pools.transient_bytes"]),
+        "{memory}"
+    );
+    let bytes = memory["bytes"].as_u64().unwrap() as f64;
+    assert_eq!(
+        stats["pool"]["capacity_bytes"].as_u64().unwrap(),
+        ((bytes * 0.15) as u64).clamp(16 << 20, 1 << 30)
+    );
     let cache = &stats["cache"];
     assert!(
         cache["prefetch_evictions"].as_u64().unwrap() > 0
