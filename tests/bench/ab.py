@@ -1,7 +1,8 @@
 #!/usr/bin/env python3
 """A/B of two outcore builds on the scaling scenes: the same render as scaling.py (same
 cgroup memory limit, cache, paths in flight and read policy), the two builds run
-alternately, RUNS rounds, medians reported. For a code change whose effect is smaller than
+alternately, RUNS rounds, medians reported (wall time, bytes read, kernel and queue-filter
+time, spill read-back waits, and the cgroup's peak memory). For a code change whose effect is smaller than
 the run-to-run noise of one build (with one queueing thread, the bytes a run read varied by
 up to 1.8x between runs).
 
@@ -76,14 +77,15 @@ def main():
                 # Builds before the spill's read counters have no such field.
                 spill_wait = doc.get("spill", {}).get("read_wait_seconds")
                 got.setdefault((n, name), []).append(
-                    (r["wall_s"], read / 1e9, execute, filters, spill_wait))
+                    (r["wall_s"], read / 1e9, execute, filters, spill_wait, r["peak_bytes"] / 1e6))
                 print(f"{n / 1e6:g}M {name}: {r['wall_s']:.2f} s, {read / 1e9:.1f} GB read, "
                       f"kernels {execute:.2f} s, queue filters {filters:.2f} s, "
                       f"spill read-back wait {spill_wait if spill_wait is not None else '-'} s",
                       flush=True)
     print("\n| triangles | build | median wall s | runs | median GB read "
-          "| median kernel execute s | median queue filter s | median spill read-back wait s |")
-    print("|---|---|---|---|---|---|---|---|")
+          "| median kernel execute s | median queue filter s | median spill read-back wait s "
+          "| median peak MB |")
+    print("|---|---|---|---|---|---|---|---|---|")
     for n in sizes:
         med = {}
         for name in builds:
@@ -94,9 +96,9 @@ def main():
                   f"{statistics.median(r[1] for r in runs):.1f} | "
                   f"{statistics.median(r[2] for r in runs):.2f} | "
                   f"{statistics.median(r[3] for r in runs):.2f} | "
-                  f"{spill_median(runs)} |")
+                  f"{spill_median(runs)} | {statistics.median(r[5] for r in runs):.0f} |")
         print(f"| {n / 1e6:g}M | baseline / candidate | {med['baseline'] / med['candidate']:.2f}x "
-              "| | | | | |")
+              "| | | | | | |")
     out = scaling.BENCH / "ab.json"
     out.write_text(json.dumps({f"{n}/{b}": v for (n, b), v in got.items()}, indent=1))
 

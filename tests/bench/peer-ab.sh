@@ -2,9 +2,10 @@
 # A/B of two outcore builds on the Mitsuba peer scenes: alternating renders of
 # target/peers/SCENE.json (written by tests/bench/mitsuba-peer.sh) by the baseline build in
 # BASELINE_DIR and by this tree's release build, at 512x512, SPP spp, max depth 8, CPU
-# threads only. Prints each run's engine time (from the stats), the medians and their
-# ratio, and whether the two builds' last images are byte-identical.
-# Usage: tests/bench/peer-ab.sh BASELINE_DIR [SCENE] [SPP] [ROUNDS]
+# threads only. Prints each run's engine time (from the stats) and peak resident set
+# (/usr/bin/time), the medians and their ratios, and whether the two builds' last images are
+# byte-identical. RES=N renders at NxN instead (a copy of the scene JSON with that camera).
+# Usage: [RES=N] tests/bench/peer-ab.sh BASELINE_DIR [SCENE] [SPP] [ROUNDS]
 #   BASELINE_DIR holds the baseline's outcore binary and its lib*.so plugins, e.g. from
 #   git stash && cargo build --release --workspace && cp target/release/{outcore,lib*.so} DIR
 set -euo pipefail
@@ -21,26 +22,44 @@ export OUTCORE_CACHE=$PWD/$work/cache
 out=$work/ab
 mkdir -p "$out"
 : > "$out/times"
+json=$work/$scene.json
+if [ -n "${RES:-}" ]; then
+  json=$out/$scene-$RES.json
+  python3 - "$work/$scene.json" "$json" "$RES" "$PWD/$work" <<'PY'
+import json, os, sys
+src, dst, res, work = sys.argv[1], sys.argv[2], int(sys.argv[3]), sys.argv[4]
+doc = json.load(open(src))
+doc["camera"]["width"] = doc["camera"]["height"] = res
+for m in doc["models"]:
+    m["obj"] = os.path.join(work, m["obj"])
+json.dump(doc, open(dst, "w"))
+PY
+  # Preprocesses the copy (its OBJ path differs, so its cache entry does too): not timed.
+  target/release/outcore render "$json" --spp 1 --gpus 0 --out "$out/warm.exr" --force >/dev/null 2>&1
+fi
 for r in $(seq "$rounds"); do
   for build in baseline candidate; do
     bin=target/release/outcore
     [ "$build" = baseline ] && bin=$base/outcore
-    "$bin" render "$work/$scene.json" --spp "$spp" --max-depth 8 --gpus 0 \
+    /usr/bin/time -f %M -o "$out/rss-$build" "$bin" render "$json" --spp "$spp" --max-depth 8 --gpus 0 \
       --out "$out/$scene-$build.exr" --stats "$out/stats-$build.json" --force >/dev/null 2>&1 \
       || { echo "$build: render failed" >&2; exit 1; }
     t=$(python3 -c 'import json,sys; print(json.load(open(sys.argv[1]))["wall_seconds"])' "$out/stats-$build.json")
-    echo "round $r $build: $t s"
-    echo "$build $t" >> "$out/times"
+    kb=$(tail -1 "$out/rss-$build")
+    echo "round $r $build: $t s, peak resident $((kb / 1024)) MiB"
+    echo "$build $t $kb" >> "$out/times"
   done
 done
 python3 - "$out/times" "$scene" "$spp" <<'PY'
 import statistics, sys
 runs = {}
 for line in open(sys.argv[1]):
-    build, t = line.split()
-    runs.setdefault(build, []).append(float(t))
-b, c = (statistics.median(runs[k]) for k in ("baseline", "candidate"))
+    build, t, kb = line.split()
+    runs.setdefault(build, []).append((float(t), int(kb) / 1024))
+b, c = (statistics.median(t for t, _ in runs[k]) for k in ("baseline", "candidate"))
+mb, mc = (statistics.median(m for _, m in runs[k]) for k in ("baseline", "candidate"))
 print(f"{sys.argv[2]}, {sys.argv[3]} spp: baseline {b:.2f} s, candidate {c:.2f} s (medians of {len(runs['baseline'])}), candidate / baseline {c / b:.3f}")
+print(f"peak resident: baseline {mb:.0f} MiB, candidate {mc:.0f} MiB, candidate / baseline {mc / mb:.3f}")
 PY
 if cmp -s "$out/$scene-baseline.exr" "$out/$scene-candidate.exr"; then
   echo "images: byte-identical"

@@ -6,6 +6,11 @@
 //! same bit for bit whatever order the contributions arrive in. A contribution is clamped to
 //! [0, 2^24] first (the count of clamped values is kept), which keeps 4096 samples of the
 //! largest value inside an i64.
+//!
+//! A film's sums live in an anonymous mapping of their own, so that [`Film::absorb`] can
+//! hand a finished film's pages back to the system: the control kernel keeps several sample
+//! films (up to hundreds of MiB, or three full frames on a large image), and only those of
+//! samples in progress then hold memory.
 
 use std::io::{Read, Write};
 use std::path::Path;
@@ -14,13 +19,94 @@ use std::sync::atomic::{AtomicI64, AtomicU64, Ordering::Relaxed};
 const SCALE: f64 = 4_294_967_296.0;
 const MAX_CONTRIBUTION: f32 = 16_777_216.0;
 
+/// Zero-initialized atomic sums in a private anonymous mapping, whose pages are only
+/// resident once written and can be given back ([`Sums::release`]).
+struct Sums {
+    ptr: std::ptr::NonNull<AtomicI64>,
+    len: usize,
+    /// Bytes mapped: `len` sums rounded up to whole pages, at least one.
+    mapped: usize,
+}
+
+// SAFETY: the mapping is owned by this value and only reached through `&[AtomicI64]`.
+unsafe impl Send for Sums {}
+// SAFETY: as above; atomics may be shared.
+unsafe impl Sync for Sums {}
+
+impl Sums {
+    fn zeroed(len: usize) -> Sums {
+        let page = 4096;
+        let mapped = (len * std::mem::size_of::<AtomicI64>())
+            .max(1)
+            .div_ceil(page)
+            * page;
+        // SAFETY: a fresh private anonymous mapping; no existing memory is affected.
+        let ptr = unsafe {
+            libc::mmap(
+                std::ptr::null_mut(),
+                mapped,
+                libc::PROT_READ | libc::PROT_WRITE,
+                libc::MAP_PRIVATE | libc::MAP_ANONYMOUS,
+                -1,
+                0,
+            )
+        };
+        assert!(
+            ptr != libc::MAP_FAILED,
+            "cannot map {mapped} bytes for a film: {}",
+            std::io::Error::last_os_error()
+        );
+        Sums {
+            ptr: std::ptr::NonNull::new(ptr.cast()).expect("mmap returned null"),
+            len,
+            mapped,
+        }
+    }
+
+    fn as_slice(&self) -> &[AtomicI64] {
+        // SAFETY: `len` sums fit in the mapping, which lives as long as `self`; zero bytes
+        // are a valid `AtomicI64`, and the mapping is page-aligned.
+        unsafe { std::slice::from_raw_parts(self.ptr.as_ptr(), self.len) }
+    }
+
+    /// Gives the pages back to the system; every sum reads as zero again. No sum may be
+    /// written meanwhile (such a write could be lost, as with a racing store of zero).
+    fn release(&self) {
+        // SAFETY: the whole mapping, owned by this value. MADV_DONTNEED on private
+        // anonymous memory makes its pages read as zero on next access, which is what
+        // storing zero into every sum would do.
+        let r =
+            unsafe { libc::madvise(self.ptr.as_ptr().cast(), self.mapped, libc::MADV_DONTNEED) };
+        if r != 0 {
+            // Not expected on Linux; clear the sums the slow way.
+            for v in self.as_slice() {
+                v.store(0, Relaxed);
+            }
+        }
+    }
+}
+
+impl Drop for Sums {
+    fn drop(&mut self) {
+        // SAFETY: the mapping made in `zeroed`, unmapped only here.
+        unsafe { libc::munmap(self.ptr.as_ptr().cast(), self.mapped) };
+    }
+}
+
+impl std::ops::Deref for Sums {
+    type Target = [AtomicI64];
+    fn deref(&self) -> &[AtomicI64] {
+        self.as_slice()
+    }
+}
+
 /// A fixed-point RGB accumulation buffer.
 pub struct Film {
     /// Width in pixels.
     pub width: u32,
     /// Height in pixels.
     pub height: u32,
-    sums: Vec<AtomicI64>,
+    sums: Sums,
     clamped: AtomicU64,
 }
 
@@ -28,13 +114,12 @@ impl Film {
     /// Memory per pixel: three fixed-point sums.
     pub const BYTES_PER_PIXEL: u64 = 3 * std::mem::size_of::<AtomicI64>() as u64;
 
-    /// An empty film.
+    /// An empty film. Its memory becomes resident as pixels are written.
     pub fn new(width: u32, height: u32) -> Film {
-        let n = width as usize * height as usize * 3;
         Film {
             width,
             height,
-            sums: (0..n).map(|_| AtomicI64::new(0)).collect(),
+            sums: Sums::zeroed(width as usize * height as usize * 3),
             clamped: AtomicU64::new(0),
         }
     }
@@ -57,19 +142,20 @@ impl Film {
         }
     }
 
-    /// Adds another film's sums into this one (exact: integer addition) and clears it.
+    /// Adds another film's sums into this one (exact: integer addition) and clears it,
+    /// giving its memory back to the system until it is written again.
     ///
     /// Neither film may be written meanwhile (an add racing with it may be lost): the
     /// caller absorbs a finished sample's film into the main one under its lock. Plain loads
     /// and stores, not read-modify-writes: this runs once per channel per sample.
     pub fn absorb(&self, other: &Film) {
-        for (mine, theirs) in self.sums.iter().zip(&other.sums) {
+        for (mine, theirs) in self.sums.iter().zip(other.sums.iter()) {
             let v = theirs.load(Relaxed);
             if v != 0 {
-                theirs.store(0, Relaxed);
                 mine.store(mine.load(Relaxed) + v, Relaxed);
             }
         }
+        other.sums.release();
     }
 
     /// The raw fixed-point sums (for checkpoints).
@@ -209,6 +295,41 @@ mod tests {
         assert_eq!(main.sums(), expected);
         assert!(slot.sums().iter().all(|&v| v == 0));
         assert!(expected.iter().filter(|&&v| v != 0).count() >= 4);
+    }
+
+    /// Pages of `film`'s sums resident in memory (mincore).
+    fn resident_pages(film: &Film) -> usize {
+        let pages = film.sums.mapped / 4096;
+        let mut vec = vec![0u8; pages];
+        // SAFETY: the film's whole mapping, page-aligned; `vec` has a byte per page.
+        let r = unsafe {
+            libc::mincore(
+                film.sums.ptr.as_ptr().cast(),
+                film.sums.mapped,
+                vec.as_mut_ptr(),
+            )
+        };
+        assert_eq!(r, 0, "mincore: {}", std::io::Error::last_os_error());
+        vec.iter().filter(|&&b| b & 1 != 0).count()
+    }
+
+    #[test]
+    fn an_absorbed_film_gives_its_memory_back_and_can_be_written_again() {
+        // 256x256 pixels of 24 bytes: 384 pages.
+        let (main, slot) = (Film::new(256, 256), Film::new(256, 256));
+        assert_eq!(resident_pages(&slot), 0, "a new film holds no memory");
+        for p in 0..256 * 256 {
+            slot.add(p, [1.0, 0.5, 0.25]);
+        }
+        assert_eq!(resident_pages(&slot), 384);
+        main.absorb(&slot);
+        assert_eq!(resident_pages(&slot), 0, "absorbed: released");
+        assert!(slot.sums().iter().all(|&v| v == 0));
+        slot.add(7, [2.0, 0.0, 0.0]);
+        main.absorb(&slot);
+        let sums = main.sums();
+        assert_eq!(sums[21], 3 * (1u64 << 32) as i64);
+        assert_eq!(sums[3], 1 << 32);
     }
 
     #[test]

@@ -15,7 +15,9 @@
 //! [`SLOT_FILM_BYTES`] of slot films or [`MAX_SLOTS`] allow: on a small image, many samples are under way at
 //! once, which is what keeps chunk batches large out of core. The films (24 bytes a pixel
 //! each) are the kernel's own memory, declared to the runtime's memory-limit warning
-//! ([`films_bytes`]): `max_paths_in_flight` sizes them. A
+//! ([`films_bytes`]): `max_paths_in_flight` sizes them. That is an upper bound: a slot's
+//! film holds memory only while its sample is in progress, and gives it back when the sample
+//! is folded into the main film (`Film::absorb`). A
 //! sample is complete when all its paths have ended and every light sample it asked for has
 //! come back; its slot is then folded into the main film. Checkpoints hold the main film and
 //! the set of complete samples, so a resumed render computes exactly the missing samples and
