@@ -1494,6 +1494,25 @@ mod tests {
         assert!(met[0] > 500 && met[1] > 500, "{met:?}");
     }
 
+    /// The closest hit with `0 < t <= t_max` found by testing every triangle of `g` in
+    /// chunk order, the first on a tie: what every search must find.
+    fn closest_in_order(g: &GeometryChunk<'_>, org: Vec3, dir: Vec3, t_max: f32) -> Option<Hit> {
+        let mut want: Option<Hit> = None;
+        for (t, tri) in g.tris.iter().enumerate() {
+            if let Some((d, b1, b2)) = intersect(&g.corners(tri), org, dir) {
+                if d > 0.0 && d <= t_max && want.is_none_or(|w| d < w.t) {
+                    want = Some(Hit {
+                        t: d,
+                        tri: t as u32,
+                        b1,
+                        b2,
+                    });
+                }
+            }
+        }
+        want
+    }
+
     /// Leaves of one to fifteen triangles, searched in lanes or one by one
     /// ([`LEAF_LANES_FROM`]), find what a search of every triangle in order finds: the
     /// nearest hit within the limit, the first of two equally near (a leaf repeats some of
@@ -1541,19 +1560,7 @@ mod tests {
                     dir.y = 0.0;
                 }
                 let t_max = if i % 2 == 0 { f32::INFINITY } else { 2.0 * u() };
-                let mut want: Option<Hit> = None;
-                for (t, tri) in g.tris.iter().enumerate() {
-                    if let Some((d, b1, b2)) = intersect(&g.corners(tri), org, dir) {
-                        if d > 0.0 && d <= t_max && want.is_none_or(|w| d < w.t) {
-                            want = Some(Hit {
-                                t: d,
-                                tri: t as u32,
-                                b1,
-                                b2,
-                            });
-                        }
-                    }
-                }
+                let want = closest_in_order(&g, org, dir, t_max);
                 let ray = Ray {
                     org: org.into(),
                     t_enter: 0.0,
@@ -1631,19 +1638,7 @@ mod tests {
                 let org = Vec3::new(3.0 * u() - 1.0, 3.0 * u() - 1.0, 3.0 * u() - 1.0);
                 let dir = (Vec3::new(u(), u(), u()) - org).normalize();
                 let t_max = if i % 2 == 0 { f32::INFINITY } else { 2.0 * u() };
-                let mut want: Option<Hit> = None;
-                for (t, tri) in g.tris.iter().enumerate() {
-                    if let Some((d, b1, b2)) = intersect(&g.corners(tri), org, dir) {
-                        if d > 0.0 && d <= t_max && want.is_none_or(|w| d < w.t) {
-                            want = Some(Hit {
-                                t: d,
-                                tri: t as u32,
-                                b1,
-                                b2,
-                            });
-                        }
-                    }
-                }
+                let want = closest_in_order(&g, org, dir, t_max);
                 assert_eq!(table.closest_hit(org, dir, t_max), want, "{count}: ray {i}");
                 let short = want.is_some_and(|w| w.t < t_max);
                 assert_eq!(table.any_hit(org, dir, t_max), short, "{count}: ray {i}");
