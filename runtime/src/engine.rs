@@ -153,12 +153,10 @@ impl Engine {
     /// Loads everything a pipeline names and checks that it fits together.
     pub fn build(pipeline: Pipeline) -> Result<Engine> {
         let file = pipeline.source_path.clone();
-        let mut data_bytes = 0;
         let data = match pipeline.static_data_dir() {
             Some(dir) => {
                 let data = StaticData::open(&dir)?;
                 let bytes: u64 = data.chunks.iter().map(|c| c.resident_bytes()).sum();
-                data_bytes = bytes;
                 let options = crate::static_data::StorageOptions {
                     page_cache: (pipeline.storage.page_cache)
                         .resolve(bytes, pipeline.cache.ram_bytes),
@@ -181,6 +179,7 @@ impl Engine {
             )?);
         }
         log_auto_budgets(&pipeline);
+        let data_bytes = data.chunks.iter().map(|c| c.resident_bytes()).sum();
         warn_of_memory_limit(&pipeline, data_bytes, &kernels);
         let mut routes: Vec<Vec<Vec<usize>>> = kernels
             .iter()
