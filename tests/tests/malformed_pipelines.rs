@@ -60,6 +60,13 @@ const CASES: &[(&str, &[&str])] = &[
         &["no-such-dir", "manifest.json", "cannot read manifest"],
     ),
     ("wrong-type.json", &["queueing_threads", "invalid type"]),
+    (
+        "budget-not-a-number.json",
+        &[
+            "cache.ram_bytes",
+            "\"lots\": expected a number of bytes or \"auto\"",
+        ],
+    ),
 ];
 
 #[test]
