@@ -304,6 +304,85 @@ fn small_chunks_are_searched_by_their_table_with_the_bvh_s_hits() {
     }
 }
 
+/// The four-wide BVH of a one-chunk scene finds the binary BVH's hits: the same distance
+/// for every ray, the same triangle and barycentrics unless two triangles tie, and the same
+/// answer to any-hit; and the checked view of a one-chunk scene searches through it.
+#[test]
+fn a_one_chunk_scene_is_searched_by_its_wide_bvh_with_the_binary_bvh_s_hits() {
+    use pt_common::geometry::CheckedChunks;
+    use pt_common::wide::WideBvh;
+    let mut x = 29u32;
+    let mut u = || {
+        x = pt_common::rng::pcg(x);
+        (x >> 8) as f32 / 16_777_216.0
+    };
+    let dir = scratch("pre-wide");
+    // Large and small triangles mixed: leaves of several sizes and overlapping boxes.
+    let input = soup(&dir, 3000);
+    let out = dir.join("static");
+    assert!(preprocess(&input, &out, &[]).status.success());
+    let (scene, data) = chunks(&out);
+    let cells: Vec<_> = scene
+        .top
+        .cells
+        .iter()
+        .filter(|c| c.chunk.is_some())
+        .collect();
+    assert_eq!(cells.len(), 1, "a scene of one geometry chunk");
+    let (cell, id) = (cells[0], cells[0].chunk.unwrap());
+    let chunk = data.read(id).unwrap();
+    let g = GeometryChunk::parse(chunk.payload()).unwrap();
+    assert!(g.tris.len() > SMALL_CHUNK_TRIANGLES && g.table.is_none() && g.wide.is_none());
+    let wide = WideBvh::of(&g).expect("an inner root");
+    let via = g.with_wide(Some(&wide));
+    let (min, max) = (Glam::from(cell.min), Glam::from(cell.max));
+    let (mut hits, mut ties) = (0, 0);
+    for i in 0..6000 {
+        let org = min + (max - min) * Glam::new(u(), u(), u());
+        let mut d = Glam::new(u() - 0.5, u() - 0.5, u() - 0.5);
+        match i % 8 {
+            0 => d.x = 0.0,
+            1 => (d.y, d.z) = (-0.0, 0.0),
+            2..=5 => {
+                let c = g.corners(&g.tris[i % g.tris.len()]);
+                let (a, b) = (u(), u());
+                let (a, b) = if a + b > 1.0 {
+                    (1.0 - a, 1.0 - b)
+                } else {
+                    (a, b)
+                };
+                d = c.p0 + c.e1 * a + c.e2 * b - org;
+            }
+            _ => {}
+        }
+        let (ray, d, t1) = cell_ray(org, d, min, max);
+        let (binary, four) = (g.closest_hit(&ray, t1), via.closest_hit(&ray, t1));
+        assert_eq!(binary.map(|h| h.t), four.map(|h| h.t), "ray {org} {d}");
+        if let (Some(b), Some(f)) = (binary, four) {
+            if b.tri == f.tri {
+                assert_eq!(b, f);
+            } else {
+                ties += 1;
+            }
+            hits += 1;
+        }
+        for limit in [t1, t1.next_up(), binary.map_or(t1, |h| h.t), 0.5 * t1] {
+            assert_eq!(
+                g.any_hit(&ray, limit),
+                via.any_hit(&ray, limit),
+                "ray {org} {d}"
+            );
+        }
+    }
+    assert!(hits > 3000 && ties < hits / 100, "{hits} hits, {ties} ties");
+    // The kernels' checked views: the wide tree in a one-chunk scene, never otherwise.
+    let payload = chunk.payload();
+    let one = CheckedChunks::new(id as usize + 1, true);
+    assert!(one.view(id, payload).unwrap().wide.is_some());
+    let many = CheckedChunks::new(id as usize + 1, false);
+    assert!(many.view(id, payload).unwrap().wide.is_none());
+}
+
 /// Clusters of small triangles with empty space between them, on the same 1/64 grid.
 fn clusters(dir: &Path, clusters: usize, per_cluster: usize) -> PathBuf {
     let mut x = 999u32;

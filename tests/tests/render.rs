@@ -1,6 +1,6 @@
 //! The path tracer end to end through `outcore render`: agreement with Mitsuba 3's reference,
-//! bit-identical images across threads, cache sizes and engines, a white furnace, the
-//! direct-lighting pipeline, and bad input.
+//! bit-identical images across threads, cache sizes and engines (a scene of one chunk
+//! included), a white furnace, the direct-lighting pipeline, and bad input.
 
 use outcore_tests::compare::{compare, read_exr};
 use outcore_tests::{outcore, outcore_with_cache, scratch, workspace_root};
@@ -231,6 +231,61 @@ fn images_are_bit_identical_across_threads_cache_sizes_and_engines() {
     assert!(mean > 0.05, "the image is lit (mean {mean})");
     let (_, other_seed) = render("seed.exr", &["--seed", "12"]);
     assert_ne!(bits(&base), bits(&other_seed), "the seed changes the noise");
+}
+
+/// A scene of one geometry chunk (the mixed scene in 64 MiB chunks: the Cornell box, the
+/// bunny and Spot, 76K triangles) is searched through its four-wide BVH by the kernels and
+/// by the in-core engine alike, so the two engines still give the same image bit for bit.
+#[test]
+fn a_one_chunk_scene_renders_the_same_in_both_engines() {
+    let dir = scratch("render-one-chunk");
+    mixed_scene(&dir);
+    let one = dir.join("static-one");
+    ok(&[
+        "preprocess",
+        dir.join("mixed.json").to_str().unwrap(),
+        "--out",
+        one.to_str().unwrap(),
+        "--chunk-mb",
+        "64",
+        "--tile-px",
+        "128",
+    ]);
+    let data = outcore_runtime::static_data::StaticData::open(&one).unwrap();
+    let geometry = data
+        .chunks
+        .iter()
+        .filter(|c| c.kind == pt_common::KIND_GEOMETRY)
+        .count();
+    assert_eq!(geometry, 1, "one geometry chunk");
+    let render = |name: &str, engine: &str| {
+        let exr = dir.join(name);
+        ok(&[
+            "render",
+            one.to_str().unwrap(),
+            "--out",
+            exr.to_str().unwrap(),
+            "--threads",
+            "2",
+            "--engine",
+            engine,
+            "--seed",
+            "5",
+        ]);
+        pixels(&exr)
+    };
+    let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+    let (pipeline, incore) = (
+        render("pipeline.exr", "pipeline"),
+        render("incore.exr", "incore"),
+    );
+    assert_eq!(
+        bits(&pipeline),
+        bits(&incore),
+        "pipeline vs in-core baseline"
+    );
+    let mean = pipeline.iter().map(|&v| v as f64).sum::<f64>() / pipeline.len() as f64;
+    assert!(mean > 0.05, "the image is lit (mean {mean})");
 }
 
 /// Writes an icosphere of radius `r` around `c` (subdivided `n` times) as OBJ faces, facing

@@ -47,6 +47,7 @@
 //! node's two children in one vector; each gives the scalar tests' exact numbers.
 
 use crate::items::Ray;
+use crate::wide::WideBvh;
 use bytemuck::{Pod, Zeroable};
 use glam::Vec3;
 use std::mem::{size_of, size_of_val, MaybeUninit};
@@ -334,6 +335,9 @@ pub struct GeometryChunk<'a> {
     /// The chunk's triangles as a [`SmallChunkTable`], searched instead of the BVH; only for
     /// chunks of at most [`SMALL_CHUNK_TRIANGLES`] ([`GeometryChunk::with_table`]).
     pub table: Option<&'a SmallChunkTable>,
+    /// The chunk's four-wide BVH, searched instead of the binary one when there is no
+    /// table; only in scenes of one geometry chunk ([`GeometryChunk::with_wide`]).
+    pub wide: Option<&'a WideBvh>,
 }
 
 /// Serializes a chunk payload from its parts (the header's counts must match them).
@@ -445,6 +449,7 @@ impl<'a> GeometryChunk<'a> {
             attr_index,
             attrs,
             table: _,
+            wide: _,
         } = chunk;
         if at != payload.len() {
             return Err(format!(
@@ -569,6 +574,7 @@ impl<'a> GeometryChunk<'a> {
             attr_index,
             attrs,
             table: None,
+            wide: None,
         };
         Ok((chunk, at))
     }
@@ -608,6 +614,12 @@ impl<'a> GeometryChunk<'a> {
         GeometryChunk { table, ..self }
     }
 
+    /// This view searching `wide` (built from this chunk by [`WideBvh::of`]) instead of the
+    /// binary BVH, unless it has a table.
+    pub fn with_wide(self, wide: Option<&'a WideBvh>) -> GeometryChunk<'a> {
+        GeometryChunk { wide, ..self }
+    }
+
     /// The frame the node boxes are quantized in.
     pub fn frame(&self) -> BvhFrame {
         BvhFrame::of(self.header)
@@ -630,21 +642,28 @@ impl<'a> GeometryChunk<'a> {
 pub struct CheckedChunks {
     checked: Vec<std::sync::atomic::AtomicBool>,
     tables: Vec<std::sync::OnceLock<Option<SmallChunkTable>>>,
+    /// Per chunk, its [`WideBvh`] once built; only when `wide`.
+    wides: Vec<std::sync::OnceLock<Option<WideBvh>>>,
+    wide: bool,
 }
 
 impl CheckedChunks {
-    /// For a scene of `chunks` chunks.
-    pub fn new(chunks: usize) -> CheckedChunks {
+    /// For a scene of `chunks` chunks; `one_geometry_chunk` when a single one of them is
+    /// geometry (its views then search a [`WideBvh`]: see [`crate::wide`]).
+    pub fn new(chunks: usize, one_geometry_chunk: bool) -> CheckedChunks {
         CheckedChunks {
             checked: (0..chunks)
                 .map(|_| std::sync::atomic::AtomicBool::new(false))
                 .collect(),
             tables: (0..chunks).map(|_| std::sync::OnceLock::new()).collect(),
+            wides: (0..chunks).map(|_| std::sync::OnceLock::new()).collect(),
+            wide: one_geometry_chunk,
         }
     }
 
     /// The view of chunk `id`'s payload, fully checked the first time; a small chunk's view
-    /// searches its [`SmallChunkTable`], built on first use.
+    /// searches its [`SmallChunkTable`], and in a scene of one geometry chunk a larger one's
+    /// searches its [`WideBvh`], each built on first use.
     pub fn view<'a>(&'a self, id: u32, payload: &'a [u8]) -> Result<GeometryChunk<'a>, String> {
         use std::sync::atomic::Ordering::{Acquire, Release};
         let flag = self
@@ -659,7 +678,11 @@ impl CheckedChunks {
             chunk
         };
         let table = self.tables[id as usize].get_or_init(|| SmallChunkTable::of(&chunk));
-        Ok(chunk.with_table(table.as_ref()))
+        let wide = match (self.wide, table) {
+            (true, None) => self.wides[id as usize].get_or_init(|| WideBvh::of(&chunk)),
+            _ => &None,
+        };
+        Ok(chunk.with_table(table.as_ref()).with_wide(wide.as_ref()))
     }
 }
 
@@ -1076,7 +1099,7 @@ impl GeometryChunk<'_> {
     /// both. Either way each triangle gets [`intersect`]'s float operations and the first of
     /// equally close triangles wins, so the answer does not depend on which way is taken.
     #[inline(always)]
-    fn leaf_closest_hit(
+    pub(crate) fn leaf_closest_hit(
         &self,
         leaf: &BvhNode,
         org: Vec3,
@@ -1116,7 +1139,7 @@ impl GeometryChunk<'_> {
 
     /// Whether any of `leaf`'s triangles is hit within `(0, t_max)`.
     #[inline(always)]
-    fn leaf_any_hit(&self, leaf: &BvhNode, org: Vec3, dir: Vec3, t_max: f32) -> bool {
+    pub(crate) fn leaf_any_hit(&self, leaf: &BvhNode, org: Vec3, dir: Vec3, t_max: f32) -> bool {
         let (first, count) = (leaf.first(), leaf.prim_count());
         if count < LEAF_LANES_FROM {
             return (first..first + count).any(|i| {
@@ -1139,6 +1162,9 @@ impl GeometryChunk<'_> {
         let (org, dir) = (Vec3::from(ray.org), Vec3::from(ray.dir));
         if let Some(table) = self.table {
             return table.closest_hit(org, dir, t_max);
+        }
+        if let Some(wide) = self.wide {
+            return wide.closest_hit(self, org, dir, t_max);
         }
         let br = BoxRay::new(org, dir, &self.frame());
         let mut best: Option<Hit> = None;
@@ -1195,6 +1221,9 @@ impl GeometryChunk<'_> {
         let (org, dir) = (Vec3::from(ray.org), Vec3::from(ray.dir));
         if let Some(table) = self.table {
             return table.any_hit(org, dir, t_max);
+        }
+        if let Some(wide) = self.wide {
+            return wide.any_hit(self, org, dir, t_max);
         }
         let br = BoxRay::new(org, dir, &self.frame());
         let Some(root) = self.nodes.first() else {

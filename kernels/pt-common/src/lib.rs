@@ -5,6 +5,7 @@
 //! - [`scene`]: the `application.pt` section of a preprocessed scene's manifest;
 //! - [`geometry`], [`lights`], [`texture`]: the static-data chunk layouts and their readers;
 //! - [`toplevel`]: the top-level spatial partition and the walk from chunk to chunk;
+//! - [`wide`]: the four-wide BVH that a scene of one geometry chunk is searched through;
 //! - [`rng`], [`camera`], [`bsdf`], [`film`]: sampling, cameras, materials, accumulation;
 //! - [`integrator`]: the stages of the path tracer as plain functions (eye rays, shading,
 //!   light sampling, path continuation), called by the kernels and by the in-core engine.
@@ -23,6 +24,7 @@ pub mod scene;
 mod testing;
 pub mod texture;
 pub mod toplevel;
+pub mod wide;
 
 /// Chunk kind of a geometry chunk.
 pub const KIND_GEOMETRY: u32 = 0x5054_0001;

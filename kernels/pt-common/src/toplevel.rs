@@ -108,6 +108,11 @@ impl Partition {
         Partition::new(top, chunks)
     }
 
+    /// How many cells have a geometry chunk.
+    pub fn geometry_chunks(&self) -> usize {
+        self.cells.iter().filter(|c| c.0 != u32::MAX).count()
+    }
+
     /// One more than the largest chunk id a cell names.
     pub fn chunk_bound(&self) -> usize {
         self.chunk_cells.len()

@@ -20,6 +20,7 @@ use pt_common::lights::LightTable;
 use pt_common::scene::Scene;
 use pt_common::texture;
 use pt_common::toplevel::Partition;
+use pt_common::wide::WideBvh;
 use std::path::Path;
 use std::sync::atomic::{AtomicU64, Ordering::Relaxed};
 
@@ -189,15 +190,26 @@ pub fn render(
             geometry[c as usize] = Some(GeometryChunk::parse_lazy(mapped.payload(c))?);
         }
     }
-    // Small chunks are searched as the pipeline's kernels search them, so the images match.
+    // Chunks are searched as the pipeline's kernels search them (`CheckedChunks::view`), so
+    // the images match: small ones by their table, the only one of a one-chunk scene by its
+    // wide BVH.
     let tables: Vec<Option<SmallChunkTable>> = geometry
         .iter()
         .map(|g| g.as_ref().and_then(SmallChunkTable::of))
         .collect();
+    let one_chunk = partition.geometry_chunks() == 1;
+    let wides: Vec<Option<WideBvh>> = geometry
+        .iter()
+        .zip(&tables)
+        .map(|(g, t)| match (g, t) {
+            (Some(g), None) if one_chunk => WideBvh::of(g),
+            _ => None,
+        })
+        .collect();
     let geometry: Vec<Option<GeometryChunk<'_>>> = geometry
         .into_iter()
-        .zip(&tables)
-        .map(|(g, t)| g.map(|g| g.with_table(t.as_ref())))
+        .zip(tables.iter().zip(&wides))
+        .map(|(g, (t, w))| g.map(|g| g.with_table(t.as_ref()).with_wide(w.as_ref())))
         .collect();
     let lights = match &scene.lights {
         Some(l) => Some(LightTable::parse(mapped.payload(l.chunk))?),

@@ -38,7 +38,7 @@ impl Kernel for RayTrace {
         let _: Config = parse_config(ctx.config_json)?;
         let scene = Scene::from_application_json(ctx.application_json)?;
         let partition = Partition::for_geometry(&scene.top)?;
-        let checked = CheckedChunks::new(partition.chunk_bound());
+        let checked = CheckedChunks::new(partition.chunk_bound(), partition.geometry_chunks() == 1);
         let textured = scene
             .materials
             .iter()

@@ -31,7 +31,7 @@ impl Kernel for ShadowTrace {
         let _: Config = parse_config(ctx.config_json)?;
         let scene = Scene::from_application_json(ctx.application_json)?;
         let partition = Partition::for_geometry(&scene.top)?;
-        let checked = CheckedChunks::new(partition.chunk_bound());
+        let checked = CheckedChunks::new(partition.chunk_bound(), partition.geometry_chunks() == 1);
         let mut spec = KernelSpec::new(std::mem::size_of::<ShadowItem>() as u32)
             .port("results", std::mem::size_of::<ControlMsg>() as u32)
             .port("continue", std::mem::size_of::<ShadowItem>() as u32)
