@@ -183,6 +183,38 @@ fn cell_ray(org: Glam, dir: Glam, min: Glam, max: Glam) -> (Ray, Glam, f32) {
     (ray, dir, t1)
 }
 
+/// Probe ray number `i` for chunk `g` in the cell `min..max`, as [`cell_ray`] gives it, plus
+/// its origin: from a random point of the cell, one in eight with a zero direction
+/// component, and most aimed at a random point of one of the chunk's triangles, so that
+/// most rays hit and many hit near edges shared with a neighbour.
+fn probe_ray(
+    g: &GeometryChunk<'_>,
+    i: usize,
+    min: Glam,
+    max: Glam,
+    u: &mut impl FnMut() -> f32,
+) -> (Ray, Glam, Glam, f32) {
+    let org = min + (max - min) * Glam::new(u(), u(), u());
+    let mut dir = Glam::new(u() - 0.5, u() - 0.5, u() - 0.5);
+    match i % 8 {
+        0 => dir.x = 0.0,
+        1 => (dir.y, dir.z) = (-0.0, 0.0),
+        2..=6 => {
+            let c = g.corners(&g.tris[i % g.tris.len()]);
+            let (a, b) = (u(), u());
+            let (a, b) = if a + b > 1.0 {
+                (1.0 - a, 1.0 - b)
+            } else {
+                (a, b)
+            };
+            dir = c.p0 + c.e1 * a + c.e2 * b - org;
+        }
+        _ => {}
+    }
+    let (ray, dir, t1) = cell_ray(org, dir, min, max);
+    (ray, org, dir, t1)
+}
+
 #[test]
 fn chunk_bvh_closest_hit_equals_brute_force() {
     let dir = scratch("pre-bvh");
@@ -261,26 +293,7 @@ fn small_chunks_are_searched_by_their_table_with_the_bvh_s_hits() {
             let (min, max) = (Glam::from(cell.min), Glam::from(cell.max));
             let mut hits = 0;
             for i in 0..4000 {
-                let org = min + (max - min) * Glam::new(u(), u(), u());
-                let mut dir = Glam::new(u() - 0.5, u() - 0.5, u() - 0.5);
-                match i % 8 {
-                    0 => dir.x = 0.0,
-                    1 => (dir.y, dir.z) = (-0.0, 0.0),
-                    // Most of the others aim at a point of a triangle, so that most rays
-                    // hit and many hit near edges shared with a neighbour.
-                    2..=6 => {
-                        let c = g.corners(&g.tris[i % g.tris.len()]);
-                        let (a, b) = (u(), u());
-                        let (a, b) = if a + b > 1.0 {
-                            (1.0 - a, 1.0 - b)
-                        } else {
-                            (a, b)
-                        };
-                        dir = c.p0 + c.e1 * a + c.e2 * b - org;
-                    }
-                    _ => {}
-                }
-                let (ray, dir, t1) = cell_ray(org, dir, min, max);
+                let (ray, org, dir, t1) = probe_ray(&g, i, min, max, &mut u);
                 let (bvh, table) = (g.closest_hit(&ray, t1), small.closest_hit(&ray, t1));
                 assert_eq!(bvh.map(|h| h.t), table.map(|h| h.t), "ray {org} {dir}");
                 if let (Some(b), Some(t)) = (bvh, table) {
@@ -338,24 +351,7 @@ fn a_one_chunk_scene_is_searched_by_its_wide_bvh_with_the_binary_bvh_s_hits() {
     let (min, max) = (Glam::from(cell.min), Glam::from(cell.max));
     let (mut hits, mut ties) = (0, 0);
     for i in 0..6000 {
-        let org = min + (max - min) * Glam::new(u(), u(), u());
-        let mut d = Glam::new(u() - 0.5, u() - 0.5, u() - 0.5);
-        match i % 8 {
-            0 => d.x = 0.0,
-            1 => (d.y, d.z) = (-0.0, 0.0),
-            2..=5 => {
-                let c = g.corners(&g.tris[i % g.tris.len()]);
-                let (a, b) = (u(), u());
-                let (a, b) = if a + b > 1.0 {
-                    (1.0 - a, 1.0 - b)
-                } else {
-                    (a, b)
-                };
-                d = c.p0 + c.e1 * a + c.e2 * b - org;
-            }
-            _ => {}
-        }
-        let (ray, d, t1) = cell_ray(org, d, min, max);
+        let (ray, org, d, t1) = probe_ray(&g, i, min, max, &mut u);
         let (binary, four) = (g.closest_hit(&ray, t1), via.closest_hit(&ray, t1));
         assert_eq!(binary.map(|h| h.t), four.map(|h| h.t), "ray {org} {d}");
         if let (Some(b), Some(f)) = (binary, four) {
