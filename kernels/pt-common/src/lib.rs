@@ -13,6 +13,7 @@
 pub mod bsdf;
 pub mod camera;
 pub mod film;
+pub mod film_slots;
 pub mod geometry;
 pub mod gpu;
 pub mod integrator;

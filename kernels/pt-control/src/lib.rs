@@ -8,16 +8,15 @@
 //! order-independent), applies Russian roulette and the depth cap to shaded paths and sends
 //! survivors' continuation rays on port `rays`.
 //!
-//! Each sample number in progress has its own film slot. There are enough slots for
-//! [`SLOTS_PER_CAP_SAMPLE`] times as many samples as `max_paths_in_flight` paths make, plus
-//! two (so new samples start while the last paths of older ones finish), at least
-//! [`MIN_SLOTS`], and no more than
-//! [`SLOT_FILM_BYTES`] of slot films or [`MAX_SLOTS`] allow: on a small image, many samples are under way at
-//! once, which is what keeps chunk batches large out of core. The films (24 bytes a pixel
-//! each) are the kernel's own memory, declared to the runtime's memory-limit warning
-//! ([`films_bytes`]): `max_paths_in_flight` sizes them. That is an upper bound: a slot's
-//! film holds memory only while its sample is in progress, and gives it back when the sample
-//! is folded into the main film (`Film::absorb`). A
+//! Each sample number in progress has its own film slot ([`pt_common::film_slots`] says how
+//! many): enough for four times as many samples as `max_paths_in_flight` paths make, plus
+//! two (so new samples start while the last paths of older ones finish), within a film
+//! budget and a slot cap. On a small image many samples are under way at once, which is
+//! what keeps chunk batches large out of core. The films (24 bytes a pixel each) are the
+//! kernel's own memory, declared to the runtime's memory-limit warning ([`films_bytes`]):
+//! `max_paths_in_flight` sizes them. That is an upper bound: a slot's film holds memory
+//! only while its sample is in progress, and gives it back when the sample is folded into
+//! the main film (`Film::absorb`). A
 //! sample is complete when all its paths have ended and every light sample it asked for has
 //! come back; its slot is then folded into the main film. Checkpoints hold the main film and
 //! the set of complete samples, so a resumed render computes exactly the missing samples and
@@ -33,7 +32,7 @@
 //! | `max_depth` | integer > 0 | path segments including the camera ray | the scene's `render.max_depth` |
 //! | `seed` | integer | random seed | 0 |
 //! | `tile` | integer > 0 | tile edge in pixels | 16 |
-//! | `max_paths_in_flight` | integer > 0 | cap on paths under way | 262144 |
+//! | `max_paths_in_flight` | integer > 0 | cap on paths under way | 262144 (`outcore render` raises it for a scene larger than the RAM cache: `docs/pipeline.md`) |
 //! | `checkpoint` | string | checkpoint file to write as samples complete | none |
 //! | `checkpoint_every` | number | seconds between checkpoints (0: at every completed sample) | 60 |
 //! | `resume` | string | checkpoint file to continue from | none |
@@ -46,6 +45,7 @@
 
 use outcore_kernel_api::{export_kernel, InitContext, Kernel, KernelSpec, Outputs, Task};
 use pt_common::film::{Checkpoint, Film, Image};
+use pt_common::film_slots::{films_bytes, slot_count, DEFAULT_PATHS_IN_FLIGHT};
 use pt_common::integrator::continue_path;
 use pt_common::items::{
     ControlMsg, RayItem, TileRequest, MSG_ESCAPED, MSG_LIGHT, MSG_LIGHT_REQUESTED, MSG_OCCLUDED,
@@ -56,37 +56,6 @@ use serde::Deserialize;
 use std::sync::atomic::{AtomicI64, AtomicU32, AtomicU64, Ordering::Relaxed, Ordering::SeqCst};
 use std::sync::Mutex;
 use std::time::Instant;
-
-/// Fewest sample numbers in progress at once (one film each).
-pub const MIN_SLOTS: usize = 3;
-/// Memory the slot films may take together, beyond [`MIN_SLOTS`] of them.
-pub const SLOT_FILM_BYTES: u64 = 256 << 20;
-/// Most sample numbers in progress at once, however small the image.
-pub const MAX_SLOTS: usize = 1024;
-/// Slots for each sample's worth of the cap on paths in flight. A sample holds its slot
-/// until its last path ends, and out of core the last paths of a sample can wait long in
-/// small queues; with one slot per sample of the cap, such samples held every slot and
-/// admission stopped with the pipeline far below the cap (256 spp on the 220M-triangle
-/// scene read 4.0 KB of chunks a ray; with four, 0.75 KB, and it took half the time:
-/// docs/benchmarks.md, "Throughput against spp").
-pub const SLOTS_PER_CAP_SAMPLE: u64 = 4;
-
-/// Film slots for a `width` x `height` render with `cap` paths in flight.
-pub fn slot_count(width: u32, height: u32, cap: u64) -> usize {
-    let pixels = (width as u64 * height as u64).max(1);
-    let wanted = cap.div_ceil(pixels) * SLOTS_PER_CAP_SAMPLE + 2;
-    let affordable = SLOT_FILM_BYTES / (pixels * Film::BYTES_PER_PIXEL);
-    wanted
-        .min(affordable)
-        .min(MAX_SLOTS as u64)
-        .max(MIN_SLOTS as u64) as usize
-}
-
-/// The host RAM of the films of a `width` x `height` render with `slots` film slots: theirs
-/// and the main film's (what the kernel declares to the runtime's memory-limit warning).
-pub fn films_bytes(width: u32, height: u32, slots: usize) -> u64 {
-    (slots as u64 + 1) * width as u64 * height as u64 * Film::BYTES_PER_PIXEL
-}
 
 const FREE: u32 = u32::MAX;
 
@@ -117,7 +86,7 @@ fn default_tile() -> u32 {
     16
 }
 fn default_cap() -> u64 {
-    1 << 18
+    DEFAULT_PATHS_IN_FLIGHT
 }
 fn default_every() -> f64 {
     60.0
@@ -562,33 +531,3 @@ impl Kernel for Control {
 }
 
 export_kernel!(Control);
-
-#[cfg(test)]
-mod tests {
-    use super::{films_bytes, slot_count, MAX_SLOTS, MIN_SLOTS};
-
-    #[test]
-    fn the_declared_memory_is_every_slot_film_and_the_main_one() {
-        // The scaling benchmark's 128x128 image with 262144 paths in flight: 66 slots.
-        assert_eq!(films_bytes(128, 128, 66), 67 * 128 * 128 * 24);
-        assert_eq!(films_bytes(1, 1, MAX_SLOTS), (MAX_SLOTS as u64 + 1) * 24);
-    }
-
-    #[test]
-    fn slots_cover_the_paths_in_flight_within_the_film_budget() {
-        // 262144 paths over 16384 pixels: 16 samples fill the cap; four times as many
-        // slots, plus two.
-        assert_eq!(slot_count(128, 128, 1 << 18), 66);
-        // A large image: one sample covers the cap.
-        assert_eq!(slot_count(512, 512, 1 << 18), 6);
-        // An 8K image: the budget allows fewer than the minimum, which still holds.
-        assert_eq!(slot_count(7680, 4320, 1 << 24), MIN_SLOTS);
-        // A small image with a huge cap: bounded by the film budget (24 bytes a pixel)...
-        assert_eq!(
-            slot_count(128, 128, 1 << 40),
-            (256 << 20) / (128 * 128 * 24)
-        );
-        // ... and a tiny one by the slot cap.
-        assert_eq!(slot_count(1, 1, 1 << 40), MAX_SLOTS);
-    }
-}
