@@ -8,6 +8,7 @@ use std::process::ExitCode;
 
 #[cfg(feature = "mpi")]
 mod distributed;
+mod out_of_core;
 mod progress;
 mod render;
 mod scene_cache;

@@ -15,7 +15,7 @@ use std::path::{Path, PathBuf};
 
 /// Budgets above this share of the limit get a warning: the rest of the process needs the
 /// remaining quarter.
-const WARN_ABOVE: f64 = 0.75;
+pub const WARN_ABOVE: f64 = 0.75;
 
 /// The tightest memory limit of the cgroups this process is in, if any is set.
 pub fn memory_limit() -> Option<u64> {

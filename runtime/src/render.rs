@@ -3,8 +3,10 @@
 //! picks the pipeline, sets the shared settings on its kernels, runs it (or the in-core
 //! baseline) with a progress bar, and writes the EXR and PNG.
 
+use crate::out_of_core;
 use crate::progress::Bar;
 use crate::scene_cache;
+use outcore_runtime::memory_limit::MachineMemory;
 use outcore_runtime::{Engine, Pipeline, RunOptions};
 use pt_common::film::Image;
 use std::path::{Path, PathBuf};
@@ -258,7 +260,8 @@ pub fn render(a: RenderArgs) -> Result<(), String> {
             rank.stats = None;
             rank.trace = None;
             rank.work_socket = Some(socket.to_owned());
-            run_pipeline(&rank, &dir, &manifest, spp, 0, a.max_depth).map(|(_, _, stats)| stats)
+            run_pipeline(&rank, &dir, &manifest, dims, spp, 0, a.max_depth)
+                .map(|(_, _, stats)| stats)
         })?;
         if let Some(merged) = done {
             let image = &merged.image;
@@ -321,7 +324,8 @@ pub fn render(a: RenderArgs) -> Result<(), String> {
             )
         }
         EngineKind::Pipeline => {
-            let (image, summary, _) = run_pipeline(&a, &dir, &manifest, spp, 0, a.max_depth)?;
+            let dims = (scene.camera.width, scene.camera.height);
+            let (image, summary, _) = run_pipeline(&a, &dir, &manifest, dims, spp, 0, a.max_depth)?;
             (image, summary)
         }
     };
@@ -363,10 +367,78 @@ fn pipeline_max_depth(a: &RenderArgs) -> Option<u32> {
     control["config"]["max_depth"].as_u64().map(|d| d as u32)
 }
 
+/// Applies [`out_of_core::decide`] to `pipeline` (the scene in `dir`, `dims` at `spp`), and
+/// logs what it decided where it changes something or the scene is out of core.
+fn raise_out_of_core(
+    pipeline: &mut Pipeline,
+    dir: &Path,
+    (width, height): (u32, u32),
+    spp: u32,
+    user_chose: bool,
+) -> Result<(), String> {
+    let data = outcore_runtime::static_data::StaticData::open(dir).map_err(|e| e.to_string())?;
+    let data_bytes: u64 = data.chunks.iter().map(|c| c.resident_bytes()).sum();
+    let spill_dir = pipeline.spill_dir();
+    let render = out_of_core::Render {
+        data_bytes,
+        cache_bytes: pipeline.cache.ram_bytes,
+        transient_bytes: pipeline.pools.transient_bytes,
+        width,
+        height,
+        spp,
+        memory: pipeline.memory.or_else(MachineMemory::of_this_process),
+        user_chose,
+        spill_dir_in_memory: out_of_core::on_tmpfs(&spill_dir),
+    };
+    let out_of_core = format!(
+        "{} MiB of static data, a {} MiB RAM cache",
+        data_bytes >> 20,
+        render.cache_bytes >> 20
+    );
+    match out_of_core::decide(&render) {
+        Ok(raise) => {
+            for k in pipeline
+                .kernels
+                .iter_mut()
+                .filter(|k| k.plugin == "pt_control")
+            {
+                k.config["max_paths_in_flight"] = raise.paths_in_flight.into();
+            }
+            pipeline.pools.spill_above_bytes = raise.spill_above_bytes;
+            tracing::info!(
+                "out of core ({out_of_core}): {} paths in flight, queues spilling past {} MiB to {}",
+                raise.paths_in_flight,
+                raise.spill_above_bytes >> 20,
+                spill_dir.display()
+            );
+        }
+        Err(out_of_core::Keep::InCore | out_of_core::Keep::UserChose) => {}
+        Err(keep) => {
+            let why = match keep {
+                out_of_core::Keep::SmallFrame => format!(
+                    "the frame is fewer than four times {} paths",
+                    out_of_core::PATHS_IN_FLIGHT
+                ),
+                out_of_core::Keep::Memory(bytes) => format!(
+                    "with them the budgets would come to {} MiB, past three quarters of {}",
+                    bytes >> 20,
+                    render.memory.map_or("the memory".into(), |m| m.describe())
+                ),
+                _ => format!("{} is a tmpfs", spill_dir.display()),
+            };
+            tracing::info!(
+                "out of core ({out_of_core}): paths in flight and spilling left as they are: {why}"
+            );
+        }
+    }
+    Ok(())
+}
+
 fn run_pipeline(
     a: &RenderArgs,
     dir: &Path,
     manifest: &str,
+    dims: (u32, u32),
     spp: u32,
     first_sample: u32,
     max_depth: Option<u32>,
@@ -463,6 +535,10 @@ fn run_pipeline(
                 .map_err(|e| format!("{}: {e}", path.display()))?;
         }
     }
+    let user_chose = value["pools"].get("spill_above_bytes").is_some()
+        || value["kernels"].as_array().into_iter().flatten().any(|k| {
+            k["plugin"] == "pt_control" && k["config"].get("max_paths_in_flight").is_some()
+        });
     let mut pipeline = Pipeline::from_value(value, &path).map_err(|e| e.to_string())?;
     if let Some(p) = &a.pipeline {
         pipeline.base_dir = p.parent().map(Path::to_owned).unwrap_or_default();
@@ -470,6 +546,7 @@ fn run_pipeline(
     } else {
         pipeline.source_path = path.clone();
     }
+    raise_out_of_core(&mut pipeline, dir, dims, spp, user_chose)?;
     let engine = Engine::build(pipeline).map_err(|e| e.to_string())?;
     let control = engine
         .kernel_names()

@@ -1,6 +1,7 @@
 //! The path tracer end to end through `outcore render`: agreement with Mitsuba 3's reference,
 //! bit-identical images across threads, cache sizes and engines (a scene of one chunk
-//! included), a white furnace, the direct-lighting pipeline, and bad input.
+//! included), the paths in flight `outcore render` picks for a scene larger than the RAM
+//! cache, a white furnace, the direct-lighting pipeline, and bad input.
 
 use outcore_tests::compare::{compare, read_exr};
 use outcore_tests::{outcore, outcore_with_cache, scratch, workspace_root};
@@ -231,6 +232,80 @@ fn images_are_bit_identical_across_threads_cache_sizes_and_engines() {
     assert!(mean > 0.05, "the image is lit (mean {mean})");
     let (_, other_seed) = render("seed.exr", &["--seed", "12"]);
     assert_ne!(bits(&base), bits(&other_seed), "the seed changes the noise");
+}
+
+/// A scene larger than the RAM cache in a frame of at least four million paths: `outcore
+/// render` raises the paths in flight to 1M and spills queues past half the transient pool
+/// (`runtime/src/out_of_core.rs`), and the image is the same bit for bit as with the control
+/// kernel's default cap, which a `--set` of it keeps.
+#[test]
+fn a_scene_larger_than_the_cache_gets_more_paths_in_flight_and_the_same_image() {
+    let dir = scratch("render-out-of-core");
+    let scene = mixed_scene(&dir);
+    let data = outcore_runtime::static_data::StaticData::open(&scene).unwrap();
+    let sizes: Vec<u64> = data.chunks.iter().map(|c| c.resident_bytes()).collect();
+    let cache = 2 * sizes.iter().max().unwrap();
+    assert!(
+        cache < sizes.iter().sum(),
+        "the scene is larger than the cache"
+    );
+    let cache_mb = format!("{}", cache as f64 / 1048576.0);
+    let spill_dir = format!("pools.spill_dir={:?}", dir.to_str().unwrap());
+    let render = |name: &str, extra: &[&str]| {
+        let exr = dir.join(format!("{name}.exr"));
+        let stats = dir.join(format!("{name}.stats.json"));
+        let mut args = vec![
+            "render",
+            scene.to_str().unwrap(),
+            // 96 x 96 x 456 = 4,202,496 paths: at least four caps of 2^20.
+            "--spp",
+            "456",
+            "--threads",
+            "2",
+            "--ram-cache-mb",
+            &cache_mb,
+            "--set",
+            &spill_dir,
+            "--out",
+            exr.to_str().unwrap(),
+            "--stats",
+            stats.to_str().unwrap(),
+        ];
+        args.extend_from_slice(extra);
+        ok(&args);
+        let stats: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(&stats).unwrap()).unwrap();
+        (stats, pixels(&exr))
+    };
+    let (raised, raised_image) = render("raised", &[]);
+    let (kept, kept_image) = render(
+        "kept",
+        &["--set", "kernels.control.config.max_paths_in_flight=262144"],
+    );
+    let pool = raised["pool"]["capacity_bytes"].as_u64().unwrap();
+    assert_eq!(
+        raised["spill"]["threshold_bytes"],
+        pool / 2,
+        "{}",
+        raised["spill"]
+    );
+    assert_eq!(kept["spill"]["threshold_bytes"], 0, "{}", kept["spill"]);
+    // The cap sizes the control kernel's film slots, which it declares.
+    let films = |s: &serde_json::Value| {
+        s["kernels"]["control"]["host_memory_bytes"]
+            .as_u64()
+            .unwrap()
+            / (96 * 96 * pt_common::film::Film::BYTES_PER_PIXEL)
+    };
+    let slots = |cap| pt_common::film_slots::slot_count(96, 96, cap) as u64 + 1;
+    assert_eq!(films(&raised), slots(1 << 20));
+    assert_eq!(films(&kept), slots(1 << 18));
+    assert!(slots(1 << 20) > slots(1 << 18));
+    let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+    assert!(
+        bits(&raised_image) == bits(&kept_image),
+        "the paths in flight do not change the image"
+    );
 }
 
 /// A scene of one geometry chunk (the mixed scene in 64 MiB chunks: the Cornell box, the
