@@ -6,7 +6,7 @@
 //! an in-core render's transient data small; out of core it has each wave of paths read the
 //! scene again. A default render of the 110M-triangle benchmark scene (2.1x a 1 GiB limit) at
 //! 256x256 and 64 spp read 19-23 GB of chunks and took 21-24 s with it, and 4.2 GB and
-//! 12.7-13.5 s with 1M paths in flight and queues spilling past half the transient pool
+//! 12.7-13.6 s with 1M paths in flight and queues spilling past half the transient pool
 //! (docs/benchmarks.md, "More paths in flight out of core"). A scene that fits the cache would
 //! only pay for the spill, so nothing changes there.
 //!

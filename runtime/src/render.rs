@@ -367,15 +367,16 @@ fn pipeline_max_depth(a: &RenderArgs) -> Option<u32> {
     control["config"]["max_depth"].as_u64().map(|d| d as u32)
 }
 
-/// Applies [`out_of_core::decide`] to `pipeline` (the scene in `dir`, `dims` at `spp`), and
-/// logs what it decided where it changes something or the scene is out of core.
+/// Applies [`out_of_core::decide`] to `pipeline` (the scene in `dir`, `dims` at `spp`), logs
+/// what it decided where the scene is out of core, and returns it for the stats' `render`
+/// section.
 fn raise_out_of_core(
     pipeline: &mut Pipeline,
     dir: &Path,
     (width, height): (u32, u32),
     spp: u32,
     user_chose: bool,
-) -> Result<(), String> {
+) -> Result<serde_json::Value, String> {
     let data = outcore_runtime::static_data::StaticData::open(dir).map_err(|e| e.to_string())?;
     let data_bytes: u64 = data.chunks.iter().map(|c| c.resident_bytes()).sum();
     let spill_dir = pipeline.spill_dir();
@@ -390,12 +391,12 @@ fn raise_out_of_core(
         user_chose,
         spill_dir_in_memory: out_of_core::on_tmpfs(&spill_dir),
     };
-    let out_of_core = format!(
+    let scene = format!(
         "{} MiB of static data, a {} MiB RAM cache",
         data_bytes >> 20,
         render.cache_bytes >> 20
     );
-    match out_of_core::decide(&render) {
+    let why = match out_of_core::decide(&render) {
         Ok(raise) => {
             for k in pipeline
                 .kernels
@@ -406,32 +407,37 @@ fn raise_out_of_core(
             }
             pipeline.pools.spill_above_bytes = raise.spill_above_bytes;
             tracing::info!(
-                "out of core ({out_of_core}): {} paths in flight, queues spilling past {} MiB to {}",
+                "out of core ({scene}): {} paths in flight, queues spilling past {} MiB to {}",
                 raise.paths_in_flight,
                 raise.spill_above_bytes >> 20,
                 spill_dir.display()
             );
+            return Ok(serde_json::json!({
+                "scene_larger_than_cache": true,
+                "raised": true,
+                "paths_in_flight": raise.paths_in_flight,
+                "spill_above_bytes": raise.spill_above_bytes,
+            }));
         }
-        Err(out_of_core::Keep::InCore | out_of_core::Keep::UserChose) => {}
-        Err(keep) => {
-            let why = match keep {
-                out_of_core::Keep::SmallFrame => format!(
-                    "the frame is fewer than four times {} paths",
-                    out_of_core::PATHS_IN_FLIGHT
-                ),
-                out_of_core::Keep::Memory(bytes) => format!(
-                    "with them the budgets would come to {} MiB, past three quarters of {}",
-                    bytes >> 20,
-                    render.memory.map_or("the memory".into(), |m| m.describe())
-                ),
-                _ => format!("{} is a tmpfs", spill_dir.display()),
-            };
-            tracing::info!(
-                "out of core ({out_of_core}): paths in flight and spilling left as they are: {why}"
-            );
+        Err(out_of_core::Keep::InCore) => {
+            return Ok(serde_json::json!({"scene_larger_than_cache": false}))
         }
-    }
-    Ok(())
+        Err(out_of_core::Keep::UserChose) => {
+            "the pipeline or --set chose the paths in flight or the spill threshold".to_owned()
+        }
+        Err(out_of_core::Keep::SmallFrame) => format!(
+            "the frame is fewer than four times {} paths",
+            out_of_core::PATHS_IN_FLIGHT
+        ),
+        Err(out_of_core::Keep::Memory(bytes)) => format!(
+            "with them the budgets would come to {} MiB, past three quarters of {}",
+            bytes >> 20,
+            render.memory.map_or("the memory".into(), |m| m.describe())
+        ),
+        Err(out_of_core::Keep::SpillInMemory) => format!("{} is a tmpfs", spill_dir.display()),
+    };
+    tracing::info!("out of core ({scene}): paths in flight and spilling left as they are: {why}");
+    Ok(serde_json::json!({"scene_larger_than_cache": true, "raised": false, "why": why}))
 }
 
 fn run_pipeline(
@@ -546,7 +552,7 @@ fn run_pipeline(
     } else {
         pipeline.source_path = path.clone();
     }
-    raise_out_of_core(&mut pipeline, dir, dims, spp, user_chose)?;
+    let out_of_core = raise_out_of_core(&mut pipeline, dir, dims, spp, user_chose)?;
     let engine = Engine::build(pipeline).map_err(|e| e.to_string())?;
     let control = engine
         .kernel_names()
@@ -576,7 +582,8 @@ fn run_pipeline(
         r
     });
     bar.finish();
-    let report = report.map_err(|e| e.to_string())?;
+    let mut report = report.map_err(|e| e.to_string())?;
+    report.stats["render"] = serde_json::json!({ "out_of_core": out_of_core });
     let image = Image::read(&frame)?;
     if report.cancelled {
         INTERRUPTED_FLAG.store(true, std::sync::atomic::Ordering::Relaxed);

@@ -284,6 +284,16 @@ fn a_scene_larger_than_the_cache_gets_more_paths_in_flight_and_the_same_image() 
     );
     let pool = raised["pool"]["capacity_bytes"].as_u64().unwrap();
     assert_eq!(
+        raised["render"]["out_of_core"],
+        serde_json::json!({"scene_larger_than_cache": true, "raised": true,
+            "paths_in_flight": 1 << 20, "spill_above_bytes": pool / 2})
+    );
+    let why = &kept["render"]["out_of_core"];
+    assert!(
+        why["raised"] == false && why["why"].as_str().unwrap().contains("--set"),
+        "{why}"
+    );
+    assert_eq!(
         raised["spill"]["threshold_bytes"],
         pool / 2,
         "{}",
