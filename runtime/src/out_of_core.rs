@@ -19,13 +19,17 @@
 //! render should not warn. Half the raise does not pay (under 512 MiB, where 1M does not fit:
 //! 512K paths took 20-23 s, 1M 15 s, 262144 24-27 s), so there is no step between. Nothing is
 //! raised either when the spill file would land on a tmpfs, whose pages are memory counted
-//! against the same limit.
+//! against the same limit, or on a file system with less than [`SPILL_SPACE_PER_PATH`] bytes
+//! free per path in flight (the benchmark's spill files peaked at 1.2-1.4 KB a path).
 
 use outcore_runtime::memory_limit::{MachineMemory, WARN_ABOVE};
 use pt_common::film_slots::{films_bytes, slot_count};
 
 /// The cap on paths in flight for a scene larger than the RAM cache.
 pub const PATHS_IN_FLIGHT: u64 = 1 << 20;
+
+/// Free bytes the spill directory must have per path in flight for the raise.
+pub const SPILL_SPACE_PER_PATH: u64 = 4096;
 
 /// A frame must be at least this many caps long for the cap to be raised to it.
 const FRAME_CAPS: u64 = 4;
@@ -50,6 +54,9 @@ pub struct Render {
     pub user_chose: bool,
     /// Whether the spill file's directory is on a tmpfs.
     pub spill_dir_in_memory: bool,
+    /// Bytes free for an unprivileged user on the spill directory's file system; `None`:
+    /// unknown.
+    pub spill_dir_free_bytes: Option<u64>,
 }
 
 /// The settings for an out-of-core render.
@@ -75,6 +82,8 @@ pub enum Keep {
     Memory(u64),
     /// The spill directory is on a tmpfs.
     SpillInMemory,
+    /// The spill directory's file system has only this many bytes free.
+    SpillSpace(u64),
 }
 
 /// The decision for `r` (see the module docs).
@@ -87,6 +96,11 @@ pub fn decide(r: &Render) -> Result<Raise, Keep> {
     }
     if r.spill_dir_in_memory {
         return Err(Keep::SpillInMemory);
+    }
+    if let Some(free) = r.spill_dir_free_bytes {
+        if free < SPILL_SPACE_PER_PATH * PATHS_IN_FLIGHT {
+            return Err(Keep::SpillSpace(free));
+        }
     }
     let frame_paths = r.width as u64 * r.height as u64 * r.spp as u64;
     let spill_above_bytes = r.transient_bytes / 2;
@@ -124,6 +138,21 @@ pub fn on_tmpfs(dir: &std::path::Path) -> bool {
     ok && unsafe { fs.assume_init() }.f_type as libc::c_long == TMPFS_MAGIC
 }
 
+/// Bytes free for an unprivileged user on `dir`'s file system (`None` when that cannot be
+/// told).
+pub fn free_bytes(dir: &std::path::Path) -> Option<u64> {
+    use std::os::unix::ffi::OsStrExt;
+    let path = std::ffi::CString::new(dir.as_os_str().as_bytes()).ok()?;
+    let mut fs = std::mem::MaybeUninit::<libc::statvfs>::uninit();
+    // SAFETY: `path` is NUL-terminated and `fs` is written by statvfs before it is read.
+    if unsafe { libc::statvfs(path.as_ptr(), fs.as_mut_ptr()) } != 0 {
+        return None;
+    }
+    // SAFETY: statvfs succeeded, so it filled `fs`.
+    let fs = unsafe { fs.assume_init() };
+    Some(fs.f_bavail.saturating_mul(fs.f_frsize))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -145,6 +174,7 @@ mod tests {
             }),
             user_chose: false,
             spill_dir_in_memory: false,
+            spill_dir_free_bytes: Some(64 << 30),
         }
     }
 
@@ -212,14 +242,33 @@ mod tests {
             ..r
         };
         assert_eq!(decide(&tmpfs), Err(Keep::SpillInMemory));
+        let roomy = Render {
+            cache_bytes: 410 * MIB,
+            transient_bytes: 154 * MIB,
+            memory: limit(1024),
+            ..r
+        };
+        assert!(decide(&roomy).is_ok());
+        let full_disk = Render {
+            spill_dir_free_bytes: Some((4 << 30) - 1),
+            ..roomy
+        };
+        assert_eq!(decide(&full_disk), Err(Keep::SpillSpace((4 << 30) - 1)));
+        let unknown_space = Render {
+            spill_dir_free_bytes: None,
+            ..roomy
+        };
+        assert!(decide(&unknown_space).is_ok());
     }
 
     #[test]
-    fn tmpfs_is_told_from_a_disk() {
+    fn tmpfs_and_free_space_are_read_from_the_file_system() {
         if std::path::Path::new("/dev/shm").is_dir() {
             assert!(on_tmpfs(std::path::Path::new("/dev/shm")));
         }
         assert!(!on_tmpfs(std::path::Path::new("/proc")));
         assert!(!on_tmpfs(std::path::Path::new("/nonexistent/dir")));
+        assert!(free_bytes(&std::env::temp_dir()).is_some_and(|b| b > 0));
+        assert_eq!(free_bytes(std::path::Path::new("/nonexistent/dir")), None);
     }
 }

@@ -390,6 +390,7 @@ fn raise_out_of_core(
         memory: pipeline.memory.or_else(MachineMemory::of_this_process),
         user_chose,
         spill_dir_in_memory: out_of_core::on_tmpfs(&spill_dir),
+        spill_dir_free_bytes: out_of_core::free_bytes(&spill_dir),
     };
     let scene = format!(
         "{} MiB of static data, a {} MiB RAM cache",
@@ -435,6 +436,12 @@ fn raise_out_of_core(
             render.memory.map_or("the memory".into(), |m| m.describe())
         ),
         Err(out_of_core::Keep::SpillInMemory) => format!("{} is a tmpfs", spill_dir.display()),
+        Err(out_of_core::Keep::SpillSpace(free)) => format!(
+            "{} has {} MiB free, less than {} KiB a path",
+            spill_dir.display(),
+            free >> 20,
+            out_of_core::SPILL_SPACE_PER_PATH >> 10
+        ),
     };
     tracing::info!("out of core ({scene}): paths in flight and spilling left as they are: {why}");
     Ok(serde_json::json!({"scene_larger_than_cache": true, "raised": false, "why": why}))
