@@ -16,7 +16,9 @@
 //! budgets with it (the RAM cache as far as the scene fills it, the transient pool, the spill
 //! window and the control kernel's films at that cap) must stay under the share of the
 //! process's memory past which the start-up warning speaks ([`WARN_ABOVE`]), since a default
-//! render should not warn. Half the raise does not pay (under 512 MiB, where 1M does not fit:
+//! render should not warn; where the transient pool was left to `"auto"`, it is made smaller
+//! for that (down to [`MIN_POOL`]: more paths in flight gain more than a larger pool). Half
+//! the raise does not pay (under 512 MiB, where 1M does not fit:
 //! 512K paths took 20-23 s, 1M 15 s, 262144 24-27 s), so there is no step between. Nothing is
 //! raised either when the spill file would land on a tmpfs, whose pages are memory counted
 //! against the same limit, or on a file system with less than [`SPILL_SPACE_PER_PATH`] bytes
@@ -31,6 +33,11 @@ pub const PATHS_IN_FLIGHT: u64 = 1 << 20;
 /// Free bytes the spill directory must have per path in flight for the raise.
 pub const SPILL_SPACE_PER_PATH: u64 = 4096;
 
+/// The smallest `"auto"` transient pool the raise may shrink it to (with queues spilling past
+/// half of it, 32 MiB served the 110M scene under 512 MiB at 0.7x the time of 262144 paths
+/// and a 76 MiB pool).
+pub const MIN_POOL: u64 = 32 << 20;
+
 /// A frame must be at least this many caps long for the cap to be raised to it.
 const FRAME_CAPS: u64 = 4;
 
@@ -43,6 +50,8 @@ pub struct Render {
     pub cache_bytes: u64,
     /// The transient pool's budget.
     pub transient_bytes: u64,
+    /// Whether that budget was left to `"auto"` (then the raise may make it smaller).
+    pub transient_auto: bool,
     /// Image width and height, and samples per pixel.
     pub width: u32,
     pub height: u32,
@@ -66,6 +75,8 @@ pub struct Raise {
     pub paths_in_flight: u64,
     /// `pools.spill_above_bytes`.
     pub spill_above_bytes: u64,
+    /// `pools.transient_bytes`, where an `"auto"` pool is made smaller for the raise to fit.
+    pub transient_bytes: Option<u64>,
 }
 
 /// Why the settings stay as they are.
@@ -103,7 +114,6 @@ pub fn decide(r: &Render) -> Result<Raise, Keep> {
         }
     }
     let frame_paths = r.width as u64 * r.height as u64 * r.spp as u64;
-    let spill_above_bytes = r.transient_bytes / 2;
     if frame_paths < FRAME_CAPS * PATHS_IN_FLIGHT {
         return Err(Keep::SmallFrame);
     }
@@ -112,16 +122,29 @@ pub fn decide(r: &Render) -> Result<Raise, Keep> {
         r.height,
         slot_count(r.width, r.height, PATHS_IN_FLIGHT),
     );
-    let total = r.cache_bytes.min(r.data_bytes) + r.transient_bytes + spill_above_bytes + films;
-    if let Some(m) = r.memory {
-        if total as f64 > WARN_ABOVE * m.bytes as f64 {
-            return Err(Keep::Memory(total));
-        }
+    // The pool and its spill window (half of it) together: 1.5 pools.
+    let fixed = r.cache_bytes.min(r.data_bytes) + films;
+    let total = fixed + r.transient_bytes + r.transient_bytes / 2;
+    let Some(m) = r.memory else {
+        return Ok(raise(r.transient_bytes, None));
+    };
+    let share = (WARN_ABOVE * m.bytes as f64) as u64;
+    if total <= share {
+        return Ok(raise(r.transient_bytes, None));
     }
-    Ok(Raise {
+    let pool = share.saturating_sub(fixed) * 2 / 3;
+    if r.transient_auto && pool >= MIN_POOL {
+        return Ok(raise(pool, Some(pool)));
+    }
+    Err(Keep::Memory(total))
+}
+
+fn raise(pool: u64, shrunk: Option<u64>) -> Raise {
+    Raise {
         paths_in_flight: PATHS_IN_FLIGHT,
-        spill_above_bytes,
-    })
+        spill_above_bytes: pool / 2,
+        transient_bytes: shrunk,
+    }
 }
 
 /// Whether `dir` is on a tmpfs (false when that cannot be told).
@@ -165,6 +188,7 @@ mod tests {
             data_bytes: 2162 * 1_000_000,
             cache_bytes: 205 * MIB,
             transient_bytes: 77 * MIB,
+            transient_auto: false,
             width: 256,
             height: 256,
             spp: 64,
@@ -200,9 +224,27 @@ mod tests {
             decide(&roomy),
             Ok(Raise {
                 paths_in_flight: 1 << 20,
-                spill_above_bytes: 77 * MIB
+                spill_above_bytes: 77 * MIB,
+                transient_bytes: None
             })
         );
+        // Under 512 MiB the films take the budgets past 384 MiB; an "auto" pool shrinks to
+        // what leaves room: (384 - 205 - 100.5) MiB / 1.5.
+        let auto = Render {
+            transient_auto: true,
+            ..out_of_core()
+        };
+        let films = 67 * 256 * 256 * 24;
+        let pool = ((384 - 205) * MIB - films) * 2 / 3;
+        assert_eq!(
+            decide(&auto),
+            Ok(Raise {
+                paths_in_flight: 1 << 20,
+                spill_above_bytes: pool / 2,
+                transient_bytes: Some(pool)
+            })
+        );
+        assert!((MIN_POOL..53 * MIB).contains(&pool));
         // Unknown memory does not hold the raise back.
         let unknown = Render {
             memory: None,
@@ -231,11 +273,24 @@ mod tests {
             ..r
         };
         assert_eq!(decide(&small), Err(Keep::SmallFrame));
-        // Under 512 MiB: 318.5 MiB before the films, and 100.5 MiB of films pass 384 MiB.
+        // Under 512 MiB, with a pool given as a number: 318.5 MiB before the films, and
+        // 100.5 MiB of films pass 384 MiB.
         let films = 67 * 256 * 256 * 24;
         assert_eq!(
             decide(&r),
             Err(Keep::Memory((205 + 77) * MIB + 77 * MIB / 2 + films))
+        );
+        // Under 384 MiB even the smallest pool leaves no room.
+        let tight = Render {
+            cache_bytes: 154 * MIB,
+            transient_bytes: 58 * MIB,
+            transient_auto: true,
+            memory: limit(384),
+            ..r
+        };
+        assert_eq!(
+            decide(&tight),
+            Err(Keep::Memory((154 + 58 + 29) * MIB + films))
         );
         let tmpfs = Render {
             spill_dir_in_memory: true,

@@ -384,6 +384,7 @@ fn raise_out_of_core(
         data_bytes,
         cache_bytes: pipeline.cache.ram_bytes,
         transient_bytes: pipeline.pools.transient_bytes,
+        transient_auto: pipeline.auto_budgets.contains(&"pools.transient_bytes"),
         width,
         height,
         spp,
@@ -407,8 +408,15 @@ fn raise_out_of_core(
                 k.config["max_paths_in_flight"] = raise.paths_in_flight.into();
             }
             pipeline.pools.spill_above_bytes = raise.spill_above_bytes;
+            let pool = match raise.transient_bytes {
+                Some(bytes) => {
+                    pipeline.pools.transient_bytes = bytes;
+                    format!(", the transient pool made {} MiB to fit", bytes >> 20)
+                }
+                None => String::new(),
+            };
             tracing::info!(
-                "out of core ({scene}): {} paths in flight, queues spilling past {} MiB to {}",
+                "out of core ({scene}): {} paths in flight, queues spilling past {} MiB to {}{pool}",
                 raise.paths_in_flight,
                 raise.spill_above_bytes >> 20,
                 spill_dir.display()
@@ -418,6 +426,7 @@ fn raise_out_of_core(
                 "raised": true,
                 "paths_in_flight": raise.paths_in_flight,
                 "spill_above_bytes": raise.spill_above_bytes,
+                "transient_bytes": raise.transient_bytes,
             }));
         }
         Err(out_of_core::Keep::InCore) => {

@@ -286,7 +286,7 @@ fn a_scene_larger_than_the_cache_gets_more_paths_in_flight_and_the_same_image() 
     assert_eq!(
         raised["render"]["out_of_core"],
         serde_json::json!({"scene_larger_than_cache": true, "raised": true,
-            "paths_in_flight": 1 << 20, "spill_above_bytes": pool / 2})
+            "paths_in_flight": 1 << 20, "spill_above_bytes": pool / 2, "transient_bytes": null})
     );
     let why = &kept["render"]["out_of_core"];
     assert!(
