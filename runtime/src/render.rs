@@ -618,13 +618,21 @@ fn run_pipeline(
     let s = &report.stats;
     let rays = rays_traced(s);
     let wall = s["wall_seconds"].as_f64().unwrap_or(0.0);
-    let summary = format!(
+    let mut summary = format!(
         "{wall:.2} s, {:.2} Mrays/s, storage read {:.1} MB, cache hits {} misses {}",
         rays as f64 / wall.max(1e-9) * 1e-6,
         s["cache"]["storage_bytes_read"].as_f64().unwrap_or(0.0) / 1e6,
         s["cache"]["hits"],
         s["cache"]["misses"]
     );
+    let raised = &s["render"]["out_of_core"];
+    if raised["raised"] == true {
+        // Said where every render says what it did, since the spill file takes disk space.
+        summary += &format!(
+            ", {} paths in flight spilling to disk (the scene is larger than the RAM cache)",
+            raised["paths_in_flight"]
+        );
+    }
     Ok((image, summary, report.stats))
 }
 

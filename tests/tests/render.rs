@@ -272,16 +272,21 @@ fn a_scene_larger_than_the_cache_gets_more_paths_in_flight_and_the_same_image() 
             stats.to_str().unwrap(),
         ];
         args.extend_from_slice(extra);
-        ok(&args);
+        let log = ok(&args);
         let stats: serde_json::Value =
             serde_json::from_str(&std::fs::read_to_string(&stats).unwrap()).unwrap();
-        (stats, pixels(&exr))
+        (stats, pixels(&exr), log)
     };
-    let (raised, raised_image) = render("raised", &[]);
-    let (kept, kept_image) = render(
+    let (raised, raised_image, log) = render("raised", &[]);
+    assert!(
+        log.contains("1048576 paths in flight spilling to disk"),
+        "the summary says so: {log}"
+    );
+    let (kept, kept_image, log) = render(
         "kept",
         &["--set", "kernels.control.config.max_paths_in_flight=262144"],
     );
+    assert!(!log.contains("paths in flight spilling"), "{log}");
     let pool = raised["pool"]["capacity_bytes"].as_u64().unwrap();
     assert_eq!(
         raised["render"]["out_of_core"],
