@@ -759,6 +759,105 @@ impl TriangleLanes {
 /// Lanes past the last triangle are degenerate and never hit.
 pub struct SmallChunkTable {
     groups: Vec<TriangleLanes>,
+    /// Triangles in the table; the lanes after them are padding.
+    len: usize,
+}
+
+/// Rays searched together by [`SmallChunkTable::closest_hits`] and
+/// [`SmallChunkTable::any_hits`], one per SIMD lane.
+pub const RAY_LANES: usize = LANES;
+
+/// Up to [`RAY_LANES`] rays, structure of arrays, each with the end of its search. Lanes past
+/// the rays given are never hit.
+#[derive(Clone, Copy)]
+#[repr(C, align(32))]
+pub struct RayLanes {
+    org: [[f32; LANES]; 3],
+    dir: [[f32; LANES]; 3],
+    t_max: [f32; LANES],
+    /// Lanes that hold a ray.
+    live: [bool; LANES],
+}
+
+impl RayLanes {
+    /// The rays `(origin, direction, t_max)` of `rays`, at most [`RAY_LANES`].
+    pub fn of(rays: impl IntoIterator<Item = (Vec3, Vec3, f32)>) -> RayLanes {
+        let mut lanes = RayLanes {
+            org: [[0.0; LANES]; 3],
+            dir: [[0.0; LANES]; 3],
+            t_max: [-1.0; LANES],
+            live: [false; LANES],
+        };
+        for (l, (org, dir, t_max)) in rays.into_iter().enumerate() {
+            assert!(l < LANES, "at most {LANES} rays in one RayLanes");
+            for a in 0..3 {
+                lanes.org[a][l] = org[a];
+                lanes.dir[a][l] = dir[a];
+            }
+            lanes.t_max[l] = t_max;
+            lanes.live[l] = true;
+        }
+        lanes
+    }
+}
+
+/// [`RayLanes`] in AVX2 registers.
+#[cfg(all(target_arch = "x86_64", target_feature = "avx2"))]
+struct RayRegs {
+    org: [std::arch::x86_64::__m256; 3],
+    dir: [std::arch::x86_64::__m256; 3],
+    t_max: std::arch::x86_64::__m256,
+}
+
+#[cfg(all(target_arch = "x86_64", target_feature = "avx2"))]
+impl RayRegs {
+    #[inline(always)]
+    unsafe fn load(r: &RayLanes) -> RayRegs {
+        use std::arch::x86_64::_mm256_load_ps;
+        // SAFETY (caller: AVX2): `RayLanes` is 32-byte aligned, so is every lane array.
+        let v = |a: &[f32; LANES]| unsafe { _mm256_load_ps(a.as_ptr()) };
+        RayRegs {
+            org: [v(&r.org[0]), v(&r.org[1]), v(&r.org[2])],
+            dir: [v(&r.dir[0]), v(&r.dir[1]), v(&r.dir[2])],
+            t_max: v(&r.t_max),
+        }
+    }
+}
+
+/// Per ray lane: whether triangle `(p0, e1, e2)` is hit within `(0, t_max]` of its lane's
+/// ray (`t_max` given per lane), and at what `(t, b1, b2)`. [`intersect_lanes`]'s float
+/// operations with the triangle fixed and the ray varying, so every lane gets the numbers a
+/// single-ray search gets.
+#[cfg_attr(all(target_arch = "x86_64", target_feature = "avx2"), allow(dead_code))]
+#[inline(always)]
+fn intersect_rays(
+    p0: Vec3,
+    e1: Vec3,
+    e2: Vec3,
+    rays: &RayLanes,
+    t_max: &[f32; LANES],
+) -> ([bool; LANES], [f32; LANES], [f32; LANES], [f32; LANES]) {
+    let (mut hit, mut t, mut b1, mut b2) =
+        ([false; LANES], [0.0; LANES], [0.0; LANES], [0.0; LANES]);
+    for l in 0..LANES {
+        let org = Vec3::new(rays.org[0][l], rays.org[1][l], rays.org[2][l]);
+        let dir = Vec3::new(rays.dir[0][l], rays.dir[1][l], rays.dir[2][l]);
+        let p = dir.cross(e2);
+        let det = e1.dot(p);
+        let inv = 1.0 / det;
+        let s = org - p0;
+        let u = s.dot(p) * inv;
+        let q = s.cross(e1);
+        let v = dir.dot(q) * inv;
+        let d = e2.dot(q) * inv;
+        hit[l] = (det.abs() >= 1e-20)
+            & (0.0..=1.0).contains(&u)
+            & !(v < 0.0 || u + v > 1.0)
+            & (d > 0.0)
+            & (d <= t_max[l]);
+        (t[l], b1[l], b2[l]) = (d, u, v);
+    }
+    (hit, t, b1, b2)
 }
 
 /// Per lane: whether triangle lane `l` of `g` is hit within `(0, t_max]`, and at what
@@ -823,7 +922,205 @@ impl SmallChunkTable {
                 g.e2[a][l] = c.e2[a];
             }
         }
-        Some(SmallChunkTable { groups })
+        Some(SmallChunkTable {
+            groups,
+            len: chunk.tris.len(),
+        })
+    }
+
+    /// Triangle `i`'s corner 0 and edges.
+    #[cfg(not(all(target_arch = "x86_64", target_feature = "avx2")))]
+    #[inline(always)]
+    fn triangle(&self, i: usize) -> (Vec3, Vec3, Vec3) {
+        let (g, l) = (&self.groups[i / LANES], i % LANES);
+        let at = |v: &[[f32; LANES]; 3]| Vec3::new(v[0][l], v[1][l], v[2][l]);
+        (at(&g.p0), at(&g.e1), at(&g.e2))
+    }
+
+    /// [`SmallChunkTable::closest_hit`] for each ray of `rays` at once: one triangle at a
+    /// time against all of them, so choosing the closest is a per-lane select rather than a
+    /// branch per triangle. The same hits, ties included, as one ray at a time.
+    #[cfg(not(all(target_arch = "x86_64", target_feature = "avx2")))]
+    pub fn closest_hits(&self, rays: &RayLanes) -> [Option<Hit>; RAY_LANES] {
+        let mut found = [false; LANES];
+        let mut best_t = rays.t_max;
+        let (mut tri, mut best_b1, mut best_b2) = ([0u32; LANES], [0.0; LANES], [0.0; LANES]);
+        for i in 0..self.len {
+            let (p0, e1, e2) = self.triangle(i);
+            let (hit, t, b1, b2) = intersect_rays(p0, e1, e2, rays, &best_t);
+            for l in 0..LANES {
+                // Within `t_max` for a lane's first hit, strictly closer after it: the first
+                // triangle in chunk order wins a tie.
+                let take = hit[l] & (!found[l] | (t[l] < best_t[l]));
+                found[l] |= take;
+                best_t[l] = if take { t[l] } else { best_t[l] };
+                tri[l] = if take { i as u32 } else { tri[l] };
+                best_b1[l] = if take { b1[l] } else { best_b1[l] };
+                best_b2[l] = if take { b2[l] } else { best_b2[l] };
+            }
+        }
+        std::array::from_fn(|l| {
+            found[l].then_some(Hit {
+                t: best_t[l],
+                tri: tri[l],
+                b1: best_b1[l],
+                b2: best_b2[l],
+            })
+        })
+    }
+
+    /// [`SmallChunkTable::any_hit`] for each ray of `rays` at once (`false` for the lanes
+    /// past them), ending when every ray is occluded.
+    #[cfg(not(all(target_arch = "x86_64", target_feature = "avx2")))]
+    pub fn any_hits(&self, rays: &RayLanes) -> [bool; RAY_LANES] {
+        let mut occluded = [false; LANES];
+        let mut done: [bool; LANES] = std::array::from_fn(|l| !rays.live[l]);
+        for i in 0..self.len {
+            let (p0, e1, e2) = self.triangle(i);
+            let (hit, t, _, _) = intersect_rays(p0, e1, e2, rays, &rays.t_max);
+            for l in 0..LANES {
+                occluded[l] |= hit[l] & (t[l] < rays.t_max[l]);
+                done[l] |= occluded[l];
+            }
+            if i % LANES == LANES - 1 && done.iter().all(|&d| d) {
+                break;
+            }
+        }
+        occluded
+    }
+
+    /// [`SmallChunkTable::closest_hits`] with AVX2: [`intersect_rays`]' operations, one
+    /// ray per lane of each vector.
+    #[cfg(all(target_arch = "x86_64", target_feature = "avx2"))]
+    pub fn closest_hits(&self, rays: &RayLanes) -> [Option<Hit>; RAY_LANES] {
+        use std::arch::x86_64::*;
+        // SAFETY: AVX2 is enabled at compile time; every load and store is of a whole
+        // 32-byte lane array.
+        unsafe {
+            let r = RayRegs::load(rays);
+            let (mut found, mut best_t) = (_mm256_setzero_ps(), r.t_max);
+            let (mut tri, mut b1, mut b2) = (
+                _mm256_setzero_ps(),
+                _mm256_setzero_ps(),
+                _mm256_setzero_ps(),
+            );
+            let all = _mm256_castsi256_ps(_mm256_set1_epi32(-1));
+            for i in 0..self.len {
+                let (hit, t, u, v) = self.intersect_avx2(i, &r, best_t);
+                // Within `t_max` for a lane's first hit, strictly closer after it: the first
+                // triangle in chunk order wins a tie.
+                let closer = _mm256_cmp_ps::<_CMP_LT_OQ>(t, best_t);
+                let take = _mm256_and_ps(hit, _mm256_or_ps(closer, _mm256_xor_ps(found, all)));
+                found = _mm256_or_ps(found, take);
+                best_t = _mm256_blendv_ps(best_t, t, take);
+                let index = _mm256_castsi256_ps(_mm256_set1_epi32(i as i32));
+                tri = _mm256_blendv_ps(tri, index, take);
+                b1 = _mm256_blendv_ps(b1, u, take);
+                b2 = _mm256_blendv_ps(b2, v, take);
+            }
+            let mut lanes = [[0.0f32; LANES]; 4];
+            for (dst, v) in lanes.iter_mut().zip([best_t, tri, b1, b2]) {
+                _mm256_storeu_ps(dst.as_mut_ptr(), v);
+            }
+            let found = _mm256_movemask_ps(found);
+            std::array::from_fn(|l| {
+                (found & (1 << l) != 0).then(|| Hit {
+                    t: lanes[0][l],
+                    tri: lanes[1][l].to_bits(),
+                    b1: lanes[2][l],
+                    b2: lanes[3][l],
+                })
+            })
+        }
+    }
+
+    /// [`SmallChunkTable::any_hits`] with AVX2.
+    #[cfg(all(target_arch = "x86_64", target_feature = "avx2"))]
+    pub fn any_hits(&self, rays: &RayLanes) -> [bool; RAY_LANES] {
+        use std::arch::x86_64::*;
+        // SAFETY: as in `closest_hits`.
+        unsafe {
+            let r = RayRegs::load(rays);
+            let mut occluded = _mm256_setzero_ps();
+            let idle = !rays
+                .live
+                .iter()
+                .enumerate()
+                .fold(0, |m, (l, &on)| m | (i32::from(on) << l))
+                & 0xff;
+            for i in 0..self.len {
+                let (hit, t, _, _) = self.intersect_avx2(i, &r, r.t_max);
+                let short = _mm256_cmp_ps::<_CMP_LT_OQ>(t, r.t_max);
+                occluded = _mm256_or_ps(occluded, _mm256_and_ps(hit, short));
+                if i % LANES == LANES - 1 && (_mm256_movemask_ps(occluded) | idle) == 0xff {
+                    break;
+                }
+            }
+            let occluded = _mm256_movemask_ps(occluded);
+            std::array::from_fn(|l| occluded & (1 << l) != 0)
+        }
+    }
+
+    /// Triangle `i` against every lane of `r`: [`intersect_rays`] with AVX2 (the same
+    /// operations in the same order, and the same answers for NaN). Returns the hit mask and
+    /// `(t, b1, b2)`.
+    #[cfg(all(target_arch = "x86_64", target_feature = "avx2"))]
+    #[inline(always)]
+    unsafe fn intersect_avx2(
+        &self,
+        i: usize,
+        r: &RayRegs,
+        t_max: std::arch::x86_64::__m256,
+    ) -> (
+        std::arch::x86_64::__m256,
+        std::arch::x86_64::__m256,
+        std::arch::x86_64::__m256,
+        std::arch::x86_64::__m256,
+    ) {
+        use std::arch::x86_64::*;
+        let (g, l) = (&self.groups[i / LANES], i % LANES);
+        let at = |v: &[[f32; LANES]; 3]| [0, 1, 2].map(|a| _mm256_broadcast_ss(&v[a][l]));
+        let ([p0x, p0y, p0z], [e1x, e1y, e1z], [e2x, e2y, e2z]) = (at(&g.p0), at(&g.e1), at(&g.e2));
+        let (mul, add, sub) = (_mm256_mul_ps, _mm256_add_ps, _mm256_sub_ps);
+        let (dx, dy, dz) = (r.dir[0], r.dir[1], r.dir[2]);
+        // p = dir x e2
+        let px = sub(mul(dy, e2z), mul(e2y, dz));
+        let py = sub(mul(dz, e2x), mul(e2z, dx));
+        let pz = sub(mul(dx, e2y), mul(e2x, dy));
+        let det = add(add(mul(e1x, px), mul(e1y, py)), mul(e1z, pz));
+        let inv = _mm256_div_ps(_mm256_set1_ps(1.0), det);
+        let (sx, sy, sz) = (sub(r.org[0], p0x), sub(r.org[1], p0y), sub(r.org[2], p0z));
+        let u = mul(add(add(mul(sx, px), mul(sy, py)), mul(sz, pz)), inv);
+        // q = s x e1
+        let qx = sub(mul(sy, e1z), mul(e1y, sz));
+        let qy = sub(mul(sz, e1x), mul(e1z, sx));
+        let qz = sub(mul(sx, e1y), mul(e1x, sy));
+        let v = mul(add(add(mul(dx, qx), mul(dy, qy)), mul(dz, qz)), inv);
+        let d = mul(add(add(mul(e2x, qx), mul(e2y, qy)), mul(e2z, qz)), inv);
+        let abs = _mm256_andnot_ps(_mm256_set1_ps(-0.0), det);
+        let (zero, one) = (_mm256_setzero_ps(), _mm256_set1_ps(1.0));
+        let and = _mm256_and_ps;
+        let hit = and(
+            and(
+                and(
+                    _mm256_cmp_ps::<_CMP_GE_OQ>(abs, _mm256_set1_ps(1e-20)),
+                    and(
+                        _mm256_cmp_ps::<_CMP_GE_OQ>(u, zero),
+                        _mm256_cmp_ps::<_CMP_LE_OQ>(u, one),
+                    ),
+                ),
+                // `!(v < 0.0 || u + v > 1.0)`: true for NaN, as in the scalar test.
+                and(
+                    _mm256_cmp_ps::<_CMP_NLT_UQ>(v, zero),
+                    _mm256_cmp_ps::<_CMP_NGT_UQ>(add(u, v), one),
+                ),
+            ),
+            and(
+                _mm256_cmp_ps::<_CMP_GT_OQ>(d, zero),
+                _mm256_cmp_ps::<_CMP_LE_OQ>(d, t_max),
+            ),
+        );
+        (hit, d, u, v)
     }
 
     /// The closest hit with `0 < t <= t_max`, the first triangle in chunk order on a tie.
@@ -1156,6 +1453,41 @@ impl GeometryChunk<'_> {
 }
 
 impl GeometryChunk<'_> {
+    /// [`GeometryChunk::closest_hit`] for each `(ray, t_max)` of `rays` (at most
+    /// [`RAY_LANES`]), in order: through a small chunk's table all at once, otherwise one at
+    /// a time. The same answers either way.
+    pub fn closest_hits(&self, rays: &[(Ray, f32)]) -> [Option<Hit>; RAY_LANES] {
+        if let Some(table) = self.table {
+            let lanes = RayLanes::of(
+                rays.iter()
+                    .map(|(r, t)| (Vec3::from(r.org), Vec3::from(r.dir), *t)),
+            );
+            return table.closest_hits(&lanes);
+        }
+        let mut hits = [None; RAY_LANES];
+        for ((ray, t_max), hit) in rays.iter().zip(&mut hits) {
+            *hit = self.closest_hit(ray, *t_max);
+        }
+        hits
+    }
+
+    /// [`GeometryChunk::any_hit`] for each `(ray, t_max)` of `rays` (at most [`RAY_LANES`]),
+    /// as [`GeometryChunk::closest_hits`] does it.
+    pub fn any_hits(&self, rays: &[(Ray, f32)]) -> [bool; RAY_LANES] {
+        if let Some(table) = self.table {
+            let lanes = RayLanes::of(
+                rays.iter()
+                    .map(|(r, t)| (Vec3::from(r.org), Vec3::from(r.dir), *t)),
+            );
+            return table.any_hits(&lanes);
+        }
+        let mut hits = [false; RAY_LANES];
+        for ((ray, t_max), hit) in rays.iter().zip(&mut hits) {
+            *hit = self.any_hit(ray, *t_max);
+        }
+        hits
+    }
+
     /// The closest triangle hit with `0 < t <= t_max`. Ties keep the first triangle in
     /// traversal order, which is fixed by the chunk, so the answer is deterministic.
     pub fn closest_hit(&self, ray: &Ray, t_max: f32) -> Option<Hit> {
@@ -1663,6 +1995,7 @@ mod tests {
             );
             let g = GeometryChunk::parse(&payload).unwrap();
             let table = SmallChunkTable::of(&g).expect("a small chunk");
+            let mut batch = Vec::new();
             for i in 0..800 {
                 let org = Vec3::new(3.0 * u() - 1.0, 3.0 * u() - 1.0, 3.0 * u() - 1.0);
                 let dir = (Vec3::new(u(), u(), u()) - org).normalize();
@@ -1672,6 +2005,18 @@ mod tests {
                 let short = want.is_some_and(|w| w.t < t_max);
                 assert_eq!(table.any_hit(org, dir, t_max), short, "{count}: ray {i}");
                 hits += usize::from(want.is_some());
+                batch.push((org, dir, t_max, want, short));
+                // Batches of 1 to 8 rays: each lane finds what its ray finds alone.
+                if batch.len() == 1 + i % RAY_LANES {
+                    let lanes = RayLanes::of(batch.iter().map(|b| (b.0, b.1, b.2)));
+                    let (found, occluded) = (table.closest_hits(&lanes), table.any_hits(&lanes));
+                    for l in 0..RAY_LANES {
+                        let (want, short) = batch.get(l).map_or((None, false), |b| (b.3, b.4));
+                        assert_eq!(found[l], want, "{count}: ray {i}, lane {l}");
+                        assert_eq!(occluded[l], short, "{count}: ray {i}, lane {l}");
+                    }
+                    batch.clear();
+                }
             }
         }
         assert!(hits > 1000, "{hits} hits");

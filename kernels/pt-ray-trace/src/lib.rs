@@ -16,7 +16,7 @@
 use outcore_kernel_api::{
     export_kernel, GpuKernel, InitContext, Items, Kernel, KernelSpec, Outputs, Preference, Task,
 };
-use pt_common::geometry::CheckedChunks;
+use pt_common::geometry::{CheckedChunks, RAY_LANES};
 use pt_common::integrator::{escaped, make_hit};
 use pt_common::items::{ControlMsg, HitItem, Ray, RayItem};
 use pt_common::scene::{parse_config, Scene};
@@ -87,25 +87,37 @@ impl Kernel for RayTrace {
             return Ok(());
         };
         let chunk = self.checked.view(chunk_id, task.static_data)?;
-        for item in rays {
-            let t1 = self.partition.exit(chunk_id, &item.ray)?;
-            match chunk.closest_hit(&item.ray, t1.min(item.ray.t_max)) {
-                Some(hit) => out.push(0, &make_hit(item, &chunk, &hit))?,
-                // The queue filter finds the next chunk (or none, and the ray escapes); a
-                // ray that left the partition's bounds escapes now.
-                None if t1 < item.ray.t_max && !self.partition.leaves_scene_at(&item.ray, t1) => {
-                    out.push(
-                        1,
-                        &RayItem {
-                            ray: Ray {
-                                t_enter: t1,
-                                ..item.ray
+        // Rays go to the chunk's search a few at a time: a small chunk's table tests each
+        // triangle against all of them at once.
+        for block in rays.chunks(RAY_LANES) {
+            let mut search = [(Ray::default(), 0.0); RAY_LANES];
+            let mut exits = [0.0; RAY_LANES];
+            for ((item, s), exit) in block.iter().zip(&mut search).zip(&mut exits) {
+                *exit = self.partition.exit(chunk_id, &item.ray)?;
+                *s = (item.ray, exit.min(item.ray.t_max));
+            }
+            let hits = chunk.closest_hits(&search[..block.len()]);
+            for ((item, hit), t1) in block.iter().zip(hits).zip(exits) {
+                match hit {
+                    Some(hit) => out.push(0, &make_hit(item, &chunk, &hit))?,
+                    // The queue filter finds the next chunk (or none, and the ray escapes);
+                    // a ray that left the partition's bounds escapes now.
+                    None if t1 < item.ray.t_max
+                        && !self.partition.leaves_scene_at(&item.ray, t1) =>
+                    {
+                        out.push(
+                            1,
+                            &RayItem {
+                                ray: Ray {
+                                    t_enter: t1,
+                                    ..item.ray
+                                },
+                                ..*item
                             },
-                            ..*item
-                        },
-                    )?
+                        )?
+                    }
+                    None => out.push(2, &escaped(item))?,
                 }
-                None => out.push(2, &escaped(item))?,
             }
         }
         Ok(())

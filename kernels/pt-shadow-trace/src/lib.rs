@@ -10,7 +10,7 @@
 use outcore_kernel_api::{
     export_kernel, GpuKernel, InitContext, Items, Kernel, KernelSpec, Outputs, Preference, Task,
 };
-use pt_common::geometry::CheckedChunks;
+use pt_common::geometry::{CheckedChunks, RAY_LANES};
 use pt_common::integrator::shadow_result;
 use pt_common::items::{ControlMsg, Ray, ShadowItem};
 use pt_common::scene::{parse_config, Scene};
@@ -67,26 +67,34 @@ impl Kernel for ShadowTrace {
             return Ok(());
         };
         let chunk = self.checked.view(chunk_id, task.static_data)?;
-        for s in segments {
-            let t1 = self.partition.exit(chunk_id, &s.ray)?;
-            if chunk.any_hit(&s.ray, t1.min(s.ray.t_max)) {
-                out.push(0, &shadow_result(s, true))?;
-                continue;
+        // Segments go to the chunk's search a few at a time, as in the ray-tracing kernel.
+        for block in segments.chunks(RAY_LANES) {
+            let mut search = [(Ray::default(), 0.0); RAY_LANES];
+            let mut exits = [0.0; RAY_LANES];
+            for ((s, q), exit) in block.iter().zip(&mut search).zip(&mut exits) {
+                *exit = self.partition.exit(chunk_id, &s.ray)?;
+                *q = (s.ray, exit.min(s.ray.t_max));
             }
-            // The queue filter finds the next chunk (or none, and the segment is clear).
-            if t1 < s.ray.t_max {
-                out.push(
-                    1,
-                    &ShadowItem {
-                        ray: Ray {
-                            t_enter: t1,
-                            ..s.ray
+            let occluded = chunk.any_hits(&search[..block.len()]);
+            for ((s, occluded), t1) in block.iter().zip(occluded).zip(exits) {
+                if occluded {
+                    out.push(0, &shadow_result(s, true))?;
+                } else if t1 < s.ray.t_max {
+                    // The queue filter finds the next chunk (or none, and the segment is
+                    // clear).
+                    out.push(
+                        1,
+                        &ShadowItem {
+                            ray: Ray {
+                                t_enter: t1,
+                                ..s.ray
+                            },
+                            ..*s
                         },
-                        ..*s
-                    },
-                )?;
-            } else {
-                out.push(0, &shadow_result(s, false))?;
+                    )?;
+                } else {
+                    out.push(0, &shadow_result(s, false))?;
+                }
             }
         }
         Ok(())
