@@ -13,10 +13,12 @@ use crate::bsdf::{Bsdf, Frame};
 use crate::camera::Camera;
 use crate::geometry::{GeometryChunk, Hit, ATTR_NORMALS, ATTR_UV};
 use crate::items::*;
-use crate::lights::LightTable;
-use crate::rng::{uniform, Purpose};
+use crate::lanes::{F8, LANES, U8, V8};
+use crate::lights::{LightTable, LightTri};
+use crate::rng::{uniform, uniform8, Purpose};
 use crate::scene::Material;
 use glam::{Vec2, Vec3};
+use std::f32::consts::{FRAC_1_PI, PI};
 
 /// Settings every shading stage shares.
 #[derive(Clone, Debug)]
@@ -249,6 +251,100 @@ pub fn shade(h: &HitItem, s: &Shading) -> Result<ControlMsg, String> {
     Ok(msg)
 }
 
+/// [`shade`] for up to [`LANES`] hits at once, in order: hits on Lambertian surfaces that
+/// do not emit, short of the depth cap, eight lanes wide; the others one at a time. Each
+/// lane does [`shade`]'s float operations in its order (the sine and cosine lane by lane,
+/// by the same library calls), so the messages are the same bits.
+pub fn shade_lanes(hits: &[HitItem], s: &Shading) -> Result<[ControlMsg; LANES], String> {
+    assert!(hits.len() <= LANES, "at most {LANES} hits at once");
+    let mut out = [ControlMsg::default(); LANES];
+    let mut wide = [false; LANES];
+    let mut albedo = [Vec3::ZERO; LANES];
+    for (l, h) in hits.iter().enumerate() {
+        let m = material(s, h)?;
+        wide[l] = m.reflects() && !m.is_glossy() && !m.is_emissive() && h.path.depth < s.max_depth;
+        albedo[l] = if h.flags & HIT_ALBEDO_SET != 0 {
+            Vec3::from(h.albedo)
+        } else {
+            Vec3::from(m.kd)
+        };
+    }
+    if wide.iter().filter(|&&w| w).count() < 2 {
+        for (h, o) in hits.iter().zip(&mut out) {
+            *o = shade(h, s)?;
+        }
+        return Ok(out);
+    }
+    // Lanes past the hits repeat the last one; their results are dropped.
+    let h = |l: usize| &hits[l.min(hits.len() - 1)];
+    let v = |f: fn(&HitItem) -> [f32; 3]| V8::from_fn(|l| Vec3::from(f(h(l))));
+    let dir = v(|h| h.ray.dir);
+    let wo = -dir;
+    let zero = F8::splat(0.0);
+    // bsdf_at, as in `sample_light_lanes`.
+    let (ng0, ns0) = (v(|h| h.ng), v(|h| h.ns));
+    let flip = ng0.dot(wo).lt(zero);
+    let ng = flip.select3(-ng0, ng0);
+    let ns = flip.select3(-ns0, ns0);
+    let ns = ns.dot(wo).le(zero).select3(ng, ns);
+    let tangent = v(|h| h.tangent);
+    let t = tangent - ns * ns.dot(tangent);
+    let frame_ok = t.length_squared().gt(F8::splat(1e-12));
+    let (ft, fn_) = (t.normalize(), ns);
+    let fb = fn_.cross(ft);
+    let wo_l = V8 {
+        x: wo.dot(ft),
+        y: wo.dot(fb),
+        z: wo.dot(fn_),
+    };
+    let path = |f: fn(&PathState) -> u32| U8::from_fn(|l| f(&h(l).path));
+    let (pixel, sample, depth) = (path(|p| p.pixel), path(|p| p.sample), path(|p| p.depth));
+    let u1 = uniform8(s.seed, pixel, sample, depth, Purpose::BsdfU);
+    let u2 = uniform8(s.seed, pixel, sample, depth, Purpose::BsdfV);
+    // Lambert's sample: a cosine-weighted direction.
+    let r = u1.sqrt();
+    let phi = (2.0 * PI) * u2;
+    let (cos, sin) = (
+        F8::from_fn(|l| phi.0[l].cos()),
+        F8::from_fn(|l| phi.0[l].sin()),
+    );
+    let local = V8 {
+        x: r * cos,
+        y: r * sin,
+        z: (1.0 - u1).max(zero).sqrt(),
+    };
+    let sampled = !wo_l.z.le(zero) & !local.z.le(zero);
+    let pdf = local.z * FRAC_1_PI;
+    let wi = (ft * local.x + fb * local.y + fn_ * local.z).normalize();
+    let continues = sampled & !wi.dot(ng).le(zero);
+    let p = v(|h| h.ray.org) + dir * F8::from_fn(|l| h(l).ray.t_max);
+    let n = ng.dot(wi).lt(zero).select3(-ng, ng);
+    let org = p + n * (1e-4 * (1.0 + p.abs().max_element()));
+    let throughput = v(|h| h.path.throughput) * V8::from_fn(|l| albedo[l]);
+    for (l, (h, o)) in hits.iter().zip(&mut out).enumerate() {
+        if !wide[l] || !frame_ok.at(l) {
+            *o = shade(h, s)?;
+            continue;
+        }
+        o.kind = MSG_SHADED;
+        o.flags = MSG_LIGHT_REQUESTED;
+        o.next.path = h.path;
+        if continues.at(l) {
+            o.flags |= MSG_CONTINUE;
+            o.next.ray = Ray {
+                org: org.at(l).into(),
+                t_enter: 0.0,
+                dir: wi.at(l).into(),
+                t_max: f32::INFINITY,
+            };
+            o.next.path.depth = h.path.depth + 1;
+            o.next.path.throughput = throughput.at(l).into();
+            o.next.path.bsdf_pdf = pdf.0[l];
+        }
+    }
+    Ok(out)
+}
+
 /// Samples a point on a light for a hit: a shadow ray carrying its MIS-weighted contribution,
 /// or an occluded message when the sample faces away or carries nothing.
 pub fn sample_light(
@@ -314,6 +410,125 @@ pub fn sample_light(
     }))
 }
 
+/// [`sample_light`] for up to [`LANES`] hits at once, in order: the Lambertian ones (the
+/// common case) eight lanes wide, the others one at a time. Each lane does
+/// [`sample_light`]'s float operations in its order, so the results are the same bits.
+pub fn sample_light_lanes(
+    hits: &[HitItem],
+    table: &LightTable<'_>,
+    s: &Shading,
+) -> Result<[Result<ShadowItem, ControlMsg>; LANES], String> {
+    assert!(hits.len() <= LANES, "at most {LANES} hits at once");
+    let mut out = [Err(ControlMsg::default()); LANES];
+    let mut wide = [false; LANES];
+    let mut albedo = [Vec3::ZERO; LANES];
+    for (l, h) in hits.iter().enumerate() {
+        let m = material(s, h)?;
+        wide[l] = m.reflects() && !m.is_glossy();
+        albedo[l] = if h.flags & HIT_ALBEDO_SET != 0 {
+            Vec3::from(h.albedo)
+        } else {
+            Vec3::from(m.kd)
+        };
+    }
+    if table.lights.is_empty() || wide.iter().filter(|&&w| w).count() < 2 {
+        for (h, o) in hits.iter().zip(&mut out) {
+            *o = sample_light(h, table, s)?;
+        }
+        return Ok(out);
+    }
+    // Lanes past the hits repeat the last one; their results are dropped.
+    let h = |l: usize| &hits[l.min(hits.len() - 1)];
+    let v = |f: fn(&HitItem) -> [f32; 3]| V8::from_fn(|l| Vec3::from(f(h(l))));
+    let dir = v(|h| h.ray.dir);
+    let wo = -dir;
+    // bsdf_at: the side the ray came from, and the shading frame.
+    let (ng0, ns0) = (v(|h| h.ng), v(|h| h.ns));
+    let flip = ng0.dot(wo).lt(F8::splat(0.0));
+    let ng = flip.select3(-ng0, ng0);
+    let ns = flip.select3(-ns0, ns0);
+    let ns = ns.dot(wo).le(F8::splat(0.0)).select3(ng, ns);
+    let tangent = v(|h| h.tangent);
+    let t = tangent - ns * ns.dot(tangent);
+    // A tangent along the normal takes `Frame::new`'s other branch: such lanes go one at a
+    // time.
+    let frame_ok = t.length_squared().gt(F8::splat(1e-12));
+    let frame = (t.normalize(), ns.cross(t.normalize()), ns);
+    let to_local = |w: V8| V8 {
+        x: w.dot(frame.0),
+        y: w.dot(frame.1),
+        z: w.dot(frame.2),
+    };
+    let albedo = V8::from_fn(|l| albedo[l]);
+    let path = |f: fn(&PathState) -> u32| U8::from_fn(|l| f(&h(l).path));
+    let (pixel, sample, depth) = (path(|p| p.pixel), path(|p| p.sample), path(|p| p.depth));
+    let u_pick = uniform8(s.seed, pixel, sample, depth, Purpose::LightSelect);
+    let first = &table.lights[0];
+    let mut picked = [first; LANES];
+    for (l, p) in picked.iter_mut().enumerate() {
+        *p = table.pick(u_pick.0[l]).unwrap_or(first);
+    }
+    let lv = |f: fn(&LightTri) -> [f32; 3]| V8::from_fn(|l| Vec3::from(f(picked[l])));
+    let lf = |f: fn(&LightTri) -> f32| F8::from_fn(|l| f(picked[l]));
+    let u = uniform8(s.seed, pixel, sample, depth, Purpose::LightU);
+    let w = uniform8(s.seed, pixel, sample, depth, Purpose::LightV);
+    let su = u.sqrt();
+    let (b1, b2) = (su * (1.0 - w), su * w);
+    let (e1, e2) = (lv(|l| l.e1), lv(|l| l.e2));
+    let on_light = lv(|l| l.p0) + e1 * b1 + e2 * b2;
+    let p = v(|h| h.ray.org) + dir * F8::from_fn(|l| h(l).ray.t_max);
+    let to_light = on_light - p;
+    let dist2 = to_light.length_squared();
+    let area = lf(|l| l.area);
+    let zero = F8::splat(0.0);
+    let mut dark = dist2.le(zero) | area.le(zero);
+    let wi = to_light / dist2.sqrt();
+    let cos_light = e1.cross(e2).normalize_or_zero().dot(-wi);
+    dark = dark | cos_light.le(zero) | wi.dot(ng).le(zero);
+    let (wo_l, wi_l) = (to_local(wo), to_local(wi));
+    // Lambert's eval and pdf.
+    let below = wo_l.z.le(zero) | wi_l.z.le(zero);
+    let f = below.select3(V8::splat(Vec3::ZERO), albedo * (FRAC_1_PI * wi_l.z));
+    dark = dark | f.is_zero();
+    let bsdf_pdf = below.select(zero, wi_l.z * FRAC_1_PI);
+    let light_pdf = lf(|l| l.pmf) / area * dist2 / cos_light;
+    let (a2, b2) = (light_pdf * light_pdf, bsdf_pdf * bsdf_pdf);
+    let weight = (a2 + b2).gt(zero).select(a2 / (a2 + b2), zero);
+    let throughput = V8::from_fn(|l| Vec3::from(h(l).path.throughput));
+    let contribution = throughput * f * lv(|l| l.le) * (weight / light_pdf);
+    // offset_origin
+    let n = ng.dot(wi).lt(zero).select3(-ng, ng);
+    let org = p + n * (1e-4 * (1.0 + p.abs().max_element()));
+    let t_max = (on_light - org).length() * (1.0 - 1e-3);
+    for (l, (h, o)) in hits.iter().zip(&mut out).enumerate() {
+        *o = if !wide[l] || !frame_ok.at(l) {
+            sample_light(h, table, s)?
+        } else if dark.at(l) {
+            let mut occluded = ControlMsg {
+                kind: MSG_OCCLUDED,
+                ..Default::default()
+            };
+            occluded.next.path = h.path;
+            Err(occluded)
+        } else {
+            Ok(ShadowItem {
+                ray: Ray {
+                    org: org.at(l).into(),
+                    t_enter: 0.0,
+                    dir: wi.at(l).into(),
+                    t_max: t_max.0[l],
+                },
+                contribution: contribution.at(l).into(),
+                pixel: h.path.pixel,
+                sample: h.path.sample,
+                depth: h.path.depth,
+                reserved: [0; 2],
+            })
+        };
+    }
+    Ok(out)
+}
+
 /// Control's decision on a shaded path: the next ray after Russian roulette, or `None` when
 /// the path ends.
 pub fn continue_path(msg: &ControlMsg, max_depth: u32, seed: u32) -> Option<RayItem> {
@@ -363,4 +578,169 @@ pub fn shadow_result(s: &ShadowItem, occluded: bool) -> ControlMsg {
     msg.next.path.sample = s.sample;
     msg.next.path.depth = s.depth;
     msg
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::lights::encode;
+    use crate::rng::pcg;
+
+    fn material(kd: [f32; 3], ks: [f32; 3], ke: [f32; 3]) -> Material {
+        Material {
+            name: String::new(),
+            kd,
+            ks,
+            nu: 20.0,
+            nv: 40.0,
+            ke,
+            texture: None,
+            light_pdf_area: if ke[0] > 0.0 { 0.25 } else { 0.0 },
+        }
+    }
+
+    /// Lambertian, glossy, black and emitting surfaces (materials 0 to 4).
+    fn shading() -> Shading {
+        Shading {
+            materials: vec![
+                material([0.7, 0.6, 0.5], [0.0; 3], [0.0; 3]),
+                material([0.2, 0.8, 0.1], [0.0; 3], [0.0; 3]),
+                material([0.3, 0.3, 0.3], [0.4, 0.4, 0.4], [0.0; 3]),
+                material([0.0; 3], [0.0; 3], [0.0; 3]),
+                material([0.5; 3], [0.0; 3], [4.0, 4.0, 3.0]),
+            ],
+            max_depth: 8,
+            seed: 3,
+        }
+    }
+
+    /// `n` hits of batch `round`: random geometry and materials, albedo from a texture on
+    /// some, shading normals and tangents along the geometric normal on others, depths up to
+    /// the cap.
+    fn hits(u: &mut impl FnMut() -> f32, round: usize, n: usize, materials: u32) -> Vec<HitItem> {
+        (0..n)
+            .map(|i| {
+                let mut v = || Vec3::new(4.0 * u() - 2.0, 4.0 * u() - 2.0, 4.0 * u() - 2.0);
+                let ng = v().normalize();
+                let ns = if i % 3 == 0 {
+                    ng
+                } else {
+                    (ng + 0.3 * v()).normalize()
+                };
+                let tangent = if round.is_multiple_of(17) {
+                    ns
+                } else {
+                    v().normalize()
+                };
+                let mut h = HitItem {
+                    ray: Ray {
+                        org: v().into(),
+                        t_enter: 0.0,
+                        dir: v().normalize().into(),
+                        t_max: 2.0 * u(),
+                    },
+                    ng: ng.into(),
+                    ns: ns.into(),
+                    tangent: tangent.into(),
+                    material: (u() * materials as f32) as u32 % materials,
+                    ..Default::default()
+                };
+                h.path.pixel = (u() * 1e6) as u32;
+                h.path.sample = round as u32;
+                h.path.depth = 1 + (i + round) as u32 % 8;
+                h.path.throughput = [u(), u(), u()];
+                h.path.bsdf_pdf = if i % 2 == 0 { u() } else { 0.0 };
+                if i % 4 == 1 {
+                    h.flags = HIT_ALBEDO_SET;
+                    h.albedo = [u(), u(), u()];
+                }
+                h
+            })
+            .collect()
+    }
+
+    fn uniforms(seed: u32) -> impl FnMut() -> f32 {
+        let mut state = seed;
+        move || {
+            state = pcg(state);
+            (state >> 8) as f32 / 16_777_216.0
+        }
+    }
+
+    /// Eight hits at a time give the bits one at a time gives, in batches of 1 to 8.
+    #[test]
+    fn eight_light_samples_at_once_are_the_one_at_a_time_samples() {
+        let mut u = uniforms(11);
+        let (payload, _) = encode(&[
+            (
+                [0.0, 2.0, 0.0],
+                [1.0, 0.0, 0.0],
+                [0.0, 0.0, 1.0],
+                [5.0, 5.0, 4.0],
+            ),
+            (
+                [-1.0, 1.9, -1.0],
+                [0.0, 0.0, 0.5],
+                [0.5, 0.0, 0.0],
+                [1.0, 2.0, 3.0],
+            ),
+            (
+                [2.0, 0.0, 0.0],
+                [0.0, 1.0, 0.0],
+                [0.0, 0.0, 1.0],
+                [0.5, 0.5, 0.5],
+            ),
+        ]);
+        let table = LightTable::parse(&payload).unwrap();
+        let s = shading();
+        let (mut lit, mut wide_dark) = (0, 0);
+        for round in 0..400 {
+            let hits = hits(&mut u, round, 1 + round % LANES, 4);
+            let wide = sample_light_lanes(&hits, &table, &s).unwrap();
+            for (l, h) in hits.iter().enumerate() {
+                match (sample_light(h, &table, &s).unwrap(), wide[l]) {
+                    (Ok(a), Ok(b)) => {
+                        assert_eq!(
+                            bytemuck::bytes_of(&a),
+                            bytemuck::bytes_of(&b),
+                            "{round}/{l}"
+                        );
+                        lit += 1;
+                    }
+                    (Err(a), Err(b)) => {
+                        assert_eq!(
+                            bytemuck::bytes_of(&a),
+                            bytemuck::bytes_of(&b),
+                            "{round}/{l}"
+                        );
+                        wide_dark += usize::from(h.material < 2);
+                    }
+                    (a, b) => panic!("{round}/{l}: one at a time {a:?}, eight {b:?}"),
+                }
+            }
+        }
+        assert!(lit > 300 && wide_dark > 300, "{lit} lit, {wide_dark} dark");
+    }
+
+    /// As for light samples: shading eight hits at a time gives the same messages.
+    #[test]
+    fn eight_hits_shaded_at_once_are_the_one_at_a_time_messages() {
+        let mut u = uniforms(29);
+        let s = shading();
+        let mut continued = 0;
+        for round in 0..400 {
+            let hits = hits(&mut u, round, 1 + round % LANES, 5);
+            let wide = shade_lanes(&hits, &s).unwrap();
+            for (l, h) in hits.iter().enumerate() {
+                let one = shade(h, &s).unwrap();
+                assert_eq!(
+                    bytemuck::bytes_of(&one),
+                    bytemuck::bytes_of(&wide[l]),
+                    "{round}/{l}"
+                );
+                continued += usize::from(one.flags & MSG_CONTINUE != 0 && h.material < 2);
+            }
+        }
+        assert!(continued > 300, "{continued} continued");
+    }
 }

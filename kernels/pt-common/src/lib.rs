@@ -6,6 +6,7 @@
 //! - [`geometry`], [`lights`], [`texture`]: the static-data chunk layouts and their readers;
 //! - [`toplevel`]: the top-level spatial partition and the walk from chunk to chunk;
 //! - [`wide`]: the four-wide BVH that a scene of one geometry chunk is searched through;
+//! - [`lanes`]: eight-lane vectors for stages that handle eight items at once;
 //! - [`rng`], [`camera`], [`bsdf`], [`film`]: sampling, cameras, materials, accumulation;
 //! - [`integrator`]: the stages of the path tracer as plain functions (eye rays, shading,
 //!   light sampling, path continuation), called by the kernels and by the in-core engine.
@@ -18,6 +19,7 @@ pub mod geometry;
 pub mod gpu;
 pub mod integrator;
 pub mod items;
+pub mod lanes;
 pub mod lights;
 pub mod rng;
 pub mod scene;

@@ -16,8 +16,9 @@ use outcore_kernel_api::{
     export_kernel, GpuKernel, InitContext, Items, Kernel, KernelSpec, Outputs, Preference, Task,
     NO_STATIC_DATA,
 };
-use pt_common::integrator::{sample_light, Shading};
+use pt_common::integrator::{sample_light_lanes, Shading};
 use pt_common::items::{ControlMsg, HitItem, ShadowItem, MSG_OCCLUDED};
+use pt_common::lanes::LANES;
 use pt_common::lights::LightTable;
 use pt_common::scene::{parse_config, Scene};
 use serde::Deserialize;
@@ -82,10 +83,12 @@ impl Kernel for LightSample {
             return Ok(());
         }
         let table = LightTable::parse(task.static_data)?;
-        for h in hits {
-            match sample_light(h, &table, &self.shading)? {
-                Ok(s) => out.push(0, &s)?,
-                Err(m) => out.push(1, &m)?,
+        for block in hits.chunks(LANES) {
+            for sampled in &sample_light_lanes(block, &table, &self.shading)?[..block.len()] {
+                match sampled {
+                    Ok(s) => out.push(0, s)?,
+                    Err(m) => out.push(1, m)?,
+                }
             }
         }
         Ok(())

@@ -15,8 +15,9 @@
 use outcore_kernel_api::{
     export_kernel, GpuKernel, InitContext, Kernel, KernelSpec, Outputs, Preference, Task,
 };
-use pt_common::integrator::{shade, wants_light_sample, Shading};
+use pt_common::integrator::{shade_lanes, wants_light_sample, Shading};
 use pt_common::items::{ControlMsg, HitItem};
+use pt_common::lanes::LANES;
 use pt_common::scene::{parse_config, Scene};
 use serde::Deserialize;
 
@@ -59,10 +60,13 @@ impl Kernel for Shade {
 
     fn execute(&self, task: &Task<'_>, out: &mut Outputs<'_>) -> Result<(), String> {
         let hits = task.items.cast::<HitItem>()?;
-        for h in hits {
-            out.push(0, &shade(h, &self.0)?)?;
-            if wants_light_sample(h, &self.0)? {
-                out.push(1, h)?;
+        for block in hits.chunks(LANES) {
+            let messages = shade_lanes(block, &self.0)?;
+            for (h, msg) in block.iter().zip(&messages) {
+                out.push(0, msg)?;
+                if wants_light_sample(h, &self.0)? {
+                    out.push(1, h)?;
+                }
             }
         }
         Ok(())
