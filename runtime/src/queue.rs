@@ -113,7 +113,9 @@ impl Queue {
     /// their count, and the spilled ranges still to be read into it (the caller reads them
     /// outside the engine's lock: [`crate::spill::SpillReader`]). A whole front block in RAM
     /// of `whole` to `most` items is handed over as it is; otherwise items are copied
-    /// together from the front blocks. The caller lowers `items`.
+    /// together from the front blocks, up to the next block that could go whole (which is
+    /// left for the next take rather than split, so that one small block does not make every
+    /// later take a copy). The caller lowers `items`.
     pub(crate) fn take(
         &mut self,
         pool: &Pool,
@@ -136,6 +138,11 @@ impl Queue {
         let mut reads = Vec::new();
         while out.len() < want {
             match self.blocks.front_mut() {
+                Some(Block::Ram(block, 0))
+                    if !out.is_empty() && (whole..=most).contains(&(block.len() / size)) =>
+                {
+                    break
+                }
                 Some(Block::Ram(block, offset)) => {
                     let take = (block.len() - *offset).min(want - out.len());
                     out.extend_from_slice(&block.as_slice()[*offset..*offset + take]);
@@ -172,7 +179,8 @@ impl Queue {
                 None => panic!("queue holds the counted items"),
             }
         }
-        (out, most, reads)
+        let n = out.len() / size;
+        (out, n, reads)
     }
 }
 
@@ -235,6 +243,37 @@ mod tests {
         assert_eq!(n, 5000);
         assert_ne!(b.as_slice().as_ptr(), second, "copied, not handed over");
         assert_eq!(values(&b), (5000..10_000).collect::<Vec<_>>());
+    }
+
+    /// A small front block is copied into a batch that stops short of the next block that
+    /// could go whole, which then goes whole, instead of being split (and every take after it
+    /// copied).
+    #[test]
+    fn a_copied_batch_stops_before_a_block_that_can_go_whole() {
+        let pool = Pool::new(1 << 24);
+        let mut q = Queue::default();
+        // Above MERGE_BYTES each, so not merged into the block before.
+        q.push(block(&pool, 0..5000), 5000);
+        q.push(block(&pool, 5000..13_000), 8000);
+        q.push(block(&pool, 13_000..21_000), 8000);
+        let third = match q.blocks.back() {
+            Some(Block::Ram(b, 0)) => b.as_slice().as_ptr(),
+            _ => unreachable!("pushed in RAM"),
+        };
+        // 5000 is below `whole` (6000): copied, and the batch ends there.
+        let (b, n, _) = q.take(&pool, 10_000, 6000, 4);
+        assert_eq!((n, values(&b)), (5000, (0..5000).collect::<Vec<_>>()));
+        q.items -= n as u64;
+        let (b, n, _) = q.take(&pool, 10_000, 6000, 4);
+        assert_eq!((n, values(&b)), (8000, (5000..13_000).collect::<Vec<_>>()));
+        q.items -= n as u64;
+        let (b, n, _) = q.take(&pool, 10_000, 6000, 4);
+        assert_eq!(
+            b.as_slice().as_ptr(),
+            third,
+            "the last block went whole too"
+        );
+        assert_eq!(n, 8000);
     }
 
     /// Writes what `q.spill` handed out and reports it, as the engine does.
