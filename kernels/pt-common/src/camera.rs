@@ -1,6 +1,7 @@
 //! The pinhole camera: looks at `target` with `up`, world right-handed, row 0 at the top,
 //! image not mirrored (looking down +z with +y up, world +x appears on the left).
 
+use crate::lanes::{F8, V8};
 use crate::scene;
 use glam::Vec3;
 
@@ -54,6 +55,21 @@ impl Camera {
             self.eye,
             (self.forward + self.right * sx + self.up * sy).normalize(),
         )
+    }
+}
+
+impl Camera {
+    /// The origin of every ray.
+    pub fn eye(&self) -> Vec3 {
+        self.eye
+    }
+
+    /// [`Camera::ray`] for eight image positions at once: each lane's direction, with the
+    /// same float operations in the same order (the origin is the eye for every lane).
+    pub fn ray_lanes(&self, x: F8, y: F8) -> V8 {
+        let sx = (2.0 * x / self.width as f32 - 1.0) * self.tan_half * self.aspect;
+        let sy = (1.0 - 2.0 * y / self.height as f32) * self.tan_half;
+        (V8::splat(self.forward) + V8::splat(self.right) * sx + V8::splat(self.up) * sy).normalize()
     }
 }
 

@@ -87,6 +87,47 @@ pub fn eye_rays<'a>(
     })
 }
 
+/// The camera rays of row `y` of a tile request from column `x` on, at most [`LANES`] of
+/// them (to the tile's right edge): [`eye_rays`]' rays for those pixels, computed eight
+/// lanes at once with the same float operations, so the same bits. Returns the rays and how
+/// many there are.
+pub fn eye_ray_lanes(
+    req: &TileRequest,
+    camera: &Camera,
+    seed: u32,
+    x: u32,
+    y: u32,
+) -> ([RayItem; LANES], usize) {
+    let n = (req.x0 + req.w).saturating_sub(x).min(LANES as u32) as usize;
+    let column = U8::from_fn(|l| x + l as u32);
+    let pixel = U8::from_fn(|l| y * camera.width + x + l as u32);
+    let (sample, bounce) = (U8::splat(req.sample), U8::splat(0));
+    let jx = uniform8(seed, pixel, sample, bounce, Purpose::PixelX);
+    let jy = uniform8(seed, pixel, sample, bounce, Purpose::PixelY);
+    let dir = camera.ray_lanes(column.to_f32() + jx, F8::splat(y as f32) + jy);
+    let org = camera.eye();
+    let mut rays = [RayItem::default(); LANES];
+    for (l, r) in rays.iter_mut().enumerate().take(n) {
+        *r = RayItem {
+            ray: Ray {
+                org: org.into(),
+                t_enter: 0.0,
+                dir: dir.at(l).into(),
+                t_max: f32::INFINITY,
+            },
+            path: PathState {
+                pixel: pixel.0[l],
+                sample: req.sample,
+                depth: 1,
+                flags: 0,
+                throughput: [1.0; 3],
+                bsdf_pdf: 0.0,
+            },
+        };
+    }
+    (rays, n)
+}
+
 /// The hit record of `hit` on `chunk`'s triangle for `item`.
 pub fn make_hit(item: &RayItem, chunk: &GeometryChunk<'_>, hit: &Hit) -> HitItem {
     let tri = &chunk.tris[hit.tri as usize];
@@ -664,6 +705,43 @@ mod tests {
         move || {
             state = pcg(state);
             (state >> 8) as f32 / 16_777_216.0
+        }
+    }
+
+    /// Eye rays eight at a time are [`eye_rays`]' rays, on tiles whose width is not a
+    /// multiple of eight.
+    #[test]
+    fn eye_rays_in_lanes_are_the_one_at_a_time_rays() {
+        let camera = Camera::new(&crate::scene::Camera {
+            eye: [1.0, 2.0, -5.0],
+            target: [0.5, 0.0, 0.0],
+            up: [0.0, 1.0, 0.0],
+            fov_y_deg: 50.0,
+            width: 61,
+            height: 37,
+        })
+        .unwrap();
+        for (x0, y0, w, h, sample) in [(0, 0, 61, 37, 0), (3, 5, 13, 7, 9), (60, 36, 1, 1, 2)] {
+            let req = TileRequest {
+                x0,
+                y0,
+                w,
+                h,
+                sample,
+                reserved: [0; 3],
+            };
+            let one: Vec<RayItem> = eye_rays(&req, &camera, 7).collect();
+            let mut wide = Vec::new();
+            for y in y0..y0 + h {
+                for x in (x0..x0 + w).step_by(LANES) {
+                    let (rays, n) = eye_ray_lanes(&req, &camera, 7, x, y);
+                    wide.extend_from_slice(&rays[..n]);
+                }
+            }
+            assert_eq!(
+                bytemuck::cast_slice::<_, u8>(&one),
+                bytemuck::cast_slice::<_, u8>(&wide)
+            );
         }
     }
 

@@ -446,6 +446,7 @@ mod tests {
                     assert!(same((va / dot).at(l)[k], (a[l] / dot.0[l])[k]));
                 }
                 assert!(same(max.0[l], a[l].abs().max_element()));
+                assert!(same(va.x.max(vb.x).0[l], a[l].x.max(b[l].x)));
                 assert!(same(len.0[l], a[l].length()));
                 assert_eq!(zero.at(l), a[l] == Vec3::ZERO);
                 assert_eq!(va.x.le(vb.y).at(l), a[l].x <= b[l].y);

@@ -12,8 +12,9 @@
 
 use outcore_kernel_api::{export_kernel, InitContext, Kernel, KernelSpec, Outputs, Task};
 use pt_common::camera::Camera;
-use pt_common::integrator::eye_rays;
+use pt_common::integrator::eye_ray_lanes;
 use pt_common::items::{RayItem, TileRequest};
+use pt_common::lanes::LANES;
 use pt_common::scene::{parse_config, Scene};
 use serde::Deserialize;
 
@@ -54,8 +55,13 @@ impl Kernel for EyeRays {
                     req.x0, req.y0
                 ));
             }
-            for ray in eye_rays(req, &self.camera, self.seed) {
-                out.push(0, &ray)?;
+            for y in req.y0..req.y0 + req.h {
+                for x in (req.x0..req.x0 + req.w).step_by(LANES) {
+                    let (rays, n) = eye_ray_lanes(req, &self.camera, self.seed, x, y);
+                    for ray in &rays[..n] {
+                        out.push(0, ray)?;
+                    }
+                }
             }
         }
         Ok(())
