@@ -34,6 +34,7 @@ use crossbeam_channel::{Receiver, Sender};
 use outcore_kernel_api::abi::{self, DataRef, TaskDesc};
 use outcore_kernel_api::{KernelSpec, ProcessorKind, DISCARD, NO_STATIC_DATA};
 use parking_lot::{Condvar, Mutex};
+use std::cell::Cell;
 use std::collections::BTreeMap;
 use std::sync::Arc;
 use std::time::Instant;
@@ -42,6 +43,49 @@ use std::time::Instant;
 /// Per-task costs are microseconds, per-item costs tens of nanoseconds: a block this size
 /// amortizes its task, and copying blocks together for a bigger batch would cost more.
 const WHOLE_BLOCK_BYTES: usize = 256 << 10;
+
+thread_local! {
+    /// This thread's spare buffer for a job's queue-filter answers ([`Scratch`]).
+    static QUEUE_IDS: Cell<Vec<u32>> = const { Cell::new(Vec::new()) };
+    /// This thread's spare buffer for a task's post-filter destinations.
+    static DESTINATIONS: Cell<Vec<u32>> = const { Cell::new(Vec::new()) };
+}
+
+/// Zeroed `u32`s taken from a thread's spare buffer and given back to it on drop. The
+/// per-job id and destination arrays reach megabytes, which the allocator maps fresh (see
+/// `main.rs`) and the system zeroes page by page on every job; a kept buffer is only cleared.
+struct Scratch {
+    key: &'static std::thread::LocalKey<Cell<Vec<u32>>>,
+    buf: Vec<u32>,
+}
+
+impl Scratch {
+    fn zeroed(key: &'static std::thread::LocalKey<Cell<Vec<u32>>>, len: usize) -> Scratch {
+        let mut buf = key.take();
+        buf.clear();
+        buf.resize(len, 0);
+        Scratch { key, buf }
+    }
+}
+
+impl std::ops::Deref for Scratch {
+    type Target = [u32];
+    fn deref(&self) -> &[u32] {
+        &self.buf
+    }
+}
+
+impl std::ops::DerefMut for Scratch {
+    fn deref_mut(&mut self) -> &mut [u32] {
+        &mut self.buf
+    }
+}
+
+impl Drop for Scratch {
+    fn drop(&mut self) {
+        self.key.set(std::mem::take(&mut self.buf));
+    }
+}
 
 /// The fewest bytes a queue must have behind its front block to be spilled while the
 /// transient pool is within its capacity ([`spill_floor`]). Spilling any queue gave a
@@ -807,7 +851,7 @@ impl Shared<'_> {
             self.job_done(job.kernel, count as u64, |_| {});
             return;
         }
-        let mut ids = vec![0u32; count];
+        let mut ids = Scratch::zeroed(&QUEUE_IDS, count);
         let started = Instant::now();
         let filtered = kernel.queue_filter(job.data.as_slice(), &mut ids);
         self.counters
@@ -1548,7 +1592,7 @@ impl Shared<'_> {
             if count == 0 || targets.is_empty() {
                 continue;
             }
-            let mut dest = vec![0u32; count];
+            let mut dest = Scratch::zeroed(&DESTINATIONS, count);
             if let Err(m) = kernel.post_filter(port, buf.as_slice(), &mut dest) {
                 self.kernel_failed(k, "post filter".into(), m);
                 return;
@@ -1576,7 +1620,7 @@ impl Shared<'_> {
                 continue;
             }
             let mut split: BTreeMap<u32, Buf> = BTreeMap::new();
-            for (item, &d) in buf.as_slice().chunks_exact(size).zip(&dest) {
+            for (item, &d) in buf.as_slice().chunks_exact(size).zip(dest.iter()) {
                 if d != DISCARD {
                     split
                         .entry(d)
