@@ -749,7 +749,7 @@ impl TriangleLanes {
     };
 }
 
-/// A small chunk's triangles laid out to be tested all at once, [`LANES`] at a time.
+/// A small chunk's triangles laid out to be tested all at once, eight at a time.
 ///
 /// A ray meets most of a small chunk's BVH nodes anyway (in the Cornell box, a room seen from
 /// inside, every ray starts within every wall's node), so testing each triangle without the

@@ -3,7 +3,9 @@
 //! continuation with Russian roulette.
 //!
 //! The kernels of Figure 3 call these, and so does the in-core baseline, so both do the same
-//! float operations in the same order for the same path and produce the same image.
+//! float operations in the same order for the same path and produce the same image. The
+//! kernels go through the eight-at-a-time versions (`eye_ray_lanes`, `shade_lanes`,
+//! `sample_light_lanes`, on [`crate::lanes`]), which do those operations lane by lane.
 //!
 //! Conventions: `max_depth` counts path segments including the camera ray (1 = emitters seen
 //! directly, 2 = plus direct light); surfaces scatter on both sides; emitters emit on their

@@ -1,7 +1,7 @@
 //! The walk from chunk to chunk: which geometry chunk a ray is in next.
 //!
 //! A ray's search in chunk `c` covers the part of the ray inside `c`'s cell, `[t0, t1]` from
-//! [`geometry::slab`]; if nothing is hit there, the ray's `t_enter` becomes `t1` and it is
+//! [`crate::geometry::slab`]; if nothing is hit there, the ray's `t_enter` becomes `t1` and it is
 //! queued for the next non-empty cell whose exit lies beyond `t_enter`. Because acceptance
 //! requires the exit to grow strictly, a ray's walk always ends.
 
