@@ -842,20 +842,7 @@ fn intersect_rays(
     for l in 0..LANES {
         let org = Vec3::new(rays.org[0][l], rays.org[1][l], rays.org[2][l]);
         let dir = Vec3::new(rays.dir[0][l], rays.dir[1][l], rays.dir[2][l]);
-        let p = dir.cross(e2);
-        let det = e1.dot(p);
-        let inv = 1.0 / det;
-        let s = org - p0;
-        let u = s.dot(p) * inv;
-        let q = s.cross(e1);
-        let v = dir.dot(q) * inv;
-        let d = e2.dot(q) * inv;
-        hit[l] = (det.abs() >= 1e-20)
-            & (0.0..=1.0).contains(&u)
-            & !(v < 0.0 || u + v > 1.0)
-            & (d > 0.0)
-            & (d <= t_max[l]);
-        (t[l], b1[l], b2[l]) = (d, u, v);
+        (hit[l], t[l], b1[l], b2[l]) = intersect_branchless(p0, e1, e2, org, dir, t_max[l]);
     }
     (hit, t, b1, b2)
 }
@@ -875,24 +862,37 @@ fn intersect_lanes(
         let e1 = Vec3::new(g.e1[0][l], g.e1[1][l], g.e1[2][l]);
         let e2 = Vec3::new(g.e2[0][l], g.e2[1][l], g.e2[2][l]);
         let p0 = Vec3::new(g.p0[0][l], g.p0[1][l], g.p0[2][l]);
-        let p = dir.cross(e2);
-        let det = e1.dot(p);
-        let inv = 1.0 / det;
-        let s = org - p0;
-        let u = s.dot(p) * inv;
-        let q = s.cross(e1);
-        let v = dir.dot(q) * inv;
-        let d = e2.dot(q) * inv;
-        // `intersect`'s tests, with the same outcome for NaN (a NaN `det` fails there at
-        // `u`, here at once).
-        hit[l] = (det.abs() >= 1e-20)
-            & (0.0..=1.0).contains(&u)
-            & !(v < 0.0 || u + v > 1.0)
-            & (d > 0.0)
-            & (d <= t_max);
-        (t[l], b1[l], b2[l]) = (d, u, v);
+        (hit[l], t[l], b1[l], b2[l]) = intersect_branchless(p0, e1, e2, org, dir, t_max);
     }
     (hit, t, b1, b2)
+}
+
+/// [`intersect`] without branches, for one lane of a vectorized loop: whether the triangle
+/// is hit within `(0, t_max]`, and `(t, b1, b2)`. The same float operations, and the same
+/// outcome for NaN (a NaN `det` fails there at `u`, here at once).
+#[inline(always)]
+fn intersect_branchless(
+    p0: Vec3,
+    e1: Vec3,
+    e2: Vec3,
+    org: Vec3,
+    dir: Vec3,
+    t_max: f32,
+) -> (bool, f32, f32, f32) {
+    let p = dir.cross(e2);
+    let det = e1.dot(p);
+    let inv = 1.0 / det;
+    let s = org - p0;
+    let u = s.dot(p) * inv;
+    let q = s.cross(e1);
+    let v = dir.dot(q) * inv;
+    let d = e2.dot(q) * inv;
+    let hit = (det.abs() >= 1e-20)
+        & (0.0..=1.0).contains(&u)
+        & !(v < 0.0 || u + v > 1.0)
+        & (d > 0.0)
+        & (d <= t_max);
+    (hit, d, u, v)
 }
 
 impl std::fmt::Debug for SmallChunkTable {

@@ -15,7 +15,7 @@ use crate::bsdf::{Bsdf, Frame};
 use crate::camera::Camera;
 use crate::geometry::{GeometryChunk, Hit, ATTR_NORMALS, ATTR_UV};
 use crate::items::*;
-use crate::lanes::{F8, LANES, U8, V8};
+use crate::lanes::{F8, LANES, M8, U8, V8};
 use crate::lights::{LightTable, LightTri};
 use crate::rng::{uniform, uniform8, Purpose};
 use crate::scene::Material;
@@ -294,54 +294,113 @@ pub fn shade(h: &HitItem, s: &Shading) -> Result<ControlMsg, String> {
     Ok(msg)
 }
 
+/// What both eight-at-a-time stages read from up to [`LANES`] hits: [`bsdf_at`] in lanes for
+/// the hits on Lambertian surfaces that `takes` also accepts (the `wide` lanes), and the keys
+/// of their random numbers. Lanes past the hits repeat the last one.
+struct LambertLanes {
+    wide: [bool; LANES],
+    dir: V8,
+    wo: V8,
+    /// The geometric normal on the side the ray came from.
+    ng: V8,
+    /// The shading frame: tangent, bitangent, normal.
+    frame: (V8, V8, V8),
+    /// Lanes whose tangent is not along the normal (the others take `Frame::new`'s other
+    /// branch, one at a time).
+    frame_ok: M8,
+    albedo: V8,
+    pixel: U8,
+    sample: U8,
+    depth: U8,
+}
+
+impl LambertLanes {
+    /// `None` when fewer than two lanes would be wide (or a material index is bad, which is
+    /// the error).
+    fn of(
+        hits: &[HitItem],
+        s: &Shading,
+        takes: impl Fn(&Material, &HitItem) -> bool,
+    ) -> Result<Option<LambertLanes>, String> {
+        assert!(hits.len() <= LANES, "at most {LANES} hits at once");
+        let mut wide = [false; LANES];
+        let mut albedo = [Vec3::ZERO; LANES];
+        for (l, h) in hits.iter().enumerate() {
+            let m = material(s, h)?;
+            wide[l] = m.reflects() && !m.is_glossy() && takes(m, h);
+            albedo[l] = if h.flags & HIT_ALBEDO_SET != 0 {
+                Vec3::from(h.albedo)
+            } else {
+                Vec3::from(m.kd)
+            };
+        }
+        if wide.iter().filter(|&&w| w).count() < 2 {
+            return Ok(None);
+        }
+        let h = |l: usize| &hits[l.min(hits.len() - 1)];
+        let v = |f: fn(&HitItem) -> [f32; 3]| V8::from_fn(|l| Vec3::from(f(h(l))));
+        let dir = v(|h| h.ray.dir);
+        let wo = -dir;
+        let zero = F8::splat(0.0);
+        let (ng0, ns0) = (v(|h| h.ng), v(|h| h.ns));
+        let flip = ng0.dot(wo).lt(zero);
+        let ng = flip.select3(-ng0, ng0);
+        let ns = flip.select3(-ns0, ns0);
+        let ns = ns.dot(wo).le(zero).select3(ng, ns);
+        // Frame::new(ns, tangent)
+        let tangent = v(|h| h.tangent);
+        let t = tangent - ns * ns.dot(tangent);
+        let frame_ok = t.length_squared().gt(F8::splat(1e-12));
+        let t = t.normalize();
+        let path = |f: fn(&PathState) -> u32| U8::from_fn(|l| f(&h(l).path));
+        Ok(Some(LambertLanes {
+            wide,
+            dir,
+            wo,
+            ng,
+            frame: (t, ns.cross(t), ns),
+            frame_ok,
+            albedo: V8::from_fn(|l| albedo[l]),
+            pixel: path(|p| p.pixel),
+            sample: path(|p| p.sample),
+            depth: path(|p| p.depth),
+        }))
+    }
+}
+
 /// [`shade`] for up to [`LANES`] hits at once, in order: hits on Lambertian surfaces that
 /// do not emit, short of the depth cap, eight lanes wide; the others one at a time. Each
 /// lane does [`shade`]'s float operations in its order (the sine and cosine lane by lane,
 /// by the same library calls), so the messages are the same bits.
 pub fn shade_lanes(hits: &[HitItem], s: &Shading) -> Result<[ControlMsg; LANES], String> {
-    assert!(hits.len() <= LANES, "at most {LANES} hits at once");
     let mut out = [ControlMsg::default(); LANES];
-    let mut wide = [false; LANES];
-    let mut albedo = [Vec3::ZERO; LANES];
-    for (l, h) in hits.iter().enumerate() {
-        let m = material(s, h)?;
-        wide[l] = m.reflects() && !m.is_glossy() && !m.is_emissive() && h.path.depth < s.max_depth;
-        albedo[l] = if h.flags & HIT_ALBEDO_SET != 0 {
-            Vec3::from(h.albedo)
-        } else {
-            Vec3::from(m.kd)
-        };
-    }
-    if wide.iter().filter(|&&w| w).count() < 2 {
+    let takes = |m: &Material, h: &HitItem| !m.is_emissive() && h.path.depth < s.max_depth;
+    let Some(lanes) = LambertLanes::of(hits, s, takes)? else {
         for (h, o) in hits.iter().zip(&mut out) {
             *o = shade(h, s)?;
         }
         return Ok(out);
-    }
-    // Lanes past the hits repeat the last one; their results are dropped.
+    };
+    let LambertLanes {
+        wide,
+        dir,
+        wo,
+        ng,
+        frame: (ft, fb, fn_),
+        frame_ok,
+        albedo,
+        pixel,
+        sample,
+        depth,
+    } = lanes;
     let h = |l: usize| &hits[l.min(hits.len() - 1)];
     let v = |f: fn(&HitItem) -> [f32; 3]| V8::from_fn(|l| Vec3::from(f(h(l))));
-    let dir = v(|h| h.ray.dir);
-    let wo = -dir;
     let zero = F8::splat(0.0);
-    // bsdf_at, as in `sample_light_lanes`.
-    let (ng0, ns0) = (v(|h| h.ng), v(|h| h.ns));
-    let flip = ng0.dot(wo).lt(zero);
-    let ng = flip.select3(-ng0, ng0);
-    let ns = flip.select3(-ns0, ns0);
-    let ns = ns.dot(wo).le(zero).select3(ng, ns);
-    let tangent = v(|h| h.tangent);
-    let t = tangent - ns * ns.dot(tangent);
-    let frame_ok = t.length_squared().gt(F8::splat(1e-12));
-    let (ft, fn_) = (t.normalize(), ns);
-    let fb = fn_.cross(ft);
     let wo_l = V8 {
         x: wo.dot(ft),
         y: wo.dot(fb),
         z: wo.dot(fn_),
     };
-    let path = |f: fn(&PathState) -> u32| U8::from_fn(|l| f(&h(l).path));
-    let (pixel, sample, depth) = (path(|p| p.pixel), path(|p| p.sample), path(|p| p.depth));
     let u1 = uniform8(s.seed, pixel, sample, depth, Purpose::BsdfU);
     let u2 = uniform8(s.seed, pixel, sample, depth, Purpose::BsdfV);
     // Lambert's sample: a cosine-weighted direction.
@@ -363,7 +422,7 @@ pub fn shade_lanes(hits: &[HitItem], s: &Shading) -> Result<[ControlMsg; LANES],
     let p = v(|h| h.ray.org) + dir * F8::from_fn(|l| h(l).ray.t_max);
     let n = ng.dot(wi).lt(zero).select3(-ng, ng);
     let org = p + n * (1e-4 * (1.0 + p.abs().max_element()));
-    let throughput = v(|h| h.path.throughput) * V8::from_fn(|l| albedo[l]);
+    let throughput = v(|h| h.path.throughput) * albedo;
     for (l, (h, o)) in hits.iter().zip(&mut out).enumerate() {
         if !wide[l] || !frame_ok.at(l) {
             *o = shade(h, s)?;
@@ -461,50 +520,37 @@ pub fn sample_light_lanes(
     table: &LightTable<'_>,
     s: &Shading,
 ) -> Result<[Result<ShadowItem, ControlMsg>; LANES], String> {
-    assert!(hits.len() <= LANES, "at most {LANES} hits at once");
     let mut out = [Err(ControlMsg::default()); LANES];
-    let mut wide = [false; LANES];
-    let mut albedo = [Vec3::ZERO; LANES];
-    for (l, h) in hits.iter().enumerate() {
-        let m = material(s, h)?;
-        wide[l] = m.reflects() && !m.is_glossy();
-        albedo[l] = if h.flags & HIT_ALBEDO_SET != 0 {
-            Vec3::from(h.albedo)
-        } else {
-            Vec3::from(m.kd)
-        };
-    }
-    if table.lights.is_empty() || wide.iter().filter(|&&w| w).count() < 2 {
+    let lanes = if table.lights.is_empty() {
+        None
+    } else {
+        LambertLanes::of(hits, s, |_, _| true)?
+    };
+    let Some(lanes) = lanes else {
         for (h, o) in hits.iter().zip(&mut out) {
             *o = sample_light(h, table, s)?;
         }
         return Ok(out);
-    }
-    // Lanes past the hits repeat the last one; their results are dropped.
+    };
+    let LambertLanes {
+        wide,
+        dir,
+        wo,
+        ng,
+        frame,
+        frame_ok,
+        albedo,
+        pixel,
+        sample,
+        depth,
+    } = lanes;
     let h = |l: usize| &hits[l.min(hits.len() - 1)];
     let v = |f: fn(&HitItem) -> [f32; 3]| V8::from_fn(|l| Vec3::from(f(h(l))));
-    let dir = v(|h| h.ray.dir);
-    let wo = -dir;
-    // bsdf_at: the side the ray came from, and the shading frame.
-    let (ng0, ns0) = (v(|h| h.ng), v(|h| h.ns));
-    let flip = ng0.dot(wo).lt(F8::splat(0.0));
-    let ng = flip.select3(-ng0, ng0);
-    let ns = flip.select3(-ns0, ns0);
-    let ns = ns.dot(wo).le(F8::splat(0.0)).select3(ng, ns);
-    let tangent = v(|h| h.tangent);
-    let t = tangent - ns * ns.dot(tangent);
-    // A tangent along the normal takes `Frame::new`'s other branch: such lanes go one at a
-    // time.
-    let frame_ok = t.length_squared().gt(F8::splat(1e-12));
-    let frame = (t.normalize(), ns.cross(t.normalize()), ns);
     let to_local = |w: V8| V8 {
         x: w.dot(frame.0),
         y: w.dot(frame.1),
         z: w.dot(frame.2),
     };
-    let albedo = V8::from_fn(|l| albedo[l]);
-    let path = |f: fn(&PathState) -> u32| U8::from_fn(|l| f(&h(l).path));
-    let (pixel, sample, depth) = (path(|p| p.pixel), path(|p| p.sample), path(|p| p.depth));
     let u_pick = uniform8(s.seed, pixel, sample, depth, Purpose::LightSelect);
     let first = &table.lights[0];
     let mut picked = [first; LANES];
