@@ -133,7 +133,14 @@ impl Kernel for RayTrace {
             destinations.fill(0);
             return Ok(());
         }
-        for (h, d) in items.cast::<HitItem>()?.iter().zip(destinations) {
+        let hits = items.cast::<HitItem>()?;
+        if !self.textured.contains(&true) {
+            // No textured material: every hit goes to shading, whatever its material index
+            // (one the scene lacks fails there, as it would after the texture stage).
+            destinations.fill(1);
+            return Ok(());
+        }
+        for (h, d) in hits.iter().zip(destinations) {
             *d = if self
                 .textured
                 .get(h.material as usize)
