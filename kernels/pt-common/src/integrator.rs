@@ -859,6 +859,9 @@ mod tests {
             let wide = shade_lanes(&hits, &s).unwrap();
             for (l, h) in hits.iter().enumerate() {
                 let one = shade(h, &s).unwrap();
+                // The shading kernel reads the light request off the message.
+                let requested = one.flags & MSG_LIGHT_REQUESTED != 0;
+                assert_eq!(requested, wants_light_sample(h, &s).unwrap(), "{round}/{l}");
                 assert_eq!(
                     bytemuck::bytes_of(&one),
                     bytemuck::bytes_of(&wide[l]),

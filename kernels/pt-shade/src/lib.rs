@@ -15,8 +15,8 @@
 use outcore_kernel_api::{
     export_kernel, GpuKernel, InitContext, Kernel, KernelSpec, Outputs, Preference, Task,
 };
-use pt_common::integrator::{shade_lanes, wants_light_sample, Shading};
-use pt_common::items::{ControlMsg, HitItem};
+use pt_common::integrator::{shade_lanes, Shading};
+use pt_common::items::{ControlMsg, HitItem, MSG_LIGHT_REQUESTED};
 use pt_common::lanes::LANES;
 use pt_common::scene::{parse_config, Scene};
 use serde::Deserialize;
@@ -64,7 +64,8 @@ impl Kernel for Shade {
             let messages = shade_lanes(block, &self.0)?;
             for (h, msg) in block.iter().zip(&messages) {
                 out.push(0, msg)?;
-                if wants_light_sample(h, &self.0)? {
+                // Set exactly when `wants_light_sample` holds.
+                if msg.flags & MSG_LIGHT_REQUESTED != 0 {
                     out.push(1, h)?;
                 }
             }
