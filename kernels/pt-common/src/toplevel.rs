@@ -113,6 +113,15 @@ impl Partition {
         self.cells.iter().filter(|c| c.0 != u32::MAX).count()
     }
 
+    /// True when the partition is a single cell holding a chunk (a scene in one chunk). Its
+    /// bounds are the scene's, padded (see `outcore-preprocess`), so every triangle lies
+    /// strictly inside: a search of the chunk up to a ray's `t_max` finds what a search up
+    /// to the cell's exit finds, and a ray that meets nothing there has left the scene. The
+    /// tracing kernels then skip the exit, three divisions per ray.
+    pub fn is_one_cell(&self) -> bool {
+        matches!(self.nodes[..], [(3, _, cell, _)] if self.cells[cell as usize].0 != u32::MAX)
+    }
+
     /// One more than the largest chunk id a cell names.
     pub fn chunk_bound(&self) -> usize {
         self.chunk_cells.len()
@@ -568,21 +577,33 @@ mod tests {
         assert_eq!(plain.next(&r).map(|s| s.chunk), Some(1));
     }
 
-    #[test]
-    fn one_cell_queue_ids_answer_as_the_walk_does() {
+    /// One cell, `[0, 1] x [0, 2] x [0, 1]`, holding `chunk`.
+    fn one_cell(chunk: Option<u32>) -> Partition {
         let top = TopLevel {
             min: [0.0; 3],
             max: [1.0, 2.0, 1.0],
             nodes: vec![(3, 0.0, 0, 0)],
             cells: vec![Cell {
-                chunk: Some(0),
+                chunk,
                 min: [0.0; 3],
                 max: [1.0, 2.0, 1.0],
-                triangles: 1,
+                triangles: u64::from(chunk.is_some()),
                 geometry: Vec::new(),
             }],
         };
-        let p = Partition::for_geometry(&top).unwrap();
+        Partition::for_geometry(&top).unwrap()
+    }
+
+    #[test]
+    fn only_a_single_cell_with_a_chunk_is_one_cell() {
+        assert!(one_cell(Some(0)).is_one_cell());
+        assert!(!one_cell(None).is_one_cell());
+        assert!(!two_cells().is_one_cell());
+    }
+
+    #[test]
+    fn one_cell_queue_ids_answer_as_the_walk_does() {
+        let p = one_cell(Some(0));
         // Origins inside, on the faces and outside; directions along and between the axes,
         // zero components of both signs; segments that start late or end before 0.
         let coords = [-0.5, 0.0, 1e-7, 0.25, 0.999_999_9, 1.0, 1.5, 2.0, 2.5];

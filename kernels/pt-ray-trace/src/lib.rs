@@ -89,6 +89,23 @@ impl Kernel for RayTrace {
         let chunk = self.checked.view(chunk_id, task.static_data)?;
         // Rays go to the chunk's search a few at a time: a small chunk's table tests each
         // triangle against all of them at once.
+        if self.partition.is_one_cell() {
+            // No cell exit to stop at, and no other chunk to continue in.
+            for block in rays.chunks(RAY_LANES) {
+                let mut search = [(Ray::default(), 0.0); RAY_LANES];
+                for (item, s) in block.iter().zip(&mut search) {
+                    *s = (item.ray, item.ray.t_max);
+                }
+                let hits = chunk.closest_hits(&search[..block.len()]);
+                for (item, hit) in block.iter().zip(hits) {
+                    match hit {
+                        Some(hit) => out.push(0, &make_hit(item, &chunk, &hit))?,
+                        None => out.push(2, &escaped(item))?,
+                    }
+                }
+            }
+            return Ok(());
+        }
         for block in rays.chunks(RAY_LANES) {
             let mut search = [(Ray::default(), 0.0); RAY_LANES];
             let mut exits = [0.0; RAY_LANES];

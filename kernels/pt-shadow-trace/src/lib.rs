@@ -68,6 +68,20 @@ impl Kernel for ShadowTrace {
         };
         let chunk = self.checked.view(chunk_id, task.static_data)?;
         // Segments go to the chunk's search a few at a time, as in the ray-tracing kernel.
+        if self.partition.is_one_cell() {
+            // The whole segment lies in the one cell: nothing past it can occlude.
+            for block in segments.chunks(RAY_LANES) {
+                let mut search = [(Ray::default(), 0.0); RAY_LANES];
+                for (s, q) in block.iter().zip(&mut search) {
+                    *q = (s.ray, s.ray.t_max);
+                }
+                let occluded = chunk.any_hits(&search[..block.len()]);
+                for (s, occluded) in block.iter().zip(occluded) {
+                    out.push(0, &shadow_result(s, occluded))?;
+                }
+            }
+            return Ok(());
+        }
         for block in segments.chunks(RAY_LANES) {
             let mut search = [(Ray::default(), 0.0); RAY_LANES];
             let mut exits = [0.0; RAY_LANES];
