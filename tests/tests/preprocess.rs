@@ -317,7 +317,7 @@ fn small_chunks_are_searched_by_their_table_with_the_bvh_s_hits() {
     }
 }
 
-/// The four-wide BVH of a one-chunk scene finds the binary BVH's hits: the same distance
+/// The eight-wide BVH of a one-chunk scene finds the binary BVH's hits: the same distance
 /// for every ray, the same triangle and barycentrics unless two triangles tie, and the same
 /// answer to any-hit; and the checked view of a one-chunk scene searches through it.
 #[test]
@@ -352,9 +352,9 @@ fn a_one_chunk_scene_is_searched_by_its_wide_bvh_with_the_binary_bvh_s_hits() {
     let (mut hits, mut ties) = (0, 0);
     for i in 0..6000 {
         let (ray, org, d, t1) = probe_ray(&g, i, min, max, &mut u);
-        let (binary, four) = (g.closest_hit(&ray, t1), via.closest_hit(&ray, t1));
-        assert_eq!(binary.map(|h| h.t), four.map(|h| h.t), "ray {org} {d}");
-        if let (Some(b), Some(f)) = (binary, four) {
+        let (binary, wide) = (g.closest_hit(&ray, t1), via.closest_hit(&ray, t1));
+        assert_eq!(binary.map(|h| h.t), wide.map(|h| h.t), "ray {org} {d}");
+        if let (Some(b), Some(f)) = (binary, wide) {
             if b.tri == f.tri {
                 assert_eq!(b, f);
             } else {

@@ -324,7 +324,7 @@ fn a_scene_larger_than_the_cache_gets_more_paths_in_flight_and_the_same_image() 
 }
 
 /// A scene of one geometry chunk (the mixed scene in 64 MiB chunks: the Cornell box, the
-/// bunny and Spot, 76K triangles) is searched through its four-wide BVH by the kernels and
+/// bunny and Spot, 76K triangles) is searched through its eight-wide BVH by the kernels and
 /// by the in-core engine alike, so the two engines still give the same image bit for bit.
 #[test]
 fn a_one_chunk_scene_renders_the_same_in_both_engines() {

@@ -335,7 +335,7 @@ pub struct GeometryChunk<'a> {
     /// The chunk's triangles as a [`SmallChunkTable`], searched instead of the BVH; only for
     /// chunks of at most [`SMALL_CHUNK_TRIANGLES`] ([`GeometryChunk::with_table`]).
     pub table: Option<&'a SmallChunkTable>,
-    /// The chunk's four-wide BVH, searched instead of the binary one when there is no
+    /// The chunk's eight-wide BVH, searched instead of the binary one when there is no
     /// table; only in scenes of one geometry chunk ([`GeometryChunk::with_wide`]).
     pub wide: Option<&'a WideBvh>,
 }

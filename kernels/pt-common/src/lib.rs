@@ -5,7 +5,7 @@
 //! - [`scene`]: the `application.pt` section of a preprocessed scene's manifest;
 //! - [`geometry`], [`lights`], [`texture`]: the static-data chunk layouts and their readers;
 //! - [`toplevel`]: the top-level spatial partition and the walk from chunk to chunk;
-//! - [`wide`]: the four-wide BVH that a scene of one geometry chunk is searched through;
+//! - [`wide`]: the eight-wide BVH that a scene of one geometry chunk is searched through;
 //! - [`lanes`]: eight-lane vectors for stages that handle eight items at once;
 //! - [`rng`], [`camera`], [`bsdf`], [`film`]: sampling, cameras, materials, accumulation;
 //! - [`integrator`]: the stages of the path tracer as plain functions (eye rays, shading,

@@ -1,85 +1,116 @@
-//! A four-wide BVH over a chunk's binary one, for scenes of one geometry chunk.
+//! An eight-wide BVH over a chunk's binary one, for scenes of one geometry chunk.
 //!
 //! The chunk format stores a binary BVH with quantized boxes (what the GPU twin walks too).
-//! A search through it takes a box test per level; collapsing every other level gives nodes
-//! of up to four children whose boxes are tested together in one 4-wide vector, half the
-//! levels, and half the stack traffic. The collapsed tree keeps the binary tree's leaves, so
-//! the triangles are tested by the same leaf code ([`GeometryChunk`]'s), with the same
-//! float operations, and a search finds the same distance; only between triangles at exactly
-//! the same distance may the other one win, by visiting order.
+//! A search through it takes a box test per level; collapsing two of every three levels gives
+//! nodes of up to eight children whose boxes are tested together in one 8-wide vector (AVX2
+//! where the build enables it), a third of the levels and of the stack traffic. The collapsed
+//! tree keeps the binary tree's leaves, so the triangles are tested by the same leaf code
+//! ([`GeometryChunk`]'s), with the same float operations, and a search finds the same
+//! distance; only between triangles at exactly the same distance may the other one win, by
+//! visiting order.
 //!
 //! Building it costs a pass over the chunk's nodes, once per kernel, and its f32 boxes take
-//! about twice the binary nodes' bytes (0.6x the chunk's payload on a test soup).
-//! [`crate::geometry::CheckedChunks`] builds it only when the scene has a single geometry
-//! chunk (every small scene: at most one chunk's worth, 16 MiB by default), which stays
-//! resident, so the tree is made once, and a chunk is always searched the same way: images
-//! stay the same whatever the threads, the cache or the engine (the in-core engine builds it
-//! by the same rule).
+//! about twice the binary nodes' bytes. [`crate::geometry::CheckedChunks`] builds it only
+//! when the scene has a single geometry chunk (every small scene: at most one chunk's worth,
+//! 16 MiB by default), which stays resident, so the tree is made once, and a chunk is always
+//! searched the same way: images stay the same whatever the threads, the cache or the engine
+//! (the in-core engine builds it by the same rule).
 
 use crate::geometry::{BvhNode, GeometryChunk, Hit, MAX_BVH_DEPTH};
-use glam::{Vec3, Vec4};
+use glam::Vec3;
 use std::mem::MaybeUninit;
+
+/// Children per node.
+const WIDTH: usize = 8;
 
 /// A child reference: a node of the wide tree, or (with this bit) a leaf of the binary one.
 const LEAF: u32 = 1 << 31;
 
-/// Up to four children's boxes, structure of arrays, and what each child is.
+/// Up to [`WIDTH`] children's boxes, structure of arrays, and what each child is.
 #[derive(Clone, Copy, Debug)]
-struct Node4 {
+#[repr(C, align(32))]
+struct Node {
     /// Lower corners' x, y, z; one child per lane.
-    lo: [Vec4; 3],
+    lo: [[f32; WIDTH]; 3],
     /// Upper corners.
-    hi: [Vec4; 3],
-    /// Children: a `Node4` index, or `LEAF |` a binary node index.
-    child: [u32; 4],
+    hi: [[f32; WIDTH]; 3],
+    /// Children: a `Node` index, or `LEAF |` a binary node index.
+    child: [u32; WIDTH],
     /// Children in use (lanes past it are never entered).
     count: u32,
 }
 
-/// The four-wide tree of one chunk (see the module docs).
+/// The eight-wide tree of one chunk (see the module docs).
 #[derive(Debug)]
 pub struct WideBvh {
-    nodes: Vec<Node4>,
+    nodes: Vec<Node>,
 }
 
-/// A ray prepared for the four-wide box tests: origin and clamped inverse direction per
-/// axis, each in all four lanes.
-struct Ray4 {
-    org: [Vec4; 3],
-    inv: [Vec4; 3],
+/// A ray prepared for the box tests: origin and clamped inverse direction per axis.
+struct BoxRay {
+    org: [f32; 3],
+    inv: [f32; 3],
 }
 
 /// As `geometry::INV_DIR_LIMIT`: finite, so `(bound - org) * inv` is never NaN.
 const INV_DIR_LIMIT: f32 = 1e20;
 
-impl Ray4 {
-    fn new(org: Vec3, dir: Vec3) -> Ray4 {
+impl BoxRay {
+    fn new(org: Vec3, dir: Vec3) -> BoxRay {
         let inv = (Vec3::ONE / dir).clamp(Vec3::splat(-INV_DIR_LIMIT), Vec3::splat(INV_DIR_LIMIT));
-        Ray4 {
-            org: [org.x, org.y, org.z].map(Vec4::splat),
-            inv: [inv.x, inv.y, inv.z].map(Vec4::splat),
+        BoxRay {
+            org: org.to_array(),
+            inv: inv.to_array(),
         }
     }
 
     /// Per lane: the entry distance into the child's box, and whether the ray meets it
     /// within `[0, t_max]` (a bit per lane, lanes past `count` clear).
+    #[cfg(all(target_arch = "x86_64", target_feature = "avx2"))]
     #[inline(always)]
-    fn enter(&self, n: &Node4, t_max: f32) -> (u32, Vec4) {
-        let mut near = Vec4::ZERO;
-        let mut far = Vec4::splat(t_max);
-        for a in 0..3 {
-            let t0 = (n.lo[a] - self.org[a]) * self.inv[a];
-            let t1 = (n.hi[a] - self.org[a]) * self.inv[a];
-            near = near.max(t0.min(t1));
-            far = far.min(t0.max(t1));
+    fn enter(&self, n: &Node, t_max: f32) -> (u32, [f32; WIDTH]) {
+        use std::arch::x86_64::*;
+        // SAFETY: AVX2 is enabled at compile time; `Node`'s lane arrays are 32-byte aligned.
+        unsafe {
+            let mut near = _mm256_setzero_ps();
+            let mut far = _mm256_set1_ps(t_max);
+            for a in 0..3 {
+                let (org, inv) = (_mm256_set1_ps(self.org[a]), _mm256_set1_ps(self.inv[a]));
+                let t0 = _mm256_mul_ps(_mm256_sub_ps(_mm256_load_ps(n.lo[a].as_ptr()), org), inv);
+                let t1 = _mm256_mul_ps(_mm256_sub_ps(_mm256_load_ps(n.hi[a].as_ptr()), org), inv);
+                near = _mm256_max_ps(near, _mm256_min_ps(t0, t1));
+                far = _mm256_min_ps(far, _mm256_max_ps(t0, t1));
+            }
+            let met = _mm256_movemask_ps(_mm256_cmp_ps::<_CMP_LE_OQ>(near, far)) as u32;
+            let mut entry = [0.0; WIDTH];
+            _mm256_storeu_ps(entry.as_mut_ptr(), near);
+            (met & ((1u32 << n.count) - 1), entry)
         }
-        let lanes = (1u32 << n.count) - 1;
-        (near.cmple(far).bitmask() & lanes, near)
+    }
+
+    /// [`BoxRay::enter`] one lane at a time, the same operations (no operand is NaN: the
+    /// inverse is clamped and the boxes are finite).
+    #[cfg(not(all(target_arch = "x86_64", target_feature = "avx2")))]
+    #[inline(always)]
+    fn enter(&self, n: &Node, t_max: f32) -> (u32, [f32; WIDTH]) {
+        let mut near = [0.0f32; WIDTH];
+        let mut met = 0;
+        for l in 0..n.count as usize {
+            let mut far = t_max;
+            for a in 0..3 {
+                let t0 = (n.lo[a][l] - self.org[a]) * self.inv[a];
+                let t1 = (n.hi[a][l] - self.org[a]) * self.inv[a];
+                near[l] = near[l].max(t0.min(t1));
+                far = far.min(t0.max(t1));
+            }
+            met |= u32::from(near[l] <= far) << l;
+        }
+        (met, near)
     }
 }
 
 /// Search stack: a child reference and its entry distance.
-const STACK: usize = 3 * MAX_BVH_DEPTH + 4;
+const STACK: usize = (WIDTH - 1) * MAX_BVH_DEPTH + WIDTH;
 
 impl WideBvh {
     /// The wide tree of `chunk`'s BVH, or `None` when its root is a leaf.
@@ -95,10 +126,10 @@ impl WideBvh {
         nodes.push(node_placeholder());
         while let Some((inner, slot)) = todo.pop() {
             // The node's children, then the largest inner one among them replaced by its
-            // own two until there are four or only leaves.
+            // own two until there are eight or only leaves.
             let first = chunk.nodes[inner as usize].first();
             let mut kids = vec![first, first + 1];
-            while kids.len() < 4 {
+            while kids.len() < WIDTH {
                 let area = |i: u32| {
                     let (lo, hi) = frame.dequantize(&chunk.nodes[i as usize]);
                     let d = hi - lo;
@@ -115,10 +146,10 @@ impl WideBvh {
                 let open = chunk.nodes[kids[at] as usize].first();
                 kids.splice(at..=at, [open, open + 1]);
             }
-            let mut node = Node4 {
-                lo: [Vec4::splat(f32::INFINITY); 3],
-                hi: [Vec4::splat(f32::NEG_INFINITY); 3],
-                child: [0; 4],
+            let mut node = Node {
+                lo: [[f32::INFINITY; WIDTH]; 3],
+                hi: [[f32::NEG_INFINITY; WIDTH]; 3],
+                child: [0; WIDTH],
                 count: kids.len() as u32,
             };
             for (lane, &k) in kids.iter().enumerate() {
@@ -143,7 +174,7 @@ impl WideBvh {
 
     /// Bytes the tree takes.
     pub fn bytes(&self) -> usize {
-        self.nodes.len() * std::mem::size_of::<Node4>()
+        self.nodes.len() * std::mem::size_of::<Node>()
     }
 
     /// The closest hit in `chunk` (the chunk this tree was built from) with `0 < t <= t_max`.
@@ -154,7 +185,7 @@ impl WideBvh {
         dir: Vec3,
         t_max: f32,
     ) -> Option<Hit> {
-        let ray = Ray4::new(org, dir);
+        let ray = BoxRay::new(org, dir);
         let mut best: Option<Hit> = None;
         let mut limit = t_max;
         // Uninitialized: zeroing it would cost as much as a short search.
@@ -172,7 +203,7 @@ impl WideBvh {
                     let (mut met, near) = ray.enter(node, limit);
                     // The children met, farthest first: all but the nearest wait on the
                     // stack (the farthest deepest), the nearest is searched next.
-                    let mut order = [(0u32, 0.0f32); 4];
+                    let mut order = [(0u32, 0.0f32); WIDTH];
                     let mut n = 0;
                     while met != 0 {
                         let lane = met.trailing_zeros() as usize;
@@ -208,7 +239,7 @@ impl WideBvh {
     /// Whether any triangle of `chunk` (the chunk this tree was built from) is hit with
     /// `0 < t < t_max`.
     pub fn any_hit(&self, chunk: &GeometryChunk<'_>, org: Vec3, dir: Vec3, t_max: f32) -> bool {
-        let ray = Ray4::new(org, dir);
+        let ray = BoxRay::new(org, dir);
         let mut stack = [const { MaybeUninit::<u32>::uninit() }; STACK];
         let mut top = 0;
         let mut current = 0u32;
@@ -244,11 +275,76 @@ impl WideBvh {
     }
 }
 
-fn node_placeholder() -> Node4 {
-    Node4 {
-        lo: [Vec4::ZERO; 3],
-        hi: [Vec4::ZERO; 3],
-        child: [0; 4],
+fn node_placeholder() -> Node {
+    Node {
+        lo: [[0.0; WIDTH]; 3],
+        hi: [[0.0; WIDTH]; 3],
+        child: [0; WIDTH],
         count: 0,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The box test, whichever way it is built, answers as one slab test per child: the same
+    /// entry distance and the same met or missed, over random boxes, rays and child counts.
+    #[test]
+    fn the_eight_wide_box_test_answers_as_one_box_at_a_time() {
+        let mut x = 7u32;
+        let mut u = || {
+            x = crate::rng::pcg(x);
+            (x >> 8) as f32 / 16_777_216.0 * 4.0 - 2.0
+        };
+        let (mut met_some, mut missed_some) = (false, false);
+        for case in 0..2000 {
+            let mut node = node_placeholder();
+            node.count = 1 + case % WIDTH as u32;
+            for l in 0..WIDTH {
+                for a in 0..3 {
+                    let (p, q) = (u(), u());
+                    node.lo[a][l] = p.min(q);
+                    node.hi[a][l] = p.max(q);
+                }
+            }
+            let org = Vec3::new(u(), u(), u());
+            // Some directions with a zero component: the clamped inverse keeps them finite.
+            let mut dir = Vec3::new(u(), u(), u());
+            if case % 5 == 0 {
+                dir.y = 0.0;
+            }
+            let t_max = if case % 3 == 0 {
+                f32::INFINITY
+            } else {
+                u().abs()
+            };
+            let ray = BoxRay::new(org, dir);
+            let (met, near) = ray.enter(&node, t_max);
+            for (l, &entry) in near.iter().enumerate() {
+                if l >= node.count as usize {
+                    assert_eq!(met & (1 << l), 0, "lane {l} is past the children");
+                    continue;
+                }
+                let (mut lo, mut hi) = (0.0f32, t_max);
+                for a in 0..3 {
+                    let t0 = (node.lo[a][l] - ray.org[a]) * ray.inv[a];
+                    let t1 = (node.hi[a][l] - ray.org[a]) * ray.inv[a];
+                    lo = lo.max(t0.min(t1));
+                    hi = hi.min(t0.max(t1));
+                }
+                assert_eq!(met & (1 << l) != 0, lo <= hi, "case {case} lane {l}");
+                if lo <= hi {
+                    assert_eq!(entry, lo, "case {case} lane {l}");
+                    met_some = true;
+                } else {
+                    missed_some = true;
+                }
+            }
+        }
+        assert!(
+            met_some && missed_some,
+            "the cases must both meet and miss boxes"
+        );
     }
 }
