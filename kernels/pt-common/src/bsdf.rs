@@ -85,8 +85,40 @@ fn luminance(c: Vec3) -> f32 {
 /// Cosine-weighted hemisphere direction.
 pub fn cosine_hemisphere(u1: f32, u2: f32) -> Vec3 {
     let r = u1.sqrt();
-    let phi = 2.0 * PI * u2;
-    Vec3::new(r * phi.cos(), r * phi.sin(), (1.0 - u1).max(0.0).sqrt())
+    let (cos, sin) = cos_sin_turn(u2);
+    Vec3::new(r * cos, r * sin, (1.0 - u1).max(0.0).sqrt())
+}
+
+/// The cosine and sine of `2 pi u` for `u` in `[0, 1]`, within 3e-7 (and `cos^2 + sin^2`
+/// within 6e-7 of 1): the quadrant, then Taylor polynomials on `[0, pi/2)`.
+///
+/// Branch-free, so a loop over lanes vectorizes, where libm's `sincosf` is a call per lane;
+/// the sampling stages call it lane by lane and one item at a time alike, so both get the
+/// same bits.
+#[inline(always)]
+pub fn cos_sin_turn(u: f32) -> (f32, f32) {
+    let x = u * 4.0;
+    let quadrant = x.floor();
+    let a = (x - quadrant) * std::f32::consts::FRAC_PI_2;
+    let a2 = a * a;
+    let sin = a
+        * (1.0
+            + a2 * (-1.0 / 6.0
+                + a2 * (1.0 / 120.0
+                    + a2 * (-1.0 / 5040.0 + a2 * (1.0 / 362_880.0 + a2 * (-1.0 / 39_916_800.0))))));
+    let cos = 1.0
+        + a2 * (-0.5
+            + a2 * (1.0 / 24.0
+                + a2 * (-1.0 / 720.0
+                    + a2 * (1.0 / 40_320.0
+                        + a2 * (-1.0 / 3_628_800.0 + a2 * (1.0 / 479_001_600.0))))));
+    // 2 pi u = q pi / 2 + a: quadrants 1 and 3 swap the two, 1 and 2 negate the cosine,
+    // 2 and 3 the sine.
+    let q = (quadrant as i32) & 3;
+    let (c, s) = if q & 1 != 0 { (sin, cos) } else { (cos, sin) };
+    let c = if q == 1 || q == 2 { -c } else { c };
+    let s = if q >= 2 { -s } else { s };
+    (c, s)
 }
 
 impl Bsdf {
@@ -383,5 +415,29 @@ mod tests {
             sum *= 0.5 * std::f64::consts::PI / nt as f64 * 2.0 * std::f64::consts::PI / np as f64;
             assert!((sum - 1.0).abs() < 0.01, "nu {nu} nv {nv}: {sum}");
         }
+    }
+
+    #[test]
+    fn cos_sin_turn_is_within_3e7_of_the_exact_values_in_every_quadrant() {
+        let (mut worst, mut worst_norm) = (0.0f64, 0.0f64);
+        for i in 0..=200_000u32 {
+            let u = i as f32 / 200_000.0;
+            let (c, s) = cos_sin_turn(u);
+            let phi = 2.0 * std::f64::consts::PI * u as f64;
+            worst = worst
+                .max((c as f64 - phi.cos()).abs())
+                .max((s as f64 - phi.sin()).abs());
+            worst_norm = worst_norm.max(((c * c + s * s) as f64 - 1.0).abs());
+        }
+        assert!(worst < 3e-7, "largest error {worst}");
+        assert!(
+            worst_norm < 6e-7,
+            "largest |cos^2 + sin^2 - 1| {worst_norm}"
+        );
+        // The quadrants' corners.
+        assert_eq!(cos_sin_turn(0.0), (1.0, 0.0));
+        assert_eq!(cos_sin_turn(0.25), (-0.0, 1.0));
+        assert_eq!(cos_sin_turn(0.5), (-1.0, -0.0));
+        assert_eq!(cos_sin_turn(0.75), (0.0, -1.0));
     }
 }

@@ -11,7 +11,7 @@
 //! directly, 2 = plus direct light); surfaces scatter on both sides; emitters emit on their
 //! counter-clockwise side only; MIS uses the power heuristic.
 
-use crate::bsdf::{Bsdf, Frame};
+use crate::bsdf::{cos_sin_turn, Bsdf, Frame};
 use crate::camera::Camera;
 use crate::geometry::{GeometryChunk, Hit, ATTR_NORMALS, ATTR_UV};
 use crate::items::*;
@@ -20,7 +20,7 @@ use crate::lights::{LightTable, LightTri};
 use crate::rng::{uniform, uniform8, Purpose};
 use crate::scene::Material;
 use glam::{Vec2, Vec3};
-use std::f32::consts::{FRAC_1_PI, PI};
+use std::f32::consts::FRAC_1_PI;
 
 /// Settings every shading stage shares.
 #[derive(Clone, Debug)]
@@ -405,11 +405,10 @@ pub fn shade_lanes(hits: &[HitItem], s: &Shading) -> Result<[ControlMsg; LANES],
     let u2 = uniform8(s.seed, pixel, sample, depth, Purpose::BsdfV);
     // Lambert's sample: a cosine-weighted direction.
     let r = u1.sqrt();
-    let phi = (2.0 * PI) * u2;
-    let (cos, sin) = (
-        F8::from_fn(|l| phi.0[l].cos()),
-        F8::from_fn(|l| phi.0[l].sin()),
-    );
+    let (mut cos, mut sin) = (F8::splat(0.0), F8::splat(0.0));
+    for l in 0..LANES {
+        (cos.0[l], sin.0[l]) = cos_sin_turn(u2.0[l]);
+    }
     let local = V8 {
         x: r * cos,
         y: r * sin,
