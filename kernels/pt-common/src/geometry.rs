@@ -151,6 +151,12 @@ impl BvhNode {
     pub fn first(&self) -> u32 {
         self.link >> 4
     }
+
+    /// A leaf's triangles: the first and how many.
+    #[inline(always)]
+    pub fn triangles(&self) -> (u32, u32) {
+        (self.first(), self.prim_count())
+    }
 }
 
 /// The grid a chunk's node boxes are quantized to: bound `q` on an axis stands for
@@ -1398,13 +1404,12 @@ impl GeometryChunk<'_> {
     #[inline(always)]
     pub(crate) fn leaf_closest_hit(
         &self,
-        leaf: &BvhNode,
+        (first, count): (u32, u32),
         org: Vec3,
         dir: Vec3,
         best: &mut Option<Hit>,
         limit: &mut f32,
     ) {
-        let (first, count) = (leaf.first(), leaf.prim_count());
         if count < LEAF_LANES_FROM {
             for i in first..first + count {
                 let c = self.corners(&self.tris[i as usize]);
@@ -1436,8 +1441,13 @@ impl GeometryChunk<'_> {
 
     /// Whether any of `leaf`'s triangles is hit within `(0, t_max)`.
     #[inline(always)]
-    pub(crate) fn leaf_any_hit(&self, leaf: &BvhNode, org: Vec3, dir: Vec3, t_max: f32) -> bool {
-        let (first, count) = (leaf.first(), leaf.prim_count());
+    pub(crate) fn leaf_any_hit(
+        &self,
+        (first, count): (u32, u32),
+        org: Vec3,
+        dir: Vec3,
+        t_max: f32,
+    ) -> bool {
         if count < LEAF_LANES_FROM {
             return (first..first + count).any(|i| {
                 let c = self.corners(&self.tris[i as usize]);
@@ -1510,7 +1520,7 @@ impl GeometryChunk<'_> {
         loop {
             if t_node <= limit {
                 if node.prim_count() > 0 {
-                    self.leaf_closest_hit(node, org, dir, &mut best, &mut limit);
+                    self.leaf_closest_hit(node.triangles(), org, dir, &mut best, &mut limit);
                 } else {
                     let (a, b) = (node.first(), node.first() + 1);
                     let (ta, tb) = br.enter_pair(self.children(node), limit);
@@ -1569,7 +1579,7 @@ impl GeometryChunk<'_> {
         let mut node = root;
         loop {
             if node.prim_count() > 0 {
-                if self.leaf_any_hit(node, org, dir, t_max) {
+                if self.leaf_any_hit(node.triangles(), org, dir, t_max) {
                     return true;
                 }
             } else {

@@ -23,8 +23,21 @@ use std::mem::MaybeUninit;
 /// Children per node.
 const WIDTH: usize = 8;
 
-/// A child reference: a node of the wide tree, or (with this bit) a leaf of the binary one.
+/// A child reference: a node of the wide tree, or (with this bit) a leaf of the binary one,
+/// its triangle count above [`LEAF_COUNT_SHIFT`] and its first triangle below, so that a
+/// search reaches the triangles without reading the binary node.
 const LEAF: u32 = 1 << 31;
+/// Where a leaf reference's triangle count starts (four bits: `MAX_LEAF_TRIANGLES` is 15).
+const LEAF_COUNT_SHIFT: u32 = 27;
+/// Past this first triangle a leaf does not fit a reference, and the chunk keeps its binary
+/// search (a chunk of more than 128M triangles).
+const LEAF_FIRST_LIMIT: u32 = 1 << LEAF_COUNT_SHIFT;
+
+/// A leaf reference's `(first, count)`.
+#[inline(always)]
+fn leaf_triangles(r: u32) -> (u32, u32) {
+    (r & (LEAF_FIRST_LIMIT - 1), (r & !LEAF) >> LEAF_COUNT_SHIFT)
+}
 
 /// Up to [`WIDTH`] children's boxes, structure of arrays, and what each child is.
 #[derive(Clone, Copy, Debug)]
@@ -34,7 +47,7 @@ struct Node {
     lo: [[f32; WIDTH]; 3],
     /// Upper corners.
     hi: [[f32; WIDTH]; 3],
-    /// Children: a `Node` index, or `LEAF |` a binary node index.
+    /// Children: a `Node` index, or a leaf reference (`LEAF | count << 27 | first`).
     child: [u32; WIDTH],
     /// Children in use (lanes past it are never entered).
     count: u32,
@@ -113,7 +126,8 @@ impl BoxRay {
 const STACK: usize = (WIDTH - 1) * MAX_BVH_DEPTH + WIDTH;
 
 impl WideBvh {
-    /// The wide tree of `chunk`'s BVH, or `None` when its root is a leaf.
+    /// The wide tree of `chunk`'s BVH, or `None` when its root is a leaf (or a leaf's first
+    /// triangle is past [`LEAF_FIRST_LIMIT`]).
     pub fn of(chunk: &GeometryChunk<'_>) -> Option<WideBvh> {
         let root = chunk.nodes.first()?;
         if root.prim_count() > 0 {
@@ -160,7 +174,10 @@ impl WideBvh {
                     node.hi[a][lane] = hi[a];
                 }
                 node.child[lane] = if n.prim_count() > 0 {
-                    LEAF | k
+                    if n.first() >= LEAF_FIRST_LIMIT {
+                        return None;
+                    }
+                    LEAF | n.prim_count() << LEAF_COUNT_SHIFT | n.first()
                 } else {
                     nodes.push(node_placeholder());
                     todo.push((k, nodes.len() - 1));
@@ -196,8 +213,7 @@ impl WideBvh {
             let (r, t) = current;
             if t <= limit {
                 if r & LEAF != 0 {
-                    let leaf = &chunk.nodes[(r & !LEAF) as usize];
-                    chunk.leaf_closest_hit(leaf, org, dir, &mut best, &mut limit);
+                    chunk.leaf_closest_hit(leaf_triangles(r), org, dir, &mut best, &mut limit);
                 } else {
                     let node = &self.nodes[r as usize];
                     let (mut met, near) = ray.enter(node, limit);
@@ -245,8 +261,7 @@ impl WideBvh {
         let mut current = 0u32;
         loop {
             if current & LEAF != 0 {
-                let leaf = &chunk.nodes[(current & !LEAF) as usize];
-                if chunk.leaf_any_hit(leaf, org, dir, t_max) {
+                if chunk.leaf_any_hit(leaf_triangles(current), org, dir, t_max) {
                     return true;
                 }
             } else {
@@ -287,6 +302,15 @@ fn node_placeholder() -> Node {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_leaf_reference_carries_its_triangles() {
+        for (first, count) in [(0, 1), (5, 2), (LEAF_FIRST_LIMIT - 1, 15), (1 << 20, 8)] {
+            let r = LEAF | count << LEAF_COUNT_SHIFT | first;
+            assert_ne!(r & LEAF, 0);
+            assert_eq!(leaf_triangles(r), (first, count));
+        }
+    }
 
     /// The box test, whichever way it is built, answers as one slab test per child: the same
     /// entry distance and the same met or missed, over random boxes, rays and child counts.
