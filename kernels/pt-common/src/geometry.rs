@@ -1322,7 +1322,7 @@ const STACK: usize = MAX_BVH_DEPTH + 2;
 /// Leaves of at least this many triangles are tested [`LANES`] at a time
 /// ([`GeometryChunk::leaf_lanes`]); smaller ones, one by one. Large chunks have leaves of up
 /// to eight (the preprocessor's `bvh_params`), small ones of at most two.
-const LEAF_LANES_FROM: u32 = 3;
+pub(crate) const LEAF_LANES_FROM: u32 = 3;
 
 impl GeometryChunk<'_> {
     /// Inner node `n`'s two children, adjacent in the node array.

@@ -16,7 +16,9 @@
 //! searched the same way: images stay the same whatever the threads, the cache or the engine
 //! (the in-core engine builds it by the same rule).
 
-use crate::geometry::{BvhNode, GeometryChunk, Hit, MAX_BVH_DEPTH};
+use crate::geometry::{
+    intersect, BvhNode, Corners, GeometryChunk, Hit, LEAF_LANES_FROM, MAX_BVH_DEPTH,
+};
 use glam::Vec3;
 use std::mem::MaybeUninit;
 
@@ -57,6 +59,9 @@ struct Node {
 #[derive(Debug)]
 pub struct WideBvh {
     nodes: Vec<Node>,
+    /// Each triangle's corner 0 and edges, as `GeometryChunk::corners` computes them: a
+    /// small leaf's triangles are then one read each instead of an index and three corners.
+    corners: Vec<Corners>,
 }
 
 /// A ray prepared for the box tests: origin and clamped inverse direction per axis.
@@ -186,12 +191,14 @@ impl WideBvh {
             }
             nodes[slot] = node;
         }
-        Some(WideBvh { nodes })
+        let corners = chunk.tris.iter().map(|t| chunk.corners(t)).collect();
+        Some(WideBvh { nodes, corners })
     }
 
     /// Bytes the tree takes.
     pub fn bytes(&self) -> usize {
         self.nodes.len() * std::mem::size_of::<Node>()
+            + self.corners.len() * std::mem::size_of::<Corners>()
     }
 
     /// The closest hit in `chunk` (the chunk this tree was built from) with `0 < t <= t_max`.
@@ -213,7 +220,22 @@ impl WideBvh {
             let (r, t) = current;
             if t <= limit {
                 if r & LEAF != 0 {
-                    chunk.leaf_closest_hit(leaf_triangles(r), org, dir, &mut best, &mut limit);
+                    let (first, count) = leaf_triangles(r);
+                    if count >= LEAF_LANES_FROM {
+                        chunk.leaf_closest_hit((first, count), org, dir, &mut best, &mut limit);
+                    } else {
+                        // `leaf_closest_hit`'s one-at-a-time test, on the stored corners.
+                        for i in first..first + count {
+                            if let Some((t, b1, b2)) =
+                                intersect(&self.corners[i as usize], org, dir)
+                            {
+                                if t > 0.0 && t <= limit && best.is_none_or(|b| t < b.t) {
+                                    best = Some(Hit { t, tri: i, b1, b2 });
+                                    limit = t;
+                                }
+                            }
+                        }
+                    }
                 } else {
                     let node = &self.nodes[r as usize];
                     let (mut met, near) = ray.enter(node, limit);
@@ -261,7 +283,16 @@ impl WideBvh {
         let mut current = 0u32;
         loop {
             if current & LEAF != 0 {
-                if chunk.leaf_any_hit(leaf_triangles(current), org, dir, t_max) {
+                let (first, count) = leaf_triangles(current);
+                let hit = if count >= LEAF_LANES_FROM {
+                    chunk.leaf_any_hit((first, count), org, dir, t_max)
+                } else {
+                    (first..first + count).any(|i| {
+                        intersect(&self.corners[i as usize], org, dir)
+                            .is_some_and(|(t, _, _)| t > 0.0 && t < t_max)
+                    })
+                };
+                if hit {
                     return true;
                 }
             } else {
