@@ -769,6 +769,22 @@ pub struct SmallChunkTable {
     len: usize,
 }
 
+/// Up to [`RAY_LANES`] rays, each searched to its own `t_max`, as
+/// [`GeometryChunk::closest_hits`] and [`GeometryChunk::any_hits`] take them (a scene of one
+/// cell has no cell exit to stop at: [`crate::toplevel::Partition::is_one_cell`]), and how
+/// many there are.
+pub fn searches_to_t_max<'r>(
+    rays: impl IntoIterator<Item = &'r Ray>,
+) -> ([(Ray, f32); RAY_LANES], usize) {
+    let mut search = [(Ray::default(), 0.0); RAY_LANES];
+    let mut n = 0;
+    for (ray, s) in rays.into_iter().zip(&mut search) {
+        *s = (*ray, ray.t_max);
+        n += 1;
+    }
+    (search, n)
+}
+
 /// Rays searched together by [`SmallChunkTable::closest_hits`] and
 /// [`SmallChunkTable::any_hits`], one per SIMD lane.
 pub const RAY_LANES: usize = LANES;
@@ -1617,6 +1633,23 @@ impl GeometryChunk<'_> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn searches_to_t_max_take_each_ray_to_its_own_end() {
+        let rays: Vec<Ray> = (0..5)
+            .map(|i| Ray {
+                org: [i as f32, 0.0, 0.0],
+                t_enter: 0.5,
+                dir: [0.0, 1.0, 0.0],
+                t_max: 2.0 + i as f32,
+            })
+            .collect();
+        let (search, n) = searches_to_t_max(&rays);
+        assert_eq!(n, 5);
+        for (r, (s, t)) in rays.iter().zip(&search[..n]) {
+            assert_eq!((s.org, s.t_max, *t), (r.org, r.t_max, r.t_max));
+        }
+    }
 
     /// Quantized boxes contain the exact ones, rounded once (a fused multiply-add, as GPUs
     /// may evaluate the WGSL) or twice (as the CPU does), on ordinary, tiny, offset and flat

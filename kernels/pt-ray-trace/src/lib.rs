@@ -16,7 +16,7 @@
 use outcore_kernel_api::{
     export_kernel, GpuKernel, InitContext, Items, Kernel, KernelSpec, Outputs, Preference, Task,
 };
-use pt_common::geometry::{CheckedChunks, RAY_LANES};
+use pt_common::geometry::{searches_to_t_max, CheckedChunks, RAY_LANES};
 use pt_common::integrator::{escaped, make_hit};
 use pt_common::items::{ControlMsg, HitItem, Ray, RayItem};
 use pt_common::scene::{parse_config, Scene};
@@ -92,11 +92,8 @@ impl Kernel for RayTrace {
         if self.partition.is_one_cell() {
             // No cell exit to stop at, and no other chunk to continue in.
             for block in rays.chunks(RAY_LANES) {
-                let mut search = [(Ray::default(), 0.0); RAY_LANES];
-                for (item, s) in block.iter().zip(&mut search) {
-                    *s = (item.ray, item.ray.t_max);
-                }
-                let hits = chunk.closest_hits(&search[..block.len()]);
+                let (search, n) = searches_to_t_max(block.iter().map(|item| &item.ray));
+                let hits = chunk.closest_hits(&search[..n]);
                 for (item, hit) in block.iter().zip(hits) {
                     match hit {
                         Some(hit) => out.push(0, &make_hit(item, &chunk, &hit))?,

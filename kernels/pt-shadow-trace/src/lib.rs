@@ -10,7 +10,7 @@
 use outcore_kernel_api::{
     export_kernel, GpuKernel, InitContext, Items, Kernel, KernelSpec, Outputs, Preference, Task,
 };
-use pt_common::geometry::{CheckedChunks, RAY_LANES};
+use pt_common::geometry::{searches_to_t_max, CheckedChunks, RAY_LANES};
 use pt_common::integrator::shadow_result;
 use pt_common::items::{ControlMsg, Ray, ShadowItem};
 use pt_common::scene::{parse_config, Scene};
@@ -71,11 +71,8 @@ impl Kernel for ShadowTrace {
         if self.partition.is_one_cell() {
             // The whole segment lies in the one cell: nothing past it can occlude.
             for block in segments.chunks(RAY_LANES) {
-                let mut search = [(Ray::default(), 0.0); RAY_LANES];
-                for (s, q) in block.iter().zip(&mut search) {
-                    *q = (s.ray, s.ray.t_max);
-                }
-                let occluded = chunk.any_hits(&search[..block.len()]);
+                let (search, n) = searches_to_t_max(block.iter().map(|s| &s.ray));
+                let occluded = chunk.any_hits(&search[..n]);
                 for (s, occluded) in block.iter().zip(occluded) {
                     out.push(0, &shadow_result(s, occluded))?;
                 }
