@@ -41,7 +41,9 @@
 //!
 //! A chunk of at most [`SMALL_CHUNK_TRIANGLES`] triangles is searched without its BVH, by a
 //! [`SmallChunkTable`] built once per kernel ([`CheckedChunks::view`]): in such a chunk a ray
-//! meets most nodes anyway, and eight triangles tested at once cost less than the walk. In
+//! meets most nodes anyway, and eight triangles tested at once cost less than the walk. The
+//! table holds each triangle as its [`PlaneSpace`] map, whose test is cheaper than
+//! Möller-Trumbore and agrees with it to rounding (a ray on an edge may fall either way). In
 //! larger chunks, built with leaves of up to eight triangles, the BVH search tests a leaf's
 //! triangles in the same eight lanes and, where AVX2 is enabled at build time, an inner
 //! node's two children in one vector; each gives the scalar tests' exact numbers.
@@ -755,16 +757,123 @@ impl TriangleLanes {
     };
 }
 
+/// One group of [`LANES`] triangles, structure of arrays: each triangle's [`PlaneSpace`]
+/// rows, per row and column.
+#[derive(Clone, Copy)]
+#[repr(C, align(32))]
+struct PlaneLanes {
+    /// `rows[r][c][lane]`: row `r` (b1, b2, plane), column `c` (x, y, z, offset).
+    rows: [[[f32; LANES]; 4]; 3],
+}
+
+impl PlaneLanes {
+    /// Every lane a degenerate triangle, never hit.
+    const DEGENERATE: PlaneLanes = PlaneLanes {
+        rows: [[[0.0; LANES]; 4]; 3],
+    };
+}
+
+/// A triangle as the affine map that takes corner 0, corner 1, corner 2 and corner 0 plus
+/// the normal to the origin and the three unit points (Baldwin and Weber, "Fast Ray-Triangle
+/// Intersections by Coordinate Transformation", JCGT 2016, in its general twelve-number
+/// form). Rows are `[x, y, z, offset]`: row 0 gives `b1`, row 1 `b2`, row 2 the signed
+/// distance from the plane in units of the normal. A ray meets the plane where row 2 of its
+/// point is zero, and the hit's barycentrics are rows 0 and 1 there: about half the
+/// arithmetic of Möller-Trumbore per ray and triangle, and no corner or edge loads.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct PlaneSpace {
+    /// The map's rows.
+    pub rows: [[f32; 4]; 3],
+}
+
+impl PlaneSpace {
+    /// The map of `c`, computed in `f64` and rounded once; all zeros (never hit) for a
+    /// triangle without area or one whose map does not fit in `f32`.
+    pub fn of(c: &Corners) -> PlaneSpace {
+        let v = |v: Vec3| [f64::from(v.x), f64::from(v.y), f64::from(v.z)];
+        let (p0, e1, e2) = (v(c.p0), v(c.e1), v(c.e2));
+        let cross = |a: [f64; 3], b: [f64; 3]| {
+            [
+                a[1] * b[2] - a[2] * b[1],
+                a[2] * b[0] - a[0] * b[2],
+                a[0] * b[1] - a[1] * b[0],
+            ]
+        };
+        let dot = |a: [f64; 3], b: [f64; 3]| a[0] * b[0] + a[1] * b[1] + a[2] * b[2];
+        let n = cross(e1, e2);
+        let area2 = dot(n, n);
+        let degenerate = PlaneSpace {
+            rows: [[0.0; 4]; 3],
+        };
+        if !(area2 > 0.0 && area2.is_finite()) {
+            return degenerate;
+        }
+        // The inverse of the matrix with columns e1, e2, n: its rows are e2 x n, n x e1 and
+        // n, each over the determinant n . n.
+        let row = |r: [f64; 3]| {
+            let r = r.map(|x| x / area2);
+            [r[0], r[1], r[2], -dot(r, p0)].map(|x| x as f32)
+        };
+        let rows = [row(cross(e2, n)), row(cross(n, e1)), row(n)];
+        if rows.iter().flatten().all(|x| x.is_finite()) {
+            PlaneSpace { rows }
+        } else {
+            degenerate
+        }
+    }
+}
+
+/// `a * b + c`, fused where the build has FMA (see [`PlaneSpace`]'s search): every search of
+/// a table, in lanes or one ray at a time, uses this one, so all give the same numbers.
+#[inline(always)]
+fn madd(a: f32, b: f32, c: f32) -> f32 {
+    #[cfg(target_feature = "fma")]
+    {
+        a.mul_add(b, c)
+    }
+    #[cfg(not(target_feature = "fma"))]
+    {
+        a * b + c
+    }
+}
+
+/// Whether the triangle of `rows` is hit within `(0, t_max]`, and at what `(t, b1, b2)`.
+/// Branch-free, so a loop over lanes vectorizes; the AVX2 search does these operations in
+/// this order. A ray parallel to the plane gets an infinite or NaN distance, and misses.
+#[inline(always)]
+fn plane_space_test(
+    rows: &[[f32; 4]; 3],
+    org: Vec3,
+    dir: Vec3,
+    t_max: f32,
+) -> (bool, f32, f32, f32) {
+    let [r0, r1, r2] = rows;
+    let height = madd(org.z, r2[2], madd(org.y, r2[1], madd(org.x, r2[0], r2[3])));
+    let climb = madd(dir.z, r2[2], madd(dir.y, r2[1], dir.x * r2[0]));
+    let t = -height / climb;
+    let p = [
+        madd(t, dir.x, org.x),
+        madd(t, dir.y, org.y),
+        madd(t, dir.z, org.z),
+    ];
+    let b = |r: &[f32; 4]| madd(p[2], r[2], madd(p[1], r[1], madd(p[0], r[0], r[3])));
+    let (b1, b2) = (b(r0), b(r1));
+    let hit = (t > 0.0) & (t <= t_max) & (b1 >= 0.0) & (b2 >= 0.0) & (b1 + b2 <= 1.0);
+    (hit, t, b1, b2)
+}
+
 /// A small chunk's triangles laid out to be tested all at once, eight at a time.
 ///
 /// A ray meets most of a small chunk's BVH nodes anyway (in the Cornell box, a room seen from
 /// inside, every ray starts within every wall's node), so testing each triangle without the
-/// tree costs less than walking it. Each lane does [`intersect`]'s float operations in its
-/// order, so every triangle gives the same distance and barycentrics as through the BVH; only
-/// between triangles at exactly the same distance may the other one win, by visiting order.
-/// Lanes past the last triangle are degenerate and never hit.
+/// tree costs less than walking it. Each triangle is held as its [`PlaneSpace`] map, which
+/// costs fewer operations per test than the BVH's Möller-Trumbore: distances and
+/// barycentrics agree with the BVH's to rounding, not to the bit (a ray through an edge may
+/// hit the triangle on one side in one and on the other in the other). Every search of the
+/// table, eight rays at once or one, gives the same numbers, and the first triangle in chunk
+/// order wins a tie. Lanes past the last triangle are degenerate and never hit.
 pub struct SmallChunkTable {
-    groups: Vec<TriangleLanes>,
+    groups: Vec<PlaneLanes>,
     /// Triangles in the table; the lanes after them are padding.
     len: usize,
 }
@@ -846,16 +955,13 @@ impl RayRegs {
     }
 }
 
-/// Per ray lane: whether triangle `(p0, e1, e2)` is hit within `(0, t_max]` of its lane's
-/// ray (`t_max` given per lane), and at what `(t, b1, b2)`. [`intersect_lanes`]'s float
-/// operations with the triangle fixed and the ray varying, so every lane gets the numbers a
-/// single-ray search gets.
+/// Per ray lane: whether the triangle of `rows` is hit within `(0, t_max]` of its lane's ray
+/// (`t_max` given per lane), and at what `(t, b1, b2)`: [`plane_space_test`] with the
+/// triangle fixed and the ray varying.
 #[cfg_attr(all(target_arch = "x86_64", target_feature = "avx2"), allow(dead_code))]
 #[inline(always)]
 fn intersect_rays(
-    p0: Vec3,
-    e1: Vec3,
-    e2: Vec3,
+    rows: &[[f32; 4]; 3],
     rays: &RayLanes,
     t_max: &[f32; LANES],
 ) -> ([bool; LANES], [f32; LANES], [f32; LANES], [f32; LANES]) {
@@ -864,7 +970,25 @@ fn intersect_rays(
     for l in 0..LANES {
         let org = Vec3::new(rays.org[0][l], rays.org[1][l], rays.org[2][l]);
         let dir = Vec3::new(rays.dir[0][l], rays.dir[1][l], rays.dir[2][l]);
-        (hit[l], t[l], b1[l], b2[l]) = intersect_branchless(p0, e1, e2, org, dir, t_max[l]);
+        (hit[l], t[l], b1[l], b2[l]) = plane_space_test(rows, org, dir, t_max[l]);
+    }
+    (hit, t, b1, b2)
+}
+
+/// Per lane: whether triangle lane `l` of `g` is hit within `(0, t_max]`, and at what
+/// `(t, b1, b2)`: [`plane_space_test`] with the ray fixed and the triangle varying.
+#[inline(always)]
+fn plane_lanes(
+    g: &PlaneLanes,
+    org: Vec3,
+    dir: Vec3,
+    t_max: f32,
+) -> ([bool; LANES], [f32; LANES], [f32; LANES], [f32; LANES]) {
+    let (mut hit, mut t, mut b1, mut b2) =
+        ([false; LANES], [0.0; LANES], [0.0; LANES], [0.0; LANES]);
+    for l in 0..LANES {
+        let rows = std::array::from_fn(|r| std::array::from_fn(|c| g.rows[r][c][l]));
+        (hit[l], t[l], b1[l], b2[l]) = plane_space_test(&rows, org, dir, t_max);
     }
     (hit, t, b1, b2)
 }
@@ -934,14 +1058,14 @@ impl SmallChunkTable {
         if chunk.tris.is_empty() || chunk.tris.len() > SMALL_CHUNK_TRIANGLES {
             return None;
         }
-        let mut groups = vec![TriangleLanes::DEGENERATE; chunk.tris.len().div_ceil(LANES)];
+        let mut groups = vec![PlaneLanes::DEGENERATE; chunk.tris.len().div_ceil(LANES)];
         for (i, tri) in chunk.tris.iter().enumerate() {
-            let c = chunk.corners(tri);
+            let map = PlaneSpace::of(&chunk.corners(tri));
             let (g, l) = (&mut groups[i / LANES], i % LANES);
-            for a in 0..3 {
-                g.p0[a][l] = c.p0[a];
-                g.e1[a][l] = c.e1[a];
-                g.e2[a][l] = c.e2[a];
+            for (r, row) in map.rows.iter().enumerate() {
+                for (c, &x) in row.iter().enumerate() {
+                    g.rows[r][c][l] = x;
+                }
             }
         }
         Some(SmallChunkTable {
@@ -950,13 +1074,12 @@ impl SmallChunkTable {
         })
     }
 
-    /// Triangle `i`'s corner 0 and edges.
+    /// Triangle `i`'s map.
     #[cfg(not(all(target_arch = "x86_64", target_feature = "avx2")))]
     #[inline(always)]
-    fn triangle(&self, i: usize) -> (Vec3, Vec3, Vec3) {
+    fn triangle(&self, i: usize) -> [[f32; 4]; 3] {
         let (g, l) = (&self.groups[i / LANES], i % LANES);
-        let at = |v: &[[f32; LANES]; 3]| Vec3::new(v[0][l], v[1][l], v[2][l]);
-        (at(&g.p0), at(&g.e1), at(&g.e2))
+        std::array::from_fn(|r| std::array::from_fn(|c| g.rows[r][c][l]))
     }
 
     /// [`SmallChunkTable::closest_hit`] for each ray of `rays` at once: one triangle at a
@@ -968,8 +1091,7 @@ impl SmallChunkTable {
         let mut best_t = rays.t_max;
         let (mut tri, mut best_b1, mut best_b2) = ([0u32; LANES], [0.0; LANES], [0.0; LANES]);
         for i in 0..self.len {
-            let (p0, e1, e2) = self.triangle(i);
-            let (hit, t, b1, b2) = intersect_rays(p0, e1, e2, rays, &best_t);
+            let (hit, t, b1, b2) = intersect_rays(&self.triangle(i), rays, &best_t);
             for l in 0..LANES {
                 // Within `t_max` for a lane's first hit, strictly closer after it: the first
                 // triangle in chunk order wins a tie.
@@ -998,8 +1120,7 @@ impl SmallChunkTable {
         let mut occluded = [false; LANES];
         let mut done: [bool; LANES] = std::array::from_fn(|l| !rays.live[l]);
         for i in 0..self.len {
-            let (p0, e1, e2) = self.triangle(i);
-            let (hit, t, _, _) = intersect_rays(p0, e1, e2, rays, &rays.t_max);
+            let (hit, t, _, _) = intersect_rays(&self.triangle(i), rays, &rays.t_max);
             for l in 0..LANES {
                 occluded[l] |= hit[l] & (t[l] < rays.t_max[l]);
                 done[l] |= occluded[l];
@@ -1100,49 +1221,53 @@ impl SmallChunkTable {
         std::arch::x86_64::__m256,
     ) {
         use std::arch::x86_64::*;
+        // `madd` in lanes.
+        #[inline(always)]
+        unsafe fn madd(a: __m256, b: __m256, c: __m256) -> __m256 {
+            #[cfg(target_feature = "fma")]
+            {
+                _mm256_fmadd_ps(a, b, c)
+            }
+            #[cfg(not(target_feature = "fma"))]
+            {
+                _mm256_add_ps(_mm256_mul_ps(a, b), c)
+            }
+        }
         let (g, l) = (&self.groups[i / LANES], i % LANES);
-        let at = |v: &[[f32; LANES]; 3]| [0, 1, 2].map(|a| _mm256_broadcast_ss(&v[a][l]));
-        let ([p0x, p0y, p0z], [e1x, e1y, e1z], [e2x, e2y, e2z]) = (at(&g.p0), at(&g.e1), at(&g.e2));
-        let (mul, add, sub) = (_mm256_mul_ps, _mm256_add_ps, _mm256_sub_ps);
-        let (dx, dy, dz) = (r.dir[0], r.dir[1], r.dir[2]);
-        // p = dir x e2
-        let px = sub(mul(dy, e2z), mul(e2y, dz));
-        let py = sub(mul(dz, e2x), mul(e2z, dx));
-        let pz = sub(mul(dx, e2y), mul(e2x, dy));
-        let det = add(add(mul(e1x, px), mul(e1y, py)), mul(e1z, pz));
-        let inv = _mm256_div_ps(_mm256_set1_ps(1.0), det);
-        let (sx, sy, sz) = (sub(r.org[0], p0x), sub(r.org[1], p0y), sub(r.org[2], p0z));
-        let u = mul(add(add(mul(sx, px), mul(sy, py)), mul(sz, pz)), inv);
-        // q = s x e1
-        let qx = sub(mul(sy, e1z), mul(e1y, sz));
-        let qy = sub(mul(sz, e1x), mul(e1z, sx));
-        let qz = sub(mul(sx, e1y), mul(e1x, sy));
-        let v = mul(add(add(mul(dx, qx), mul(dy, qy)), mul(dz, qz)), inv);
-        let d = mul(add(add(mul(e2x, qx), mul(e2y, qy)), mul(e2z, qz)), inv);
-        let abs = _mm256_andnot_ps(_mm256_set1_ps(-0.0), det);
+        let row = |k: usize| [0, 1, 2, 3].map(|c| _mm256_broadcast_ss(&g.rows[k][c][l]));
+        let [ox, oy, oz] = r.org;
+        let [dx, dy, dz] = r.dir;
+        let plane = row(2);
+        let height = madd(
+            oz,
+            plane[2],
+            madd(oy, plane[1], madd(ox, plane[0], plane[3])),
+        );
+        let climb = madd(
+            dz,
+            plane[2],
+            madd(dy, plane[1], _mm256_mul_ps(dx, plane[0])),
+        );
+        let t = _mm256_div_ps(_mm256_xor_ps(height, _mm256_set1_ps(-0.0)), climb);
+        let (px, py, pz) = (madd(t, dx, ox), madd(t, dy, oy), madd(t, dz, oz));
+        let b = |w: [__m256; 4]| madd(pz, w[2], madd(py, w[1], madd(px, w[0], w[3])));
+        let (b1, b2) = (b(row(0)), b(row(1)));
         let (zero, one) = (_mm256_setzero_ps(), _mm256_set1_ps(1.0));
         let and = _mm256_and_ps;
         let hit = and(
             and(
-                and(
-                    _mm256_cmp_ps::<_CMP_GE_OQ>(abs, _mm256_set1_ps(1e-20)),
-                    and(
-                        _mm256_cmp_ps::<_CMP_GE_OQ>(u, zero),
-                        _mm256_cmp_ps::<_CMP_LE_OQ>(u, one),
-                    ),
-                ),
-                // `!(v < 0.0 || u + v > 1.0)`: true for NaN, as in the scalar test.
-                and(
-                    _mm256_cmp_ps::<_CMP_NLT_UQ>(v, zero),
-                    _mm256_cmp_ps::<_CMP_NGT_UQ>(add(u, v), one),
-                ),
+                _mm256_cmp_ps::<_CMP_GT_OQ>(t, zero),
+                _mm256_cmp_ps::<_CMP_LE_OQ>(t, t_max),
             ),
             and(
-                _mm256_cmp_ps::<_CMP_GT_OQ>(d, zero),
-                _mm256_cmp_ps::<_CMP_LE_OQ>(d, t_max),
+                and(
+                    _mm256_cmp_ps::<_CMP_GE_OQ>(b1, zero),
+                    _mm256_cmp_ps::<_CMP_GE_OQ>(b2, zero),
+                ),
+                _mm256_cmp_ps::<_CMP_LE_OQ>(_mm256_add_ps(b1, b2), one),
             ),
         );
-        (hit, d, u, v)
+        (hit, t, b1, b2)
     }
 
     /// The closest hit with `0 < t <= t_max`, the first triangle in chunk order on a tie.
@@ -1150,7 +1275,7 @@ impl SmallChunkTable {
         let mut best: Option<Hit> = None;
         let mut limit = t_max;
         for (gi, g) in self.groups.iter().enumerate() {
-            let (hit, t, b1, b2) = intersect_lanes(g, org, dir, limit);
+            let (hit, t, b1, b2) = plane_lanes(g, org, dir, limit);
             for l in 0..LANES {
                 if hit[l] && best.is_none_or(|b| t[l] < b.t) {
                     best = Some(Hit {
@@ -1169,7 +1294,7 @@ impl SmallChunkTable {
     /// True when any triangle is hit with `0 < t < t_max`.
     pub fn any_hit(&self, org: Vec3, dir: Vec3, t_max: f32) -> bool {
         self.groups.iter().any(|g| {
-            let (hit, t, _, _) = intersect_lanes(g, org, dir, t_max);
+            let (hit, t, _, _) = plane_lanes(g, org, dir, t_max);
             (0..LANES).any(|l| hit[l] & (t[l] < t_max))
         })
     }
@@ -1984,12 +2109,15 @@ mod tests {
         assert!(hits > 1000, "{hits} hits");
     }
 
-    /// A small chunk's table finds what testing every triangle in order finds, ties (a
-    /// triangle repeated in another group and lane) going to the first in chunk order.
+    /// A small chunk's table finds what testing every triangle in order by Möller-Trumbore
+    /// finds, to rounding: the same triangle, distance and barycentrics within 1e-4, except
+    /// for rays that pass within 1e-4 of an edge or meet two triangles at nearly the same
+    /// distance. Ties (a triangle repeated in another group and lane) go to the first in chunk
+    /// order. Eight rays at once find exactly what each finds alone.
     #[test]
     fn a_small_chunk_table_finds_what_every_triangle_in_order_finds() {
         let mut u = uniforms(5);
-        let mut hits = 0;
+        let (mut hits, mut borderline_rays) = (0, 0);
         for count in [1u32, 7, 8, 9, 23, SMALL_CHUNK_TRIANGLES as u32] {
             let vertices: Vec<[f32; 3]> = (0..3 * count).map(|_| [u(), u(), u()]).collect();
             let tris: Vec<TriGeom> = (0..count)
@@ -2043,10 +2171,29 @@ mod tests {
                 let org = Vec3::new(3.0 * u() - 1.0, 3.0 * u() - 1.0, 3.0 * u() - 1.0);
                 let dir = (Vec3::new(u(), u(), u()) - org).normalize();
                 let t_max = if i % 2 == 0 { f32::INFINITY } else { 2.0 * u() };
-                let want = closest_in_order(&g, org, dir, t_max);
-                assert_eq!(table.closest_hit(org, dir, t_max), want, "{count}: ray {i}");
-                let short = want.is_some_and(|w| w.t < t_max);
-                assert_eq!(table.any_hit(org, dir, t_max), short, "{count}: ray {i}");
+                let exact = closest_in_order(&g, org, dir, t_max);
+                let want = table.closest_hit(org, dir, t_max);
+                let short = table.any_hit(org, dir, t_max);
+                if !agrees(want, exact) {
+                    let near = [want, exact]
+                        .iter()
+                        .flatten()
+                        .any(|h| borderline(&g.corners(&g.tris[h.tri as usize]), org, dir, t_max));
+                    assert!(
+                        near,
+                        "{count}: ray {i}: table {want:?}, Möller-Trumbore {exact:?}"
+                    );
+                    borderline_rays += 1;
+                } else {
+                    assert_eq!(short, want.is_some_and(|w| w.t < t_max), "{count}: ray {i}");
+                }
+                assert!(
+                    want.is_none_or(|w| {
+                        let first = tris.iter().position(|t| *t == tris[w.tri as usize]);
+                        first == Some(w.tri as usize)
+                    }),
+                    "{count}: ray {i}: a repeated triangle goes to its first copy"
+                );
                 hits += usize::from(want.is_some());
                 batch.push((org, dir, t_max, want, short));
                 // Batches of 1 to 8 rays: each lane finds what its ray finds alone.
@@ -2063,6 +2210,88 @@ mod tests {
             }
         }
         assert!(hits > 1000, "{hits} hits");
+        assert!(borderline_rays <= 4, "{borderline_rays} rays on an edge");
+    }
+
+    /// The same triangle at the same distance and barycentrics within 1e-4 (relative for the
+    /// distance), or no hit for either.
+    fn agrees(a: Option<Hit>, b: Option<Hit>) -> bool {
+        match (a, b) {
+            (None, None) => true,
+            (Some(a), Some(b)) => {
+                a.tri == b.tri
+                    && (a.t - b.t).abs() <= 1e-4 * b.t.max(1.0)
+                    && (a.b1 - b.b1).abs() <= 1e-4
+                    && (a.b2 - b.b2).abs() <= 1e-4
+            }
+            _ => false,
+        }
+    }
+
+    /// Whether the ray meets triangle `c`'s plane within 1e-4 (in barycentrics, or relative
+    /// distance) of the triangle's edges or of the search's ends, where two correct tests may
+    /// disagree; or whether another triangle lies at nearly the same distance.
+    fn borderline(c: &Corners, org: Vec3, dir: Vec3, t_max: f32) -> bool {
+        let p = dir.cross(c.e2);
+        let inv = 1.0 / c.e1.dot(p);
+        let s = org - c.p0;
+        let q = s.cross(c.e1);
+        let (b1, b2, t) = (s.dot(p) * inv, dir.dot(q) * inv, c.e2.dot(q) * inv);
+        let eps = 1e-4;
+        b1.abs() < eps
+            || b2.abs() < eps
+            || (1.0 - b1 - b2).abs() < eps
+            || t.abs() < eps
+            || (t_max.is_finite() && (t - t_max).abs() < eps * t_max.max(1.0))
+    }
+
+    /// A triangle's plane-space map takes its corners to the origin and the unit points, and
+    /// a triangle without area to the map that never hits.
+    #[test]
+    fn plane_space_maps_the_corners_to_the_unit_triangle() {
+        let apply =
+            |m: &PlaneSpace, p: Vec3| m.rows.map(|r| r[0] * p.x + r[1] * p.y + r[2] * p.z + r[3]);
+        let mut u = uniforms(9);
+        for _ in 0..100 {
+            let p = [(); 3].map(|_| Vec3::new(500.0 * u(), 500.0 * u(), 500.0 * u()));
+            let c = Corners {
+                p0: p[0],
+                e1: p[1] - p[0],
+                e2: p[2] - p[0],
+            };
+            let m = PlaneSpace::of(&c);
+            let n = c.e1.cross(c.e2);
+            for (point, want) in [
+                (p[0], [0.0, 0.0, 0.0]),
+                (p[1], [1.0, 0.0, 0.0]),
+                (p[2], [0.0, 1.0, 0.0]),
+                (p[0] + n, [0.0, 0.0, 1.0]),
+            ] {
+                let got = apply(&m, point);
+                for a in 0..3 {
+                    assert!((got[a] - want[a]).abs() < 1e-3, "{c:?}: {point} -> {got:?}");
+                }
+            }
+            // A ray from above the centroid straight down meets it at a third, a third.
+            let centroid = p[0] + (c.e1 + c.e2) / 3.0;
+            let up = n.normalize();
+            let (hit, t, b1, b2) = plane_space_test(&m.rows, centroid + up * 2.0, -up, 10.0);
+            assert!(hit && (t - 2.0).abs() < 1e-3, "{c:?}: {t}");
+            assert!((b1 - 1.0 / 3.0).abs() < 1e-4 && (b2 - 1.0 / 3.0).abs() < 1e-4);
+            // Parallel to the plane, it misses.
+            let along = c.e1.normalize();
+            assert!(
+                !plane_space_test(&m.rows, centroid + up - along * 900.0, along, f32::INFINITY).0
+            );
+        }
+        let flat = Corners {
+            p0: Vec3::ONE,
+            e1: Vec3::X,
+            e2: Vec3::X * 2.0,
+        };
+        let m = PlaneSpace::of(&flat);
+        assert_eq!(m.rows, [[0.0; 4]; 3]);
+        assert!(!plane_space_test(&m.rows, Vec3::ZERO, Vec3::X, f32::INFINITY).0);
     }
 
     #[test]
