@@ -125,7 +125,17 @@ impl Film {
     }
 
     /// Adds a contribution to `pixel`. NaN and negative values count as clamped to 0.
+    #[inline]
     pub fn add(&self, pixel: u32, c: [f32; 3]) {
+        // Most messages carry nothing (an occluded light sample, a bounce off a surface that
+        // does not emit): test that inline before the per-channel clamping and rounding.
+        if c == [0.0; 3] {
+            return;
+        }
+        self.add_nonzero(pixel, c);
+    }
+
+    fn add_nonzero(&self, pixel: u32, c: [f32; 3]) {
         let base = pixel as usize * 3;
         for (k, &v) in c.iter().enumerate() {
             let clean = if v.is_nan() {
