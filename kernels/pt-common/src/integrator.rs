@@ -368,18 +368,22 @@ impl LambertLanes {
     }
 }
 
-/// [`shade`] for up to [`LANES`] hits at once, in order: hits on Lambertian surfaces that
-/// do not emit, short of the depth cap, eight lanes wide; the others one at a time. Each
-/// lane does [`shade`]'s float operations in its order (the sine and cosine lane by lane,
-/// by the same library calls), so the messages are the same bits.
-pub fn shade_lanes(hits: &[HitItem], s: &Shading) -> Result<[ControlMsg; LANES], String> {
-    let mut out = [ControlMsg::default(); LANES];
+/// [`shade`] for up to [`LANES`] hits at once, in order, into the first `hits.len()` lanes of
+/// `out` (a buffer the caller keeps across blocks; every lane written is written whole):
+/// hits on Lambertian surfaces that do not emit, short of the depth cap, eight lanes wide;
+/// the others one at a time. Each lane does [`shade`]'s float operations in its order, so
+/// the messages are the same bits.
+pub fn shade_lanes(
+    hits: &[HitItem],
+    s: &Shading,
+    out: &mut [ControlMsg; LANES],
+) -> Result<(), String> {
     let takes = |m: &Material, h: &HitItem| !m.is_emissive() && h.path.depth < s.max_depth;
     let Some(lanes) = LambertLanes::of(hits, s, takes)? else {
-        for (h, o) in hits.iter().zip(&mut out) {
+        for (h, o) in hits.iter().zip(out) {
             *o = shade(h, s)?;
         }
-        return Ok(out);
+        return Ok(());
     };
     let LambertLanes {
         wide,
@@ -422,14 +426,20 @@ pub fn shade_lanes(hits: &[HitItem], s: &Shading) -> Result<[ControlMsg; LANES],
     let n = ng.dot(wi).lt(zero).select3(-ng, ng);
     let org = p + n * (1e-4 * (1.0 + p.abs().max_element()));
     let throughput = v(|h| h.path.throughput) * albedo;
-    for (l, (h, o)) in hits.iter().zip(&mut out).enumerate() {
+    for (l, (h, o)) in hits.iter().zip(out).enumerate() {
         if !wide[l] || !frame_ok.at(l) {
             *o = shade(h, s)?;
             continue;
         }
-        o.kind = MSG_SHADED;
-        o.flags = MSG_LIGHT_REQUESTED;
-        o.next.path = h.path;
+        *o = ControlMsg {
+            kind: MSG_SHADED,
+            flags: MSG_LIGHT_REQUESTED,
+            next: RayItem {
+                ray: Ray::default(),
+                path: h.path,
+            },
+            ..Default::default()
+        };
         if continues.at(l) {
             o.flags |= MSG_CONTINUE;
             o.next.ray = Ray {
@@ -443,7 +453,7 @@ pub fn shade_lanes(hits: &[HitItem], s: &Shading) -> Result<[ControlMsg; LANES],
             o.next.path.bsdf_pdf = pdf.0[l];
         }
     }
-    Ok(out)
+    Ok(())
 }
 
 /// Samples a point on a light for a hit: a shadow ray carrying its MIS-weighted contribution,
@@ -511,25 +521,26 @@ pub fn sample_light(
     }))
 }
 
-/// [`sample_light`] for up to [`LANES`] hits at once, in order: the Lambertian ones (the
-/// common case) eight lanes wide, the others one at a time. Each lane does
-/// [`sample_light`]'s float operations in its order, so the results are the same bits.
+/// [`sample_light`] for up to [`LANES`] hits at once, in order, into the first `hits.len()`
+/// lanes of `out` (as [`shade_lanes`]): the Lambertian ones (the common case) eight lanes
+/// wide, the others one at a time. Each lane does [`sample_light`]'s float operations in its
+/// order, so the results are the same bits.
 pub fn sample_light_lanes(
     hits: &[HitItem],
     table: &LightTable<'_>,
     s: &Shading,
-) -> Result<[Result<ShadowItem, ControlMsg>; LANES], String> {
-    let mut out = [Err(ControlMsg::default()); LANES];
+    out: &mut [Result<ShadowItem, ControlMsg>; LANES],
+) -> Result<(), String> {
     let lanes = if table.lights.is_empty() {
         None
     } else {
         LambertLanes::of(hits, s, |_, _| true)?
     };
     let Some(lanes) = lanes else {
-        for (h, o) in hits.iter().zip(&mut out) {
+        for (h, o) in hits.iter().zip(out) {
             *o = sample_light(h, table, s)?;
         }
-        return Ok(out);
+        return Ok(());
     };
     let LambertLanes {
         wide,
@@ -588,7 +599,7 @@ pub fn sample_light_lanes(
     let n = ng.dot(wi).lt(zero).select3(-ng, ng);
     let org = p + n * (1e-4 * (1.0 + p.abs().max_element()));
     let t_max = (on_light - org).length() * (1.0 - 1e-3);
-    for (l, (h, o)) in hits.iter().zip(&mut out).enumerate() {
+    for (l, (h, o)) in hits.iter().zip(out).enumerate() {
         *o = if !wide[l] || !frame_ok.at(l) {
             sample_light(h, table, s)?
         } else if dark.at(l) {
@@ -614,7 +625,7 @@ pub fn sample_light_lanes(
             })
         };
     }
-    Ok(out)
+    Ok(())
 }
 
 /// Control's decision on a shaded path: the next ray after Russian roulette, or `None` when
@@ -819,9 +830,17 @@ mod tests {
         let table = LightTable::parse(&payload).unwrap();
         let s = shading();
         let (mut lit, mut wide_dark) = (0, 0);
+        // One buffer for every round, as the kernel keeps it, starting with garbage: each
+        // lane written must be written whole.
+        let garbage = ShadowItem {
+            contribution: [f32::NAN; 3],
+            reserved: [7; 2],
+            ..Default::default()
+        };
+        let mut wide = [Ok(garbage); LANES];
         for round in 0..400 {
             let hits = hits(&mut u, round, 1 + round % LANES, 4);
-            let wide = sample_light_lanes(&hits, &table, &s).unwrap();
+            sample_light_lanes(&hits, &table, &s, &mut wide).unwrap();
             for (l, h) in hits.iter().enumerate() {
                 match (sample_light(h, &table, &s).unwrap(), wide[l]) {
                     (Ok(a), Ok(b)) => {
@@ -853,9 +872,16 @@ mod tests {
         let mut u = uniforms(29);
         let s = shading();
         let mut continued = 0;
+        // As for light samples, one buffer starting with garbage.
+        let mut wide = [ControlMsg {
+            reserved: [7; 2],
+            contribution: [f32::NAN; 3],
+            reserved2: 7,
+            ..Default::default()
+        }; LANES];
         for round in 0..400 {
             let hits = hits(&mut u, round, 1 + round % LANES, 5);
-            let wide = shade_lanes(&hits, &s).unwrap();
+            shade_lanes(&hits, &s, &mut wide).unwrap();
             for (l, h) in hits.iter().enumerate() {
                 let one = shade(h, &s).unwrap();
                 // The shading kernel reads the light request off the message.

@@ -83,8 +83,10 @@ impl Kernel for LightSample {
             return Ok(());
         }
         let table = LightTable::parse(task.static_data)?;
+        let mut sampled = [Ok(ShadowItem::default()); LANES];
         for block in hits.chunks(LANES) {
-            for sampled in &sample_light_lanes(block, &table, &self.shading)?[..block.len()] {
+            sample_light_lanes(block, &table, &self.shading, &mut sampled)?;
+            for sampled in &sampled[..block.len()] {
                 match sampled {
                     Ok(s) => out.push(0, s)?,
                     Err(m) => out.push(1, m)?,

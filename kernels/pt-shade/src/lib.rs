@@ -60,8 +60,9 @@ impl Kernel for Shade {
 
     fn execute(&self, task: &Task<'_>, out: &mut Outputs<'_>) -> Result<(), String> {
         let hits = task.items.cast::<HitItem>()?;
+        let mut messages = [ControlMsg::default(); LANES];
         for block in hits.chunks(LANES) {
-            let messages = shade_lanes(block, &self.0)?;
+            shade_lanes(block, &self.0, &mut messages)?;
             for (h, msg) in block.iter().zip(&messages) {
                 out.push(0, msg)?;
                 // Set exactly when `wants_light_sample` holds.
