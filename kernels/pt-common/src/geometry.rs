@@ -837,6 +837,25 @@ fn madd(a: f32, b: f32, c: f32) -> f32 {
     }
 }
 
+/// [`madd`] in AVX2 lanes.
+#[cfg(all(target_arch = "x86_64", target_feature = "avx2"))]
+#[inline(always)]
+unsafe fn madd8(
+    a: std::arch::x86_64::__m256,
+    b: std::arch::x86_64::__m256,
+    c: std::arch::x86_64::__m256,
+) -> std::arch::x86_64::__m256 {
+    use std::arch::x86_64::*;
+    #[cfg(target_feature = "fma")]
+    {
+        _mm256_fmadd_ps(a, b, c)
+    }
+    #[cfg(not(target_feature = "fma"))]
+    {
+        _mm256_add_ps(_mm256_mul_ps(a, b), c)
+    }
+}
+
 /// Whether the triangle of `rows` is hit within `(0, t_max]`, and at what `(t, b1, b2)`.
 /// Branch-free, so a loop over lanes vectorizes; the AVX2 search does these operations in
 /// this order. A ray parallel to the plane gets an infinite or NaN distance, and misses.
@@ -1192,9 +1211,18 @@ impl SmallChunkTable {
                 .fold(0, |m, (l, &on)| m | (i32::from(on) << l))
                 & 0xff;
             for i in 0..self.len {
-                let (hit, t, _, _) = self.intersect_avx2(i, &r, r.t_max);
-                let short = _mm256_cmp_ps::<_CMP_LT_OQ>(t, r.t_max);
-                occluded = _mm256_or_ps(occluded, _mm256_and_ps(hit, short));
+                // Occluded by triangle `i`: meets its plane strictly inside the segment, at a
+                // point inside it. A segment between two points on the same side of the
+                // plane (inside a convex room, every wall's) needs no more than the first.
+                let t = self.plane_avx2(i, &r);
+                let crosses = _mm256_and_ps(
+                    _mm256_cmp_ps::<_CMP_GT_OQ>(t, _mm256_setzero_ps()),
+                    _mm256_cmp_ps::<_CMP_LT_OQ>(t, r.t_max),
+                );
+                if _mm256_movemask_ps(crosses) != 0 {
+                    let (inside, _, _) = self.inside_avx2(i, &r, t);
+                    occluded = _mm256_or_ps(occluded, _mm256_and_ps(crosses, inside));
+                }
                 if i % LANES == LANES - 1 && (_mm256_movemask_ps(occluded) | idle) == 0xff {
                     break;
                 }
@@ -1221,53 +1249,76 @@ impl SmallChunkTable {
         std::arch::x86_64::__m256,
     ) {
         use std::arch::x86_64::*;
-        // `madd` in lanes.
-        #[inline(always)]
-        unsafe fn madd(a: __m256, b: __m256, c: __m256) -> __m256 {
-            #[cfg(target_feature = "fma")]
-            {
-                _mm256_fmadd_ps(a, b, c)
-            }
-            #[cfg(not(target_feature = "fma"))]
-            {
-                _mm256_add_ps(_mm256_mul_ps(a, b), c)
-            }
+        // SAFETY (both): the caller's.
+        let t = unsafe { self.plane_avx2(i, r) };
+        let (inside, b1, b2) = unsafe { self.inside_avx2(i, r, t) };
+        let ahead = _mm256_and_ps(
+            _mm256_cmp_ps::<_CMP_GT_OQ>(t, _mm256_setzero_ps()),
+            _mm256_cmp_ps::<_CMP_LE_OQ>(t, t_max),
+        );
+        (_mm256_and_ps(ahead, inside), t, b1, b2)
+    }
+
+    /// Per lane of `r`, the distance at which its ray meets triangle `i`'s plane:
+    /// [`plane_space_test`]'s first half.
+    #[cfg(all(target_arch = "x86_64", target_feature = "avx2"))]
+    #[inline(always)]
+    unsafe fn plane_avx2(&self, i: usize, r: &RayRegs) -> std::arch::x86_64::__m256 {
+        use std::arch::x86_64::*;
+        let (g, l) = (&self.groups[i / LANES], i % LANES);
+        let plane = [0, 1, 2, 3].map(|c| _mm256_broadcast_ss(&g.rows[2][c][l]));
+        let [ox, oy, oz] = r.org;
+        let [dx, dy, dz] = r.dir;
+        // SAFETY: the caller's (AVX2).
+        unsafe {
+            let height = madd8(
+                oz,
+                plane[2],
+                madd8(oy, plane[1], madd8(ox, plane[0], plane[3])),
+            );
+            let climb = madd8(
+                dz,
+                plane[2],
+                madd8(dy, plane[1], _mm256_mul_ps(dx, plane[0])),
+            );
+            _mm256_div_ps(_mm256_xor_ps(height, _mm256_set1_ps(-0.0)), climb)
         }
+    }
+
+    /// Per lane of `r`, whether its ray's point at distance `t` lies in triangle `i`, and
+    /// its barycentrics there: [`plane_space_test`]'s second half.
+    #[cfg(all(target_arch = "x86_64", target_feature = "avx2"))]
+    #[inline(always)]
+    unsafe fn inside_avx2(
+        &self,
+        i: usize,
+        r: &RayRegs,
+        t: std::arch::x86_64::__m256,
+    ) -> (
+        std::arch::x86_64::__m256,
+        std::arch::x86_64::__m256,
+        std::arch::x86_64::__m256,
+    ) {
+        use std::arch::x86_64::*;
         let (g, l) = (&self.groups[i / LANES], i % LANES);
         let row = |k: usize| [0, 1, 2, 3].map(|c| _mm256_broadcast_ss(&g.rows[k][c][l]));
         let [ox, oy, oz] = r.org;
         let [dx, dy, dz] = r.dir;
-        let plane = row(2);
-        let height = madd(
-            oz,
-            plane[2],
-            madd(oy, plane[1], madd(ox, plane[0], plane[3])),
-        );
-        let climb = madd(
-            dz,
-            plane[2],
-            madd(dy, plane[1], _mm256_mul_ps(dx, plane[0])),
-        );
-        let t = _mm256_div_ps(_mm256_xor_ps(height, _mm256_set1_ps(-0.0)), climb);
-        let (px, py, pz) = (madd(t, dx, ox), madd(t, dy, oy), madd(t, dz, oz));
-        let b = |w: [__m256; 4]| madd(pz, w[2], madd(py, w[1], madd(px, w[0], w[3])));
-        let (b1, b2) = (b(row(0)), b(row(1)));
-        let (zero, one) = (_mm256_setzero_ps(), _mm256_set1_ps(1.0));
-        let and = _mm256_and_ps;
-        let hit = and(
-            and(
-                _mm256_cmp_ps::<_CMP_GT_OQ>(t, zero),
-                _mm256_cmp_ps::<_CMP_LE_OQ>(t, t_max),
-            ),
-            and(
-                and(
+        // SAFETY: the caller's (AVX2).
+        unsafe {
+            let (px, py, pz) = (madd8(t, dx, ox), madd8(t, dy, oy), madd8(t, dz, oz));
+            let b = |w: [__m256; 4]| madd8(pz, w[2], madd8(py, w[1], madd8(px, w[0], w[3])));
+            let (b1, b2) = (b(row(0)), b(row(1)));
+            let zero = _mm256_setzero_ps();
+            let inside = _mm256_and_ps(
+                _mm256_and_ps(
                     _mm256_cmp_ps::<_CMP_GE_OQ>(b1, zero),
                     _mm256_cmp_ps::<_CMP_GE_OQ>(b2, zero),
                 ),
-                _mm256_cmp_ps::<_CMP_LE_OQ>(_mm256_add_ps(b1, b2), one),
-            ),
-        );
-        (hit, t, b1, b2)
+                _mm256_cmp_ps::<_CMP_LE_OQ>(_mm256_add_ps(b1, b2), _mm256_set1_ps(1.0)),
+            );
+            (inside, b1, b2)
+        }
     }
 
     /// The closest hit with `0 < t <= t_max`, the first triangle in chunk order on a tie.
