@@ -440,12 +440,24 @@ impl Kernel for Control {
         // here and applied once per task: two shared atomics per message cost more than
         // the rest of the bookkeeping.
         let mut touched: Vec<(u32, i64, u64)> = Vec::new();
+        // The last message's sample and its slot: a task's messages come in runs of one
+        // sample, and finding the slot costs a division. A slot touched here cannot be
+        // recycled before this task's counts are applied below.
+        let mut last: Option<(u32, u32, &Slot)> = None;
         for msg in task.items.cast::<ControlMsg>()? {
             let pixel = msg.next.path.pixel;
             if pixel >= pixels {
                 return Err(format!("message for pixel {pixel}, the image has {pixels}"));
             }
-            let (idx, slot) = self.slot_of(msg.next.path.sample)?;
+            let sample = msg.next.path.sample;
+            let (idx, slot) = match last {
+                Some((s, idx, slot)) if s == sample => (idx, slot),
+                _ => {
+                    let (idx, slot) = self.slot_of(sample)?;
+                    last = Some((sample, idx, slot));
+                    (idx, slot)
+                }
+            };
             if touched.last().is_none_or(|t| t.0 != idx) {
                 touched.push((idx, 0, 0));
             }
