@@ -742,7 +742,7 @@ const LANES: usize = 8;
 /// per axis.
 #[derive(Clone, Copy)]
 #[repr(C, align(32))]
-struct TriangleLanes {
+pub(crate) struct TriangleLanes {
     p0: [[f32; LANES]; 3],
     e1: [[f32; LANES]; 3],
     e2: [[f32; LANES]; 3],
@@ -1590,6 +1590,99 @@ impl GeometryChunk<'_> {
         }
     }
 
+    /// Triangles given by their stored corners (at most [`LANES`]) gathered into lanes, as
+    /// [`Self::leaf_lanes`] gathers them from the vertices (the same numbers: the corners
+    /// hold the same f32 subtractions); lanes past them stay degenerate.
+    #[cfg(not(all(target_arch = "x86_64", target_feature = "avx2")))]
+    #[inline(always)]
+    pub(crate) fn corner_lanes(corners: &[Corners]) -> TriangleLanes {
+        let mut g = TriangleLanes::DEGENERATE;
+        for (l, c) in corners.iter().enumerate() {
+            for a in 0..3 {
+                g.p0[a][l] = c.p0[a];
+                g.e1[a][l] = c.e1[a];
+                g.e2[a][l] = c.e2[a];
+            }
+        }
+        g
+    }
+
+    /// [`Self::corner_lanes`] with AVX2: each corner loaded whole, four at a time transposed
+    /// in registers, as [`Self::leaf_lanes`] does.
+    #[cfg(all(target_arch = "x86_64", target_feature = "avx2"))]
+    #[inline(always)]
+    pub(crate) fn corner_lanes(corners: &[Corners]) -> TriangleLanes {
+        use std::arch::x86_64::*;
+        assert!(
+            corners.len() <= LANES,
+            "at most {LANES} triangles in one group"
+        );
+        // SAFETY: AVX2 is enabled at compile time (the cfg above). Every load reads the
+        // three floats of one `Vec3` of a `Corners` in the slice (the masked-off fourth lane
+        // is not read); the stores write the 32-byte-aligned fields of `g`.
+        unsafe {
+            let xyz = _mm_setr_epi32(-1, -1, -1, 0);
+            let mut part = [[_mm_setzero_ps(); LANES]; 3];
+            for (l, c) in corners.iter().enumerate() {
+                for (lanes, v) in part.iter_mut().zip([&c.p0, &c.e1, &c.e2]) {
+                    lanes[l] = _mm_maskload_ps(v.as_ref().as_ptr(), xyz);
+                }
+            }
+            let transpose = |c: &[__m128]| {
+                let (xy01, xy23) = (_mm_unpacklo_ps(c[0], c[1]), _mm_unpacklo_ps(c[2], c[3]));
+                let (z01, z23) = (_mm_unpackhi_ps(c[0], c[1]), _mm_unpackhi_ps(c[2], c[3]));
+                [
+                    _mm_movelh_ps(xy01, xy23),
+                    _mm_movehl_ps(xy23, xy01),
+                    _mm_movelh_ps(z01, z23),
+                ]
+            };
+            let axes = |c: &[__m128; LANES]| {
+                let (lo, hi) = (transpose(&c[..4]), transpose(&c[4..]));
+                [0, 1, 2].map(|a| _mm256_set_m128(hi[a], lo[a]))
+            };
+            let (p0, e1, e2) = (axes(&part[0]), axes(&part[1]), axes(&part[2]));
+            let mut g = TriangleLanes::DEGENERATE;
+            for a in 0..3 {
+                _mm256_store_ps(g.p0[a].as_mut_ptr(), p0[a]);
+                _mm256_store_ps(g.e1[a].as_mut_ptr(), e1[a]);
+                _mm256_store_ps(g.e2[a].as_mut_ptr(), e2[a]);
+            }
+            g
+        }
+    }
+
+    /// [`Self::leaf_closest_hit`]'s test of triangles `first ..` held in lanes `g`.
+    #[inline(always)]
+    pub(crate) fn lanes_closest_hit(
+        g: &TriangleLanes,
+        first: u32,
+        org: Vec3,
+        dir: Vec3,
+        best: &mut Option<Hit>,
+        limit: &mut f32,
+    ) {
+        let (hit, t, b1, b2) = intersect_lanes(g, org, dir, *limit);
+        for l in 0..LANES {
+            if hit[l] && best.is_none_or(|b| t[l] < b.t) {
+                *best = Some(Hit {
+                    t: t[l],
+                    tri: first + l as u32,
+                    b1: b1[l],
+                    b2: b2[l],
+                });
+                *limit = t[l];
+            }
+        }
+    }
+
+    /// [`Self::leaf_any_hit`]'s test of the triangles held in lanes `g`.
+    #[inline(always)]
+    pub(crate) fn lanes_any_hit(g: &TriangleLanes, org: Vec3, dir: Vec3, t_max: f32) -> bool {
+        let (hit, t, _, _) = intersect_lanes(g, org, dir, t_max);
+        (0..LANES).any(|l| hit[l] & (t[l] < t_max))
+    }
+
     /// Tests `leaf`'s triangles for a hit closer than `best` within `(0, limit]`, updating
     /// both. Either way each triangle gets [`intersect`]'s float operations and the first of
     /// equally close triangles wins, so the answer does not depend on which way is taken.
@@ -1616,18 +1709,7 @@ impl GeometryChunk<'_> {
         }
         for group in (first..first + count).step_by(LANES) {
             let n = (first + count - group).min(LANES as u32);
-            let (hit, t, b1, b2) = intersect_lanes(&self.leaf_lanes(group, n), org, dir, *limit);
-            for l in 0..LANES {
-                if hit[l] && best.is_none_or(|b| t[l] < b.t) {
-                    *best = Some(Hit {
-                        t: t[l],
-                        tri: group + l as u32,
-                        b1: b1[l],
-                        b2: b2[l],
-                    });
-                    *limit = t[l];
-                }
-            }
+            Self::lanes_closest_hit(&self.leaf_lanes(group, n), group, org, dir, best, limit);
         }
     }
 
@@ -1648,8 +1730,7 @@ impl GeometryChunk<'_> {
         }
         (first..first + count).step_by(LANES).any(|group| {
             let n = (first + count - group).min(LANES as u32);
-            let (hit, t, _, _) = intersect_lanes(&self.leaf_lanes(group, n), org, dir, t_max);
-            (0..LANES).any(|l| hit[l] & (t[l] < t_max))
+            Self::lanes_any_hit(&self.leaf_lanes(group, n), org, dir, t_max)
         })
     }
 }
@@ -1698,7 +1779,7 @@ impl GeometryChunk<'_> {
             return table.closest_hit(org, dir, t_max);
         }
         if let Some(wide) = self.wide {
-            return wide.closest_hit(self, org, dir, t_max);
+            return wide.closest_hit(org, dir, t_max);
         }
         let br = BoxRay::new(org, dir, &self.frame());
         let mut best: Option<Hit> = None;
@@ -1757,7 +1838,7 @@ impl GeometryChunk<'_> {
             return table.any_hit(org, dir, t_max);
         }
         if let Some(wide) = self.wide {
-            return wide.any_hit(self, org, dir, t_max);
+            return wide.any_hit(org, dir, t_max);
         }
         let br = BoxRay::new(org, dir, &self.frame());
         let Some(root) = self.nodes.first() else {

@@ -18,6 +18,7 @@
 
 use crate::geometry::{
     intersect, BvhNode, Corners, GeometryChunk, Hit, LEAF_LANES_FROM, MAX_BVH_DEPTH,
+    RAY_LANES as LANES,
 };
 use glam::Vec3;
 use std::mem::MaybeUninit;
@@ -201,14 +202,9 @@ impl WideBvh {
             + self.corners.len() * std::mem::size_of::<Corners>()
     }
 
-    /// The closest hit in `chunk` (the chunk this tree was built from) with `0 < t <= t_max`.
-    pub fn closest_hit(
-        &self,
-        chunk: &GeometryChunk<'_>,
-        org: Vec3,
-        dir: Vec3,
-        t_max: f32,
-    ) -> Option<Hit> {
+    /// The closest hit among the triangles of the chunk this tree was built from, with
+    /// `0 < t <= t_max` (the tree holds their corners).
+    pub fn closest_hit(&self, org: Vec3, dir: Vec3, t_max: f32) -> Option<Hit> {
         let ray = BoxRay::new(org, dir);
         let mut best: Option<Hit> = None;
         let mut limit = t_max;
@@ -222,7 +218,18 @@ impl WideBvh {
                 if r & LEAF != 0 {
                     let (first, count) = leaf_triangles(r);
                     if count >= LEAF_LANES_FROM {
-                        chunk.leaf_closest_hit((first, count), org, dir, &mut best, &mut limit);
+                        // `leaf_closest_hit`'s lanes, gathered from the stored corners.
+                        for group in (first..first + count).step_by(LANES) {
+                            let end = (group as usize + LANES).min((first + count) as usize);
+                            GeometryChunk::lanes_closest_hit(
+                                &GeometryChunk::corner_lanes(&self.corners[group as usize..end]),
+                                group,
+                                org,
+                                dir,
+                                &mut best,
+                                &mut limit,
+                            );
+                        }
                     } else {
                         // `leaf_closest_hit`'s one-at-a-time test, on the stored corners.
                         for i in first..first + count {
@@ -274,9 +281,9 @@ impl WideBvh {
         }
     }
 
-    /// Whether any triangle of `chunk` (the chunk this tree was built from) is hit with
+    /// Whether any triangle of the chunk this tree was built from is hit with
     /// `0 < t < t_max`.
-    pub fn any_hit(&self, chunk: &GeometryChunk<'_>, org: Vec3, dir: Vec3, t_max: f32) -> bool {
+    pub fn any_hit(&self, org: Vec3, dir: Vec3, t_max: f32) -> bool {
         let ray = BoxRay::new(org, dir);
         let mut stack = [const { MaybeUninit::<u32>::uninit() }; STACK];
         let mut top = 0;
@@ -285,7 +292,11 @@ impl WideBvh {
             if current & LEAF != 0 {
                 let (first, count) = leaf_triangles(current);
                 let hit = if count >= LEAF_LANES_FROM {
-                    chunk.leaf_any_hit((first, count), org, dir, t_max)
+                    (first..first + count).step_by(LANES).any(|group| {
+                        let end = (group as usize + LANES).min((first + count) as usize);
+                        let g = GeometryChunk::corner_lanes(&self.corners[group as usize..end]);
+                        GeometryChunk::lanes_any_hit(&g, org, dir, t_max)
+                    })
                 } else {
                     (first..first + count).any(|i| {
                         intersect(&self.corners[i as usize], org, dir)
