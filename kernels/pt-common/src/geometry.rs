@@ -616,6 +616,17 @@ impl<'a> GeometryChunk<'a> {
         }
     }
 
+    /// Triangle `tri`'s corner 0 and edges for a hit record: from the wide BVH's stored
+    /// corners where there is one (the search has just read them, while the triangle and
+    /// its vertices may be out of cache), else from the vertices. The same numbers.
+    #[inline(always)]
+    pub fn hit_corners(&self, tri: u32) -> Corners {
+        match self.wide.and_then(|w| w.corners(tri)) {
+            Some(c) => *c,
+            None => self.corners(&self.tris[tri as usize]),
+        }
+    }
+
     /// This view searching `table` (built from this chunk by [`SmallChunkTable::of`])
     /// instead of the BVH.
     pub fn with_table(self, table: Option<&'a SmallChunkTable>) -> GeometryChunk<'a> {

@@ -132,8 +132,7 @@ pub fn eye_ray_lanes(
 
 /// The hit record of `hit` on `chunk`'s triangle for `item`.
 pub fn make_hit(item: &RayItem, chunk: &GeometryChunk<'_>, hit: &Hit) -> HitItem {
-    let tri = &chunk.tris[hit.tri as usize];
-    let c = chunk.corners(tri);
+    let c = chunk.hit_corners(hit.tri);
     let (e1, e2) = (c.e1, c.e2);
     let ng = e1.cross(e2).normalize_or_zero();
     let (b0, b1, b2) = (1.0 - hit.b1 - hit.b2, hit.b1, hit.b2);

@@ -202,6 +202,12 @@ impl WideBvh {
             + self.corners.len() * std::mem::size_of::<Corners>()
     }
 
+    /// Triangle `tri`'s corners, as stored for the search (the chunk's own numbers).
+    #[inline]
+    pub fn corners(&self, tri: u32) -> Option<&Corners> {
+        self.corners.get(tri as usize)
+    }
+
     /// The closest hit among the triangles of the chunk this tree was built from, with
     /// `0 < t <= t_max` (the tree holds their corners).
     pub fn closest_hit(&self, org: Vec3, dir: Vec3, t_max: f32) -> Option<Hit> {
