@@ -20,7 +20,7 @@ use crate::geometry::{
     intersect, BvhNode, Corners, GeometryChunk, Hit, LEAF_LANES_FROM, MAX_BVH_DEPTH,
     RAY_LANES as LANES,
 };
-use glam::Vec3;
+use glam::{Vec3, Vec3A};
 use std::mem::MaybeUninit;
 
 /// Children per node.
@@ -76,7 +76,10 @@ const INV_DIR_LIMIT: f32 = 1e20;
 
 impl BoxRay {
     fn new(org: Vec3, dir: Vec3) -> BoxRay {
-        let inv = (Vec3::ONE / dir).clamp(Vec3::splat(-INV_DIR_LIMIT), Vec3::splat(INV_DIR_LIMIT));
+        // In a SIMD vector (`Vec3A`): one division instruction for the three, which start
+        // every search and so are on its critical path; the same quotients.
+        let inv = (Vec3A::ONE / Vec3A::from(dir))
+            .clamp(Vec3A::splat(-INV_DIR_LIMIT), Vec3A::splat(INV_DIR_LIMIT));
         BoxRay {
             org: org.to_array(),
             inv: inv.to_array(),
