@@ -73,34 +73,41 @@ fn killed_and_resumed_renders_equal_uninterrupted_ones() {
     let full = dir.join("full.exr");
     let r = outcore(&render_args(s, full.to_str().unwrap(), &[]));
     assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
-    // A pseudo-random moment, from the clock.
-    let jitter = Duration::from_millis(
-        (Instant::now().elapsed().subsec_nanos() as u64 ^ std::process::id() as u64) % 150,
-    );
+    // A pseudo-random moment after the first checkpoint, from the clock.
+    let mut jitter_ms =
+        (Instant::now().elapsed().subsec_nanos() as u64 ^ std::process::id() as u64) % 150;
     let (ck, part, resumed) = (
         dir.join("ck.bin"),
         dir.join("part.exr"),
         dir.join("resumed.exr"),
     );
-    let mut child = spawn(&render_args(
-        s,
-        part.to_str().unwrap(),
-        &[
-            "--checkpoint",
-            ck.to_str().unwrap(),
-            "--checkpoint-every",
-            "0",
-        ],
-    ));
-    wait_for(&ck, jitter);
-    child.kill().unwrap(); // SIGKILL: no chance to save anything more.
-    child.wait().unwrap();
-    let done = pt_common::film::Checkpoint::read(&ck)
-        .unwrap()
-        .completed
-        .iter()
-        .filter(|&&c| c)
-        .count();
+    let done = loop {
+        let _ = std::fs::remove_file(&ck);
+        let mut child = spawn(&render_args(
+            s,
+            part.to_str().unwrap(),
+            &[
+                "--checkpoint",
+                ck.to_str().unwrap(),
+                "--checkpoint-every",
+                "0",
+            ],
+        ));
+        wait_for(&ck, Duration::from_millis(jitter_ms));
+        child.kill().unwrap(); // SIGKILL: no chance to save anything more.
+        child.wait().unwrap();
+        let done = pt_common::film::Checkpoint::read(&ck)
+            .unwrap()
+            .completed
+            .iter()
+            .filter(|&&c| c)
+            .count();
+        // The whole render can take less than the moment chosen: then kill sooner.
+        if done < 48 || jitter_ms == 0 {
+            break done;
+        }
+        jitter_ms /= 4;
+    };
     assert!(
         done < 48,
         "the render was killed before it finished ({done} samples done)"
