@@ -263,7 +263,7 @@ fn chunk_bvh_closest_hit_equals_brute_force() {
 }
 
 #[test]
-fn small_chunks_are_searched_by_their_table_with_the_bvh_s_hits() {
+fn small_chunks_are_searched_by_their_table_with_the_bvh_s_hits_to_rounding() {
     let mut x = 11u32;
     let mut u = || {
         x = pt_common::rng::pcg(x);
@@ -291,23 +291,39 @@ fn small_chunks_are_searched_by_their_table_with_the_bvh_s_hits() {
             small_chunks += 1;
             let small = g.with_table(Some(&table));
             let (min, max) = (Glam::from(cell.min), Glam::from(cell.max));
-            let mut hits = 0;
+            let (mut hits, mut either_way) = (0, 0);
             for i in 0..4000 {
                 let (ray, org, dir, t1) = probe_ray(&g, i, min, max, &mut u);
                 let (bvh, table) = (g.closest_hit(&ray, t1), small.closest_hit(&ray, t1));
-                assert_eq!(bvh.map(|h| h.t), table.map(|h| h.t), "ray {org} {dir}");
-                if let (Some(b), Some(t)) = (bvh, table) {
-                    // The same triangle gives the same numbers; another one only at a tie.
-                    if b.tri == t.tri {
-                        assert_eq!(b, t);
+                // The table's plane-space test agrees with the BVH's Möller-Trumbore to
+                // rounding: the same distance and, on the same triangle, the same barycentrics,
+                // within 1e-4 over the cosine between ray and plane (both tests lose digits as
+                // a ray grazes the plane); another triangle only at a near tie. A ray through
+                // an edge, or ending at a surface, may fall either way; few do.
+                match (bvh, table) {
+                    (Some(b), Some(t)) => {
+                        let c = g.corners(&g.tris[b.tri as usize]);
+                        let graze = c.e1.cross(c.e2).normalize().dot(dir).abs().max(1e-4);
+                        let close =
+                            |x: f32, y: f32| (x - y).abs() <= 1e-4 * x.abs().max(1.0) / graze;
+                        assert!(close(b.t, t.t), "ray {org} {dir}: {b:?} {t:?}");
+                        if b.tri == t.tri {
+                            assert!(close(b.b1, t.b1) && close(b.b2, t.b2), "{b:?} {t:?}");
+                        }
+                        hits += 1;
                     }
-                    hits += 1;
+                    (None, None) => {}
+                    _ => either_way += 1,
                 }
-                for limit in [t1, t1.next_up(), bvh.map_or(t1, |h| h.t)] {
-                    assert_eq!(g.any_hit(&ray, limit), small.any_hit(&ray, limit));
+                let hit_t = bvh.map_or(t1, |h| h.t);
+                for limit in [t1, hit_t * (1.0 - 1e-3), hit_t * (1.0 + 1e-3)] {
+                    if g.any_hit(&ray, limit) != small.any_hit(&ray, limit) {
+                        either_way += 1;
+                    }
                 }
             }
             assert!(hits > 2000, "{hits} hits");
+            assert!(either_way <= 8, "{either_way} rays fell either way");
         }
         assert_eq!(
             small_chunks > 0,
