@@ -52,6 +52,16 @@ fn spawn(args: &[&str]) -> std::process::Child {
         .unwrap()
 }
 
+/// Samples the checkpoint at `path` has completed.
+fn samples_done(path: &Path) -> usize {
+    pt_common::film::Checkpoint::read(path)
+        .unwrap()
+        .completed
+        .iter()
+        .filter(|&&c| c)
+        .count()
+}
+
 /// Waits until `path` exists (a first checkpoint was written), then a little more.
 fn wait_for(path: &Path, extra: Duration) {
     let start = Instant::now();
@@ -96,12 +106,7 @@ fn killed_and_resumed_renders_equal_uninterrupted_ones() {
         wait_for(&ck, Duration::from_millis(jitter_ms));
         child.kill().unwrap(); // SIGKILL: no chance to save anything more.
         child.wait().unwrap();
-        let done = pt_common::film::Checkpoint::read(&ck)
-            .unwrap()
-            .completed
-            .iter()
-            .filter(|&&c| c)
-            .count();
+        let done = samples_done(&ck);
         // The whole render can take less than the moment chosen: then kill sooner.
         if done < 48 || jitter_ms == 0 {
             break done;
@@ -173,12 +178,7 @@ fn sigint_saves_a_checkpoint_and_the_image_so_far() {
         "{err}"
     );
     assert!(part.is_file() && ck.is_file());
-    let done = pt_common::film::Checkpoint::read(&ck)
-        .unwrap()
-        .completed
-        .iter()
-        .filter(|&&c| c)
-        .count();
+    let done = samples_done(&ck);
     assert!(
         err.contains(&format!("holds the {done} of 48 samples")),
         "{err}"

@@ -760,6 +760,17 @@ pub(crate) struct TriangleLanes {
 }
 
 impl TriangleLanes {
+    /// Puts triangle `c` in lane `l`.
+    #[cfg(not(all(target_arch = "x86_64", target_feature = "avx2")))]
+    #[inline(always)]
+    fn set(&mut self, l: usize, c: &Corners) {
+        for a in 0..3 {
+            self.p0[a][l] = c.p0[a];
+            self.e1[a][l] = c.e1[a];
+            self.e2[a][l] = c.e2[a];
+        }
+    }
+
     /// Every lane a degenerate triangle at the origin, never hit.
     const DEGENERATE: TriangleLanes = TriangleLanes {
         p0: [[0.0; LANES]; 3],
@@ -845,6 +856,28 @@ fn madd(a: f32, b: f32, c: f32) -> f32 {
     #[cfg(not(target_feature = "fma"))]
     {
         a * b + c
+    }
+}
+
+/// Eight `[x, y, z, _]` vectors (one point or edge per lane) as `[x0..x7]`, `[y0..y7]`,
+/// `[z0..z7]`: two 4x4 transposes in registers, for the leaf gathers.
+#[cfg(all(target_arch = "x86_64", target_feature = "avx2"))]
+#[inline(always)]
+fn axes_of_points(c: &[std::arch::x86_64::__m128; LANES]) -> [std::arch::x86_64::__m256; 3] {
+    use std::arch::x86_64::*;
+    // SAFETY: AVX2 is enabled at compile time (the cfg above); register operations only.
+    unsafe {
+        let transpose = |c: &[__m128]| {
+            let (xy01, xy23) = (_mm_unpacklo_ps(c[0], c[1]), _mm_unpacklo_ps(c[2], c[3]));
+            let (z01, z23) = (_mm_unpackhi_ps(c[0], c[1]), _mm_unpackhi_ps(c[2], c[3]));
+            [
+                _mm_movelh_ps(xy01, xy23),
+                _mm_movehl_ps(xy23, xy01),
+                _mm_movelh_ps(z01, z23),
+            ]
+        };
+        let (lo, hi) = (transpose(&c[..4]), transpose(&c[4..]));
+        [0, 1, 2].map(|a| _mm256_set_m128(hi[a], lo[a]))
     }
 }
 
@@ -995,14 +1028,11 @@ fn intersect_rays(
     rays: &RayLanes,
     t_max: &[f32; LANES],
 ) -> ([bool; LANES], [f32; LANES], [f32; LANES], [f32; LANES]) {
-    let (mut hit, mut t, mut b1, mut b2) =
-        ([false; LANES], [0.0; LANES], [0.0; LANES], [0.0; LANES]);
-    for l in 0..LANES {
+    lane_results(|l| {
         let org = Vec3::new(rays.org[0][l], rays.org[1][l], rays.org[2][l]);
         let dir = Vec3::new(rays.dir[0][l], rays.dir[1][l], rays.dir[2][l]);
-        (hit[l], t[l], b1[l], b2[l]) = plane_space_test(rows, org, dir, t_max[l]);
-    }
-    (hit, t, b1, b2)
+        plane_space_test(rows, org, dir, t_max[l])
+    })
 }
 
 /// Per lane: whether triangle lane `l` of `g` is hit within `(0, t_max]`, and at what
@@ -1014,13 +1044,10 @@ fn plane_lanes(
     dir: Vec3,
     t_max: f32,
 ) -> ([bool; LANES], [f32; LANES], [f32; LANES], [f32; LANES]) {
-    let (mut hit, mut t, mut b1, mut b2) =
-        ([false; LANES], [0.0; LANES], [0.0; LANES], [0.0; LANES]);
-    for l in 0..LANES {
+    lane_results(|l| {
         let rows = std::array::from_fn(|r| std::array::from_fn(|c| g.rows[r][c][l]));
-        (hit[l], t[l], b1[l], b2[l]) = plane_space_test(&rows, org, dir, t_max);
-    }
-    (hit, t, b1, b2)
+        plane_space_test(&rows, org, dir, t_max)
+    })
 }
 
 /// Per lane: whether triangle lane `l` of `g` is hit within `(0, t_max]`, and at what
@@ -1032,13 +1059,24 @@ fn intersect_lanes(
     dir: Vec3,
     t_max: f32,
 ) -> ([bool; LANES], [f32; LANES], [f32; LANES], [f32; LANES]) {
-    let (mut hit, mut t, mut b1, mut b2) =
-        ([false; LANES], [0.0; LANES], [0.0; LANES], [0.0; LANES]);
-    for l in 0..LANES {
+    lane_results(|l| {
         let e1 = Vec3::new(g.e1[0][l], g.e1[1][l], g.e1[2][l]);
         let e2 = Vec3::new(g.e2[0][l], g.e2[1][l], g.e2[2][l]);
         let p0 = Vec3::new(g.p0[0][l], g.p0[1][l], g.p0[2][l]);
-        (hit[l], t[l], b1[l], b2[l]) = intersect_branchless(p0, e1, e2, org, dir, t_max);
+        intersect_branchless(p0, e1, e2, org, dir, t_max)
+    })
+}
+
+/// `test(l)`'s hit, distance and barycentrics for every lane `l`, as lane arrays: the loop
+/// each per-lane search shares, which the compiler vectorizes.
+#[inline(always)]
+fn lane_results(
+    test: impl Fn(usize) -> (bool, f32, f32, f32),
+) -> ([bool; LANES], [f32; LANES], [f32; LANES], [f32; LANES]) {
+    let (mut hit, mut t, mut b1, mut b2) =
+        ([false; LANES], [0.0; LANES], [0.0; LANES], [0.0; LANES]);
+    for l in 0..LANES {
+        (hit[l], t[l], b1[l], b2[l]) = test(l);
     }
     (hit, t, b1, b2)
 }
@@ -1545,12 +1583,7 @@ impl GeometryChunk<'_> {
         let mut g = TriangleLanes::DEGENERATE;
         let leaf = &self.tris[first as usize..(first + count) as usize];
         for (l, tri) in leaf.iter().enumerate() {
-            let c = self.corners(tri);
-            for a in 0..3 {
-                g.p0[a][l] = c.p0[a];
-                g.e1[a][l] = c.e1[a];
-                g.e2[a][l] = c.e2[a];
-            }
+            g.set(l, &self.corners(tri));
         }
         g
     }
@@ -1576,21 +1609,11 @@ impl GeometryChunk<'_> {
                     lanes[l] = _mm_maskload_ps(p.as_ptr(), xyz);
                 }
             }
-            // Four `[x, y, z, 0]` to `[x0..x3]`, `[y0..y3]`, `[z0..z3]`.
-            let transpose = |c: &[__m128]| {
-                let (xy01, xy23) = (_mm_unpacklo_ps(c[0], c[1]), _mm_unpacklo_ps(c[2], c[3]));
-                let (z01, z23) = (_mm_unpackhi_ps(c[0], c[1]), _mm_unpackhi_ps(c[2], c[3]));
-                [
-                    _mm_movelh_ps(xy01, xy23),
-                    _mm_movehl_ps(xy23, xy01),
-                    _mm_movelh_ps(z01, z23),
-                ]
-            };
-            let axes = |c: &[__m128; LANES]| {
-                let (lo, hi) = (transpose(&c[..4]), transpose(&c[4..]));
-                [0, 1, 2].map(|a| _mm256_set_m128(hi[a], lo[a]))
-            };
-            let (p0, p1, p2) = (axes(&corner[0]), axes(&corner[1]), axes(&corner[2]));
+            let (p0, p1, p2) = (
+                axes_of_points(&corner[0]),
+                axes_of_points(&corner[1]),
+                axes_of_points(&corner[2]),
+            );
             let mut g = TriangleLanes::DEGENERATE;
             for a in 0..3 {
                 _mm256_store_ps(g.p0[a].as_mut_ptr(), p0[a]);
@@ -1609,11 +1632,7 @@ impl GeometryChunk<'_> {
     pub(crate) fn corner_lanes(corners: &[Corners]) -> TriangleLanes {
         let mut g = TriangleLanes::DEGENERATE;
         for (l, c) in corners.iter().enumerate() {
-            for a in 0..3 {
-                g.p0[a][l] = c.p0[a];
-                g.e1[a][l] = c.e1[a];
-                g.e2[a][l] = c.e2[a];
-            }
+            g.set(l, c);
         }
         g
     }
@@ -1639,20 +1658,11 @@ impl GeometryChunk<'_> {
                     lanes[l] = _mm_maskload_ps(v.as_ref().as_ptr(), xyz);
                 }
             }
-            let transpose = |c: &[__m128]| {
-                let (xy01, xy23) = (_mm_unpacklo_ps(c[0], c[1]), _mm_unpacklo_ps(c[2], c[3]));
-                let (z01, z23) = (_mm_unpackhi_ps(c[0], c[1]), _mm_unpackhi_ps(c[2], c[3]));
-                [
-                    _mm_movelh_ps(xy01, xy23),
-                    _mm_movehl_ps(xy23, xy01),
-                    _mm_movelh_ps(z01, z23),
-                ]
-            };
-            let axes = |c: &[__m128; LANES]| {
-                let (lo, hi) = (transpose(&c[..4]), transpose(&c[4..]));
-                [0, 1, 2].map(|a| _mm256_set_m128(hi[a], lo[a]))
-            };
-            let (p0, e1, e2) = (axes(&part[0]), axes(&part[1]), axes(&part[2]));
+            let (p0, e1, e2) = (
+                axes_of_points(&part[0]),
+                axes_of_points(&part[1]),
+                axes_of_points(&part[2]),
+            );
             let mut g = TriangleLanes::DEGENERATE;
             for a in 0..3 {
                 _mm256_store_ps(g.p0[a].as_mut_ptr(), p0[a]);
