@@ -25,12 +25,24 @@ fn small_cornell(dir: &Path) -> PathBuf {
     out
 }
 
+/// Samples per pixel of the renders the kill test compares.
+const SPP: &str = "48";
+
 fn render_args<'a>(scene: &'a str, out: &'a str, extra: &[&'a str]) -> Vec<&'a str> {
+    render_args_spp(scene, out, SPP, extra)
+}
+
+fn render_args_spp<'a>(
+    scene: &'a str,
+    out: &'a str,
+    spp: &'a str,
+    extra: &[&'a str],
+) -> Vec<&'a str> {
     let mut a = vec![
         "render",
         scene,
         "--spp",
-        "48",
+        spp,
         "--seed",
         "5",
         "--threads",
@@ -154,9 +166,12 @@ fn sigint_saves_a_checkpoint_and_the_image_so_far() {
     let scene = small_cornell(&dir);
     let s = scene.to_str().unwrap();
     let (ck, part) = (dir.join("ck.bin"), dir.join("part.exr"));
-    let child = spawn(&render_args(
+    // Far more samples than the test waits for, so the signal always comes mid-render
+    // however fast the machine is.
+    let child = spawn(&render_args_spp(
         s,
         part.to_str().unwrap(),
+        "10000",
         &[
             "--checkpoint",
             ck.to_str().unwrap(),
@@ -180,7 +195,7 @@ fn sigint_saves_a_checkpoint_and_the_image_so_far() {
     assert!(part.is_file() && ck.is_file());
     let done = samples_done(&ck);
     assert!(
-        err.contains(&format!("holds the {done} of 48 samples")),
+        err.contains(&format!("holds the {done} of 10000 samples")),
         "{err}"
     );
 }
