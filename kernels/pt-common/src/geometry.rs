@@ -600,8 +600,18 @@ impl<'a> GeometryChunk<'a> {
     /// Triangle `tri`'s material: that of the last run starting at or before it.
     #[inline]
     pub fn material(&self, tri: u32) -> u32 {
-        let run = self.material_runs.partition_point(|r| r.first <= tri);
-        self.material_runs[run.saturating_sub(1)].material
+        self.material_span(tri).2
+    }
+
+    /// The run of triangles that holds `tri`: its first triangle, the first triangle after
+    /// it (`u32::MAX` after the last run), and their material. A caller with many triangles
+    /// to look up, often of one run, checks the span before searching again.
+    #[inline]
+    pub fn material_span(&self, tri: u32) -> (u32, u32, u32) {
+        let next = self.material_runs.partition_point(|r| r.first <= tri);
+        let run = &self.material_runs[next.saturating_sub(1)];
+        let end = self.material_runs.get(next).map_or(u32::MAX, |r| r.first);
+        (run.first, end, run.material)
     }
 
     /// Triangle `tri`'s corner 0 and edges.

@@ -4,8 +4,9 @@
 //!
 //! The kernels of Figure 3 call these, and so does the in-core baseline, so both do the same
 //! float operations in the same order for the same path and produce the same image. The
-//! kernels go through the eight-at-a-time versions (`eye_ray_lanes`, `shade_lanes`,
-//! `sample_light_lanes`, on [`crate::lanes`]), which do those operations lane by lane.
+//! kernels go through the eight-at-a-time versions (`eye_ray_lanes`, `make_hit_lanes`,
+//! `shade_lanes`, `sample_light_lanes`, on [`crate::lanes`]), which do those operations lane
+//! by lane.
 //!
 //! Conventions: `max_depth` counts path segments including the camera ray (1 = emitters seen
 //! directly, 2 = plus direct light); surfaces scatter on both sides; emitters emit on their
@@ -183,6 +184,103 @@ pub fn make_hit(item: &RayItem, chunk: &GeometryChunk<'_>, hit: &Hit) -> HitItem
         reserved2: 0,
         tangent: tangent.into(),
         reserved3: 0,
+    }
+}
+
+/// [`make_hit`] for a block of up to [`LANES`] rays and their search results, in order:
+/// `out[l]` becomes `make_hit(&items[l], chunk, hit)` for every lane `l` whose `hits[l]` is
+/// a hit; the other lanes are left as they are. Triangles without texture coordinates (the
+/// common case) are done eight lanes wide, each lane doing [`make_hit`]'s float operations
+/// in its order, so the records are the same bits; the others one at a time.
+pub fn make_hit_lanes(
+    items: &[RayItem],
+    chunk: &GeometryChunk<'_>,
+    hits: &[Option<Hit>; LANES],
+    out: &mut [HitItem; LANES],
+) {
+    let n = items.len().min(LANES);
+    // A lane without a hit computes the first hit's record, and drops it.
+    let Some(filler) = hits[..n].iter().flatten().next() else {
+        return;
+    };
+    let hit = |l: usize| hits[l].as_ref().filter(|_| l < n).unwrap_or(filler);
+    // Gathered straight into lanes: edges (e1 then e2, x, y, z), vertex normals (corner by
+    // corner, x, y, z) and the barycentrics.
+    let mut edges = [[0.0; LANES]; 6];
+    let mut normals = [[0.0; LANES]; 9];
+    let (mut b1, mut b2) = ([0.0; LANES], [0.0; LANES]);
+    let (mut has_normals, mut has_uv) = ([false; LANES], [false; LANES]);
+    for l in 0..LANES {
+        let h = hit(l);
+        (b1[l], b2[l]) = (h.b1, h.b2);
+        let c = chunk.hit_corners(h.tri);
+        for (d, v) in
+            c.e1.to_array()
+                .into_iter()
+                .chain(c.e2.to_array())
+                .enumerate()
+        {
+            edges[d][l] = v;
+        }
+        if let Some(a) = chunk.attr(h.tri) {
+            has_uv[l] = a.flags & ATTR_UV != 0;
+            has_normals[l] = a.flags & ATTR_NORMALS != 0;
+            for (d, v) in a.n.as_flattened().iter().enumerate() {
+                normals[d][l] = *v;
+            }
+        }
+    }
+    let lanes3 = |a: &[[f32; LANES]]| V8 {
+        x: F8(a[0]),
+        y: F8(a[1]),
+        z: F8(a[2]),
+    };
+    let (e1, e2) = (lanes3(&edges[..3]), lanes3(&edges[3..]));
+    let ng = e1.cross(e2).normalize_or_zero();
+    let (b1, b2) = (F8(b1), F8(b2));
+    let b0 = 1.0 - b1 - b2;
+    let corner = |k: usize| lanes3(&normals[3 * k..]);
+    let interpolated = corner(0) * b0 + corner(1) * b1 + corner(2) * b2;
+    let smooth = M8::of(has_normals) & interpolated.length_squared().gt(F8::splat(0.0));
+    let ns = smooth.select3(interpolated.normalize(), ng);
+    // Without texture coordinates dpdu is the first edge.
+    let tangent = e1 - ns * ns.dot(e1);
+    let tangent_ok = tangent.length_squared().gt(F8::splat(1e-20));
+    let tangent = tangent.normalize();
+    let mut run = (0, 0, 0);
+    for l in 0..n {
+        let Some(h) = &hits[l] else { continue };
+        let item = &items[l];
+        if !(run.0..run.1).contains(&h.tri) {
+            run = chunk.material_span(h.tri);
+        }
+        if has_uv[l] {
+            out[l] = make_hit(item, chunk, h);
+            continue;
+        }
+        let ns = ns.at(l);
+        let tangent = if tangent_ok.at(l) {
+            tangent.at(l)
+        } else {
+            ns.any_orthonormal_vector()
+        };
+        let mut ray = item.ray;
+        ray.t_max = h.t;
+        out[l] = HitItem {
+            ray,
+            path: item.path,
+            ng: ng.at(l).into(),
+            material: run.2,
+            ns: ns.into(),
+            reserved4: 0,
+            uv: [h.b1, h.b2],
+            flags: 0,
+            reserved: 0,
+            albedo: [0.0; 3],
+            reserved2: 0,
+            tangent: tangent.into(),
+            reserved3: 0,
+        };
     }
 }
 
@@ -800,6 +898,114 @@ mod tests {
                 bytemuck::cast_slice::<_, u8>(&wide)
             );
         }
+    }
+
+    /// A chunk of one leaf of `count` random triangles in the unit cube, every fifth with
+    /// two corners the same and one with all three the same (no normal), in runs of three
+    /// materials; with `attrs`, the triangles have vertex normals (every third zero, which
+    /// leaves the geometric normal), texture coordinates, both or neither, by turns.
+    fn chunk_payload(u: &mut impl FnMut() -> f32, count: u32, attrs: bool) -> Vec<u8> {
+        use crate::geometry::*;
+        let mut vertices: Vec<[f32; 3]> = (0..3 * count).map(|_| [u(), u(), u()]).collect();
+        for t in (0..count as usize).step_by(5) {
+            vertices[3 * t + 2] = vertices[3 * t + 1];
+        }
+        vertices[4] = vertices[3];
+        vertices[5] = vertices[3];
+        let tris: Vec<TriGeom> = (0..count)
+            .map(|t| TriGeom::new([3 * t, 3 * t + 1, 3 * t + 2]))
+            .collect();
+        let frame = BvhFrame::around(Vec3::ZERO, Vec3::ONE);
+        let (lo, hi) = frame.quantize(Vec3::ZERO, Vec3::ONE);
+        let nodes = [BvhNode::new(lo, hi, 0, count)];
+        let runs = material_runs((0..count).map(|t| t / 3 % 3));
+        let attrs: Vec<TriAttr> = if attrs {
+            (0..count)
+                .map(|t| {
+                    let mut v = || [u() - 0.5, u() - 0.5, u() - 0.5];
+                    let n = if t % 3 == 0 {
+                        [[0.0; 3]; 3]
+                    } else {
+                        [v(), v(), v()]
+                    };
+                    TriAttr {
+                        n,
+                        uv: [[u(), u()], [u(), u()], [u(), u()]],
+                        flags: [0, ATTR_NORMALS, ATTR_UV, ATTR_NORMALS | ATTR_UV][t as usize % 4],
+                        reserved: 0,
+                    }
+                })
+                .collect()
+        } else {
+            Vec::new()
+        };
+        let header = GeomHeader {
+            magic: GEOM_MAGIC,
+            version: GEOM_VERSION,
+            tri_count: count,
+            attr_count: attrs.len() as u32,
+            node_count: 1,
+            vertex_count: vertices.len() as u32,
+            material_run_count: runs.len() as u32,
+            bvh_origin: frame.origin.into(),
+            bvh_scale: frame.scale.into(),
+            ..Default::default()
+        };
+        encode(&header, &nodes, &vertices, &tris, &runs, &[], &attrs)
+    }
+
+    /// Hit records eight at a time are [`make_hit`]'s, bit for bit, in blocks of 1 to 8 rays
+    /// with some lanes missing, on chunks with and without vertex attributes of each kind; the lanes
+    /// without a hit are left as they were.
+    #[test]
+    fn eight_hit_records_at_once_are_the_one_at_a_time_records() {
+        let mut u = uniforms(43);
+        let mut made = 0;
+        for attrs in [false, true] {
+            let payload = chunk_payload(&mut u, 13, attrs);
+            let chunk = GeometryChunk::parse(&payload).unwrap();
+            let untouched = HitItem {
+                flags: 7,
+                albedo: [f32::NAN; 3],
+                ..Default::default()
+            };
+            let mut wide = [untouched; LANES];
+            for round in 0..300 {
+                let n = 1 + round % LANES;
+                let items: Vec<RayItem> = hits(&mut u, round, n, 4)
+                    .iter()
+                    .map(|h| RayItem {
+                        ray: h.ray,
+                        path: h.path,
+                    })
+                    .collect();
+                let found: [Option<Hit>; LANES] = std::array::from_fn(|l| {
+                    (l < n && (round + l) % 5 != 0).then(|| Hit {
+                        t: u(),
+                        tri: (u() * 13.0) as u32 % 13,
+                        b1: 0.5 * u(),
+                        b2: 0.5 * u(),
+                    })
+                });
+                wide.fill(untouched);
+                make_hit_lanes(&items, &chunk, &found, &mut wide);
+                for l in 0..LANES {
+                    let want = match (&found[l], items.get(l)) {
+                        (Some(hit), Some(item)) => {
+                            made += 1;
+                            make_hit(item, &chunk, hit)
+                        }
+                        _ => untouched,
+                    };
+                    assert_eq!(
+                        bytemuck::bytes_of(&want),
+                        bytemuck::bytes_of(&wide[l]),
+                        "attributes {attrs}, round {round}, lane {l}"
+                    );
+                }
+            }
+        }
+        assert!(made > 2000, "{made} records made");
     }
 
     /// Eight hits at a time give the bits one at a time gives, in batches of 1 to 8.

@@ -310,7 +310,12 @@ impl V8 {
     #[inline(always)]
     pub fn normalize_or_zero(self) -> V8 {
         let rcp = 1.0 / self.length();
-        let ok = M8::of(map(rcp.0, |r| r.is_finite() && r > 0.0));
+        // glam's `is_finite() && > 0.0`, written so that the compiler keeps it in lanes: it
+        // turns the plain tests into a scalar class check per lane. `r - r` is 0 just when
+        // `r` is finite (NaN for infinities and NaN).
+        let zero = F8::splat(0.0);
+        #[allow(clippy::eq_op)] // the point: NaN for infinities
+        let ok = (rcp - rcp).eq(zero) & rcp.gt(zero);
         ok.select3(self * rcp, V8::splat(Vec3::ZERO))
     }
     /// `Vec3::abs` per lane.

@@ -17,7 +17,7 @@ use outcore_kernel_api::{
     export_kernel, GpuKernel, InitContext, Items, Kernel, KernelSpec, Outputs, Preference, Task,
 };
 use pt_common::geometry::{searches_to_t_max, CheckedChunks, RAY_LANES};
-use pt_common::integrator::{escaped, make_hit};
+use pt_common::integrator::{escaped, make_hit_lanes};
 use pt_common::items::{ControlMsg, HitItem, Ray, RayItem};
 use pt_common::scene::{parse_config, Scene};
 use pt_common::toplevel::Partition;
@@ -88,15 +88,17 @@ impl Kernel for RayTrace {
         };
         let chunk = self.checked.view(chunk_id, task.static_data)?;
         // Rays go to the chunk's search a few at a time: a small chunk's table tests each
-        // triangle against all of them at once.
+        // triangle against all of them at once, and their hit records are made together.
+        let mut records = [HitItem::default(); RAY_LANES];
         if self.partition.is_one_cell() {
             // No cell exit to stop at, and no other chunk to continue in.
             for block in rays.chunks(RAY_LANES) {
                 let (search, n) = searches_to_t_max(block.iter().map(|item| &item.ray));
                 let hits = chunk.closest_hits(&search[..n]);
-                for (item, hit) in block.iter().zip(hits) {
+                make_hit_lanes(block, &chunk, &hits, &mut records);
+                for ((item, hit), record) in block.iter().zip(hits).zip(&records) {
                     match hit {
-                        Some(hit) => out.push(0, &make_hit(item, &chunk, &hit))?,
+                        Some(_) => out.push(0, record)?,
                         None => out.push(2, &escaped(item))?,
                     }
                 }
@@ -111,9 +113,10 @@ impl Kernel for RayTrace {
                 *s = (item.ray, exit.min(item.ray.t_max));
             }
             let hits = chunk.closest_hits(&search[..block.len()]);
-            for ((item, hit), t1) in block.iter().zip(hits).zip(exits) {
+            make_hit_lanes(block, &chunk, &hits, &mut records);
+            for (((item, hit), t1), record) in block.iter().zip(hits).zip(exits).zip(&records) {
                 match hit {
-                    Some(hit) => out.push(0, &make_hit(item, &chunk, &hit))?,
+                    Some(_) => out.push(0, record)?,
                     // The queue filter finds the next chunk (or none, and the ray escapes);
                     // a ray that left the partition's bounds escapes now.
                     None if t1 < item.ray.t_max
