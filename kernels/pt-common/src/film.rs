@@ -10,7 +10,8 @@
 //! A film's sums live in an anonymous mapping of their own, so that [`Film::absorb`] can
 //! hand a finished film's pages back to the system: the control kernel keeps several sample
 //! films (up to hundreds of MiB, or three full frames on a large image), and only those of
-//! samples in progress then hold memory.
+//! samples in progress then hold memory. Where they take little memory together, it keeps
+//! their pages instead and the fold clears them.
 
 use std::io::{Read, Write};
 use std::path::Path;
@@ -152,20 +153,34 @@ impl Film {
         }
     }
 
-    /// Adds another film's sums into this one (exact: integer addition) and clears it,
-    /// giving its memory back to the system until it is written again.
+    /// Adds another film's sums into this one (exact: integer addition) and clears it. With
+    /// `give_back`, `other`'s memory goes back to the system until it is written again;
+    /// without, its sums are stored as zero and its pages stay, which is cheaper than
+    /// faulting them in again for the next sample where the memory can stay
+    /// ([`crate::film_slots::slot_films_give_back`] decides).
     ///
     /// Neither film may be written meanwhile (an add racing with it may be lost): the
     /// caller absorbs a finished sample's film into the main one under its lock. Plain loads
     /// and stores, not read-modify-writes: this runs once per channel per sample.
-    pub fn absorb(&self, other: &Film) {
-        for (mine, theirs) in self.sums.iter().zip(other.sums.iter()) {
-            let v = theirs.load(Relaxed);
-            if v != 0 {
-                mine.store(mine.load(Relaxed) + v, Relaxed);
+    pub fn absorb(&self, other: &Film, give_back: bool) {
+        let pairs = self.sums.iter().zip(other.sums.iter());
+        if give_back {
+            for (mine, theirs) in pairs {
+                let v = theirs.load(Relaxed);
+                if v != 0 {
+                    mine.store(mine.load(Relaxed) + v, Relaxed);
+                }
+            }
+            other.sums.release();
+        } else {
+            for (mine, theirs) in pairs {
+                let v = theirs.load(Relaxed);
+                if v != 0 {
+                    mine.store(mine.load(Relaxed) + v, Relaxed);
+                    theirs.store(0, Relaxed);
+                }
             }
         }
-        other.sums.release();
     }
 
     /// The raw fixed-point sums (for checkpoints).
@@ -301,7 +316,7 @@ mod tests {
             .zip(slot.sums())
             .map(|(a, b)| a + b)
             .collect();
-        main.absorb(&slot);
+        main.absorb(&slot, true);
         assert_eq!(main.sums(), expected);
         assert!(slot.sums().iter().all(|&v| v == 0));
         assert!(expected.iter().filter(|&&v| v != 0).count() >= 4);
@@ -332,14 +347,34 @@ mod tests {
             slot.add(p, [1.0, 0.5, 0.25]);
         }
         assert_eq!(resident_pages(&slot), 384);
-        main.absorb(&slot);
+        main.absorb(&slot, true);
         assert_eq!(resident_pages(&slot), 0, "absorbed: released");
         assert!(slot.sums().iter().all(|&v| v == 0));
         slot.add(7, [2.0, 0.0, 0.0]);
-        main.absorb(&slot);
+        main.absorb(&slot, true);
         let sums = main.sums();
         assert_eq!(sums[21], 3 * (1u64 << 32) as i64);
         assert_eq!(sums[3], 1 << 32);
+    }
+
+    #[test]
+    fn a_film_absorbed_without_giving_back_keeps_its_pages_and_reads_zero() {
+        let (kept, given_back) = (Film::new(256, 256), Film::new(256, 256));
+        let slot = Film::new(256, 256);
+        for round in 0..2 {
+            for main in [&kept, &given_back] {
+                for p in 0..256 * 256 {
+                    slot.add(p, [1.0, 0.5 * (p % 3) as f32, 0.25 + round as f32]);
+                }
+                let give_back = std::ptr::eq(main, &given_back);
+                main.absorb(&slot, give_back);
+                let pages = if give_back { 0 } else { 384 };
+                assert_eq!(resident_pages(&slot), pages, "round {round}, {give_back}");
+                assert!(slot.sums().iter().all(|&v| v == 0), "round {round}");
+            }
+            assert_eq!(kept.sums(), given_back.sums(), "round {round}");
+        }
+        assert!(kept.sums().iter().step_by(3).all(|&v| v != 0));
     }
 
     #[test]

@@ -20,6 +20,18 @@ pub const MAX_SLOTS: usize = 1024;
 /// docs/benchmarks.md, "Throughput against spp").
 pub const SLOTS_PER_CAP_SAMPLE: u64 = 4;
 
+/// Memory the slot films may keep resident together between samples. Past it, a finished
+/// sample's film goes back to the system when it is folded into the main film; within it,
+/// its pages stay and are cleared, which saves faulting them in again for every sample
+/// (a 512x512 film is 1,536 pages, faulted in again 64 times in a 64-sample render).
+pub const RESIDENT_SLOT_FILM_BYTES: u64 = 64 << 20;
+
+/// Whether the slot films of a `width` x `height` render with `slots` slots give their
+/// memory back when their sample is folded in (see [`RESIDENT_SLOT_FILM_BYTES`]).
+pub fn slot_films_give_back(width: u32, height: u32, slots: usize) -> bool {
+    slots as u64 * width as u64 * height as u64 * Film::BYTES_PER_PIXEL > RESIDENT_SLOT_FILM_BYTES
+}
+
 /// Film slots for a `width` x `height` render with `cap` paths in flight.
 pub fn slot_count(width: u32, height: u32, cap: u64) -> usize {
     let pixels = (width as u64 * height as u64).max(1);
@@ -46,6 +58,21 @@ mod tests {
         // The scaling benchmark's 128x128 image with 262144 paths in flight: 66 slots.
         assert_eq!(films_bytes(128, 128, 66), 67 * 128 * 128 * 24);
         assert_eq!(films_bytes(1, 1, MAX_SLOTS), (MAX_SLOTS as u64 + 1) * 24);
+    }
+
+    #[test]
+    fn slot_films_stay_resident_only_within_their_budget() {
+        use super::{slot_films_give_back, RESIDENT_SLOT_FILM_BYTES};
+        // The peer scenes: six 512x512 films, 36 MiB.
+        assert!(!slot_films_give_back(512, 512, 6));
+        // 2048x2048 with the minimum of three slots: 288 MiB.
+        assert!(slot_films_give_back(2048, 2048, MIN_SLOTS));
+        // 128x128 with a million paths in flight: 258 slots, 99 MiB.
+        assert!(slot_films_give_back(128, 128, 258));
+        let per_film = 128 * 128 * 24;
+        let most = (RESIDENT_SLOT_FILM_BYTES / per_film) as usize;
+        assert!(!slot_films_give_back(128, 128, most));
+        assert!(slot_films_give_back(128, 128, most + 1));
     }
 
     #[test]

@@ -14,9 +14,10 @@
 //! budget and a slot cap. On a small image many samples are under way at once, which is
 //! what keeps chunk batches large out of core. The films (24 bytes a pixel each) are the
 //! kernel's own memory, declared to the runtime's memory-limit warning ([`films_bytes`]):
-//! `max_paths_in_flight` sizes them. That is an upper bound: a slot's film holds memory
-//! only while its sample is in progress, and gives it back when the sample is folded into
-//! the main film (`Film::absorb`). A
+//! `max_paths_in_flight` sizes them. That is an upper bound: where the slot films together
+//! pass 64 MiB (`film_slots::RESIDENT_SLOT_FILM_BYTES`), a slot's film holds memory only
+//! while its sample is in progress, and gives it back when the sample is folded into the
+//! main film (`Film::absorb`); within it, the pages stay for the next sample. A
 //! sample is complete when all its paths have ended and every light sample it asked for has
 //! come back; its slot is then folded into the main film. Checkpoints hold the main film and
 //! the set of complete samples, so a resumed render computes exactly the missing samples and
@@ -45,7 +46,9 @@
 
 use outcore_kernel_api::{export_kernel, InitContext, Kernel, KernelSpec, Outputs, Task};
 use pt_common::film::{Checkpoint, Film, Image};
-use pt_common::film_slots::{films_bytes, slot_count, DEFAULT_PATHS_IN_FLIGHT};
+use pt_common::film_slots::{
+    films_bytes, slot_count, slot_films_give_back, DEFAULT_PATHS_IN_FLIGHT,
+};
 use pt_common::integrator::continue_path;
 use pt_common::items::{
     ControlMsg, RayItem, TileRequest, MSG_ESCAPED, MSG_LIGHT, MSG_LIGHT_REQUESTED, MSG_OCCLUDED,
@@ -136,6 +139,8 @@ struct Control {
     in_flight: AtomicU64,
     finished: AtomicU64,
     slots: Vec<Slot>,
+    /// Whether a folded-in slot film gives its memory back ([`slot_films_give_back`]).
+    give_back: bool,
     main: Film,
     completion: Mutex<Completion>,
 }
@@ -301,7 +306,7 @@ impl Control {
         if slot.sample.load(SeqCst) != idx || c.completed[idx as usize] {
             return Ok(());
         }
-        self.main.absorb(&slot.film);
+        self.main.absorb(&slot.film, self.give_back);
         slot.finished_paths.store(0, SeqCst);
         slot.pending_lights.store(0, SeqCst);
         c.completed[idx as usize] = true;
@@ -419,6 +424,7 @@ impl Kernel for Control {
             next_request: AtomicU64::new(0),
             in_flight: AtomicU64::new(0),
             finished: AtomicU64::new(count as u64 * width as u64 * height as u64),
+            give_back: slot_films_give_back(width, height, slot_count),
             slots,
             main,
             completion: Mutex::new(Completion {
