@@ -10,14 +10,16 @@
 //! visiting order.
 //!
 //! Building it costs a pass over the chunk's nodes, once per kernel, and its f32 boxes take
-//! about twice the binary nodes' bytes. [`crate::geometry::CheckedChunks`] builds it only
+//! about twice the binary nodes' bytes. It also keeps each triangle's corners, and the
+//! triangles of leaves of three or more once more in lanes (288 bytes for up to eight), so
+//! that a leaf test loads them as they are. [`crate::geometry::CheckedChunks`] builds it only
 //! when the scene has a single geometry chunk (every small scene: at most one chunk's worth,
 //! 16 MiB by default), which stays resident, so the tree is made once, and a chunk is always
 //! searched the same way: images stay the same whatever the threads, the cache or the engine
 //! (the in-core engine builds it by the same rule).
 
 use crate::geometry::{
-    intersect, BvhNode, Corners, GeometryChunk, Hit, LEAF_LANES_FROM, MAX_BVH_DEPTH,
+    intersect, BvhNode, Corners, GeometryChunk, Hit, TriangleLanes, LEAF_LANES_FROM, MAX_BVH_DEPTH,
     RAY_LANES as LANES,
 };
 use glam::{Vec3, Vec3A};
@@ -27,16 +29,18 @@ use std::mem::MaybeUninit;
 const WIDTH: usize = 8;
 
 /// A child reference: a node of the wide tree, or (with this bit) a leaf of the binary one,
-/// its triangle count above [`LEAF_COUNT_SHIFT`] and its first triangle below, so that a
-/// search reaches the triangles without reading the binary node.
+/// its triangle count above [`LEAF_COUNT_SHIFT`] and below it, for a leaf of fewer than
+/// [`LEAF_LANES_FROM`] triangles its first triangle, for a larger one its first group in
+/// [`WideBvh::groups`], so that a search reaches the triangles without reading the binary
+/// node.
 const LEAF: u32 = 1 << 31;
 /// Where a leaf reference's triangle count starts (four bits: `MAX_LEAF_TRIANGLES` is 15).
 const LEAF_COUNT_SHIFT: u32 = 27;
-/// Past this first triangle a leaf does not fit a reference, and the chunk keeps its binary
-/// search (a chunk of more than 128M triangles).
+/// Past this first triangle or group a leaf does not fit a reference, and the chunk keeps
+/// its binary search (a chunk of more than 128M triangles).
 const LEAF_FIRST_LIMIT: u32 = 1 << LEAF_COUNT_SHIFT;
 
-/// A leaf reference's `(first, count)`.
+/// A leaf reference's `(first, count)`: its first triangle or group, and its triangles.
 #[inline(always)]
 fn leaf_triangles(r: u32) -> (u32, u32) {
     (r & (LEAF_FIRST_LIMIT - 1), (r & !LEAF) >> LEAF_COUNT_SHIFT)
@@ -57,12 +61,28 @@ struct Node {
 }
 
 /// The eight-wide tree of one chunk (see the module docs).
-#[derive(Debug)]
 pub struct WideBvh {
     nodes: Vec<Node>,
     /// Each triangle's corner 0 and edges, as `GeometryChunk::corners` computes them: a
     /// small leaf's triangles are then one read each instead of an index and three corners.
     corners: Vec<Corners>,
+    /// The triangles of each leaf of [`LEAF_LANES_FROM`] or more, [`LANES`] at a time in
+    /// lanes (the last group of a leaf padded with triangles never hit), as
+    /// `GeometryChunk::corner_lanes` puts them: a search loads them as they are, without
+    /// the gather and transpose of eight corners.
+    groups: Vec<TriangleLanes>,
+    /// Each group's first triangle.
+    group_first: Vec<u32>,
+}
+
+impl std::fmt::Debug for WideBvh {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("WideBvh")
+            .field("nodes", &self.nodes.len())
+            .field("triangles", &self.corners.len())
+            .field("groups", &self.groups.len())
+            .finish()
+    }
 }
 
 /// A ray prepared for the box tests: origin and clamped inverse direction per axis.
@@ -143,6 +163,8 @@ impl WideBvh {
             return None;
         }
         let frame = chunk.frame();
+        let corners: Vec<Corners> = chunk.tris.iter().map(|t| chunk.corners(t)).collect();
+        let (mut groups, mut group_first) = (Vec::new(), Vec::new());
         let mut nodes = Vec::with_capacity(chunk.nodes.len() / 3 + 1);
         // (binary inner node, wide slot to fill), parents before children.
         let mut todo = vec![(0u32, 0usize)];
@@ -183,10 +205,23 @@ impl WideBvh {
                     node.hi[a][lane] = hi[a];
                 }
                 node.child[lane] = if n.prim_count() > 0 {
-                    if n.first() >= LEAF_FIRST_LIMIT {
+                    let (first, count) = (n.first(), n.prim_count());
+                    let start = if count >= LEAF_LANES_FROM {
+                        let start = groups.len() as u32;
+                        for group in (first..first + count).step_by(LANES) {
+                            let end = (group + LANES as u32).min(first + count);
+                            let c = corners.get(group as usize..end as usize)?;
+                            groups.push(GeometryChunk::corner_lanes(c));
+                            group_first.push(group);
+                        }
+                        start
+                    } else {
+                        first
+                    };
+                    if start >= LEAF_FIRST_LIMIT {
                         return None;
                     }
-                    LEAF | n.prim_count() << LEAF_COUNT_SHIFT | n.first()
+                    LEAF | count << LEAF_COUNT_SHIFT | start
                 } else {
                     nodes.push(node_placeholder());
                     todo.push((k, nodes.len() - 1));
@@ -195,14 +230,19 @@ impl WideBvh {
             }
             nodes[slot] = node;
         }
-        let corners = chunk.tris.iter().map(|t| chunk.corners(t)).collect();
-        Some(WideBvh { nodes, corners })
+        Some(WideBvh {
+            nodes,
+            corners,
+            groups,
+            group_first,
+        })
     }
 
     /// Bytes the tree takes.
     pub fn bytes(&self) -> usize {
         self.nodes.len() * std::mem::size_of::<Node>()
             + self.corners.len() * std::mem::size_of::<Corners>()
+            + self.groups.len() * (std::mem::size_of::<TriangleLanes>() + 4)
     }
 
     /// Triangle `tri`'s corners, as stored for the search (the chunk's own numbers).
@@ -227,16 +267,15 @@ impl WideBvh {
                 if r & LEAF != 0 {
                     let (first, count) = leaf_triangles(r);
                     if count >= LEAF_LANES_FROM {
-                        // `leaf_closest_hit`'s lanes, gathered from the stored corners.
-                        for group in (first..first + count).step_by(LANES) {
-                            let end = (group as usize + LANES).min((first + count) as usize);
+                        // `leaf_closest_hit`'s lanes, as stored.
+                        let groups =
+                            first as usize..(first + count.div_ceil(LANES as u32)) as usize;
+                        for (g, &tri) in self.groups[groups.clone()]
+                            .iter()
+                            .zip(&self.group_first[groups])
+                        {
                             GeometryChunk::lanes_closest_hit(
-                                &GeometryChunk::corner_lanes(&self.corners[group as usize..end]),
-                                group,
-                                org,
-                                dir,
-                                &mut best,
-                                &mut limit,
+                                g, tri, org, dir, &mut best, &mut limit,
                             );
                         }
                     } else {
@@ -301,11 +340,10 @@ impl WideBvh {
             if current & LEAF != 0 {
                 let (first, count) = leaf_triangles(current);
                 let hit = if count >= LEAF_LANES_FROM {
-                    (first..first + count).step_by(LANES).any(|group| {
-                        let end = (group as usize + LANES).min((first + count) as usize);
-                        let g = GeometryChunk::corner_lanes(&self.corners[group as usize..end]);
-                        GeometryChunk::lanes_any_hit(&g, org, dir, t_max)
-                    })
+                    let groups = first as usize..(first + count.div_ceil(LANES as u32)) as usize;
+                    self.groups[groups]
+                        .iter()
+                        .any(|g| GeometryChunk::lanes_any_hit(g, org, dir, t_max))
                 } else {
                     (first..first + count).any(|i| {
                         intersect(&self.corners[i as usize], org, dir)
