@@ -168,13 +168,27 @@ pub fn make_hit(item: &RayItem, chunk: &GeometryChunk<'_>, hit: &Hit) -> HitItem
     } else {
         ns.any_orthonormal_vector()
     };
+    hit_record(item, hit, chunk.material(hit.tri), ng, ns, uv, tangent)
+}
+
+/// The hit record of `item`'s ray ending at `hit`, with its surface.
+#[inline(always)]
+fn hit_record(
+    item: &RayItem,
+    hit: &Hit,
+    material: u32,
+    ng: Vec3,
+    ns: Vec3,
+    uv: [f32; 2],
+    tangent: Vec3,
+) -> HitItem {
     let mut ray = item.ray;
     ray.t_max = hit.t;
     HitItem {
         ray,
         path: item.path,
         ng: ng.into(),
-        material: chunk.material(hit.tri),
+        material,
         ns: ns.into(),
         reserved4: 0,
         uv,
@@ -264,23 +278,7 @@ pub fn make_hit_lanes(
         } else {
             ns.any_orthonormal_vector()
         };
-        let mut ray = item.ray;
-        ray.t_max = h.t;
-        out[l] = HitItem {
-            ray,
-            path: item.path,
-            ng: ng.at(l).into(),
-            material: run.2,
-            ns: ns.into(),
-            reserved4: 0,
-            uv: [h.b1, h.b2],
-            flags: 0,
-            reserved: 0,
-            albedo: [0.0; 3],
-            reserved2: 0,
-            tangent: tangent.into(),
-            reserved3: 0,
-        };
+        out[l] = hit_record(item, h, run.2, ng.at(l), ns, [h.b1, h.b2], tangent);
     }
 }
 
