@@ -7,6 +7,7 @@
 //! the tree under test.
 
 pub mod compare;
+pub mod scenes;
 pub mod twin;
 
 use std::path::{Path, PathBuf};

@@ -4,24 +4,16 @@
 //! cache, a white furnace, the direct-lighting pipeline, and bad input.
 
 use outcore_tests::compare::{compare, read_exr};
+use outcore_tests::scenes::{mixed_scene, outcore_ok, shared_dir};
 use outcore_tests::{outcore, outcore_with_cache, scratch, workspace_root};
 use std::path::{Path, PathBuf};
 
 fn shared() -> PathBuf {
-    let p = workspace_root().join("../shared");
-    assert!(
-        p.join("peers/mitsuba/reference_4096spp.exr").is_file(),
-        "{} must hold the Mitsuba reference (the repository's sibling shared/ directory)",
-        p.display()
-    );
-    p
+    shared_dir()
 }
 
 fn ok(args: &[&str]) -> String {
-    let r = outcore(args);
-    let err = String::from_utf8_lossy(&r.stderr).into_owned();
-    assert!(r.status.success(), "outcore {args:?} failed: {err}");
-    err
+    outcore_ok(args)
 }
 
 fn pixels(p: &Path) -> Vec<f32> {
@@ -58,45 +50,6 @@ fn cornell_box_matches_the_mitsuba_reference() {
     for (c, e) in m.mean_ratio_error.iter().enumerate() {
         assert!(e.abs() < 0.01, "channel {c} mean off by {:.3} %", e * 100.0);
     }
-}
-
-/// A multi-chunk scene with every material kind: the Cornell box, a glossy
-/// (Ashikhmin-Shirley) bunny, and the textured Spot.
-fn mixed_scene(dir: &Path) -> PathBuf {
-    let models = shared().join("scenes/models");
-    outcore_preprocess::assets::write_cornell(dir).unwrap();
-    std::fs::copy(
-        models.join("spot_texture.png"),
-        dir.join("spot_texture.png"),
-    )
-    .unwrap();
-    std::fs::copy(models.join("spot_triangulated.obj"), dir.join("spot.obj")).unwrap();
-    std::fs::write(dir.join("bunny.obj"), outcore_preprocess::assets::BUNNY_OBJ).unwrap();
-    let scene = serde_json::json!({
-        "camera": {"eye": [278, 273, -800], "target": [278, 273, 0], "up": [0, 1, 0], "fov_y_deg": 39.3, "width": 96, "height": 96},
-        "models": [
-            {"obj": "cornell.obj"},
-            {"obj": "bunny.obj", "transform": {"translate": [420, -30, 130], "scale": 1300},
-             "material": {"kd": [0.3, 0.35, 0.5], "ks": [0.4, 0.4, 0.4], "nu": 80, "nv": 10}},
-            {"obj": "spot.obj", "transform": {"translate": [160, 230, 150], "rotate_deg": [0, 150, 0], "scale": 90},
-             "material": {"map_kd": "spot_texture.png"}}
-        ],
-        "render": {"spp": 4, "max_depth": 6}
-    });
-    let p = dir.join("mixed.json");
-    std::fs::write(&p, scene.to_string()).unwrap();
-    let out = dir.join("static");
-    ok(&[
-        "preprocess",
-        p.to_str().unwrap(),
-        "--out",
-        out.to_str().unwrap(),
-        "--chunk-mb",
-        "0.5",
-        "--tile-px",
-        "128",
-    ]);
-    out
 }
 
 #[test]
