@@ -38,17 +38,17 @@ impl Golden {
 
 const CORNELL: Golden = Golden {
     cpu_fma: 0x857208ccc6ce8efd,
-    cpu_no_fma: 0,
+    cpu_no_fma: 0xd27e01bd5f18a373,
     gpu_lavapipe: 0x780f581f6c8b2323,
 };
 const GENERATED: Golden = Golden {
     cpu_fma: 0xca3c2fa86885280e,
-    cpu_no_fma: 0,
+    cpu_no_fma: 0xde7d51866180253f,
     gpu_lavapipe: 0x4f96350a23d32eca,
 };
 const TEXTURED: Golden = Golden {
     cpu_fma: 0xdace142a9296a9a7,
-    cpu_no_fma: 0,
+    cpu_no_fma: 0xdace142a9296a9a7,
     gpu_lavapipe: 0xc2331f48ce4b6e92,
 };
 
