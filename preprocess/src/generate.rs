@@ -7,7 +7,7 @@
 //! a time) next to the scene JSON. The same seed gives the same bytes.
 
 use crate::assets::BUNNY_OBJ;
-use crate::writer::PreprocessError;
+use crate::PreprocessError;
 use glam::{Mat4, Vec3};
 use std::fmt::Write as _;
 use std::io::Write;

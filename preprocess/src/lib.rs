@@ -1,6 +1,5 @@
 //! `outcore-preprocess`: turns scenes into the static data the runtime reads.
 //!
-//! - [`writer`]: [`StaticDataWriter`], the atomic writer of chunk directories (any application);
 //! - [`scene_file`]: the scene JSON (camera, models with transforms and material overrides);
 //! - [`obj`]: OBJ/MTL loading through tobj, with validation that names file and line;
 //! - [`partition`]: the top-level kd-tree (SAH or median) and exact triangle-cell clipping;
@@ -20,7 +19,6 @@ pub mod obj;
 pub mod partition;
 pub mod scene_file;
 mod spill;
-pub mod writer;
 
 pub use build::{preprocess, Options, Split, Summary};
 
@@ -30,5 +28,7 @@ pub use build::{preprocess, Options, Split, Summary};
 /// alone is enough.)
 pub const OUTPUT_REVISION: u32 = 10;
 
+/// A preprocessing failure, naming the file at fault (chunk directories are written by
+/// `outcore_static_data`, whose error this is).
+pub use outcore_static_data::FileError as PreprocessError;
 pub use pt_common::scene::SCENE_FORMAT;
-pub use writer::{PreprocessError, StaticDataWriter};

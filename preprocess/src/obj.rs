@@ -8,7 +8,7 @@
 //! texture, PNG or JPEG, replacing `Kd`).
 
 use crate::scene_file::{MaterialOverride, ModelEntry, Placement};
-use crate::writer::PreprocessError;
+use crate::PreprocessError;
 use glam::Vec3;
 use pt_common::scene::Material;
 use std::collections::BTreeMap;

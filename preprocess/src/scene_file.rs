@@ -1,6 +1,6 @@
 //! The scene JSON that `outcore preprocess` and `outcore render` read (docs/scene.md).
 
-use crate::writer::PreprocessError;
+use crate::PreprocessError;
 use glam::{Mat3, Mat4, Vec3};
 use pt_common::scene::Camera;
 use serde::Deserialize;

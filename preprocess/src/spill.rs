@@ -2,7 +2,7 @@
 //! passes, so that memory does not grow with the scene, and the directory that holds them.
 
 use crate::obj::InputTri;
-use crate::writer::PreprocessError;
+use crate::PreprocessError;
 use bytemuck::{Pod, Zeroable};
 use glam::Vec3;
 use pt_common::geometry::{ATTR_NORMALS, ATTR_UV};

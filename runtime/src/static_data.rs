@@ -12,8 +12,8 @@
 
 use crate::error::{Error, Result};
 use outcore_kernel_api::chunk::{self, HEADER_LEN};
+use outcore_static_data::Manifest;
 use parking_lot::Mutex;
-use serde::Deserialize;
 use std::os::unix::fs::FileExt;
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
@@ -67,30 +67,7 @@ pub const MIN_SEGMENT: usize = 1 << 20;
 use crate::chunk_memory::{Bin, PageBuf, PAGE};
 use std::sync::Arc;
 
-/// Manifest format version this build reads.
-pub const MANIFEST_VERSION: u32 = 1;
-
-#[derive(Deserialize)]
-#[serde(deny_unknown_fields)]
-struct ManifestFile {
-    format_version: u32,
-    chunks: Vec<ManifestChunk>,
-    #[serde(default)]
-    application: serde_json::Value,
-}
-
-#[derive(Deserialize)]
-#[serde(deny_unknown_fields)]
-struct ManifestChunk {
-    id: u32,
-    file: String,
-    kind: u32,
-    bytes: u64,
-    checksum: String,
-    /// Spatial bounds `[min, max]` of what the chunk covers, for tools; the runtime ignores it.
-    #[serde(default, rename = "bounds")]
-    _bounds: Option<[[f64; 3]; 2]>,
-}
+pub use outcore_static_data::MANIFEST_VERSION;
 
 /// One chunk as the manifest describes it.
 #[derive(Clone, Debug)]
@@ -177,15 +154,8 @@ impl StaticData {
         let text = std::fs::read_to_string(&manifest_path).map_err(|e| {
             Error::static_data(&manifest_path, format!("cannot read manifest: {e}"))
         })?;
-        let file: ManifestFile = serde_json::from_str(&text)
-            .map_err(|e| Error::static_data(&manifest_path, format!("malformed manifest: {e}")))?;
         let bad = |m: String| Error::static_data(&manifest_path, m);
-        if file.format_version != MANIFEST_VERSION {
-            return Err(bad(format!(
-                "manifest format version {}, this build reads version {MANIFEST_VERSION}",
-                file.format_version
-            )));
-        }
+        let file = Manifest::parse(&text).map_err(bad)?;
         let mut chunks = Vec::with_capacity(file.chunks.len());
         for (i, c) in file.chunks.iter().enumerate() {
             if c.id as usize != i {
@@ -194,13 +164,13 @@ impl StaticData {
                     c.id
                 )));
             }
-            let checksum = u64::from_str_radix(&c.checksum, 16).map_err(|_| {
-                bad(format!(
-                    "chunks[{i}].checksum {:?} is not hexadecimal",
-                    c.checksum
-                ))
-            })?;
-            let path = dir.join(&c.file);
+            let checksum = c
+                .checksum_value()
+                .map_err(|e| bad(format!("chunks[{i}]: {e}")))?;
+            let file = c
+                .relative_file()
+                .map_err(|e| bad(format!("chunks[{i}]: {e}")))?;
+            let path = dir.join(file);
             let meta = std::fs::metadata(&path).map_err(|e| {
                 Error::static_data(&path, format!("chunk {i} listed in the manifest: {e}"))
             })?;

@@ -37,7 +37,7 @@ fn mpi_outcore() -> PathBuf {
             "build",
             "--quiet",
             "-p",
-            "outcore-runtime",
+            "outcore-cli",
             "--features",
             "mpi",
             "--profile",

@@ -5,7 +5,7 @@
 
 use outcore_tests::compare::{compare, read_exr};
 use outcore_tests::scenes::{mixed_scene, outcore_ok, shared_dir};
-use outcore_tests::{outcore, outcore_with_cache, scratch, workspace_root};
+use outcore_tests::{outcore_with_cache, scratch, workspace_root};
 use std::path::{Path, PathBuf};
 
 fn shared() -> PathBuf {

@@ -8,7 +8,7 @@
 //! `(key, value)` pairs of `u64`; the manifest's `application.kv.ranges` lists the ranges.
 
 use outcore_kernel_api::{Pod, Zeroable};
-use outcore_preprocess::{PreprocessError, StaticDataWriter};
+use outcore_static_data::{FileError, StaticDataWriter};
 use serde_json::json;
 use std::path::Path;
 
@@ -92,9 +92,9 @@ pub fn generate(
     key_space: u64,
     keys_per_chunk: u64,
     force: bool,
-) -> Result<usize, PreprocessError> {
+) -> Result<usize, FileError> {
     if key_space == 0 || keys_per_chunk == 0 {
-        return Err(PreprocessError::new(
+        return Err(FileError::new(
             out,
             "key space and keys per chunk must be positive",
         ));

@@ -11,8 +11,7 @@ use outcore_runtime::{Engine, Pipeline, RunOptions};
 use pt_common::film::Image;
 use std::path::{Path, PathBuf};
 
-/// The path-tracing pipeline, embedded so that `outcore render` works from any directory.
-const PATHTRACER: &str = include_str!("../../pipelines/pathtracer.json");
+use outcore_pipelines::PATHTRACER;
 
 /// Plugins the front end passes each shared setting to.
 const TAKES_SEED: &[&str] = &["pt_control", "pt_eye_rays", "pt_shade", "pt_light_sample"];
@@ -209,7 +208,7 @@ pub fn render(a: RenderArgs) -> Result<(), String> {
     }
     #[cfg(not(feature = "mpi"))]
     if a.mpi {
-        return Err("this outcore was built without MPI: rebuild it with `cargo build --release --features outcore-runtime/mpi`".into());
+        return Err("this outcore was built without MPI: rebuild it with `cargo build --release --features outcore-cli/mpi`".into());
     }
     #[cfg(feature = "mpi")]
     let distributed = if a.mpi {

@@ -1,17 +1,12 @@
-//! The `outcore` command: runs pipelines (`outcore run`), preprocesses scenes
-//! (`outcore preprocess`), generates large test scenes (`outcore generate`).
+//! The `outcore` command: runs any pipeline (`outcore run`) and draws reports (`outcore
+//! report`); with the `pathtracer` feature (the default) it also renders (`outcore render`),
+//! preprocesses scenes (`outcore preprocess`) and generates large test scenes (`outcore
+//! generate`) through the path tracer's front end, `pt-frontend`.
 
 use clap::{Parser, Subcommand};
 use outcore_runtime::{Engine, Pipeline, RunOptions};
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
-
-#[cfg(feature = "mpi")]
-mod distributed;
-mod out_of_core;
-mod progress;
-mod render;
-mod scene_cache;
 
 #[derive(Parser)]
 #[command(
@@ -27,7 +22,8 @@ struct Cli {
 #[derive(Subcommand)]
 enum Command {
     /// Render a scene with the path tracer (default: the bundled Cornell box).
-    Render(Box<render::RenderArgs>),
+    #[cfg(feature = "pathtracer")]
+    Render(Box<pt_frontend::RenderArgs>),
     /// Run any pipeline JSON to completion.
     Run {
         /// The pipeline file.
@@ -53,25 +49,8 @@ enum Command {
         force: bool,
     },
     /// Preprocess a scene (JSON) or a bare OBJ into a chunked static-data directory.
-    Preprocess {
-        /// SCENE.json or MODEL.obj.
-        input: PathBuf,
-        /// Output directory.
-        #[arg(long)]
-        out: PathBuf,
-        /// Largest geometry chunk in MiB.
-        #[arg(long, default_value_t = 16.0)]
-        chunk_mb: f64,
-        /// Split heuristic of the top-level partition.
-        #[arg(long, value_enum, default_value_t = SplitArg::Sah)]
-        split: SplitArg,
-        /// Texture tile edge in texels.
-        #[arg(long, default_value_t = 256)]
-        tile_px: u32,
-        /// Replace an existing output directory.
-        #[arg(long)]
-        force: bool,
-    },
+    #[cfg(feature = "pathtracer")]
+    Preprocess(pt_frontend::PreprocessArgs),
     /// Draw the paper's figures from a run's statistics, trace and benchmark results into one
     /// self-contained HTML page.
     Report {
@@ -94,28 +73,8 @@ enum Command {
         force: bool,
     },
     /// Write a large procedural scene (bunnies on a plane under area lights) for scale tests.
-    Generate {
-        /// Approximate triangle count.
-        #[arg(long)]
-        triangles: u64,
-        /// Scene JSON to write (its OBJ files go to a sibling NAME-models/ directory).
-        #[arg(long)]
-        out: PathBuf,
-        /// Random seed.
-        #[arg(long, default_value_t = 1)]
-        seed: u64,
-        /// Replace existing files.
-        #[arg(long)]
-        force: bool,
-    },
-}
-
-#[derive(Clone, Copy, Debug, clap::ValueEnum)]
-enum SplitArg {
-    /// Surface area heuristic.
-    Sah,
-    /// Median split (the paper's).
-    Median,
+    #[cfg(feature = "pathtracer")]
+    Generate(pt_frontend::GenerateArgs),
 }
 
 /// Serves allocations of 1 MiB and more (transient buffers of big batches) from mappings of
@@ -135,8 +94,9 @@ fn main() -> ExitCode {
     init_logging();
     let cli = Cli::parse();
     match run(cli) {
-        Ok(()) if render::INTERRUPTED_FLAG.load(std::sync::atomic::Ordering::Relaxed) => {
-            ExitCode::from(render::INTERRUPTED)
+        #[cfg(feature = "pathtracer")]
+        Ok(()) if pt_frontend::INTERRUPTED_FLAG.load(std::sync::atomic::Ordering::Relaxed) => {
+            ExitCode::from(pt_frontend::INTERRUPTED)
         }
         Ok(()) => ExitCode::SUCCESS,
         Err(message) => {
@@ -173,7 +133,8 @@ fn write_json(path: &Path, value: &serde_json::Value) -> Result<(), String> {
 
 fn run(cli: Cli) -> Result<(), String> {
     match cli.command {
-        Command::Render(args) => render::render(*args),
+        #[cfg(feature = "pathtracer")]
+        Command::Render(args) => pt_frontend::render(*args),
         Command::Run {
             pipeline,
             mut set,
@@ -219,49 +180,8 @@ fn run(cli: Cli) -> Result<(), String> {
             }
             Ok(())
         }
-        Command::Preprocess {
-            input,
-            out,
-            chunk_mb,
-            split,
-            tile_px,
-            force,
-        } => {
-            let options = outcore_preprocess::Options {
-                chunk_bytes: (chunk_mb * 1048576.0) as u64,
-                split: match split {
-                    SplitArg::Sah => outcore_preprocess::Split::Sah,
-                    SplitArg::Median => outcore_preprocess::Split::Median,
-                },
-                tile_px,
-                force,
-                ..Default::default()
-            };
-            let bar = progress::Bar::new("preprocess");
-            let summary =
-                outcore_preprocess::preprocess(&input, &out, &options, &|stage, done, total| {
-                    bar.set(stage, done, total)
-                })
-                .map_err(|e| e.to_string())?;
-            bar.finish();
-            for w in &summary.warnings {
-                eprintln!("warning: {w}");
-            }
-            eprintln!(
-                "{}: {} triangles ({} degenerate dropped), {} references in {} geometry chunks, {} texture tiles, {} lights, {:.1} MB in {:.2} s ({:.0} triangles/s)",
-                out.display(),
-                summary.triangles,
-                summary.degenerate,
-                summary.references,
-                summary.geometry_chunks,
-                summary.texture_chunks,
-                summary.lights,
-                summary.bytes as f64 / 1e6,
-                summary.seconds,
-                summary.triangles as f64 / summary.seconds.max(1e-9)
-            );
-            Ok(())
-        }
+        #[cfg(feature = "pathtracer")]
+        Command::Preprocess(args) => pt_frontend::scene_commands::preprocess(args),
         Command::Report {
             stats,
             trace,
@@ -302,23 +222,7 @@ fn run(cli: Cli) -> Result<(), String> {
             eprintln!("wrote {}", out.display());
             Ok(())
         }
-        Command::Generate {
-            triangles,
-            out,
-            seed,
-            force,
-        } => {
-            let g = outcore_preprocess::generate::generate(triangles, &out, seed, force)
-                .map_err(|e| e.to_string())?;
-            eprintln!(
-                "{}: {} triangles ({} bunny copies), {:.1} MB of OBJ in {}",
-                g.scene.display(),
-                g.triangles,
-                g.copies,
-                g.bytes as f64 / 1e6,
-                g.models.display()
-            );
-            Ok(())
-        }
+        #[cfg(feature = "pathtracer")]
+        Command::Generate(args) => pt_frontend::scene_commands::generate(args),
     }
 }
