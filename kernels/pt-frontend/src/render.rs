@@ -354,11 +354,10 @@ pub fn render(a: RenderArgs) -> Result<(), String> {
 
 /// The `max_depth` the pipeline file gives its control kernel, if any.
 fn pipeline_max_depth(a: &RenderArgs) -> Option<u32> {
-    let text = match &a.pipeline {
-        Some(p) => std::fs::read_to_string(p).ok()?,
-        None => PATHTRACER.to_owned(),
+    let v = match &a.pipeline {
+        Some(p) => outcore_runtime::pipeline::read_pipeline_json(p).ok()?,
+        None => serde_json::from_str(PATHTRACER).ok()?,
     };
-    let v: serde_json::Value = serde_json::from_str(&text).ok()?;
     let control = v["kernels"]
         .as_array()?
         .iter()
@@ -465,15 +464,10 @@ fn run_pipeline(
     max_depth: Option<u32>,
 ) -> Result<(Image, String, serde_json::Value), String> {
     let (mut value, path): (serde_json::Value, PathBuf) = match &a.pipeline {
-        Some(p) => {
-            let text = std::fs::read_to_string(p)
-                .map_err(|e| format!("{}: cannot read pipeline: {e}", p.display()))?;
-            (
-                serde_json::from_str(&text)
-                    .map_err(|e| format!("{}: not valid JSON: {e}", p.display()))?,
-                p.clone(),
-            )
-        }
+        Some(p) => (
+            outcore_runtime::pipeline::read_pipeline_json(p).map_err(|e| e.to_string())?,
+            p.clone(),
+        ),
         None => (
             serde_json::from_str(PATHTRACER).expect("bundled pipeline is valid"),
             PathBuf::from("<bundled pathtracer.json>"),
