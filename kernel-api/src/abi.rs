@@ -107,7 +107,7 @@ pub struct PortInfo {
 
 /// A kernel's GPU implementation, declared by `init`: WGSL source the host compiles once per
 /// device, and what it needs to bind and size the buffers (the convention is in
-/// `docs/abi.md`). All pointers stay valid until `drop_state`.
+/// `kernel-api/README.md`). All pointers stay valid until `drop_state`.
 #[repr(C)]
 #[derive(Clone, Copy, Debug)]
 pub struct GpuProgram {

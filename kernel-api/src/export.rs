@@ -9,7 +9,7 @@ use std::panic::{catch_unwind, AssertUnwindSafe};
 
 /// Registers a [`Kernel`] type as this plugin's kernel: exports [`ROOT_SYMBOL`]. Write it
 /// once, at the bottom of the plugin's `lib.rs`: `export_kernel!(MyKernel);` (a complete
-/// plugin is in `docs/abi.md`).
+/// plugin is in `kernel-api/README.md`).
 #[macro_export]
 macro_rules! export_kernel {
     ($kernel:ty) => {

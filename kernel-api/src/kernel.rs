@@ -91,7 +91,7 @@ pub struct KernelSpec {
 }
 
 /// A kernel's GPU implementation: a WGSL body the host wraps in its binding prelude (see
-/// `docs/abi.md`), constant parameters, and output capacities.
+/// `kernel-api/README.md`), constant parameters, and output capacities.
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct GpuKernel {
     /// WGSL defining `fn execute(i: u32)`, run once per input item.

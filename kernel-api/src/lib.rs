@@ -13,7 +13,7 @@
 //! The [`chunk`] module defines the on-disk static-data chunk format (header with magic,
 //! version, kind, length and checksum) shared by the runtime and every preprocessor.
 //!
-//! See `docs/abi.md` for the reference and a complete minimal plugin.
+//! See the crate's README.md for the reference and a complete minimal plugin.
 #![deny(missing_docs)]
 
 pub mod abi;
@@ -32,7 +32,8 @@ pub use kernel::{
     ProcessorSet, Task,
 };
 
-/// The plugin example of `docs/abi.md`, compiled as a doc test so that it stays true.
+/// The plugin example of the crate's manual (README.md), compiled as a doc test so that it
+/// stays true.
 #[cfg(doctest)]
-#[doc = include_str!("../../docs/abi.md")]
+#[doc = include_str!("../README.md")]
 pub struct AbiReference;

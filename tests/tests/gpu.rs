@@ -667,7 +667,7 @@ fn without_an_adapter_auto_renders_on_the_cpu_and_a_count_is_an_error() {
     );
 }
 
-/// The GPU kernel of docs/abi.md, run as written: doubled values come back in order, and the
+/// The GPU kernel of kernel-api/README.md, run as written: doubled values come back in order, and the
 /// items it does not emit are compacted away.
 #[test]
 fn the_documented_gpu_kernel_runs_and_its_outputs_are_compacted_in_order() {
@@ -676,10 +676,10 @@ fn the_documented_gpu_kernel_runs_and_its_outputs_are_compacted_in_order() {
     }
     use outcore_kernel_api::{GpuKernel, KernelSpec};
     use outcore_runtime::gpu::{self, ChunkArg, GpuCount, GpuSettings};
-    let doc = std::fs::read_to_string(workspace_root().join("docs/abi.md")).unwrap();
+    let doc = std::fs::read_to_string(workspace_root().join("kernel-api/README.md")).unwrap();
     let start = doc
         .find("const DOUBLE_WGSL: &str = \"")
-        .expect("example in docs/abi.md")
+        .expect("example in kernel-api/README.md")
         + 27;
     let wgsl = &doc[start..start + doc[start..].find("\";").unwrap()];
     let spec = KernelSpec::new(4).port("out", 4).gpu(

@@ -1,5 +1,5 @@
 //! WGSL sources of the path tracer's GPU kernels. Each is the body the runtime wraps in its
-//! binding prelude (`docs/abi.md`); the word offsets they use are the `#[repr(C)]` layouts of
+//! binding prelude (`kernel-api/README.md`); the word offsets they use are the `#[repr(C)]` layouts of
 //! [`crate::items`] and [`crate::geometry`], checked by the tests below.
 
 /// Word access to items and glam's vector helpers, shared by every body.

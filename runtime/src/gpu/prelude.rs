@@ -1,5 +1,5 @@
 //! The binding prelude the host puts before every GPU kernel's WGSL: the convention of
-//! `docs/abi.md` ("GPU kernels"), generated per kernel because it bakes in item sizes and
+//! `kernel-api/README.md` ("GPU kernels"), generated per kernel because it bakes in item sizes and
 //! output capacities.
 
 use outcore_kernel_api::{GpuKernel, KernelSpec};
