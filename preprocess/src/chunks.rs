@@ -56,11 +56,10 @@ const LARGE_CHUNK_TRIANGLES: usize = 65536;
 /// 64K candidate nodes for large ones so preprocessing time stays linear; leaves of at most
 /// two triangles in small chunks, and in large ones up to eight, with the collapse pass
 /// pricing a node visit at twice obvhs's default so that it makes them. Large chunks are
-/// what out-of-core scenes are made of, and their bytes are read again and again: on a
-/// generated 4M-triangle scene they take 0.35 nodes per triangle, against 0.65 with up to
-/// four per leaf and 1.16 with two, and the chunks 0.81x the bytes of four per leaf
-/// (docs/benchmarks.md, "Larger leaves in large chunks"); while on the Cornell box two per
-/// leaf is 5-10 % faster than four.
+/// what out-of-core scenes are made of, and their bytes are read again and again: larger
+/// leaves take fewer nodes per triangle and fewer chunk bytes (docs/benchmarks.md, "Larger
+/// leaves in large chunks"); while on a small scene such as the Cornell box two per leaf is
+/// faster than four.
 fn bvh_params(count: usize) -> BvhBuildParams {
     let mut params = BvhBuildParams::medium_build();
     params.reinsertion_batch_ratio = (65536.0 / count as f32).clamp(0.05, 1.0);
@@ -211,10 +210,10 @@ pub fn encode(
 
 /// Levels below the root whose node boxes stand for a chunk's geometry in the scene. Deeper
 /// boxes leave out more empty space but cost more tests per cell in every queue filter: on
-/// the generated 106M-triangle scene (docs/benchmarks.md) 3, 5 and 7 levels read 11.3, 10.0
-/// and 9.4 GB in 8.0, 7.3 and 8.0 s, against 15.9 GB in 9.7 s without boxes; with the
-/// boxes tested four at a time, 6 levels are within noise of 5 and 7 cost more
-/// (`tests/bench/geometry-depth.py`).
+/// a generated scene larger than memory, 5 levels read less and ran faster than 3 or none,
+/// and 7 read a little less again but ran slower; with the boxes tested four at a time, 6
+/// levels are within noise of 5 and 7 cost more (docs/benchmarks.md, "Settings chosen by
+/// measurement"; `tests/bench/geometry-depth.py`).
 const GEOMETRY_BOX_DEPTH: usize = 5;
 
 /// The exact boxes of the nodes `GEOMETRY_BOX_DEPTH` levels below the root (and of the leaves

@@ -2,12 +2,11 @@
 //!
 //! Each chunk buffer is an anonymous mapping of its own rather than a heap block. The heap
 //! allocator keeps freed blocks of this size (megabytes) in its arenas, so a run that cycles
-//! gigabytes of chunks through a fixed cache budget grew far past the budget (1.35 GB
-//! resident for a 512 MiB cache, enough for a memory limit to kill the run); an unmapped
-//! buffer goes back to the system at once. An evicted chunk's mapping goes to a small
-//! [`Bin`] that the next read takes from, so steady-state out-of-core reads neither fault
-//! in nor zero fresh pages (beyond the difference in size between the chunk evicted and the
-//! one read).
+//! gigabytes of chunks through a fixed cache budget grew far past the budget, enough for a
+//! memory limit to kill the run; an unmapped buffer goes back to the system at once. An
+//! evicted chunk's mapping goes to a small [`Bin`] that the next read takes from, so
+//! steady-state out-of-core reads neither fault in nor zero fresh pages (beyond the
+//! difference in size between the chunk evicted and the one read).
 
 use parking_lot::Mutex;
 use std::ptr::NonNull;
@@ -95,14 +94,14 @@ impl Drop for PageBuf {
 
 /// Buffers of evicted chunks, kept for the next read: at most `cap` resident bytes in all.
 ///
-/// Chunks of a scene vary in size (a generated 106M-triangle scene's run from 5 to 14 MB), so
-/// a bin of exact-size buffers is soon holding ones no read fits and every read maps and
-/// zeroes fresh pages (measured: 5-7 % of an out-of-core run's CPU time in the kernel's
-/// page clearing and unmapping). Every buffer of a large chunk (more than an eighth of
-/// `standard`) is instead a mapping of `standard` bytes, the largest chunk's size, of which
-/// only the pages a read writes are resident; the bin hands any of them to any large read,
-/// releasing the pages past the new chunk's end so that residency stays what the chunk
-/// needs. Small chunks get exact mappings of their own and are not binned.
+/// Chunks of a scene vary in size, so a bin of exact-size buffers is soon holding ones no
+/// read fits and every read maps and zeroes fresh pages (a visible share of an out-of-core
+/// run's CPU time then goes to the kernel's page clearing and unmapping). Every buffer of a
+/// large chunk (more than an eighth of `standard`) is instead a mapping of `standard` bytes,
+/// the largest chunk's size, of which only the pages a read writes are resident; the bin
+/// hands any of them to any large read, releasing the pages past the new chunk's end so that
+/// residency stays what the chunk needs. Small chunks get exact mappings of their own and are
+/// not binned.
 pub struct Bin {
     free: Mutex<Vec<PageBuf>>,
     cap: usize,

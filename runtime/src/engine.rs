@@ -89,9 +89,10 @@ impl Drop for Scratch {
 
 /// The fewest bytes a queue must have behind its front block to be spilled while the
 /// transient pool is within its capacity ([`spill_floor`]). Spilling any queue gave a
-/// scene 4x the RAM limit batches whose items came back in about ten reads of a few KB
-/// each: its execution threads waited 2.6-3.3 s in all for them, and 0.3 s with this
-/// floor, for about as many bytes spilled (docs/benchmarks.md).
+/// scene larger than the RAM limit batches whose items came back in many small reads, each
+/// behind the chunk reads: its execution threads waited far longer for them than with this
+/// floor, for about as many bytes spilled (docs/benchmarks.md, "Settings chosen by
+/// measurement").
 const SPILL_MIN_BYTES: usize = 256 << 10;
 
 /// The fewest bytes behind its front block that make a queue worth spilling, with `in_use`
@@ -393,8 +394,9 @@ impl Engine {
 
     /// Threads that run queue filters: `queueing_threads`, or with 0 one per execution
     /// thread. One thread for two CPU threads fell behind on the path tracer: its job buffer
-    /// held 1000-3000 jobs, so the scheduler chose chunk reads for the small part of the
-    /// work it could see, and a run read up to 1.8x the bytes (docs/benchmarks.md).
+    /// held a backlog of jobs, so the scheduler chose chunk reads for the small part of the
+    /// work it could see, and a run read far more bytes (docs/benchmarks.md, "Settings
+    /// chosen by measurement").
     pub fn queueing_threads(&self) -> usize {
         match self.pipeline.queueing_threads {
             0 => (self.cpu_threads + self.gpus.len()).max(1),
@@ -629,8 +631,8 @@ fn warn_of_memory_limit(pipeline: &Pipeline, data_bytes: u64, kernels: &[HostKer
 struct AbsentQueue {
     /// Read order, ascending: large batches first, by most queued items, then small batches
     /// by their place in the sweep ([`AbsentQueue::order`]). One integer, where a `(bool,
-    /// u64)` pair made the scan for the first minimum stall on its stack copies (a quarter of
-    /// the pick's time on a scene of 938 chunks).
+    /// u64)` pair made the scan for the first minimum stall on its stack copies, which showed
+    /// in the pick's time on a scene of many chunks.
     key: u128,
     chunk: u32,
     /// A small batch whose kernel still has a batch's worth of items coming: not read ahead
@@ -1672,7 +1674,7 @@ impl Shared<'_> {
     /// With the transient pool over its capacity, queues jobs on this thread until it is not
     /// (or the job buffer is empty). Jobs in the buffer cannot be spilled, only queued ones
     /// can: when executions outpace the queueing threads, producers must help them, or the
-    /// buffer grows without bound (it held 450 MB against a 64 MiB spill threshold).
+    /// buffer grows without bound, far past the spill threshold.
     fn drain_backlog(&self) {
         while self.pool.in_use() > self.pool.capacity() {
             match self.backlog.try_recv() {

@@ -5,11 +5,11 @@
 //! Past a cgroup's limit (v1 `memory.limit_in_bytes`, v2 `memory.max`; both count the page
 //! cache) the kernel kills the process, and the run ends without a message. The RAM cache,
 //! the transient pool and the spill window are budgets the pipeline sets, and kernels declare
-//! the memory they hold themselves (`KernelSpec::host_memory`: the path tracer's films); the rest of the
-//! process (its code and plugins, job buffers, chunk reads in flight, heap) took about 220 MB
-//! at the peak of the scaling renders (docs/benchmarks.md). A 768 MiB cache beside a 128 MiB
-//! pool under a 1 GiB limit was killed; 640 MiB reached the limit and survived on page-cache
-//! reclaim.
+//! the memory they hold themselves (`KernelSpec::host_memory`: the path tracer's films); the
+//! rest of the process (its code and plugins, job buffers, chunk reads in flight, heap) needs
+//! room of its own beside them: budgets that leave it too little get the run killed, or keep
+//! it alive only on page-cache reclaim (docs/benchmarks.md, "Settings chosen by
+//! measurement").
 
 use std::path::{Path, PathBuf};
 

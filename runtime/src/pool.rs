@@ -8,8 +8,8 @@
 //! A returned buffer is kept for reuse while the bytes in use and on the free lists stay
 //! within the capacity, and goes back to the system past it: so the pool's memory follows
 //! its budget, and when queues spill to disk, what they free is reused instead of being
-//! given back and faulted in again (which cost the 4M-triangle scaling run 13 % of its
-//! time when only the spill threshold's worth was kept).
+//! given back and faulted in again (a real share of a spilling run's time when only the
+//! spill threshold's worth was kept).
 
 use parking_lot::Mutex;
 use std::sync::atomic::{AtomicU64, Ordering::Relaxed};

@@ -14,8 +14,9 @@
 //! most a window of bytes (the spill threshold) written but not yet dropped, and waits for
 //! the oldest to reach the disk only past it. Waiting for each write to reach the disk
 //! held the engine's lock for the whole write: on a scene that fits in memory, spilling
-//! took 40 % of the render (docs/benchmarks.md). A block read back while still in the
-//! window comes from memory.
+//! took a large share of the render (docs/benchmarks.md, "Storage: page-cache policies, a
+//! bandwidth cap, prefetch, spilling"). A block read back while still in the window comes
+//! from memory.
 //!
 //! Neither writing nor reading back happens under the engine's lock. Spilling a block only
 //! reserves its place in the file ([`SpillFile::reserve`]); the thread that spilled it
@@ -23,7 +24,7 @@
 //! ([`SpillFile::wrote`]), and waits for the oldest writes past the window
 //! ([`SpillIo::settle`]) without the lock again. Until then the block's items stay in
 //! memory, where a task that takes them reads them. Holding the lock for the writes stalled
-//! every thread for about 0.6 s of a render that spilled 300-500 MB (docs/benchmarks.md).
+//! every thread while they lasted (docs/benchmarks.md, "Settings chosen by measurement").
 //! Taking items from a queue only records which spilled ranges go where in the batch
 //! ([`PendingRead`]); the thread that runs the task reads them ([`SpillIo::read_into`]) and
 //! then reports them read ([`SpillFile::finish_read`]), which is when their space may be
@@ -162,8 +163,9 @@ impl SpillFile {
         let _ = std::fs::remove_file(&path);
         // Read-backs are scattered: without this, the kernel read ahead of each one (up to
         // the device's read_ahead_kb, megabytes on a disk tuned for streaming) and filled
-        // the page cache with blocks not yet wanted, which no drop covered: 100-200 MB
-        // against a 32 MiB window under a memory limit (docs/benchmarks.md).
+        // the page cache with blocks not yet wanted, which no drop covered: several times
+        // the window under a memory limit (docs/benchmarks.md, "Settings chosen by
+        // measurement").
         // SAFETY: a plain system call on a valid descriptor; advice only.
         unsafe {
             use std::os::fd::AsRawFd;

@@ -2,9 +2,8 @@
 """A/B of two outcore builds on the scaling scenes: the same render as scaling.py (same
 cgroup memory limit, cache, paths in flight and read policy), the two builds run
 alternately, RUNS rounds, medians reported (wall time, bytes read, kernel and queue-filter
-time, spill read-back waits, and the cgroup's peak memory). For a code change whose effect is smaller than
-the run-to-run noise of one build (with one queueing thread, the bytes a run read varied by
-up to 1.8x between runs).
+time, spill read-back waits, and the cgroup's peak memory). For a code change whose effect
+is smaller than the run-to-run noise of one build.
 
 The baseline is a directory holding another build's `outcore` and its plugin `lib*.so`
 files, for example:

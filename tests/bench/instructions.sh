@@ -1,12 +1,11 @@
 #!/usr/bin/env bash
 # Instruction counts of a render of a Mitsuba peer scene (target/peers/SCENE.json, written
-# by tests/bench/mitsuba-peer.sh) under callgrind: deterministic where this machine's times
-# drift by 5-20 % between runs, so a change that removes work shows even when a timed A/B
+# by tests/bench/mitsuba-peer.sh) under callgrind: deterministic where times drift between
+# runs (docs/benchmarks.md), so a change that removes work shows even when a timed A/B
 # cannot resolve it (memory stalls do not show here: confirm with tests/bench/peer-ab.sh).
 # Prints each build's total instructions, the ratio candidate / baseline, and the
 # candidate's twelve costliest functions. The counts are of the whole process, so keep SPP
-# small but not so small that start-up and the image write dominate (2 spp: ~3.3G
-# instructions and ~25 s per build on the Cornell box).
+# small but not so small that start-up and the image write dominate (the default is 2 spp).
 #
 # valgrind 3.19 does not decode the VPCLMULQDQ instruction that the PNG writer's checksum
 # picks on CPUs that have it: the process then ends with SIGILL after the render and the

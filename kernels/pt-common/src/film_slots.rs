@@ -15,9 +15,8 @@ pub const MAX_SLOTS: usize = 1024;
 /// Slots for each sample's worth of the cap on paths in flight. A sample holds its slot
 /// until its last path ends, and out of core the last paths of a sample can wait long in
 /// small queues; with one slot per sample of the cap, such samples held every slot and
-/// admission stopped with the pipeline far below the cap (256 spp on the 220M-triangle
-/// scene read 4.0 KB of chunks a ray; with four, 0.75 KB, and it took half the time:
-/// docs/benchmarks.md, "Throughput against spp").
+/// admission stopped with the pipeline far below the cap, so that each chunk read served
+/// fewer rays (docs/benchmarks.md, "Throughput against spp (Figure 8)").
 pub const SLOTS_PER_CAP_SAMPLE: u64 = 4;
 
 /// Memory the slot films may keep resident together between samples. Past it, a finished

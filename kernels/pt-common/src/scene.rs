@@ -198,8 +198,8 @@ impl Scene {
     pub fn from_application_json(text: &str) -> Result<Scene, String> {
         // Parsed into the typed structs directly, in two passes: a first one that skips
         // everything but the format, then the scene. Through a `serde_json::Value` and a copy
-        // of its `pt` subtree, the seven kernels' start-up on a 938-cell scene (2.9 MB of
-        // JSON) took twice as long: 0.7 s where it now takes 0.35.
+        // of its `pt` subtree, the parse was much of the start-up on a scene of many cells,
+        // whose manifest every kernel reads.
         #[derive(Deserialize)]
         struct Probe {
             pt: Option<FormatProbe>,

@@ -260,8 +260,8 @@ impl Partition {
         if let [(3, _, cell, _)] = self.nodes[..] {
             // One cell (a scene in one chunk): no walk, just the leaf's acceptance test, without
             // the geometry boxes: skipping the only chunk saves no read or queue hop, only a
-            // search that its own root box ends at once, and up to 32 box tests per ray cost
-            // the Cornell box 15 % of its render time.
+            // search that its own root box ends at once, and up to 32 box tests per ray are a
+            // real share of a small scene's render time.
             return self
                 .accept(cell as usize, ray, org, inv, false)
                 .filter(|_| ray.t_enter <= ray.t_max);
