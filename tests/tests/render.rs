@@ -496,6 +496,82 @@ fn the_direct_lighting_pipeline_equals_depth_two_path_tracing() {
     );
 }
 
+/// Outputs that would overwrite each other or a file the user has are refused before any
+/// rendering, and a checkpoint that replaces the one it resumes is not one of those.
+#[test]
+fn outputs_that_collide_or_exist_are_refused_before_rendering() {
+    let dir = scratch("render-outputs");
+    let cache = dir.join("cache");
+    let run = |args: &[&str]| {
+        let r = outcore_with_cache(&cache, args);
+        (
+            r.status.code(),
+            String::from_utf8_lossy(&r.stderr).into_owned(),
+        )
+    };
+    let path = |name: &str| dir.join(name).to_str().unwrap().to_owned();
+    let (code, e) = run(&["render", "--spp", "1", "--out", &path("x.png")]);
+    assert_eq!(code, Some(1), "{e}");
+    assert!(e.contains("x.png") && e.contains(".exr"), "{e}");
+    assert!(!dir.join("x.png").exists(), "nothing written");
+    let (code, e) = run(&[
+        "render",
+        "--spp",
+        "1",
+        "--out",
+        &path("same.exr"),
+        "--png",
+        &path("same.exr"),
+    ]);
+    assert_eq!(code, Some(1), "{e}");
+    assert!(
+        e.contains("same.exr") && e.contains("--out") && e.contains("--png"),
+        "{e}"
+    );
+    assert!(!dir.join("same.exr").exists(), "no empty file left behind");
+    let (code, e) = run(&[
+        "render",
+        "--spp",
+        "1",
+        "--out",
+        &path("a.exr"),
+        "--stats",
+        &format!("{}/./a.exr", dir.display()),
+    ]);
+    assert_eq!(code, Some(1), "{e}");
+    assert!(e.contains("--stats"), "{e}");
+    // An existing checkpoint file is the user's.
+    std::fs::write(dir.join("keep.ck"), b"mine").unwrap();
+    let (code, e) = run(&[
+        "render",
+        "--spp",
+        "1",
+        "--out",
+        &path("b.exr"),
+        "--checkpoint",
+        &path("keep.ck"),
+    ]);
+    assert_eq!(code, Some(1), "{e}");
+    assert!(e.contains("keep.ck") && e.contains("--force"), "{e}");
+    assert_eq!(std::fs::read(dir.join("keep.ck")).unwrap(), b"mine");
+    // A checkpoint in a directory that does not exist is found before the render.
+    let (code, e) = run(&[
+        "render",
+        "--spp",
+        "1",
+        "--out",
+        &path("c.exr"),
+        "--checkpoint",
+        &path("no-such-dir/ck.bin"),
+    ]);
+    assert_eq!(code, Some(1), "{e}");
+    assert!(
+        e.contains("no-such-dir") && e.contains("not a directory"),
+        "{e}"
+    );
+    assert!(!dir.join("c.exr").exists());
+}
+
 #[test]
 fn bad_render_input_is_refused_clearly() {
     let dir = scratch("render-bad");

@@ -161,6 +161,33 @@ fn check_output(path: &Path, explicit: bool, force: bool) -> Result<(), String> 
     Ok(())
 }
 
+/// Refuses two outputs that name the same file: the second write would replace the first.
+fn distinct_outputs(named: &[(&str, Option<&PathBuf>)]) -> Result<(), String> {
+    // The same file however it is spelled: the parent directory resolved (it exists, the
+    // checks before made sure), the name as given.
+    let resolve = |p: &Path| {
+        let parent = p.parent().filter(|d| !d.as_os_str().is_empty());
+        let dir = parent
+            .unwrap_or(Path::new("."))
+            .canonicalize()
+            .unwrap_or_else(|_| parent.unwrap_or(Path::new(".")).to_owned());
+        dir.join(p.file_name().unwrap_or_default())
+    };
+    let files: Vec<(&str, &PathBuf, PathBuf)> = named
+        .iter()
+        .filter_map(|(flag, p)| p.map(|p| (*flag, p, resolve(p))))
+        .collect();
+    for (i, (flag, path, file)) in files.iter().enumerate() {
+        if let Some((other, _, _)) = files[..i].iter().find(|(_, _, f)| f == file) {
+            return Err(format!(
+                "{}: named by both {other} and {flag}; each output needs a file of its own",
+                path.display()
+            ));
+        }
+    }
+    Ok(())
+}
+
 fn write_outputs(image: &Image, exr: &Path, png: &Path) -> Result<(), String> {
     let (w, h) = (image.width as usize, image.height as usize);
     let px = |x: usize, y: usize| {
@@ -200,12 +227,35 @@ pub fn render(a: RenderArgs) -> Result<(), String> {
         return Err("--max-depth must be at least 1".into());
     }
     let exr = a.out.clone().unwrap_or_else(|| PathBuf::from("render.exr"));
+    if exr.extension().and_then(|e| e.to_str()) != Some("exr") {
+        return Err(format!(
+            "{}: --out names the OpenEXR image, so it must end in .exr (the PNG goes to --png, by default beside it)",
+            exr.display()
+        ));
+    }
     let png = a.png.clone().unwrap_or_else(|| exr.with_extension("png"));
     check_output(&exr, a.out.is_some(), a.force)?;
     check_output(&png, a.png.is_some() || a.out.is_some(), a.force)?;
     for p in [&a.stats, &a.trace].into_iter().flatten() {
         check_output(p, true, a.force)?;
     }
+    // A checkpoint that continues the one it resumes replaces it as it goes; any other
+    // existing file is the user's.
+    if let Some(c) = a
+        .checkpoint
+        .as_ref()
+        .filter(|&c| Some(c) != a.resume.as_ref())
+    {
+        check_output(c, true, a.force)?;
+    }
+    let named = [
+        ("--out", Some(&exr)),
+        ("--png", Some(&png)),
+        ("--stats", a.stats.as_ref()),
+        ("--trace", a.trace.as_ref()),
+        ("--checkpoint", a.checkpoint.as_ref()),
+    ];
+    distinct_outputs(&named)?;
     #[cfg(not(feature = "mpi"))]
     if a.mpi {
         return Err("this outcore was built without MPI: rebuild it with `cargo build --release --features outcore-cli/mpi`".into());
