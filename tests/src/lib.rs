@@ -1,10 +1,13 @@
 //! Helpers for the integration tests: where the built binaries and plugins are, scratch
 //! directories, and running the `outcore` command.
 //!
-//! `cargo test` builds test harnesses but not `cdylib` artifacts, so the first call to
-//! [`target_dir`] in a test process runs `cargo build --workspace` for the profile the tests
-//! were built with: the plugins and the `outcore` binary the tests load are always those of
-//! the tree under test.
+//! `cargo test` builds test harnesses but not `cdylib` artifacts or the binaries of other
+//! packages, so the first call to [`target_dir`] in a test process runs `cargo build
+//! --workspace` for the profile the tests were built with: the plugins and the `outcore`
+//! binary the tests load are always those of the tree under test. It runs with the same
+//! profile, target directory and flags (the environment's `RUSTFLAGS` and
+//! `.cargo/config.toml` reach both), so after `cargo test` has built the workspace it only
+//! checks that everything is fresh.
 
 pub mod compare;
 pub mod scenes;
