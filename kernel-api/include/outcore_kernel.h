@@ -16,8 +16,16 @@
  *   single destination per port still implements post_filter.
  * - Entry points are called from many threads at once (one state serves every processor
  *   thread), except execute of a kernel declaring OUTCORE_FLAG_SERIAL.
- * - Strings (config_json, application_json, name, the WGSL source) are UTF-8 with a length
- *   and no NUL terminator.
+ * - Strings (config_json, application_json, parameters_json, name, the WGSL source, a result's
+ *   name) are UTF-8 with a length and no NUL terminator. Port and counter names are
+ *   NUL-padded in their fixed arrays instead.
+ * - Counters (OutcoreKernelInfo.counters) are counted by the host from the items it moves;
+ *   a kernel only declares them. Counter names are 1..31 bytes and unique within the kernel;
+ *   a rule naming a port names one the kernel declares.
+ * - Results: finish hands named byte strings to results->put. A result's name is 1..31
+ *   bytes and unique in the run (over every kernel); the host copies the bytes during the
+ *   call, so the kernel may free or reuse them as soon as put returns. finish is also called
+ *   after a cancelled run.
  * - Nothing allocated on one side is freed on the other. Memory init hands out (the state,
  *   the WGSL source, the parameter words) stays valid until drop_state. drop_state is not
  *   called when init fails, so a failing init frees what it allocated.
@@ -34,11 +42,11 @@ extern "C" {
 #endif
 
 /* Version of this ABI. A host refuses a plugin whose root carries another version. */
-#define OUTCORE_ABI_VERSION 4u
+#define OUTCORE_ABI_VERSION 5u
 
 /* Hash of the size, alignment and field offsets of every ABI struct, as abi.rs computes it
  * (LAYOUT_HASH) on a 64-bit target. The host refuses a plugin with another hash. */
-#define OUTCORE_LAYOUT_HASH UINT64_C(0xd7a69323d5032887)
+#define OUTCORE_LAYOUT_HASH UINT64_C(0x3c1163eeefcd3f0c)
 
 /* Name of the one symbol a plugin exports: const OutcoreKernelRoot *outcore_kernel_root(void). */
 #define OUTCORE_ROOT_SYMBOL "outcore_kernel_root"
@@ -54,6 +62,20 @@ extern "C" {
 
 /* Bytes of a port name, NUL-padded UTF-8 (so at most 31 bytes of name). */
 #define OUTCORE_PORT_NAME_LEN 32
+
+/* Most counters a kernel may declare. */
+#define OUTCORE_MAX_COUNTERS 4
+
+/* Bytes of a counter or result name, NUL-padded UTF-8 (so at most 31 bytes of name). */
+#define OUTCORE_COUNTER_NAME_LEN 32
+
+/* OutcoreCounterInfo.rule: the counter is the kernel's input items. */
+#define OUTCORE_COUNT_INPUT_ITEMS 0u
+/* OutcoreCounterInfo.rule: the counter is the items the kernel emitted on port `port`. */
+#define OUTCORE_COUNT_PORT_ITEMS 1u
+/* OutcoreCounterInfo.rule: the counter is the kernel's input items less those it emitted on
+ * port `port` (e.g. rays traced: rays taken in, less those sent on to the next chunk). */
+#define OUTCORE_COUNT_INPUT_LESS_PORT 2u
 
 /* OutcoreDataRef.location: the bytes are in host RAM. */
 #define OUTCORE_LOCATION_CPU 0u
@@ -141,6 +163,18 @@ typedef struct OutcoreGpuProgram {
     uint32_t reserved;
 } OutcoreGpuProgram;
 
+/* A named counter, declared by init: the host counts it from the items it moves, on every
+ * processor kind, and reports it under the kernel's statistics and summed by name over all
+ * kernels. (CounterInfo) */
+typedef struct OutcoreCounterInfo {
+    /* NUL-padded UTF-8 name, unique within the kernel. */
+    uint8_t name[OUTCORE_COUNTER_NAME_LEN];
+    /* OUTCORE_COUNT_INPUT_ITEMS, OUTCORE_COUNT_PORT_ITEMS or OUTCORE_COUNT_INPUT_LESS_PORT. */
+    uint32_t rule;
+    /* The port the rule names (0 when it names none). */
+    uint32_t port;
+} OutcoreCounterInfo;
+
 /* What init declares about the kernel. The host zeroes it before calling init. (KernelInfo) */
 typedef struct OutcoreKernelInfo {
     /* Size in bytes of one input item (0 for a pure source). */
@@ -169,6 +203,12 @@ typedef struct OutcoreKernelInfo {
     uint64_t host_memory_bytes;
     /* The GPU implementation (all zero without OUTCORE_PROCESSOR_GPU). */
     OutcoreGpuProgram gpu;
+    /* Number of valid entries in counters (at most OUTCORE_MAX_COUNTERS). */
+    uint32_t counter_count;
+    /* Reserved, zero. */
+    uint32_t reserved_counters;
+    /* Declared counters, in order. */
+    OutcoreCounterInfo counters[OUTCORE_MAX_COUNTERS];
 } OutcoreKernelInfo;
 
 /* Arguments of init. (InitArgs) */
@@ -185,6 +225,11 @@ typedef struct OutcoreInitArgs {
     const uint8_t *name;
     /* Length of name. */
     uint64_t name_len;
+    /* The pipeline's `parameters` object, serialized ("{}" when there is none): the
+     * settings every kernel of the pipeline shares (a seed, a sample count). */
+    const uint8_t *parameters_json;
+    /* Length of parameters_json. */
+    uint64_t parameters_len;
 } OutcoreInitArgs;
 
 /* One task handed to execute. (TaskDesc) */
@@ -258,9 +303,26 @@ typedef int32_t (*OutcorePostFilterFn)(void *state, uint32_t port, const Outcore
                                        uint64_t count, uint32_t *destinations,
                                        OutcoreErrorBuf *err);
 
-/* finish: writes a JSON report (possibly empty: len 0) into report once the run ends; a
- * report longer than report->cap is an error. (FinishFn) */
-typedef int32_t (*OutcoreFinishFn)(void *state, OutcoreErrorBuf *report, OutcoreErrorBuf *err);
+/* Copies data_len bytes at data as the result called name (UTF-8, name_len bytes, 1 to
+ * OUTCORE_COUNTER_NAME_LEN - 1). Returns OUTCORE_STATUS_OK, or OUTCORE_STATUS_ERROR for a bad
+ * or repeated name or when memory ran out. The host copies the bytes before it returns. */
+typedef int32_t (*OutcorePutResultFn)(void *ctx, const uint8_t *name, uint64_t name_len,
+                                      const uint8_t *data, uint64_t data_len);
+
+/* Host-provided sink for a kernel's results, handed to finish: named byte strings (an image,
+ * a table) that the host copies and hands to whoever ran the pipeline. (ResultWriter) */
+typedef struct OutcoreResultWriter {
+    /* Opaque host context, passed back to put. */
+    void *ctx;
+    /* See OutcorePutResultFn. */
+    OutcorePutResultFn put;
+} OutcoreResultWriter;
+
+/* finish: once the run ends (or is cancelled), writes a JSON report (possibly empty: len 0)
+ * into report and hands any results to results->put; a report longer than report->cap is an
+ * error. (FinishFn) */
+typedef int32_t (*OutcoreFinishFn)(void *state, OutcoreErrorBuf *report,
+                                   OutcoreResultWriter *results, OutcoreErrorBuf *err);
 
 /* drop_state: frees what init allocated. (DropFn) */
 typedef void (*OutcoreDropFn)(void *state);
@@ -307,8 +369,10 @@ OUTCORE_ASSERT_SIZE_(data_ref, OutcoreDataRef, 24);
 OUTCORE_ASSERT_SIZE_(error_buf, OutcoreErrorBuf, 24);
 OUTCORE_ASSERT_SIZE_(port_info, OutcorePortInfo, 36);
 OUTCORE_ASSERT_SIZE_(gpu_program, OutcoreGpuProgram, 72);
-OUTCORE_ASSERT_SIZE_(kernel_info, OutcoreKernelInfo, 408);
-OUTCORE_ASSERT_SIZE_(init_args, OutcoreInitArgs, 48);
+OUTCORE_ASSERT_SIZE_(kernel_info, OutcoreKernelInfo, 576);
+OUTCORE_ASSERT_SIZE_(counter_info, OutcoreCounterInfo, 40);
+OUTCORE_ASSERT_SIZE_(init_args, OutcoreInitArgs, 64);
+OUTCORE_ASSERT_SIZE_(result_writer, OutcoreResultWriter, 16);
 OUTCORE_ASSERT_SIZE_(task_desc, OutcoreTaskDesc, 80);
 OUTCORE_ASSERT_SIZE_(output_writer, OutcoreOutputWriter, 48);
 OUTCORE_ASSERT_SIZE_(kernel_root, OutcoreKernelRoot, 64);

@@ -13,7 +13,7 @@ use core::ffi::c_void;
 use core::mem::{align_of, offset_of, size_of};
 
 /// Version of this ABI. A host refuses a plugin whose root carries another version.
-pub const ABI_VERSION: u32 = 4;
+pub const ABI_VERSION: u32 = 5;
 
 /// Name of the one symbol a plugin exports: `extern "C" fn() -> *const KernelRoot`.
 pub const ROOT_SYMBOL: &[u8] = b"outcore_kernel_root\0";
@@ -29,6 +29,20 @@ pub const MAX_PORTS: usize = 8;
 
 /// Bytes of a port name, NUL-padded UTF-8.
 pub const PORT_NAME_LEN: usize = 32;
+
+/// Most counters a kernel may declare.
+pub const MAX_COUNTERS: usize = 4;
+
+/// Bytes of a counter or result name, NUL-padded UTF-8.
+pub const COUNTER_NAME_LEN: usize = 32;
+
+/// [`CounterInfo::rule`]: the counter is the kernel's input items.
+pub const COUNT_INPUT_ITEMS: u32 = 0;
+/// [`CounterInfo::rule`]: the counter is the items the kernel emitted on port `port`.
+pub const COUNT_PORT_ITEMS: u32 = 1;
+/// [`CounterInfo::rule`]: the counter is the kernel's input items less those it emitted on
+/// port `port` (e.g. rays traced: rays taken in, less those sent on to the next chunk).
+pub const COUNT_INPUT_LESS_PORT: u32 = 2;
 
 /// [`DataRef::location`]: the bytes are in host RAM.
 pub const LOCATION_CPU: u32 = 0;
@@ -141,6 +155,20 @@ impl GpuProgram {
     };
 }
 
+/// A named counter, declared by `init`: the host counts it from the items it moves, on every
+/// processor kind, and reports it under the kernel's statistics and summed by name over all
+/// kernels.
+#[repr(C)]
+#[derive(Clone, Copy, Debug)]
+pub struct CounterInfo {
+    /// NUL-padded UTF-8 name, unique within the kernel.
+    pub name: [u8; COUNTER_NAME_LEN],
+    /// [`COUNT_INPUT_ITEMS`], [`COUNT_PORT_ITEMS`] or [`COUNT_INPUT_LESS_PORT`].
+    pub rule: u32,
+    /// The port the rule names (0 when it names none).
+    pub port: u32,
+}
+
 /// What `init` declares about the kernel.
 #[repr(C)]
 #[derive(Clone, Copy, Debug)]
@@ -172,6 +200,12 @@ pub struct KernelInfo {
     pub host_memory_bytes: u64,
     /// The GPU implementation ([`GpuProgram::NONE`] without [`PROCESSOR_GPU`]).
     pub gpu: GpuProgram,
+    /// Number of valid entries in `counters`.
+    pub counter_count: u32,
+    /// Reserved, zero.
+    pub reserved_counters: u32,
+    /// Declared counters.
+    pub counters: [CounterInfo; MAX_COUNTERS],
 }
 
 /// Arguments of `init`.
@@ -190,6 +224,11 @@ pub struct InitArgs {
     pub name: *const u8,
     /// Length of `name`.
     pub name_len: u64,
+    /// The pipeline's `parameters` object, serialized (`{}` when there is none): the
+    /// settings every kernel of the pipeline shares (a seed, a sample count).
+    pub parameters_json: *const u8,
+    /// Length of `parameters_json`.
+    pub parameters_len: u64,
 }
 
 /// One task handed to `execute`.
@@ -283,9 +322,33 @@ pub type PostFilterFn = unsafe extern "C" fn(
     err: *mut ErrorBuf,
 ) -> i32;
 
-/// Signature of `finish`: writes a JSON report (possibly empty) into `report` once the run ends.
-pub type FinishFn =
-    unsafe extern "C" fn(state: *mut c_void, report: *mut ErrorBuf, err: *mut ErrorBuf) -> i32;
+/// Host-provided sink for a kernel's results, handed to `finish`: named byte strings (an
+/// image, a table) that the host copies and hands to whoever ran the pipeline.
+#[repr(C)]
+#[derive(Debug)]
+pub struct ResultWriter {
+    /// Opaque host context.
+    pub ctx: *mut c_void,
+    /// Copies `data_len` bytes at `data` as the result called `name` (UTF-8, `name_len`
+    /// bytes, at most [`COUNTER_NAME_LEN`] - 1). Returns [`STATUS_OK`], or [`STATUS_ERROR`]
+    /// for a bad or repeated name or when memory ran out.
+    pub put: unsafe extern "C" fn(
+        ctx: *mut c_void,
+        name: *const u8,
+        name_len: u64,
+        data: *const u8,
+        data_len: u64,
+    ) -> i32,
+}
+
+/// Signature of `finish`: once the run ends (or is cancelled), writes a JSON report (possibly
+/// empty) into `report` and hands any results to `results`.
+pub type FinishFn = unsafe extern "C" fn(
+    state: *mut c_void,
+    report: *mut ErrorBuf,
+    results: *mut ResultWriter,
+    err: *mut ErrorBuf,
+) -> i32;
 
 /// Signature of `drop_state`: frees what `init` allocated.
 pub type DropFn = unsafe extern "C" fn(state: *mut c_void);
@@ -368,16 +431,23 @@ const LAYOUT_WORDS: &[u64] = &layout_words![
         flags,
         reserved,
         host_memory_bytes,
-        gpu
+        gpu,
+        counter_count,
+        reserved_counters,
+        counters
     },
+    CounterInfo { name, rule, port },
     InitArgs {
         config_json,
         config_len,
         application_json,
         application_len,
         name,
-        name_len
+        name_len,
+        parameters_json,
+        parameters_len
     },
+    ResultWriter { ctx, put },
     TaskDesc {
         task_id,
         processor_kind,
@@ -417,7 +487,8 @@ const fn layout_hash(words: &[u64]) -> u64 {
         hash = fnv1a(hash, words[i]);
         i += 1;
     }
-    fnv1a(hash, MAX_PORTS as u64 * 1000 + PORT_NAME_LEN as u64)
+    let hash = fnv1a(hash, MAX_PORTS as u64 * 1000 + PORT_NAME_LEN as u64);
+    fnv1a(hash, MAX_COUNTERS as u64 * 1000 + COUNTER_NAME_LEN as u64)
 }
 
 /// Hash of the size, alignment and field offsets of every ABI struct, for this build.

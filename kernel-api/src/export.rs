@@ -3,7 +3,7 @@
 //! inside `catch_unwind`, and turns an `Err` or a panic into a status code plus a message.
 
 use crate::abi::*;
-use crate::kernel::{InitContext, Items, Kernel, Outputs, ProcessorKind, Task};
+use crate::kernel::{InitContext, Items, Kernel, Outputs, ProcessorKind, Results, Task};
 use core::ffi::c_void;
 use std::panic::{catch_unwind, AssertUnwindSafe};
 
@@ -124,6 +124,7 @@ pub mod __private {
                 name: text(args.name, args.name_len)?,
                 config_json: text(args.config_json, args.config_len)?,
                 application_json: text(args.application_json, args.application_len)?,
+                parameters_json: text(args.parameters_json, args.parameters_len)?,
             };
             let (kernel, spec) = K::init(&ctx)?;
             *info = spec.to_info()?;
@@ -204,11 +205,13 @@ pub mod __private {
     unsafe extern "C" fn finish<K: Kernel>(
         state: *mut c_void,
         report: *mut ErrorBuf,
+        results: *mut ResultWriter,
         err: *mut ErrorBuf,
     ) -> i32 {
         guarded(err, || {
             let hosted = &*state.cast::<Hosted<K>>();
-            if let Some(text) = hosted.kernel.finish()? {
+            let mut results = Results::new(&mut *results);
+            if let Some(text) = hosted.kernel.finish(&mut results)? {
                 if text.len() as u64 > (*report).cap {
                     return Err(format!(
                         "report of {} bytes exceeds the host's {} bytes",

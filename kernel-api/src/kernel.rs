@@ -60,6 +60,19 @@ pub struct Port {
     pub item_size: u32,
 }
 
+/// What a declared counter counts. The host counts it from the items it moves, so it is the
+/// same whichever processor kind ran the kernel.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub enum Counter {
+    /// The kernel's input items.
+    InputItems,
+    /// The items the kernel emitted on the named port.
+    PortItems(String),
+    /// The kernel's input items less the items it emitted on the named port: work that
+    /// comes back to the kernel itself (a ray sent on to the next chunk) is counted once.
+    InputItemsLessPort(String),
+}
+
 /// What a kernel declares at init: its item sizes, ports, processors and batching.
 #[derive(Clone, Debug)]
 pub struct KernelSpec {
@@ -88,6 +101,8 @@ pub struct KernelSpec {
     /// Bytes of host RAM the kernel holds for the run itself (set with
     /// [`KernelSpec::host_memory`]).
     pub host_memory_bytes: u64,
+    /// Named counters (set with [`KernelSpec::counter`]), reported in the run's statistics.
+    pub counters: Vec<(String, Counter)>,
 }
 
 /// A kernel's GPU implementation: a WGSL body the host wraps in its binding prelude (see
@@ -121,7 +136,16 @@ impl KernelSpec {
             serial: false,
             gpu: None,
             host_memory_bytes: 0,
+            counters: Vec::new(),
         }
+    }
+
+    /// Declares a counter called `name` (at most [`abi::MAX_COUNTERS`] per kernel), which
+    /// the statistics report under the kernel and summed by name over every kernel that
+    /// declares it: a front end reads "rays" without knowing which kernels trace them.
+    pub fn counter(mut self, name: &str, counter: Counter) -> Self {
+        self.counters.push((name.to_owned(), counter));
+        self
     }
 
     /// Adds a GPU implementation (the kernel then runs on both kinds) with the efficient
@@ -197,6 +221,41 @@ impl KernelSpec {
             slot.name[..bytes.len()].copy_from_slice(bytes);
             slot.item_size = port.item_size;
         }
+        if self.counters.len() > abi::MAX_COUNTERS {
+            return Err(format!(
+                "declares {} counters, at most {} are allowed",
+                self.counters.len(),
+                abi::MAX_COUNTERS
+            ));
+        }
+        let no_counter = abi::CounterInfo {
+            name: [0; abi::COUNTER_NAME_LEN],
+            rule: 0,
+            port: 0,
+        };
+        let mut counters = [no_counter; abi::MAX_COUNTERS];
+        for (slot, (name, counter)) in counters.iter_mut().zip(&self.counters) {
+            let bytes = name.as_bytes();
+            if bytes.is_empty() || bytes.len() >= abi::COUNTER_NAME_LEN {
+                return Err(format!(
+                    "counter name {name:?} must be 1 to {} bytes",
+                    abi::COUNTER_NAME_LEN - 1
+                ));
+            }
+            slot.name[..bytes.len()].copy_from_slice(bytes);
+            let port = |p: &str| {
+                self.ports
+                    .iter()
+                    .position(|q| q.name == p)
+                    .map(|i| i as u32)
+                    .ok_or_else(|| format!("counter {name:?} names no port {p:?}"))
+            };
+            (slot.rule, slot.port) = match counter {
+                Counter::InputItems => (abi::COUNT_INPUT_ITEMS, 0),
+                Counter::PortItems(p) => (abi::COUNT_PORT_ITEMS, port(p)?),
+                Counter::InputItemsLessPort(p) => (abi::COUNT_INPUT_LESS_PORT, port(p)?),
+            };
+        }
         let bit = |on: bool, flag: u32| if on { flag } else { 0 };
         let processors = bit(self.processors.cpu, abi::PROCESSOR_CPU)
             | bit(self.processors.gpu, abi::PROCESSOR_GPU);
@@ -259,6 +318,9 @@ impl KernelSpec {
             reserved: 0,
             host_memory_bytes: self.host_memory_bytes,
             gpu,
+            counter_count: self.counters.len() as u32,
+            reserved_counters: 0,
+            counters,
         })
     }
 }
@@ -272,6 +334,45 @@ pub struct InitContext<'a> {
     pub config_json: &'a str,
     /// The static-data manifest's `application` object as JSON text (`null` when absent).
     pub application_json: &'a str,
+    /// The pipeline's `parameters` object as JSON text (`{}` when absent): the settings all
+    /// of the pipeline's kernels share, given once.
+    pub parameters_json: &'a str,
+}
+
+/// Where `finish` hands its results: named byte strings that the host copies and gives to
+/// whoever ran the pipeline (`RunReport::results` in the runtime).
+pub struct Results<'a> {
+    writer: &'a mut abi::ResultWriter,
+}
+
+impl<'a> Results<'a> {
+    /// Wraps the host's writer.
+    pub(crate) fn new(writer: &'a mut abi::ResultWriter) -> Self {
+        Results { writer }
+    }
+
+    /// Hands `bytes` to the host as the result called `name` (1 to 31 bytes, unique in the
+    /// run).
+    pub fn put(&mut self, name: &str, bytes: &[u8]) -> Result<(), String> {
+        // SAFETY: the host's callback takes the pointers for the call only.
+        let status = unsafe {
+            (self.writer.put)(
+                self.writer.ctx,
+                name.as_ptr(),
+                name.len() as u64,
+                bytes.as_ptr(),
+                bytes.len() as u64,
+            )
+        };
+        if status == abi::STATUS_OK {
+            Ok(())
+        } else {
+            Err(format!(
+                "the host refused result {name:?} ({} bytes): a bad or repeated name, or no memory",
+                bytes.len()
+            ))
+        }
+    }
 }
 
 /// A packed array of fixed-size items.
@@ -579,8 +680,11 @@ pub trait Kernel: Send + Sync + Sized + 'static {
         Ok(())
     }
 
-    /// Called once after the run; the returned JSON text lands in the run's statistics.
-    fn finish(&self) -> Result<Option<String>, String> {
+    /// Called once after the run (also after a cancelled one); the returned JSON text lands
+    /// in the run's statistics, and what it puts in `results` goes to whoever ran the
+    /// pipeline.
+    fn finish(&self, results: &mut Results<'_>) -> Result<Option<String>, String> {
+        let _ = results;
         Ok(None)
     }
 }

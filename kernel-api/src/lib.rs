@@ -28,8 +28,8 @@ pub use abi::{
 pub use bytemuck::{Pod, Zeroable};
 pub use export::__private;
 pub use kernel::{
-    GpuKernel, InitContext, Items, Kernel, KernelSpec, Outputs, Port, Preference, ProcessorKind,
-    ProcessorSet, Task,
+    Counter, GpuKernel, InitContext, Items, Kernel, KernelSpec, Outputs, Port, Preference,
+    ProcessorKind, ProcessorSet, Results, Task,
 };
 
 /// The plugin example of the crate's manual (README.md), compiled as a doc test so that it

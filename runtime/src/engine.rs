@@ -185,6 +185,8 @@ pub struct RunReport {
     pub trace: Option<serde_json::Value>,
     /// True when the run was cancelled (see [`Engine::canceller`]) before it finished.
     pub cancelled: bool,
+    /// What the kernels' `finish` handed back (an image, a table), by name.
+    pub results: std::collections::BTreeMap<String, Vec<u8>>,
 }
 
 /// Options of one run.
@@ -213,6 +215,7 @@ impl Engine {
             None => StaticData::empty(),
         };
         let mut kernels = Vec::with_capacity(pipeline.kernels.len());
+        let parameters = serde_json::Value::Object(pipeline.parameters.clone()).to_string();
         for entry in &pipeline.kernels {
             let path = plugin::resolve(&pipeline, &entry.plugin)?;
             let config = entry.config.to_string();
@@ -221,6 +224,7 @@ impl Engine {
                 &path,
                 &config,
                 &data.application_json,
+                &parameters,
             )?);
         }
         log_auto_budgets(&pipeline);
@@ -508,13 +512,23 @@ impl Engine {
             return Err(err);
         }
         let mut reports = Vec::new();
+        let mut results = std::collections::BTreeMap::new();
         for k in &self.kernels {
-            let report = k.finish().map_err(|m| Error::Kernel {
+            let finished = k.finish().map_err(|m| Error::Kernel {
                 kernel: k.name.clone(),
                 during: "finish".into(),
                 message: m,
             })?;
-            reports.push(report);
+            for (name, bytes) in finished.results {
+                if results.insert(name.clone(), bytes).is_some() {
+                    return Err(Error::Kernel {
+                        kernel: k.name.clone(),
+                        during: "finish".into(),
+                        message: format!("another kernel already gave a result called {name:?}"),
+                    });
+                }
+            }
+            reports.push(finished.report);
         }
         let stats = crate::stats::document(
             self,
@@ -565,6 +579,7 @@ impl Engine {
             stats,
             trace,
             cancelled: state.cancelled,
+            results,
         })
     }
 }

@@ -26,6 +26,10 @@ pub struct Pipeline {
     /// Free text.
     #[serde(default)]
     pub description: String,
+    /// Settings every kernel shares (a seed, a sample count), given once and handed to each
+    /// kernel's init beside its own `config`.
+    #[serde(default)]
+    pub parameters: serde_json::Map<String, Value>,
     /// Processors to run on.
     #[serde(default)]
     pub processors: Processors,

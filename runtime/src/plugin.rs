@@ -7,8 +7,10 @@
 
 use crate::error::{Error, Result};
 use crate::pipeline::Pipeline;
-use outcore_kernel_api::abi::{self, DataRef, ErrorBuf, KernelInfo, KernelRoot, OutputWriter};
-use outcore_kernel_api::{GpuKernel, KernelSpec, Port, Preference, ProcessorSet};
+use outcore_kernel_api::abi::{
+    self, DataRef, ErrorBuf, KernelInfo, KernelRoot, OutputWriter, ResultWriter,
+};
+use outcore_kernel_api::{Counter, GpuKernel, KernelSpec, Port, Preference, ProcessorSet};
 use std::ffi::c_void;
 use std::path::{Path, PathBuf};
 
@@ -69,6 +71,62 @@ pub fn resolve(pipeline: &Pipeline, plugin: &str) -> Result<PathBuf> {
 
 const MESSAGE_CAP: usize = 4096;
 const REPORT_CAP: usize = 1 << 20;
+
+/// What a kernel's `finish` gave back.
+#[derive(Debug, Default)]
+pub struct Finished {
+    /// Its JSON report, if any.
+    pub report: Option<String>,
+    /// Its results, in the order it put them.
+    pub results: Vec<(String, Vec<u8>)>,
+}
+
+/// The host side of [`ResultWriter::put`]: copies one named result into the vector behind
+/// `ctx`. Never unwinds (it is called from plugin code).
+unsafe extern "C" fn put_result(
+    ctx: *mut c_void,
+    name: *const u8,
+    name_len: u64,
+    data: *const u8,
+    data_len: u64,
+) -> i32 {
+    std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+        // SAFETY: ctx is the vector `finish` passed, alive for the call; the plugin promised
+        // `name_len` and `data_len` readable bytes.
+        let results = unsafe { &mut *ctx.cast::<Vec<(String, Vec<u8>)>>() };
+        let name = unsafe { bytes_at(name, name_len) };
+        let Ok(name) = std::str::from_utf8(name) else {
+            return abi::STATUS_ERROR;
+        };
+        if name.is_empty()
+            || name.len() >= abi::COUNTER_NAME_LEN
+            || results.iter().any(|(n, _)| n == name)
+        {
+            return abi::STATUS_ERROR;
+        }
+        let data = unsafe { bytes_at(data, data_len) };
+        let mut copy = Vec::new();
+        if copy.try_reserve_exact(data.len()).is_err() {
+            return abi::STATUS_ERROR;
+        }
+        copy.extend_from_slice(data);
+        results.push((name.to_owned(), copy));
+        abi::STATUS_OK
+    }))
+    .unwrap_or(abi::STATUS_ERROR)
+}
+
+/// `len` bytes at `ptr`; empty for a null pointer.
+///
+/// # Safety
+/// `ptr` must be valid for `len` bytes, or null.
+unsafe fn bytes_at<'a>(ptr: *const u8, len: u64) -> &'a [u8] {
+    if ptr.is_null() || len == 0 {
+        &[]
+    } else {
+        unsafe { std::slice::from_raw_parts(ptr, len as usize) }
+    }
+}
 
 /// A loaded, initialised kernel instance.
 pub struct HostKernel {
@@ -135,7 +193,13 @@ fn cpu_ref(bytes: &[u8]) -> DataRef {
 impl HostKernel {
     /// Opens `path`, checks its ABI, and initialises it with `config` and the manifest's
     /// `application` JSON.
-    pub fn load(name: &str, path: &Path, config: &str, application: &str) -> Result<HostKernel> {
+    pub fn load(
+        name: &str,
+        path: &Path,
+        config: &str,
+        application: &str,
+        parameters: &str,
+    ) -> Result<HostKernel> {
         let fail = |m: String| Error::plugin(path, m);
         // SAFETY: loading a library runs its initialisers; plugins are trusted code by design.
         let library = unsafe { libloading::Library::new(path) }
@@ -179,6 +243,8 @@ impl HostKernel {
             application_len: application.len() as u64,
             name: name.as_ptr(),
             name_len: name.len() as u64,
+            parameters_json: parameters.as_ptr(),
+            parameters_len: parameters.len() as u64,
         };
         let mut info = std::mem::MaybeUninit::<KernelInfo>::zeroed();
         let mut state: *mut c_void = std::ptr::null_mut();
@@ -278,18 +344,26 @@ impl HostKernel {
         })
     }
 
-    /// Asks for the end-of-run report.
-    pub fn finish(&self) -> std::result::Result<Option<String>, String> {
+    /// Asks for the end-of-run report and the kernel's results (named byte strings).
+    pub fn finish(&self) -> std::result::Result<Finished, String> {
         let mut bytes = vec![0u8; REPORT_CAP];
         let mut report = ErrorBuf {
             ptr: bytes.as_mut_ptr(),
             cap: REPORT_CAP as u64,
             len: 0,
         };
-        // SAFETY: both buffers outlive the call.
-        call(|err| unsafe { (self.root.finish)(self.state, &mut report, err) })?;
+        let mut results: Vec<(String, Vec<u8>)> = Vec::new();
+        let mut writer = ResultWriter {
+            ctx: (&mut results as *mut Vec<(String, Vec<u8>)>).cast(),
+            put: put_result,
+        };
+        // SAFETY: the buffers and the results vector outlive the call.
+        call(|err| unsafe { (self.root.finish)(self.state, &mut report, &mut writer, err) })?;
         let len = (report.len as usize).min(REPORT_CAP);
-        Ok((len > 0).then(|| String::from_utf8_lossy(&bytes[..len]).into_owned()))
+        Ok(Finished {
+            report: (len > 0).then(|| String::from_utf8_lossy(&bytes[..len]).into_owned()),
+            results,
+        })
     }
 
     /// Index of the port called `name`.
@@ -400,6 +474,7 @@ fn spec_from_info(info: &KernelInfo) -> std::result::Result<KernelSpec, String> 
     } else {
         None
     };
+    let counters = counters_of(info, &ports)?;
     Ok(KernelSpec {
         gpu,
         input_item_size: info.input_item_size,
@@ -413,7 +488,46 @@ fn spec_from_info(info: &KernelInfo) -> std::result::Result<KernelSpec, String> 
         source,
         serial: info.flags & abi::FLAG_SERIAL != 0,
         host_memory_bytes: info.host_memory_bytes,
+        counters,
     })
+}
+
+/// The counters `init` declared, with the ports their rules name.
+fn counters_of(
+    info: &KernelInfo,
+    ports: &[Port],
+) -> std::result::Result<Vec<(String, Counter)>, String> {
+    if info.counter_count as usize > abi::MAX_COUNTERS {
+        return Err(format!(
+            "{} counters (at most {})",
+            info.counter_count,
+            abi::MAX_COUNTERS
+        ));
+    }
+    let mut counters: Vec<(String, Counter)> = Vec::new();
+    for c in &info.counters[..info.counter_count as usize] {
+        let end = c.name.iter().position(|&b| b == 0).unwrap_or(c.name.len());
+        let name = std::str::from_utf8(&c.name[..end])
+            .map_err(|_| "a counter name that is not UTF-8".to_string())?
+            .to_owned();
+        if name.is_empty() || counters.iter().any(|(n, _)| *n == name) {
+            return Err(format!("an empty or duplicate counter name {name:?}"));
+        }
+        let port = || {
+            ports
+                .get(c.port as usize)
+                .map(|p| p.name.clone())
+                .ok_or_else(|| format!("counter {name:?} on port {} it does not have", c.port))
+        };
+        let counter = match c.rule {
+            abi::COUNT_INPUT_ITEMS => Counter::InputItems,
+            abi::COUNT_PORT_ITEMS => Counter::PortItems(port()?),
+            abi::COUNT_INPUT_LESS_PORT => Counter::InputItemsLessPort(port()?),
+            other => return Err(format!("counter {name:?} with unknown rule {other}")),
+        };
+        counters.push((name, counter));
+    }
+    Ok(counters)
 }
 
 /// Copies a declared GPU program out of the plugin's memory.

@@ -5,9 +5,10 @@
 
 use crate::cache::CacheStats;
 use crate::engine::Engine;
+use crate::plugin::HostKernel;
 use crate::pool::PoolStats;
 use crate::scheduler::ProcessorId;
-use outcore_kernel_api::ProcessorKind;
+use outcore_kernel_api::{Counter, ProcessorKind};
 use serde_json::{json, Map, Value};
 use std::sync::atomic::{AtomicU64, Ordering::Relaxed};
 use std::time::{Duration, Instant};
@@ -144,6 +145,29 @@ fn kind_name(kind: usize) -> &'static str {
     ["cpu", "gpu"][kind]
 }
 
+/// The values of the counters `kernel` declared, from the items the runtime moved for it.
+fn declared_counters(kernel: &HostKernel, c: &KernelCounters) -> Vec<(String, u64)> {
+    let input: u64 = c.per_kind.iter().map(|kc| kc.items_in.load(Relaxed)).sum();
+    let port = |name: &str| {
+        kernel
+            .port_index(name)
+            .map_or(0, |i| c.ports[i].load(Relaxed))
+    };
+    kernel
+        .spec
+        .counters
+        .iter()
+        .map(|(name, rule)| {
+            let n = match rule {
+                Counter::InputItems => input,
+                Counter::PortItems(p) => port(p),
+                Counter::InputItemsLessPort(p) => input.saturating_sub(port(p)),
+            };
+            (name.clone(), n)
+        })
+        .collect()
+}
+
 /// The statistics document.
 pub fn document(
     engine: &Engine,
@@ -155,9 +179,18 @@ pub fn document(
     wall_seconds: f64,
 ) -> Value {
     let mut kernels = Map::new();
+    let mut totals: std::collections::BTreeMap<String, u64> = Default::default();
     for (k, kernel) in engine.kernels.iter().enumerate() {
         let c = &counters.kernels[k];
         let mut entry = Map::new();
+        let declared = declared_counters(kernel, c);
+        for (name, n) in &declared {
+            *totals.entry(name.clone()).or_default() += n;
+        }
+        entry.insert(
+            "counters".into(),
+            Value::Object(declared.into_iter().map(|(k, n)| (k, n.into())).collect()),
+        );
         for kind in 0..2 {
             let kc = &c.per_kind[kind];
             entry.insert(
@@ -217,6 +250,7 @@ pub fn document(
     let data_bytes: u64 = engine.data.chunks.iter().map(|c| c.resident_bytes()).sum();
     json!({
         "wall_seconds": wall_seconds,
+        "counters": totals,
         "processors": {
             "cpu_threads": engine.cpu_threads,
             "gpus": engine.gpus.len(),

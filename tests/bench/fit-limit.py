@@ -38,7 +38,7 @@ VARIANTS = {
     "fixed": ("fixed 2 GiB + 1 GiB", ["--set", f"cache.ram_bytes={2 << 30}",
                                       "--set", f"pools.transient_bytes={1 << 30}"]),
     "cap-262144": ("auto, 262144 paths in flight",
-                   ["--set", "kernels.control.config.max_paths_in_flight=262144"]),
+                   ["--set", "parameters.max_paths_in_flight=262144"]),
 }
 
 

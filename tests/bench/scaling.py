@@ -207,7 +207,7 @@ def render_cmd(static, engine, spp, cache_mb, threads, stats, in_flight=0):
     if engine == "pipeline":
         cmd += ["--ram-cache-mb", cache_mb, "--page-cache", PAGE_CACHE]
         if in_flight:
-            cmd += ["--set", f"kernels.control.config.max_paths_in_flight={in_flight}",
+            cmd += ["--set", f"parameters.max_paths_in_flight={in_flight}",
                     "--set", f"pools.transient_bytes={TRANSIENT_MB << 20}",
                     "--set", f"pools.spill_above_bytes={32 << 20}",
                     "--set", f"pools.spill_dir={BENCH}"]

@@ -104,7 +104,7 @@ for r in $(seq "$runs"); do
     out=target/bench/spill-stats.json
     target/release/outcore render "$small" --spp 4 --threads "$(nproc)" --gpus 0 \
       --set pools.transient_bytes=67108864 --set pools.spill_above_bytes=$t \
-      --set kernels.control.config.max_paths_in_flight=4194304 \
+      --set parameters.max_paths_in_flight=4194304 \
       --out target/bench/spill.exr --stats "$out" --force >/dev/null 2>&1
     wall[$t]+="$(field $out 'd["wall_seconds"]') "
     sp[$t]+="$(field $out 'd["spill"]["bytes_written"]/1e6') "
@@ -112,6 +112,6 @@ for r in $(seq "$runs"); do
   done
 done
 for t in 0 33554432; do
-  printf '| %s | %.2f | %.0f | %.0f | `outcore render %s --spp 4 --set pools.transient_bytes=67108864 --set pools.spill_above_bytes=%s --set kernels.control.config.max_paths_in_flight=4194304` |\n' \
+  printf '| %s | %.2f | %.0f | %.0f | `outcore render %s --spp 4 --set pools.transient_bytes=67108864 --set pools.spill_above_bytes=%s --set parameters.max_paths_in_flight=4194304` |\n' \
     "$([ $t = 0 ] && echo off || echo "32 MiB")" "$(median "${wall[$t]}")" "$(median "${sp[$t]}")" "$(median "${pk[$t]}")" "$small" "$t"
 done

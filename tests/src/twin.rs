@@ -119,7 +119,7 @@ impl Twin {
             std::env::consts::DLL_PREFIX,
             std::env::consts::DLL_SUFFIX
         ));
-        let kernel = HostKernel::load(plugin, &lib, "{}", &data.application_json)
+        let kernel = HostKernel::load(plugin, &lib, "{}", &data.application_json, "{}")
             .map_err(|e| e.to_string())?;
         let settings = GpuSettings {
             count: GpuCount::Exactly(adapter + 1),

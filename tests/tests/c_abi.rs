@@ -1,7 +1,8 @@
 //! The kernel ABI from C: `kernel-api/include/outcore_kernel.h` agrees with
 //! `kernel-api/src/abi.rs` (every struct's size, alignment and field offsets, every constant,
 //! the layout hash), and a plugin written in C against that header alone
-//! (`tests/fixtures/c-plugin/double.c`) runs in a pipeline.
+//! (`tests/fixtures/c-plugin/double.c`) runs in a pipeline, its declared counter reaching the
+//! statistics and its result the run report.
 //!
 //! Both tests need a C compiler (`$CC`, else `cc`). CI (CI=true) must have one; elsewhere a
 //! missing compiler makes the tests say they did not run.
@@ -112,9 +113,15 @@ fn rust_values() -> BTreeMap<String, String> {
         GpuProgram { wgsl, wgsl_len, params, params_len, max_outputs, workgroup_size, reserved },
         KernelInfo {
             input_item_size, port_count, ports, processors, preferred, min_batch_cpu,
-            min_batch_gpu, max_batch_cpu, max_batch_gpu, flags, reserved, host_memory_bytes, gpu
+            min_batch_gpu, max_batch_cpu, max_batch_gpu, flags, reserved, host_memory_bytes, gpu,
+            counter_count, reserved_counters, counters
         },
-        InitArgs { config_json, config_len, application_json, application_len, name, name_len },
+        CounterInfo { name, rule, port },
+        InitArgs {
+            config_json, config_len, application_json, application_len, name, name_len,
+            parameters_json, parameters_len
+        },
+        ResultWriter { ctx, put },
         TaskDesc {
             task_id, processor_kind, processor_index, chunk, pump, items, item_count, static_data
         },
@@ -128,6 +135,7 @@ fn rust_values() -> BTreeMap<String, String> {
     ];
     constants![m;
         ABI_VERSION, LAYOUT_HASH, NO_STATIC_DATA, DISCARD, MAX_PORTS, PORT_NAME_LEN,
+        MAX_COUNTERS, COUNTER_NAME_LEN, COUNT_INPUT_ITEMS, COUNT_PORT_ITEMS, COUNT_INPUT_LESS_PORT,
         LOCATION_CPU, LOCATION_GPU, STATUS_OK, STATUS_ERROR, STATUS_PANIC,
         PROCESSOR_CPU, PROCESSOR_GPU, PREFER_NONE, PREFER_CPU, PREFER_GPU,
         FLAG_SOURCE, FLAG_SERIAL, SOURCE_MORE, SOURCE_DONE, SOURCE_WAIT,
@@ -273,7 +281,8 @@ fn a_kernel_written_in_c_runs_in_a_pipeline() {
 
     // The source emits 0..count; the C kernel doubles each item and drops the zero (by
     // giving its reserved slot back), so the sink sees count - 1 items summing to
-    // 2 * (0 + 1 + ... + count - 1).
+    // 2 * (0 + 1 + ... + count - 1). Its counter "doubled" is what it emitted on port 0, and
+    // its result "c_double" the input items it saw, as 8 little-endian bytes.
     let count = 1000u64;
     let path = c_pipeline(&dir, count, json!({}));
     let pipeline = Pipeline::load(&path, &[]).unwrap();
@@ -290,6 +299,19 @@ fn a_kernel_written_in_c_runs_in_a_pipeline() {
     );
     assert_eq!(double["cpu"]["items_in"], count, "{double}");
     assert_eq!(double["ports"]["out"], count - 1, "{double}");
+    assert_eq!(double["counters"]["doubled"], count - 1, "{double}");
+    assert_eq!(
+        report.stats["counters"]["doubled"],
+        count - 1,
+        "{}",
+        report.stats["counters"]
+    );
+    assert_eq!(
+        report.results.get("c_double").map(Vec::as_slice),
+        Some(&count.to_le_bytes()[..]),
+        "results: {:?}",
+        report.results.keys().collect::<Vec<_>>()
+    );
     let sink = &kernels["sink"]["report"];
     assert_eq!(sink["items"], count - 1, "{sink}");
     assert_eq!(sink["sum"], count * (count - 1), "{sink}");

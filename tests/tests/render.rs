@@ -235,10 +235,8 @@ fn a_scene_larger_than_the_cache_gets_more_paths_in_flight_and_the_same_image() 
         log.contains("1048576 paths in flight spilling to disk"),
         "the summary says so: {log}"
     );
-    let (kept, kept_image, log) = render(
-        "kept",
-        &["--set", "kernels.control.config.max_paths_in_flight=262144"],
-    );
+    let (kept, kept_image, log) =
+        render("kept", &["--set", "parameters.max_paths_in_flight=262144"]);
     assert!(!log.contains("paths in flight spilling"), "{log}");
     let pool = raised["pool"]["capacity_bytes"].as_u64().unwrap();
     assert_eq!(
@@ -494,6 +492,55 @@ fn the_direct_lighting_pipeline_equals_depth_two_path_tracing() {
         sum(&c),
         sum(&a)
     );
+}
+
+/// The front end reads the rays traced from the counter the tracing kernels declare, not
+/// from kernel names: a pipeline that renames them reports the same rays, and the counter
+/// is what the tracing kernels took in less what they sent on to the next chunk.
+#[test]
+fn a_pipeline_that_renames_its_kernels_reports_the_same_rays() {
+    let dir = scratch("render-renamed");
+    let text = std::fs::read_to_string(workspace_root().join("pipelines/pathtracer.json"))
+        .unwrap()
+        .replace("\"ray_trace", "\"closest_hits")
+        .replace("\"shadow_trace", "\"any_hits");
+    let renamed = dir.join("renamed-pipeline.json");
+    std::fs::write(&renamed, text).unwrap();
+    let render = |name: &str, extra: &[&str]| {
+        let stats = dir.join(format!("{name}.json"));
+        let exr = dir.join(format!("{name}.exr"));
+        let mut args = vec!["render", "--spp", "1", "--seed", "2", "--threads", "2"];
+        args.extend_from_slice(&[
+            "--out",
+            exr.to_str().unwrap(),
+            "--stats",
+            stats.to_str().unwrap(),
+        ]);
+        args.extend_from_slice(extra);
+        let log = ok(&args);
+        let stats: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(&stats).unwrap()).unwrap();
+        (log, stats)
+    };
+    let (_, bundled) = render("bundled", &[]);
+    let (log, renamed) = render("renamed", &["--pipeline", renamed.to_str().unwrap()]);
+    let rays = bundled["counters"]["rays"].as_u64().unwrap();
+    assert!(rays > 512 * 512, "at least one ray a pixel: {rays}");
+    assert_eq!(renamed["counters"]["rays"].as_u64(), Some(rays));
+    let traced = |k: &serde_json::Value| {
+        k["cpu"]["items_in"].as_u64().unwrap() + k["gpu"]["items_in"].as_u64().unwrap()
+            - k["ports"]["continue"].as_u64().unwrap()
+    };
+    let kernels = &renamed["kernels"];
+    assert_eq!(
+        traced(&kernels["closest_hits"]) + traced(&kernels["any_hits"]),
+        rays
+    );
+    assert_eq!(
+        kernels["closest_hits"]["counters"]["rays"].as_u64(),
+        Some(traced(&kernels["closest_hits"]))
+    );
+    assert!(!log.contains(" 0.00 Mrays/s"), "{log}");
 }
 
 /// Outputs that would overwrite each other or a file the user has are refused before any

@@ -8,7 +8,7 @@
 //! ```
 
 use kv_common::{fold, ResultItem};
-use outcore_kernel_api::{export_kernel, InitContext, Kernel, KernelSpec, Outputs, Task};
+use outcore_kernel_api::{export_kernel, InitContext, Kernel, KernelSpec, Outputs, Results, Task};
 use serde::Deserialize;
 use std::sync::atomic::{AtomicU64, Ordering::Relaxed};
 
@@ -49,7 +49,7 @@ impl Kernel for KvSink {
         Ok(())
     }
 
-    fn finish(&self) -> Result<Option<String>, String> {
+    fn finish(&self, _results: &mut Results<'_>) -> Result<Option<String>, String> {
         Ok(Some(format!(
             r#"{{"items": {}, "found": {}, "checksum": "{:016x}"}}"#,
             self.items.load(Relaxed),

@@ -13,7 +13,7 @@
 //! samples in progress then hold memory. Where they take little memory together, it keeps
 //! their pages instead and the fold clears them.
 
-use std::io::{Read, Write};
+use std::io::Write;
 use std::path::Path;
 use std::sync::atomic::{AtomicI64, AtomicU64, Ordering::Relaxed};
 
@@ -235,37 +235,34 @@ pub struct Image {
 }
 
 impl Image {
-    /// Writes the framebuffer file: magic, width, height, spp (u32 LE), then RGB f32 LE.
-    pub fn write(&self, path: &Path) -> std::io::Result<()> {
-        let tmp = path.with_extension("partial");
-        {
-            let mut f = std::io::BufWriter::new(std::fs::File::create(&tmp)?);
-            f.write_all(&FRAMEBUFFER_MAGIC)?;
-            for v in [self.width, self.height, self.spp] {
-                f.write_all(&v.to_le_bytes())?;
-            }
-            for v in &self.rgb {
-                f.write_all(&v.to_le_bytes())?;
-            }
-            f.flush()?;
+    /// The framebuffer format: magic, width, height, spp (u32 LE), then RGB f32 LE. The
+    /// control kernel hands its image to the host in it, and writes it to a file in it.
+    pub fn to_bytes(&self) -> Vec<u8> {
+        let mut bytes = Vec::with_capacity(20 + self.rgb.len() * 4);
+        bytes.extend_from_slice(&FRAMEBUFFER_MAGIC);
+        for v in [self.width, self.height, self.spp] {
+            bytes.extend_from_slice(&v.to_le_bytes());
         }
-        std::fs::rename(tmp, path)
+        for v in &self.rgb {
+            bytes.extend_from_slice(&v.to_le_bytes());
+        }
+        bytes
     }
 
-    /// Reads a framebuffer file.
-    pub fn read(path: &Path) -> Result<Image, String> {
-        let mut bytes = Vec::new();
-        std::fs::File::open(path)
-            .and_then(|mut f| f.read_to_end(&mut bytes))
-            .map_err(|e| format!("{}: {e}", path.display()))?;
+    /// Reads [`Image::to_bytes`]'s format; the error says what is wrong, without a name.
+    pub fn from_bytes(bytes: &[u8]) -> Result<Image, String> {
         if bytes.len() < 20 || bytes[..8] != FRAMEBUFFER_MAGIC {
-            return Err(format!("{}: not a framebuffer file", path.display()));
+            return Err("not a framebuffer".into());
         }
         let u = |o: usize| u32::from_le_bytes(bytes[o..o + 4].try_into().unwrap());
         let (width, height, spp) = (u(8), u(12), u(16));
         let n = width as usize * height as usize * 3;
         if bytes.len() != 20 + n * 4 {
-            return Err(format!("{}: framebuffer file is truncated", path.display()));
+            return Err(format!(
+                "a {width}x{height} framebuffer of {} bytes, not {}: truncated",
+                bytes.len(),
+                20 + n * 4
+            ));
         }
         let rgb = bytes[20..]
             .chunks_exact(4)
@@ -277,6 +274,19 @@ impl Image {
             spp,
             rgb,
         })
+    }
+
+    /// Writes the framebuffer file (through a temporary sibling renamed into place).
+    pub fn write(&self, path: &Path) -> std::io::Result<()> {
+        let tmp = path.with_extension("partial");
+        std::fs::write(&tmp, self.to_bytes())?;
+        std::fs::rename(tmp, path)
+    }
+
+    /// Reads a framebuffer file.
+    pub fn read(path: &Path) -> Result<Image, String> {
+        let bytes = std::fs::read(path).map_err(|e| format!("{}: {e}", path.display()))?;
+        Image::from_bytes(&bytes).map_err(|e| format!("{}: {e}", path.display()))
     }
 }
 

@@ -3,6 +3,7 @@
 //!
 //! - [`items`]: the transient item layouts that cross between the kernels of Figure 3;
 //! - [`scene`]: the `application.pt` section of a preprocessed scene's manifest;
+//! - [`parameters`]: the pipeline parameters every kernel shares (seed, spp, depth);
 //! - [`geometry`], [`lights`], [`texture`]: the static-data chunk layouts and their readers;
 //! - [`toplevel`]: the top-level spatial partition and the walk from chunk to chunk;
 //! - [`wide`]: the eight-wide BVH that a scene of one geometry chunk is searched through;
@@ -21,6 +22,7 @@ pub mod integrator;
 pub mod items;
 pub mod lanes;
 pub mod lights;
+pub mod parameters;
 pub mod rng;
 pub mod scene;
 #[cfg(test)]

@@ -22,18 +22,17 @@
 //! come back; its slot is then folded into the main film. Checkpoints hold the main film and
 //! the set of complete samples, so a resumed render computes exactly the missing samples and
 //! ends with the same sums as an uninterrupted one. At the end (or when the run is
-//! cancelled) it writes the framebuffer file named by `output`, averaging the complete
-//! samples.
+//! cancelled) it hands the image, averaging the complete samples, to the host as the result
+//! `image` (`pt_common::film::Image::to_bytes`), and writes it to the file `output` names, if
+//! any.
+//!
+//! It reads `spp`, `first_sample`, `max_depth`, `seed` and `max_paths_in_flight` from the
+//! pipeline's parameters ([`pt_common::parameters`]); its own config:
 //!
 //! | key | type | meaning | default |
 //! |---|---|---|---|
-//! | `output` | string | framebuffer file to write (`pt_common::film::Image` format) | required |
-//! | `spp` | integer > 0 | samples per pixel | the scene's `render.spp` |
-//! | `first_sample` | integer | number of the first sample (disjoint ranges for distributed renders) | 0 |
-//! | `max_depth` | integer > 0 | path segments including the camera ray | the scene's `render.max_depth` |
-//! | `seed` | integer | random seed | 0 |
+//! | `output` | string | framebuffer file to write (`pt_common::film::Image` format) as well | none |
 //! | `tile` | integer > 0 | tile edge in pixels | 16 |
-//! | `max_paths_in_flight` | integer > 0 | cap on paths under way | 262144 (`outcore render` raises it for a scene larger than the RAM cache: `docs/pipeline.md`) |
 //! | `checkpoint` | string | checkpoint file to write as samples complete | none |
 //! | `checkpoint_every` | number | seconds between checkpoints (0: at every completed sample) | 60 |
 //! | `resume` | string | checkpoint file to continue from | none |
@@ -41,19 +40,18 @@
 //! | `checkpoint_key` | string | hex hash of scene, pipeline and settings, stored in checkpoints and required to match on resume | `"0"` |
 //!
 //! ```json
-//! {"name": "control", "plugin": "pt_control", "config": {"output": "frame.ocfb", "spp": 64}}
+//! {"name": "control", "plugin": "pt_control", "config": {"output": "frame.ocfb"}}
 //! ```
 
-use outcore_kernel_api::{export_kernel, InitContext, Kernel, KernelSpec, Outputs, Task};
+use outcore_kernel_api::{export_kernel, InitContext, Kernel, KernelSpec, Outputs, Results, Task};
 use pt_common::film::{Checkpoint, Film, Image};
-use pt_common::film_slots::{
-    films_bytes, slot_count, slot_films_give_back, DEFAULT_PATHS_IN_FLIGHT,
-};
+use pt_common::film_slots::{films_bytes, slot_count, slot_films_give_back};
 use pt_common::integrator::continue_path;
 use pt_common::items::{
     ControlMsg, RayItem, TileRequest, MSG_ESCAPED, MSG_LIGHT, MSG_LIGHT_REQUESTED, MSG_OCCLUDED,
     MSG_SHADED,
 };
+use pt_common::parameters::Settings;
 use pt_common::scene::{parse_config, Scene};
 use serde::Deserialize;
 use std::sync::atomic::{AtomicI64, AtomicU32, AtomicU64, Ordering::Relaxed, Ordering::SeqCst};
@@ -65,17 +63,9 @@ const FREE: u32 = u32::MAX;
 #[derive(Deserialize)]
 #[serde(deny_unknown_fields)]
 struct Config {
-    output: String,
-    spp: Option<u32>,
-    #[serde(default)]
-    first_sample: u32,
-    max_depth: Option<u32>,
-    #[serde(default)]
-    seed: u32,
+    output: Option<String>,
     #[serde(default = "default_tile")]
     tile: u32,
-    #[serde(default = "default_cap")]
-    max_paths_in_flight: u64,
     checkpoint: Option<String>,
     #[serde(default = "default_every")]
     checkpoint_every: f64,
@@ -87,9 +77,6 @@ struct Config {
 
 fn default_tile() -> u32 {
     16
-}
-fn default_cap() -> u64 {
-    DEFAULT_PATHS_IN_FLIGHT
 }
 fn default_every() -> f64 {
     60.0
@@ -115,7 +102,7 @@ struct Completion {
 }
 
 struct Control {
-    output: String,
+    output: Option<String>,
     width: u32,
     height: u32,
     spp: u32,
@@ -343,12 +330,10 @@ impl Kernel for Control {
         let c: Config = parse_config(ctx.config_json)?;
         let scene = Scene::from_application_json(ctx.application_json)?;
         let (width, height) = (scene.camera.width, scene.camera.height);
-        let spp = c.spp.unwrap_or(scene.render.spp);
-        let max_depth = c.max_depth.unwrap_or(scene.render.max_depth);
-        if spp == 0 || max_depth == 0 || c.tile == 0 || c.max_paths_in_flight == 0 {
-            return Err(
-                "config: spp, max_depth, tile and max_paths_in_flight must be positive".into(),
-            );
+        let settings = Settings::parse(ctx.parameters_json, &scene)?;
+        let (spp, max_depth) = (settings.spp, settings.max_depth);
+        if c.tile == 0 {
+            return Err("config: tile must be positive".into());
         }
         let key = u64::from_str_radix(&c.checkpoint_key, 16).map_err(|_| {
             format!(
@@ -362,7 +347,7 @@ impl Kernel for Control {
             let ck = Checkpoint::read(std::path::Path::new(path))?;
             if ck.key != key
                 || (ck.width, ck.height, ck.first_sample, ck.completed.len())
-                    != (width, height, c.first_sample, spp as usize)
+                    != (width, height, settings.first_sample, spp as usize)
             {
                 return Err(format!(
                     "{path} was made for another scene, pipeline or settings (checkpoint key {:016x}, this render {key:016x}); refusing to resume from it",
@@ -389,7 +374,7 @@ impl Kernel for Control {
         let exhausted = std::sync::atomic::AtomicBool::new(work.is_none());
         let tiles_x = width.div_ceil(c.tile);
         let tiles_per_sample = tiles_x as u64 * height.div_ceil(c.tile) as u64;
-        let slot_count = slot_count(width, height, c.max_paths_in_flight);
+        let slot_count = slot_count(width, height, settings.max_paths_in_flight);
         let spec = KernelSpec::new(std::mem::size_of::<ControlMsg>() as u32)
             .port("tiles", std::mem::size_of::<TileRequest>() as u32)
             .port("rays", std::mem::size_of::<RayItem>() as u32)
@@ -408,13 +393,13 @@ impl Kernel for Control {
             width,
             height,
             spp,
-            first_sample: c.first_sample,
+            first_sample: settings.first_sample,
             max_depth,
-            seed: c.seed,
+            seed: settings.seed,
             tile: c.tile,
             tiles_x,
             tiles_per_sample,
-            cap: c.max_paths_in_flight,
+            cap: settings.max_paths_in_flight,
             checkpoint: c.checkpoint,
             checkpoint_every: c.checkpoint_every.max(0.0),
             key,
@@ -523,7 +508,7 @@ impl Kernel for Control {
         Ok(())
     }
 
-    fn finish(&self) -> Result<Option<String>, String> {
+    fn finish(&self, results: &mut Results<'_>) -> Result<Option<String>, String> {
         let c = self
             .completion
             .lock()
@@ -535,15 +520,18 @@ impl Kernel for Control {
             spp: c.count,
             rgb: self.main.resolve(c.count),
         };
-        image
-            .write(std::path::Path::new(&self.output))
-            .map_err(|e| format!("cannot write {}: {e}", self.output))?;
+        results.put("image", &image.to_bytes())?;
+        if let Some(output) = &self.output {
+            image
+                .write(std::path::Path::new(output))
+                .map_err(|e| format!("cannot write {output}: {e}"))?;
+        }
         Ok(Some(format!(
             r#"{{"samples_completed": {}, "paths": {}, "clamped_channels": {}, "output": {}}}"#,
             c.count,
             self.finished.load(Relaxed),
             self.main.clamped() + self.slots.iter().map(|s| s.film.clamped()).sum::<u64>(),
-            serde_json::Value::String(self.output.clone())
+            serde_json::json!(self.output)
         )))
     }
 }

@@ -1,13 +1,11 @@
 //! `pt_eye_rays`: expands image-sample requests (a tile and a sample number) into camera
 //! rays: a pinhole camera from the scene, a box pixel filter (uniform positions in the
 //! pixel), random numbers keyed by pixel and sample.
-//!
-//! | key | type | meaning | default |
-//! |---|---|---|---|
-//! | `seed` | integer | random seed (must match the other kernels') | 0 |
+//! It takes no config; it reads `seed` from the pipeline's parameters
+//! ([`pt_common::parameters`]).
 //!
 //! ```json
-//! {"name": "eye_rays", "plugin": "pt_eye_rays", "config": {"seed": 0}}
+//! {"name": "eye_rays", "plugin": "pt_eye_rays"}
 //! ```
 
 use outcore_kernel_api::{export_kernel, InitContext, Kernel, KernelSpec, Outputs, Task};
@@ -15,15 +13,13 @@ use pt_common::camera::Camera;
 use pt_common::integrator::eye_ray_lanes;
 use pt_common::items::{RayItem, TileRequest};
 use pt_common::lanes::LANES;
+use pt_common::parameters::Settings;
 use pt_common::scene::{parse_config, Scene};
 use serde::Deserialize;
 
 #[derive(Deserialize)]
 #[serde(deny_unknown_fields)]
-struct Config {
-    #[serde(default)]
-    seed: u32,
-}
+struct Config {}
 
 struct EyeRays {
     camera: Camera,
@@ -32,8 +28,9 @@ struct EyeRays {
 
 impl Kernel for EyeRays {
     fn init(ctx: &InitContext<'_>) -> Result<(Self, KernelSpec), String> {
-        let c: Config = parse_config(ctx.config_json)?;
+        let _: Config = parse_config(ctx.config_json)?;
         let scene = Scene::from_application_json(ctx.application_json)?;
+        let settings = Settings::parse(ctx.parameters_json, &scene)?;
         let camera = Camera::new(&scene.camera)?;
         let spec = KernelSpec::new(std::mem::size_of::<TileRequest>() as u32)
             .port("rays", std::mem::size_of::<RayItem>() as u32)
@@ -41,7 +38,7 @@ impl Kernel for EyeRays {
         Ok((
             EyeRays {
                 camera,
-                seed: c.seed,
+                seed: settings.seed,
             },
             spec,
         ))

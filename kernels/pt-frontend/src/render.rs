@@ -13,10 +13,6 @@ use std::path::{Path, PathBuf};
 
 use outcore_pipelines::PATHTRACER;
 
-/// Plugins the front end passes each shared setting to.
-const TAKES_SEED: &[&str] = &["pt_control", "pt_eye_rays", "pt_shade", "pt_light_sample"];
-const TAKES_MAX_DEPTH: &[&str] = &["pt_control", "pt_shade"];
-
 /// Which engine renders.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
 pub enum EngineKind {
@@ -118,10 +114,11 @@ const NOT_IN_KEY: &[&str] = &[
     "checkpoint_key",
 ];
 
-/// The checkpoint key: a hash of the scene's manifest and of every kernel's plugin and
-/// configuration (which hold spp, depth and seed), less the keys that name files.
+/// The checkpoint key: a hash of the scene's manifest, the pipeline's parameters (spp,
+/// depth, seed) and every kernel's plugin and configuration, less the keys that name files.
 fn checkpoint_key(manifest: &str, pipeline: &serde_json::Value) -> u64 {
     let mut h = crate::scene_cache::fnv(manifest.as_bytes(), 0xcbf2_9ce4_8422_2325);
+    h = crate::scene_cache::fnv(pipeline["parameters"].to_string().as_bytes(), h);
     for k in pipeline["kernels"].as_array().into_iter().flatten() {
         let mut config = k["config"].clone();
         if let Some(map) = config.as_object_mut() {
@@ -402,17 +399,13 @@ pub fn render(a: RenderArgs) -> Result<(), String> {
     Ok(())
 }
 
-/// The `max_depth` the pipeline file gives its control kernel, if any.
+/// The `max_depth` the pipeline file's parameters give, if any.
 fn pipeline_max_depth(a: &RenderArgs) -> Option<u32> {
     let v = match &a.pipeline {
         Some(p) => outcore_runtime::pipeline::read_pipeline_json(p).ok()?,
         None => serde_json::from_str(PATHTRACER).ok()?,
     };
-    let control = v["kernels"]
-        .as_array()?
-        .iter()
-        .find(|k| k["plugin"] == "pt_control")?;
-    control["config"]["max_depth"].as_u64().map(|d| d as u32)
+    v["parameters"]["max_depth"].as_u64().map(|d| d as u32)
 }
 
 /// Applies [`out_of_core::decide`] to `pipeline` (the scene in `dir`, `dims` at `spp`), logs
@@ -448,13 +441,9 @@ fn raise_out_of_core(
     );
     let why = match out_of_core::decide(&render) {
         Ok(raise) => {
-            for k in pipeline
-                .kernels
-                .iter_mut()
-                .filter(|k| k.plugin == "pt_control")
-            {
-                k.config["max_paths_in_flight"] = raise.paths_in_flight.into();
-            }
+            pipeline
+                .parameters
+                .insert("max_paths_in_flight".into(), raise.paths_in_flight.into());
             pipeline.pools.spill_above_bytes = raise.spill_above_bytes;
             let pool = match raise.transient_bytes {
                 Some(bytes) => {
@@ -523,7 +512,6 @@ fn run_pipeline(
             PathBuf::from("<bundled pathtracer.json>"),
         ),
     };
-    let frame = std::env::temp_dir().join(format!("outcore-frame-{}.ocfb", std::process::id()));
     let mut sets = vec![format!(
         "static_data={}",
         serde_json::Value::String(dir.display().to_string())
@@ -543,29 +531,17 @@ fn run_pipeline(
     if let Some(p) = &a.page_cache {
         sets.push(format!("storage.page_cache={p}"));
     }
-    for k in value["kernels"].as_array().cloned().unwrap_or_default() {
-        let (name, plugin) = (
-            k["name"].as_str().unwrap_or(""),
-            k["plugin"].as_str().unwrap_or(""),
-        );
-        if plugin == "pt_control" {
-            sets.push(format!(
-                "kernels.{name}.config.output={}",
-                serde_json::Value::String(frame.display().to_string())
-            ));
-            sets.push(format!("kernels.{name}.config.spp={spp}"));
-            sets.push(format!("kernels.{name}.config.first_sample={first_sample}"));
-            if let Some(ws) = &a.work_socket {
-                let ws = serde_json::Value::String(ws.display().to_string());
-                sets.push(format!("kernels.{name}.config.work_socket={ws}"));
-            }
-        }
-        if TAKES_SEED.contains(&plugin) {
-            sets.push(format!("kernels.{name}.config.seed={}", a.seed));
-        }
-        if let (Some(d), true) = (max_depth, TAKES_MAX_DEPTH.contains(&plugin)) {
-            sets.push(format!("kernels.{name}.config.max_depth={d}"));
-        }
+    // The settings every kernel shares are the pipeline's parameters.
+    sets.push(format!("parameters.spp={spp}"));
+    sets.push(format!("parameters.first_sample={first_sample}"));
+    sets.push(format!("parameters.seed={}", a.seed));
+    if let Some(d) = max_depth {
+        sets.push(format!("parameters.max_depth={d}"));
+    }
+    if let Some(ws) = &a.work_socket {
+        let control = control_kernel(&value)?;
+        let ws = serde_json::Value::String(ws.display().to_string());
+        sets.push(format!("kernels.{control}.config.work_socket={ws}"));
     }
     sets.extend(a.set.iter().cloned());
     for s in &sets {
@@ -575,12 +551,7 @@ fn run_pipeline(
     let checkpoint = a.checkpoint.clone().or_else(|| a.resume.clone());
     if checkpoint.is_some() {
         let key = checkpoint_key(manifest, &value);
-        let control = value["kernels"]
-            .as_array()
-            .and_then(|ks| ks.iter().find(|k| k["plugin"] == "pt_control"))
-            .and_then(|k| k["name"].as_str())
-            .ok_or("checkpoints need a pt_control kernel in the pipeline")?
-            .to_owned();
+        let control = control_kernel(&value)?;
         let file = |p: &Path| serde_json::Value::String(p.display().to_string());
         let mut more = vec![format!(
             "kernels.{control}.config.checkpoint_key=\"{key:016x}\""
@@ -601,9 +572,7 @@ fn run_pipeline(
         }
     }
     let user_chose = value["pools"].get("spill_above_bytes").is_some()
-        || value["kernels"].as_array().into_iter().flatten().any(|k| {
-            k["plugin"] == "pt_control" && k["config"].get("max_paths_in_flight").is_some()
-        });
+        || value["parameters"].get("max_paths_in_flight").is_some();
     let mut pipeline = Pipeline::from_value(value, &path).map_err(|e| e.to_string())?;
     if let Some(p) = &a.pipeline {
         pipeline.base_dir = p.parent().map(Path::to_owned).unwrap_or_default();
@@ -643,11 +612,17 @@ fn run_pipeline(
     bar.finish();
     let mut report = report.map_err(|e| e.to_string())?;
     report.stats["render"] = serde_json::json!({ "out_of_core": out_of_core });
-    let image = Image::read(&frame)?;
+    let image = report
+        .results
+        .get("image")
+        .ok_or_else(|| {
+            "the pipeline's kernels gave no result called \"image\": is pt_control in it?"
+                .to_owned()
+        })
+        .and_then(|bytes| Image::from_bytes(bytes).map_err(|e| format!("the image: {e}")))?;
     if report.cancelled {
         INTERRUPTED_FLAG.store(true, std::sync::atomic::Ordering::Relaxed);
     }
-    let _ = std::fs::remove_file(&frame);
     let write = |p: &Path, v: &serde_json::Value| {
         std::fs::write(p, serde_json::to_string_pretty(v).unwrap() + "\n")
             .map_err(|e| format!("{}: {e}", p.display()))
@@ -679,16 +654,24 @@ fn run_pipeline(
     Ok((image, summary, report.stats))
 }
 
-/// Path and shadow rays traced (each once, however many chunks it crossed): what the tracing
-/// kernels took in, less what they sent back to themselves for the next chunk.
+/// Path and shadow rays traced (each once, however many chunks it crossed): the counter
+/// "rays" that the tracing kernels declare, summed over every kernel that declares it.
 pub fn rays_traced(stats: &serde_json::Value) -> u64 {
-    let k = &stats["kernels"];
-    let count = |name: &str| {
-        let items: u64 = ["cpu", "gpu"]
-            .iter()
-            .map(|p| k[name][p]["items_in"].as_u64().unwrap_or(0))
-            .sum();
-        items.saturating_sub(k[name]["ports"]["continue"].as_u64().unwrap_or(0))
-    };
-    count("ray_trace") + count("shadow_trace")
+    stats["counters"]["rays"].as_u64().unwrap_or(0)
+}
+
+/// The name of the pipeline's control kernel (the one pt_control plugin), which takes the
+/// settings that only it has: the work socket and the checkpoints.
+fn control_kernel(pipeline: &serde_json::Value) -> Result<String, String> {
+    let mut controls = pipeline["kernels"]
+        .as_array()
+        .into_iter()
+        .flatten()
+        .filter(|k| k["plugin"] == "pt_control")
+        .filter_map(|k| k["name"].as_str());
+    match (controls.next(), controls.next()) {
+        (Some(name), None) => Ok(name.to_owned()),
+        (None, _) => Err("the pipeline has no pt_control kernel".into()),
+        (Some(_), Some(_)) => Err("the pipeline has more than one pt_control kernel".into()),
+    }
 }

@@ -4,12 +4,11 @@
 //! the back of the light, or one carrying nothing, goes to control as occluded on `occluded`.
 //! The light table is static data: every request queues on its chunk.
 //!
-//! | key | type | meaning | default |
-//! |---|---|---|---|
-//! | `seed` | integer | random seed (must match the other kernels') | 0 |
+//! It takes no config; it reads `seed` and `max_depth` from the pipeline's parameters
+//! ([`pt_common::parameters`]).
 //!
 //! ```json
-//! {"name": "light_sample", "plugin": "pt_light_sample", "config": {"seed": 0}}
+//! {"name": "light_sample", "plugin": "pt_light_sample"}
 //! ```
 
 use outcore_kernel_api::{
@@ -20,15 +19,13 @@ use pt_common::integrator::{sample_light_lanes, Shading};
 use pt_common::items::{ControlMsg, HitItem, ShadowItem, MSG_OCCLUDED};
 use pt_common::lanes::LANES;
 use pt_common::lights::LightTable;
+use pt_common::parameters::Settings;
 use pt_common::scene::{parse_config, Scene};
 use serde::Deserialize;
 
 #[derive(Deserialize)]
 #[serde(deny_unknown_fields)]
-struct Config {
-    #[serde(default)]
-    seed: u32,
-}
+struct Config {}
 
 struct LightSample {
     shading: Shading,
@@ -37,12 +34,13 @@ struct LightSample {
 
 impl Kernel for LightSample {
     fn init(ctx: &InitContext<'_>) -> Result<(Self, KernelSpec), String> {
-        let c: Config = parse_config(ctx.config_json)?;
+        let _: Config = parse_config(ctx.config_json)?;
         let scene = Scene::from_application_json(ctx.application_json)?;
+        let settings = Settings::parse(ctx.parameters_json, &scene)?;
         let chunk = scene.lights.as_ref().map(|l| l.chunk);
         let shading = Shading {
-            max_depth: scene.render.max_depth,
-            seed: c.seed,
+            max_depth: settings.max_depth,
+            seed: settings.seed,
             materials: scene.materials,
         };
         let mut spec = KernelSpec::new(std::mem::size_of::<HitItem>() as u32)

@@ -3,13 +3,11 @@
 //! proposed continuation to control on `results`, and the hits that need a light sample to
 //! light sampling on `light_requests`.
 //!
-//! | key | type | meaning | default |
-//! |---|---|---|---|
-//! | `max_depth` | integer | path segments including the camera ray (must match control's) | the scene's |
-//! | `seed` | integer | random seed (must match the other kernels') | 0 |
+//! It takes no config; it reads `seed` and `max_depth` from the pipeline's parameters
+//! ([`pt_common::parameters`]).
 //!
 //! ```json
-//! {"name": "shade", "plugin": "pt_shade", "config": {"seed": 0}}
+//! {"name": "shade", "plugin": "pt_shade"}
 //! ```
 
 use outcore_kernel_api::{
@@ -18,26 +16,24 @@ use outcore_kernel_api::{
 use pt_common::integrator::{shade_lanes, Shading};
 use pt_common::items::{ControlMsg, HitItem, MSG_LIGHT_REQUESTED};
 use pt_common::lanes::LANES;
+use pt_common::parameters::Settings;
 use pt_common::scene::{parse_config, Scene};
 use serde::Deserialize;
 
 #[derive(Deserialize)]
 #[serde(deny_unknown_fields)]
-struct Config {
-    max_depth: Option<u32>,
-    #[serde(default)]
-    seed: u32,
-}
+struct Config {}
 
 struct Shade(Shading);
 
 impl Kernel for Shade {
     fn init(ctx: &InitContext<'_>) -> Result<(Self, KernelSpec), String> {
-        let c: Config = parse_config(ctx.config_json)?;
+        let _: Config = parse_config(ctx.config_json)?;
         let scene = Scene::from_application_json(ctx.application_json)?;
+        let settings = Settings::parse(ctx.parameters_json, &scene)?;
         let shading = Shading {
-            max_depth: c.max_depth.unwrap_or(scene.render.max_depth),
-            seed: c.seed,
+            max_depth: settings.max_depth,
+            seed: settings.seed,
             materials: scene.materials,
         };
         let mut spec = KernelSpec::new(std::mem::size_of::<HitItem>() as u32)

@@ -8,7 +8,8 @@
 //! ```
 
 use outcore_kernel_api::{
-    export_kernel, GpuKernel, InitContext, Items, Kernel, KernelSpec, Outputs, Preference, Task,
+    export_kernel, Counter, GpuKernel, InitContext, Items, Kernel, KernelSpec, Outputs, Preference,
+    Task,
 };
 use pt_common::geometry::{searches_to_t_max, CheckedChunks, RAY_LANES};
 use pt_common::integrator::shadow_result;
@@ -35,6 +36,8 @@ impl Kernel for ShadowTrace {
         let mut spec = KernelSpec::new(std::mem::size_of::<ShadowItem>() as u32)
             .port("results", std::mem::size_of::<ControlMsg>() as u32)
             .port("continue", std::mem::size_of::<ShadowItem>() as u32)
+            // Rays traced: each once, however many chunks it crossed.
+            .counter("rays", Counter::InputItemsLessPort("continue".into()))
             .cpu_batch(256, pt_common::CPU_BATCH_MAX)
             .gpu(
                 GpuKernel {
