@@ -179,8 +179,8 @@ impl Progress {
 
 /// What a finished run produced.
 pub struct RunReport {
-    /// The statistics document (`--stats`).
-    pub stats: serde_json::Value,
+    /// The run's statistics (`--stats` writes them as JSON).
+    pub stats: outcore_stats::RunStats,
     /// The Chrome trace-event document (`--trace`), when tracing was on.
     pub trace: Option<serde_json::Value>,
     /// True when the run was cancelled (see [`Engine::canceller`]) before it finished.
@@ -544,7 +544,7 @@ impl Engine {
             wall,
         );
         let mut stats = stats;
-        stats["cancelled"] = state.cancelled.into();
+        stats.cancelled = state.cancelled;
         let (written, read, taken, peak, calls, wait) =
             state.spill.as_ref().map_or((0, 0, 0, 0, 0, 0.0), |f| {
                 let wait = f.read_wait.as_secs_f64();
@@ -557,15 +557,15 @@ impl Engine {
                     wait,
                 )
             });
-        stats["spill"] = serde_json::json!({
-            "threshold_bytes": self.pipeline.pools.spill_above_bytes,
-            "bytes_written": written,
-            "bytes_read": read,
-            "bytes_taken_while_writing": taken,
-            "peak_file_bytes": peak,
-            "read_calls": calls,
-            "read_wait_seconds": wait,
-        });
+        stats.spill = outcore_stats::SpillStats {
+            threshold_bytes: self.pipeline.pools.spill_above_bytes,
+            bytes_written: written,
+            bytes_read: read,
+            bytes_taken_while_writing: taken,
+            peak_file_bytes: peak,
+            read_calls: calls,
+            read_wait_seconds: wait,
+        };
         let io_threads = if prefetch {
             self.pipeline.storage.io_threads
         } else {

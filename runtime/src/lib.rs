@@ -33,4 +33,5 @@ pub mod stats;
 
 pub use engine::{Engine, RunOptions, RunReport};
 pub use error::{Error, Result};
+pub use outcore_stats::{self as stats_schema, RunStats};
 pub use pipeline::Pipeline;

@@ -1,7 +1,8 @@
 //! Run statistics (`--stats`) and the Chrome trace-event document (`--trace`).
 //!
 //! Counters are atomics updated by the execution and queueing threads; [`document`] turns
-//! them into the JSON layout documented in docs/pipeline.md.
+//! them into the typed statistics ([`outcore_stats::RunStats`], documented in
+//! docs/pipeline.md).
 
 use crate::cache::CacheStats;
 use crate::engine::Engine;
@@ -9,7 +10,9 @@ use crate::plugin::HostKernel;
 use crate::pool::PoolStats;
 use crate::scheduler::ProcessorId;
 use outcore_kernel_api::{Counter, ProcessorKind};
-use serde_json::{json, Map, Value};
+use outcore_stats::{self as schema, RunStats};
+use serde_json::{json, Value};
+use std::collections::BTreeMap;
 use std::sync::atomic::{AtomicU64, Ordering::Relaxed};
 use std::time::{Duration, Instant};
 
@@ -119,26 +122,18 @@ impl Counters {
 }
 
 /// The non-empty buckets of a batch histogram, smallest first, each with its upper bound.
-fn batches(buckets: &[Bucket; BATCH_BUCKETS]) -> Value {
-    let rows = buckets
+fn batches(buckets: &[Bucket; BATCH_BUCKETS]) -> Vec<schema::BatchBucket> {
+    buckets
         .iter()
         .enumerate()
         .filter(|(_, b)| b.tasks.load(Relaxed) > 0)
-        .map(|(i, b)| {
-            let max_items = if i + 1 == BATCH_BUCKETS {
-                Value::Null
-            } else {
-                (1u64 << i).into()
-            };
-            json!({
-                "max_items": max_items,
-                "tasks": b.tasks.load(Relaxed),
-                "items": b.items.load(Relaxed),
-                "execute_seconds": b.nanos.load(Relaxed) as f64 * 1e-9,
-            })
+        .map(|(i, b)| schema::BatchBucket {
+            max_items: (i + 1 < BATCH_BUCKETS).then_some(1u64 << i),
+            tasks: b.tasks.load(Relaxed),
+            items: b.items.load(Relaxed),
+            execute_seconds: b.nanos.load(Relaxed) as f64 * 1e-9,
         })
-        .collect();
-    Value::Array(rows)
+        .collect()
 }
 
 fn kind_name(kind: usize) -> &'static str {
@@ -168,7 +163,7 @@ fn declared_counters(kernel: &HostKernel, c: &KernelCounters) -> Vec<(String, u6
         .collect()
 }
 
-/// The statistics document.
+/// The statistics of a run (its spill section and `cancelled` are the engine's to fill).
 pub fn document(
     engine: &Engine,
     counters: &Counters,
@@ -177,154 +172,154 @@ pub fn document(
     cache: &CacheStats,
     pool: &PoolStats,
     wall_seconds: f64,
-) -> Value {
-    let mut kernels = Map::new();
-    let mut totals: std::collections::BTreeMap<String, u64> = Default::default();
+) -> RunStats {
+    let mut kernels = BTreeMap::new();
+    let mut totals: BTreeMap<String, u64> = BTreeMap::new();
     for (k, kernel) in engine.kernels.iter().enumerate() {
         let c = &counters.kernels[k];
-        let mut entry = Map::new();
         let declared = declared_counters(kernel, c);
         for (name, n) in &declared {
             *totals.entry(name.clone()).or_default() += n;
         }
-        entry.insert(
-            "counters".into(),
-            Value::Object(declared.into_iter().map(|(k, n)| (k, n.into())).collect()),
-        );
-        for kind in 0..2 {
+        let kind = |kind: usize| {
             let kc = &c.per_kind[kind];
-            entry.insert(
-                kind_name(kind).into(),
-                json!({
-                    "tasks": kc.tasks.load(Relaxed),
-                    "items_in": kc.items_in.load(Relaxed),
-                    "items_out": kc.items_out.load(Relaxed),
-                    "execute_seconds": kc.nanos.load(Relaxed) as f64 * 1e-9,
-                    "batches": batches(&kc.batches),
-                }),
-            );
-        }
-        let ports: Map<String, Value> = kernel
-            .spec
-            .ports
-            .iter()
-            .zip(&c.ports)
-            .map(|(p, n)| (p.name.clone(), n.load(Relaxed).into()))
-            .collect();
-        entry.insert("ports".into(), Value::Object(ports));
-        entry.insert(
-            "queue_filter_items".into(),
-            c.filtered_items.load(Relaxed).into(),
-        );
-        entry.insert(
-            "queue_filter_seconds".into(),
-            (c.filter_nanos.load(Relaxed) as f64 * 1e-9).into(),
-        );
-        entry.insert(
-            "queue_filter_inline_items".into(),
-            c.inline_items.load(Relaxed).into(),
-        );
-        entry.insert(
-            "host_memory_bytes".into(),
-            kernel.spec.host_memory_bytes.into(),
-        );
-        entry.insert("disabled".into(), kernel_state[k].0.into());
-        entry.insert("dropped_items".into(), kernel_state[k].1.into());
+            schema::KindStats {
+                tasks: kc.tasks.load(Relaxed),
+                items_in: kc.items_in.load(Relaxed),
+                items_out: kc.items_out.load(Relaxed),
+                execute_seconds: kc.nanos.load(Relaxed) as f64 * 1e-9,
+                batches: batches(&kc.batches),
+            }
+        };
         let report = reports[k]
             .as_deref()
             .map(|r| serde_json::from_str(r).unwrap_or_else(|_| Value::String(r.to_owned())))
             .unwrap_or(Value::Null);
-        entry.insert("report".into(), report);
-        kernels.insert(kernel.name.clone(), Value::Object(entry));
+        let entry = schema::KernelStats {
+            cpu: kind(0),
+            gpu: kind(1),
+            ports: kernel
+                .spec
+                .ports
+                .iter()
+                .zip(&c.ports)
+                .map(|(p, n)| (p.name.clone(), n.load(Relaxed)))
+                .collect(),
+            counters: declared.into_iter().collect(),
+            queue_filter_items: c.filtered_items.load(Relaxed),
+            queue_filter_seconds: c.filter_nanos.load(Relaxed) as f64 * 1e-9,
+            queue_filter_inline_items: c.inline_items.load(Relaxed),
+            host_memory_bytes: kernel.spec.host_memory_bytes,
+            disabled: kernel_state[k].0,
+            dropped_items: kernel_state[k].1,
+            report,
+        };
+        kernels.insert(kernel.name.clone(), entry);
     }
-    let mut scheduler = Map::new();
+    let mut scheduler = BTreeMap::new();
     for kind in 0..2 {
         let table = &engine.tables[kind];
-        let mut picks = Map::new();
-        for (i, n) in counters.picks[kind].iter().enumerate() {
-            let name = table.get(i).map_or("(implicit last)", |c| c.text());
-            picks.insert(format!("{i:02} {name}"), n.load(Relaxed).into());
-        }
-        scheduler.insert(kind_name(kind).into(), Value::Object(picks));
+        let picks = counters.picks[kind]
+            .iter()
+            .enumerate()
+            .map(|(i, n)| {
+                let name = table.get(i).map_or("(implicit last)", |c| c.text());
+                (format!("{i:02} {name}"), n.load(Relaxed))
+            })
+            .collect();
+        scheduler.insert(kind_name(kind).to_owned(), picks);
     }
     let data_bytes: u64 = engine.data.chunks.iter().map(|c| c.resident_bytes()).sum();
-    json!({
-        "wall_seconds": wall_seconds,
-        "counters": totals,
-        "processors": {
-            "cpu_threads": engine.cpu_threads,
-            "gpus": engine.gpus.len(),
-            "gpu": engine.gpus.iter().map(gpu_document).collect::<Vec<_>>(),
-            "queueing_threads": engine.queueing_threads(),
+    let storage = &engine.pipeline.storage;
+    RunStats {
+        version: schema::STATS_VERSION,
+        wall_seconds,
+        cancelled: false,
+        counters: totals,
+        processors: schema::Processors {
+            cpu_threads: engine.cpu_threads,
+            gpus: engine.gpus.len(),
+            gpu: engine.gpus.iter().map(gpu_stats).collect(),
+            queueing_threads: engine.queueing_threads(),
         },
-        "kernels": kernels,
-        "scheduler": scheduler,
-        "cache": {
-            "ram_budget_bytes": cache.budget_bytes,
-            "hits": cache.hits,
-            "misses": cache.misses,
-            "storage_bytes_read": cache.bytes_read,
-            "evictions": cache.evictions,
-            "peak_resident_bytes": cache.peak_resident_bytes,
-            "load_seconds": cache.load_seconds,
-            "prefetches": cache.prefetches,
-            "prefetch_evictions": cache.prefetch_evictions,
+        kernels,
+        scheduler,
+        cache: schema::CacheStats {
+            ram_budget_bytes: cache.budget_bytes,
+            hits: cache.hits,
+            misses: cache.misses,
+            storage_bytes_read: cache.bytes_read,
+            evictions: cache.evictions,
+            peak_resident_bytes: cache.peak_resident_bytes,
+            load_seconds: cache.load_seconds,
+            prefetches: cache.prefetches,
+            prefetch_evictions: cache.prefetch_evictions,
         },
-        "storage": {
+        storage: schema::StorageStats {
             // The policy reads used: `auto` resolved.
-            "page_cache": format!("{:?}", engine.data.options().page_cache).to_lowercase(),
-            "mbps": engine.pipeline.storage.mbps,
-            "prefetch": engine.pipeline.storage.prefetch,
-            "io_threads": engine.pipeline.storage.io_threads,
-            "prefetch_evicts_idle": engine.pipeline.storage.prefetch_evicts_idle,
-            "prefetch_when_dry": engine.pipeline.storage.prefetch_when_dry,
-            "read_ahead_when_idle": engine.pipeline.storage.read_ahead_when_idle,
-            "read_segments": engine.pipeline.storage.read_segments,
-            "read_order": engine.pipeline.storage.read_order,
+            page_cache: format!("{:?}", engine.data.options().page_cache).to_lowercase(),
+            mbps: storage.mbps,
+            prefetch: storage.prefetch,
+            io_threads: storage.io_threads,
+            prefetch_evicts_idle: storage.prefetch_evicts_idle,
+            prefetch_when_dry: storage.prefetch_when_dry,
+            read_ahead_when_idle: storage.read_ahead_when_idle,
+            read_segments: storage.read_segments,
+            read_order: serde_json::to_value(storage.read_order).unwrap_or(Value::Null),
         },
-        "static_data": {
-            "chunks": engine.data.chunks.len(),
-            "bytes": data_bytes,
-            "storage_bytes_read_per_data_byte":
-                if data_bytes == 0 { 0.0 } else { cache.bytes_read as f64 / data_bytes as f64 },
+        static_data: schema::StaticDataStats {
+            chunks: engine.data.chunks.len(),
+            bytes: data_bytes,
+            storage_bytes_read_per_data_byte: if data_bytes == 0 {
+                0.0
+            } else {
+                cache.bytes_read as f64 / data_bytes as f64
+            },
         },
-        "memory": {
-            "bytes": engine.pipeline.memory.map(|m| m.bytes),
-            "limited": engine.pipeline.memory.map(|m| m.limited),
-            "auto_budgets": engine.pipeline.auto_budgets,
+        memory: schema::MemoryStats {
+            bytes: engine.pipeline.memory.map(|m| m.bytes),
+            limited: engine.pipeline.memory.map(|m| m.limited),
+            auto_budgets: engine
+                .pipeline
+                .auto_budgets
+                .iter()
+                .map(|s| s.to_string())
+                .collect(),
         },
-        "pool": {
-            "capacity_bytes": pool.capacity_bytes,
-            "peak_in_use_bytes": pool.peak_in_use_bytes,
-            "allocations": pool.allocations,
-            "reuses": pool.reuses,
-            "over_capacity_requests": pool.over_capacity_requests,
+        pool: schema::PoolStats {
+            capacity_bytes: pool.capacity_bytes,
+            peak_in_use_bytes: pool.peak_in_use_bytes,
+            allocations: pool.allocations,
+            reuses: pool.reuses,
+            over_capacity_requests: pool.over_capacity_requests,
         },
-    })
+        spill: schema::SpillStats::default(),
+        render: None,
+    }
 }
 
 /// One GPU processor's counters.
-fn gpu_document(g: &crate::gpu::Gpu) -> Value {
+fn gpu_stats(g: &crate::gpu::Gpu) -> schema::GpuStats {
     let c = &g.counters;
     let secs = |n: &std::sync::atomic::AtomicU64| n.load(Relaxed) as f64 * 1e-9;
     let vram = g.vram.lock();
-    json!({
-        "index": g.index,
-        "adapter": g.name,
-        "tasks": c.tasks.load(Relaxed),
-        "items": c.items.load(Relaxed),
-        "execute_seconds": secs(&c.execute_nanos),
-        "upload_bytes": c.upload_bytes.load(Relaxed),
-        "upload_seconds": secs(&c.upload_nanos),
-        "chunk_uploads": c.chunk_uploads.load(Relaxed),
-        "chunk_upload_bytes": c.chunk_upload_bytes.load(Relaxed),
-        "readback_bytes": c.readback_bytes.load(Relaxed),
-        "readback_seconds": secs(&c.readback_nanos),
-        "vram_cache_peak_bytes": vram.peak_bytes,
-        "vram_cache_evictions": vram.evictions,
-        "requeued_tasks": c.requeued_tasks.load(Relaxed),
-        "failed": g.is_lost(),
-    })
+    schema::GpuStats {
+        index: g.index,
+        adapter: g.name.clone(),
+        tasks: c.tasks.load(Relaxed),
+        items: c.items.load(Relaxed),
+        execute_seconds: secs(&c.execute_nanos),
+        upload_bytes: c.upload_bytes.load(Relaxed),
+        upload_seconds: secs(&c.upload_nanos),
+        chunk_uploads: c.chunk_uploads.load(Relaxed),
+        chunk_upload_bytes: c.chunk_upload_bytes.load(Relaxed),
+        readback_bytes: c.readback_bytes.load(Relaxed),
+        readback_seconds: secs(&c.readback_nanos),
+        vram_cache_peak_bytes: vram.peak_bytes,
+        vram_cache_evictions: vram.evictions,
+        requeued_tasks: c.requeued_tasks.load(Relaxed),
+        failed: g.is_lost(),
+    }
 }
 
 /// One span on a processor's or an I/O thread's track.
@@ -490,27 +485,20 @@ mod tests {
             c.task(0, ProcessorKind::Cpu, items, 0, ms, 0);
         }
         let rows = batches(&c.kernels[0].per_kind[0].batches);
-        let rows = rows.as_array().unwrap();
-        let summary: Vec<(Value, u64, u64)> = rows
+        let summary: Vec<(Option<u64>, u64, u64)> = rows
             .iter()
-            .map(|r| {
-                (
-                    r["max_items"].clone(),
-                    r["tasks"].as_u64().unwrap(),
-                    r["items"].as_u64().unwrap(),
-                )
-            })
+            .map(|r| (r.max_items, r.tasks, r.items))
             .collect();
         assert_eq!(
             summary,
             vec![
-                (1.into(), 1, 1),
-                (64.into(), 2, 104),
-                (128.into(), 1, 65),
-                (Value::Null, 1, 1 << 30),
+                (Some(1), 1, 1),
+                (Some(64), 2, 104),
+                (Some(128), 1, 65),
+                (None, 1, 1 << 30),
             ]
         );
-        assert!((rows[1]["execute_seconds"].as_f64().unwrap() - 0.002).abs() < 1e-9);
-        assert_eq!(batches(&c.kernels[0].per_kind[1].batches), json!([]));
+        assert!((rows[1].execute_seconds - 0.002).abs() < 1e-9);
+        assert!(batches(&c.kernels[0].per_kind[1].batches).is_empty());
     }
 }

@@ -290,7 +290,7 @@ fn a_kernel_written_in_c_runs_in_a_pipeline() {
         .unwrap()
         .run(RunOptions::default())
         .unwrap();
-    let kernels = &report.stats["kernels"];
+    let kernels = &report.stats.to_json()["kernels"];
     let double = &kernels["double"];
     assert_eq!(
         double["report"],
@@ -301,10 +301,10 @@ fn a_kernel_written_in_c_runs_in_a_pipeline() {
     assert_eq!(double["ports"]["out"], count - 1, "{double}");
     assert_eq!(double["counters"]["doubled"], count - 1, "{double}");
     assert_eq!(
-        report.stats["counters"]["doubled"],
+        report.stats.to_json()["counters"]["doubled"],
         count - 1,
         "{}",
-        report.stats["counters"]
+        report.stats.to_json()["counters"]
     );
     assert_eq!(
         report.results.get("c_double").map(Vec::as_slice),

@@ -14,8 +14,8 @@ fn run(pipeline: Value, dir: &Path) -> outcore_runtime::Result<outcore_runtime::
     Engine::build(p)?.run(RunOptions { trace: true })
 }
 
-fn report(stats: &Value, kernel: &str) -> Value {
-    stats["kernels"][kernel]["report"].clone()
+fn report(stats: &outcore_runtime::RunStats, kernel: &str) -> Value {
+    stats.kernels[kernel].report.clone()
 }
 
 fn relay_chain(count: u64, relay: Value, threads: usize) -> Value {
@@ -109,11 +109,9 @@ fn the_join_is_exact_for_every_thread_count_and_cache_budget() {
                 expected,
                 "threads {threads} budget {budget}"
             );
-            let peak = s["cache"]["peak_resident_bytes"].as_u64().unwrap();
+            let peak = s.cache.peak_resident_bytes;
             assert!(peak <= budget, "peak {peak} > budget {budget}");
-            let ratio = s["static_data"]["storage_bytes_read_per_data_byte"]
-                .as_f64()
-                .unwrap();
+            let ratio = s.static_data.storage_bytes_read_per_data_byte;
             if budget >= total / 8 {
                 assert!(
                     ratio <= 2.0,
@@ -172,7 +170,7 @@ fn small_batches_are_read_in_a_sweep_and_both_read_orders_give_the_exact_join() 
         p["pools"] = json!({"transient_bytes": 1 << 20});
         let r = run(p, &dir).unwrap();
         assert_eq!(report(&r.stats, "sink"), expected, "read order {order}");
-        assert_eq!(r.stats["storage"]["read_order"], order);
+        assert_eq!(r.stats.to_json()["storage"]["read_order"], order);
         let reads = read_sequence(&r);
         seen.push((order, reads.len(), turns(&reads)));
     }
@@ -444,9 +442,13 @@ fn storage_policies_read_the_same_data_and_the_bandwidth_cap_holds() {
         p["storage"] = json!({"page_cache": page_cache, "prefetch": prefetch});
         let r = run(p, &dir).unwrap();
         assert_eq!(report(&r.stats, "sink"), expected, "{page_cache}");
-        assert_eq!(r.stats["storage"]["page_cache"], resolved, "{page_cache}");
+        assert_eq!(
+            r.stats.to_json()["storage"]["page_cache"],
+            resolved,
+            "{page_cache}"
+        );
         let page_cache = resolved;
-        let prefetches = r.stats["cache"]["prefetches"].as_u64().unwrap();
+        let prefetches = r.stats.to_json()["cache"]["prefetches"].as_u64().unwrap();
         assert_eq!(
             prefetches > 0,
             prefetch,
@@ -470,8 +472,10 @@ fn storage_policies_read_the_same_data_and_the_bandwidth_cap_holds() {
     p["storage"] = json!({"mbps": 10});
     let r = run(p, &dir).unwrap();
     assert_eq!(report(&r.stats, "sink"), expected);
-    let bytes = r.stats["cache"]["storage_bytes_read"].as_f64().unwrap();
-    let wall = r.stats["wall_seconds"].as_f64().unwrap();
+    let bytes = r.stats.to_json()["cache"]["storage_bytes_read"]
+        .as_f64()
+        .unwrap();
+    let wall = r.stats.to_json()["wall_seconds"].as_f64().unwrap();
     assert!(
         wall >= 0.95 * bytes / 10e6,
         "{bytes} bytes in {wall} s is faster than 10 MB/s"
@@ -504,7 +508,9 @@ fn executions_that_outpace_the_queueing_thread_help_it_so_the_job_buffer_stays_b
         (sink["items"].as_u64(), sink["sum"].as_u64()),
         (Some(8 * count), Some(8 * sum))
     );
-    let peak = r.stats["pool"]["peak_in_use_bytes"].as_u64().unwrap();
+    let peak = r.stats.to_json()["pool"]["peak_in_use_bytes"]
+        .as_u64()
+        .unwrap();
     assert!(
         peak < 3 << 20,
         "the job buffer grew past the pool's budget: peak {peak} bytes"
@@ -534,7 +540,7 @@ fn outputs_for_a_cheap_queue_filter_skip_the_job_buffer_and_the_rest_go_through_
     };
     let sum: u64 = (0..count).sum();
     let items = |r: &outcore_runtime::RunReport, k: &str, what: &str| {
-        r.stats["kernels"][k][what].as_u64().unwrap()
+        r.stats.to_json()["kernels"][k][what].as_u64().unwrap()
     };
     let inline = run(pipeline(50.0), &dir).unwrap();
     let buffered = run(pipeline(0.0), &dir).unwrap();
@@ -552,7 +558,7 @@ fn outputs_for_a_cheap_queue_filter_skip_the_job_buffer_and_the_rest_go_through_
     assert!(
         relay_inline > 0 && relay_inline <= count - 4096,
         "{relay_inline} of the relay's {count} items queued inline: {}",
-        inline.stats["kernels"]["relay"]
+        inline.stats.to_json()["kernels"]["relay"]
     );
     assert_eq!(items(&buffered, "relay", "queue_filter_inline_items"), 0);
     let _ = std::fs::remove_dir_all(&dir);
@@ -569,7 +575,7 @@ fn queueing_threads_default_to_one_per_execution_thread() {
         let r = run(p, &dir).unwrap();
         assert_eq!(report(&r.stats, "sink")["items"].as_u64(), Some(1000));
         assert_eq!(
-            r.stats["processors"]["queueing_threads"].as_u64(),
+            r.stats.to_json()["processors"]["queueing_threads"].as_u64(),
             Some(expected),
             "queueing_threads {set:?} with {threads} CPU threads"
         );
@@ -610,7 +616,7 @@ fn queues_spill_to_disk_past_their_threshold_and_every_item_comes_back() {
             (Some(count), Some(sum))
         );
     }
-    let s = &spilled.stats["spill"];
+    let s = &spilled.stats.to_json()["spill"];
     // The backlog went past what RAM allows: more than the threshold sat on disk at once,
     // and more than the whole pool went through the file (how much more depends on how
     // fast the source runs against the relay, so on the machine's load).
@@ -633,9 +639,11 @@ fn queues_spill_to_disk_past_their_threshold_and_every_item_comes_back() {
         calls > 0 && calls <= s["bytes_read"].as_u64().unwrap() && wait > 0.0,
         "{s}"
     );
-    assert_eq!(held.stats["spill"]["bytes_written"], 0);
-    assert_eq!(held.stats["spill"]["read_calls"], 0);
-    let peak = spilled.stats["pool"]["peak_in_use_bytes"].as_u64().unwrap();
+    assert_eq!(held.stats.to_json()["spill"]["bytes_written"], 0);
+    assert_eq!(held.stats.to_json()["spill"]["read_calls"], 0);
+    let peak = spilled.stats.to_json()["pool"]["peak_in_use_bytes"]
+        .as_u64()
+        .unwrap();
     assert!(
         peak < 2 << 20,
         "RAM stayed near the pool's budget: peak {peak}"

@@ -50,7 +50,7 @@ fn a_plugin_crate_outside_the_workspace_builds_and_runs() {
         .unwrap()
         .run(RunOptions { trace: false })
         .unwrap();
-    let sink = &report.stats["kernels"]["sink"]["report"];
+    let sink = &report.stats.to_json()["kernels"]["sink"]["report"];
     assert_eq!(sink["items"], count);
     assert_eq!(
         sink["sum"],

@@ -434,15 +434,15 @@ fn a_gpu_kernel_carries_every_item_and_a_failing_gpu_hands_its_work_to_the_cpus(
     let expected_sum: u64 = (0..20000u64).sum();
     // GPU only: every item crosses the device and comes back compacted.
     let r = run(gpu_chain("gpu", None), &dir).unwrap();
-    let sink = &r.stats["kernels"]["sink"]["report"];
+    let sink = &r.stats.to_json()["kernels"]["sink"]["report"];
     assert_eq!(
         (sink["items"].as_u64(), sink["sum"].as_u64()),
         (Some(20000), Some(expected_sum))
     );
-    let relay = &r.stats["kernels"]["relay"];
+    let relay = &r.stats.to_json()["kernels"]["relay"];
     assert_eq!(relay["gpu"]["items_in"], 20000, "{relay}");
     assert_eq!(relay["cpu"]["tasks"], 0, "{relay}");
-    let gpu = &r.stats["processors"]["gpu"][0];
+    let gpu = &r.stats.to_json()["processors"]["gpu"][0];
     assert!(
         gpu["readback_bytes"].as_u64().unwrap() >= 20000 * 8,
         "{gpu}"
@@ -457,19 +457,19 @@ fn a_gpu_kernel_carries_every_item_and_a_failing_gpu_hands_its_work_to_the_cpus(
     // Both kinds, and the device fails at its third task: its items go back to the queues,
     // the CPU threads finish, nothing is lost or counted twice.
     let r = run(gpu_chain("both", Some(2)), &dir).unwrap();
-    let sink = &r.stats["kernels"]["sink"]["report"];
+    let sink = &r.stats.to_json()["kernels"]["sink"]["report"];
     assert_eq!(
         (sink["items"].as_u64(), sink["sum"].as_u64()),
         (Some(20000), Some(expected_sum))
     );
-    let gpu = &r.stats["processors"]["gpu"][0];
+    let gpu = &r.stats.to_json()["processors"]["gpu"][0];
     assert_eq!(
         (gpu["failed"].as_bool(), gpu["requeued_tasks"].as_u64()),
         (Some(true), Some(1)),
         "{gpu}"
     );
     assert!(
-        r.stats["kernels"]["relay"]["cpu"]["tasks"]
+        r.stats.to_json()["kernels"]["relay"]["cpu"]["tasks"]
             .as_u64()
             .unwrap()
             > 0

@@ -7,7 +7,7 @@ use crate::out_of_core;
 use crate::progress::Bar;
 use crate::scene_cache;
 use outcore_runtime::memory_limit::MachineMemory;
-use outcore_runtime::{Engine, Pipeline, RunOptions};
+use outcore_runtime::{Engine, Pipeline, RunOptions, RunStats};
 use pt_common::film::Image;
 use std::path::{Path, PathBuf};
 
@@ -307,19 +307,24 @@ pub fn render(a: RenderArgs) -> Result<(), String> {
             rank.trace = None;
             rank.work_socket = Some(socket.to_owned());
             run_pipeline(&rank, &dir, &manifest, dims, spp, 0, a.max_depth)
-                .map(|(_, _, stats)| stats)
+                .map(|(_, _, stats)| stats.to_json())
         })?;
         if let Some(merged) = done {
             let image = &merged.image;
             write_outputs(image, &exr, &png)?;
             if let Some(p) = &a.stats {
+                let ranks: Vec<RunStats> = merged
+                    .stats
+                    .iter()
+                    .map(|v| RunStats::from_json(v.clone()).unwrap_or_default())
+                    .collect();
                 let stats = serde_json::json!({
                     "engine": "pipeline",
                     "mpi_ranks": merged.samples_per_rank.len(),
                     "samples_per_rank": merged.samples_per_rank,
-                    "rays": merged.stats.iter().map(rays_traced).sum::<u64>(),
-                    "wall_seconds": merged.stats.iter().filter_map(|s| s["wall_seconds"].as_f64()).fold(0.0, f64::max),
-                    "storage_bytes_read": merged.stats.iter().filter_map(|s| s["cache"]["storage_bytes_read"].as_u64()).sum::<u64>(),
+                    "rays": ranks.iter().map(rays_traced).sum::<u64>(),
+                    "wall_seconds": ranks.iter().map(|s| s.wall_seconds).fold(0.0, f64::max),
+                    "storage_bytes_read": ranks.iter().map(|s| s.cache.storage_bytes_read).sum::<u64>(),
                     "ranks": merged.stats,
                 });
                 std::fs::write(p, serde_json::to_string_pretty(&stats).unwrap() + "\n")
@@ -501,7 +506,7 @@ fn run_pipeline(
     spp: u32,
     first_sample: u32,
     max_depth: Option<u32>,
-) -> Result<(Image, String, serde_json::Value), String> {
+) -> Result<(Image, String, RunStats), String> {
     let (mut value, path): (serde_json::Value, PathBuf) = match &a.pipeline {
         Some(p) => (
             outcore_runtime::pipeline::read_pipeline_json(p).map_err(|e| e.to_string())?,
@@ -611,7 +616,7 @@ fn run_pipeline(
     });
     bar.finish();
     let mut report = report.map_err(|e| e.to_string())?;
-    report.stats["render"] = serde_json::json!({ "out_of_core": out_of_core });
+    report.stats.render = Some(serde_json::json!({ "out_of_core": out_of_core }));
     let image = report
         .results
         .get("image")
@@ -628,22 +633,22 @@ fn run_pipeline(
             .map_err(|e| format!("{}: {e}", p.display()))
     };
     if let Some(p) = &a.stats {
-        write(p, &report.stats)?;
+        write(p, &report.stats.to_json())?;
     }
     if let (Some(p), Some(t)) = (&a.trace, &report.trace) {
         write(p, t)?;
     }
     let s = &report.stats;
     let rays = rays_traced(s);
-    let wall = s["wall_seconds"].as_f64().unwrap_or(0.0);
+    let wall = s.wall_seconds;
     let mut summary = format!(
         "{wall:.2} s, {:.2} Mrays/s, storage read {:.1} MB, cache hits {} misses {}",
         rays as f64 / wall.max(1e-9) * 1e-6,
-        s["cache"]["storage_bytes_read"].as_f64().unwrap_or(0.0) / 1e6,
-        s["cache"]["hits"],
-        s["cache"]["misses"]
+        s.cache.storage_bytes_read as f64 / 1e6,
+        s.cache.hits,
+        s.cache.misses
     );
-    let raised = &s["render"]["out_of_core"];
+    let raised = &out_of_core;
     if raised["raised"] == true {
         // Said where every render says what it did, since the spill file takes disk space.
         summary += &format!(
@@ -656,8 +661,8 @@ fn run_pipeline(
 
 /// Path and shadow rays traced (each once, however many chunks it crossed): the counter
 /// "rays" that the tracing kernels declare, summed over every kernel that declares it.
-pub fn rays_traced(stats: &serde_json::Value) -> u64 {
-    stats["counters"]["rays"].as_u64().unwrap_or(0)
+pub fn rays_traced(stats: &RunStats) -> u64 {
+    stats.counter("rays")
 }
 
 /// The name of the pipeline's control kernel (the one pt_control plugin), which takes the

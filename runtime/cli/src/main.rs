@@ -159,21 +159,22 @@ fn run(cli: Cli) -> Result<(), String> {
                     trace: trace.is_some(),
                 })
                 .map_err(|e| e.to_string())?;
-            for (name, entry) in report.stats["kernels"].as_object().into_iter().flatten() {
-                if !entry["report"].is_null() {
-                    println!("{name}: {}", entry["report"]);
+            let s = &report.stats;
+            for (name, entry) in &s.kernels {
+                if !entry.report.is_null() {
+                    println!("{name}: {}", entry.report);
                 }
             }
             eprintln!(
                 "done in {:.3} s; storage read {} bytes ({:.3} per data byte), cache hits {} misses {}",
-                report.stats["wall_seconds"].as_f64().unwrap_or(0.0),
-                report.stats["cache"]["storage_bytes_read"],
-                report.stats["static_data"]["storage_bytes_read_per_data_byte"].as_f64().unwrap_or(0.0),
-                report.stats["cache"]["hits"],
-                report.stats["cache"]["misses"],
+                s.wall_seconds,
+                s.cache.storage_bytes_read,
+                s.static_data.storage_bytes_read_per_data_byte,
+                s.cache.hits,
+                s.cache.misses,
             );
             if let Some(path) = &stats {
-                write_json(path, &report.stats)?;
+                write_json(path, &report.stats.to_json())?;
             }
             if let (Some(path), Some(doc)) = (&trace, &report.trace) {
                 write_json(path, doc)?;
@@ -197,7 +198,8 @@ fn run(cli: Cli) -> Result<(), String> {
                 serde_json::from_str(&text)
                     .map_err(|e| format!("{}: not valid JSON: {e}", p.display()))
             };
-            let stats = read(&stats)?;
+            let stats = outcore_runtime::RunStats::from_json(read(&stats)?)
+                .map_err(|e| format!("{}: {e}", stats.display()))?;
             let trace = trace.as_deref().map(read).transpose()?;
             let bench = bench.as_deref().map(read).transpose()?;
             let inputs = outcore_report::Inputs {

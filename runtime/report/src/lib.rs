@@ -12,6 +12,7 @@
 //! Every figure is a `<figure id="figN...">` holding one `<svg>`; a figure whose input was
 //! not given says which file would provide it.
 
+use outcore_stats::RunStats;
 use plotters::prelude::*;
 use serde_json::Value;
 use std::collections::BTreeMap;
@@ -30,8 +31,8 @@ const SIZE: (u32, u32) = (760, 340);
 
 /// What the page is made from.
 pub struct Inputs<'a> {
-    /// The statistics document of a run.
-    pub stats: &'a Value,
+    /// The statistics of a run.
+    pub stats: &'a RunStats,
     /// Its Chrome trace, if recorded.
     pub trace: Option<&'a Value>,
     /// Results of `tests/bench/scaling.py`, if any.
@@ -120,39 +121,37 @@ fn escape(s: &str) -> String {
         .replace('"', "&quot;")
 }
 
-fn page(stats: &Value, figures: &str) -> String {
-    let n = |v: &Value| v.as_f64().unwrap_or(0.0);
-    let c = &stats["cache"];
-    let hits = n(&c["hits"]);
-    let misses = n(&c["misses"]);
+fn page(stats: &RunStats, figures: &str) -> String {
+    let c = &stats.cache;
+    let (hits, misses) = (c.hits as f64, c.misses as f64);
     let rows = [
-        ("wall time", format!("{:.2} s", n(&stats["wall_seconds"]))),
+        ("wall time", format!("{:.2} s", stats.wall_seconds)),
         (
             "processors",
             format!(
                 "{} CPU threads, {} GPUs",
-                stats["processors"]["cpu_threads"], stats["processors"]["gpus"]
+                stats.processors.cpu_threads, stats.processors.gpus
             ),
         ),
         (
             "RAM cache",
             format!(
                 "{:.0} MB budget, {:.0} MB peak, {} hits, {} misses ({:.1} % hits), {} evictions",
-                n(&c["ram_budget_bytes"]) / 1e6,
-                n(&c["peak_resident_bytes"]) / 1e6,
-                hits,
-                misses,
+                c.ram_budget_bytes as f64 / 1e6,
+                c.peak_resident_bytes as f64 / 1e6,
+                c.hits,
+                c.misses,
                 100.0 * hits / (hits + misses).max(1.0),
-                c["evictions"]
+                c.evictions
             ),
         ),
         (
             "storage",
             format!(
                 "{:.1} MB read ({:.2} x the static data), {:.2} s reading",
-                n(&c["storage_bytes_read"]) / 1e6,
-                n(&stats["static_data"]["storage_bytes_read_per_data_byte"]),
-                n(&c["load_seconds"])
+                c.storage_bytes_read as f64 / 1e6,
+                stats.static_data.storage_bytes_read_per_data_byte,
+                c.load_seconds
             ),
         ),
     ];
@@ -250,7 +249,7 @@ fn err<E: std::fmt::Debug>(e: E) -> String {
     format!("drawing failed: {e:?}")
 }
 
-fn fig5(stats: &Value, spans: Option<&Spans>) -> DrawResult<String> {
+fn fig5(stats: &RunStats, spans: Option<&Spans>) -> DrawResult<String> {
     // Per (kernel, processor) seconds: per track from the trace, else per kind from stats.
     let mut cells: BTreeMap<(String, String), f64> = BTreeMap::new();
     let mut kernels: Vec<String> = Vec::new();
@@ -269,11 +268,11 @@ fn fig5(stats: &Value, spans: Option<&Spans>) -> DrawResult<String> {
                 procs.push(p);
             }
         }
-    } else if let Some(ks) = stats["kernels"].as_object() {
-        for (name, k) in ks {
+    } else {
+        for (name, k) in &stats.kernels {
             kernels.push(name.clone());
-            for kind in ["cpu", "gpu"] {
-                let t = k[kind]["execute_seconds"].as_f64().unwrap_or(0.0);
+            for (kind, on) in [("cpu", &k.cpu), ("gpu", &k.gpu)] {
+                let t = on.execute_seconds;
                 if t > 0.0 {
                     *cells.entry((name.clone(), kind.to_owned())).or_default() += t;
                     if !procs.iter().any(|p| p == kind) {
@@ -649,8 +648,10 @@ mod tests {
 
     #[test]
     fn missing_inputs_are_named_not_fatal() {
-        let stats = json!({"kernels": {"k": {"cpu": {"execute_seconds": 1.5}, "gpu": {"execute_seconds": 0.5}}},
+        let stats = json!({"version": outcore_stats::STATS_VERSION,
+                           "kernels": {"k": {"cpu": {"execute_seconds": 1.5}, "gpu": {"execute_seconds": 0.5}}},
                            "cache": {}, "processors": {}, "static_data": {}});
+        let stats = RunStats::from_json(stats).unwrap();
         let page = html(&Inputs {
             stats: &stats,
             trace: None,
