@@ -307,10 +307,22 @@ mod tests {
         };
         c.write(&d).unwrap();
         assert_eq!(Checkpoint::read(&d).unwrap(), c);
-        std::fs::write(&d, b"OCCKPT01short").unwrap();
+        // Any one flipped byte, in the header, the sample list or the sums, is refused.
+        let good = std::fs::read(&d).unwrap();
+        for at in [9, 20, 33, 40, good.len() - 1] {
+            let mut bad = good.clone();
+            bad[at] ^= 0x10;
+            std::fs::write(&d, &bad).unwrap();
+            let e = Checkpoint::read(&d).unwrap_err();
+            assert!(e.contains("checksum does not match"), "byte {at}: {e}");
+        }
+        std::fs::write(&d, b"OCCKPT02short").unwrap();
         assert!(Checkpoint::read(&d)
             .unwrap_err()
             .contains("not a checkpoint"));
+        std::fs::write(&d, b"OCCKPT01 an older checkpoint").unwrap();
+        let e = Checkpoint::read(&d).unwrap_err();
+        assert!(e.contains("format 01") && e.contains("format 02"), "{e}");
         std::fs::remove_file(&d).unwrap();
     }
 
@@ -408,8 +420,24 @@ mod tests {
     }
 }
 
-/// Magic of a checkpoint file.
-pub const CHECKPOINT_MAGIC: [u8; 8] = *b"OCCKPT01";
+/// Magic of a checkpoint file (its last two bytes are the format's version).
+pub const CHECKPOINT_MAGIC: [u8; 8] = *b"OCCKPT02";
+
+/// FNV-1a over `bytes`, eight at a time: the checksum that ends a checkpoint file, so that a
+/// flipped byte is refused rather than resumed into a wrong image.
+fn checkpoint_checksum(bytes: &[u8]) -> u64 {
+    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+    let mut words = bytes.chunks_exact(8);
+    for w in &mut words {
+        h ^= u64::from_le_bytes(w.try_into().expect("eight bytes"));
+        h = h.wrapping_mul(0x0000_0100_0000_01b3);
+    }
+    for &b in words.remainder() {
+        h ^= b as u64;
+        h = h.wrapping_mul(0x0000_0100_0000_01b3);
+    }
+    h
+}
 
 /// A render's progress at a point in time: which samples are complete and the exact sums of
 /// their contributions. Resuming from it and finishing gives the same sums, bit for bit, as
@@ -432,40 +460,61 @@ pub struct Checkpoint {
 }
 
 impl Checkpoint {
-    /// Writes the checkpoint atomically (a temporary file renamed over `path`).
+    /// Writes the checkpoint atomically (a temporary file renamed over `path`), ending in
+    /// the checksum of everything before it.
     pub fn write(&self, path: &Path) -> std::io::Result<()> {
+        let n = self.completed.len() + self.sums.len() * 8;
+        let mut bytes = Vec::with_capacity(40 + n);
+        bytes.extend_from_slice(&CHECKPOINT_MAGIC);
+        bytes.extend_from_slice(&self.key.to_le_bytes());
+        for v in [
+            self.width,
+            self.height,
+            self.first_sample,
+            self.completed.len() as u32,
+        ] {
+            bytes.extend_from_slice(&v.to_le_bytes());
+        }
+        bytes.extend(self.completed.iter().map(|&c| c as u8));
+        for v in &self.sums {
+            bytes.extend_from_slice(&v.to_le_bytes());
+        }
+        let sum = checkpoint_checksum(&bytes);
+        bytes.extend_from_slice(&sum.to_le_bytes());
         let tmp = path.with_extension("partial");
         {
-            let mut f = std::io::BufWriter::new(std::fs::File::create(&tmp)?);
-            f.write_all(&CHECKPOINT_MAGIC)?;
-            f.write_all(&self.key.to_le_bytes())?;
-            for v in [
-                self.width,
-                self.height,
-                self.first_sample,
-                self.completed.len() as u32,
-            ] {
-                f.write_all(&v.to_le_bytes())?;
-            }
-            let bits: Vec<u8> = self.completed.iter().map(|&c| c as u8).collect();
-            f.write_all(&bits)?;
-            for v in &self.sums {
-                f.write_all(&v.to_le_bytes())?;
-            }
-            f.flush()?;
-            f.get_ref().sync_all()?;
+            let mut f = std::fs::File::create(&tmp)?;
+            f.write_all(&bytes)?;
+            f.sync_all()?;
         }
         std::fs::rename(tmp, path)
     }
 
-    /// Reads a checkpoint, checking its size.
+    /// Reads a checkpoint, checking its format, size and checksum.
     pub fn read(path: &Path) -> Result<Checkpoint, String> {
         let bytes = std::fs::read(path)
             .map_err(|e| format!("{}: cannot read checkpoint: {e}", path.display()))?;
         let bad = || format!("{}: not a checkpoint file, or truncated", path.display());
-        if bytes.len() < 32 || bytes[..8] != CHECKPOINT_MAGIC {
+        if bytes.len() >= 8 && bytes[..6] == CHECKPOINT_MAGIC[..6] && bytes[..8] != CHECKPOINT_MAGIC
+        {
+            return Err(format!(
+                "{}: a checkpoint of format {}, this build reads format {}; render again without --resume",
+                path.display(),
+                String::from_utf8_lossy(&bytes[6..8]),
+                String::from_utf8_lossy(&CHECKPOINT_MAGIC[6..8])
+            ));
+        }
+        if bytes.len() < 40 || bytes[..8] != CHECKPOINT_MAGIC {
             return Err(bad());
         }
+        let (body, sum) = bytes.split_at(bytes.len() - 8);
+        if checkpoint_checksum(body) != u64::from_le_bytes(sum.try_into().unwrap()) {
+            return Err(format!(
+                "{}: the checkpoint's checksum does not match its contents (the file is damaged); refusing to resume from it",
+                path.display()
+            ));
+        }
+        let bytes = body;
         let u = |o: usize| u32::from_le_bytes(bytes[o..o + 4].try_into().unwrap());
         let key = u64::from_le_bytes(bytes[8..16].try_into().unwrap());
         let (width, height, first_sample, spp) = (u(16), u(20), u(24), u(28) as usize);
