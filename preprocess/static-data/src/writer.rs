@@ -65,6 +65,12 @@ impl StaticDataWriter {
                 "already exists; pass --force to replace it",
             ));
         }
+        if out.exists() && !replaceable(out)? {
+            return Err(FileError::new(
+                out,
+                "is not a static-data directory (no manifest.json) and not empty; --force replaces only those, so remove it yourself if it is meant to go",
+            ));
+        }
         let name = out
             .file_name()
             .ok_or_else(|| FileError::new(out, "output path has no directory name"))?;
@@ -175,6 +181,20 @@ impl StaticDataWriter {
     }
 }
 
+/// Whether `--force` may replace `out`: an empty directory, or one this writer made (it
+/// holds a `manifest.json`). Anything else is the user's.
+fn replaceable(out: &Path) -> Result<bool, FileError> {
+    if !out.is_dir() {
+        return Ok(false);
+    }
+    if out.join("manifest.json").is_file() {
+        return Ok(true);
+    }
+    let mut entries =
+        std::fs::read_dir(out).map_err(|e| FileError::new(out, format!("cannot read: {e}")))?;
+    Ok(entries.next().is_none())
+}
+
 impl Drop for StaticDataWriter {
     fn drop(&mut self) {
         if !self.finished {
@@ -219,6 +239,31 @@ mod tests {
         drop(w);
         assert_eq!(std::fs::read_dir(&d).unwrap().count(), 1);
         assert!(out.join("manifest.json").exists());
+        std::fs::remove_dir_all(&d).unwrap();
+    }
+
+    #[test]
+    fn force_replaces_only_static_data_or_an_empty_directory() {
+        let d = scratch("force");
+        let theirs = d.join("theirs");
+        std::fs::create_dir(&theirs).unwrap();
+        std::fs::write(theirs.join("thesis.tex"), b"years of work").unwrap();
+        let e = StaticDataWriter::create(&theirs, true)
+            .err()
+            .expect("refused");
+        assert!(e.to_string().contains("not a static-data directory"), "{e}");
+        assert!(theirs.join("thesis.tex").is_file(), "nothing removed");
+        let file = d.join("file");
+        std::fs::write(&file, b"x").unwrap();
+        assert!(StaticDataWriter::create(&file, true).is_err());
+        let empty = d.join("empty");
+        std::fs::create_dir(&empty).unwrap();
+        let mut w = StaticDataWriter::create(&empty, true).unwrap();
+        w.add_chunk(1, b"a").unwrap();
+        w.finish(json!({})).unwrap();
+        let w = StaticDataWriter::create(&empty, true).unwrap();
+        w.finish(json!({})).unwrap();
+        assert!(empty.join("manifest.json").is_file());
         std::fs::remove_dir_all(&d).unwrap();
     }
 }
