@@ -383,6 +383,11 @@ fn default_gpu_table() -> Vec<String> {
     TABLE1_GPU.iter().map(|s| s.to_string()).collect()
 }
 
+/// The most threads a run starts for one purpose (CPU processors, queueing, I/O, segments
+/// of a read): far more than any machine has cores, few enough that the system can start
+/// them.
+pub const MAX_THREADS: usize = 1024;
+
 /// How many `extends` a pipeline file may chain: more is taken for a cycle.
 const MAX_EXTENDS: usize = 8;
 
@@ -488,6 +493,19 @@ impl Pipeline {
 
     fn validate(&self, path: &Path) -> Result<()> {
         let err = |at: &str, msg: String| Err(Error::pipeline(path, at, msg));
+        for (at, n) in [
+            ("processors.cpu_threads", self.processors.cpu_threads),
+            ("queueing_threads", self.queueing_threads),
+            ("storage.io_threads", self.storage.io_threads),
+            ("storage.read_segments", self.storage.read_segments),
+        ] {
+            if n > MAX_THREADS {
+                return err(
+                    at,
+                    format!("{n} is more than {MAX_THREADS}, the most threads a run starts for one purpose"),
+                );
+            }
+        }
         if !(self.storage.mbps >= 0.0 && self.storage.mbps.is_finite()) {
             return err(
                 "storage.mbps",

@@ -61,6 +61,10 @@ const CASES: &[(&str, &[&str])] = &[
     ),
     ("wrong-type.json", &["queueing_threads", "invalid type"]),
     (
+        "too-many-threads.json",
+        &["processors.cpu_threads", "100000 is more than 1024"],
+    ),
+    (
         "budget-not-a-number.json",
         &[
             "cache.ram_bytes",

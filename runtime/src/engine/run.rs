@@ -47,20 +47,24 @@ impl Engine {
             for q in 0..self.queueing_threads() {
                 let rx = rx.clone();
                 let shared = &shared;
-                std::thread::Builder::new()
+                let started = std::thread::Builder::new()
                     .name(format!("queueing-{q}"))
-                    .spawn_scoped(scope, move || shared.queueing_thread(rx))
-                    .expect("spawn queueing thread");
+                    .spawn_scoped(scope, move || shared.queueing_thread(rx));
+                if let Err(e) = started {
+                    shared.fail(self.thread_error("queueing_threads", &format!("queueing-{q}"), e));
+                }
             }
             drop(rx);
             if prefetch {
                 for t in 0..self.pipeline.storage.io_threads {
                     let rx = prefetch_rx.clone();
                     let shared = &shared;
-                    std::thread::Builder::new()
+                    let started = std::thread::Builder::new()
                         .name(format!("io-{t}"))
-                        .spawn_scoped(scope, move || shared.io_thread(t as u32, rx))
-                        .expect("spawn I/O thread");
+                        .spawn_scoped(scope, move || shared.io_thread(t as u32, rx));
+                    if let Err(e) = started {
+                        shared.fail(self.thread_error("storage.io_threads", &format!("io-{t}"), e));
+                    }
                 }
             }
             drop(prefetch_rx);
@@ -82,15 +86,18 @@ impl Engine {
                         ProcessorKind::Gpu => format!("gpu-{}", p.index),
                     };
                     std::thread::Builder::new()
-                        .name(name)
+                        .name(name.clone())
                         .spawn_scoped(scope, move || shared.execution_thread(p, tx))
-                        .expect("spawn execution thread")
+                        .map_err(|e| {
+                            shared.fail(self.thread_error("processors.cpu_threads", &name, e))
+                        })
+                        .ok()
                 })
                 .collect();
             drop(tx);
             // Once every execution thread has ended, nothing can ask for a read: the I/O
             // threads finish the reads already asked for, then stop.
-            let ended: Vec<_> = executors.into_iter().map(|h| h.join()).collect();
+            let ended: Vec<_> = executors.into_iter().flatten().map(|h| h.join()).collect();
             if let Some(tx) = &shared.prefetch {
                 for _ in 0..self.pipeline.storage.io_threads {
                     let _ = tx.send(STOP_IO);
@@ -177,5 +184,15 @@ impl Engine {
             cancelled: state.cancelled,
             results,
         })
+    }
+
+    /// A thread the run needs could not be started: an error naming the pipeline setting
+    /// that asked for it, so the run fails cleanly instead of panicking.
+    fn thread_error(&self, setting: &str, thread: &str, e: std::io::Error) -> Error {
+        Error::pipeline(
+            &self.pipeline.source_path,
+            setting,
+            format!("cannot start thread {thread}: {e}; ask for fewer threads"),
+        )
     }
 }
