@@ -154,6 +154,17 @@ impl SceneFile {
         if scene.models.is_empty() {
             return Err(PreprocessError::new(path, "empty scene: no models"));
         }
+        for (name, value) in [
+            ("render.spp", scene.render.spp),
+            ("render.max_depth", scene.render.max_depth),
+        ] {
+            if value == Some(0) {
+                return Err(PreprocessError::new(
+                    path,
+                    format!("{name} is 0; it must be at least 1"),
+                ));
+            }
+        }
         for (i, m) in scene.models.iter().enumerate() {
             m.transform
                 .matrix()

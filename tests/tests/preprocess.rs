@@ -612,6 +612,7 @@ const BAD: &[(&str, &[&str])] = &[
     ),
     ("empty.obj", &["empty.obj", "empty scene"]),
     ("empty-scene.json", &["empty-scene.json", "no models"]),
+    ("zero-spp.json", &["zero-spp.json", "render.spp is 0"]),
     ("missing-mtl.obj", &["missing-mtl.obj", "no-such.mtl"]),
 ];
 
