@@ -29,7 +29,8 @@ pub mod scene;
 mod testing;
 pub mod texture;
 pub mod toplevel;
-pub mod wide;
+/// The eight-wide BVH, a layer of [`geometry`].
+pub use geometry::wide;
 
 /// Chunk kind of a geometry chunk.
 pub const KIND_GEOMETRY: u32 = 0x5054_0001;

@@ -18,10 +18,8 @@
 //! searched the same way: images stay the same whatever the threads, the cache or the engine
 //! (the in-core engine builds it by the same rule).
 
-use crate::geometry::{
-    intersect, BvhNode, Corners, GeometryChunk, Hit, TriangleLanes, LEAF_LANES_FROM, MAX_BVH_DEPTH,
-    RAY_LANES as LANES,
-};
+use super::format::{BvhFrame, BvhNode, Corners, MAX_BVH_DEPTH};
+use super::primitives::{intersect, Hit, TriangleLanes, LANES, LEAF_LANES_FROM};
 use glam::{Vec3, Vec3A};
 use std::mem::MaybeUninit;
 
@@ -157,38 +155,36 @@ const STACK: usize = (WIDTH - 1) * MAX_BVH_DEPTH + WIDTH;
 impl WideBvh {
     /// The wide tree of `chunk`'s BVH, or `None` when its root is a leaf (or a leaf's first
     /// triangle is past [`LEAF_FIRST_LIMIT`]).
-    pub fn of(chunk: &GeometryChunk<'_>) -> Option<WideBvh> {
-        let root = chunk.nodes.first()?;
+    pub fn build(binary: &[BvhNode], frame: BvhFrame, corners: Vec<Corners>) -> Option<WideBvh> {
+        let root = binary.first()?;
         if root.prim_count() > 0 {
             return None;
         }
-        let frame = chunk.frame();
-        let corners: Vec<Corners> = chunk.tris.iter().map(|t| chunk.corners(t)).collect();
         let (mut groups, mut group_first) = (Vec::new(), Vec::new());
-        let mut nodes = Vec::with_capacity(chunk.nodes.len() / 3 + 1);
+        let mut nodes = Vec::with_capacity(binary.len() / 3 + 1);
         // (binary inner node, wide slot to fill), parents before children.
         let mut todo = vec![(0u32, 0usize)];
         nodes.push(node_placeholder());
         while let Some((inner, slot)) = todo.pop() {
             // The node's children, then the largest inner one among them replaced by its
             // own two until there are eight or only leaves.
-            let first = chunk.nodes[inner as usize].first();
+            let first = binary[inner as usize].first();
             let mut kids = vec![first, first + 1];
             while kids.len() < WIDTH {
                 let area = |i: u32| {
-                    let (lo, hi) = frame.dequantize(&chunk.nodes[i as usize]);
+                    let (lo, hi) = frame.dequantize(&binary[i as usize]);
                     let d = hi - lo;
                     d.x * d.y + d.y * d.z + d.z * d.x
                 };
                 let Some((at, _)) = kids
                     .iter()
                     .enumerate()
-                    .filter(|(_, &k)| chunk.nodes[k as usize].prim_count() == 0)
+                    .filter(|(_, &k)| binary[k as usize].prim_count() == 0)
                     .max_by(|a, b| area(*a.1).total_cmp(&area(*b.1)))
                 else {
                     break;
                 };
-                let open = chunk.nodes[kids[at] as usize].first();
+                let open = binary[kids[at] as usize].first();
                 kids.splice(at..=at, [open, open + 1]);
             }
             let mut node = Node {
@@ -198,7 +194,7 @@ impl WideBvh {
                 count: kids.len() as u32,
             };
             for (lane, &k) in kids.iter().enumerate() {
-                let n: &BvhNode = &chunk.nodes[k as usize];
+                let n: &BvhNode = &binary[k as usize];
                 let (lo, hi) = frame.dequantize(n);
                 for a in 0..3 {
                     node.lo[a][lane] = lo[a];
@@ -211,7 +207,7 @@ impl WideBvh {
                         for group in (first..first + count).step_by(LANES) {
                             let end = (group + LANES as u32).min(first + count);
                             let c = corners.get(group as usize..end as usize)?;
-                            groups.push(GeometryChunk::corner_lanes(c));
+                            groups.push(TriangleLanes::corner_lanes(c));
                             group_first.push(group);
                         }
                         start
@@ -274,7 +270,7 @@ impl WideBvh {
                             .iter()
                             .zip(&self.group_first[groups])
                         {
-                            GeometryChunk::lanes_closest_hit(
+                            TriangleLanes::lanes_closest_hit(
                                 g, tri, org, dir, &mut best, &mut limit,
                             );
                         }
@@ -343,7 +339,7 @@ impl WideBvh {
                     let groups = first as usize..(first + count.div_ceil(LANES as u32)) as usize;
                     self.groups[groups]
                         .iter()
-                        .any(|g| GeometryChunk::lanes_any_hit(g, org, dir, t_max))
+                        .any(|g| TriangleLanes::lanes_any_hit(g, org, dir, t_max))
                 } else {
                     (first..first + count).any(|i| {
                         intersect(&self.corners[i as usize], org, dir)
