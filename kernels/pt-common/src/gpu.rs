@@ -5,34 +5,37 @@
 /// Word access to items and glam's vector helpers, shared by every body.
 const IO: &str = include_str!("wgsl/io.wgsl");
 /// Traversal of a geometry chunk (the twin of [`crate::geometry`]).
-const GEOMETRY: &str = include_str!("wgsl/geometry.wgsl");
+const GEOMETRY: &str = include_str!("geometry/geometry.wgsl");
 
 /// The ray-trace kernel's GPU body (ports: hits, continue, escaped).
 pub fn ray_trace_wgsl() -> String {
-    format!("{IO}\n{GEOMETRY}\n{}", include_str!("wgsl/ray_trace.wgsl"))
+    format!(
+        "{IO}\n{GEOMETRY}\n{}",
+        include_str!("geometry/ray_trace.wgsl")
+    )
 }
 
 /// The shadow-trace kernel's GPU body (ports: results, continue).
 pub fn shadow_trace_wgsl() -> String {
     format!(
         "{IO}\n{GEOMETRY}\n{}",
-        include_str!("wgsl/shadow_trace.wgsl")
+        include_str!("geometry/shadow_trace.wgsl")
     )
 }
 
 /// Material, RNG and BSDF code of the shading kernels.
-const SHADING: &str = include_str!("wgsl/shading.wgsl");
+const SHADING: &str = include_str!("integrator/shading.wgsl");
 
 /// The shading kernel's GPU body (ports: results, light_requests).
 pub fn shade_wgsl() -> String {
-    format!("{IO}\n{SHADING}\n{}", include_str!("wgsl/shade.wgsl"))
+    format!("{IO}\n{SHADING}\n{}", include_str!("integrator/shade.wgsl"))
 }
 
 /// The light-sampling kernel's GPU body (ports: shadow_rays, occluded).
 pub fn light_sample_wgsl() -> String {
     format!(
         "{IO}\n{SHADING}\n{}",
-        include_str!("wgsl/light_sample.wgsl")
+        include_str!("integrator/light_sample.wgsl")
     )
 }
 
