@@ -5,10 +5,13 @@
 //! docs/pipeline.md).
 
 use crate::cache::CacheStats;
-use crate::engine::Engine;
+use crate::gpu::Gpu;
+use crate::pipeline::Pipeline;
 use crate::plugin::HostKernel;
 use crate::pool::PoolStats;
+use crate::scheduler::Category;
 use crate::scheduler::ProcessorId;
+use crate::static_data::StaticData;
 use outcore_kernel_api::{Counter, ProcessorKind};
 use outcore_stats::{self as schema, RunStats};
 use serde_json::{json, Value};
@@ -163,9 +166,29 @@ fn declared_counters(kernel: &HostKernel, c: &KernelCounters) -> Vec<(String, u6
         .collect()
 }
 
+/// What the statistics report of the run's shape: its kernels, category tables, static
+/// data, settings and processors. The engine hands this view of itself over when a run ends,
+/// so that the statistics depend on the parts they read, not on the engine.
+pub struct RunShape<'a> {
+    /// The loaded kernels, in pipeline order.
+    pub kernels: &'a [HostKernel],
+    /// The category tables, CPU and GPU.
+    pub tables: &'a [Vec<Category>; 2],
+    /// The static data.
+    pub data: &'a StaticData,
+    /// The pipeline as resolved.
+    pub pipeline: &'a Pipeline,
+    /// CPU execution threads.
+    pub cpu_threads: usize,
+    /// GPU processors.
+    pub gpus: &'a [Gpu],
+    /// Queueing threads, as resolved.
+    pub queueing_threads: usize,
+}
+
 /// The statistics of a run (its spill section and `cancelled` are the engine's to fill).
 pub fn document(
-    engine: &Engine,
+    engine: &RunShape<'_>,
     counters: &Counters,
     kernel_state: &[(bool, u64)],
     reports: &[Option<String>],
@@ -240,7 +263,7 @@ pub fn document(
             cpu_threads: engine.cpu_threads,
             gpus: engine.gpus.len(),
             gpu: engine.gpus.iter().map(gpu_stats).collect(),
-            queueing_threads: engine.queueing_threads(),
+            queueing_threads: engine.queueing_threads,
         },
         kernels,
         scheduler,
@@ -418,7 +441,11 @@ impl TraceEvent {
 
 /// The Chrome trace-event document: one track (thread) per processor, and one per I/O
 /// thread (`io_threads`, 0 when prefetch was off).
-pub fn trace_document(engine: &Engine, io_threads: usize, mut events: Vec<TraceEvent>) -> Value {
+pub fn trace_document(
+    engine: &RunShape<'_>,
+    io_threads: usize,
+    mut events: Vec<TraceEvent>,
+) -> Value {
     events.sort_by(|a, b| a.start_us.total_cmp(&b.start_us));
     let name = |track: Track, name: String| json!({"name": "thread_name", "ph": "M", "pid": 1, "tid": track.tid(), "args": {"name": name}});
     let cpu = |index| {

@@ -133,8 +133,9 @@ impl Engine {
             }
             reports.push(finished.report);
         }
+        let shape = self.shape();
         let stats = crate::stats::document(
-            self,
+            &shape,
             &shared.counters,
             &state
                 .kernels
@@ -176,7 +177,7 @@ impl Engine {
         };
         let trace = shared
             .trace
-            .map(|t| crate::stats::trace_document(self, io_threads, t.into_inner()));
+            .map(|t| crate::stats::trace_document(&shape, io_threads, t.into_inner()));
         tracing::info!(wall_seconds = wall, "run finished");
         Ok(RunReport {
             stats,
@@ -194,5 +195,18 @@ impl Engine {
             setting,
             format!("cannot start thread {thread}: {e}; ask for fewer threads"),
         )
+    }
+
+    /// This engine as the statistics see it.
+    fn shape(&self) -> crate::stats::RunShape<'_> {
+        crate::stats::RunShape {
+            kernels: &self.kernels,
+            tables: &self.tables,
+            data: &self.data,
+            pipeline: &self.pipeline,
+            cpu_threads: self.cpu_threads,
+            gpus: &self.gpus,
+            queueing_threads: self.queueing_threads(),
+        }
     }
 }
