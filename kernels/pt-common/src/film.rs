@@ -243,8 +243,11 @@ impl Image {
         for v in [self.width, self.height, self.spp] {
             bytes.extend_from_slice(&v.to_le_bytes());
         }
-        for v in &self.rgb {
-            bytes.extend_from_slice(&v.to_le_bytes());
+        if cfg!(target_endian = "little") {
+            // One copy of the whole image: the bytes are already little-endian f32s.
+            bytes.extend_from_slice(bytemuck::cast_slice(&self.rgb));
+        } else {
+            bytes.extend(self.rgb.iter().flat_map(|v| v.to_le_bytes()));
         }
         bytes
     }
@@ -293,6 +296,23 @@ impl Image {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn an_image_round_trips_through_its_bytes_and_a_short_one_is_refused() {
+        let image = Image {
+            width: 2,
+            height: 1,
+            spp: 3,
+            rgb: vec![0.5, -1.0, 1e-30, f32::MAX, 0.0, 7.25],
+        };
+        let bytes = image.to_bytes();
+        assert_eq!(bytes.len(), 20 + 6 * 4);
+        assert_eq!(&bytes[20..24], &0.5f32.to_le_bytes());
+        assert_eq!(Image::from_bytes(&bytes).unwrap(), image);
+        let e = Image::from_bytes(&bytes[..bytes.len() - 1]).unwrap_err();
+        assert!(e.contains("truncated"), "{e}");
+        assert!(Image::from_bytes(b"not an image at all!").is_err());
+    }
 
     #[test]
     fn checkpoints_round_trip() {

@@ -73,14 +73,17 @@ pub struct Material {
 
 impl Material {
     /// True when the material emits light.
+    #[inline]
     pub fn is_emissive(&self) -> bool {
         self.ke.iter().any(|&c| c > 0.0)
     }
     /// True when the material uses the Ashikhmin-Shirley model.
+    #[inline]
     pub fn is_glossy(&self) -> bool {
         self.ks.iter().any(|&c| c > 0.0)
     }
     /// True when the material reflects light at all.
+    #[inline]
     pub fn reflects(&self) -> bool {
         self.texture.is_some() || self.is_glossy() || self.kd.iter().any(|&c| c > 0.0)
     }

@@ -202,6 +202,7 @@ impl BvhFrame {
     }
 
     /// The frame a chunk's header holds.
+    #[inline]
     pub fn of(header: &GeomHeader) -> BvhFrame {
         BvhFrame {
             origin: Vec3::from(header.bvh_origin),
@@ -240,6 +241,7 @@ impl BvhFrame {
     }
 
     /// Node `n`'s box in space.
+    #[inline]
     pub fn dequantize(&self, n: &BvhNode) -> (Vec3, Vec3) {
         let at = |q: [u16; 3]| {
             Vec3::from(std::array::from_fn::<f32, 3, _>(|a| {

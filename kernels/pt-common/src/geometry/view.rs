@@ -238,11 +238,13 @@ impl<'a> GeometryChunk<'a> {
     }
 
     /// The frame the node boxes are quantized in.
+    #[inline]
     pub fn frame(&self) -> BvhFrame {
         BvhFrame::of(self.header)
     }
 
     /// The cell's bounds.
+    #[inline]
     pub fn cell(&self) -> (Vec3, Vec3) {
         (
             Vec3::from(self.header.cell_min),

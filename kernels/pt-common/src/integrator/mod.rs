@@ -53,17 +53,20 @@ pub struct Shading {
 pub const RR_DEPTH: u32 = 3;
 
 /// The hit position.
+#[inline]
 pub fn hit_point(h: &HitItem) -> Vec3 {
     Vec3::from(h.ray.org) + Vec3::from(h.ray.dir) * h.ray.t_max
 }
 
 /// A new ray origin near `p`, pushed off the surface to the side `w` leaves towards, by an
 /// amount relative to the coordinates' magnitude (to clear the float error of `p`).
+#[inline]
 pub fn offset_origin(p: Vec3, ng: Vec3, w: Vec3) -> Vec3 {
     let n = if ng.dot(w) < 0.0 { -ng } else { ng };
     p + n * (1e-4 * (1.0 + p.abs().max_element()))
 }
 
+#[inline]
 pub(super) fn power_heuristic(a: f32, b: f32) -> f32 {
     let (a2, b2) = (a * a, b * b);
     if a2 + b2 > 0.0 {
@@ -73,6 +76,7 @@ pub(super) fn power_heuristic(a: f32, b: f32) -> f32 {
     }
 }
 
+#[inline]
 pub(super) fn material<'a>(s: &'a Shading, h: &HitItem) -> Result<&'a Material, String> {
     s.materials.get(h.material as usize).ok_or_else(|| {
         format!(

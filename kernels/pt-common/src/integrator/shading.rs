@@ -7,6 +7,7 @@ use super::*;
 
 /// The BSDF and shading frame at a hit, facing the side the ray came from, plus that side's
 /// geometric normal. `None` when the material does not reflect.
+#[inline]
 pub fn bsdf_at(h: &HitItem, m: &Material) -> Option<(Bsdf, Frame, Vec3)> {
     if !m.reflects() {
         return None;
@@ -125,6 +126,7 @@ pub(super) struct LambertLanes {
 impl LambertLanes {
     /// `None` when fewer than two lanes would be wide (or a material index is bad, which is
     /// the error).
+    #[inline]
     pub(super) fn of(
         hits: &[HitItem],
         s: &Shading,
