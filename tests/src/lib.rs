@@ -50,6 +50,35 @@ fn build_workspace(profile_dir: &Path) {
     );
 }
 
+/// Runs `cargo build` with `args` (packages, features, `--manifest-path`) for the profile
+/// these tests were built with, into the target directory `target/<name>` of its own, so
+/// that what it builds never replaces what the other tests run; returns the profile's output
+/// directory there (where the binaries and plugins are).
+pub fn build_into(name: &str, args: &[&str]) -> PathBuf {
+    let profile_dir = target_dir();
+    let profile = profile_dir
+        .file_name()
+        .and_then(|n| n.to_str())
+        .expect("target/<profile>")
+        .to_owned();
+    let cargo_profile = if profile == "debug" { "dev" } else { &profile };
+    let target = profile_dir.parent().expect("target").join(name);
+    let cargo = std::env::var_os("CARGO").unwrap_or_else(|| "cargo".into());
+    let status = Command::new(cargo)
+        .args(["build", "--quiet", "--profile", cargo_profile])
+        .args(args)
+        .arg("--target-dir")
+        .arg(&target)
+        .current_dir(workspace_root())
+        .status()
+        .expect("run cargo build");
+    assert!(
+        status.success(),
+        "cargo build {args:?} into target/{name} failed"
+    );
+    target.join(profile)
+}
+
 /// Path of the `outcore` binary.
 pub fn outcore_bin() -> PathBuf {
     let p = target_dir().join(format!("outcore{}", std::env::consts::EXE_SUFFIX));

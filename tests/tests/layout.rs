@@ -3,7 +3,7 @@
 //! pipeline (the key-value join, from a build of the runtime, the command and the kv plugins
 //! alone).
 
-use outcore_tests::{scratch, target_dir, workspace_root};
+use outcore_tests::{build_into, scratch, workspace_root};
 use std::path::Path;
 use std::process::Command;
 
@@ -83,19 +83,12 @@ fn the_command_without_the_path_tracer_depends_on_none_of_it() {
 /// profile these tests were built with; then joins a small key-value data set with it.
 #[test]
 fn a_build_without_the_path_tracer_runs_the_key_value_join() {
-    let profile_dir = target_dir();
-    let profile = profile_dir
-        .file_name()
-        .unwrap()
-        .to_str()
-        .unwrap()
-        .to_owned();
-    let cargo_profile = if profile == "debug" { "dev" } else { &profile };
-    let lean_target = profile_dir.parent().unwrap().join("lean");
-    let status = cargo()
-        .args(["build", "--quiet", "--profile", cargo_profile])
-        .args(["-p", "outcore-cli", "--no-default-features"])
-        .args([
+    let bin = build_into(
+        "lean",
+        &[
+            "-p",
+            "outcore-cli",
+            "--no-default-features",
             "-p",
             "kv-common",
             "-p",
@@ -104,13 +97,8 @@ fn a_build_without_the_path_tracer_runs_the_key_value_join() {
             "kv-lookup",
             "-p",
             "kv-sink",
-        ])
-        .arg("--target-dir")
-        .arg(&lean_target)
-        .status()
-        .expect("run cargo build");
-    assert!(status.success(), "the lean build failed");
-    let bin = lean_target.join(&profile);
+        ],
+    );
     let lean_names = dependency_names(&["-p", "outcore-cli", "--no-default-features"]);
     assert!(!lean_names.iter().any(|n| n.starts_with("pt-")));
     for pt in ["libpt_control.so", "libpt_ray_trace.so"] {

@@ -2,7 +2,7 @@
 //! one process at the same total spp. Needs OpenMPI (or MPICH); in CI (CI=true) a missing MPI
 //! is a failure, elsewhere the test says it did not run.
 
-use outcore_tests::{outcore, scratch, target_dir, workspace_root};
+use outcore_tests::{build_into, outcore, scratch, target_dir};
 use std::path::PathBuf;
 use std::process::Command;
 
@@ -18,41 +18,7 @@ fn mpirun() -> Option<PathBuf> {
 
 /// Builds `outcore` with the `mpi` feature into its own target directory.
 fn mpi_outcore() -> PathBuf {
-    let profile_dir = target_dir();
-    let profile = profile_dir
-        .file_name()
-        .unwrap()
-        .to_str()
-        .unwrap()
-        .to_owned();
-    let target = profile_dir.parent().unwrap().join("mpi");
-    let cargo = std::env::var_os("CARGO").unwrap_or_else(|| "cargo".into());
-    let cargo_profile = if profile == "debug" {
-        "dev".to_owned()
-    } else {
-        profile.clone()
-    };
-    let status = Command::new(cargo)
-        .args([
-            "build",
-            "--quiet",
-            "-p",
-            "outcore-cli",
-            "--features",
-            "mpi",
-            "--profile",
-            &cargo_profile,
-            "--target-dir",
-        ])
-        .arg(&target)
-        .current_dir(workspace_root())
-        .status()
-        .unwrap();
-    assert!(
-        status.success(),
-        "building outcore with --features mpi failed"
-    );
-    target.join(profile).join("outcore")
+    build_into("mpi", &["-p", "outcore-cli", "--features", "mpi"]).join("outcore")
 }
 
 #[test]
