@@ -728,3 +728,39 @@ fn the_documented_gpu_kernel_runs_and_its_outputs_are_compacted_in_order() {
         );
     }
 }
+
+/// A successful run prints no errors: Mesa's Vulkan driver (through libwayland) complains on
+/// standard error when XDG_RUNTIME_DIR is unset, as it is in many containers, so `outcore`
+/// gives itself a private runtime directory when it has none.
+#[test]
+fn a_run_without_a_runtime_directory_prints_no_errors() {
+    if !require_adapter("a_run_without_a_runtime_directory_prints_no_errors") {
+        return;
+    }
+    let dir = scratch("gpu-no-runtime-dir");
+    let exr = dir.join("x.exr");
+    let out = std::process::Command::new(outcore_tests::outcore_bin())
+        .args([
+            "render",
+            "--spp",
+            "1",
+            "--threads",
+            "2",
+            "--out",
+            exr.to_str().unwrap(),
+        ])
+        .env_remove("XDG_RUNTIME_DIR")
+        .env("RUST_LOG", "warn")
+        .env(
+            "OUTCORE_CACHE",
+            std::env::temp_dir().join(format!("outcore-test-cache-{}", std::process::id())),
+        )
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{err}");
+    assert!(
+        !err.contains("error"),
+        "a successful run printed an error: {err}"
+    );
+}

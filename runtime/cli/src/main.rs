@@ -89,7 +89,30 @@ fn fixed_mmap_threshold() {
     }
 }
 
+/// Gives the process a runtime directory when its environment names none. Mesa's Vulkan
+/// driver loads libwayland, which prints "error: XDG_RUNTIME_DIR is invalid or not set" on
+/// standard error whenever the variable is unset (containers and batch jobs often have no
+/// login session to set it), although nothing is wrong with the run. Set here, before any
+/// thread starts, to a private directory of this user's.
+fn runtime_dir_for_gpu_drivers() {
+    if std::env::var_os("XDG_RUNTIME_DIR").is_some() {
+        return;
+    }
+    // SAFETY: getuid cannot fail.
+    let uid = unsafe { libc::getuid() };
+    let dir = std::env::temp_dir().join(format!("outcore-runtime-{uid}"));
+    let made = {
+        use std::os::unix::fs::DirBuilderExt;
+        std::fs::DirBuilder::new().mode(0o700).create(&dir).is_ok() || dir.is_dir()
+    };
+    if made {
+        // SAFETY: called first thing in main, before any other thread exists.
+        unsafe { std::env::set_var("XDG_RUNTIME_DIR", &dir) };
+    }
+}
+
 fn main() -> ExitCode {
+    runtime_dir_for_gpu_drivers();
     fixed_mmap_threshold();
     init_logging();
     let cli = Cli::parse();
