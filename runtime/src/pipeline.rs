@@ -56,6 +56,10 @@ pub struct Pipeline {
     /// Directory holding `manifest.json` and chunk files, relative to the pipeline file.
     #[serde(default)]
     pub static_data: Option<String>,
+    /// How to make the static data when it is not there yet (a command to run), said with
+    /// the error that it is missing.
+    #[serde(default)]
+    pub static_data_hint: Option<String>,
     /// Kernel instances.
     pub kernels: Vec<KernelEntry>,
     /// Wiring of output ports to kernels.

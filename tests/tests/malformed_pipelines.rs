@@ -59,6 +59,15 @@ const CASES: &[(&str, &[&str])] = &[
         "missing-static-data.json",
         &["no-such-dir", "manifest.json", "cannot read manifest"],
     ),
+    (
+        "missing-static-data-with-hint.json",
+        &[
+            "no-such-dir",
+            "manifest.json",
+            "no static data there yet",
+            "make-data --out",
+        ],
+    ),
     ("wrong-type.json", &["queueing_threads", "invalid type"]),
     (
         "too-many-threads.json",

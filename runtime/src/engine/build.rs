@@ -9,7 +9,18 @@ impl Engine {
         let file = pipeline.source_path.clone();
         let data = match pipeline.static_data_dir() {
             Some(dir) => {
-                let data = StaticData::open(&dir)?;
+                let data = StaticData::open(&dir).map_err(|e| {
+                    match (
+                        &pipeline.static_data_hint,
+                        dir.join("manifest.json").exists(),
+                    ) {
+                        (Some(hint), false) => Error::StaticData {
+                            file: dir.join("manifest.json"),
+                            message: format!("no static data there yet; {hint}"),
+                        },
+                        _ => e,
+                    }
+                })?;
                 let bytes: u64 = data.chunks.iter().map(|c| c.resident_bytes()).sum();
                 let options = crate::static_data::StorageOptions {
                     page_cache: (pipeline.storage.page_cache)
