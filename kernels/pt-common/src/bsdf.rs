@@ -5,30 +5,29 @@
 //! `f * cos / pdf` and the solid-angle pdf. Directions are in the frame where `wo.z > 0`
 //! (the caller flips the frame to the side the ray came from).
 
+use crate::lanes::{F, M, V};
 use glam::Vec3;
 use std::f32::consts::{FRAC_1_PI, PI};
 
-/// An orthonormal shading frame.
+/// Orthonormal shading frames, one per lane.
 #[derive(Clone, Copy, Debug)]
-pub struct Frame {
+pub struct Frame<const N: usize> {
     /// Tangent (x).
-    pub t: Vec3,
+    pub t: V<N>,
     /// Bitangent (y).
-    pub b: Vec3,
+    pub b: V<N>,
     /// Normal (z).
-    pub n: Vec3,
+    pub n: V<N>,
 }
 
-impl Frame {
-    /// A frame around `n` whose x axis is `tangent` made orthogonal to `n` (any
-    /// perpendicular axis when `tangent` is parallel to `n` or zero).
-    pub fn new(n: Vec3, tangent: Vec3) -> Frame {
+impl<const N: usize> Frame<N> {
+    /// Frames around `n` whose x axis is `tangent` made orthogonal to `n` (any
+    /// perpendicular axis where `tangent` is parallel to `n` or zero).
+    #[inline(always)]
+    pub fn new(n: V<N>, tangent: V<N>) -> Frame<N> {
         let t = tangent - n * n.dot(tangent);
-        let t = if t.length_squared() > 1e-12 {
-            t.normalize()
-        } else {
-            n.any_orthonormal_vector()
-        };
+        let along = t.length_squared().gt(F::splat(1e-12));
+        let t = along.select3(t.normalize(), n.any_orthonormal_vector());
         Frame {
             t,
             b: n.cross(t),
@@ -36,11 +35,17 @@ impl Frame {
         }
     }
     /// World to local.
-    pub fn to_local(&self, v: Vec3) -> Vec3 {
-        Vec3::new(v.dot(self.t), v.dot(self.b), v.dot(self.n))
+    #[inline(always)]
+    pub fn to_local(&self, v: V<N>) -> V<N> {
+        V {
+            x: v.dot(self.t),
+            y: v.dot(self.b),
+            z: v.dot(self.n),
+        }
     }
     /// Local to world.
-    pub fn to_world(&self, v: Vec3) -> Vec3 {
+    #[inline(always)]
+    pub fn to_world(&self, v: V<N>) -> V<N> {
         self.t * v.x + self.b * v.y + self.n * v.z
     }
 }
@@ -84,9 +89,56 @@ fn luminance(c: Vec3) -> f32 {
 
 /// Cosine-weighted hemisphere direction.
 pub fn cosine_hemisphere(u1: f32, u2: f32) -> Vec3 {
+    cosine_hemisphere_lanes(F([u1]), F([u2])).at(0)
+}
+
+/// [`cosine_hemisphere`] per lane.
+#[inline(always)]
+pub fn cosine_hemisphere_lanes<const N: usize>(u1: F<N>, u2: F<N>) -> V<N> {
     let r = u1.sqrt();
-    let (cos, sin) = cos_sin_turn(u2);
-    Vec3::new(r * cos, r * sin, (1.0 - u1).max(0.0).sqrt())
+    let (mut cos, mut sin) = (F::splat(0.0), F::splat(0.0));
+    for l in 0..N {
+        (cos.0[l], sin.0[l]) = cos_sin_turn(u2.0[l]);
+    }
+    V {
+        x: r * cos,
+        y: r * sin,
+        z: (1.0 - u1).max(F::splat(0.0)).sqrt(),
+    }
+}
+
+/// The Lambertian BSDF per lane, for stages that shade many hits at once; [`Bsdf::Lambert`]
+/// is its one-lane case.
+pub mod lambert {
+    use super::*;
+
+    /// Lanes where either direction is below the surface (where the BSDF is zero).
+    #[inline(always)]
+    fn below<const N: usize>(wo: V<N>, wi: V<N>) -> M<N> {
+        let zero = F::splat(0.0);
+        wo.z.le(zero) | wi.z.le(zero)
+    }
+
+    /// `f(wo, wi) * cos(theta_i)`.
+    #[inline(always)]
+    pub fn eval<const N: usize>(albedo: V<N>, wo: V<N>, wi: V<N>) -> V<N> {
+        below(wo, wi).select3(V::splat(Vec3::ZERO), albedo * (FRAC_1_PI * wi.z))
+    }
+
+    /// Solid-angle pdf of [`sample`] producing `wi`.
+    #[inline(always)]
+    pub fn pdf<const N: usize>(wo: V<N>, wi: V<N>) -> F<N> {
+        below(wo, wi).select(F::splat(0.0), wi.z * FRAC_1_PI)
+    }
+
+    /// A cosine-weighted direction, its pdf, and where it is a sample (the weight is the
+    /// albedo).
+    #[inline(always)]
+    pub fn sample<const N: usize>(wo: V<N>, u1: F<N>, u2: F<N>) -> (V<N>, F<N>, M<N>) {
+        let wi = cosine_hemisphere_lanes(u1, u2);
+        let zero = F::splat(0.0);
+        (wi, wi.z * FRAC_1_PI, !wo.z.le(zero) & !wi.z.le(zero))
+    }
 }
 
 /// The cosine and sine of `2 pi u` for `u` in `[0, 1]`, within 3e-7 (and `cos^2 + sin^2`
@@ -140,7 +192,9 @@ impl Bsdf {
             return Vec3::ZERO;
         }
         match *self {
-            Bsdf::Lambert { albedo } => albedo * (FRAC_1_PI * wi.z),
+            Bsdf::Lambert { albedo } => {
+                lambert::eval::<1>(V::splat(albedo), V::splat(wo), V::splat(wi)).at(0)
+            }
             Bsdf::AshikhminShirley { rd, rs, nu, nv } => {
                 let h = (wo + wi).normalize();
                 let kh = wi.dot(h).max(1e-7);
@@ -162,7 +216,7 @@ impl Bsdf {
             return 0.0;
         }
         match *self {
-            Bsdf::Lambert { .. } => wi.z * FRAC_1_PI,
+            Bsdf::Lambert { .. } => lambert::pdf::<1>(V::splat(wo), V::splat(wi)).0[0],
             Bsdf::AshikhminShirley { rd, rs, nu, nv } => {
                 let ps = Self::specular_probability(rd, rs);
                 let h = (wo + wi).normalize();
@@ -179,14 +233,11 @@ impl Bsdf {
         }
         let wi = match *self {
             Bsdf::Lambert { albedo } => {
-                let wi = cosine_hemisphere(u1, u2);
-                if wi.z <= 0.0 {
-                    return None;
-                }
-                return Some(Sample {
-                    wi,
+                let (wi, pdf, sampled) = lambert::sample(V::splat(wo), F([u1]), F([u2]));
+                return sampled.at(0).then(|| Sample {
+                    wi: wi.at(0),
                     weight: albedo,
-                    pdf: wi.z * FRAC_1_PI,
+                    pdf: pdf.0[0],
                 });
             }
             Bsdf::AshikhminShirley { rd, rs, nu, nv } => {

@@ -1,7 +1,7 @@
 //! The pinhole camera: looks at `target` with `up`, world right-handed, row 0 at the top,
 //! image not mirrored (looking down +z with +y up, world +x appears on the left).
 
-use crate::lanes::{F8, V8};
+use crate::lanes::{F, V};
 use crate::scene;
 use glam::Vec3;
 
@@ -49,12 +49,7 @@ impl Camera {
     /// The ray through image position `(x, y)` in pixels (continuous; `(0, 0)` is the top
     /// left corner of the image): origin and unit direction.
     pub fn ray(&self, x: f32, y: f32) -> (Vec3, Vec3) {
-        let sx = (2.0 * x / self.width as f32 - 1.0) * self.tan_half * self.aspect;
-        let sy = (1.0 - 2.0 * y / self.height as f32) * self.tan_half;
-        (
-            self.eye,
-            (self.forward + self.right * sx + self.up * sy).normalize(),
-        )
+        (self.eye, self.ray_lanes(F([x]), F([y])).at(0))
     }
 }
 
@@ -64,12 +59,13 @@ impl Camera {
         self.eye
     }
 
-    /// [`Camera::ray`] for eight image positions at once: each lane's direction, with the
-    /// same float operations in the same order (the origin is the eye for every lane).
-    pub fn ray_lanes(&self, x: F8, y: F8) -> V8 {
+    /// [`Camera::ray`]'s directions for any number of image positions at once (the origin
+    /// is the eye for every lane).
+    #[inline]
+    pub fn ray_lanes<const N: usize>(&self, x: F<N>, y: F<N>) -> V<N> {
         let sx = (2.0 * x / self.width as f32 - 1.0) * self.tan_half * self.aspect;
         let sy = (1.0 - 2.0 * y / self.height as f32) * self.tan_half;
-        (V8::splat(self.forward) + V8::splat(self.right) * sx + V8::splat(self.up) * sy).normalize()
+        (V::splat(self.forward) + V::splat(self.right) * sx + V::splat(self.up) * sy).normalize()
     }
 }
 

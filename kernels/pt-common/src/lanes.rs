@@ -1,135 +1,146 @@
-//! Eight-lane vectors for stages that handle eight items at once: [`F8`] (`f32`), [`U8`]
-//! (`u32`), [`M8`] (a per-lane condition) and [`V8`] (eight [`Vec3`]s, structure of arrays).
+//! Lane vectors for stages written once for any number of items at a time: [`F`] (`f32`),
+//! [`U`] (`u32`), [`M`] (a per-lane condition) and [`V`] ([`Vec3`]s, structure of arrays),
+//! each `N` lanes wide. The kernels run eight lanes ([`F8`], [`U8`], [`M8`], [`V8`]: one AVX2
+//! register of `f32`); the in-core baseline runs the same code one lane wide.
 //!
 //! Every operation is the scalar operation of its lane written as a loop over the lanes, so
 //! the compiler turns it into one vector instruction (AVX2 where the build has it) and each
-//! lane gets exactly the bits the scalar code gets. [`V8`]'s methods repeat glam's `Vec3`
+//! lane gets exactly the bits the scalar code gets. [`V`]'s methods repeat glam's `Vec3`
 //! formulas term by term, in glam's order, for the same reason: a stage written on these
-//! types computes what the one-item version computes, lane by lane.
+//! types computes, at any width, what the one-item version computes.
 
 use glam::Vec3;
 use std::ops::{Add, BitAnd, BitOr, Div, Mul, Neg, Not, Sub};
 
-/// Lanes in every vector here: one AVX2 register of `f32`.
+/// Lanes of the kernels' vectors: one AVX2 register of `f32`.
 pub const LANES: usize = 8;
 
-/// Eight `f32`.
+/// `N` `f32`.
 #[derive(Clone, Copy, Debug, PartialEq)]
 #[repr(C, align(32))]
-pub struct F8(pub [f32; LANES]);
+pub struct F<const N: usize>(pub [f32; N]);
 
-/// Eight `u32`.
+/// `N` `u32`.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 #[repr(C, align(32))]
-pub struct U8(pub [u32; LANES]);
+pub struct U<const N: usize>(pub [u32; N]);
 
 /// A condition per lane: all bits set where it holds.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 #[repr(C, align(32))]
-pub struct M8(pub [u32; LANES]);
+pub struct M<const N: usize>(pub [u32; N]);
 
-/// Eight vectors, one per lane.
+/// `N` vectors, one per lane.
 #[derive(Clone, Copy, Debug, PartialEq)]
-pub struct V8 {
+pub struct V<const N: usize> {
     /// The x components.
-    pub x: F8,
+    pub x: F<N>,
     /// The y components.
-    pub y: F8,
+    pub y: F<N>,
     /// The z components.
-    pub z: F8,
+    pub z: F<N>,
 }
+
+/// Eight `f32`.
+pub type F8 = F<LANES>;
+/// Eight `u32`.
+pub type U8 = U<LANES>;
+/// Eight conditions.
+pub type M8 = M<LANES>;
+/// Eight vectors.
+pub type V8 = V<LANES>;
 
 // Plain index loops: `[T; N]::map` and `array::from_fn` are not always inlined, and a call
 // per lane would undo the point of the lanes.
 #[inline(always)]
-fn map<T: Copy, U: Copy + Default>(a: [T; LANES], f: impl Fn(T) -> U) -> [U; LANES] {
-    let mut out = [U::default(); LANES];
-    for i in 0..LANES {
+fn map<T: Copy, R: Copy + Default, const N: usize>(a: [T; N], f: impl Fn(T) -> R) -> [R; N] {
+    let mut out = [R::default(); N];
+    for i in 0..N {
         out[i] = f(a[i]);
     }
     out
 }
 
 #[inline(always)]
-fn zip<T: Copy, U: Copy, R: Copy + Default>(
-    a: [T; LANES],
-    b: [U; LANES],
-    f: impl Fn(T, U) -> R,
-) -> [R; LANES] {
-    let mut out = [R::default(); LANES];
-    for i in 0..LANES {
+fn zip<T: Copy, S: Copy, R: Copy + Default, const N: usize>(
+    a: [T; N],
+    b: [S; N],
+    f: impl Fn(T, S) -> R,
+) -> [R; N] {
+    let mut out = [R::default(); N];
+    for i in 0..N {
         out[i] = f(a[i], b[i]);
     }
     out
 }
 
 #[inline(always)]
-fn lanes<T: Copy + Default>(mut f: impl FnMut(usize) -> T) -> [T; LANES] {
-    let mut out = [T::default(); LANES];
+fn lanes<T: Copy + Default, const N: usize>(mut f: impl FnMut(usize) -> T) -> [T; N] {
+    let mut out = [T::default(); N];
     for (i, o) in out.iter_mut().enumerate() {
         *o = f(i);
     }
     out
 }
 
-impl F8 {
+impl<const N: usize> F<N> {
     /// Every lane `v`.
     #[inline(always)]
-    pub fn splat(v: f32) -> F8 {
-        F8([v; LANES])
+    pub fn splat(v: f32) -> F<N> {
+        F([v; N])
     }
     /// Lane `l` is `f(l)`.
     #[inline(always)]
-    pub fn from_fn(f: impl FnMut(usize) -> f32) -> F8 {
-        F8(lanes(f))
+    pub fn from_fn(f: impl FnMut(usize) -> f32) -> F<N> {
+        F(lanes(f))
     }
     /// `f32::sqrt` per lane.
     #[inline(always)]
-    pub fn sqrt(self) -> F8 {
-        F8(map(self.0, f32::sqrt))
+    pub fn sqrt(self) -> F<N> {
+        F(map(self.0, f32::sqrt))
     }
     /// `f32::max` per lane.
     #[inline(always)]
-    pub fn max(self, b: F8) -> F8 {
-        F8(zip(self.0, b.0, f32::max))
+    pub fn max(self, b: F<N>) -> F<N> {
+        F(zip(self.0, b.0, f32::max))
     }
     /// `f32::abs` per lane.
     #[inline(always)]
-    pub fn abs(self) -> F8 {
-        F8(map(self.0, f32::abs))
+    pub fn abs(self) -> F<N> {
+        F(map(self.0, f32::abs))
     }
     /// `if a > b { a } else { b }` per lane (glam's `max_element` step).
     #[inline(always)]
-    pub fn greater_of(self, b: F8) -> F8 {
-        F8(zip(self.0, b.0, |a, b| if a > b { a } else { b }))
+    pub fn greater_of(self, b: F<N>) -> F<N> {
+        F(zip(self.0, b.0, |a, b| if a > b { a } else { b }))
     }
     /// `self < b` per lane.
     #[inline(always)]
-    pub fn lt(self, b: F8) -> M8 {
-        M8::of(zip(self.0, b.0, |a, b| a < b))
+    pub fn lt(self, b: F<N>) -> M<N> {
+        M::of(zip(self.0, b.0, |a, b| a < b))
     }
     /// `self <= b` per lane.
     #[inline(always)]
-    pub fn le(self, b: F8) -> M8 {
-        M8::of(zip(self.0, b.0, |a, b| a <= b))
+    pub fn le(self, b: F<N>) -> M<N> {
+        M::of(zip(self.0, b.0, |a, b| a <= b))
     }
     /// `self > b` per lane.
     #[inline(always)]
-    pub fn gt(self, b: F8) -> M8 {
-        M8::of(zip(self.0, b.0, |a, b| a > b))
+    pub fn gt(self, b: F<N>) -> M<N> {
+        M::of(zip(self.0, b.0, |a, b| a > b))
     }
     /// `self == b` per lane.
     #[inline(always)]
-    pub fn eq(self, b: F8) -> M8 {
-        M8::of(zip(self.0, b.0, |a, b| a == b))
+    pub fn eq(self, b: F<N>) -> M<N> {
+        M::of(zip(self.0, b.0, |a, b| a == b))
     }
 }
 
-impl M8 {
+impl<const N: usize> M<N> {
     /// The mask of `b`.
     #[inline(always)]
-    pub fn of(b: [bool; LANES]) -> M8 {
-        M8(map(b, |b| if b { u32::MAX } else { 0 }))
+    pub fn of(b: [bool; N]) -> M<N> {
+        M(map(b, |b| if b { u32::MAX } else { 0 }))
     }
     /// Whether lane `l` holds.
     #[inline(always)]
@@ -138,13 +149,13 @@ impl M8 {
     }
     /// `if self { a } else { b }` per lane.
     #[inline(always)]
-    pub fn select(self, a: F8, b: F8) -> F8 {
-        F8(lanes(|i| if self.0[i] != 0 { a.0[i] } else { b.0[i] }))
+    pub fn select(self, a: F<N>, b: F<N>) -> F<N> {
+        F(lanes(|i| if self.0[i] != 0 { a.0[i] } else { b.0[i] }))
     }
-    /// [`M8::select`] for vectors.
+    /// [`M::select`] for vectors.
     #[inline(always)]
-    pub fn select3(self, a: V8, b: V8) -> V8 {
-        V8 {
+    pub fn select3(self, a: V<N>, b: V<N>) -> V<N> {
+        V {
             x: self.select(a.x, b.x),
             y: self.select(a.y, b.y),
             z: self.select(a.z, b.z),
@@ -152,51 +163,51 @@ impl M8 {
     }
 }
 
-impl BitAnd for M8 {
-    type Output = M8;
+impl<const N: usize> BitAnd for M<N> {
+    type Output = M<N>;
     #[inline(always)]
-    fn bitand(self, b: M8) -> M8 {
-        M8(zip(self.0, b.0, |a, b| a & b))
+    fn bitand(self, b: M<N>) -> M<N> {
+        M(zip(self.0, b.0, |a, b| a & b))
     }
 }
 
-impl BitOr for M8 {
-    type Output = M8;
+impl<const N: usize> BitOr for M<N> {
+    type Output = M<N>;
     #[inline(always)]
-    fn bitor(self, b: M8) -> M8 {
-        M8(zip(self.0, b.0, |a, b| a | b))
+    fn bitor(self, b: M<N>) -> M<N> {
+        M(zip(self.0, b.0, |a, b| a | b))
     }
 }
 
-impl Not for M8 {
-    type Output = M8;
+impl<const N: usize> Not for M<N> {
+    type Output = M<N>;
     #[inline(always)]
-    fn not(self) -> M8 {
-        M8(map(self.0, |a| !a))
+    fn not(self) -> M<N> {
+        M(map(self.0, |a| !a))
     }
 }
 
 macro_rules! f8_binary {
     ($trait:ident, $method:ident, $op:tt) => {
-        impl $trait for F8 {
-            type Output = F8;
+        impl<const N: usize> $trait for F<N> {
+            type Output = F<N>;
             #[inline(always)]
-            fn $method(self, b: F8) -> F8 {
-                F8(zip(self.0, b.0, |a, b| a $op b))
+            fn $method(self, b: F<N>) -> F<N> {
+                F(zip(self.0, b.0, |a, b| a $op b))
             }
         }
-        impl $trait<f32> for F8 {
-            type Output = F8;
+        impl<const N: usize> $trait<f32> for F<N> {
+            type Output = F<N>;
             #[inline(always)]
-            fn $method(self, b: f32) -> F8 {
-                F8(map(self.0, |a| a $op b))
+            fn $method(self, b: f32) -> F<N> {
+                F(map(self.0, |a| a $op b))
             }
         }
-        impl $trait<F8> for f32 {
-            type Output = F8;
+        impl<const N: usize> $trait<F<N>> for f32 {
+            type Output = F<N>;
             #[inline(always)]
-            fn $method(self, b: F8) -> F8 {
-                F8(map(b.0, |b| self $op b))
+            fn $method(self, b: F<N>) -> F<N> {
+                F(map(b.0, |b| self $op b))
             }
         }
     };
@@ -206,70 +217,75 @@ f8_binary!(Sub, sub, -);
 f8_binary!(Mul, mul, *);
 f8_binary!(Div, div, /);
 
-impl Neg for F8 {
-    type Output = F8;
+impl<const N: usize> Neg for F<N> {
+    type Output = F<N>;
     #[inline(always)]
-    fn neg(self) -> F8 {
-        F8(map(self.0, |a| -a))
+    fn neg(self) -> F<N> {
+        F(map(self.0, |a| -a))
     }
 }
 
-impl U8 {
+impl<const N: usize> U<N> {
     /// Every lane `v`.
     #[inline(always)]
-    pub fn splat(v: u32) -> U8 {
-        U8([v; LANES])
+    pub fn splat(v: u32) -> U<N> {
+        U([v; N])
     }
     /// Lane `l` is `f(l)`.
     #[inline(always)]
-    pub fn from_fn(f: impl FnMut(usize) -> u32) -> U8 {
-        U8(lanes(f))
+    pub fn from_fn(f: impl FnMut(usize) -> u32) -> U<N> {
+        U(lanes(f))
     }
     /// `u32::wrapping_mul` per lane.
     #[inline(always)]
-    pub fn wrapping_mul(self, b: U8) -> U8 {
-        U8(zip(self.0, b.0, u32::wrapping_mul))
+    pub fn wrapping_mul(self, b: U<N>) -> U<N> {
+        U(zip(self.0, b.0, u32::wrapping_mul))
     }
     /// `u32::wrapping_add` per lane.
     #[inline(always)]
-    pub fn wrapping_add(self, b: U8) -> U8 {
-        U8(zip(self.0, b.0, u32::wrapping_add))
+    pub fn wrapping_add(self, b: U<N>) -> U<N> {
+        U(zip(self.0, b.0, u32::wrapping_add))
     }
     /// `a ^ b` per lane.
     #[inline(always)]
-    pub fn xor(self, b: U8) -> U8 {
-        U8(zip(self.0, b.0, |a, b| a ^ b))
+    pub fn xor(self, b: U<N>) -> U<N> {
+        U(zip(self.0, b.0, |a, b| a ^ b))
     }
     /// `a >> b` per lane (`b` below 32).
     #[inline(always)]
-    pub fn shift_right(self, b: U8) -> U8 {
-        U8(zip(self.0, b.0, |a, b| a >> (b & 31)))
+    pub fn shift_right(self, b: U<N>) -> U<N> {
+        U(zip(self.0, b.0, |a, b| a >> (b & 31)))
+    }
+    /// `self < b` per lane.
+    #[inline(always)]
+    pub fn lt(self, b: U<N>) -> M<N> {
+        M::of(zip(self.0, b.0, |a, b| a < b))
     }
     /// `a as f32` per lane.
     #[inline(always)]
-    pub fn to_f32(self) -> F8 {
-        F8(map(self.0, |a| a as f32))
+    pub fn to_f32(self) -> F<N> {
+        F(map(self.0, |a| a as f32))
     }
 }
 
-impl V8 {
+impl<const N: usize> V<N> {
     /// Lane `l` is `f(l)`.
     #[inline(always)]
-    pub fn from_fn(f: impl FnMut(usize) -> Vec3) -> V8 {
-        let v: [Vec3; LANES] = lanes(f);
-        V8 {
-            x: F8(map(v, |v| v.x)),
-            y: F8(map(v, |v| v.y)),
-            z: F8(map(v, |v| v.z)),
+    pub fn from_fn(f: impl FnMut(usize) -> Vec3) -> V<N> {
+        let v: [Vec3; N] = lanes(f);
+        V {
+            x: F(map(v, |v| v.x)),
+            y: F(map(v, |v| v.y)),
+            z: F(map(v, |v| v.z)),
         }
     }
     /// Every lane `v`.
     #[inline(always)]
-    pub fn splat(v: Vec3) -> V8 {
-        V8 {
-            x: F8::splat(v.x),
-            y: F8::splat(v.y),
-            z: F8::splat(v.z),
+    pub fn splat(v: Vec3) -> V<N> {
+        V {
+            x: F::splat(v.x),
+            y: F::splat(v.y),
+            z: F::splat(v.z),
         }
     }
     /// Lane `l`.
@@ -279,13 +295,13 @@ impl V8 {
     }
     /// `Vec3::dot` per lane.
     #[inline(always)]
-    pub fn dot(self, b: V8) -> F8 {
+    pub fn dot(self, b: V<N>) -> F<N> {
         (self.x * b.x) + (self.y * b.y) + (self.z * b.z)
     }
     /// `Vec3::cross` per lane.
     #[inline(always)]
-    pub fn cross(self, b: V8) -> V8 {
-        V8 {
+    pub fn cross(self, b: V<N>) -> V<N> {
+        V {
             x: self.y * b.z - b.y * self.z,
             y: self.z * b.x - b.z * self.x,
             z: self.x * b.y - b.x * self.y,
@@ -293,35 +309,35 @@ impl V8 {
     }
     /// `Vec3::length_squared` per lane.
     #[inline(always)]
-    pub fn length_squared(self) -> F8 {
+    pub fn length_squared(self) -> F<N> {
         self.dot(self)
     }
     /// `Vec3::length` per lane.
     #[inline(always)]
-    pub fn length(self) -> F8 {
+    pub fn length(self) -> F<N> {
         self.dot(self).sqrt()
     }
     /// `Vec3::normalize` per lane.
     #[inline(always)]
-    pub fn normalize(self) -> V8 {
+    pub fn normalize(self) -> V<N> {
         self * (1.0 / self.length())
     }
     /// `Vec3::normalize_or_zero` per lane.
     #[inline(always)]
-    pub fn normalize_or_zero(self) -> V8 {
+    pub fn normalize_or_zero(self) -> V<N> {
         let rcp = 1.0 / self.length();
         // glam's `is_finite() && > 0.0`, written so that the compiler keeps it in lanes: it
         // turns the plain tests into a scalar class check per lane. `r - r` is 0 just when
         // `r` is finite (NaN for infinities and NaN).
-        let zero = F8::splat(0.0);
+        let zero = F::splat(0.0);
         #[allow(clippy::eq_op)] // the point: NaN for infinities
         let ok = (rcp - rcp).eq(zero) & rcp.gt(zero);
-        ok.select3(self * rcp, V8::splat(Vec3::ZERO))
+        ok.select3(self * rcp, V::splat(Vec3::ZERO))
     }
     /// `Vec3::abs` per lane.
     #[inline(always)]
-    pub fn abs(self) -> V8 {
-        V8 {
+    pub fn abs(self) -> V<N> {
+        V {
             x: self.x.abs(),
             y: self.y.abs(),
             z: self.z.abs(),
@@ -329,22 +345,34 @@ impl V8 {
     }
     /// `Vec3::max_element` per lane.
     #[inline(always)]
-    pub fn max_element(self) -> F8 {
+    pub fn max_element(self) -> F<N> {
         self.x.greater_of(self.y).greater_of(self.z)
+    }
+    /// `Vec3::any_orthonormal_vector` per lane (Duff et al., with `f32::signum`).
+    #[inline(always)]
+    pub fn any_orthonormal_vector(self) -> V<N> {
+        let sign = F(map(self.z.0, f32::signum));
+        let a = -1.0 / (sign + self.z);
+        let b = self.x * self.y * a;
+        V {
+            x: b,
+            y: sign + self.y * self.y * a,
+            z: -self.y,
+        }
     }
     /// `self == Vec3::ZERO` per lane.
     #[inline(always)]
-    pub fn is_zero(self) -> M8 {
-        let zero = F8::splat(0.0);
+    pub fn is_zero(self) -> M<N> {
+        let zero = F::splat(0.0);
         self.x.eq(zero) & self.y.eq(zero) & self.z.eq(zero)
     }
 }
 
-impl Add for V8 {
-    type Output = V8;
+impl<const N: usize> Add for V<N> {
+    type Output = V<N>;
     #[inline(always)]
-    fn add(self, b: V8) -> V8 {
-        V8 {
+    fn add(self, b: V<N>) -> V<N> {
+        V {
             x: self.x + b.x,
             y: self.y + b.y,
             z: self.z + b.z,
@@ -352,11 +380,11 @@ impl Add for V8 {
     }
 }
 
-impl Sub for V8 {
-    type Output = V8;
+impl<const N: usize> Sub for V<N> {
+    type Output = V<N>;
     #[inline(always)]
-    fn sub(self, b: V8) -> V8 {
-        V8 {
+    fn sub(self, b: V<N>) -> V<N> {
+        V {
             x: self.x - b.x,
             y: self.y - b.y,
             z: self.z - b.z,
@@ -364,11 +392,11 @@ impl Sub for V8 {
     }
 }
 
-impl Mul for V8 {
-    type Output = V8;
+impl<const N: usize> Mul for V<N> {
+    type Output = V<N>;
     #[inline(always)]
-    fn mul(self, b: V8) -> V8 {
-        V8 {
+    fn mul(self, b: V<N>) -> V<N> {
+        V {
             x: self.x * b.x,
             y: self.y * b.y,
             z: self.z * b.z,
@@ -376,11 +404,11 @@ impl Mul for V8 {
     }
 }
 
-impl Mul<F8> for V8 {
-    type Output = V8;
+impl<const N: usize> Mul<F<N>> for V<N> {
+    type Output = V<N>;
     #[inline(always)]
-    fn mul(self, b: F8) -> V8 {
-        V8 {
+    fn mul(self, b: F<N>) -> V<N> {
+        V {
             x: self.x * b,
             y: self.y * b,
             z: self.z * b,
@@ -388,11 +416,11 @@ impl Mul<F8> for V8 {
     }
 }
 
-impl Div<F8> for V8 {
-    type Output = V8;
+impl<const N: usize> Div<F<N>> for V<N> {
+    type Output = V<N>;
     #[inline(always)]
-    fn div(self, b: F8) -> V8 {
-        V8 {
+    fn div(self, b: F<N>) -> V<N> {
+        V {
             x: self.x / b,
             y: self.y / b,
             z: self.z / b,
@@ -400,11 +428,11 @@ impl Div<F8> for V8 {
     }
 }
 
-impl Neg for V8 {
-    type Output = V8;
+impl<const N: usize> Neg for V<N> {
+    type Output = V<N>;
     #[inline(always)]
-    fn neg(self) -> V8 {
-        V8 {
+    fn neg(self) -> V<N> {
+        V {
             x: -self.x,
             y: -self.y,
             z: -self.z,
@@ -449,6 +477,15 @@ mod tests {
                     assert!(same(norm.at(l)[k], a[l].normalize()[k]));
                     assert!(same(nz.at(l)[k], a[l].normalize_or_zero()[k]));
                     assert!(same((va / dot).at(l)[k], (a[l] / dot.0[l])[k]));
+                }
+                let unit = a[l].normalize_or_zero();
+                if unit != Vec3::ZERO {
+                    let lanes = V8::from_fn(|_| unit).any_orthonormal_vector().at(l);
+                    let one = V::<1>::splat(unit).any_orthonormal_vector().at(0);
+                    for k in 0..3 {
+                        assert!(same(lanes[k], unit.any_orthonormal_vector()[k]));
+                        assert!(same(one[k], unit.any_orthonormal_vector()[k]));
+                    }
                 }
                 assert!(same(max.0[l], a[l].abs().max_element()));
                 assert!(same(va.x.max(vb.x).0[l], a[l].x.max(b[l].x)));

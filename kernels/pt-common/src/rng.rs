@@ -5,7 +5,7 @@
 //! thread counts, cache sizes and scheduling orders. Only 32-bit integer operations are used,
 //! so a WGSL kernel can compute the same numbers.
 
-use crate::lanes::{F8, U8};
+use crate::lanes::{F, U};
 
 /// What a random number is for (one stream per purpose and bounce).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -34,40 +34,44 @@ pub enum Purpose {
 /// PCG-style 32-bit integer hash (Jarzynski and Olano, "Hash Functions for GPU Rendering").
 #[inline]
 pub fn pcg(v: u32) -> u32 {
-    let state = v.wrapping_mul(747_796_405).wrapping_add(2_891_336_453);
-    let word = ((state >> ((state >> 28) + 4)) ^ state).wrapping_mul(277_803_737);
-    (word >> 22) ^ word
+    pcg_lanes(U([v])).0[0]
 }
 
 /// A uniform number in `[0, 1)` for the given key.
 #[inline]
 pub fn uniform(seed: u32, pixel: u32, sample: u32, bounce: u32, purpose: Purpose) -> f32 {
-    let h = pcg(seed ^ pcg(pixel ^ pcg(sample ^ pcg(bounce.wrapping_mul(16) ^ purpose as u32))));
-    (h >> 8) as f32 * (1.0 / 16_777_216.0)
+    uniform_lanes(seed, U([pixel]), U([sample]), U([bounce]), purpose).0[0]
 }
 
 /// [`pcg`] per lane.
 #[inline(always)]
-pub fn pcg8(v: U8) -> U8 {
+pub fn pcg_lanes<const N: usize>(v: U<N>) -> U<N> {
     let state = v
-        .wrapping_mul(U8::splat(747_796_405))
-        .wrapping_add(U8::splat(2_891_336_453));
-    let shift = state.shift_right(U8::splat(28)).wrapping_add(U8::splat(4));
+        .wrapping_mul(U::splat(747_796_405))
+        .wrapping_add(U::splat(2_891_336_453));
+    let shift = state.shift_right(U::splat(28)).wrapping_add(U::splat(4));
     let word = state
         .shift_right(shift)
         .xor(state)
-        .wrapping_mul(U8::splat(277_803_737));
-    word.shift_right(U8::splat(22)).xor(word)
+        .wrapping_mul(U::splat(277_803_737));
+    word.shift_right(U::splat(22)).xor(word)
 }
 
 /// [`uniform`] per lane.
 #[inline(always)]
-pub fn uniform8(seed: u32, pixel: U8, sample: U8, bounce: U8, purpose: Purpose) -> F8 {
+pub fn uniform_lanes<const N: usize>(
+    seed: u32,
+    pixel: U<N>,
+    sample: U<N>,
+    bounce: U<N>,
+    purpose: Purpose,
+) -> F<N> {
     let key = bounce
-        .wrapping_mul(U8::splat(16))
-        .xor(U8::splat(purpose as u32));
-    let h = pcg8(U8::splat(seed).xor(pcg8(pixel.xor(pcg8(sample.xor(pcg8(key)))))));
-    h.shift_right(U8::splat(8)).to_f32() * (1.0 / 16_777_216.0)
+        .wrapping_mul(U::splat(16))
+        .xor(U::splat(purpose as u32));
+    let h =
+        pcg_lanes(U::splat(seed).xor(pcg_lanes(pixel.xor(pcg_lanes(sample.xor(pcg_lanes(key)))))));
+    h.shift_right(U::splat(8)).to_f32() * (1.0 / 16_777_216.0)
 }
 
 #[cfg(test)]
@@ -96,9 +100,25 @@ mod tests {
         );
     }
 
+    /// The hash and the numbers in plain scalar code, one at a time, against every lane
+    /// of eight.
     #[test]
-    fn eight_lanes_draw_what_one_draws() {
+    fn eight_lanes_draw_what_the_plain_formula_draws() {
+        let plain_pcg = |v: u32| {
+            let state = v.wrapping_mul(747_796_405).wrapping_add(2_891_336_453);
+            let word = ((state >> ((state >> 28) + 4)) ^ state).wrapping_mul(277_803_737);
+            (word >> 22) ^ word
+        };
+        let plain = |seed: u32, pixel: u32, sample: u32, bounce: u32, purpose: Purpose| {
+            let key = bounce.wrapping_mul(16) ^ purpose as u32;
+            let h = plain_pcg(seed ^ plain_pcg(pixel ^ plain_pcg(sample ^ plain_pcg(key))));
+            (h >> 8) as f32 * (1.0 / 16_777_216.0)
+        };
         for i in 0..1000u32 {
+            assert_eq!(
+                pcg(i.wrapping_mul(2_654_435_761)),
+                plain_pcg(i.wrapping_mul(2_654_435_761))
+            );
             let key = |l: usize| {
                 (
                     pcg(i * 8 + l as u32),
@@ -106,19 +126,18 @@ mod tests {
                     (i + l as u32) % 40,
                 )
             };
-            let lanes = uniform8(
+            let lanes = uniform_lanes(
                 i ^ 5,
-                U8::from_fn(|l| key(l).0),
-                U8::from_fn(|l| key(l).1),
-                U8::from_fn(|l| key(l).2),
+                crate::lanes::U8::from_fn(|l| key(l).0),
+                crate::lanes::U8::from_fn(|l| key(l).1),
+                crate::lanes::U8::from_fn(|l| key(l).2),
                 Purpose::LightV,
             );
             for l in 0..8 {
                 let (p, s, b) = key(l);
-                assert_eq!(
-                    lanes.0[l].to_bits(),
-                    uniform(i ^ 5, p, s, b, Purpose::LightV).to_bits()
-                );
+                let expected = plain(i ^ 5, p, s, b, Purpose::LightV).to_bits();
+                assert_eq!(lanes.0[l].to_bits(), expected);
+                assert_eq!(uniform(i ^ 5, p, s, b, Purpose::LightV).to_bits(), expected);
             }
         }
     }

@@ -54,7 +54,7 @@ impl Kernel for EyeRays {
             }
             for y in req.y0..req.y0 + req.h {
                 for x in (req.x0..req.x0 + req.w).step_by(LANES) {
-                    let (rays, n) = eye_ray_lanes(req, &self.camera, self.seed, x, y);
+                    let (rays, n) = eye_ray_lanes::<LANES>(req, &self.camera, self.seed, x, y);
                     for ray in &rays[..n] {
                         out.push(0, ray)?;
                     }

@@ -1,5 +1,5 @@
-//! Eye rays: a tile and a sample number expanded into camera rays, one pixel at a time or
-//! eight (`eye_ray_lanes`).
+//! Eye rays: a tile and a sample number expanded into camera rays, for any number of
+//! pixels of a row at once (`eye_ray_lanes`; the kernels take eight, `eye_rays` one).
 
 #[allow(unused_imports)]
 use super::*;
@@ -10,52 +10,30 @@ pub fn eye_rays<'a>(
     camera: &'a Camera,
     seed: u32,
 ) -> impl Iterator<Item = RayItem> + 'a {
-    (req.y0..req.y0 + req.h).flat_map(move |y| {
-        (req.x0..req.x0 + req.w).map(move |x| {
-            let pixel = y * camera.width + x;
-            let jx = uniform(seed, pixel, req.sample, 0, Purpose::PixelX);
-            let jy = uniform(seed, pixel, req.sample, 0, Purpose::PixelY);
-            let (org, dir) = camera.ray(x as f32 + jx, y as f32 + jy);
-            RayItem {
-                ray: Ray {
-                    org: org.into(),
-                    t_enter: 0.0,
-                    dir: dir.into(),
-                    t_max: f32::INFINITY,
-                },
-                path: PathState {
-                    pixel,
-                    sample: req.sample,
-                    depth: 1,
-                    flags: 0,
-                    throughput: [1.0; 3],
-                    bsdf_pdf: 0.0,
-                },
-            }
-        })
-    })
+    (req.y0..req.y0 + req.h)
+        .flat_map(move |y| (req.x0..req.x0 + req.w).map(move |x| (x, y)))
+        .map(move |(x, y)| eye_ray_lanes::<1>(req, camera, seed, x, y).0[0])
 }
 
-/// The camera rays of row `y` of a tile request from column `x` on, at most [`LANES`] of
-/// them (to the tile's right edge): [`eye_rays`]' rays for those pixels, computed eight
-/// lanes at once with the same float operations, so the same bits. Returns the rays and how
-/// many there are.
-pub fn eye_ray_lanes(
+/// The camera rays of row `y` of a tile request from column `x` on, at most `N` of them (to
+/// the tile's right edge). Returns the rays and how many there are.
+#[inline]
+pub fn eye_ray_lanes<const N: usize>(
     req: &TileRequest,
     camera: &Camera,
     seed: u32,
     x: u32,
     y: u32,
-) -> ([RayItem; LANES], usize) {
-    let n = (req.x0 + req.w).saturating_sub(x).min(LANES as u32) as usize;
-    let column = U8::from_fn(|l| x + l as u32);
-    let pixel = U8::from_fn(|l| y * camera.width + x + l as u32);
-    let (sample, bounce) = (U8::splat(req.sample), U8::splat(0));
-    let jx = uniform8(seed, pixel, sample, bounce, Purpose::PixelX);
-    let jy = uniform8(seed, pixel, sample, bounce, Purpose::PixelY);
-    let dir = camera.ray_lanes(column.to_f32() + jx, F8::splat(y as f32) + jy);
+) -> ([RayItem; N], usize) {
+    let n = (req.x0 + req.w).saturating_sub(x).min(N as u32) as usize;
+    let column = U::<N>::from_fn(|l| x + l as u32);
+    let pixel = U::<N>::from_fn(|l| y * camera.width + x + l as u32);
+    let (sample, bounce) = (U::splat(req.sample), U::splat(0));
+    let jx = uniform_lanes(seed, pixel, sample, bounce, Purpose::PixelX);
+    let jy = uniform_lanes(seed, pixel, sample, bounce, Purpose::PixelY);
+    let dir = camera.ray_lanes(column.to_f32() + jx, F::splat(y as f32) + jy);
     let org = camera.eye();
-    let mut rays = [RayItem::default(); LANES];
+    let mut rays = [RayItem::default(); N];
     for (l, r) in rays.iter_mut().enumerate().take(n) {
         *r = RayItem {
             ray: Ray {

@@ -1,47 +1,14 @@
 //! Hit records: what a traced ray found (position, normals, texture coordinates, material),
-//! one at a time or eight (`make_hit_lanes`).
+//! for any number of hits at once (`make_hit_lanes`; the kernels take eight, `make_hit` one).
 
 #[allow(unused_imports)]
 use super::*;
 
 /// The hit record of `hit` on `chunk`'s triangle for `item`.
 pub fn make_hit(item: &RayItem, chunk: &GeometryChunk<'_>, hit: &Hit) -> HitItem {
-    let c = chunk.hit_corners(hit.tri);
-    let (e1, e2) = (c.e1, c.e2);
-    let ng = e1.cross(e2).normalize_or_zero();
-    let (b0, b1, b2) = (1.0 - hit.b1 - hit.b2, hit.b1, hit.b2);
-    let mut ns = ng;
-    let mut uv = [b1, b2];
-    let mut dpdu = e1;
-    if let Some(a) = chunk.attr(hit.tri) {
-        if a.flags & ATTR_NORMALS != 0 {
-            let n = Vec3::from(a.n[0]) * b0 + Vec3::from(a.n[1]) * b1 + Vec3::from(a.n[2]) * b2;
-            if n.length_squared() > 0.0 {
-                ns = n.normalize();
-            }
-        }
-        if a.flags & ATTR_UV != 0 {
-            let (t0, t1, t2) = (
-                Vec2::from(a.uv[0]),
-                Vec2::from(a.uv[1]),
-                Vec2::from(a.uv[2]),
-            );
-            let uvp = t0 * b0 + t1 * b1 + t2 * b2;
-            uv = [uvp.x, uvp.y];
-            let (d1, d2) = (t1 - t0, t2 - t0);
-            let det = d1.x * d2.y - d1.y * d2.x;
-            if det.abs() > 1e-12 {
-                dpdu = (e1 * d2.y - e2 * d1.y) / det;
-            }
-        }
-    }
-    let tangent = dpdu - ns * ns.dot(dpdu);
-    let tangent = if tangent.length_squared() > 1e-20 {
-        tangent.normalize()
-    } else {
-        ns.any_orthonormal_vector()
-    };
-    hit_record(item, hit, chunk.material(hit.tri), ng, ns, uv, tangent)
+    let mut out = [HitItem::default()];
+    make_hit_lanes(std::slice::from_ref(item), chunk, &[Some(*hit)], &mut out);
+    out[0]
 }
 
 /// The hit record of `item`'s ray ending at `hit`, with its surface.
@@ -74,30 +41,30 @@ pub(super) fn hit_record(
     }
 }
 
-/// [`make_hit`] for a block of up to [`LANES`] rays and their search results, in order:
-/// `out[l]` becomes `make_hit(&items[l], chunk, hit)` for every lane `l` whose `hits[l]` is
-/// a hit; the other lanes are left as they are. Triangles without texture coordinates (the
-/// common case) are done eight lanes wide, each lane doing [`make_hit`]'s float operations
-/// in its order, so the records are the same bits; the others one at a time.
-pub fn make_hit_lanes(
+/// The hit records of a block of up to `N` rays and their search results, in order:
+/// `out[l]` becomes the record of `hits[l]` on `chunk` for `items[l]`, for every lane `l`
+/// whose `hits[l]` is a hit; the other lanes are left as they are.
+#[inline]
+pub fn make_hit_lanes<const N: usize>(
     items: &[RayItem],
     chunk: &GeometryChunk<'_>,
-    hits: &[Option<Hit>; LANES],
-    out: &mut [HitItem; LANES],
+    hits: &[Option<Hit>; N],
+    out: &mut [HitItem; N],
 ) {
-    let n = items.len().min(LANES);
+    let n = items.len().min(N);
     // A lane without a hit computes the first hit's record, and drops it.
     let Some(filler) = hits[..n].iter().flatten().next() else {
         return;
     };
     let hit = |l: usize| hits[l].as_ref().filter(|_| l < n).unwrap_or(filler);
     // Gathered straight into lanes: edges (e1 then e2, x, y, z), vertex normals (corner by
-    // corner, x, y, z) and the barycentrics.
-    let mut edges = [[0.0; LANES]; 6];
-    let mut normals = [[0.0; LANES]; 9];
-    let (mut b1, mut b2) = ([0.0; LANES], [0.0; LANES]);
-    let (mut has_normals, mut has_uv) = ([false; LANES], [false; LANES]);
-    for l in 0..LANES {
+    // corner, x, y, z), texture coordinates (corner by corner, u, v) and the barycentrics.
+    let mut edges = [[0.0; N]; 6];
+    let mut normals = [[0.0; N]; 9];
+    let mut uvs = [[0.0; N]; 6];
+    let (mut b1, mut b2) = ([0.0; N], [0.0; N]);
+    let (mut has_normals, mut has_uv) = ([false; N], [false; N]);
+    for l in 0..N {
         let h = hit(l);
         (b1[l], b2[l]) = (h.b1, h.b2);
         let c = chunk.hit_corners(h.tri);
@@ -115,42 +82,50 @@ pub fn make_hit_lanes(
             for (d, v) in a.n.as_flattened().iter().enumerate() {
                 normals[d][l] = *v;
             }
+            for (d, v) in a.uv.as_flattened().iter().enumerate() {
+                uvs[d][l] = *v;
+            }
         }
     }
-    let lanes3 = |a: &[[f32; LANES]]| V8 {
-        x: F8(a[0]),
-        y: F8(a[1]),
-        z: F8(a[2]),
+    let lanes3 = |a: &[[f32; N]]| V {
+        x: F(a[0]),
+        y: F(a[1]),
+        z: F(a[2]),
     };
     let (e1, e2) = (lanes3(&edges[..3]), lanes3(&edges[3..]));
     let ng = e1.cross(e2).normalize_or_zero();
-    let (b1, b2) = (F8(b1), F8(b2));
+    let (b1, b2) = (F(b1), F(b2));
     let b0 = 1.0 - b1 - b2;
     let corner = |k: usize| lanes3(&normals[3 * k..]);
     let interpolated = corner(0) * b0 + corner(1) * b1 + corner(2) * b2;
-    let smooth = M8::of(has_normals) & interpolated.length_squared().gt(F8::splat(0.0));
+    let smooth = M::of(has_normals) & interpolated.length_squared().gt(F::splat(0.0));
     let ns = smooth.select3(interpolated.normalize(), ng);
-    // Without texture coordinates dpdu is the first edge.
-    let tangent = e1 - ns * ns.dot(e1);
-    let tangent_ok = tangent.length_squared().gt(F8::splat(1e-20));
-    let tangent = tangent.normalize();
+    // Texture coordinates per corner, their interpolation, and dpdu from their differences
+    // (the first edge without them, or where they are degenerate).
+    let uv = |k: usize, a: usize| F(uvs[2 * k + a]);
+    let at_hit = |a: usize| uv(0, a) * b0 + uv(1, a) * b1 + uv(2, a) * b2;
+    let (d1, d2) = (
+        (uv(1, 0) - uv(0, 0), uv(1, 1) - uv(0, 1)),
+        (uv(2, 0) - uv(0, 0), uv(2, 1) - uv(0, 1)),
+    );
+    let det = d1.0 * d2.1 - d1.1 * d2.0;
+    let mapped = M::of(has_uv) & det.abs().gt(F::splat(1e-12));
+    let dpdu = mapped.select3((e1 * d2.1 - e2 * d1.1) / det, e1);
+    let tangent = dpdu - ns * ns.dot(dpdu);
+    let tangent_ok = tangent.length_squared().gt(F::splat(1e-20));
+    let tangent = tangent_ok.select3(tangent.normalize(), ns.any_orthonormal_vector());
+    let (u, v) = (at_hit(0), at_hit(1));
     let mut run = (0, 0, 0);
     for l in 0..n {
         let Some(h) = &hits[l] else { continue };
-        let item = &items[l];
         if !(run.0..run.1).contains(&h.tri) {
             run = chunk.material_span(h.tri);
         }
-        if has_uv[l] {
-            out[l] = make_hit(item, chunk, h);
-            continue;
-        }
-        let ns = ns.at(l);
-        let tangent = if tangent_ok.at(l) {
-            tangent.at(l)
+        let uv = if has_uv[l] {
+            [u.0[l], v.0[l]]
         } else {
-            ns.any_orthonormal_vector()
+            [h.b1, h.b2]
         };
-        out[l] = hit_record(item, h, run.2, ng.at(l), ns, [h.b1, h.b2], tangent);
+        out[l] = hit_record(&items[l], h, run.2, ng.at(l), ns.at(l), uv, tangent.at(l));
     }
 }

@@ -2,11 +2,10 @@
 //! emission and BSDF sampling, light sampling with multiple importance sampling, and path
 //! continuation with Russian roulette.
 //!
-//! The kernels of Figure 3 call these, and so does the in-core baseline, so both do the same
-//! float operations in the same order for the same path and produce the same image. The
-//! kernels go through the eight-at-a-time versions (`eye_ray_lanes`, `make_hit_lanes`,
-//! `shade_lanes`, `sample_light_lanes`, on [`crate::lanes`]), which do those operations lane
-//! by lane.
+//! The kernels of Figure 3 call these, and so does the in-core baseline. Each stage is
+//! written once, on the lane vectors of [`crate::lanes`], for any number of items at once:
+//! the kernels run eight lanes, the in-core baseline one. Every lane does the one-item float
+//! operations in their order, so both produce the same image.
 //!
 //! Conventions: `max_depth` counts path segments including the camera ray (1 = emitters seen
 //! directly, 2 = plus direct light); surfaces scatter on both sides; emitters emit on their
@@ -15,16 +14,15 @@
 //! One file per stage: `eye_rays`, `hit_records`, `shading`, `light_sampling`, `paths`;
 //! the WGSL twins of shading and light sampling stand beside theirs.
 
-use crate::bsdf::{cos_sin_turn, Bsdf, Frame};
+use crate::bsdf::{lambert, Bsdf, Frame, Sample};
 use crate::camera::Camera;
 use crate::geometry::{GeometryChunk, Hit, ATTR_NORMALS, ATTR_UV};
 use crate::items::*;
-use crate::lanes::{F8, LANES, M8, U8, V8};
+use crate::lanes::{F, M, U, V};
 use crate::lights::{LightTable, LightTri};
-use crate::rng::{uniform, uniform8, Purpose};
+use crate::rng::{uniform, uniform_lanes, Purpose};
 use crate::scene::Material;
-use glam::{Vec2, Vec3};
-use std::f32::consts::FRAC_1_PI;
+use glam::Vec3;
 
 mod eye_rays;
 mod hit_records;
@@ -52,28 +50,21 @@ pub struct Shading {
 /// Russian roulette applies to continuation rays of more than this many segments.
 pub const RR_DEPTH: u32 = 3;
 
-/// The hit position.
-#[inline]
-pub fn hit_point(h: &HitItem) -> Vec3 {
-    Vec3::from(h.ray.org) + Vec3::from(h.ray.dir) * h.ray.t_max
-}
-
-/// A new ray origin near `p`, pushed off the surface to the side `w` leaves towards, by an
+/// New ray origins near `p`, pushed off the surface to the side `w` leaves towards, by an
 /// amount relative to the coordinates' magnitude (to clear the float error of `p`).
-#[inline]
-pub fn offset_origin(p: Vec3, ng: Vec3, w: Vec3) -> Vec3 {
-    let n = if ng.dot(w) < 0.0 { -ng } else { ng };
+#[inline(always)]
+pub fn offset_origin<const N: usize>(p: V<N>, ng: V<N>, w: V<N>) -> V<N> {
+    let n = ng.dot(w).lt(F::splat(0.0)).select3(-ng, ng);
     p + n * (1e-4 * (1.0 + p.abs().max_element()))
 }
 
-#[inline]
-pub(super) fn power_heuristic(a: f32, b: f32) -> f32 {
+/// The power heuristic's weight of the strategy with pdf `a` against the one with `b`.
+#[inline(always)]
+pub(super) fn power_heuristic<const N: usize>(a: F<N>, b: F<N>) -> F<N> {
     let (a2, b2) = (a * a, b * b);
-    if a2 + b2 > 0.0 {
-        a2 / (a2 + b2)
-    } else {
-        0.0
-    }
+    (a2 + b2)
+        .gt(F::splat(0.0))
+        .select(a2 / (a2 + b2), F::splat(0.0))
 }
 
 #[inline]

@@ -1,42 +1,96 @@
-//! Shading: emission (MIS-weighted against light sampling) and BSDF sampling, one hit at a
-//! time or eight (`shade_lanes`). Its WGSL twin is `shade.wgsl` with `shading.wgsl` beside
-//! this file.
+//! Shading: emission (MIS-weighted against light sampling) and BSDF sampling, for any
+//! number of hits at once (`shade_lanes`; the kernels take eight, `shade` one). Its WGSL twin
+//! is `shade.wgsl` with `shading.wgsl` beside this file.
+//!
+//! Lambertian surfaces are sampled in lanes; Ashikhmin-Shirley ones lane by lane through
+//! [`Bsdf`], since their lobe choice and `powf` do not vectorize; everything around the
+//! sample (frames, emission, the next ray) is in lanes for both.
 
 #[allow(unused_imports)]
 use super::*;
 
-/// The BSDF and shading frame at a hit, facing the side the ray came from, plus that side's
-/// geometric normal. `None` when the material does not reflect.
-#[inline]
-pub fn bsdf_at(h: &HitItem, m: &Material) -> Option<(Bsdf, Frame, Vec3)> {
-    if !m.reflects() {
-        return None;
+/// What both shading stages read from up to `N` hits, in lanes: each hit's material, its
+/// shading frame and geometric normal facing the side the ray came from, and the keys of its
+/// random numbers. Lanes past the hits repeat the last one.
+pub(super) struct SurfaceLanes<'a, const N: usize> {
+    pub(super) materials: [&'a Material; N],
+    /// The material reflects (has a BSDF).
+    pub(super) reflects: M<N>,
+    /// The material is Ashikhmin-Shirley, the others Lambertian.
+    pub(super) glossy: M<N>,
+    /// The diffuse reflectance: the texture's where it is set, else the material's.
+    pub(super) albedo: V<N>,
+    pub(super) wo: V<N>,
+    /// The geometric normal on the side the ray came from.
+    pub(super) ng: V<N>,
+    pub(super) frame: Frame<N>,
+    /// The hit position.
+    pub(super) p: V<N>,
+    pub(super) throughput: V<N>,
+    pub(super) pixel: U<N>,
+    pub(super) sample: U<N>,
+    pub(super) depth: U<N>,
+}
+
+impl<'a, const N: usize> SurfaceLanes<'a, N> {
+    /// The lanes of `hits` (one to `N` of them); an error when a hit names a material the
+    /// scene does not have.
+    #[inline(always)]
+    pub(super) fn of(hits: &[HitItem], s: &'a Shading) -> Result<SurfaceLanes<'a, N>, String> {
+        assert!(
+            !hits.is_empty() && hits.len() <= N,
+            "one to {N} hits at once"
+        );
+        for h in hits {
+            material(s, h)?;
+        }
+        let h = |l: usize| &hits[l.min(hits.len() - 1)];
+        let materials: [&Material; N] =
+            std::array::from_fn(|l| &s.materials[h(l).material as usize]);
+        let v = |f: fn(&HitItem) -> [f32; 3]| V::from_fn(|l| Vec3::from(f(h(l))));
+        let albedo = V::from_fn(|l| {
+            if h(l).flags & HIT_ALBEDO_SET != 0 {
+                Vec3::from(h(l).albedo)
+            } else {
+                Vec3::from(materials[l].kd)
+            }
+        });
+        let dir = v(|h| h.ray.dir);
+        let wo = -dir;
+        let zero = F::splat(0.0);
+        let (ng0, ns0) = (v(|h| h.ng), v(|h| h.ns));
+        let flip = ng0.dot(wo).lt(zero);
+        let ng = flip.select3(-ng0, ng0);
+        let ns = flip.select3(-ns0, ns0);
+        let ns = ns.dot(wo).le(zero).select3(ng, ns);
+        let path = |f: fn(&PathState) -> u32| U::from_fn(|l| f(&h(l).path));
+        Ok(SurfaceLanes {
+            reflects: M::of(std::array::from_fn(|l| materials[l].reflects())),
+            glossy: M::of(std::array::from_fn(|l| materials[l].is_glossy())),
+            materials,
+            albedo,
+            wo,
+            ng,
+            frame: Frame::new(ns, v(|h| h.tangent)),
+            p: v(|h| h.ray.org) + dir * F::from_fn(|l| h(l).ray.t_max),
+            throughput: v(|h| h.path.throughput),
+            pixel: path(|p| p.pixel),
+            sample: path(|p| p.sample),
+            depth: path(|p| p.depth),
+        })
     }
-    let wo = -Vec3::from(h.ray.dir);
-    let (mut ng, mut ns) = (Vec3::from(h.ng), Vec3::from(h.ns));
-    if ng.dot(wo) < 0.0 {
-        ng = -ng;
-        ns = -ns;
-    }
-    if ns.dot(wo) <= 0.0 {
-        ns = ng;
-    }
-    let albedo = if h.flags & HIT_ALBEDO_SET != 0 {
-        Vec3::from(h.albedo)
-    } else {
-        Vec3::from(m.kd)
-    };
-    let bsdf = if m.is_glossy() {
+
+    /// Lane `l`'s Ashikhmin-Shirley BSDF (meaningful where `glossy` holds).
+    #[inline(always)]
+    pub(super) fn glossy_bsdf(&self, l: usize) -> Bsdf {
+        let m = self.materials[l];
         Bsdf::AshikhminShirley {
-            rd: albedo,
+            rd: self.albedo.at(l),
             rs: Vec3::from(m.ks),
             nu: m.nu,
             nv: m.nv,
         }
-    } else {
-        Bsdf::Lambert { albedo }
-    };
-    Some((bsdf, Frame::new(ns, Vec3::from(h.tangent)), ng))
+    }
 }
 
 /// Whether a hit needs a light sample (next-event estimation) from [`sample_light`].
@@ -47,209 +101,89 @@ pub fn wants_light_sample(h: &HitItem, s: &Shading) -> Result<bool, String> {
 /// Shades a hit: emission (weighted against light sampling by MIS) and a BSDF-sampled
 /// continuation proposal. The result goes to control.
 pub fn shade(h: &HitItem, s: &Shading) -> Result<ControlMsg, String> {
-    let m = material(s, h)?;
-    let dir = Vec3::from(h.ray.dir);
-    let wo = -dir;
-    let mut contribution = Vec3::ZERO;
-    let throughput = Vec3::from(h.path.throughput);
-    let cos_light = Vec3::from(h.ng).dot(wo);
-    if m.is_emissive() && cos_light > 0.0 {
-        let weight = if h.path.bsdf_pdf > 0.0 && m.light_pdf_area > 0.0 {
-            let t = h.ray.t_max;
-            let light_pdf = m.light_pdf_area * t * t / cos_light;
-            power_heuristic(h.path.bsdf_pdf, light_pdf)
-        } else {
-            1.0
-        };
-        contribution = throughput * Vec3::from(m.ke) * weight;
-    }
-    let mut msg = ControlMsg {
-        kind: MSG_SHADED,
-        contribution: contribution.into(),
-        ..Default::default()
-    };
-    msg.next.path = h.path;
-    if wants_light_sample(h, s)? {
-        msg.flags |= MSG_LIGHT_REQUESTED;
-    }
-    if h.path.depth >= s.max_depth {
-        return Ok(msg);
-    }
-    let Some((bsdf, frame, ng)) = bsdf_at(h, m) else {
-        return Ok(msg);
-    };
-    let (pixel, sample, depth) = (h.path.pixel, h.path.sample, h.path.depth);
-    let u_lobe = uniform(s.seed, pixel, sample, depth, Purpose::BsdfLobe);
-    let u1 = uniform(s.seed, pixel, sample, depth, Purpose::BsdfU);
-    let u2 = uniform(s.seed, pixel, sample, depth, Purpose::BsdfV);
-    let Some(sampled) = bsdf.sample(frame.to_local(wo), u_lobe, u1, u2) else {
-        return Ok(msg);
-    };
-    let wi = frame.to_world(sampled.wi).normalize();
-    if wi.dot(ng) <= 0.0 {
-        return Ok(msg);
-    }
-    let p = hit_point(h);
-    msg.flags |= MSG_CONTINUE;
-    msg.next.ray = Ray {
-        org: offset_origin(p, ng, wi).into(),
-        t_enter: 0.0,
-        dir: wi.into(),
-        t_max: f32::INFINITY,
-    };
-    msg.next.path.depth = depth + 1;
-    msg.next.path.throughput = (throughput * sampled.weight).into();
-    msg.next.path.bsdf_pdf = sampled.pdf;
-    Ok(msg)
+    let mut out = [ControlMsg::default()];
+    shade_lanes(std::slice::from_ref(h), s, &mut out)?;
+    Ok(out[0])
 }
 
-/// What both eight-at-a-time stages read from up to [`LANES`] hits: [`bsdf_at`] in lanes for
-/// the hits on Lambertian surfaces that `takes` also accepts (the `wide` lanes), and the keys
-/// of their random numbers. Lanes past the hits repeat the last one.
-pub(super) struct LambertLanes {
-    pub(super) wide: [bool; LANES],
-    pub(super) dir: V8,
-    pub(super) wo: V8,
-    /// The geometric normal on the side the ray came from.
-    pub(super) ng: V8,
-    /// The shading frame: tangent, bitangent, normal.
-    pub(super) frame: (V8, V8, V8),
-    /// Lanes whose tangent is not along the normal (the others take `Frame::new`'s other
-    /// branch, one at a time).
-    pub(super) frame_ok: M8,
-    pub(super) albedo: V8,
-    pub(super) pixel: U8,
-    pub(super) sample: U8,
-    pub(super) depth: U8,
-}
-
-impl LambertLanes {
-    /// `None` when fewer than two lanes would be wide (or a material index is bad, which is
-    /// the error).
-    #[inline]
-    pub(super) fn of(
-        hits: &[HitItem],
-        s: &Shading,
-        takes: impl Fn(&Material, &HitItem) -> bool,
-    ) -> Result<Option<LambertLanes>, String> {
-        assert!(hits.len() <= LANES, "at most {LANES} hits at once");
-        let mut wide = [false; LANES];
-        let mut albedo = [Vec3::ZERO; LANES];
-        for (l, h) in hits.iter().enumerate() {
-            let m = material(s, h)?;
-            wide[l] = m.reflects() && !m.is_glossy() && takes(m, h);
-            albedo[l] = if h.flags & HIT_ALBEDO_SET != 0 {
-                Vec3::from(h.albedo)
-            } else {
-                Vec3::from(m.kd)
-            };
-        }
-        if wide.iter().filter(|&&w| w).count() < 2 {
-            return Ok(None);
-        }
-        let h = |l: usize| &hits[l.min(hits.len() - 1)];
-        let v = |f: fn(&HitItem) -> [f32; 3]| V8::from_fn(|l| Vec3::from(f(h(l))));
-        let dir = v(|h| h.ray.dir);
-        let wo = -dir;
-        let zero = F8::splat(0.0);
-        let (ng0, ns0) = (v(|h| h.ng), v(|h| h.ns));
-        let flip = ng0.dot(wo).lt(zero);
-        let ng = flip.select3(-ng0, ng0);
-        let ns = flip.select3(-ns0, ns0);
-        let ns = ns.dot(wo).le(zero).select3(ng, ns);
-        // Frame::new(ns, tangent)
-        let tangent = v(|h| h.tangent);
-        let t = tangent - ns * ns.dot(tangent);
-        let frame_ok = t.length_squared().gt(F8::splat(1e-12));
-        let t = t.normalize();
-        let path = |f: fn(&PathState) -> u32| U8::from_fn(|l| f(&h(l).path));
-        Ok(Some(LambertLanes {
-            wide,
-            dir,
-            wo,
-            ng,
-            frame: (t, ns.cross(t), ns),
-            frame_ok,
-            albedo: V8::from_fn(|l| albedo[l]),
-            pixel: path(|p| p.pixel),
-            sample: path(|p| p.sample),
-            depth: path(|p| p.depth),
-        }))
-    }
-}
-
-/// [`shade`] for up to [`LANES`] hits at once, in order, into the first `hits.len()` lanes of
-/// `out` (a buffer the caller keeps across blocks; every lane written is written whole):
-/// hits on Lambertian surfaces that do not emit, short of the depth cap, eight lanes wide;
-/// the others one at a time. Each lane does [`shade`]'s float operations in its order, so
-/// the messages are the same bits.
-pub fn shade_lanes(
+/// [`shade`] for up to `N` hits at once, in order, into the first `hits.len()` lanes of
+/// `out` (a buffer the caller keeps across blocks; every lane written is written whole).
+#[inline]
+pub fn shade_lanes<const N: usize>(
     hits: &[HitItem],
     s: &Shading,
-    out: &mut [ControlMsg; LANES],
+    out: &mut [ControlMsg; N],
 ) -> Result<(), String> {
-    let takes = |m: &Material, h: &HitItem| !m.is_emissive() && h.path.depth < s.max_depth;
-    let Some(lanes) = LambertLanes::of(hits, s, takes)? else {
-        for (h, o) in hits.iter().zip(out) {
-            *o = shade(h, s)?;
-        }
+    if hits.is_empty() {
         return Ok(());
-    };
-    let LambertLanes {
-        wide,
-        dir,
-        wo,
-        ng,
-        frame: (ft, fb, fn_),
-        frame_ok,
-        albedo,
-        pixel,
-        sample,
-        depth,
-    } = lanes;
-    let h = |l: usize| &hits[l.min(hits.len() - 1)];
-    let v = |f: fn(&HitItem) -> [f32; 3]| V8::from_fn(|l| Vec3::from(f(h(l))));
-    let zero = F8::splat(0.0);
-    let wo_l = V8 {
-        x: wo.dot(ft),
-        y: wo.dot(fb),
-        z: wo.dot(fn_),
-    };
-    let u1 = uniform8(s.seed, pixel, sample, depth, Purpose::BsdfU);
-    let u2 = uniform8(s.seed, pixel, sample, depth, Purpose::BsdfV);
-    // Lambert's sample: a cosine-weighted direction.
-    let r = u1.sqrt();
-    let (mut cos, mut sin) = (F8::splat(0.0), F8::splat(0.0));
-    for l in 0..LANES {
-        (cos.0[l], sin.0[l]) = cos_sin_turn(u2.0[l]);
     }
-    let local = V8 {
-        x: r * cos,
-        y: r * sin,
-        z: (1.0 - u1).max(zero).sqrt(),
-    };
-    let sampled = !wo_l.z.le(zero) & !local.z.le(zero);
-    let pdf = local.z * FRAC_1_PI;
-    let wi = (ft * local.x + fb * local.y + fn_ * local.z).normalize();
-    let continues = sampled & !wi.dot(ng).le(zero);
-    let p = v(|h| h.ray.org) + dir * F8::from_fn(|l| h(l).ray.t_max);
-    let n = ng.dot(wi).lt(zero).select3(-ng, ng);
-    let org = p + n * (1e-4 * (1.0 + p.abs().max_element()));
-    let throughput = v(|h| h.path.throughput) * albedo;
-    for (l, (h, o)) in hits.iter().zip(out).enumerate() {
-        if !wide[l] || !frame_ok.at(l) {
-            *o = shade(h, s)?;
+    let lanes = SurfaceLanes::<N>::of(hits, s)?;
+    let h = |l: usize| &hits[l.min(hits.len() - 1)];
+    let m = |l: usize| lanes.materials[l];
+    let zero = F::splat(0.0);
+
+    // Emission, on the emitter's front side, weighted against the light sample that could
+    // have found it (none for camera rays, whose pdf is zero).
+    let cos_light = V::from_fn(|l| Vec3::from(h(l).ng)).dot(lanes.wo);
+    let emits = M::of(std::array::from_fn(|l| m(l).is_emissive())) & cos_light.gt(zero);
+    let light_pdf_area = F::from_fn(|l| m(l).light_pdf_area);
+    let bsdf_pdf = F::from_fn(|l| h(l).path.bsdf_pdf);
+    let t = F::from_fn(|l| h(l).ray.t_max);
+    let light_pdf = light_pdf_area * t * t / cos_light;
+    let weight = (bsdf_pdf.gt(zero) & light_pdf_area.gt(zero))
+        .select(power_heuristic(bsdf_pdf, light_pdf), F::splat(1.0));
+    let ke = V::from_fn(|l| Vec3::from(m(l).ke));
+    let contribution = emits.select3(lanes.throughput * ke * weight, V::splat(Vec3::ZERO));
+
+    // The BSDF sample, for paths short of the depth cap on surfaces that reflect.
+    let live = lanes.depth.lt(U::splat(s.max_depth)) & lanes.reflects;
+    let key = |purpose| uniform_lanes(s.seed, lanes.pixel, lanes.sample, lanes.depth, purpose);
+    let (u_lobe, u1, u2) = (
+        key(Purpose::BsdfLobe),
+        key(Purpose::BsdfU),
+        key(Purpose::BsdfV),
+    );
+    let wo_local = lanes.frame.to_local(lanes.wo);
+    let (mut local, mut pdf, mut sampled) = lambert::sample(wo_local, u1, u2);
+    let mut sample_weight = lanes.albedo;
+    for l in 0..N {
+        if !(lanes.glossy.at(l) && live.at(l)) {
             continue;
         }
+        let bsdf = lanes.glossy_bsdf(l);
+        let found = bsdf.sample(wo_local.at(l), u_lobe.0[l], u1.0[l], u2.0[l]);
+        sampled.0[l] = if found.is_some() { u32::MAX } else { 0 };
+        let found = found.unwrap_or(Sample {
+            wi: Vec3::ZERO,
+            weight: Vec3::ZERO,
+            pdf: 0.0,
+        });
+        (local.x.0[l], local.y.0[l], local.z.0[l]) = found.wi.into();
+        (
+            sample_weight.x.0[l],
+            sample_weight.y.0[l],
+            sample_weight.z.0[l],
+        ) = found.weight.into();
+        pdf.0[l] = found.pdf;
+    }
+    let wi = lanes.frame.to_world(local).normalize();
+    let continues = live & sampled & !wi.dot(lanes.ng).le(zero);
+    let org = offset_origin(lanes.p, lanes.ng, wi);
+    let throughput = lanes.throughput * sample_weight;
+
+    for (l, (h, o)) in hits.iter().zip(out).enumerate() {
         *o = ControlMsg {
             kind: MSG_SHADED,
-            flags: MSG_LIGHT_REQUESTED,
+            contribution: contribution.at(l).into(),
             next: RayItem {
                 ray: Ray::default(),
                 path: h.path,
             },
             ..Default::default()
         };
+        if live.at(l) {
+            o.flags |= MSG_LIGHT_REQUESTED;
+        }
         if continues.at(l) {
             o.flags |= MSG_CONTINUE;
             o.next.ray = Ray {

@@ -1,7 +1,10 @@
-//! Tests of the stages: each eight-lane version against the one-item one, and the
-//! samplers' statistics.
+//! Tests of the stages: each run eight lanes wide against the same stage one lane wide (no
+//! lane sees another's data, filler lanes change nothing), and the samplers' statistics.
+//! That the one-lane stages compute what the path tracer computed before they were written
+//! on lanes is the golden images' test (`tests/tests/golden.rs`).
 
 use super::*;
+use crate::lanes::LANES;
 use crate::lights::encode;
 use crate::rng::pcg;
 
@@ -112,7 +115,7 @@ fn eye_rays_in_lanes_are_the_one_at_a_time_rays() {
         let mut wide = Vec::new();
         for y in y0..y0 + h {
             for x in (x0..x0 + w).step_by(LANES) {
-                let (rays, n) = eye_ray_lanes(&req, &camera, 7, x, y);
+                let (rays, n) = eye_ray_lanes::<LANES>(&req, &camera, 7, x, y);
                 wide.extend_from_slice(&rays[..n]);
             }
         }
