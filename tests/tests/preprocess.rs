@@ -250,8 +250,7 @@ fn chunk_bvh_closest_hit_equals_brute_force() {
             let brute = g
                 .tris
                 .iter()
-                .filter_map(|t| intersect(&g.corners(t), org, dir).map(|h| h.0))
-                .filter(|&t| t > 0.0 && t <= t1)
+                .filter_map(|t| intersect(&g.corners(t), org, dir, t1).map(|h| h.0))
                 .fold(f32::INFINITY, f32::min);
             let bvh = g.closest_hit(&ray, t1).map_or(f32::INFINITY, |h| h.t);
             assert_eq!(bvh, brute, "cell {:?} ray {org} {dir}", cell.chunk);
@@ -509,8 +508,7 @@ fn rays_skip_cells_whose_geometry_they_miss_and_find_the_same_closest_hits() {
         let brute = views
             .values()
             .flat_map(|g| g.tris.iter().map(move |t| g.corners(t)))
-            .filter_map(|c| intersect(&c, org, dir).map(|h| h.0))
-            .filter(|&t| t > 0.0 && t <= ray.t_max)
+            .filter_map(|c| intersect(&c, org, dir, ray.t_max).map(|h| h.0))
             .fold(f32::INFINITY, f32::min);
         let (t, visits) = walk(&skipping, &views, ray);
         let (t_entering, all_visits) = walk(&entering, &views, ray);

@@ -27,7 +27,11 @@ impl<const N: usize> Frame<N> {
     pub fn new(n: V<N>, tangent: V<N>) -> Frame<N> {
         let t = tangent - n * n.dot(tangent);
         let along = t.length_squared().gt(F::splat(1e-12));
-        let t = along.select3(t.normalize(), n.any_orthonormal_vector());
+        let t = if along.all() {
+            t.normalize()
+        } else {
+            along.select3(t.normalize(), n.any_orthonormal_vector())
+        };
         Frame {
             t,
             b: n.cross(t),

@@ -43,8 +43,8 @@ pub fn light_sample_wgsl() -> String {
 /// material `kd, flags, ks, nu, ke, nv, light_pdf_area` and three zero words (flags: 1 emissive, 2 glossy,
 /// 4 reflects).
 pub fn shading_params(s: &crate::integrator::Shading) -> Vec<u32> {
-    let mut w = vec![s.max_depth, s.seed, s.materials.len() as u32, 0];
-    for m in &s.materials {
+    let mut w = vec![s.max_depth, s.seed, s.materials().len() as u32, 0];
+    for m in s.materials() {
         let flags = u32::from(m.is_emissive())
             | (u32::from(m.is_glossy()) << 1)
             | (u32::from(m.reflects()) << 2);

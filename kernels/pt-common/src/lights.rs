@@ -141,6 +141,7 @@ impl<'a> LightTable<'a> {
     }
 
     /// The light chosen by `u` in `[0, 1)`: the first whose cdf exceeds `u`.
+    #[inline]
     pub fn pick(&self, u: f32) -> Option<&'a LightTri> {
         let i = self.lights.partition_point(|l| l.cdf <= u);
         self.lights.get(i.min(self.lights.len().saturating_sub(1)))

@@ -147,7 +147,7 @@ impl<'a> Tracer<'a> {
             let Some(mut hit) = self.closest(&item, rays)? else {
                 return Ok(());
             };
-            let m = &self.shading.materials[hit.material as usize];
+            let m = &self.shading.materials()[hit.material as usize];
             if let Some(t) = m.texture {
                 let tex = &self.mapped.scene.textures[t as usize];
                 let at = texture::locate(tex, hit.uv);
@@ -220,11 +220,7 @@ pub fn render(
         partition,
         geometry,
         lights,
-        shading: Shading {
-            materials: scene.materials.clone(),
-            max_depth: s.max_depth,
-            seed: s.seed,
-        },
+        shading: Shading::new(scene.materials.clone(), s.max_depth, s.seed),
     };
     let film = Film::new(camera.width, camera.height);
     let tile = 16u32;

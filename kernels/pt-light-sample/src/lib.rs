@@ -38,11 +38,7 @@ impl Kernel for LightSample {
         let scene = Scene::from_application_json(ctx.application_json)?;
         let settings = Settings::parse(ctx.parameters_json, &scene)?;
         let chunk = scene.lights.as_ref().map(|l| l.chunk);
-        let shading = Shading {
-            max_depth: settings.max_depth,
-            seed: settings.seed,
-            materials: scene.materials,
-        };
+        let shading = Shading::new(scene.materials, settings.max_depth, settings.seed);
         let mut spec = KernelSpec::new(std::mem::size_of::<HitItem>() as u32)
             .port("shadow_rays", std::mem::size_of::<ShadowItem>() as u32)
             .port("occluded", std::mem::size_of::<ControlMsg>() as u32)

@@ -5,6 +5,7 @@
 use super::format::*;
 use super::primitives::*;
 use crate::items::Ray;
+use crate::lanes::{F, F8, M, M8, U8, V, V8};
 use glam::Vec3;
 
 /// Chunks of at most this many triangles are searched by [`SmallChunkTable`] rather than
@@ -77,62 +78,55 @@ impl PlaneSpace {
     }
 }
 
-/// `a * b + c`, fused where the build has FMA (see [`PlaneSpace`]'s search): every search of
-/// a table, in lanes or one ray at a time, uses this one, so all give the same numbers.
+/// Whether the triangles of `rows` (one per lane, or one for all lanes) are hit within
+/// `(0, t_max]` by the rays `org`, `dir` (one per lane, or one for all), and at what
+/// `(t, b1, b2)`: the one ray-triangle test of every table search, eight triangles against
+/// one ray, one triangle against eight rays, or one against one. A ray parallel to the plane
+/// gets an infinite or NaN distance, and misses.
 #[inline(always)]
-pub(super) fn madd(a: f32, b: f32, c: f32) -> f32 {
-    #[cfg(target_feature = "fma")]
-    {
-        a.mul_add(b, c)
-    }
-    #[cfg(not(target_feature = "fma"))]
-    {
-        a * b + c
-    }
+pub(super) fn plane_space_test<const N: usize>(
+    rows: &[[F<N>; 4]; 3],
+    org: V<N>,
+    dir: V<N>,
+    t_max: F<N>,
+) -> (M<N>, F<N>, F<N>, F<N>) {
+    let t = plane_distance(&rows[2], org, dir);
+    let (inside, b1, b2) = plane_inside(rows, org, dir, t);
+    let ahead = t.gt(F::splat(0.0)) & t.le(t_max);
+    (ahead & inside, t, b1, b2)
 }
 
-/// [`madd`] in AVX2 lanes.
-#[cfg(all(target_arch = "x86_64", target_feature = "avx2"))]
+/// The distance at which each ray meets its plane (row 2 of a [`PlaneSpace`]):
+/// [`plane_space_test`]'s first half.
 #[inline(always)]
-pub(super) unsafe fn madd8(
-    a: std::arch::x86_64::__m256,
-    b: std::arch::x86_64::__m256,
-    c: std::arch::x86_64::__m256,
-) -> std::arch::x86_64::__m256 {
-    use std::arch::x86_64::*;
-    #[cfg(target_feature = "fma")]
-    {
-        _mm256_fmadd_ps(a, b, c)
-    }
-    #[cfg(not(target_feature = "fma"))]
-    {
-        _mm256_add_ps(_mm256_mul_ps(a, b), c)
-    }
+pub(super) fn plane_distance<const N: usize>(plane: &[F<N>; 4], org: V<N>, dir: V<N>) -> F<N> {
+    let height = org.z.madd(
+        plane[2],
+        org.y.madd(plane[1], org.x.madd(plane[0], plane[3])),
+    );
+    let climb = dir.z.madd(plane[2], dir.y.madd(plane[1], dir.x * plane[0]));
+    -height / climb
 }
 
-/// Whether the triangle of `rows` is hit within `(0, t_max]`, and at what `(t, b1, b2)`.
-/// Branch-free, so a loop over lanes vectorizes; the AVX2 search does these operations in
-/// this order. A ray parallel to the plane gets an infinite or NaN distance, and misses.
+/// Whether each ray's point at distance `t` lies in its triangle, and its barycentrics
+/// there: [`plane_space_test`]'s second half.
 #[inline(always)]
-pub(super) fn plane_space_test(
-    rows: &[[f32; 4]; 3],
-    org: Vec3,
-    dir: Vec3,
-    t_max: f32,
-) -> (bool, f32, f32, f32) {
-    let [r0, r1, r2] = rows;
-    let height = madd(org.z, r2[2], madd(org.y, r2[1], madd(org.x, r2[0], r2[3])));
-    let climb = madd(dir.z, r2[2], madd(dir.y, r2[1], dir.x * r2[0]));
-    let t = -height / climb;
-    let p = [
-        madd(t, dir.x, org.x),
-        madd(t, dir.y, org.y),
-        madd(t, dir.z, org.z),
-    ];
-    let b = |r: &[f32; 4]| madd(p[2], r[2], madd(p[1], r[1], madd(p[0], r[0], r[3])));
-    let (b1, b2) = (b(r0), b(r1));
-    let hit = (t > 0.0) & (t <= t_max) & (b1 >= 0.0) & (b2 >= 0.0) & (b1 + b2 <= 1.0);
-    (hit, t, b1, b2)
+pub(super) fn plane_inside<const N: usize>(
+    rows: &[[F<N>; 4]; 3],
+    org: V<N>,
+    dir: V<N>,
+    t: F<N>,
+) -> (M<N>, F<N>, F<N>) {
+    let (px, py, pz) = (
+        t.madd(dir.x, org.x),
+        t.madd(dir.y, org.y),
+        t.madd(dir.z, org.z),
+    );
+    let b = |r: &[F<N>; 4]| pz.madd(r[2], py.madd(r[1], px.madd(r[0], r[3])));
+    let (b1, b2) = (b(&rows[0]), b(&rows[1]));
+    let zero = F::splat(0.0);
+    let inside = b1.ge(zero) & b2.ge(zero) & (b1 + b2).le(F::splat(1.0));
+    (inside, b1, b2)
 }
 
 /// A small chunk's triangles laid out to be tested all at once, eight at a time.
@@ -155,6 +149,7 @@ pub struct SmallChunkTable {
 /// [`GeometryChunk::closest_hits`] and [`GeometryChunk::any_hits`] take them (a scene of one
 /// cell has no cell exit to stop at: [`crate::toplevel::Partition::is_one_cell`]), and how
 /// many there are.
+#[inline]
 pub fn searches_to_t_max<'r>(
     rays: impl IntoIterator<Item = &'r Ray>,
 ) -> ([(Ray, f32); RAY_LANES], usize) {
@@ -171,93 +166,49 @@ pub fn searches_to_t_max<'r>(
 /// [`SmallChunkTable::any_hits`], one per SIMD lane.
 pub const RAY_LANES: usize = LANES;
 
-/// Up to [`RAY_LANES`] rays, structure of arrays, each with the end of its search. Lanes past
-/// the rays given are never hit.
+/// Up to [`RAY_LANES`] rays in lanes, each with the end of its search. Lanes past the rays
+/// given are never hit.
 #[derive(Clone, Copy)]
-#[repr(C, align(32))]
 pub struct RayLanes {
-    org: [[f32; LANES]; 3],
-    dir: [[f32; LANES]; 3],
-    t_max: [f32; LANES],
+    org: V8,
+    dir: V8,
+    t_max: F8,
     /// Lanes that hold a ray.
-    live: [bool; LANES],
+    live: M8,
 }
 
 impl RayLanes {
     /// The rays `(origin, direction, t_max)` of `rays`, at most [`RAY_LANES`].
     pub fn of(rays: impl IntoIterator<Item = (Vec3, Vec3, f32)>) -> RayLanes {
         let mut lanes = RayLanes {
-            org: [[0.0; LANES]; 3],
-            dir: [[0.0; LANES]; 3],
-            t_max: [-1.0; LANES],
-            live: [false; LANES],
+            org: V8::splat(Vec3::ZERO),
+            dir: V8::splat(Vec3::ZERO),
+            t_max: F8::splat(-1.0),
+            live: M8::of([false; LANES]),
         };
         for (l, (org, dir, t_max)) in rays.into_iter().enumerate() {
             assert!(l < LANES, "at most {LANES} rays in one RayLanes");
-            for a in 0..3 {
-                lanes.org[a][l] = org[a];
-                lanes.dir[a][l] = dir[a];
-            }
-            lanes.t_max[l] = t_max;
-            lanes.live[l] = true;
+            (lanes.org.x.0[l], lanes.org.y.0[l], lanes.org.z.0[l]) = org.into();
+            (lanes.dir.x.0[l], lanes.dir.y.0[l], lanes.dir.z.0[l]) = dir.into();
+            lanes.t_max.0[l] = t_max;
+            lanes.live.0[l] = u32::MAX;
         }
         lanes
     }
 }
 
-/// [`RayLanes`] in AVX2 registers.
-#[cfg(all(target_arch = "x86_64", target_feature = "avx2"))]
-pub(super) struct RayRegs {
-    org: [std::arch::x86_64::__m256; 3],
-    dir: [std::arch::x86_64::__m256; 3],
-    t_max: std::arch::x86_64::__m256,
-}
-
-#[cfg(all(target_arch = "x86_64", target_feature = "avx2"))]
-impl RayRegs {
+impl PlaneLanes {
+    /// Lane `l`'s triangle, in every lane.
     #[inline(always)]
-    pub(super) unsafe fn load(r: &RayLanes) -> RayRegs {
-        use std::arch::x86_64::_mm256_load_ps;
-        // SAFETY (caller: AVX2): `RayLanes` is 32-byte aligned, so is every lane array.
-        let v = |a: &[f32; LANES]| unsafe { _mm256_load_ps(a.as_ptr()) };
-        RayRegs {
-            org: [v(&r.org[0]), v(&r.org[1]), v(&r.org[2])],
-            dir: [v(&r.dir[0]), v(&r.dir[1]), v(&r.dir[2])],
-            t_max: v(&r.t_max),
-        }
+    fn broadcast(&self, l: usize) -> [[F8; 4]; 3] {
+        std::array::from_fn(|r| std::array::from_fn(|c| F::splat(self.rows[r][c][l])))
     }
-}
 
-/// Per ray lane: whether the triangle of `rows` is hit within `(0, t_max]` of its lane's ray
-/// (`t_max` given per lane), and at what `(t, b1, b2)`: [`plane_space_test`] with the
-/// triangle fixed and the ray varying.
-#[cfg_attr(all(target_arch = "x86_64", target_feature = "avx2"), allow(dead_code))]
-#[inline(always)]
-pub(super) fn intersect_rays(
-    rows: &[[f32; 4]; 3],
-    rays: &RayLanes,
-    t_max: &[f32; LANES],
-) -> ([bool; LANES], [f32; LANES], [f32; LANES], [f32; LANES]) {
-    lane_results(|l| {
-        let org = Vec3::new(rays.org[0][l], rays.org[1][l], rays.org[2][l]);
-        let dir = Vec3::new(rays.dir[0][l], rays.dir[1][l], rays.dir[2][l]);
-        plane_space_test(rows, org, dir, t_max[l])
-    })
-}
-
-/// Per lane: whether triangle lane `l` of `g` is hit within `(0, t_max]`, and at what
-/// `(t, b1, b2)`: [`plane_space_test`] with the ray fixed and the triangle varying.
-#[inline(always)]
-pub(super) fn plane_lanes(
-    g: &PlaneLanes,
-    org: Vec3,
-    dir: Vec3,
-    t_max: f32,
-) -> ([bool; LANES], [f32; LANES], [f32; LANES], [f32; LANES]) {
-    lane_results(|l| {
-        let rows = std::array::from_fn(|r| std::array::from_fn(|c| g.rows[r][c][l]));
-        plane_space_test(&rows, org, dir, t_max)
-    })
+    /// Each lane's triangle in its lane.
+    #[inline(always)]
+    fn lanes(&self) -> [[F8; 4]; 3] {
+        std::array::from_fn(|r| std::array::from_fn(|c| F(self.rows[r][c])))
+    }
 }
 
 impl std::fmt::Debug for SmallChunkTable {
@@ -289,249 +240,79 @@ impl SmallChunkTable {
         }
     }
 
-    /// Triangle `i`'s map.
-    #[cfg(not(all(target_arch = "x86_64", target_feature = "avx2")))]
+    /// Triangle `i`, in every lane.
     #[inline(always)]
-    pub(super) fn triangle(&self, i: usize) -> [[f32; 4]; 3] {
-        let (g, l) = (&self.groups[i / LANES], i % LANES);
-        std::array::from_fn(|r| std::array::from_fn(|c| g.rows[r][c][l]))
+    fn triangle(&self, i: usize) -> [[F8; 4]; 3] {
+        self.groups[i / LANES].broadcast(i % LANES)
     }
 
     /// [`SmallChunkTable::closest_hit`] for each ray of `rays` at once: one triangle at a
     /// time against all of them, so choosing the closest is a per-lane select rather than a
     /// branch per triangle. The same hits, ties included, as one ray at a time.
-    #[cfg(not(all(target_arch = "x86_64", target_feature = "avx2")))]
     pub fn closest_hits(&self, rays: &RayLanes) -> [Option<Hit>; RAY_LANES] {
-        let mut found = [false; LANES];
+        let mut found = M8::of([false; LANES]);
         let mut best_t = rays.t_max;
-        let (mut tri, mut best_b1, mut best_b2) = ([0u32; LANES], [0.0; LANES], [0.0; LANES]);
+        let (mut tri, mut best_b1, mut best_b2) = (U8::splat(0), F8::splat(0.0), F8::splat(0.0));
         for i in 0..self.len {
-            let (hit, t, b1, b2) = intersect_rays(&self.triangle(i), rays, &best_t);
-            for l in 0..LANES {
-                // Within `t_max` for a lane's first hit, strictly closer after it: the first
-                // triangle in chunk order wins a tie.
-                let take = hit[l] & (!found[l] | (t[l] < best_t[l]));
-                found[l] |= take;
-                best_t[l] = if take { t[l] } else { best_t[l] };
-                tri[l] = if take { i as u32 } else { tri[l] };
-                best_b1[l] = if take { b1[l] } else { best_b1[l] };
-                best_b2[l] = if take { b2[l] } else { best_b2[l] };
-            }
+            let (hit, t, b1, b2) = plane_space_test(&self.triangle(i), rays.org, rays.dir, best_t);
+            // Within `t_max` for a lane's first hit, strictly closer after it: the first
+            // triangle in chunk order wins a tie.
+            let take = hit & (!found | t.lt(best_t));
+            found = found | take;
+            best_t = take.select(t, best_t);
+            tri = take.select_u(U8::splat(i as u32), tri);
+            best_b1 = take.select(b1, best_b1);
+            best_b2 = take.select(b2, best_b2);
         }
         std::array::from_fn(|l| {
-            found[l].then_some(Hit {
-                t: best_t[l],
-                tri: tri[l],
-                b1: best_b1[l],
-                b2: best_b2[l],
+            found.at(l).then_some(Hit {
+                t: best_t.0[l],
+                tri: tri.0[l],
+                b1: best_b1.0[l],
+                b2: best_b2.0[l],
             })
         })
     }
 
     /// [`SmallChunkTable::any_hit`] for each ray of `rays` at once (`false` for the lanes
     /// past them), ending when every ray is occluded.
-    #[cfg(not(all(target_arch = "x86_64", target_feature = "avx2")))]
     pub fn any_hits(&self, rays: &RayLanes) -> [bool; RAY_LANES] {
-        let mut occluded = [false; LANES];
-        let mut done: [bool; LANES] = std::array::from_fn(|l| !rays.live[l]);
+        let mut occluded = M8::of([false; LANES]);
+        let zero = F8::splat(0.0);
         for i in 0..self.len {
-            let (hit, t, _, _) = intersect_rays(&self.triangle(i), rays, &rays.t_max);
-            for l in 0..LANES {
-                occluded[l] |= hit[l] & (t[l] < rays.t_max[l]);
-                done[l] |= occluded[l];
+            // Occluded by triangle `i`: meets its plane strictly inside the segment, at a
+            // point inside it. A segment between two points on the same side of the plane
+            // (inside a convex room, every wall's) needs no more than the first.
+            let rows = self.triangle(i);
+            let t = plane_distance(&rows[2], rays.org, rays.dir);
+            let crosses = t.gt(zero) & t.lt(rays.t_max);
+            if crosses.any() {
+                let (inside, _, _) = plane_inside(&rows, rays.org, rays.dir, t);
+                occluded = occluded | (crosses & inside);
             }
-            if i % LANES == LANES - 1 && done.iter().all(|&d| d) {
+            if i % LANES == LANES - 1 && (occluded | !rays.live).all() {
                 break;
             }
         }
-        occluded
-    }
-
-    /// [`SmallChunkTable::closest_hits`] with AVX2: [`intersect_rays`]' operations, one
-    /// ray per lane of each vector.
-    #[cfg(all(target_arch = "x86_64", target_feature = "avx2"))]
-    pub fn closest_hits(&self, rays: &RayLanes) -> [Option<Hit>; RAY_LANES] {
-        use std::arch::x86_64::*;
-        // SAFETY: AVX2 is enabled at compile time; every load and store is of a whole
-        // 32-byte lane array.
-        unsafe {
-            let r = RayRegs::load(rays);
-            let (mut found, mut best_t) = (_mm256_setzero_ps(), r.t_max);
-            let (mut tri, mut b1, mut b2) = (
-                _mm256_setzero_ps(),
-                _mm256_setzero_ps(),
-                _mm256_setzero_ps(),
-            );
-            let all = _mm256_castsi256_ps(_mm256_set1_epi32(-1));
-            for i in 0..self.len {
-                let (hit, t, u, v) = self.intersect_avx2(i, &r, best_t);
-                // Within `t_max` for a lane's first hit, strictly closer after it: the first
-                // triangle in chunk order wins a tie.
-                let closer = _mm256_cmp_ps::<_CMP_LT_OQ>(t, best_t);
-                let take = _mm256_and_ps(hit, _mm256_or_ps(closer, _mm256_xor_ps(found, all)));
-                found = _mm256_or_ps(found, take);
-                best_t = _mm256_blendv_ps(best_t, t, take);
-                let index = _mm256_castsi256_ps(_mm256_set1_epi32(i as i32));
-                tri = _mm256_blendv_ps(tri, index, take);
-                b1 = _mm256_blendv_ps(b1, u, take);
-                b2 = _mm256_blendv_ps(b2, v, take);
-            }
-            let mut lanes = [[0.0f32; LANES]; 4];
-            for (dst, v) in lanes.iter_mut().zip([best_t, tri, b1, b2]) {
-                _mm256_storeu_ps(dst.as_mut_ptr(), v);
-            }
-            let found = _mm256_movemask_ps(found);
-            std::array::from_fn(|l| {
-                (found & (1 << l) != 0).then(|| Hit {
-                    t: lanes[0][l],
-                    tri: lanes[1][l].to_bits(),
-                    b1: lanes[2][l],
-                    b2: lanes[3][l],
-                })
-            })
-        }
-    }
-
-    /// [`SmallChunkTable::any_hits`] with AVX2.
-    #[cfg(all(target_arch = "x86_64", target_feature = "avx2"))]
-    pub fn any_hits(&self, rays: &RayLanes) -> [bool; RAY_LANES] {
-        use std::arch::x86_64::*;
-        // SAFETY: as in `closest_hits`.
-        unsafe {
-            let r = RayRegs::load(rays);
-            let mut occluded = _mm256_setzero_ps();
-            let idle = !rays
-                .live
-                .iter()
-                .enumerate()
-                .fold(0, |m, (l, &on)| m | (i32::from(on) << l))
-                & 0xff;
-            for i in 0..self.len {
-                // Occluded by triangle `i`: meets its plane strictly inside the segment, at a
-                // point inside it. A segment between two points on the same side of the
-                // plane (inside a convex room, every wall's) needs no more than the first.
-                let t = self.plane_avx2(i, &r);
-                let crosses = _mm256_and_ps(
-                    _mm256_cmp_ps::<_CMP_GT_OQ>(t, _mm256_setzero_ps()),
-                    _mm256_cmp_ps::<_CMP_LT_OQ>(t, r.t_max),
-                );
-                if _mm256_movemask_ps(crosses) != 0 {
-                    let (inside, _, _) = self.inside_avx2(i, &r, t);
-                    occluded = _mm256_or_ps(occluded, _mm256_and_ps(crosses, inside));
-                }
-                if i % LANES == LANES - 1 && (_mm256_movemask_ps(occluded) | idle) == 0xff {
-                    break;
-                }
-            }
-            let occluded = _mm256_movemask_ps(occluded);
-            std::array::from_fn(|l| occluded & (1 << l) != 0)
-        }
-    }
-
-    /// Triangle `i` against every lane of `r`: [`intersect_rays`] with AVX2 (the same
-    /// operations in the same order, and the same answers for NaN). Returns the hit mask and
-    /// `(t, b1, b2)`.
-    #[cfg(all(target_arch = "x86_64", target_feature = "avx2"))]
-    #[inline(always)]
-    pub(super) unsafe fn intersect_avx2(
-        &self,
-        i: usize,
-        r: &RayRegs,
-        t_max: std::arch::x86_64::__m256,
-    ) -> (
-        std::arch::x86_64::__m256,
-        std::arch::x86_64::__m256,
-        std::arch::x86_64::__m256,
-        std::arch::x86_64::__m256,
-    ) {
-        use std::arch::x86_64::*;
-        // SAFETY (both): the caller's.
-        let t = unsafe { self.plane_avx2(i, r) };
-        let (inside, b1, b2) = unsafe { self.inside_avx2(i, r, t) };
-        let ahead = _mm256_and_ps(
-            _mm256_cmp_ps::<_CMP_GT_OQ>(t, _mm256_setzero_ps()),
-            _mm256_cmp_ps::<_CMP_LE_OQ>(t, t_max),
-        );
-        (_mm256_and_ps(ahead, inside), t, b1, b2)
-    }
-
-    /// Per lane of `r`, the distance at which its ray meets triangle `i`'s plane:
-    /// [`plane_space_test`]'s first half.
-    #[cfg(all(target_arch = "x86_64", target_feature = "avx2"))]
-    #[inline(always)]
-    pub(super) unsafe fn plane_avx2(&self, i: usize, r: &RayRegs) -> std::arch::x86_64::__m256 {
-        use std::arch::x86_64::*;
-        let (g, l) = (&self.groups[i / LANES], i % LANES);
-        let plane = [0, 1, 2, 3].map(|c| _mm256_broadcast_ss(&g.rows[2][c][l]));
-        let [ox, oy, oz] = r.org;
-        let [dx, dy, dz] = r.dir;
-        // SAFETY: the caller's (AVX2).
-        unsafe {
-            let height = madd8(
-                oz,
-                plane[2],
-                madd8(oy, plane[1], madd8(ox, plane[0], plane[3])),
-            );
-            let climb = madd8(
-                dz,
-                plane[2],
-                madd8(dy, plane[1], _mm256_mul_ps(dx, plane[0])),
-            );
-            _mm256_div_ps(_mm256_xor_ps(height, _mm256_set1_ps(-0.0)), climb)
-        }
-    }
-
-    /// Per lane of `r`, whether its ray's point at distance `t` lies in triangle `i`, and
-    /// its barycentrics there: [`plane_space_test`]'s second half.
-    #[cfg(all(target_arch = "x86_64", target_feature = "avx2"))]
-    #[inline(always)]
-    pub(super) unsafe fn inside_avx2(
-        &self,
-        i: usize,
-        r: &RayRegs,
-        t: std::arch::x86_64::__m256,
-    ) -> (
-        std::arch::x86_64::__m256,
-        std::arch::x86_64::__m256,
-        std::arch::x86_64::__m256,
-    ) {
-        use std::arch::x86_64::*;
-        let (g, l) = (&self.groups[i / LANES], i % LANES);
-        let row = |k: usize| [0, 1, 2, 3].map(|c| _mm256_broadcast_ss(&g.rows[k][c][l]));
-        let [ox, oy, oz] = r.org;
-        let [dx, dy, dz] = r.dir;
-        // SAFETY: the caller's (AVX2).
-        unsafe {
-            let (px, py, pz) = (madd8(t, dx, ox), madd8(t, dy, oy), madd8(t, dz, oz));
-            let b = |w: [__m256; 4]| madd8(pz, w[2], madd8(py, w[1], madd8(px, w[0], w[3])));
-            let (b1, b2) = (b(row(0)), b(row(1)));
-            let zero = _mm256_setzero_ps();
-            let inside = _mm256_and_ps(
-                _mm256_and_ps(
-                    _mm256_cmp_ps::<_CMP_GE_OQ>(b1, zero),
-                    _mm256_cmp_ps::<_CMP_GE_OQ>(b2, zero),
-                ),
-                _mm256_cmp_ps::<_CMP_LE_OQ>(_mm256_add_ps(b1, b2), _mm256_set1_ps(1.0)),
-            );
-            (inside, b1, b2)
-        }
+        std::array::from_fn(|l| occluded.at(l))
     }
 
     /// The closest hit with `0 < t <= t_max`, the first triangle in chunk order on a tie.
     pub fn closest_hit(&self, org: Vec3, dir: Vec3, t_max: f32) -> Option<Hit> {
         let mut best: Option<Hit> = None;
         let mut limit = t_max;
+        let (org, dir) = (V8::splat(org), V8::splat(dir));
         for (gi, g) in self.groups.iter().enumerate() {
-            let (hit, t, b1, b2) = plane_lanes(g, org, dir, limit);
+            let (hit, t, b1, b2) = plane_space_test(&g.lanes(), org, dir, F::splat(limit));
             for l in 0..LANES {
-                if hit[l] && best.is_none_or(|b| t[l] < b.t) {
+                if hit.at(l) && best.is_none_or(|b| t.0[l] < b.t) {
                     best = Some(Hit {
-                        t: t[l],
+                        t: t.0[l],
                         tri: (gi * LANES + l) as u32,
-                        b1: b1[l],
-                        b2: b2[l],
+                        b1: b1.0[l],
+                        b2: b2.0[l],
                     });
-                    limit = t[l];
+                    limit = t.0[l];
                 }
             }
         }
@@ -540,9 +321,10 @@ impl SmallChunkTable {
 
     /// True when any triangle is hit with `0 < t < t_max`.
     pub fn any_hit(&self, org: Vec3, dir: Vec3, t_max: f32) -> bool {
+        let (org, dir, t_max) = (V8::splat(org), V8::splat(dir), F::splat(t_max));
         self.groups.iter().any(|g| {
-            let (hit, t, _, _) = plane_lanes(g, org, dir, t_max);
-            (0..LANES).any(|l| hit[l] & (t[l] < t_max))
+            let (hit, t, _, _) = plane_space_test(&g.lanes(), org, dir, t_max);
+            (hit & t.lt(t_max)).any()
         })
     }
 }

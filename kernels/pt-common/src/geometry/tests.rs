@@ -271,12 +271,34 @@ fn a_child_pair_is_entered_as_each_child_alone() {
     assert!(met[0] > 500 && met[1] > 500, "{met:?}");
 }
 
+/// Möller-Trumbore in plain scalar code, one triangle, with early exits: the reference
+/// the lane searches are held to. Returns `(t, b1, b2)` without checking `t`.
+fn plain_moller_trumbore(c: &Corners, org: Vec3, dir: Vec3) -> Option<(f32, f32, f32)> {
+    let p = dir.cross(c.e2);
+    let det = c.e1.dot(p);
+    if det.abs() < 1e-20 {
+        return None;
+    }
+    let inv = 1.0 / det;
+    let s = org - c.p0;
+    let b1 = s.dot(p) * inv;
+    if !(0.0..=1.0).contains(&b1) {
+        return None;
+    }
+    let q = s.cross(c.e1);
+    let b2 = dir.dot(q) * inv;
+    if b2 < 0.0 || b1 + b2 > 1.0 {
+        return None;
+    }
+    Some((c.e2.dot(q) * inv, b1, b2))
+}
+
 /// The closest hit with `0 < t <= t_max` found by testing every triangle of `g` in
 /// chunk order, the first on a tie: what every search must find.
 fn closest_in_order(g: &GeometryChunk<'_>, org: Vec3, dir: Vec3, t_max: f32) -> Option<Hit> {
     let mut want: Option<Hit> = None;
     for (t, tri) in g.tris.iter().enumerate() {
-        if let Some((d, b1, b2)) = intersect(&g.corners(tri), org, dir) {
+        if let Some((d, b1, b2)) = plain_moller_trumbore(&g.corners(tri), org, dir) {
             if d > 0.0 && d <= t_max && want.is_none_or(|w| d < w.t) {
                 want = Some(Hit {
                     t: d,
@@ -523,12 +545,12 @@ fn plane_space_maps_the_corners_to_the_unit_triangle() {
         // A ray from above the centroid straight down meets it at a third, a third.
         let centroid = p[0] + (c.e1 + c.e2) / 3.0;
         let up = n.normalize();
-        let (hit, t, b1, b2) = plane_space_test(&m.rows, centroid + up * 2.0, -up, 10.0);
+        let (hit, t, b1, b2) = plane_test_one(&m.rows, centroid + up * 2.0, -up, 10.0);
         assert!(hit && (t - 2.0).abs() < 1e-3, "{c:?}: {t}");
         assert!((b1 - 1.0 / 3.0).abs() < 1e-4 && (b2 - 1.0 / 3.0).abs() < 1e-4);
         // Parallel to the plane, it misses.
         let along = c.e1.normalize();
-        assert!(!plane_space_test(&m.rows, centroid + up - along * 900.0, along, f32::INFINITY).0);
+        assert!(!plane_test_one(&m.rows, centroid + up - along * 900.0, along, f32::INFINITY).0);
     }
     let flat = Corners {
         p0: Vec3::ONE,
@@ -537,7 +559,15 @@ fn plane_space_maps_the_corners_to_the_unit_triangle() {
     };
     let m = PlaneSpace::of(&flat);
     assert_eq!(m.rows, [[0.0; 4]; 3]);
-    assert!(!plane_space_test(&m.rows, Vec3::ZERO, Vec3::X, f32::INFINITY).0);
+    assert!(!plane_test_one(&m.rows, Vec3::ZERO, Vec3::X, f32::INFINITY).0);
+}
+
+/// [`plane_space_test`] one lane wide, for one triangle and one ray.
+fn plane_test_one(rows: &[[f32; 4]; 3], org: Vec3, dir: Vec3, t_max: f32) -> (bool, f32, f32, f32) {
+    let rows = rows.map(|r| r.map(|x| crate::lanes::F([x])));
+    let (org, dir) = (crate::lanes::V::splat(org), crate::lanes::V::splat(dir));
+    let (hit, t, b1, b2) = plane_space_test(&rows, org, dir, crate::lanes::F([t_max]));
+    (hit.at(0), t.0[0], b1.0[0], b2.0[0])
 }
 
 #[test]

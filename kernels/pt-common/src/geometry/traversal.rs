@@ -6,6 +6,7 @@ use super::primitives::*;
 use super::small_table::*;
 use super::view::*;
 use crate::items::Ray;
+use crate::lanes::V8;
 use glam::Vec3;
 use std::mem::MaybeUninit;
 
@@ -25,50 +26,16 @@ impl GeometryChunk<'_> {
 
     /// Triangles `first .. first + count` (`count` at most [`LANES`]) gathered into lanes;
     /// lanes past `count` stay degenerate (zero edges), which [`intersect_lanes`] never hits.
-    #[cfg(not(all(target_arch = "x86_64", target_feature = "avx2")))]
+    /// The edges are the same f32 subtractions as [`Self::corners`].
     #[inline(always)]
     pub(super) fn leaf_lanes(&self, first: u32, count: u32) -> TriangleLanes {
-        let mut g = TriangleLanes::DEGENERATE;
         let leaf = &self.tris[first as usize..(first + count) as usize];
-        for (l, tri) in leaf.iter().enumerate() {
-            g.set(l, &self.corners(tri));
-        }
-        g
-    }
-
-    /// [`Self::leaf_lanes`] with AVX2: each corner is loaded whole and four at a time are
-    /// transposed in registers, so the lanes are written by full-width stores that the search
-    /// reads back at once (lane-by-lane stores would stall that read until they retire). The
-    /// edges are the same f32 subtractions as [`Self::corners`].
-    #[cfg(all(target_arch = "x86_64", target_feature = "avx2"))]
-    #[inline(always)]
-    pub(super) fn leaf_lanes(&self, first: u32, count: u32) -> TriangleLanes {
-        use std::arch::x86_64::*;
-        // SAFETY: AVX2 is enabled at compile time (the cfg above). Every load reads the
-        // three floats of a vertex reached through a bounds-checked index (the masked-off
-        // fourth lane is not read); the stores write the 32-byte-aligned fields of `g`.
-        unsafe {
-            let xyz = _mm_setr_epi32(-1, -1, -1, 0);
-            let mut corner = [[_mm_setzero_ps(); LANES]; 3];
-            let leaf = &self.tris[first as usize..(first + count) as usize];
-            for (l, tri) in leaf.iter().enumerate() {
-                for (lanes, v) in corner.iter_mut().zip(tri.v()) {
-                    let p: &[f32; 3] = &self.vertices[v as usize];
-                    lanes[l] = _mm_maskload_ps(p.as_ptr(), xyz);
-                }
-            }
-            let (p0, p1, p2) = (
-                axes_of_points(&corner[0]),
-                axes_of_points(&corner[1]),
-                axes_of_points(&corner[2]),
-            );
-            let mut g = TriangleLanes::DEGENERATE;
-            for a in 0..3 {
-                _mm256_store_ps(g.p0[a].as_mut_ptr(), p0[a]);
-                _mm256_store_ps(g.e1[a].as_mut_ptr(), _mm256_sub_ps(p1[a], p0[a]));
-                _mm256_store_ps(g.e2[a].as_mut_ptr(), _mm256_sub_ps(p2[a], p0[a]));
-            }
-            g
+        let corner = |k: usize| V8::gather(leaf.len(), |l| &self.vertices[leaf[l].v()[k] as usize]);
+        let p0 = corner(0);
+        TriangleLanes {
+            p0,
+            e1: corner(1) - p0,
+            e2: corner(2) - p0,
         }
     }
 
@@ -87,8 +54,8 @@ impl GeometryChunk<'_> {
         if count < LEAF_LANES_FROM {
             for i in first..first + count {
                 let c = self.corners(&self.tris[i as usize]);
-                if let Some((t, b1, b2)) = intersect(&c, org, dir) {
-                    if t > 0.0 && t <= *limit && best.is_none_or(|b| t < b.t) {
+                if let Some((t, b1, b2)) = intersect(&c, org, dir, *limit) {
+                    if best.is_none_or(|b| t < b.t) {
                         *best = Some(Hit { t, tri: i, b1, b2 });
                         *limit = t;
                     }
@@ -121,7 +88,7 @@ impl GeometryChunk<'_> {
         if count < LEAF_LANES_FROM {
             return (first..first + count).any(|i| {
                 let c = self.corners(&self.tris[i as usize]);
-                intersect(&c, org, dir).is_some_and(|(t, _, _)| t > 0.0 && t < t_max)
+                intersect(&c, org, dir, t_max).is_some_and(|(t, _, _)| t < t_max)
             });
         }
         (first..first + count).step_by(LANES).any(|group| {

@@ -20,6 +20,7 @@
 
 use super::format::{BvhFrame, BvhNode, Corners, MAX_BVH_DEPTH};
 use super::primitives::{intersect, Hit, TriangleLanes, LANES, LEAF_LANES_FROM};
+use crate::lanes::{F, F8};
 use glam::{Vec3, Vec3A};
 use std::mem::MaybeUninit;
 
@@ -105,47 +106,21 @@ impl BoxRay {
     }
 
     /// Per lane: the entry distance into the child's box, and whether the ray meets it
-    /// within `[0, t_max]` (a bit per lane, lanes past `count` clear).
-    #[cfg(all(target_arch = "x86_64", target_feature = "avx2"))]
+    /// within `[0, t_max]` (a bit per lane, lanes past `count` clear). The minima and maxima
+    /// are compare-and-select, one instruction each: no operand is NaN (the inverse is
+    /// clamped and the boxes are finite).
     #[inline(always)]
     fn enter(&self, n: &Node, t_max: f32) -> (u32, [f32; WIDTH]) {
-        use std::arch::x86_64::*;
-        // SAFETY: AVX2 is enabled at compile time; `Node`'s lane arrays are 32-byte aligned.
-        unsafe {
-            let mut near = _mm256_setzero_ps();
-            let mut far = _mm256_set1_ps(t_max);
-            for a in 0..3 {
-                let (org, inv) = (_mm256_set1_ps(self.org[a]), _mm256_set1_ps(self.inv[a]));
-                let t0 = _mm256_mul_ps(_mm256_sub_ps(_mm256_load_ps(n.lo[a].as_ptr()), org), inv);
-                let t1 = _mm256_mul_ps(_mm256_sub_ps(_mm256_load_ps(n.hi[a].as_ptr()), org), inv);
-                near = _mm256_max_ps(near, _mm256_min_ps(t0, t1));
-                far = _mm256_min_ps(far, _mm256_max_ps(t0, t1));
-            }
-            let met = _mm256_movemask_ps(_mm256_cmp_ps::<_CMP_LE_OQ>(near, far)) as u32;
-            let mut entry = [0.0; WIDTH];
-            _mm256_storeu_ps(entry.as_mut_ptr(), near);
-            (met & ((1u32 << n.count) - 1), entry)
+        let mut near = F8::splat(0.0);
+        let mut far = F8::splat(t_max);
+        for a in 0..3 {
+            let (org, inv) = (F8::splat(self.org[a]), F8::splat(self.inv[a]));
+            let t0 = (F(n.lo[a]) - org) * inv;
+            let t1 = (F(n.hi[a]) - org) * inv;
+            near = near.greater_of(t0.lesser_of(t1));
+            far = far.lesser_of(t0.greater_of(t1));
         }
-    }
-
-    /// [`BoxRay::enter`] one lane at a time, the same operations (no operand is NaN: the
-    /// inverse is clamped and the boxes are finite).
-    #[cfg(not(all(target_arch = "x86_64", target_feature = "avx2")))]
-    #[inline(always)]
-    fn enter(&self, n: &Node, t_max: f32) -> (u32, [f32; WIDTH]) {
-        let mut near = [0.0f32; WIDTH];
-        let mut met = 0;
-        for l in 0..n.count as usize {
-            let mut far = t_max;
-            for a in 0..3 {
-                let t0 = (n.lo[a][l] - self.org[a]) * self.inv[a];
-                let t1 = (n.hi[a][l] - self.org[a]) * self.inv[a];
-                near[l] = near[l].max(t0.min(t1));
-                far = far.min(t0.max(t1));
-            }
-            met |= u32::from(near[l] <= far) << l;
-        }
-        (met, near)
+        (near.le(far).bits() & ((1u32 << n.count) - 1), near.0)
     }
 }
 
@@ -278,9 +253,9 @@ impl WideBvh {
                         // `leaf_closest_hit`'s one-at-a-time test, on the stored corners.
                         for i in first..first + count {
                             if let Some((t, b1, b2)) =
-                                intersect(&self.corners[i as usize], org, dir)
+                                intersect(&self.corners[i as usize], org, dir, limit)
                             {
-                                if t > 0.0 && t <= limit && best.is_none_or(|b| t < b.t) {
+                                if best.is_none_or(|b| t < b.t) {
                                     best = Some(Hit { t, tri: i, b1, b2 });
                                     limit = t;
                                 }
@@ -342,8 +317,8 @@ impl WideBvh {
                         .any(|g| TriangleLanes::lanes_any_hit(g, org, dir, t_max))
                 } else {
                     (first..first + count).any(|i| {
-                        intersect(&self.corners[i as usize], org, dir)
-                            .is_some_and(|(t, _, _)| t > 0.0 && t < t_max)
+                        intersect(&self.corners[i as usize], org, dir, t_max)
+                            .is_some_and(|(t, _, _)| t < t_max)
                     })
                 };
                 if hit {

@@ -58,10 +58,9 @@ pub fn make_hit_lanes<const N: usize>(
     };
     let hit = |l: usize| hits[l].as_ref().filter(|_| l < n).unwrap_or(filler);
     // Gathered straight into lanes: edges (e1 then e2, x, y, z), vertex normals (corner by
-    // corner, x, y, z), texture coordinates (corner by corner, u, v) and the barycentrics.
+    // corner, x, y, z) and the barycentrics.
     let mut edges = [[0.0; N]; 6];
     let mut normals = [[0.0; N]; 9];
-    let mut uvs = [[0.0; N]; 6];
     let (mut b1, mut b2) = ([0.0; N], [0.0; N]);
     let (mut has_normals, mut has_uv) = ([false; N], [false; N]);
     for l in 0..N {
@@ -82,9 +81,6 @@ pub fn make_hit_lanes<const N: usize>(
             for (d, v) in a.n.as_flattened().iter().enumerate() {
                 normals[d][l] = *v;
             }
-            for (d, v) in a.uv.as_flattened().iter().enumerate() {
-                uvs[d][l] = *v;
-            }
         }
     }
     let lanes3 = |a: &[[f32; N]]| V {
@@ -100,8 +96,52 @@ pub fn make_hit_lanes<const N: usize>(
     let interpolated = corner(0) * b0 + corner(1) * b1 + corner(2) * b2;
     let smooth = M::of(has_normals) & interpolated.length_squared().gt(F::splat(0.0));
     let ns = smooth.select3(interpolated.normalize(), ng);
-    // Texture coordinates per corner, their interpolation, and dpdu from their differences
-    // (the first edge without them, or where they are degenerate).
+    // dpdu is the first edge, or where there are texture coordinates (most blocks have
+    // none) the direction in which u grows.
+    let has_uv = M::of(has_uv);
+    let (dpdu, u, v) = if has_uv.any() {
+        texture_lanes(chunk, &hit, has_uv, (e1, e2), (b0, b1, b2))
+    } else {
+        (e1, b1, b2)
+    };
+    let tangent = dpdu - ns * ns.dot(dpdu);
+    let tangent_ok = tangent.length_squared().gt(F::splat(1e-20));
+    let tangent = if tangent_ok.all() {
+        tangent.normalize()
+    } else {
+        tangent_ok.select3(tangent.normalize(), ns.any_orthonormal_vector())
+    };
+    let mut run = (0, 0, 0);
+    for l in 0..n {
+        let Some(h) = &hits[l] else { continue };
+        if !(run.0..run.1).contains(&h.tri) {
+            run = chunk.material_span(h.tri);
+        }
+        let uv = [u.0[l], v.0[l]];
+        out[l] = hit_record(&items[l], h, run.2, ng.at(l), ns.at(l), uv, tangent.at(l));
+    }
+}
+
+/// Where lanes `has_uv` hit triangles with texture coordinates: the coordinates at the hit
+/// and dpdu from their differences (the first edge where they are degenerate); the other
+/// lanes get the first edge and their barycentrics. Out of line, so that the common blocks
+/// without texture coordinates keep their lanes in registers.
+#[inline(never)]
+fn texture_lanes<'h, const N: usize>(
+    chunk: &GeometryChunk<'_>,
+    hit: &impl Fn(usize) -> &'h Hit,
+    has_uv: M<N>,
+    (e1, e2): (V<N>, V<N>),
+    (b0, b1, b2): (F<N>, F<N>, F<N>),
+) -> (V<N>, F<N>, F<N>) {
+    let mut uvs = [[0.0; N]; 6];
+    for l in (0..N).filter(|&l| has_uv.at(l)) {
+        if let Some(a) = chunk.attr(hit(l).tri) {
+            for (d, v) in a.uv.as_flattened().iter().enumerate() {
+                uvs[d][l] = *v;
+            }
+        }
+    }
     let uv = |k: usize, a: usize| F(uvs[2 * k + a]);
     let at_hit = |a: usize| uv(0, a) * b0 + uv(1, a) * b1 + uv(2, a) * b2;
     let (d1, d2) = (
@@ -109,23 +149,11 @@ pub fn make_hit_lanes<const N: usize>(
         (uv(2, 0) - uv(0, 0), uv(2, 1) - uv(0, 1)),
     );
     let det = d1.0 * d2.1 - d1.1 * d2.0;
-    let mapped = M::of(has_uv) & det.abs().gt(F::splat(1e-12));
+    let mapped = has_uv & det.abs().gt(F::splat(1e-12));
     let dpdu = mapped.select3((e1 * d2.1 - e2 * d1.1) / det, e1);
-    let tangent = dpdu - ns * ns.dot(dpdu);
-    let tangent_ok = tangent.length_squared().gt(F::splat(1e-20));
-    let tangent = tangent_ok.select3(tangent.normalize(), ns.any_orthonormal_vector());
-    let (u, v) = (at_hit(0), at_hit(1));
-    let mut run = (0, 0, 0);
-    for l in 0..n {
-        let Some(h) = &hits[l] else { continue };
-        if !(run.0..run.1).contains(&h.tri) {
-            run = chunk.material_span(h.tri);
-        }
-        let uv = if has_uv[l] {
-            [u.0[l], v.0[l]]
-        } else {
-            [h.b1, h.b2]
-        };
-        out[l] = hit_record(&items[l], h, run.2, ng.at(l), ns.at(l), uv, tangent.at(l));
-    }
+    (
+        dpdu,
+        has_uv.select(at_hit(0), b1),
+        has_uv.select(at_hit(1), b2),
+    )
 }

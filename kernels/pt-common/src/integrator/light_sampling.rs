@@ -46,8 +46,7 @@ pub fn sample_light_lanes<const N: usize>(
         }
         return Ok(());
     };
-    let key = |purpose| uniform_lanes(s.seed, lanes.pixel, lanes.sample, lanes.depth, purpose);
-    let u_pick = key(Purpose::LightSelect);
+    let u_pick = lanes.random(s, Purpose::LightSelect);
     let mut picked = [first; N];
     let mut found = [false; N];
     for l in 0..N {
@@ -57,7 +56,10 @@ pub fn sample_light_lanes<const N: usize>(
     }
     let lv = |f: fn(&LightTri) -> [f32; 3]| V::from_fn(|l| Vec3::from(f(picked[l])));
     let lf = |f: fn(&LightTri) -> f32| F::from_fn(|l| f(picked[l]));
-    let (u, w) = (key(Purpose::LightU), key(Purpose::LightV));
+    let (u, w) = (
+        lanes.random(s, Purpose::LightU),
+        lanes.random(s, Purpose::LightV),
+    );
     let su = u.sqrt();
     let (b1, b2) = (su * (1.0 - w), su * w);
     let (e1, e2) = (lv(|l| l.e1), lv(|l| l.e2));
@@ -71,15 +73,15 @@ pub fn sample_light_lanes<const N: usize>(
     let cos_light = e1.cross(e2).normalize_or_zero().dot(-wi);
     dark = dark | cos_light.le(zero) | wi.dot(lanes.ng).le(zero);
     let (wo_local, wi_local) = (lanes.frame.to_local(lanes.wo), lanes.frame.to_local(wi));
-    let mut f = lambert::eval(lanes.albedo, wo_local, wi_local);
-    let mut bsdf_pdf = lambert::pdf(wo_local, wi_local);
-    for l in 0..N {
-        if lanes.glossy.at(l) && !dark.at(l) {
-            let bsdf = lanes.glossy_bsdf(l);
-            let (wo, wi) = (wo_local.at(l), wi_local.at(l));
-            (f.x.0[l], f.y.0[l], f.z.0[l]) = bsdf.eval(wo, wi).into();
-            bsdf_pdf.0[l] = bsdf.pdf(wo, wi);
-        }
+    let (mut f, mut bsdf_pdf) = (
+        lambert::eval(lanes.albedo, wo_local, wi_local),
+        lambert::pdf(wo_local, wi_local),
+    );
+    let glossy = lanes.glossy & !dark;
+    if glossy.any() {
+        let (glossy_f, glossy_pdf) = glossy_eval(&lanes, glossy, wo_local, wi_local);
+        f = glossy.select3(glossy_f, f);
+        bsdf_pdf = glossy.select(glossy_pdf, bsdf_pdf);
     }
     dark = dark | f.is_zero();
     let light_pdf = lf(|l| l.pmf) / area * dist2 / cos_light;
@@ -107,4 +109,25 @@ pub fn sample_light_lanes<const N: usize>(
         };
     }
     Ok(())
+}
+
+/// `f * cos` and the pdf of the Ashikhmin-Shirley BSDFs of the lanes `glossy`, lane by lane.
+/// Out of line, so that the stage's lanes stay in registers in the blocks without them.
+#[inline(never)]
+fn glossy_eval<const N: usize>(
+    lanes: &SurfaceLanes<'_, N>,
+    glossy: M<N>,
+    wo_local: V<N>,
+    wi_local: V<N>,
+) -> (V<N>, F<N>) {
+    let (mut f, mut pdf) = (V::splat(Vec3::ZERO), F::splat(0.0));
+    for l in 0..N {
+        if glossy.at(l) {
+            let bsdf = lanes.glossy_bsdf(l);
+            let (wo, wi) = (wo_local.at(l), wi_local.at(l));
+            (f.x.0[l], f.y.0[l], f.z.0[l]) = bsdf.eval(wo, wi).into();
+            pdf.0[l] = bsdf.pdf(wo, wi);
+        }
+    }
+    (f, pdf)
 }

@@ -14,7 +14,7 @@
 //! One file per stage: `eye_rays`, `hit_records`, `shading`, `light_sampling`, `paths`;
 //! the WGSL twins of shading and light sampling stand beside theirs.
 
-use crate::bsdf::{lambert, Bsdf, Frame, Sample};
+use crate::bsdf::{lambert, Bsdf, Frame};
 use crate::camera::Camera;
 use crate::geometry::{GeometryChunk, Hit, ATTR_NORMALS, ATTR_UV};
 use crate::items::*;
@@ -40,11 +40,47 @@ pub use shading::*;
 #[derive(Clone, Debug)]
 pub struct Shading {
     /// The scene's materials.
-    pub materials: Vec<Material>,
+    materials: Vec<Material>,
     /// Maximum path segments including the camera ray.
     pub max_depth: u32,
     /// Seed of every random number.
     pub seed: u32,
+    /// What each material does ([`MaterialKind`]), worked out once: the stages read it per
+    /// hit.
+    kinds: Vec<MaterialKind>,
+}
+
+/// What a material does, as the stages branch on it.
+#[derive(Clone, Copy, Debug, Default)]
+pub(super) struct MaterialKind {
+    pub(super) reflects: bool,
+    pub(super) glossy: bool,
+    pub(super) emits: bool,
+}
+
+impl Shading {
+    /// The scene's materials.
+    pub fn materials(&self) -> &[Material] {
+        &self.materials
+    }
+
+    /// The settings of a scene's materials.
+    pub fn new(materials: Vec<Material>, max_depth: u32, seed: u32) -> Shading {
+        let kinds = materials
+            .iter()
+            .map(|m| MaterialKind {
+                reflects: m.reflects(),
+                glossy: m.is_glossy(),
+                emits: m.is_emissive(),
+            })
+            .collect();
+        Shading {
+            materials,
+            max_depth,
+            seed,
+            kinds,
+        }
+    }
 }
 
 /// Russian roulette applies to continuation rays of more than this many segments.
@@ -69,13 +105,24 @@ pub(super) fn power_heuristic<const N: usize>(a: F<N>, b: F<N>) -> F<N> {
 
 #[inline]
 pub(super) fn material<'a>(s: &'a Shading, h: &HitItem) -> Result<&'a Material, String> {
-    s.materials.get(h.material as usize).ok_or_else(|| {
-        format!(
+    Ok(material_and_kind(s, h)?.0)
+}
+
+/// The material a hit names and what it does, or the error that it names none.
+#[inline]
+pub(super) fn material_and_kind<'a>(
+    s: &'a Shading,
+    h: &HitItem,
+) -> Result<(&'a Material, MaterialKind), String> {
+    let i = h.material as usize;
+    match (s.materials.get(i), s.kinds.get(i)) {
+        (Some(m), Some(k)) => Ok((m, *k)),
+        _ => Err(format!(
             "hit names material {}, the scene has {}",
             h.material,
             s.materials.len()
-        )
-    })
+        )),
+    }
 }
 
 #[cfg(test)]

@@ -18,14 +18,20 @@ pub(super) struct SurfaceLanes<'a, const N: usize> {
     pub(super) reflects: M<N>,
     /// The material is Ashikhmin-Shirley, the others Lambertian.
     pub(super) glossy: M<N>,
+    /// The material emits.
+    pub(super) emits: M<N>,
     /// The diffuse reflectance: the texture's where it is set, else the material's.
     pub(super) albedo: V<N>,
     pub(super) wo: V<N>,
+    /// The cosine between `wo` and the geometric normal as stored (its front side).
+    pub(super) cos_wo: F<N>,
     /// The geometric normal on the side the ray came from.
     pub(super) ng: V<N>,
     pub(super) frame: Frame<N>,
     /// The hit position.
     pub(super) p: V<N>,
+    /// The hit distance.
+    pub(super) t_max: F<N>,
     pub(super) throughput: V<N>,
     pub(super) pixel: U<N>,
     pub(super) sample: U<N>,
@@ -41,43 +47,67 @@ impl<'a, const N: usize> SurfaceLanes<'a, N> {
             !hits.is_empty() && hits.len() <= N,
             "one to {N} hits at once"
         );
-        for h in hits {
-            material(s, h)?;
-        }
-        let h = |l: usize| &hits[l.min(hits.len() - 1)];
-        let materials: [&Material; N] =
-            std::array::from_fn(|l| &s.materials[h(l).material as usize]);
-        let v = |f: fn(&HitItem) -> [f32; 3]| V::from_fn(|l| Vec3::from(f(h(l))));
-        let albedo = V::from_fn(|l| {
-            if h(l).flags & HIT_ALBEDO_SET != 0 {
-                Vec3::from(h(l).albedo)
+        // One pass over the lanes for everything read per hit and per material.
+        let mut materials = [material(s, &hits[0])?; N];
+        let (mut reflects, mut glossy, mut emits) = ([false; N], [false; N], [false; N]);
+        let mut albedo = [Vec3::ZERO; N];
+        let (mut org, mut dir, mut ng, mut ns) = (
+            [Vec3::ZERO; N],
+            [Vec3::ZERO; N],
+            [Vec3::ZERO; N],
+            [Vec3::ZERO; N],
+        );
+        let (mut tangent, mut throughput) = ([Vec3::ZERO; N], [Vec3::ZERO; N]);
+        let mut t_max = [0.0; N];
+        let (mut pixel, mut sample, mut depth) = ([0; N], [0; N], [0; N]);
+        for l in 0..N {
+            let h = &hits[l.min(hits.len() - 1)];
+            let (m, kind) = material_and_kind(s, h)?;
+            materials[l] = m;
+            (reflects[l], glossy[l], emits[l]) = (kind.reflects, kind.glossy, kind.emits);
+            albedo[l] = Vec3::from(if h.flags & HIT_ALBEDO_SET != 0 {
+                h.albedo
             } else {
-                Vec3::from(materials[l].kd)
-            }
-        });
-        let dir = v(|h| h.ray.dir);
+                m.kd
+            });
+            (org[l], dir[l], t_max[l]) = (h.ray.org.into(), h.ray.dir.into(), h.ray.t_max);
+            (ng[l], ns[l], tangent[l]) = (h.ng.into(), h.ns.into(), h.tangent.into());
+            throughput[l] = h.path.throughput.into();
+            (pixel[l], sample[l], depth[l]) = (h.path.pixel, h.path.sample, h.path.depth);
+        }
+        let v = |a: [Vec3; N]| V::from_fn(|l| a[l]);
+        let dir = v(dir);
         let wo = -dir;
         let zero = F::splat(0.0);
-        let (ng0, ns0) = (v(|h| h.ng), v(|h| h.ns));
-        let flip = ng0.dot(wo).lt(zero);
+        let (ng0, ns0) = (v(ng), v(ns));
+        let cos_wo = ng0.dot(wo);
+        let flip = cos_wo.lt(zero);
         let ng = flip.select3(-ng0, ng0);
         let ns = flip.select3(-ns0, ns0);
         let ns = ns.dot(wo).le(zero).select3(ng, ns);
-        let path = |f: fn(&PathState) -> u32| U::from_fn(|l| f(&h(l).path));
         Ok(SurfaceLanes {
-            reflects: M::of(std::array::from_fn(|l| materials[l].reflects())),
-            glossy: M::of(std::array::from_fn(|l| materials[l].is_glossy())),
             materials,
-            albedo,
+            reflects: M::of(reflects),
+            glossy: M::of(glossy),
+            emits: M::of(emits),
+            albedo: v(albedo),
             wo,
+            cos_wo,
             ng,
-            frame: Frame::new(ns, v(|h| h.tangent)),
-            p: v(|h| h.ray.org) + dir * F::from_fn(|l| h(l).ray.t_max),
-            throughput: v(|h| h.path.throughput),
-            pixel: path(|p| p.pixel),
-            sample: path(|p| p.sample),
-            depth: path(|p| p.depth),
+            frame: Frame::new(ns, v(tangent)),
+            p: v(org) + dir * F(t_max),
+            t_max: F(t_max),
+            throughput: v(throughput),
+            pixel: U(pixel),
+            sample: U(sample),
+            depth: U(depth),
         })
+    }
+
+    /// The lanes' random numbers for `purpose` at their depth.
+    #[inline(always)]
+    pub(super) fn random(&self, s: &Shading, purpose: Purpose) -> F<N> {
+        uniform_lanes(s.seed, self.pixel, self.sample, self.depth, purpose)
     }
 
     /// Lane `l`'s Ashikhmin-Shirley BSDF (meaningful where `glossy` holds).
@@ -95,7 +125,7 @@ impl<'a, const N: usize> SurfaceLanes<'a, N> {
 
 /// Whether a hit needs a light sample (next-event estimation) from [`sample_light`].
 pub fn wants_light_sample(h: &HitItem, s: &Shading) -> Result<bool, String> {
-    Ok(h.path.depth < s.max_depth && material(s, h)?.reflects())
+    Ok(h.path.depth < s.max_depth && material_and_kind(s, h)?.1.reflects)
 }
 
 /// Shades a hit: emission (weighted against light sampling by MIS) and a BSDF-sampled
@@ -118,54 +148,38 @@ pub fn shade_lanes<const N: usize>(
         return Ok(());
     }
     let lanes = SurfaceLanes::<N>::of(hits, s)?;
-    let h = |l: usize| &hits[l.min(hits.len() - 1)];
-    let m = |l: usize| lanes.materials[l];
     let zero = F::splat(0.0);
 
     // Emission, on the emitter's front side, weighted against the light sample that could
-    // have found it (none for camera rays, whose pdf is zero).
-    let cos_light = V::from_fn(|l| Vec3::from(h(l).ng)).dot(lanes.wo);
-    let emits = M::of(std::array::from_fn(|l| m(l).is_emissive())) & cos_light.gt(zero);
-    let light_pdf_area = F::from_fn(|l| m(l).light_pdf_area);
-    let bsdf_pdf = F::from_fn(|l| h(l).path.bsdf_pdf);
-    let t = F::from_fn(|l| h(l).ray.t_max);
-    let light_pdf = light_pdf_area * t * t / cos_light;
-    let weight = (bsdf_pdf.gt(zero) & light_pdf_area.gt(zero))
-        .select(power_heuristic(bsdf_pdf, light_pdf), F::splat(1.0));
-    let ke = V::from_fn(|l| Vec3::from(m(l).ke));
-    let contribution = emits.select3(lanes.throughput * ke * weight, V::splat(Vec3::ZERO));
+    // have found it (none for camera rays, whose pdf is zero). Most blocks have no emitter:
+    // they skip the arithmetic.
+    let emits = lanes.emits & lanes.cos_wo.gt(zero);
+    let contribution = if emits.any() {
+        emission(&lanes, hits, emits)
+    } else {
+        V::splat(Vec3::ZERO)
+    };
 
     // The BSDF sample, for paths short of the depth cap on surfaces that reflect.
     let live = lanes.depth.lt(U::splat(s.max_depth)) & lanes.reflects;
-    let key = |purpose| uniform_lanes(s.seed, lanes.pixel, lanes.sample, lanes.depth, purpose);
-    let (u_lobe, u1, u2) = (
-        key(Purpose::BsdfLobe),
-        key(Purpose::BsdfU),
-        key(Purpose::BsdfV),
+    let (u1, u2) = (
+        lanes.random(s, Purpose::BsdfU),
+        lanes.random(s, Purpose::BsdfV),
     );
     let wo_local = lanes.frame.to_local(lanes.wo);
-    let (mut local, mut pdf, mut sampled) = lambert::sample(wo_local, u1, u2);
-    let mut sample_weight = lanes.albedo;
-    for l in 0..N {
-        if !(lanes.glossy.at(l) && live.at(l)) {
-            continue;
-        }
-        let bsdf = lanes.glossy_bsdf(l);
-        let found = bsdf.sample(wo_local.at(l), u_lobe.0[l], u1.0[l], u2.0[l]);
-        sampled.0[l] = if found.is_some() { u32::MAX } else { 0 };
-        let found = found.unwrap_or(Sample {
-            wi: Vec3::ZERO,
-            weight: Vec3::ZERO,
-            pdf: 0.0,
-        });
-        (local.x.0[l], local.y.0[l], local.z.0[l]) = found.wi.into();
+    let (local, pdf, sampled) = lambert::sample(wo_local, u1, u2);
+    let glossy = lanes.glossy & live;
+    let (local, pdf, sampled, sample_weight) = if glossy.any() {
+        let g = glossy_samples(&lanes, s, glossy, wo_local, u1, u2);
         (
-            sample_weight.x.0[l],
-            sample_weight.y.0[l],
-            sample_weight.z.0[l],
-        ) = found.weight.into();
-        pdf.0[l] = found.pdf;
-    }
+            glossy.select3(g.wi, local),
+            glossy.select(g.pdf, pdf),
+            glossy.select_mask(g.sampled, sampled),
+            glossy.select3(g.weight, lanes.albedo),
+        )
+    } else {
+        (local, pdf, sampled, lanes.albedo)
+    };
     let wi = lanes.frame.to_world(local).normalize();
     let continues = live & sampled & !wi.dot(lanes.ng).le(zero);
     let org = offset_origin(lanes.p, lanes.ng, wi);
@@ -198,4 +212,62 @@ pub fn shade_lanes<const N: usize>(
         }
     }
     Ok(())
+}
+
+/// The emission of the lanes `emits` (their emitters seen from the front), weighted against
+/// the light sample that could have found it (none for camera rays, whose pdf is zero). Out
+/// of line: most blocks have no emitter, and the stage's lanes stay in registers without it.
+#[inline(never)]
+fn emission<const N: usize>(lanes: &SurfaceLanes<'_, N>, hits: &[HitItem], emits: M<N>) -> V<N> {
+    let h = |l: usize| &hits[l.min(hits.len() - 1)];
+    let m = |l: usize| lanes.materials[l];
+    let zero = F::splat(0.0);
+    let light_pdf_area = F::from_fn(|l| m(l).light_pdf_area);
+    let bsdf_pdf = F::from_fn(|l| h(l).path.bsdf_pdf);
+    let t = lanes.t_max;
+    let light_pdf = light_pdf_area * t * t / lanes.cos_wo;
+    let weight = (bsdf_pdf.gt(zero) & light_pdf_area.gt(zero))
+        .select(power_heuristic(bsdf_pdf, light_pdf), F::splat(1.0));
+    let ke = V::from_fn(|l| Vec3::from(m(l).ke));
+    emits.select3(lanes.throughput * ke * weight, V::splat(Vec3::ZERO))
+}
+
+/// Directions sampled from the Ashikhmin-Shirley BSDFs of the lanes `glossy`, lane by lane.
+struct GlossySamples<const N: usize> {
+    wi: V<N>,
+    weight: V<N>,
+    pdf: F<N>,
+    sampled: M<N>,
+}
+
+/// [`GlossySamples`] of the lanes `glossy`. Out of line, as [`emission`].
+#[inline(never)]
+fn glossy_samples<const N: usize>(
+    lanes: &SurfaceLanes<'_, N>,
+    s: &Shading,
+    glossy: M<N>,
+    wo_local: V<N>,
+    u1: F<N>,
+    u2: F<N>,
+) -> GlossySamples<N> {
+    let u_lobe = lanes.random(s, Purpose::BsdfLobe);
+    let mut out = GlossySamples {
+        wi: V::splat(Vec3::ZERO),
+        weight: V::splat(Vec3::ZERO),
+        pdf: F::splat(0.0),
+        sampled: M::of([false; N]),
+    };
+    for l in 0..N {
+        if !glossy.at(l) {
+            continue;
+        }
+        let bsdf = lanes.glossy_bsdf(l);
+        if let Some(found) = bsdf.sample(wo_local.at(l), u_lobe.0[l], u1.0[l], u2.0[l]) {
+            out.sampled.0[l] = u32::MAX;
+            (out.wi.x.0[l], out.wi.y.0[l], out.wi.z.0[l]) = found.wi.into();
+            (out.weight.x.0[l], out.weight.y.0[l], out.weight.z.0[l]) = found.weight.into();
+            out.pdf.0[l] = found.pdf;
+        }
+    }
+    out
 }

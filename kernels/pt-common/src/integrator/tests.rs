@@ -23,17 +23,17 @@ fn material(kd: [f32; 3], ks: [f32; 3], ke: [f32; 3]) -> Material {
 
 /// Lambertian, glossy, black and emitting surfaces (materials 0 to 4).
 fn shading() -> Shading {
-    Shading {
-        materials: vec![
+    Shading::new(
+        vec![
             material([0.7, 0.6, 0.5], [0.0; 3], [0.0; 3]),
             material([0.2, 0.8, 0.1], [0.0; 3], [0.0; 3]),
             material([0.3, 0.3, 0.3], [0.4, 0.4, 0.4], [0.0; 3]),
             material([0.0; 3], [0.0; 3], [0.0; 3]),
             material([0.5; 3], [0.0; 3], [4.0, 4.0, 3.0]),
         ],
-        max_depth: 8,
-        seed: 3,
-    }
+        8,
+        3,
+    )
 }
 
 /// `n` hits of batch `round`: random geometry and materials, albedo from a texture on

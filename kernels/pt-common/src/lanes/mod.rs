@@ -8,6 +8,12 @@
 //! lane gets exactly the bits the scalar code gets. [`V`]'s methods repeat glam's `Vec3`
 //! formulas term by term, in glam's order, for the same reason: a stage written on these
 //! types computes, at any width, what the one-item version computes.
+//!
+//! This module is the path tracer's one place for SIMD: the stages and the searches are
+//! written on these types and hold no intrinsics. Where the compiler does not find the vector
+//! instruction in a loop (compares, masks and selects next to vector arithmetic, the integer
+//! hash, the gather of points into lanes), the eight-lane case uses AVX2 directly
+//! (`lanes/x86.rs`, with the same results), and every other width and build uses the loop.
 
 use glam::Vec3;
 use std::ops::{Add, BitAnd, BitOr, Div, Mul, Neg, Not, Sub};
@@ -50,6 +56,27 @@ pub type M8 = M<LANES>;
 /// Eight vectors.
 pub type V8 = V<LANES>;
 
+#[cfg(all(target_arch = "x86_64", target_feature = "avx2"))]
+mod x86;
+
+/// Returns `$avx2` (an expression on `x86`'s registers) where the lanes are eight and the
+/// build has AVX2; otherwise the function goes on to its lane loop.
+macro_rules! on_avx2 {
+    ($n:expr, $avx2:expr) => {
+        #[cfg(all(target_arch = "x86_64", target_feature = "avx2"))]
+        if $n == 8 {
+            #[allow(unused_unsafe)]
+            // SAFETY: AVX2 is enabled at compile time (the cfg above); register operations
+            // and the whole-array loads and stores of `x86`.
+            return unsafe {
+                #[allow(unused_imports)]
+                use x86::*;
+                $avx2
+            };
+        }
+    };
+}
+
 // Plain index loops: `[T; N]::map` and `array::from_fn` are not always inlined, and a call
 // per lane would undo the point of the lanes.
 #[inline(always)]
@@ -72,6 +99,13 @@ fn zip<T: Copy, S: Copy, R: Copy + Default, const N: usize>(
         out[i] = f(a[i], b[i]);
     }
     out
+}
+
+/// A condition as a lane mask, all bits set where it holds: the sign extension that a
+/// vector compare produces, so that compares and masks stay in vector registers.
+#[inline(always)]
+fn mask(b: bool) -> u32 {
+    (b as u32).wrapping_neg()
 }
 
 #[inline(always)]
@@ -112,27 +146,95 @@ impl<const N: usize> F<N> {
     /// `if a > b { a } else { b }` per lane (glam's `max_element` step).
     #[inline(always)]
     pub fn greater_of(self, b: F<N>) -> F<N> {
+        on_avx2!(
+            N,
+            F(x86::out(_mm256_max_ps(x86::reg(&self.0), x86::reg(&b.0))))
+        );
         F(zip(self.0, b.0, |a, b| if a > b { a } else { b }))
+    }
+    /// `if a < b { a } else { b }` per lane.
+    #[inline(always)]
+    pub fn lesser_of(self, b: F<N>) -> F<N> {
+        on_avx2!(
+            N,
+            F(x86::out(_mm256_min_ps(x86::reg(&self.0), x86::reg(&b.0))))
+        );
+        F(zip(self.0, b.0, |a, b| if a < b { a } else { b }))
     }
     /// `self < b` per lane.
     #[inline(always)]
     pub fn lt(self, b: F<N>) -> M<N> {
-        M::of(zip(self.0, b.0, |a, b| a < b))
+        on_avx2!(
+            N,
+            M(x86::out(_mm256_cmp_ps::<_CMP_LT_OQ>(
+                x86::reg(&self.0),
+                x86::reg(&b.0)
+            )))
+        );
+        M(zip(self.0, b.0, |a, b| mask(a < b)))
     }
     /// `self <= b` per lane.
     #[inline(always)]
     pub fn le(self, b: F<N>) -> M<N> {
-        M::of(zip(self.0, b.0, |a, b| a <= b))
+        on_avx2!(
+            N,
+            M(x86::out(_mm256_cmp_ps::<_CMP_LE_OQ>(
+                x86::reg(&self.0),
+                x86::reg(&b.0)
+            )))
+        );
+        M(zip(self.0, b.0, |a, b| mask(a <= b)))
     }
     /// `self > b` per lane.
     #[inline(always)]
     pub fn gt(self, b: F<N>) -> M<N> {
-        M::of(zip(self.0, b.0, |a, b| a > b))
+        on_avx2!(
+            N,
+            M(x86::out(_mm256_cmp_ps::<_CMP_GT_OQ>(
+                x86::reg(&self.0),
+                x86::reg(&b.0)
+            )))
+        );
+        M(zip(self.0, b.0, |a, b| mask(a > b)))
+    }
+    /// `self >= b` per lane.
+    #[inline(always)]
+    pub fn ge(self, b: F<N>) -> M<N> {
+        on_avx2!(
+            N,
+            M(x86::out(_mm256_cmp_ps::<_CMP_GE_OQ>(
+                x86::reg(&self.0),
+                x86::reg(&b.0)
+            )))
+        );
+        M(zip(self.0, b.0, |a, b| mask(a >= b)))
+    }
+    /// `self * b + c` per lane, fused where the build has FMA (one rounding), else two
+    /// operations: the one multiply-add of the searches that choose by build.
+    #[inline(always)]
+    pub fn madd(self, b: F<N>, c: F<N>) -> F<N> {
+        F(lanes(|i| {
+            #[cfg(target_feature = "fma")]
+            {
+                self.0[i].mul_add(b.0[i], c.0[i])
+            }
+            #[cfg(not(target_feature = "fma"))]
+            {
+                self.0[i] * b.0[i] + c.0[i]
+            }
+        }))
     }
     /// `self == b` per lane.
     #[inline(always)]
     pub fn eq(self, b: F<N>) -> M<N> {
-        M::of(zip(self.0, b.0, |a, b| a == b))
+        on_avx2!(
+            N,
+            M(x86::out(_mm256_cmp_ps::<_CMP_EQ_OQ>(
+                x86::reg(&self.0),
+                x86::reg(&b.0)
+            )))
+        );
+        M(zip(self.0, b.0, |a, b| mask(a == b)))
     }
 }
 
@@ -140,16 +242,54 @@ impl<const N: usize> M<N> {
     /// The mask of `b`.
     #[inline(always)]
     pub fn of(b: [bool; N]) -> M<N> {
-        M(map(b, |b| if b { u32::MAX } else { 0 }))
+        M(map(b, mask))
     }
     /// Whether lane `l` holds.
     #[inline(always)]
     pub fn at(self, l: usize) -> bool {
         self.0[l] != 0
     }
+    /// Lane `l`'s condition as bit `l` (the lanes past 32 are dropped).
+    #[inline(always)]
+    pub fn bits(self) -> u32 {
+        on_avx2!(N, _mm256_movemask_ps(x86::reg(&self.0)) as u32);
+        let mut bits = 0;
+        for i in 0..N.min(32) {
+            bits |= (self.0[i] >> 31) << i;
+        }
+        bits
+    }
+    /// Whether any lane holds.
+    #[inline(always)]
+    pub fn any(self) -> bool {
+        if N <= 32 {
+            return self.bits() != 0;
+        }
+        self.0.iter().fold(0, |m, &a| m | a) != 0
+    }
+    /// Whether every lane holds.
+    #[inline(always)]
+    pub fn all(self) -> bool {
+        if N < 32 {
+            return self.bits() == (1 << N) - 1;
+        }
+        self.0.iter().fold(u32::MAX, |m, &a| m & a) != 0
+    }
+    /// [`M::select`] for conditions.
+    #[inline(always)]
+    pub fn select_mask(self, a: M<N>, b: M<N>) -> M<N> {
+        (self & a) | (!self & b)
+    }
+    /// [`M::select`] for `u32`.
+    #[inline(always)]
+    pub fn select_u(self, a: U<N>, b: U<N>) -> U<N> {
+        on_avx2!(N, U(x86::out(x86::blend(&self.0, &a.0, &b.0))));
+        U(lanes(|i| if self.0[i] != 0 { a.0[i] } else { b.0[i] }))
+    }
     /// `if self { a } else { b }` per lane.
     #[inline(always)]
     pub fn select(self, a: F<N>, b: F<N>) -> F<N> {
+        on_avx2!(N, F(x86::out(x86::blend(&self.0, &a.0, &b.0))));
         F(lanes(|i| if self.0[i] != 0 { a.0[i] } else { b.0[i] }))
     }
     /// [`M::select`] for vectors.
@@ -167,6 +307,10 @@ impl<const N: usize> BitAnd for M<N> {
     type Output = M<N>;
     #[inline(always)]
     fn bitand(self, b: M<N>) -> M<N> {
+        on_avx2!(
+            N,
+            M(x86::out(_mm256_and_ps(x86::reg(&self.0), x86::reg(&b.0))))
+        );
         M(zip(self.0, b.0, |a, b| a & b))
     }
 }
@@ -175,6 +319,10 @@ impl<const N: usize> BitOr for M<N> {
     type Output = M<N>;
     #[inline(always)]
     fn bitor(self, b: M<N>) -> M<N> {
+        on_avx2!(
+            N,
+            M(x86::out(_mm256_or_ps(x86::reg(&self.0), x86::reg(&b.0))))
+        );
         M(zip(self.0, b.0, |a, b| a | b))
     }
 }
@@ -183,6 +331,13 @@ impl<const N: usize> Not for M<N> {
     type Output = M<N>;
     #[inline(always)]
     fn not(self) -> M<N> {
+        on_avx2!(
+            N,
+            M(x86::out(_mm256_xor_ps(
+                x86::reg(&self.0),
+                x86::reg(&[u32::MAX; 8])
+            )))
+        );
         M(map(self.0, |a| !a))
     }
 }
@@ -239,27 +394,55 @@ impl<const N: usize> U<N> {
     /// `u32::wrapping_mul` per lane.
     #[inline(always)]
     pub fn wrapping_mul(self, b: U<N>) -> U<N> {
+        on_avx2!(
+            N,
+            U(x86::out_i(_mm256_mullo_epi32(
+                x86::reg_i(&self.0),
+                x86::reg_i(&b.0)
+            )))
+        );
         U(zip(self.0, b.0, u32::wrapping_mul))
     }
     /// `u32::wrapping_add` per lane.
     #[inline(always)]
     pub fn wrapping_add(self, b: U<N>) -> U<N> {
+        on_avx2!(
+            N,
+            U(x86::out_i(_mm256_add_epi32(
+                x86::reg_i(&self.0),
+                x86::reg_i(&b.0)
+            )))
+        );
         U(zip(self.0, b.0, u32::wrapping_add))
     }
     /// `a ^ b` per lane.
     #[inline(always)]
     pub fn xor(self, b: U<N>) -> U<N> {
+        on_avx2!(
+            N,
+            U(x86::out_i(_mm256_xor_si256(
+                x86::reg_i(&self.0),
+                x86::reg_i(&b.0)
+            )))
+        );
         U(zip(self.0, b.0, |a, b| a ^ b))
     }
     /// `a >> b` per lane (`b` below 32).
     #[inline(always)]
     pub fn shift_right(self, b: U<N>) -> U<N> {
+        on_avx2!(
+            N,
+            U(x86::out_i(_mm256_srlv_epi32(
+                x86::reg_i(&self.0),
+                _mm256_and_si256(x86::reg_i(&b.0), _mm256_set1_epi32(31)),
+            )))
+        );
         U(zip(self.0, b.0, |a, b| a >> (b & 31)))
     }
     /// `self < b` per lane.
     #[inline(always)]
     pub fn lt(self, b: U<N>) -> M<N> {
-        M::of(zip(self.0, b.0, |a, b| a < b))
+        M(zip(self.0, b.0, |a, b| mask(a < b)))
     }
     /// `a as f32` per lane.
     #[inline(always)]
@@ -278,6 +461,27 @@ impl<const N: usize> V<N> {
             y: F(map(v, |v| v.y)),
             z: F(map(v, |v| v.z)),
         }
+    }
+    /// The first `count` lanes `point(l)`, the others zero: a gather of `[x, y, z]` points
+    /// (vertices, corners) into lanes.
+    ///
+    /// Eight lanes wide with AVX2, each point is loaded whole and four at a time are
+    /// transposed in registers, so the lanes are written by full-width stores that the
+    /// search reads back at once (lane-by-lane stores would stall that read until they
+    /// retire). The same numbers either way: loads and shuffles only.
+    #[inline(always)]
+    pub fn gather<'p>(count: usize, point: impl Fn(usize) -> &'p [f32; 3]) -> V<N> {
+        assert!(count <= N, "at most {N} points in {N} lanes");
+        #[cfg(all(target_arch = "x86_64", target_feature = "avx2"))]
+        if N == 8 {
+            return x86::gather8(count, point);
+        }
+        let mut out = V::splat(Vec3::ZERO);
+        for l in 0..count {
+            let p = point(l);
+            (out.x.0[l], out.y.0[l], out.z.0[l]) = (p[0], p[1], p[2]);
+        }
+        out
     }
     /// Every lane `v`.
     #[inline(always)]
@@ -441,58 +645,4 @@ impl<const N: usize> Neg for V<N> {
 }
 
 #[cfg(test)]
-mod tests {
-    use super::*;
-
-    /// Each lane of every vector operation is the scalar glam operation, bit for bit, on
-    /// values that include zeros, infinities and NaN.
-    #[test]
-    fn every_lane_computes_what_glam_computes() {
-        let specials = [0.0, -0.0, 1.0, -2.5, 1e-30, 3e38, f32::INFINITY, f32::NAN];
-        let mut state = 7u32;
-        let mut next = || {
-            state = crate::rng::pcg(state);
-            if state.is_multiple_of(5) {
-                specials[(state >> 8) as usize % specials.len()]
-            } else {
-                (state >> 8) as f32 / 1e6 - 8.0
-            }
-        };
-        let same = |a: f32, b: f32| a.to_bits() == b.to_bits() || (a.is_nan() && b.is_nan());
-        for _ in 0..200 {
-            let a: [Vec3; LANES] = std::array::from_fn(|_| Vec3::new(next(), next(), next()));
-            let b: [Vec3; LANES] = std::array::from_fn(|_| Vec3::new(next(), next(), next()));
-            let (va, vb) = (V8::from_fn(|l| a[l]), V8::from_fn(|l| b[l]));
-            let (dot, cross, norm, nz) = (
-                va.dot(vb),
-                va.cross(vb),
-                va.normalize(),
-                va.normalize_or_zero(),
-            );
-            let (max, zero, len) = (va.abs().max_element(), va.is_zero(), va.length());
-            for l in 0..LANES {
-                assert!(same(dot.0[l], a[l].dot(b[l])), "dot {:?} {:?}", a[l], b[l]);
-                for k in 0..3 {
-                    assert!(same(cross.at(l)[k], a[l].cross(b[l])[k]));
-                    assert!(same(norm.at(l)[k], a[l].normalize()[k]));
-                    assert!(same(nz.at(l)[k], a[l].normalize_or_zero()[k]));
-                    assert!(same((va / dot).at(l)[k], (a[l] / dot.0[l])[k]));
-                }
-                let unit = a[l].normalize_or_zero();
-                if unit != Vec3::ZERO {
-                    let lanes = V8::from_fn(|_| unit).any_orthonormal_vector().at(l);
-                    let one = V::<1>::splat(unit).any_orthonormal_vector().at(0);
-                    for k in 0..3 {
-                        assert!(same(lanes[k], unit.any_orthonormal_vector()[k]));
-                        assert!(same(one[k], unit.any_orthonormal_vector()[k]));
-                    }
-                }
-                assert!(same(max.0[l], a[l].abs().max_element()));
-                assert!(same(va.x.max(vb.x).0[l], a[l].x.max(b[l].x)));
-                assert!(same(len.0[l], a[l].length()));
-                assert_eq!(zero.at(l), a[l] == Vec3::ZERO);
-                assert_eq!(va.x.le(vb.y).at(l), a[l].x <= b[l].y);
-            }
-        }
-    }
-}
+mod tests;
