@@ -9,6 +9,7 @@
 //! `.cargo/config.toml` reach both), so after `cargo test` has built the workspace it only
 //! checks that everything is fresh.
 
+pub mod agreement;
 pub mod compare;
 pub mod scenes;
 pub mod twin;

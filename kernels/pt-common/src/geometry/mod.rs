@@ -17,4 +17,6 @@ pub use small_table::*;
 pub use view::*;
 
 #[cfg(test)]
+mod gpu_agreement;
+#[cfg(test)]
 mod tests;

@@ -126,4 +126,6 @@ pub(super) fn material_and_kind<'a>(
 }
 
 #[cfg(test)]
+mod gpu_agreement;
+#[cfg(test)]
 mod tests;
