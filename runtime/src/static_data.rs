@@ -12,7 +12,6 @@
 
 use crate::error::{Error, Result};
 use outcore_kernel_api::chunk::{self, HEADER_LEN};
-use outcore_static_data::Manifest;
 use parking_lot::Mutex;
 use std::os::unix::fs::FileExt;
 use std::path::{Path, PathBuf};
@@ -67,7 +66,7 @@ pub const MIN_SEGMENT: usize = 1 << 20;
 use crate::chunk_memory::{Bin, PageBuf, PAGE};
 use std::sync::Arc;
 
-pub use outcore_static_data::MANIFEST_VERSION;
+pub use outcore_static_data::{Manifest, MANIFEST_VERSION};
 
 /// One chunk as the manifest describes it.
 #[derive(Clone, Debug)]

@@ -43,9 +43,13 @@ impl Partition {
         for c in &top.cells {
             let (min, max) = (Vec3::from(c.min), Vec3::from(c.max));
             if let Some(id) = c.chunk {
-                let slot = chunk_cells
-                    .get_mut(id as usize)
-                    .ok_or_else(|| format!("top-level cell names chunk {id}, out of range"))?;
+                let slot = chunk_cells.get_mut(id as usize).ok_or_else(|| {
+                    format!(
+                        "the scene's top level names chunk {id}, and the static data's \
+                             manifest lists {chunk_count} chunks (entries removed from \
+                             manifest.json?)"
+                    )
+                })?;
                 *slot = Some((min, max));
             }
             cells.push((c.chunk.unwrap_or(u32::MAX), min, max));

@@ -277,10 +277,28 @@ pub fn render(a: RenderArgs) -> Result<(), String> {
         .map_err(|e| format!("{}: {e}", scene_dir.dir.display()))?;
     let manifest = std::fs::read_to_string(dir.join("manifest.json"))
         .map_err(|e| format!("{}: {e}", dir.display()))?;
+    outcore_runtime::static_data::Manifest::parse(&manifest)
+        .map_err(|e| format!("{}/manifest.json: {e}", dir.display()))?;
     let app: serde_json::Value = serde_json::from_str(&manifest)
         .map_err(|e| format!("{}/manifest.json: {e}", dir.display()))?;
     let scene = pt_common::scene::Scene::from_application_json(&app["application"].to_string())
         .map_err(|e| format!("{}: {e}", dir.display()))?;
+    // The top level names its geometry chunks by id; one past the manifest's table is an
+    // entry lost from it, which the runtime's id check cannot see when it was the last.
+    let listed = app["chunks"].as_array().map_or(0, Vec::len);
+    if let Some(id) = scene
+        .top
+        .cells
+        .iter()
+        .filter_map(|c| c.chunk)
+        .find(|&id| id as usize >= listed)
+    {
+        return Err(format!(
+            "{}/manifest.json: the scene's top level names chunk {id}, and the manifest lists \
+             {listed} chunks (entries removed from its table?)",
+            dir.display()
+        ));
+    }
     if scene.lights.is_none() {
         eprintln!("warning: the scene has no lights; the image will be black");
     }

@@ -54,6 +54,25 @@ impl Manifest {
                 m.format_version
             ));
         }
+        // Ids are the table's indices: a gap or a repeat is an entry removed, added or moved
+        // by hand, found here rather than when a ray first reaches the chunk.
+        if let Some((index, c)) = m
+            .chunks
+            .iter()
+            .enumerate()
+            .find(|(i, c)| c.id as usize != *i)
+        {
+            let what = if (c.id as usize) > index {
+                format!("chunk {index} is missing")
+            } else {
+                format!("chunk {} is listed twice or out of order", c.id)
+            };
+            return Err(format!(
+                "chunk table entry {index} has id {}: {what} (the ids must be 0 to {} in order)",
+                c.id,
+                m.chunks.len().saturating_sub(1)
+            ));
+        }
         Ok(m)
     }
 
@@ -109,6 +128,31 @@ mod tests {
         let back = Manifest::parse(&text).unwrap();
         assert_eq!(back.chunks[0].checksum_value().unwrap(), 0xabcd);
         assert_eq!(back.chunks[0].bounds, m.chunks[0].bounds);
+    }
+
+    #[test]
+    fn a_chunk_table_with_an_entry_removed_or_repeated_is_refused_at_read() {
+        let entry = |id: u32| ManifestChunk {
+            bounds: None,
+            bytes: 8,
+            checksum: "0000000000000000".into(),
+            file: format!("chunk-{id}.bin"),
+            id,
+            kind: 0,
+        };
+        let manifest = |ids: &[u32]| Manifest {
+            application: serde_json::Value::Null,
+            chunks: ids.iter().map(|&i| entry(i)).collect(),
+            format_version: MANIFEST_VERSION,
+        };
+        assert!(Manifest::parse(&manifest(&[0, 1, 2]).to_text()).is_ok());
+        let gap = Manifest::parse(&manifest(&[0, 2]).to_text()).unwrap_err();
+        assert!(
+            gap.contains("entry 1 has id 2") && gap.contains("chunk 1 is missing"),
+            "{gap}"
+        );
+        let twice = Manifest::parse(&manifest(&[0, 1, 1]).to_text()).unwrap_err();
+        assert!(twice.contains("chunk 1 is listed twice"), "{twice}");
     }
 
     #[test]
