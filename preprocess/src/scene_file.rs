@@ -165,6 +165,9 @@ impl SceneFile {
                 ));
             }
         }
+        if let Some(c) = &scene.camera {
+            check_image_size(c.width, c.height).map_err(|e| PreprocessError::new(path, e))?;
+        }
         for (i, m) in scene.models.iter().enumerate() {
             m.transform
                 .matrix()
@@ -192,6 +195,24 @@ impl SceneFile {
     pub fn model_paths(&self, base: &Path) -> Vec<PathBuf> {
         self.models.iter().map(|m| base.join(&m.obj)).collect()
     }
+}
+
+/// Refuses an image without pixels or with more than pixel numbers (32-bit) can name.
+pub fn check_image_size(width: u32, height: u32) -> Result<(), String> {
+    let pixels = u64::from(width) * u64::from(height);
+    if pixels == 0 {
+        return Err(format!(
+            "camera: a {width}x{height} image has no pixels; width and height must be at least 1"
+        ));
+    }
+    if pixels > u64::from(u32::MAX) {
+        return Err(format!(
+            "camera: a {width}x{height} image has {pixels} pixels; pixels are numbered in 32 \
+             bits, so at most {} (65535x65535)",
+            u32::MAX
+        ));
+    }
+    Ok(())
 }
 
 /// A camera looking at `bounds` from the -z side with +y up.

@@ -114,6 +114,31 @@ const NOT_IN_KEY: &[&str] = &[
     "checkpoint_key",
 ];
 
+/// Refuses an image whose film and resolved pixels alone would not fit this process's
+/// memory (its limit, or the machine's RAM), before anything is allocated for it.
+fn check_film_fits(dir: &Path, width: u32, height: u32) -> Result<(), String> {
+    let per_pixel = pt_common::film::Film::BYTES_PER_PIXEL + 3 * 4;
+    let bytes = (u64::from(width) * u64::from(height)).checked_mul(per_pixel);
+    let Some(memory) = MachineMemory::of_this_process() else {
+        return Ok(());
+    };
+    match bytes {
+        Some(bytes) if bytes <= memory.bytes => Ok(()),
+        _ => Err(format!(
+            "{}: a {width}x{height} image needs {} GiB for its film and pixels, more than \
+             this process's {} GiB ({}); render a smaller image",
+            dir.display(),
+            bytes.map_or(u64::MAX, |b| b >> 30),
+            memory.bytes >> 30,
+            if memory.limited {
+                "its memory limit"
+            } else {
+                "the machine's memory"
+            }
+        )),
+    }
+}
+
 /// The checkpoint key: a hash of the scene's manifest, the pipeline's parameters (spp,
 /// depth, seed) and every kernel's plugin and configuration, less the keys that name files.
 fn checkpoint_key(manifest: &str, pipeline: &serde_json::Value) -> u64 {
@@ -299,6 +324,7 @@ pub fn render(a: RenderArgs) -> Result<(), String> {
             dir.display()
         ));
     }
+    check_film_fits(&dir, scene.camera.width, scene.camera.height)?;
     if scene.lights.is_none() {
         eprintln!("warning: the scene has no lights; the image will be black");
     }
