@@ -271,35 +271,14 @@ fn a_child_pair_is_entered_as_each_child_alone() {
     assert!(met[0] > 500 && met[1] > 500, "{met:?}");
 }
 
-/// Möller-Trumbore in plain scalar code, one triangle, with early exits: the reference
-/// the lane searches are held to. Returns `(t, b1, b2)` without checking `t`.
-fn plain_moller_trumbore(c: &Corners, org: Vec3, dir: Vec3) -> Option<(f32, f32, f32)> {
-    let p = dir.cross(c.e2);
-    let det = c.e1.dot(p);
-    if det.abs() < 1e-20 {
-        return None;
-    }
-    let inv = 1.0 / det;
-    let s = org - c.p0;
-    let b1 = s.dot(p) * inv;
-    if !(0.0..=1.0).contains(&b1) {
-        return None;
-    }
-    let q = s.cross(c.e1);
-    let b2 = dir.dot(q) * inv;
-    if b2 < 0.0 || b1 + b2 > 1.0 {
-        return None;
-    }
-    Some((c.e2.dot(q) * inv, b1, b2))
-}
-
 /// The closest hit with `0 < t <= t_max` found by testing every triangle of `g` in
 /// chunk order, the first on a tie: what every search must find.
 fn closest_in_order(g: &GeometryChunk<'_>, org: Vec3, dir: Vec3, t_max: f32) -> Option<Hit> {
     let mut want: Option<Hit> = None;
     for (t, tri) in g.tris.iter().enumerate() {
-        if let Some((d, b1, b2)) = plain_moller_trumbore(&g.corners(tri), org, dir) {
-            if d > 0.0 && d <= t_max && want.is_none_or(|w| d < w.t) {
+        // The early-exit one-triangle test: the lane searches are held to it.
+        if let Some((d, b1, b2)) = intersect(&g.corners(tri), org, dir, t_max) {
+            if want.is_none_or(|w| d < w.t) {
                 want = Some(Hit {
                     t: d,
                     tri: t as u32,
