@@ -66,3 +66,30 @@ fn a_manifest_without_a_chunk_entry_is_refused_naming_the_manifest() {
     assert!(!ok, "rendered without the last chunk: {e}");
     assert!(e.contains("manifest lists"), "{e}");
 }
+
+/// A chunk corrupted on disk fails the render with one message naming it: the engine returns
+/// the failure, and only the command reports it.
+#[test]
+fn a_corrupt_chunk_is_reported_once() {
+    let dir = scratch("manifest-corrupt");
+    let data = preprocessed(&dir);
+    let chunk = data.join("chunk-000001.bin");
+    let mut bytes = std::fs::read(&chunk).unwrap();
+    let last = bytes.len() - 1;
+    bytes[last] ^= 0x55;
+    std::fs::write(&chunk, bytes).unwrap();
+    let o = outcore(&[
+        "render",
+        data.to_str().unwrap(),
+        "--spp",
+        "1",
+        "--gpus",
+        "0",
+        "--out",
+        dir.join("out.exr").to_str().unwrap(),
+    ]);
+    let e = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success(), "{e}");
+    let mentions = e.lines().filter(|l| l.contains("chunk-000001.bin")).count();
+    assert_eq!(mentions, 1, "the failure is reported once:\n{e}");
+}

@@ -390,10 +390,17 @@ impl Shared<'_> {
         self.settle(&mut s);
     }
 
+    /// Ends the run with `err`. The first failure is what the run returns, and its caller
+    /// reports it, so it is only traced here; any later one (another thread failing before it
+    /// stopped) would be lost and is logged.
     pub(super) fn fail(&self, err: Error) {
-        tracing::error!("{err}");
         let mut s = self.state.lock();
-        s.failure.get_or_insert(err);
+        if s.failure.is_some() {
+            tracing::warn!("after the run had failed: {err}");
+        } else {
+            tracing::debug!("{err}");
+            s.failure = Some(err);
+        }
         self.work.notify_all();
     }
 
