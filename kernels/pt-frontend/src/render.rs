@@ -302,15 +302,13 @@ pub fn render(a: RenderArgs) -> Result<(), String> {
         .map_err(|e| format!("{}: {e}", scene_dir.dir.display()))?;
     let manifest = std::fs::read_to_string(dir.join("manifest.json"))
         .map_err(|e| format!("{}: {e}", dir.display()))?;
-    outcore_runtime::static_data::Manifest::parse(&manifest)
+    let parsed = outcore_runtime::static_data::Manifest::parse(&manifest)
         .map_err(|e| format!("{}/manifest.json: {e}", dir.display()))?;
-    let app: serde_json::Value = serde_json::from_str(&manifest)
-        .map_err(|e| format!("{}/manifest.json: {e}", dir.display()))?;
-    let scene = pt_common::scene::Scene::from_application_json(&app["application"].to_string())
+    let scene = pt_common::scene::Scene::from_application_json(&parsed.application.to_string())
         .map_err(|e| format!("{}: {e}", dir.display()))?;
     // The top level names its geometry chunks by id; one past the manifest's table is an
     // entry lost from it, which the runtime's id check cannot see when it was the last.
-    let listed = app["chunks"].as_array().map_or(0, Vec::len);
+    let listed = parsed.chunks.len();
     if let Some(id) = scene
         .top
         .cells

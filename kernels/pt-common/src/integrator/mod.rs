@@ -103,11 +103,6 @@ pub(super) fn power_heuristic<const N: usize>(a: F<N>, b: F<N>) -> F<N> {
         .select(a2 / (a2 + b2), F::splat(0.0))
 }
 
-#[inline]
-pub(super) fn material<'a>(s: &'a Shading, h: &HitItem) -> Result<&'a Material, String> {
-    Ok(material_and_kind(s, h)?.0)
-}
-
 /// The material a hit names and what it does, or the error that it names none.
 #[inline]
 pub(super) fn material_and_kind<'a>(

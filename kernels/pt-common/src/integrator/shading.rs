@@ -48,7 +48,7 @@ impl<'a, const N: usize> SurfaceLanes<'a, N> {
             "one to {N} hits at once"
         );
         // One pass over the lanes for everything read per hit and per material.
-        let mut materials = [material(s, &hits[0])?; N];
+        let mut materials = [material_and_kind(s, &hits[0])?.0; N];
         let (mut reflects, mut glossy, mut emits) = ([false; N], [false; N], [false; N]);
         let mut albedo = [Vec3::ZERO; N];
         let (mut org, mut dir, mut ng, mut ns) = (
