@@ -42,11 +42,11 @@ extern "C" {
 #endif
 
 /* Version of this ABI. A host refuses a plugin whose root carries another version. */
-#define OUTCORE_ABI_VERSION 5u
+#define OUTCORE_ABI_VERSION 6u
 
 /* Hash of the size, alignment and field offsets of every ABI struct, as abi.rs computes it
  * (LAYOUT_HASH) on a 64-bit target. The host refuses a plugin with another hash. */
-#define OUTCORE_LAYOUT_HASH UINT64_C(0x3c1163eeefcd3f0c)
+#define OUTCORE_LAYOUT_HASH UINT64_C(0xa87d61cffa98b2cc)
 
 /* Name of the one symbol a plugin exports: const OutcoreKernelRoot *outcore_kernel_root(void). */
 #define OUTCORE_ROOT_SYMBOL "outcore_kernel_root"
@@ -211,6 +211,24 @@ typedef struct OutcoreKernelInfo {
     OutcoreCounterInfo counters[OUTCORE_MAX_COUNTERS];
 } OutcoreKernelInfo;
 
+/* What out_of_core asks the host to change for a run whose static data is larger than its
+ * RAM cache: one pipeline parameter raised (e.g. the work a source keeps in flight, so that
+ * each chunk read serves more items), and what the raise costs. The host raises it, and lets
+ * queues spill to disk, where every kernel's ask fits the run's memory and disk; it then
+ * passes the raised value to every kernel's init in the pipeline's parameters.
+ * (OutOfCoreInfo) */
+typedef struct OutcoreOutOfCoreInfo {
+    /* NUL-padded UTF-8 name of the pipeline parameter to raise; all zero: the kernel asks
+     * for nothing. */
+    uint8_t parameter[OUTCORE_COUNTER_NAME_LEN];
+    /* The value to raise it to. */
+    uint64_t value;
+    /* Bytes of host RAM the kernel will declare in init with the raised value. */
+    uint64_t host_memory_bytes;
+    /* Bytes of disk the spilled queues may take per unit of value. */
+    uint64_t spill_bytes_per_unit;
+} OutcoreOutOfCoreInfo;
+
 /* Arguments of init. (InitArgs) */
 typedef struct OutcoreInitArgs {
     /* The kernel's `config` object from the pipeline JSON, serialized ("{}" when absent). */
@@ -327,6 +345,15 @@ typedef int32_t (*OutcoreFinishFn)(void *state, OutcoreErrorBuf *report,
 /* drop_state: frees what init allocated. (DropFn) */
 typedef void (*OutcoreDropFn)(void *state);
 
+/* out_of_core: called before init, with the arguments init will get, only where the
+ * pipeline's static data is larger than its RAM cache. The host zeroes info; the kernel fills
+ * it to ask for a raise (OutcoreOutOfCoreInfo), or leaves its parameter empty, writing into
+ * why why it asks for nothing where it has a setting it could have asked to raise (the host
+ * logs it). A kernel with nothing to change returns OUTCORE_STATUS_OK and writes nothing.
+ * (OutOfCoreFn) */
+typedef int32_t (*OutcoreOutOfCoreFn)(const OutcoreInitArgs *args, OutcoreOutOfCoreInfo *info,
+                                      OutcoreErrorBuf *why, OutcoreErrorBuf *err);
+
 /* The root a plugin exports through OUTCORE_ROOT_SYMBOL. (KernelRoot) */
 typedef struct OutcoreKernelRoot {
     /* OUTCORE_ABI_VERSION. Frozen at offset 0 forever. */
@@ -341,6 +368,7 @@ typedef struct OutcoreKernelRoot {
     OutcorePostFilterFn post_filter;
     OutcoreFinishFn finish;
     OutcoreDropFn drop_state;
+    OutcoreOutOfCoreFn out_of_core;
 } OutcoreKernelRoot;
 
 /* Signature of the exported root symbol. (RootFn) */
@@ -371,11 +399,12 @@ OUTCORE_ASSERT_SIZE_(port_info, OutcorePortInfo, 36);
 OUTCORE_ASSERT_SIZE_(gpu_program, OutcoreGpuProgram, 72);
 OUTCORE_ASSERT_SIZE_(kernel_info, OutcoreKernelInfo, 576);
 OUTCORE_ASSERT_SIZE_(counter_info, OutcoreCounterInfo, 40);
+OUTCORE_ASSERT_SIZE_(out_of_core_info, OutcoreOutOfCoreInfo, 56);
 OUTCORE_ASSERT_SIZE_(init_args, OutcoreInitArgs, 64);
 OUTCORE_ASSERT_SIZE_(result_writer, OutcoreResultWriter, 16);
 OUTCORE_ASSERT_SIZE_(task_desc, OutcoreTaskDesc, 80);
 OUTCORE_ASSERT_SIZE_(output_writer, OutcoreOutputWriter, 48);
-OUTCORE_ASSERT_SIZE_(kernel_root, OutcoreKernelRoot, 64);
+OUTCORE_ASSERT_SIZE_(kernel_root, OutcoreKernelRoot, 72);
 #undef OUTCORE_ASSERT_SIZE_
 
 #ifdef __cplusplus

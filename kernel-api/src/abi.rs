@@ -13,7 +13,7 @@ use core::ffi::c_void;
 use core::mem::{align_of, offset_of, size_of};
 
 /// Version of this ABI. A host refuses a plugin whose root carries another version.
-pub const ABI_VERSION: u32 = 5;
+pub const ABI_VERSION: u32 = 6;
 
 /// Name of the one symbol a plugin exports: `extern "C" fn() -> *const KernelRoot`.
 pub const ROOT_SYMBOL: &[u8] = b"outcore_kernel_root\0";
@@ -208,6 +208,26 @@ pub struct KernelInfo {
     pub counters: [CounterInfo; MAX_COUNTERS],
 }
 
+/// What `out_of_core` asks the host to change for a run whose static data is larger than
+/// its RAM cache: one pipeline parameter raised (e.g. the work a source keeps in flight, so
+/// that each chunk read serves more items), and what the raise costs. The host raises it, and
+/// lets queues spill to disk, where every kernel's ask fits the run's memory and disk; it
+/// then passes the raised value to every kernel's `init` in the pipeline's parameters.
+#[repr(C)]
+#[derive(Clone, Copy, Debug)]
+pub struct OutOfCoreInfo {
+    /// NUL-padded UTF-8 name of the pipeline parameter to raise; all zero: the kernel asks
+    /// for nothing.
+    pub parameter: [u8; COUNTER_NAME_LEN],
+    /// The value to raise it to.
+    pub value: u64,
+    /// Bytes of host RAM the kernel will declare in `init` with the raised value.
+    pub host_memory_bytes: u64,
+    /// Bytes of disk the spilled queues may take per unit of `value` (the spill directory
+    /// must have that much free for the raise).
+    pub spill_bytes_per_unit: u64,
+}
+
 /// Arguments of `init`.
 #[repr(C)]
 #[derive(Clone, Copy, Debug)]
@@ -353,6 +373,18 @@ pub type FinishFn = unsafe extern "C" fn(
 /// Signature of `drop_state`: frees what `init` allocated.
 pub type DropFn = unsafe extern "C" fn(state: *mut c_void);
 
+/// Signature of `out_of_core`: called before `init`, with the arguments `init` will get,
+/// only where the pipeline's static data is larger than its RAM cache. The host zeroes
+/// `info`; the kernel fills it to ask for a raise ([`OutOfCoreInfo`]), or leaves its
+/// `parameter` empty, writing into `why` why it asks for nothing where it has a setting it
+/// could have asked to raise (the host logs it).
+pub type OutOfCoreFn = unsafe extern "C" fn(
+    args: *const InitArgs,
+    info: *mut OutOfCoreInfo,
+    why: *mut ErrorBuf,
+    err: *mut ErrorBuf,
+) -> i32;
+
 /// The root a plugin exports through [`ROOT_SYMBOL`].
 #[repr(C)]
 #[derive(Clone, Copy)]
@@ -375,6 +407,8 @@ pub struct KernelRoot {
     pub finish: FinishFn,
     /// Frees the state.
     pub drop_state: DropFn,
+    /// What to change when the static data is larger than the RAM cache.
+    pub out_of_core: OutOfCoreFn,
 }
 
 /// Signature of the exported root symbol.
@@ -437,6 +471,12 @@ const LAYOUT_WORDS: &[u64] = &layout_words![
         counters
     },
     CounterInfo { name, rule, port },
+    OutOfCoreInfo {
+        parameter,
+        value,
+        host_memory_bytes,
+        spill_bytes_per_unit
+    },
     InitArgs {
         config_json,
         config_len,
@@ -476,7 +516,8 @@ const LAYOUT_WORDS: &[u64] = &layout_words![
         execute,
         post_filter,
         finish,
-        drop_state
+        drop_state,
+        out_of_core
     },
 ];
 

@@ -4,6 +4,7 @@
 
 use crate::abi::*;
 use crate::kernel::{InitContext, Items, Kernel, Outputs, ProcessorKind, Results, Task};
+use crate::out_of_core::OutOfCore;
 use core::ffi::c_void;
 use std::panic::{catch_unwind, AssertUnwindSafe};
 
@@ -48,6 +49,7 @@ pub mod __private {
             post_filter: post_filter::<K>,
             finish: finish::<K>,
             drop_state: drop_state::<K>,
+            out_of_core: out_of_core::<K>,
         }
     }
 
@@ -112,6 +114,31 @@ pub mod __private {
         Ok(bytes(r.ptr, r.size))
     }
 
+    unsafe fn context<'a>(args: &'a InitArgs) -> Result<InitContext<'a>, String> {
+        Ok(InitContext {
+            name: text(args.name, args.name_len)?,
+            config_json: text(args.config_json, args.config_len)?,
+            application_json: text(args.application_json, args.application_len)?,
+            parameters_json: text(args.parameters_json, args.parameters_len)?,
+        })
+    }
+
+    unsafe extern "C" fn out_of_core<K: Kernel>(
+        args: *const InitArgs,
+        info: *mut OutOfCoreInfo,
+        why: *mut ErrorBuf,
+        err: *mut ErrorBuf,
+    ) -> i32 {
+        guarded(err, || {
+            match K::out_of_core(&context(&*args)?)? {
+                OutOfCore::Nothing => {}
+                OutOfCore::Keep(reason) => write_message(why, &reason),
+                OutOfCore::Raise(raise) => *info = raise.to_info()?,
+            }
+            Ok(())
+        })
+    }
+
     unsafe extern "C" fn init<K: Kernel>(
         args: *const InitArgs,
         info: *mut KernelInfo,
@@ -119,13 +146,7 @@ pub mod __private {
         err: *mut ErrorBuf,
     ) -> i32 {
         guarded(err, || {
-            let args = &*args;
-            let ctx = InitContext {
-                name: text(args.name, args.name_len)?,
-                config_json: text(args.config_json, args.config_len)?,
-                application_json: text(args.application_json, args.application_len)?,
-                parameters_json: text(args.parameters_json, args.parameters_len)?,
-            };
+            let ctx = context(&*args)?;
             let (kernel, spec) = K::init(&ctx)?;
             *info = spec.to_info()?;
             let hosted = Hosted {

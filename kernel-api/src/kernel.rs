@@ -656,6 +656,15 @@ pub trait Kernel: Send + Sync + Sized + 'static {
     /// Reads the kernel's configuration and declares its shape.
     fn init(ctx: &InitContext<'_>) -> Result<(Self, KernelSpec), String>;
 
+    /// What to change for a run whose static data is larger than its RAM cache (see
+    /// [`crate::out_of_core`]): called before `init`, with the context `init` will get, and
+    /// only for such a run. Where the host raises the parameter asked for, `init` finds the
+    /// raised value in `parameters_json`. The default asks for nothing.
+    fn out_of_core(ctx: &InitContext<'_>) -> Result<crate::OutOfCore, String> {
+        let _ = ctx;
+        Ok(crate::OutOfCore::Nothing)
+    }
+
     /// Writes, per input item, the id of the static chunk it needs or
     /// [`crate::NO_STATIC_DATA`]. The default says no item needs static data.
     fn queue_filter(&self, items: Items<'_>, chunk_ids: &mut [u32]) -> Result<(), String> {

@@ -20,6 +20,7 @@ pub mod abi;
 pub mod chunk;
 mod export;
 mod kernel;
+pub mod out_of_core;
 
 pub use abi::{
     DataRef, ABI_VERSION, DISCARD, LAYOUT_HASH, LOCATION_CPU, LOCATION_GPU, MAX_PORTS,
@@ -31,6 +32,7 @@ pub use kernel::{
     Counter, GpuKernel, InitContext, Items, Kernel, KernelSpec, Outputs, Port, Preference,
     ProcessorKind, ProcessorSet, Results, Task,
 };
+pub use out_of_core::OutOfCore;
 
 /// The plugin example of the crate's manual (README.md), compiled as a doc test so that it
 /// stays true.

@@ -11,6 +11,7 @@
 //! - `chunk_memory`: the mapped, recycled buffers resident chunks live in;
 //! - [`cache`]: the RAM tier of the static-data cache (budget, pins, eviction);
 //! - [`memory_limit`]: the process's cgroup memory limit, and a warning for budgets near it;
+//! - [`out_of_core`]: what a run raises for static data larger than the RAM cache;
 //! - [`scheduler`]: tags, categories (Table 1) and the pick;
 //! - [`engine`]: job buffer, queueing and execution threads, routing, termination;
 //! - [`pool`]: transient buffers; `queue`: the per-(kernel, chunk) queues;
@@ -22,6 +23,7 @@ pub mod engine;
 pub mod error;
 pub mod gpu;
 pub mod memory_limit;
+pub mod out_of_core;
 pub mod pipeline;
 pub mod plugin;
 pub mod pool;

@@ -1,8 +1,10 @@
 //! Plugin loading and the host side of the kernel ABI.
 //!
-//! [`resolve`] finds a plugin library by name; [`HostKernel::load`] opens it, reads the frozen
-//! prefix of its root (ABI version, layout hash) before anything else, refuses a mismatch with
-//! both versions named, calls `init` and validates what the kernel declared. Past this module
+//! [`resolve`] finds a plugin library by name; [`Plugin::open`] opens it, reads the frozen
+//! prefix of its root (ABI version, layout hash) before anything else and refuses a mismatch
+//! with both versions named; [`Plugin::out_of_core`] asks what the kernel wants changed for a
+//! scene larger than the RAM cache, and [`Plugin::init`] calls `init` and validates what the
+//! kernel declared, making a [`HostKernel`]. Past this module
 //! nothing in the runtime handles raw ABI pointers or status codes.
 
 use crate::error::{Error, Result};
@@ -10,7 +12,10 @@ use crate::pipeline::Pipeline;
 use outcore_kernel_api::abi::{
     self, DataRef, ErrorBuf, KernelInfo, KernelRoot, OutputWriter, ResultWriter,
 };
-use outcore_kernel_api::{Counter, GpuKernel, KernelSpec, Port, Preference, ProcessorSet};
+use outcore_kernel_api::out_of_core::Raise;
+use outcore_kernel_api::{
+    Counter, GpuKernel, KernelSpec, OutOfCore, Port, Preference, ProcessorSet,
+};
 use std::ffi::c_void;
 use std::path::{Path, PathBuf};
 
@@ -190,16 +195,44 @@ fn cpu_ref(bytes: &[u8]) -> DataRef {
     }
 }
 
-impl HostKernel {
-    /// Opens `path`, checks its ABI, and initialises it with `config` and the manifest's
-    /// `application` JSON.
-    pub fn load(
-        name: &str,
-        path: &Path,
-        config: &str,
-        application: &str,
-        parameters: &str,
-    ) -> Result<HostKernel> {
+/// A plugin library opened and checked against this host's ABI, not yet initialised: what
+/// [`Plugin::out_of_core`] asks before [`Plugin::init`] makes it a [`HostKernel`].
+pub struct Plugin {
+    name: String,
+    path: PathBuf,
+    root: KernelRoot,
+    library: libloading::Library,
+}
+
+/// The texts `init` (and `out_of_core` before it) receive.
+#[derive(Clone, Copy, Debug)]
+pub struct InitTexts<'a> {
+    /// The kernel's `config` object, serialized.
+    pub config: &'a str,
+    /// The manifest's `application` object, serialized.
+    pub application: &'a str,
+    /// The pipeline's `parameters` object, serialized.
+    pub parameters: &'a str,
+}
+
+impl InitTexts<'_> {
+    fn args(&self, name: &str) -> abi::InitArgs {
+        abi::InitArgs {
+            config_json: self.config.as_ptr(),
+            config_len: self.config.len() as u64,
+            application_json: self.application.as_ptr(),
+            application_len: self.application.len() as u64,
+            name: name.as_ptr(),
+            name_len: name.len() as u64,
+            parameters_json: self.parameters.as_ptr(),
+            parameters_len: self.parameters.len() as u64,
+        }
+    }
+}
+
+impl Plugin {
+    /// Opens `path` for the kernel called `name` and checks its ABI version and layout.
+    pub fn open(name: &str, path: &Path) -> Result<Plugin> {
         let fail = |m: String| Error::plugin(path, m);
         // SAFETY: loading a library runs its initialisers; plugins are trusted code by design.
         let library = unsafe { libloading::Library::new(path) }
@@ -236,22 +269,67 @@ impl HostKernel {
         }
         // SAFETY: version and layout match, so the root has this layout.
         let root = unsafe { *root_ptr };
-        let args = abi::InitArgs {
-            config_json: config.as_ptr(),
-            config_len: config.len() as u64,
-            application_json: application.as_ptr(),
-            application_len: application.len() as u64,
-            name: name.as_ptr(),
-            name_len: name.len() as u64,
-            parameters_json: parameters.as_ptr(),
-            parameters_len: parameters.len() as u64,
+        Ok(Plugin {
+            name: name.to_owned(),
+            path: path.to_owned(),
+            root,
+            library,
+        })
+    }
+
+    /// The kernel's name in the pipeline.
+    pub fn name(&self) -> &str {
+        &self.name
+    }
+
+    /// What the kernel asks to change for a run whose static data is larger than the RAM
+    /// cache (see `outcore_kernel_api::out_of_core`).
+    pub fn out_of_core(&self, texts: &InitTexts<'_>) -> Result<OutOfCore> {
+        let args = texts.args(&self.name);
+        let mut info = std::mem::MaybeUninit::<abi::OutOfCoreInfo>::zeroed();
+        let mut why = [0u8; MESSAGE_CAP];
+        let mut why_buf = ErrorBuf {
+            ptr: why.as_mut_ptr(),
+            cap: MESSAGE_CAP as u64,
+            len: 0,
         };
+        let failed = |m: String| Error::Kernel {
+            kernel: self.name.clone(),
+            during: "out_of_core".into(),
+            message: m,
+        };
+        // SAFETY: all pointers are valid for the call.
+        call(|err| unsafe { (self.root.out_of_core)(&args, info.as_mut_ptr(), &mut why_buf, err) })
+            .map_err(failed)?;
+        // SAFETY: zeroed is a valid value of this plain struct, and the call only wrote it.
+        let info = unsafe { info.assume_init() };
+        match Raise::from_info(&info).map_err(failed)? {
+            Some(raise) => Ok(OutOfCore::Raise(raise)),
+            None if why_buf.len > 0 => {
+                let len = (why_buf.len as usize).min(MESSAGE_CAP);
+                Ok(OutOfCore::Keep(
+                    String::from_utf8_lossy(&why[..len]).into_owned(),
+                ))
+            }
+            None => Ok(OutOfCore::Nothing),
+        }
+    }
+
+    /// Initialises the kernel and validates what it declared.
+    pub fn init(self, texts: &InitTexts<'_>) -> Result<HostKernel> {
+        let Plugin {
+            name,
+            path,
+            root,
+            library,
+        } = self;
+        let args = texts.args(&name);
         let mut info = std::mem::MaybeUninit::<KernelInfo>::zeroed();
         let mut state: *mut c_void = std::ptr::null_mut();
         // SAFETY: all pointers are valid for the call.
         call(|err| unsafe { (root.init)(&args, info.as_mut_ptr(), &mut state, err) }).map_err(
             |m| Error::Kernel {
-                kernel: name.to_owned(),
+                kernel: name.clone(),
                 during: "init".into(),
                 message: m,
             },
@@ -263,16 +341,38 @@ impl HostKernel {
             Err(m) => {
                 // SAFETY: state came from this init and is not used again.
                 unsafe { (root.drop_state)(state) };
-                return Err(fail(format!("kernel {name:?}: init declared {m}")));
+                return Err(Error::plugin(
+                    &path,
+                    format!("kernel {name:?}: init declared {m}"),
+                ));
             }
         };
         Ok(HostKernel {
-            name: name.to_owned(),
-            path: path.to_owned(),
+            name,
+            path,
             spec,
             root,
             state,
             _library: library,
+        })
+    }
+}
+
+impl HostKernel {
+    /// Opens `path`, checks its ABI, and initialises it with `config`, the manifest's
+    /// `application` JSON and the pipeline's `parameters` ([`Plugin::open`], then
+    /// [`Plugin::init`]).
+    pub fn load(
+        name: &str,
+        path: &Path,
+        config: &str,
+        application: &str,
+        parameters: &str,
+    ) -> Result<HostKernel> {
+        Plugin::open(name, path)?.init(&InitTexts {
+            config,
+            application,
+            parameters,
         })
     }
 

@@ -184,6 +184,8 @@ pub struct RunShape<'a> {
     pub gpus: &'a [Gpu],
     /// Queueing threads, as resolved.
     pub queueing_threads: usize,
+    /// What the run changed because the static data is larger than the RAM cache.
+    pub out_of_core: &'a schema::OutOfCoreStats,
 }
 
 /// The statistics of a run (its spill section and `cancelled` are the engine's to fill).
@@ -317,7 +319,7 @@ pub fn document(
             over_capacity_requests: pool.over_capacity_requests,
         },
         spill: schema::SpillStats::default(),
-        render: None,
+        out_of_core: engine.out_of_core.clone(),
     }
 }
 

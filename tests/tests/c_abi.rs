@@ -117,6 +117,7 @@ fn rust_values() -> BTreeMap<String, String> {
             counter_count, reserved_counters, counters
         },
         CounterInfo { name, rule, port },
+        OutOfCoreInfo { parameter, value, host_memory_bytes, spill_bytes_per_unit },
         InitArgs {
             config_json, config_len, application_json, application_len, name, name_len,
             parameters_json, parameters_len
@@ -130,7 +131,7 @@ fn rust_values() -> BTreeMap<String, String> {
         },
         KernelRoot {
             abi_version, reserved, layout_hash, init, queue_filter, execute, post_filter, finish,
-            drop_state
+            drop_state, out_of_core
         },
     ];
     constants![m;

@@ -356,6 +356,66 @@ fn a_waiting_source_caps_its_work_in_flight_and_a_stuck_one_fails() {
     );
 }
 
+/// Out of core (static data larger than the RAM cache), the runtime raises the pipeline
+/// parameter a kernel asks for, before any kernel's init, and sets queues to spill; it
+/// leaves it alone where the pipeline gives the parameter itself, and asks nothing where the
+/// data fits the cache.
+#[test]
+fn out_of_core_the_runtime_raises_what_a_kernel_asks_for_unless_the_pipeline_chose() {
+    let dir = kv_data("kv-out-of-core", 20_000, 5_000);
+    let data = outcore_runtime::static_data::StaticData::open(&dir.join("data")).unwrap();
+    let data_bytes: u64 = data.chunks.iter().map(|c| c.resident_bytes()).sum();
+    let looped = |ram_bytes: u64, parameters: Value| {
+        json!({
+            "processors": {"cpu_threads": 2},
+            "static_data": "data",
+            "cache": {"ram_bytes": ram_bytes},
+            "pools": {"spill_dir": dir.to_str().unwrap()},
+            "parameters": parameters,
+            "kernels": [
+                {"name": "src", "plugin": "fixture_relay", "config":
+                    {"mode": "source", "count": 2000, "batch": 50, "cap": 200, "out_of_core_cap": 400}},
+                {"name": "relay", "plugin": "fixture_relay", "config": {"mode": "relay"}}
+            ],
+            "edges": [{"from": "src.out", "to": "relay"}, {"from": "relay.out", "to": "src"}]
+        })
+    };
+    let raised = run(looped(data_bytes / 2, json!({})), &dir).unwrap().stats;
+    let o = &raised.out_of_core;
+    assert!(o.data_larger_than_cache && o.raised, "{o:?}");
+    assert_eq!(o.parameters.get("cap"), Some(&400));
+    assert_eq!(o.spill_above_bytes, Some(raised.pool.capacity_bytes / 2));
+    assert_eq!(raised.spill.threshold_bytes, raised.pool.capacity_bytes / 2);
+    let rep = report(&raised, "src");
+    assert_eq!(
+        (rep["cap"].as_u64(), rep["items"].as_u64()),
+        (Some(400), Some(2000))
+    );
+    // The raised value reached every kernel's init, and the asking kernel's memory is
+    // what it declared with it.
+    assert_eq!(report(&raised, "relay")["cap"], 400);
+    assert_eq!(raised.kernels["src"].host_memory_bytes, 8 * 400);
+
+    let chosen = run(looped(data_bytes / 2, json!({"cap": 100})), &dir)
+        .unwrap()
+        .stats;
+    let o = &chosen.out_of_core;
+    assert!(
+        o.data_larger_than_cache && !o.raised && o.parameters.is_empty(),
+        "{o:?}"
+    );
+    assert!(
+        o.why.as_deref().unwrap().contains("gives parameters.cap"),
+        "{o:?}"
+    );
+    assert_eq!(report(&chosen, "src")["cap"], 100);
+    assert_eq!(chosen.spill.threshold_bytes, 0);
+
+    let fits = run(looped(2 * data_bytes, json!({})), &dir).unwrap().stats;
+    assert_eq!(fits.out_of_core, Default::default());
+    assert_eq!(report(&fits, "src")["cap"], 200);
+}
+
 /// Two pumps start together on an idle pipeline and one of them finds the cap taken by the
 /// other: that one answers "wait" with no output, which must not count as a stuck source.
 #[test]

@@ -187,10 +187,11 @@ fn images_are_bit_identical_across_threads_cache_sizes_and_engines() {
     assert_ne!(bits(&base), bits(&other_seed), "the seed changes the noise");
 }
 
-/// A scene larger than the RAM cache in a frame of at least four million paths: `outcore
-/// render` raises the paths in flight to 1M and spills queues past half the transient pool
-/// (`runtime/src/out_of_core.rs`), and the image is the same bit for bit as with the control
-/// kernel's default cap, which a `--set` of it keeps.
+/// A scene larger than the RAM cache in a frame of at least four million paths: the control
+/// kernel asks for 1M paths in flight, the runtime raises them and spills queues past half
+/// the transient pool (`runtime/src/out_of_core.rs`), and the image is the same bit for bit
+/// as with the control kernel's default cap, which a `--set` of it keeps. A shorter frame
+/// is not raised, and says why.
 #[test]
 fn a_scene_larger_than_the_cache_gets_more_paths_in_flight_and_the_same_image() {
     let dir = scratch("render-out-of-core");
@@ -210,9 +211,6 @@ fn a_scene_larger_than_the_cache_gets_more_paths_in_flight_and_the_same_image() 
         let mut args = vec![
             "render",
             scene.to_str().unwrap(),
-            // 96 x 96 x 456 = 4,202,496 paths: at least four caps of 2^20.
-            "--spp",
-            "456",
             "--threads",
             "2",
             "--ram-cache-mb",
@@ -230,25 +228,50 @@ fn a_scene_larger_than_the_cache_gets_more_paths_in_flight_and_the_same_image() 
             serde_json::from_str(&std::fs::read_to_string(&stats).unwrap()).unwrap();
         (stats, pixels(&exr), log)
     };
-    let (raised, raised_image, log) = render("raised", &[]);
+    // 96 x 96 x 456 = 4,202,496 paths: at least four caps of 2^20.
+    let (raised, raised_image, log) = render("raised", &["--spp", "456"]);
     assert!(
         log.contains("1048576 paths in flight spilling to disk"),
         "the summary says so: {log}"
     );
-    let (kept, kept_image, log) =
-        render("kept", &["--set", "parameters.max_paths_in_flight=262144"]);
+    let (kept, kept_image, log) = render(
+        "kept",
+        &[
+            "--spp",
+            "456",
+            "--set",
+            "parameters.max_paths_in_flight=262144",
+        ],
+    );
     assert!(!log.contains("paths in flight spilling"), "{log}");
     let pool = raised["pool"]["capacity_bytes"].as_u64().unwrap();
     assert_eq!(
-        raised["render"]["out_of_core"],
-        serde_json::json!({"scene_larger_than_cache": true, "raised": true,
-            "paths_in_flight": 1 << 20, "spill_above_bytes": pool / 2, "transient_bytes": null})
+        raised["out_of_core"],
+        serde_json::json!({"data_larger_than_cache": true, "raised": true,
+            "parameters": {"max_paths_in_flight": 1 << 20},
+            "spill_above_bytes": pool / 2, "transient_bytes": null, "why": null})
     );
-    let why = &kept["render"]["out_of_core"];
+    let why = &kept["out_of_core"];
     assert!(
-        why["raised"] == false && why["why"].as_str().unwrap().contains("--set"),
+        why["raised"] == false
+            && why["why"]
+                .as_str()
+                .unwrap()
+                .contains("--set gives parameters.max_paths_in_flight"),
         "{why}"
     );
+    let (short, _, log) = render("short", &["--spp", "8"]);
+    assert!(!log.contains("paths in flight spilling"), "{log}");
+    let why = &short["out_of_core"];
+    assert!(
+        why["raised"] == false
+            && why["why"]
+                .as_str()
+                .unwrap()
+                .contains("kernel control: the frame is 73728 paths"),
+        "{why}"
+    );
+    assert_eq!(short["spill"]["threshold_bytes"], 0);
     assert_eq!(
         raised["spill"]["threshold_bytes"],
         pool / 2,

@@ -1,6 +1,5 @@
-//! How many sample films the control kernel keeps, and the memory they take: shared by the
-//! control kernel, which keeps them, and `outcore render`, which weighs them before it raises
-//! the paths in flight of a scene larger than the RAM cache.
+//! How many sample films the control kernel keeps, and the memory they take: what it declares
+//! in `init`, and in its out-of-core ask for more paths in flight, for the runtime to weigh.
 
 use crate::film::Film;
 

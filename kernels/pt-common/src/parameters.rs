@@ -8,7 +8,7 @@
 //! | `spp` | integer > 0 | samples per pixel | the scene's `render.spp` |
 //! | `first_sample` | integer | number of the first sample (disjoint ranges for distributed renders) | 0 |
 //! | `max_depth` | integer > 0 | path segments including the camera ray | the scene's `render.max_depth` |
-//! | `max_paths_in_flight` | integer > 0 | cap on paths under way (control) | [`DEFAULT_PATHS_IN_FLIGHT`]; `outcore render` raises it for a scene larger than the RAM cache |
+//! | `max_paths_in_flight` | integer > 0 | cap on paths under way (control) | [`DEFAULT_PATHS_IN_FLIGHT`]; the control kernel asks the runtime to raise it for a scene larger than the RAM cache |
 
 use crate::film_slots::DEFAULT_PATHS_IN_FLIGHT;
 use crate::scene::Scene;

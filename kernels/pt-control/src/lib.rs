@@ -26,6 +26,15 @@
 //! `image` (`pt_common::film::Image::to_bytes`), and writes it to the file `output` names, if
 //! any.
 //!
+//! Out of core (static data larger than the RAM cache), a chunk read serves the rays queued
+//! for it, and those grow with the paths in flight: with the default cap, each wave of
+//! paths reads the scene again. So the kernel asks the runtime (`Kernel::out_of_core`) to
+//! raise `max_paths_in_flight` to [`OUT_OF_CORE_PATHS`], with the films that cap sizes as its
+//! memory and [`SPILL_BYTES_PER_PATH`] of disk per path for the queues that then spill. It
+//! asks only where the frame is at least [`FRAME_CAPS`] raised caps long: a frame of one
+//! cap's paths is under way all at once, and its drain, not the cap, sets the reads
+//! (docs/benchmarks.md, "More paths in flight out of core"). The image does not change.
+//!
 //! It reads `spp`, `first_sample`, `max_depth`, `seed` and `max_paths_in_flight` from the
 //! pipeline's parameters ([`pt_common::parameters`]); its own config:
 //!
@@ -43,7 +52,10 @@
 //! {"name": "control", "plugin": "pt_control", "config": {"output": "frame.ocfb"}}
 //! ```
 
-use outcore_kernel_api::{export_kernel, InitContext, Kernel, KernelSpec, Outputs, Results, Task};
+use outcore_kernel_api::out_of_core::Raise;
+use outcore_kernel_api::{
+    export_kernel, InitContext, Kernel, KernelSpec, OutOfCore, Outputs, Results, Task,
+};
 use pt_common::film::{Checkpoint, Film, Image};
 use pt_common::film_slots::{films_bytes, slot_count, slot_films_give_back};
 use pt_common::integrator::continue_path;
@@ -325,7 +337,37 @@ impl Control {
     }
 }
 
+/// The cap on paths in flight the kernel asks for out of core. Half of it does not pay for
+/// its memory, so there is no step between it and the default.
+pub const OUT_OF_CORE_PATHS: u64 = 1 << 20;
+
+/// Disk the spilled queues may take per path in flight (what the spill directory must have
+/// free for the raise), with room over what such renders' spill files peak at.
+pub const SPILL_BYTES_PER_PATH: u64 = 4096;
+
+/// A frame must be at least this many raised caps long for the kernel to ask for the raise.
+pub const FRAME_CAPS: u64 = 4;
+
 impl Kernel for Control {
+    fn out_of_core(ctx: &InitContext<'_>) -> Result<OutOfCore, String> {
+        let scene = Scene::from_application_json(ctx.application_json)?;
+        let settings = Settings::parse(ctx.parameters_json, &scene)?;
+        let (width, height) = (scene.camera.width, scene.camera.height);
+        let frame = width as u64 * height as u64 * settings.spp as u64;
+        if frame < FRAME_CAPS * OUT_OF_CORE_PATHS {
+            return Ok(OutOfCore::Keep(format!(
+                "the frame is {frame} paths, fewer than {FRAME_CAPS} times {OUT_OF_CORE_PATHS}"
+            )));
+        }
+        let slots = slot_count(width, height, OUT_OF_CORE_PATHS);
+        Ok(OutOfCore::Raise(Raise {
+            parameter: "max_paths_in_flight".into(),
+            value: OUT_OF_CORE_PATHS,
+            host_memory_bytes: films_bytes(width, height, slots),
+            spill_bytes_per_unit: SPILL_BYTES_PER_PATH,
+        }))
+    }
+
     fn init(ctx: &InitContext<'_>) -> Result<(Self, KernelSpec), String> {
         let c: Config = parse_config(ctx.config_json)?;
         let scene = Scene::from_application_json(ctx.application_json)?;

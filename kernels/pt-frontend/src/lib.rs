@@ -5,14 +5,12 @@
 //! - [`render`]: `outcore render`: resolve the scene, pick the pipeline, run it (or the
 //!   in-core baseline) with a progress bar, write the EXR and PNG, checkpoints;
 //! - [`scene_cache`]: the cache of preprocessed scenes (fingerprint key, shared locks);
-//! - [`out_of_core`]: what changes for a scene larger than the RAM cache;
 //! - `distributed` (feature `mpi`): rank 0's batch master and the ranks' relay;
 //! - [`scene_commands`]: `outcore preprocess` and `outcore generate`;
 //! - [`progress`]: the progress bar on standard error.
 
 #[cfg(feature = "mpi")]
 mod distributed;
-pub mod out_of_core;
 pub mod progress;
 pub mod render;
 pub mod scene_cache;

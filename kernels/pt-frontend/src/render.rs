@@ -3,7 +3,6 @@
 //! picks the pipeline, sets the shared settings on its kernels, runs it (or the in-core
 //! baseline) with a progress bar, and writes the EXR and PNG.
 
-use crate::out_of_core;
 use crate::progress::Bar;
 use crate::scene_cache;
 use outcore_runtime::memory_limit::MachineMemory;
@@ -348,7 +347,7 @@ pub fn render(a: RenderArgs) -> Result<(), String> {
             rank.stats = None;
             rank.trace = None;
             rank.work_socket = Some(socket.to_owned());
-            run_pipeline(&rank, &dir, &manifest, dims, spp, 0, a.max_depth)
+            run_pipeline(&rank, &dir, &manifest, spp, 0, a.max_depth)
                 .map(|(_, _, stats)| stats.to_json())
         })?;
         if let Some(merged) = done {
@@ -417,8 +416,7 @@ pub fn render(a: RenderArgs) -> Result<(), String> {
             )
         }
         EngineKind::Pipeline => {
-            let dims = (scene.camera.width, scene.camera.height);
-            let (image, summary, _) = run_pipeline(&a, &dir, &manifest, dims, spp, 0, a.max_depth)?;
+            let (image, summary, _) = run_pipeline(&a, &dir, &manifest, spp, 0, a.max_depth)?;
             (image, summary)
         }
     };
@@ -455,96 +453,10 @@ fn pipeline_max_depth(a: &RenderArgs) -> Option<u32> {
     v["parameters"]["max_depth"].as_u64().map(|d| d as u32)
 }
 
-/// Applies [`out_of_core::decide`] to `pipeline` (the scene in `dir`, `dims` at `spp`), logs
-/// what it decided where the scene is out of core, and returns it for the stats' `render`
-/// section.
-fn raise_out_of_core(
-    pipeline: &mut Pipeline,
-    dir: &Path,
-    (width, height): (u32, u32),
-    spp: u32,
-    user_chose: bool,
-) -> Result<serde_json::Value, String> {
-    let data = outcore_runtime::static_data::StaticData::open(dir).map_err(|e| e.to_string())?;
-    let data_bytes: u64 = data.chunks.iter().map(|c| c.resident_bytes()).sum();
-    let spill_dir = pipeline.spill_dir();
-    let render = out_of_core::Render {
-        data_bytes,
-        cache_bytes: pipeline.cache.ram_bytes,
-        transient_bytes: pipeline.pools.transient_bytes,
-        transient_auto: pipeline.auto_budgets.contains(&"pools.transient_bytes"),
-        width,
-        height,
-        spp,
-        memory: pipeline.memory.or_else(MachineMemory::of_this_process),
-        user_chose,
-        spill_dir_in_memory: out_of_core::on_tmpfs(&spill_dir),
-        spill_dir_free_bytes: out_of_core::free_bytes(&spill_dir),
-    };
-    let scene = format!(
-        "{} MiB of static data, a {} MiB RAM cache",
-        data_bytes >> 20,
-        render.cache_bytes >> 20
-    );
-    let why = match out_of_core::decide(&render) {
-        Ok(raise) => {
-            pipeline
-                .parameters
-                .insert("max_paths_in_flight".into(), raise.paths_in_flight.into());
-            pipeline.pools.spill_above_bytes = raise.spill_above_bytes;
-            let pool = match raise.transient_bytes {
-                Some(bytes) => {
-                    pipeline.pools.transient_bytes = bytes;
-                    format!(", the transient pool made {} MiB to fit", bytes >> 20)
-                }
-                None => String::new(),
-            };
-            tracing::info!(
-                "out of core ({scene}): {} paths in flight, queues spilling past {} MiB to {}{pool}",
-                raise.paths_in_flight,
-                raise.spill_above_bytes >> 20,
-                spill_dir.display()
-            );
-            return Ok(serde_json::json!({
-                "scene_larger_than_cache": true,
-                "raised": true,
-                "paths_in_flight": raise.paths_in_flight,
-                "spill_above_bytes": raise.spill_above_bytes,
-                "transient_bytes": raise.transient_bytes,
-            }));
-        }
-        Err(out_of_core::Keep::InCore) => {
-            return Ok(serde_json::json!({"scene_larger_than_cache": false}))
-        }
-        Err(out_of_core::Keep::UserChose) => {
-            "the pipeline or --set chose the paths in flight or the spill threshold".to_owned()
-        }
-        Err(out_of_core::Keep::SmallFrame) => format!(
-            "the frame is fewer than four times {} paths",
-            out_of_core::PATHS_IN_FLIGHT
-        ),
-        Err(out_of_core::Keep::Memory(bytes)) => format!(
-            "with them the budgets would come to {} MiB, past three quarters of {}",
-            bytes >> 20,
-            render.memory.map_or("the memory".into(), |m| m.describe())
-        ),
-        Err(out_of_core::Keep::SpillInMemory) => format!("{} is a tmpfs", spill_dir.display()),
-        Err(out_of_core::Keep::SpillSpace(free)) => format!(
-            "{} has {} MiB free, less than {} KiB a path",
-            spill_dir.display(),
-            free >> 20,
-            out_of_core::SPILL_SPACE_PER_PATH >> 10
-        ),
-    };
-    tracing::info!("out of core ({scene}): paths in flight and spilling left as they are: {why}");
-    Ok(serde_json::json!({"scene_larger_than_cache": true, "raised": false, "why": why}))
-}
-
 fn run_pipeline(
     a: &RenderArgs,
     dir: &Path,
     manifest: &str,
-    dims: (u32, u32),
     spp: u32,
     first_sample: u32,
     max_depth: Option<u32>,
@@ -618,8 +530,6 @@ fn run_pipeline(
                 .map_err(|e| format!("{}: {e}", path.display()))?;
         }
     }
-    let user_chose = value["pools"].get("spill_above_bytes").is_some()
-        || value["parameters"].get("max_paths_in_flight").is_some();
     let mut pipeline = Pipeline::from_value(value, &path).map_err(|e| e.to_string())?;
     if let Some(p) = &a.pipeline {
         pipeline.base_dir = p.parent().map(Path::to_owned).unwrap_or_default();
@@ -627,7 +537,6 @@ fn run_pipeline(
     } else {
         pipeline.source_path = path.clone();
     }
-    let out_of_core = raise_out_of_core(&mut pipeline, dir, dims, spp, user_chose)?;
     let engine = Engine::build(pipeline).map_err(|e| e.to_string())?;
     let control = engine
         .kernel_names()
@@ -657,8 +566,7 @@ fn run_pipeline(
         r
     });
     bar.finish();
-    let mut report = report.map_err(|e| e.to_string())?;
-    report.stats.render = Some(serde_json::json!({ "out_of_core": out_of_core }));
+    let report = report.map_err(|e| e.to_string())?;
     let image = report
         .results
         .get("image")
@@ -690,12 +598,10 @@ fn run_pipeline(
         s.cache.hits,
         s.cache.misses
     );
-    let raised = &out_of_core;
-    if raised["raised"] == true {
+    if let Some(paths) = s.out_of_core.parameters.get("max_paths_in_flight") {
         // Said where every render says what it did, since the spill file takes disk space.
         summary += &format!(
-            ", {} paths in flight spilling to disk (the scene is larger than the RAM cache)",
-            raised["paths_in_flight"]
+            ", {paths} paths in flight spilling to disk (the scene is larger than the RAM cache)"
         );
     }
     Ok((image, summary, report.stats))

@@ -1,11 +1,13 @@
-//! `Engine::build`: loads the plugins and the static data, checks the wiring, opens the GPUs,
-//! and weighs the run's memory budgets against the process's limit.
+//! `Engine::build`: loads the plugins and the static data, raises what the kernels ask for
+//! where the data is larger than the RAM cache, initialises the kernels, checks the wiring,
+//! opens the GPUs, and weighs the run's memory budgets against the process's limit.
 
 use super::*;
+use crate::plugin::{InitTexts, Plugin};
 
 impl Engine {
     /// Loads everything a pipeline names and checks that it fits together.
-    pub fn build(pipeline: Pipeline) -> Result<Engine> {
+    pub fn build(mut pipeline: Pipeline) -> Result<Engine> {
         let file = pipeline.source_path.clone();
         let data = match pipeline.static_data_dir() {
             Some(dir) => {
@@ -32,21 +34,25 @@ impl Engine {
             }
             None => StaticData::empty(),
         };
-        let mut kernels = Vec::with_capacity(pipeline.kernels.len());
-        let parameters = serde_json::Value::Object(pipeline.parameters.clone()).to_string();
+        let mut plugins = Vec::with_capacity(pipeline.kernels.len());
         for entry in &pipeline.kernels {
             let path = plugin::resolve(&pipeline, &entry.plugin)?;
-            let config = entry.config.to_string();
-            kernels.push(HostKernel::load(
-                &entry.name,
-                &path,
-                &config,
-                &data.application_json,
-                &parameters,
-            )?);
+            plugins.push((Plugin::open(&entry.name, &path)?, entry.config.to_string()));
+        }
+        let data_bytes = data.chunks.iter().map(|c| c.resident_bytes()).sum();
+        // Before any init: a raised parameter reaches every kernel's init.
+        let out_of_core =
+            crate::out_of_core::raise(&mut pipeline, data_bytes, &plugins, &data.application_json)?;
+        let parameters = serde_json::Value::Object(pipeline.parameters.clone()).to_string();
+        let mut kernels = Vec::with_capacity(plugins.len());
+        for (plugin, config) in plugins {
+            kernels.push(plugin.init(&InitTexts {
+                config: &config,
+                application: &data.application_json,
+                parameters: &parameters,
+            })?);
         }
         log_auto_budgets(&pipeline);
-        let data_bytes = data.chunks.iter().map(|c| c.resident_bytes()).sum();
         warn_of_memory_limit(&pipeline, data_bytes, &kernels);
         let mut routes: Vec<Vec<Vec<usize>>> = kernels
             .iter()
@@ -183,6 +189,7 @@ impl Engine {
             indexes,
             cpu_threads,
             gpus,
+            out_of_core,
             progress: Arc::new(Progress::new(n_kernels)),
             cancel: Arc::new(std::sync::atomic::AtomicBool::new(false)),
         })

@@ -125,6 +125,8 @@ pub struct Engine {
     pub(crate) cpu_threads: usize,
     /// GPU processors, one per opened adapter.
     pub(crate) gpus: Vec<Gpu>,
+    /// What the run changed because the static data is larger than the RAM cache.
+    pub(crate) out_of_core: outcore_stats::OutOfCoreStats,
     pub(crate) progress: Arc<Progress>,
     pub(crate) cancel: Arc<std::sync::atomic::AtomicBool>,
 }

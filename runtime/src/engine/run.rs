@@ -207,6 +207,7 @@ impl Engine {
             cpu_threads: self.cpu_threads,
             gpus: &self.gpus,
             queueing_threads: self.queueing_threads(),
+            out_of_core: &self.out_of_core,
         }
     }
 }

@@ -84,6 +84,10 @@ pub struct Pipeline {
     /// they took fixed defaults).
     #[serde(skip)]
     pub memory: Option<MachineMemory>,
+    /// Whether the pipeline (its file or an override) gives `pools.spill_above_bytes`, so
+    /// that a run out of core leaves it as it is.
+    #[serde(skip)]
+    pub spill_above_given: bool,
 }
 
 /// `processors`.
@@ -424,6 +428,7 @@ impl Pipeline {
     ) -> Result<Pipeline> {
         let auto = resolve_auto_budgets(&mut value, memory)
             .map_err(|(at, m)| Error::pipeline(path, &at, m))?;
+        let spill_above_given = value["pools"].get("spill_above_bytes").is_some();
         let mut pipeline: Pipeline = serde_path_to_error::deserialize(value).map_err(|e| {
             let at = e.path().to_string();
             Error::pipeline(
@@ -435,6 +440,7 @@ impl Pipeline {
         pipeline.validate(path)?;
         pipeline.auto_budgets = auto;
         pipeline.memory = memory;
+        pipeline.spill_above_given = spill_above_given;
         Ok(pipeline)
     }
 

@@ -1,8 +1,7 @@
 //! `outcore-stats`: the statistics of one run (`--stats FILE.json`), as types.
 //!
 //! The runtime fills a [`RunStats`] at the end of a run and hands it back in its report;
-//! front ends read it (time, rays, bytes read) and add their own section
-//! ([`RunStats::render`]); `outcore report` reads it back from the file. docs/pipeline.md
+//! front ends read it (time, rays, bytes read); `outcore report` reads it back from the file. docs/pipeline.md
 //! documents each field. [`STATS_VERSION`] changes whenever a field changes meaning or goes
 //! away; adding a field does not change it, and a reader fills what an older document lacks
 //! with defaults.
@@ -11,7 +10,7 @@ use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 
 /// Version of the schema this build writes.
-pub const STATS_VERSION: u32 = 1;
+pub const STATS_VERSION: u32 = 2;
 
 /// The statistics document of one run.
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
@@ -43,9 +42,8 @@ pub struct RunStats {
     pub pool: PoolStats,
     /// The spill file.
     pub spill: SpillStats,
-    /// A front end's own section (`outcore render`: `out_of_core`); absent from `outcore run`.
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub render: Option<serde_json::Value>,
+    /// What the runtime changed because the static data is larger than the RAM cache.
+    pub out_of_core: OutOfCoreStats,
 }
 
 impl RunStats {
@@ -235,6 +233,25 @@ pub struct StorageStats {
     pub read_segments: usize,
     /// The read order (as the pipeline names it).
     pub read_order: serde_json::Value,
+}
+
+/// What the runtime changed because the static data is larger than the RAM cache: the
+/// parameters the kernels asked to raise, and the spill threshold and pool it set for them.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct OutOfCoreStats {
+    /// The static data is larger than the RAM cache.
+    pub data_larger_than_cache: bool,
+    /// The parameters the kernels asked for were raised.
+    pub raised: bool,
+    /// The raised parameters, by name, with their values (empty where nothing was raised).
+    pub parameters: BTreeMap<String, u64>,
+    /// The spill threshold set for the raise.
+    pub spill_above_bytes: Option<u64>,
+    /// The transient pool, where an `"auto"` pool was made smaller for the raise to fit.
+    pub transient_bytes: Option<u64>,
+    /// Why nothing was raised, for data larger than the cache.
+    pub why: Option<String>,
 }
 
 /// The static data of a run.
