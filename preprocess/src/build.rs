@@ -13,7 +13,6 @@
 //! like a scene; spill files live in a sibling directory removed on every exit path.
 
 use crate::chunks;
-use crate::obj;
 pub use crate::partition::Split;
 use crate::partition::{self, Aabb, KdTree};
 use crate::scene_file::{framing_camera, Placement, SceneFile};
@@ -100,7 +99,8 @@ fn luminance(c: [f32; 3]) -> f32 {
     0.2126 * c[0] + 0.7152 * c[1] + 0.0722 * c[2]
 }
 
-/// Preprocesses `input` (a scene `.json` or a bare `.obj`) into the static-data directory `out`.
+/// Preprocesses `input` (a scene `.json`, or a bare model: see [`crate::model`]) into the
+/// static-data directory `out`.
 pub fn preprocess(
     input: &Path,
     out: &Path,
@@ -117,11 +117,16 @@ pub fn preprocess(
             SceneFile::read(input)?,
             input.parent().unwrap_or(Path::new("")).to_owned(),
         ),
-        Some("obj") => (SceneFile::bare(input), PathBuf::new()),
+        _ if crate::model::ModelFormat::of(input).is_some() => {
+            (SceneFile::bare(input), PathBuf::new())
+        }
         _ => {
             return Err(PreprocessError::new(
                 input,
-                "input must be a scene .json or an .obj model",
+                format!(
+                    "input must be a scene .json or {}",
+                    crate::model::MODEL_FORMATS
+                ),
             ))
         }
     };
@@ -158,35 +163,36 @@ pub fn preprocess(
     let mut seen = 0u64;
     let mut with_attrs = 0u64;
     for (i, entry) in scene.models.iter().enumerate() {
-        let path = base.join(&entry.obj);
+        let path = base.join(&entry.file);
         let m = entry
             .transform
             .matrix()
             .map_err(|e| PreprocessError::new(input, format!("models[{i}].transform: {e}")))?;
         let offset = materials.len() as u32;
-        let (model, counts) = obj::load_model(&path, &base, entry, &Placement::new(m), |t| {
-            let s = SpillTri::from_input(&t, offset + t.material);
-            tri_out
-                .write_all(bytemuck::bytes_of(&s))
-                .map_err(io_err(&tri_path, "cannot write spill file"))?;
-            let mut b = Aabb::EMPTY;
-            t.p.iter().for_each(|p| b.grow(*p));
-            bounds.union(&b);
-            with_attrs += u64::from(s.flags != 0);
-            seen += 1;
-            if sample.len() < opts.sample_limit {
-                sample.push(b);
-            } else {
-                let j = rng.below(seen);
-                if (j as usize) < opts.sample_limit {
-                    sample[j as usize] = b;
+        let (model, counts) =
+            crate::model::load_model(&path, &base, entry, &Placement::new(m), |t| {
+                let s = SpillTri::from_input(&t, offset + t.material);
+                tri_out
+                    .write_all(bytemuck::bytes_of(&s))
+                    .map_err(io_err(&tri_path, "cannot write spill file"))?;
+                let mut b = Aabb::EMPTY;
+                t.p.iter().for_each(|p| b.grow(*p));
+                bounds.union(&b);
+                with_attrs += u64::from(s.flags != 0);
+                seen += 1;
+                if sample.len() < opts.sample_limit {
+                    sample.push(b);
+                } else {
+                    let j = rng.below(seen);
+                    if (j as usize) < opts.sample_limit {
+                        sample[j as usize] = b;
+                    }
                 }
-            }
-            if seen.is_multiple_of(1_000_000) {
-                progress("read", seen, 0);
-            }
-            Ok(())
-        })?;
+                if seen.is_multiple_of(1_000_000) {
+                    progress("read", seen, 0);
+                }
+                Ok(())
+            })?;
         summary.triangles += counts.triangles;
         summary.degenerate += counts.degenerate;
         if counts.degenerate > 0 {

@@ -1,7 +1,9 @@
 //! `outcore-preprocess`: turns scenes into the static data the runtime reads.
 //!
 //! - [`scene_file`]: the scene JSON (camera, models with transforms and material overrides);
+//! - [`model`]: a scene's model file, whatever its format;
 //! - [`obj`]: OBJ/MTL loading through tobj, with validation that names file and line;
+//! - [`ply`]: PLY meshes (ASCII, binary, gzipped), read in one pass;
 //! - [`partition`]: the top-level kd-tree (SAH or median) and exact triangle-cell clipping;
 //! - [`chunks`]: per-cell BVH (obvhs) and geometry chunk payloads;
 //! - `spill`: the spill files between passes;
@@ -15,8 +17,10 @@ pub mod assets;
 pub mod build;
 pub mod chunks;
 pub mod generate;
+pub mod model;
 pub mod obj;
 pub mod partition;
+pub mod ply;
 pub mod scene_file;
 mod spill;
 

@@ -45,7 +45,8 @@ pub struct LoadCounts {
     pub degenerate: u64,
 }
 
-fn default_material() -> Material {
+/// The material of faces that name none (and of every face of a PLY model).
+pub(crate) fn default_material() -> Material {
     Material {
         name: "default".into(),
         kd: [0.8; 3],
@@ -58,7 +59,8 @@ fn default_material() -> Material {
     }
 }
 
-fn apply(m: &mut Material, o: &MaterialOverride) {
+/// Applies a model entry's override to a material.
+pub(crate) fn apply(m: &mut Material, o: &MaterialOverride) {
     if let Some(v) = o.kd {
         m.kd = v;
     }

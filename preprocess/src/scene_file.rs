@@ -39,8 +39,10 @@ pub struct RenderEntry {
 #[derive(Clone, Debug, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct ModelEntry {
-    /// OBJ file, relative to the scene file.
-    pub obj: String,
+    /// The model file (OBJ or PLY, see [`crate::model`]), relative to the scene file; `obj`
+    /// is another name for the key.
+    #[serde(alias = "obj")]
+    pub file: String,
     /// Object-to-world transform.
     #[serde(default)]
     pub transform: Transform,
@@ -177,11 +179,11 @@ impl SceneFile {
     }
 
     /// A scene of one OBJ file with defaults (the bare-OBJ case).
-    pub fn bare(obj: &Path) -> SceneFile {
+    pub fn bare(model: &Path) -> SceneFile {
         SceneFile {
             camera: None,
             models: vec![ModelEntry {
-                obj: obj.to_string_lossy().into_owned(),
+                file: model.to_string_lossy().into_owned(),
                 transform: Transform::default(),
                 materials: BTreeMap::new(),
                 material: None,
@@ -191,9 +193,9 @@ impl SceneFile {
         }
     }
 
-    /// Every file the scene depends on directly (its OBJ files), resolved against `base`.
+    /// Every file the scene depends on directly (its model files), resolved against `base`.
     pub fn model_paths(&self, base: &Path) -> Vec<PathBuf> {
-        self.models.iter().map(|m| base.join(&m.obj)).collect()
+        self.models.iter().map(|m| base.join(&m.file)).collect()
     }
 }
 

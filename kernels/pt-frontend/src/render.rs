@@ -24,8 +24,8 @@ pub enum EngineKind {
 /// Everything `outcore render` takes.
 #[derive(Clone, clap::Args)]
 pub struct RenderArgs {
-    /// A preprocessed scene directory, a scene JSON or an OBJ (preprocessed into a cache on
-    /// first use); absent: the bundled Cornell box.
+    /// A preprocessed scene directory, a scene JSON, or an OBJ or PLY model (preprocessed
+    /// into a cache on first use); absent: the bundled Cornell box.
     pub scene: Option<PathBuf>,
     /// Pipeline file (default: the bundled pipelines/pathtracer.json).
     #[arg(long)]

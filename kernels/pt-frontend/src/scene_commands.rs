@@ -16,7 +16,7 @@ pub enum SplitArg {
 /// Everything `outcore preprocess` takes.
 #[derive(Clone, clap::Args)]
 pub struct PreprocessArgs {
-    /// SCENE.json or MODEL.obj.
+    /// SCENE.json, MODEL.obj or MODEL.ply (or .ply.gz).
     pub input: PathBuf,
     /// Output directory.
     #[arg(long)]
