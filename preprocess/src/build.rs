@@ -13,6 +13,7 @@
 //! like a scene; spill files live in a sibling directory removed on every exit path.
 
 use crate::chunks;
+use crate::obj::InputTri;
 pub use crate::partition::Split;
 use crate::partition::{self, Aabb, KdTree};
 use crate::scene_file::{framing_camera, Placement, SceneFile};
@@ -29,6 +30,14 @@ use std::io::{BufReader, BufWriter, Read, Write};
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
+/// What a scene is read from.
+enum Input {
+    /// A scene JSON, or a bare model as one.
+    Json(SceneFile),
+    /// A pbrt-v4 file.
+    Pbrt,
+}
+
 /// Preprocessing options.
 #[derive(Clone, Debug)]
 pub struct Options {
@@ -42,6 +51,8 @@ pub struct Options {
     pub force: bool,
     /// Triangles kept in the sample the partition is built from.
     pub sample_limit: usize,
+    /// Refuse a pbrt-v4 scene with anything outcore would render otherwise than pbrt.
+    pub strict: bool,
 }
 
 impl Default for Options {
@@ -52,6 +63,7 @@ impl Default for Options {
             tile_px: 256,
             force: false,
             sample_limit: 1 << 20,
+            strict: false,
         }
     }
 }
@@ -99,8 +111,8 @@ fn luminance(c: [f32; 3]) -> f32 {
     0.2126 * c[0] + 0.7152 * c[1] + 0.0722 * c[2]
 }
 
-/// Preprocesses `input` (a scene `.json`, or a bare model: see [`crate::model`]) into the
-/// static-data directory `out`.
+/// Preprocesses `input` (a scene `.json`, a pbrt-v4 `.pbrt`, or a bare model: see
+/// [`crate::model`]) into the static-data directory `out`.
 pub fn preprocess(
     input: &Path,
     out: &Path,
@@ -114,17 +126,18 @@ pub fn preprocess(
         .map(str::to_ascii_lowercase);
     let (scene, base) = match ext.as_deref() {
         Some("json") => (
-            SceneFile::read(input)?,
+            Input::Json(SceneFile::read(input)?),
             input.parent().unwrap_or(Path::new("")).to_owned(),
         ),
+        _ if crate::pbrt::is_pbrt(input) => (Input::Pbrt, PathBuf::new()),
         _ if crate::model::ModelFormat::of(input).is_some() => {
-            (SceneFile::bare(input), PathBuf::new())
+            (Input::Json(SceneFile::bare(input)), PathBuf::new())
         }
         _ => {
             return Err(PreprocessError::new(
                 input,
                 format!(
-                    "input must be a scene .json or {}",
+                    "input must be a scene .json or .pbrt, or {}",
                     crate::model::MODEL_FORMATS
                 ),
             ))
@@ -162,62 +175,100 @@ pub fn preprocess(
     let mut rng = Lcg(0x5eed);
     let mut seen = 0u64;
     let mut with_attrs = 0u64;
-    for (i, entry) in scene.models.iter().enumerate() {
-        let path = base.join(&entry.file);
-        let m = entry
-            .transform
-            .matrix()
-            .map_err(|e| PreprocessError::new(input, format!("models[{i}].transform: {e}")))?;
-        let offset = materials.len() as u32;
-        let (model, counts) =
-            crate::model::load_model(&path, &base, entry, &Placement::new(m), |t| {
-                let s = SpillTri::from_input(&t, offset + t.material);
-                tri_out
-                    .write_all(bytemuck::bytes_of(&s))
-                    .map_err(io_err(&tri_path, "cannot write spill file"))?;
-                let mut b = Aabb::EMPTY;
-                t.p.iter().for_each(|p| b.grow(*p));
-                bounds.union(&b);
-                with_attrs += u64::from(s.flags != 0);
-                seen += 1;
-                if sample.len() < opts.sample_limit {
-                    sample.push(b);
-                } else {
-                    let j = rng.below(seen);
-                    if (j as usize) < opts.sample_limit {
-                        sample[j as usize] = b;
-                    }
-                }
-                if seen.is_multiple_of(1_000_000) {
-                    progress("read", seen, 0);
-                }
-                Ok(())
-            })?;
-        summary.triangles += counts.triangles;
-        summary.degenerate += counts.degenerate;
-        if counts.degenerate > 0 {
-            summary.warnings.push(format!(
-                "{}: dropped {} degenerate (zero-area) triangles",
-                path.display(),
-                counts.degenerate
-            ));
+    // Appends one triangle, with its index among all the materials, to the spill file.
+    let mut add = |t: &InputTri, material: u32| -> Result<(), PreprocessError> {
+        let s = SpillTri::from_input(t, material);
+        tri_out
+            .write_all(bytemuck::bytes_of(&s))
+            .map_err(io_err(&tri_path, "cannot write spill file"))?;
+        let mut b = Aabb::EMPTY;
+        t.p.iter().for_each(|p| b.grow(*p));
+        bounds.union(&b);
+        with_attrs += u64::from(s.flags != 0);
+        seen += 1;
+        if sample.len() < opts.sample_limit {
+            sample.push(b);
+        } else {
+            let j = rng.below(seen);
+            if (j as usize) < opts.sample_limit {
+                sample[j as usize] = b;
+            }
         }
-        materials.extend(model.materials);
-        texture_paths.extend(model.textures);
-    }
+        if seen.is_multiple_of(1_000_000) {
+            progress("read", seen, 0);
+        }
+        Ok(())
+    };
+    let (camera, render, default_light) = match &scene {
+        Input::Json(scene) => {
+            for (i, entry) in scene.models.iter().enumerate() {
+                let path = base.join(&entry.file);
+                let m = entry.transform.matrix().map_err(|e| {
+                    PreprocessError::new(input, format!("models[{i}].transform: {e}"))
+                })?;
+                let offset = materials.len() as u32;
+                let placement = Placement::new(m);
+                let (model, counts) =
+                    crate::model::load_model(&path, &base, entry, &placement, |t| {
+                        add(&t, offset + t.material)
+                    })?;
+                summary.triangles += counts.triangles;
+                summary.degenerate += counts.degenerate;
+                if counts.degenerate > 0 {
+                    summary.warnings.push(format!(
+                        "{}: dropped {} degenerate (zero-area) triangles",
+                        path.display(),
+                        counts.degenerate
+                    ));
+                }
+                materials.extend(model.materials);
+                texture_paths.extend(model.textures);
+            }
+            let render = RenderDefaults {
+                spp: scene.render.spp.unwrap_or(RenderDefaults::default().spp),
+                max_depth: (scene.render.max_depth).unwrap_or(RenderDefaults::default().max_depth),
+            };
+            (scene.camera.clone(), render, scene.default_light)
+        }
+        Input::Pbrt => {
+            let imported = crate::pbrt::import(input, opts.strict, |t| add(&t, t.material))?;
+            summary.triangles += imported.triangles;
+            summary.degenerate += imported.degenerate;
+            if imported.degenerate > 0 {
+                summary.warnings.push(format!(
+                    "{}: dropped {} degenerate (zero-area) triangles",
+                    input.display(),
+                    imported.degenerate
+                ));
+            }
+            summary.warnings.extend(
+                imported
+                    .warnings
+                    .iter()
+                    .map(|w| format!("{}: {w}", input.display())),
+            );
+            materials.extend(imported.materials);
+            texture_paths.extend(imported.textures);
+            let render = RenderDefaults {
+                spp: imported.spp,
+                max_depth: imported.max_depth,
+            };
+            (Some(imported.camera), render, false)
+        }
+    };
     if summary.triangles == 0 {
         return Err(PreprocessError::new(
             input,
             "empty scene: no triangles (after dropping degenerate ones)",
         ));
     }
-    let camera = match &scene.camera {
-        Some(c) => c.clone(),
+    let camera = match camera {
+        Some(c) => c,
         None => framing_camera(bounds.min, bounds.max),
     };
     pt_common::camera::Camera::new(&camera).map_err(|e| PreprocessError::new(input, e))?;
     if !materials.iter().any(Material::is_emissive) {
-        if scene.default_light {
+        if default_light {
             // An area light above the scene, facing down, as large as the scene's footprint.
             let ext = (bounds.max - bounds.min).max(Vec3::splat(1e-3));
             let y = bounds.max.y + 0.5 * ext.y.max(0.25 * ext.length());
@@ -487,13 +538,6 @@ pub fn preprocess(
                 geometry: std::mem::take(&mut cell_geometry[i]),
             })
             .collect(),
-    };
-    let render = RenderDefaults {
-        spp: scene.render.spp.unwrap_or(RenderDefaults::default().spp),
-        max_depth: scene
-            .render
-            .max_depth
-            .unwrap_or(RenderDefaults::default().max_depth),
     };
     let pt = Scene {
         format: scene::SCENE_FORMAT,

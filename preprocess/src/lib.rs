@@ -4,6 +4,8 @@
 //! - [`model`]: a scene's model file, whatever its format;
 //! - [`obj`]: OBJ/MTL loading through tobj, with validation that names file and line;
 //! - [`ply`]: PLY meshes (ASCII, binary, gzipped), read in one pass;
+//! - [`pbrt`]: pbrt-v4 scene files, their directives, shapes and the mapping of their
+//!   materials and lights;
 //! - [`partition`]: the top-level kd-tree (SAH or median) and exact triangle-cell clipping;
 //! - [`chunks`]: per-cell BVH (obvhs) and geometry chunk payloads;
 //! - `spill`: the spill files between passes;
@@ -20,6 +22,7 @@ pub mod generate;
 pub mod model;
 pub mod obj;
 pub mod partition;
+pub mod pbrt;
 pub mod ply;
 pub mod scene_file;
 mod spill;

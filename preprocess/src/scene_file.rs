@@ -231,5 +231,6 @@ pub fn framing_camera(min: Vec3, max: Vec3) -> Camera {
         fov_y_deg: fov,
         width: 512,
         height: 512,
+        mirror: false,
     }
 }

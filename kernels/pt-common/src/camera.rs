@@ -1,5 +1,6 @@
 //! The pinhole camera: looks at `target` with `up`, world right-handed, row 0 at the top,
-//! image not mirrored (looking down +z with +y up, world +x appears on the left).
+//! image not mirrored (looking down +z with +y up, world +x appears on the left) unless the
+//! camera says `mirror`.
 
 use crate::lanes::{F, V};
 use crate::scene;
@@ -37,7 +38,7 @@ impl Camera {
         Ok(Camera {
             eye,
             forward,
-            right,
+            right: if c.mirror { -right } else { right },
             up: right.cross(forward),
             tan_half: (c.fov_y_deg.to_radians() * 0.5).tan(),
             aspect: c.width as f32 / c.height as f32,
@@ -82,6 +83,7 @@ mod tests {
             fov_y_deg: 39.3,
             width: 512,
             height: 512,
+            mirror: false,
         })
         .unwrap();
         let (_, left) = c.ray(0.0, 256.0);
@@ -91,5 +93,35 @@ mod tests {
             "the left of the image looks towards +x (the red wall)"
         );
         assert!(top.y > 0.0, "row 0 is the top");
+    }
+
+    #[test]
+    fn a_mirrored_camera_swaps_left_and_right_only() {
+        let camera = |mirror| {
+            Camera::new(&scene::Camera {
+                eye: [0.0, 0.0, -5.0],
+                target: [0.0, 0.0, 0.0],
+                up: [0.0, 1.0, 0.0],
+                fov_y_deg: 40.0,
+                width: 64,
+                height: 32,
+                mirror,
+            })
+            .unwrap()
+        };
+        let (plain, mirrored) = (camera(false), camera(true));
+        for (x, y) in [(3.0, 5.0), (60.5, 1.0), (32.0, 16.0)] {
+            let (o, a) = plain.ray(x, y);
+            let (o2, b) = mirrored.ray(x, y);
+            assert_eq!(o, o2);
+            assert!(
+                (a.x + b.x).abs() < 1e-6 && (a.y - b.y).abs() < 1e-6 && (a.z - b.z).abs() < 1e-6,
+                "{a} against {b}"
+            );
+        }
+        assert!(
+            mirrored.ray(0.0, 16.0).1.x < 0.0,
+            "its left looks towards -x"
+        );
     }
 }

@@ -25,6 +25,14 @@ pub struct Camera {
     pub width: u32,
     /// Image height in pixels.
     pub height: u32,
+    /// The image mirrored left to right: world +x on the right when looking down +z with +y
+    /// up (a pbrt-v4 camera whose transform keeps handedness sees the world so).
+    #[serde(default, skip_serializing_if = "is_false")]
+    pub mirror: bool,
+}
+
+fn is_false(b: &bool) -> bool {
+    !b
 }
 
 /// Render defaults stored with the scene.

@@ -24,8 +24,8 @@ pub enum EngineKind {
 /// Everything `outcore render` takes.
 #[derive(Clone, clap::Args)]
 pub struct RenderArgs {
-    /// A preprocessed scene directory, a scene JSON, or an OBJ or PLY model (preprocessed
-    /// into a cache on first use); absent: the bundled Cornell box.
+    /// A preprocessed scene directory, a scene JSON, a pbrt-v4 file, or an OBJ or PLY model
+    /// (preprocessed into a cache on first use); absent: the bundled Cornell box.
     pub scene: Option<PathBuf>,
     /// Pipeline file (default: the bundled pipelines/pathtracer.json).
     #[arg(long)]
@@ -92,6 +92,10 @@ pub struct RenderArgs {
     /// Overwrite existing output files.
     #[arg(long)]
     pub force: bool,
+    /// Refuse a pbrt-v4 scene with anything outcore would render otherwise than pbrt-v4
+    /// (instead of mapping it to the nearest it has, with a warning).
+    #[arg(long)]
+    pub strict: bool,
     /// Where the control kernel asks for batches (set for the ranks of an MPI render).
     #[arg(skip)]
     pub work_socket: Option<PathBuf>,
@@ -290,11 +294,11 @@ pub fn render(a: RenderArgs) -> Result<(), String> {
     #[cfg(feature = "mpi")]
     let scene_dir = match &distributed {
         // Rank 0 preprocesses (or finds the cache) first, so ranks never race on the cache.
-        Some(ranks) => ranks.in_turn(|| scene_cache::resolve(a.scene.as_deref()))?,
-        None => scene_cache::resolve(a.scene.as_deref())?,
+        Some(ranks) => ranks.in_turn(|| scene_cache::resolve(a.scene.as_deref(), a.strict))?,
+        None => scene_cache::resolve(a.scene.as_deref(), a.strict)?,
     };
     #[cfg(not(feature = "mpi"))]
-    let scene_dir = scene_cache::resolve(a.scene.as_deref())?;
+    let scene_dir = scene_cache::resolve(a.scene.as_deref(), a.strict)?;
     let dir = scene_dir
         .dir
         .canonicalize()

@@ -36,7 +36,8 @@ pub(crate) fn fnv(bytes: &[u8], mut h: u64) -> u64 {
 
 /// A fingerprint of a scene input: a JSON scene's bytes, plus the name, size and
 /// modification time of each file preprocessing reads (the models, the MTL files next to
-/// them, the textures those MTL files name). Only those: a render that writes its image or
+/// them, the textures those MTL files name; for a pbrt-v4 file, the files it includes and
+/// names). Only those: a render that writes its image or
 /// statistics next to the scene must find its cache again.
 fn fingerprint(input: &Path) -> Result<u64, String> {
     let mut h = fnv(env!("CARGO_PKG_VERSION").as_bytes(), 0xcbf2_9ce4_8422_2325);
@@ -52,6 +53,10 @@ fn fingerprint(input: &Path) -> Result<u64, String> {
             // Preprocessing reports the problem with the file.
             Err(_) => Vec::new(),
         }
+    } else if outcore_preprocess::pbrt::is_pbrt(input) {
+        let mut files = vec![input.to_owned()];
+        files.extend(outcore_preprocess::pbrt::referenced_files(input));
+        files
     } else {
         vec![input.to_owned()]
     };
@@ -116,7 +121,9 @@ pub struct CachedScene {
 }
 
 /// The static-data directory for the scene argument, preprocessing into the cache if needed.
-pub fn resolve(scene: Option<&Path>) -> Result<CachedScene, String> {
+/// `strict`: refuse a pbrt-v4 scene with anything outcore would render otherwise than pbrt
+/// (a separate cache entry, since what it accepts is the same scene).
+pub fn resolve(scene: Option<&Path>, strict: bool) -> Result<CachedScene, String> {
     let input = match scene {
         Some(p) if p.join("manifest.json").is_file() => {
             return Ok(CachedScene {
@@ -151,7 +158,10 @@ pub fn resolve(scene: Option<&Path>) -> Result<CachedScene, String> {
             input.display()
         ));
     }
-    let key = fingerprint(&input)?;
+    let mut key = fingerprint(&input)?;
+    if strict {
+        key = fnv(b"strict", key);
+    }
     let source = input
         .canonicalize()
         .map_err(|e| format!("{}: {e}", input.display()))?;
@@ -165,11 +175,13 @@ pub fn resolve(scene: Option<&Path>) -> Result<CachedScene, String> {
     if !out.join("manifest.json").is_file() {
         eprintln!("preprocessing {} into {}", input.display(), out.display());
         let bar = Bar::new("preprocess");
+        let options = outcore_preprocess::Options {
+            strict,
+            ..Default::default()
+        };
         let summary =
-            outcore_preprocess::preprocess(&input, &out, &Default::default(), &|s, d, t| {
-                bar.set(s, d, t)
-            })
-            .map_err(|e| e.to_string())?;
+            outcore_preprocess::preprocess(&input, &out, &options, &|s, d, t| bar.set(s, d, t))
+                .map_err(|e| e.to_string())?;
         bar.finish();
         for w in &summary.warnings {
             eprintln!("warning: {w}");

@@ -16,7 +16,7 @@ pub enum SplitArg {
 /// Everything `outcore preprocess` takes.
 #[derive(Clone, clap::Args)]
 pub struct PreprocessArgs {
-    /// SCENE.json, MODEL.obj or MODEL.ply (or .ply.gz).
+    /// SCENE.json, SCENE.pbrt, MODEL.obj or MODEL.ply (or .ply.gz).
     pub input: PathBuf,
     /// Output directory.
     #[arg(long)]
@@ -33,6 +33,10 @@ pub struct PreprocessArgs {
     /// Replace an existing output directory.
     #[arg(long)]
     pub force: bool,
+    /// Refuse a pbrt-v4 scene with anything outcore would render otherwise than pbrt-v4
+    /// (instead of mapping it to the nearest it has, with a warning).
+    #[arg(long)]
+    pub strict: bool,
 }
 
 /// Runs `outcore preprocess`.
@@ -45,6 +49,7 @@ pub fn preprocess(a: PreprocessArgs) -> Result<(), String> {
         },
         tile_px: a.tile_px,
         force: a.force,
+        strict: a.strict,
         ..Default::default()
     };
     let bar = Bar::new("preprocess");

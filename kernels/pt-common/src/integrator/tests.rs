@@ -100,6 +100,7 @@ fn eye_rays_in_lanes_are_the_one_at_a_time_rays() {
         fov_y_deg: 50.0,
         width: 61,
         height: 37,
+        mirror: false,
     })
     .unwrap();
     for (x0, y0, w, h, sample) in [(0, 0, 61, 37, 0), (3, 5, 13, 7, 9), (60, 36, 1, 1, 2)] {

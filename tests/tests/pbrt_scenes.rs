@@ -1,0 +1,334 @@
+//! pbrt-v4 scene files end to end through `outcore render`: the bundled Cornell box written
+//! as pbrt-v4 renders the same image as its OBJ bit for bit; pbrt files written by others
+//! render; what outcore maps is reported once per kind and `--strict` refuses it; a damaged
+//! file is refused with its file, line and column, and no image is written.
+
+use outcore_tests::compare::read_exr;
+use outcore_tests::scenes::outcore_ok;
+use outcore_tests::{outcore, scratch, workspace_root};
+use std::fmt::Write as _;
+use std::path::Path;
+
+/// The image size and sampling both renders of the Cornell box use.
+const SIZE: u32 = 48;
+const SPP: u32 = 8;
+const MAX_DEPTH: u32 = 6;
+
+fn render_bits(scene: &Path, exr: &Path, extra: &[&str]) -> (Vec<u32>, String) {
+    let mut args = vec![
+        "render",
+        scene.to_str().unwrap(),
+        "--threads",
+        "2",
+        "--out",
+        exr.to_str().unwrap(),
+    ];
+    args.extend_from_slice(extra);
+    let err = outcore_ok(&args);
+    let bits = read_exr(exr)
+        .unwrap()
+        .data
+        .iter()
+        .map(|v| v.to_bits())
+        .collect();
+    (bits, err)
+}
+
+/// The Cornell box as pbrt-v4 text: its OBJ's triangles in their order, with their
+/// normals, one `trianglemesh` per run of one material, under `Scale -1 1 1` (the scene is right-handed) and the same
+/// camera, film, sampler and depth as `json`.
+fn cornell_as_pbrt(dir: &Path, camera: &serde_json::Value) -> String {
+    let entry: outcore_preprocess::scene_file::ModelEntry =
+        serde_json::from_value(serde_json::json!({"file": "cornell.obj"})).unwrap();
+    let mut tris = Vec::new();
+    let (model, _) = outcore_preprocess::obj::load_model(
+        &dir.join("cornell.obj"),
+        dir,
+        &entry,
+        &outcore_preprocess::scene_file::Placement::new(glam::Mat4::IDENTITY),
+        |t| {
+            tris.push(t);
+            Ok(())
+        },
+    )
+    .unwrap();
+    // The normals as the OBJ writes them (the loader hands them out normalized, which a
+    // second normalization could move by a rounding step): each face corner's `vn`.
+    let text = std::fs::read_to_string(dir.join("cornell.obj")).unwrap();
+    let vn: Vec<&str> = text.lines().filter_map(|l| l.strip_prefix("vn ")).collect();
+    let normals: Vec<&str> = text
+        .lines()
+        .filter_map(|l| l.strip_prefix("f "))
+        .flat_map(|f| f.split_whitespace())
+        .map(|corner| {
+            let n: usize = corner.rsplit('/').next().unwrap().parse().unwrap();
+            vn[n - 1]
+        })
+        .collect();
+    assert_eq!(
+        normals.len(),
+        3 * tris.len(),
+        "one triangle per face, none dropped"
+    );
+    let v = |k: &str| {
+        camera[k]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|x| x.to_string())
+            .collect::<Vec<_>>()
+            .join(" ")
+    };
+    let mut s = format!(
+        "# The Cornell box (right-handed, y up), written for the importer's tests\n\
+         Scale -1 1 1\nLookAt {}  {}  {}\nCamera \"perspective\" \"float fov\" [ {} ]\n\
+         Film \"rgb\" \"integer xresolution\" [ {SIZE} ] \"integer yresolution\" [ {SIZE} ]\n\
+         \"string filename\" \"cornell.exr\"\n\
+         Sampler \"independent\" \"integer pixelsamples\" {SPP}\n\
+         Integrator \"path\" \"integer maxdepth\" [ {} ]\nWorldBegin\n",
+        v("eye"),
+        v("target"),
+        v("up"),
+        camera["fov_y_deg"],
+        MAX_DEPTH - 1
+    );
+    let mut k = 0;
+    while k < tris.len() {
+        let material = tris[k].material;
+        let end = tris[k..]
+            .iter()
+            .position(|t| t.material != material)
+            .map_or(tris.len(), |n| k + n);
+        let m = &model.materials[material as usize];
+        let rgb = |c: [f32; 3]| format!("[ {:?} {:?} {:?} ]", c[0], c[1], c[2]);
+        writeln!(
+            s,
+            "AttributeBegin\n  Material \"diffuse\" \"rgb reflectance\" {}",
+            rgb(m.kd)
+        )
+        .unwrap();
+        if m.is_emissive() {
+            writeln!(s, "  AreaLightSource \"diffuse\" \"rgb L\" {}", rgb(m.ke)).unwrap();
+        }
+        s.push_str("  Shape \"trianglemesh\" \"point3 P\" [");
+        for t in &tris[k..end] {
+            for p in t.p {
+                write!(s, " {:?} {:?} {:?}", p.x, p.y, p.z).unwrap();
+            }
+        }
+        s.push_str(" ]\n    \"normal N\" [");
+        for corners in &normals[3 * k..3 * end] {
+            write!(s, " {corners}").unwrap();
+        }
+        s.push_str(" ]\n    \"integer indices\" [");
+        for i in 0..3 * (end - k) {
+            write!(s, " {i}").unwrap();
+        }
+        s.push_str(" ]\nAttributeEnd\n");
+        k = end;
+    }
+    s
+}
+
+#[test]
+fn the_cornell_box_as_pbrt_renders_as_its_obj_does() {
+    let dir = scratch("pbrt-cornell");
+    outcore_preprocess::assets::write_cornell(&dir).unwrap();
+    let camera: serde_json::Value =
+        serde_json::from_str(outcore_preprocess::assets::CORNELL_CAMERA).unwrap();
+    let json = serde_json::json!({
+        "camera": {"eye": camera["eye"], "target": camera["target"], "up": camera["up"],
+                   "fov_y_deg": camera["fov_y_deg"], "width": SIZE, "height": SIZE},
+        "models": [{"file": "cornell.obj"}],
+        "render": {"spp": SPP, "max_depth": MAX_DEPTH}
+    });
+    let obj_scene = outcore_tests::write_json(&dir, "cornell-small.json", &json);
+    let pbrt = dir.join("cornell.pbrt");
+    std::fs::write(&pbrt, cornell_as_pbrt(&dir, &camera)).unwrap();
+
+    let (want, _) = render_bits(&obj_scene, &dir.join("obj.exr"), &[]);
+    let lit = want.iter().filter(|&&b| f32::from_bits(b) > 0.0).count();
+    assert!(
+        lit > want.len() / 2,
+        "the box is lit ({lit} of {})",
+        want.len()
+    );
+    // The film, sampler and integrator of the file are the render's defaults.
+    let (got, err) = render_bits(&pbrt, &dir.join("pbrt.exr"), &[]);
+    assert_eq!(got.len(), want.len(), "{SIZE}x{SIZE} from the Film");
+    assert!(
+        got == want,
+        "the pbrt-v4 Cornell box renders otherwise than its OBJ"
+    );
+    assert!(
+        !err.contains("warning"),
+        "nothing in it is mapped or left out: {err}"
+    );
+}
+
+/// pbrt-v4's own scenes (`tests/fixtures/pbrt/README.md`): lit by emitting media, which
+/// outcore lacks, so what is checked is what they are read as, the warnings for what is
+/// left out, and that they render to images of their film's size.
+#[test]
+fn pbrt_files_written_by_others_render() {
+    let fixtures = workspace_root().join("tests/fixtures/pbrt");
+    let dir = scratch("pbrt-foreign");
+    for (name, size, fov_y, warned) in [
+        (
+            "base.pbrt",
+            (1300, 1800),
+            2.0 * ((37f64.to_radians() / 2.0).tan() * 1800.0 / 1300.0)
+                .atan()
+                .to_degrees(),
+            &[
+                "\"interface\"",
+                "MakeNamedMedium",
+                "\"coateddiffuse\"",
+                "\"sensor\"",
+            ][..],
+        ),
+        (
+            "base2.pbrt",
+            (1920, 1440),
+            2.0 * ((45.000042f64.to_radians() / 2.0).tan() * 0.75)
+                .atan()
+                .to_degrees(),
+            &[
+                "\"interface\"",
+                "\"gaussian\" rendered with a box filter",
+                "aces2065-1",
+            ][..],
+        ),
+    ] {
+        let scene = fixtures.join(name);
+        let mut triangles = 0;
+        let imported = outcore_preprocess::pbrt::import(&scene, false, |_| {
+            triangles += 1;
+            Ok(())
+        })
+        .unwrap();
+        // The disk (the sphere and box are media boundaries, left out), in 96 segments.
+        assert_eq!(triangles, 96, "{name}");
+        let c = &imported.camera;
+        assert_eq!((c.width, c.height), size, "{name}");
+        assert!(
+            (f64::from(c.fov_y_deg) - fov_y).abs() < 1e-3,
+            "{name}: fov {} for {fov_y}",
+            c.fov_y_deg
+        );
+        let exr = dir.join(format!("{name}.exr"));
+        let err = outcore_ok(&[
+            "render",
+            scene.to_str().unwrap(),
+            "--spp",
+            "1",
+            "--out",
+            exr.to_str().unwrap(),
+        ]);
+        for w in warned {
+            assert!(
+                err.lines().any(|l| l.contains("warning") && l.contains(w)),
+                "{name}: no warning of {w}: {err}"
+            );
+        }
+        assert!(err.contains("no emitters: it will render black"), "{err}");
+        let image = read_exr(&exr).unwrap();
+        assert_eq!((image.width as u32, image.height as u32), size, "{name}");
+        assert!(image.data.iter().all(|v| v.is_finite()), "{name}");
+    }
+}
+
+#[test]
+fn mapped_features_warn_once_per_kind_and_strict_refuses_them() {
+    let dir = scratch("pbrt-strict");
+    let scene = dir.join("glass.pbrt");
+    let tri =
+        "Shape \"trianglemesh\" \"point3 P\" [-1 -1 0 1 -1 0 0 1 0] \"integer indices\" [0 1 2]\n";
+    std::fs::write(
+        &scene,
+        format!(
+            "LookAt 0 0 -4 0 0 0 0 1 0\nCamera \"perspective\" \"float fov\" 40\n\
+             Film \"rgb\" \"integer xresolution\" 16 \"integer yresolution\" 16\nWorldBegin\n\
+             AttributeBegin\nAreaLightSource \"diffuse\" \"rgb L\" [1 1 1]\n\
+             Translate 0 0 2\n{tri}AttributeEnd\n\
+             Material \"dielectric\"\n{tri}Translate 0 0 0.5\n{tri}"
+        ),
+    )
+    .unwrap();
+    let exr = dir.join("glass.exr");
+    let err = outcore_ok(&[
+        "render",
+        scene.to_str().unwrap(),
+        "--spp",
+        "1",
+        "--out",
+        exr.to_str().unwrap(),
+    ]);
+    let warnings: Vec<&str> = err.lines().filter(|l| l.contains("dielectric")).collect();
+    assert_eq!(warnings.len(), 1, "one line for the kind: {err}");
+    assert!(
+        warnings[0].contains("glass.pbrt line 10") && warnings[0].contains("2 times"),
+        "{err}"
+    );
+    let strict_exr = dir.join("strict.exr");
+    let r = outcore(&[
+        "render",
+        scene.to_str().unwrap(),
+        "--strict",
+        "--spp",
+        "1",
+        "--out",
+        strict_exr.to_str().unwrap(),
+    ]);
+    let err = String::from_utf8_lossy(&r.stderr);
+    assert!(!r.status.success(), "--strict accepted a dielectric");
+    assert!(
+        err.contains("glass.pbrt: line 10, column 1") && err.contains("--strict"),
+        "{err}"
+    );
+    assert!(!strict_exr.exists(), "no image for a refused scene");
+}
+
+#[test]
+fn a_damaged_pbrt_file_is_refused_with_its_place_and_no_image_is_written() {
+    let dir = scratch("pbrt-bad");
+    std::fs::write(
+        dir.join("part.pbrt"),
+        "Shape \"sphere\" \"float radius\" [ 1\n",
+    )
+    .unwrap();
+    for (name, text, want) in [
+        (
+            "directive.pbrt",
+            "WorldBegin\nShape \"sphere\"\n  Sphere 2\n",
+            "directive.pbrt: line 3, column 3: unknown directive \"Sphere\"",
+        ),
+        (
+            "include.pbrt",
+            "WorldBegin\nInclude \"part.pbrt\"\n",
+            "part.pbrt: line 1",
+        ),
+        (
+            "mesh.pbrt",
+            "WorldBegin\nShape \"plymesh\" \"string filename\" \"missing.ply\"\n",
+            "missing.ply: cannot read model",
+        ),
+    ] {
+        let scene = dir.join(name);
+        std::fs::write(&scene, text).unwrap();
+        let exr = dir.join(format!("{name}.exr"));
+        let r = outcore(&[
+            "render",
+            scene.to_str().unwrap(),
+            "--spp",
+            "1",
+            "--out",
+            exr.to_str().unwrap(),
+        ]);
+        let err = String::from_utf8_lossy(&r.stderr);
+        assert!(!r.status.success(), "{name} was accepted");
+        assert!(err.contains(want), "{name}: {err}");
+        assert!(!err.contains("panicked"), "{name}: {err}");
+        assert!(!exr.exists(), "{name}: an image was written");
+    }
+}
