@@ -201,6 +201,7 @@ pub fn preprocess(
     };
     let (camera, render, default_light) = match &scene {
         Input::Json(scene) => {
+            let mut model_camera = None;
             for (i, entry) in scene.models.iter().enumerate() {
                 let path = base.join(&entry.file);
                 let m = entry.transform.matrix().map_err(|e| {
@@ -221,6 +222,8 @@ pub fn preprocess(
                         counts.degenerate
                     ));
                 }
+                summary.warnings.extend(model.warnings);
+                model_camera = model_camera.or(model.camera);
                 materials.extend(model.materials);
                 texture_paths.extend(model.textures);
             }
@@ -228,7 +231,12 @@ pub fn preprocess(
                 spp: scene.render.spp.unwrap_or(RenderDefaults::default().spp),
                 max_depth: (scene.render.max_depth).unwrap_or(RenderDefaults::default().max_depth),
             };
-            (scene.camera.clone(), render, scene.default_light)
+            // A model's own camera (glTF's) where the scene has none.
+            (
+                scene.camera.clone().or(model_camera),
+                render,
+                scene.default_light,
+            )
         }
         Input::Pbrt => {
             let imported = crate::pbrt::import(input, opts.strict, |t| add(&t, t.material))?;

@@ -19,6 +19,7 @@ pub mod assets;
 pub mod build;
 pub mod chunks;
 pub mod generate;
+pub mod gltf;
 pub mod model;
 pub mod obj;
 pub mod partition;

@@ -1,6 +1,6 @@
-//! A scene's model file, whatever its format: OBJ/MTL ([`crate::obj`]) or PLY
-//! ([`crate::ply`]), told by its name, loaded into world-space triangles with their
-//! materials.
+//! A scene's model file, whatever its format: OBJ/MTL ([`crate::obj`]), PLY
+//! ([`crate::ply`]) or glTF 2.0 ([`crate::gltf`]), told by its name, loaded into world-space
+//! triangles with their materials.
 //!
 //! A PLY file has no materials: its faces take the default material (diffuse 0.8 grey), with
 //! the model entry's `material` override applied (colour, emission, `map_kd` texture).
@@ -18,16 +18,21 @@ pub enum ModelFormat {
     Obj,
     /// PLY, ASCII or binary, gzipped or not.
     Ply,
+    /// glTF 2.0, `.gltf` or `.glb`.
+    Gltf,
 }
 
 impl ModelFormat {
-    /// The format of `path` by its name: `.obj`, `.ply` or `.ply.gz` (any case).
+    /// The format of `path` by its name: `.obj`, `.ply` or `.ply.gz`, `.gltf` or `.glb`
+    /// (any case).
     pub fn of(path: &Path) -> Option<ModelFormat> {
         let name = path.file_name()?.to_str()?.to_ascii_lowercase();
         if name.ends_with(".obj") {
             Some(ModelFormat::Obj)
         } else if name.ends_with(".ply") || name.ends_with(".ply.gz") {
             Some(ModelFormat::Ply)
+        } else if name.ends_with(".gltf") || name.ends_with(".glb") {
+            Some(ModelFormat::Gltf)
         } else {
             None
         }
@@ -35,7 +40,7 @@ impl ModelFormat {
 }
 
 /// The model formats, for messages.
-pub const MODEL_FORMATS: &str = "an .obj or .ply (or .ply.gz) model";
+pub const MODEL_FORMATS: &str = "an .obj, .ply (or .ply.gz), .gltf or .glb model";
 
 /// Loads the model at `path`, calling `emit` for every non-degenerate world-space triangle;
 /// texture overrides (`map_kd`) are resolved against `scene_dir`.
@@ -49,6 +54,7 @@ pub fn load_model(
     match ModelFormat::of(path) {
         Some(ModelFormat::Obj) => obj::load_model(path, scene_dir, entry, placement, emit),
         Some(ModelFormat::Ply) => load_ply(path, scene_dir, entry, placement, emit),
+        Some(ModelFormat::Gltf) => crate::gltf::load_model(path, entry, placement, emit),
         None => Err(PreprocessError::new(
             path,
             format!("unknown model format: a model must be {MODEL_FORMATS}"),
@@ -113,6 +119,7 @@ fn load_ply(
         ModelMaterials {
             materials: vec![material],
             textures: vec![texture],
+            ..Default::default()
         },
         counts,
     ))

@@ -34,6 +34,10 @@ pub struct ModelMaterials {
     pub materials: Vec<Material>,
     /// Texture file of each material.
     pub textures: Vec<Option<PathBuf>>,
+    /// The model's own camera, where its format has one (glTF).
+    pub camera: Option<pt_common::scene::Camera>,
+    /// What the model's format has that outcore renders otherwise, one line per kind.
+    pub warnings: Vec<String>,
 }
 
 /// Counts from loading one model.

@@ -52,6 +52,10 @@ pub struct ModelEntry {
     /// Override applied to every material of the model (after `materials`).
     #[serde(default)]
     pub material: Option<MaterialOverride>,
+    /// For a glTF model, the name of the camera to take where the scene has none (default:
+    /// the first met).
+    #[serde(default)]
+    pub camera: Option<String>,
 }
 
 /// A transform: either `matrix` (16 numbers, row-major, column vectors) or any of
@@ -187,6 +191,7 @@ impl SceneFile {
                 transform: Transform::default(),
                 materials: BTreeMap::new(),
                 material: None,
+                camera: None,
             }],
             render: RenderEntry::default(),
             default_light: true,

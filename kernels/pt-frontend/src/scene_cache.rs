@@ -36,8 +36,8 @@ pub(crate) fn fnv(bytes: &[u8], mut h: u64) -> u64 {
 
 /// A fingerprint of a scene input: a JSON scene's bytes, plus the name, size and
 /// modification time of each file preprocessing reads (the models, the MTL files next to
-/// them, the textures those MTL files name; for a pbrt-v4 file, the files it includes and
-/// names). Only those: a render that writes its image or
+/// them, the textures those MTL files name; beside a glTF model, its buffers and images; for
+/// a pbrt-v4 file, the files it includes and names). Only those: a render that writes its image or
 /// statistics next to the scene must find its cache again.
 fn fingerprint(input: &Path) -> Result<u64, String> {
     let mut h = fnv(env!("CARGO_PKG_VERSION").as_bytes(), 0xcbf2_9ce4_8422_2325);
@@ -66,14 +66,38 @@ fn fingerprint(input: &Path) -> Result<u64, String> {
         .collect();
     dirs.sort();
     dirs.dedup();
+    let gltf_dirs: Vec<PathBuf> = models
+        .iter()
+        .filter(|m| {
+            outcore_preprocess::model::ModelFormat::of(m)
+                == Some(outcore_preprocess::model::ModelFormat::Gltf)
+        })
+        .map(|m| m.parent().unwrap_or(Path::new(".")).to_owned())
+        .collect();
     let mut files = models;
     for d in dirs {
         let Ok(entries) = std::fs::read_dir(&d) else {
             continue;
         };
+        let entries: Vec<PathBuf> = entries.flatten().map(|e| e.path()).collect();
+        if gltf_dirs.contains(&d) {
+            // A glTF model's buffers and images: whatever of those kinds lies beside it.
+            let mut beside: Vec<PathBuf> = entries
+                .iter()
+                .filter(|p| {
+                    p.extension().and_then(|e| e.to_str()).is_some_and(|e| {
+                        ["bin", "png", "jpg", "jpeg"]
+                            .iter()
+                            .any(|k| e.eq_ignore_ascii_case(k))
+                    })
+                })
+                .cloned()
+                .collect();
+            beside.sort();
+            files.extend(beside);
+        }
         let mut mtls: Vec<PathBuf> = entries
-            .flatten()
-            .map(|e| e.path())
+            .into_iter()
             .filter(|p| {
                 p.extension()
                     .and_then(|e| e.to_str())

@@ -1,0 +1,282 @@
+//! glTF 2.0 models end to end through `outcore render`: the bundled Cornell box written as
+//! glTF (external buffer and `.glb`) renders the same image as its OBJ bit for bit; glTF
+//! files written by Blender's exporter render, with their camera; a damaged file is refused
+//! naming it and no image is written.
+
+use outcore_tests::compare::read_exr;
+use outcore_tests::scenes::outcore_ok;
+use outcore_tests::{outcore, scratch, workspace_root};
+use serde_json::json;
+use std::path::Path;
+
+const SIZE: u32 = 48;
+const SPP: u32 = 8;
+
+fn render_bits(scene: &Path, exr: &Path) -> (Vec<u32>, String) {
+    let err = outcore_ok(&[
+        "render",
+        scene.to_str().unwrap(),
+        "--threads",
+        "2",
+        "--out",
+        exr.to_str().unwrap(),
+    ]);
+    let bits = read_exr(exr)
+        .unwrap()
+        .data
+        .iter()
+        .map(|v| v.to_bits())
+        .collect();
+    (bits, err)
+}
+
+/// The Cornell box as glTF: its OBJ's triangles in their order with the OBJ's own normals
+/// (as written, so that both are normalized once), one mesh per run of one material, each
+/// on its own node; the light's emission as an emissive factor of exact binary fractions
+/// times `KHR_materials_emissive_strength`. Returns the document and its buffer.
+fn cornell_as_gltf(dir: &Path) -> (serde_json::Value, Vec<u8>) {
+    let entry: outcore_preprocess::scene_file::ModelEntry =
+        serde_json::from_value(json!({"file": "cornell.obj"})).unwrap();
+    let mut tris = Vec::new();
+    let (model, _) = outcore_preprocess::obj::load_model(
+        &dir.join("cornell.obj"),
+        dir,
+        &entry,
+        &outcore_preprocess::scene_file::Placement::new(glam::Mat4::IDENTITY),
+        |t| {
+            tris.push(t);
+            Ok(())
+        },
+    )
+    .unwrap();
+    let text = std::fs::read_to_string(dir.join("cornell.obj")).unwrap();
+    let vn: Vec<[f32; 3]> = text
+        .lines()
+        .filter_map(|l| l.strip_prefix("vn "))
+        .map(|l| {
+            let v: Vec<f32> = l.split_whitespace().map(|x| x.parse().unwrap()).collect();
+            [v[0], v[1], v[2]]
+        })
+        .collect();
+    let normals: Vec<[f32; 3]> = text
+        .lines()
+        .filter_map(|l| l.strip_prefix("f "))
+        .flat_map(|f| f.split_whitespace())
+        .map(|c| vn[c.rsplit('/').next().unwrap().parse::<usize>().unwrap() - 1])
+        .collect();
+    assert_eq!(normals.len(), 3 * tris.len());
+    let (mut bin, mut views, mut accessors, mut meshes, mut nodes) =
+        (Vec::new(), vec![], vec![], vec![], vec![]);
+    let mut materials = vec![];
+    let mut k = 0;
+    while k < tris.len() {
+        let material = tris[k].material;
+        let end = tris[k..]
+            .iter()
+            .position(|t| t.material != material)
+            .map_or(tris.len(), |n| k + n);
+        let m = &model.materials[material as usize];
+        let n = 3 * (end - k);
+        let at = bin.len();
+        for t in &tris[k..end] {
+            for p in t.p {
+                p.to_array()
+                    .iter()
+                    .for_each(|c| bin.extend(c.to_le_bytes()));
+            }
+        }
+        for v in &normals[3 * k..3 * end] {
+            v.iter().for_each(|c| bin.extend(c.to_le_bytes()));
+        }
+        views.push(json!({"buffer": 0, "byteOffset": at, "byteLength": 12 * n}));
+        views.push(json!({"buffer": 0, "byteOffset": at + 12 * n, "byteLength": 12 * n}));
+        let (lo, hi) = tris[k..end].iter().flat_map(|t| t.p).fold(
+            ([f32::MAX; 3], [f32::MIN; 3]),
+            |(lo, hi), p| {
+                (
+                    [lo[0].min(p.x), lo[1].min(p.y), lo[2].min(p.z)],
+                    [hi[0].max(p.x), hi[1].max(p.y), hi[2].max(p.z)],
+                )
+            },
+        );
+        let a = accessors.len();
+        accessors.push(
+            json!({"bufferView": views.len() - 2, "componentType": 5126, "count": n,
+                              "type": "VEC3", "min": lo, "max": hi}),
+        );
+        accessors.push(
+            json!({"bufferView": views.len() - 1, "componentType": 5126, "count": n,
+                              "type": "VEC3"}),
+        );
+        let mut mat = json!({"name": m.name,
+            "pbrMetallicRoughness": {"baseColorFactor": [m.kd[0], m.kd[1], m.kd[2], 1.0],
+                                     "metallicFactor": 0.0, "roughnessFactor": 1.0}});
+        if m.is_emissive() {
+            let strength = 32.0f32;
+            mat["emissiveFactor"] = json!(m.ke.map(|c| c / strength));
+            mat["extensions"] =
+                json!({"KHR_materials_emissive_strength": {"emissiveStrength": strength}});
+        }
+        materials.push(mat);
+        meshes.push(
+            json!({"primitives": [{"attributes": {"POSITION": a, "NORMAL": a + 1},
+                                           "material": materials.len() - 1}]}),
+        );
+        nodes.push(json!({"mesh": meshes.len() - 1}));
+        k = end;
+    }
+    let doc = json!({
+        "asset": {"version": "2.0", "generator": "outcore tests"},
+        "extensionsUsed": ["KHR_materials_emissive_strength"],
+        "scene": 0,
+        "scenes": [{"nodes": (0..nodes.len()).collect::<Vec<_>>()}],
+        "nodes": nodes, "meshes": meshes, "materials": materials,
+        "accessors": accessors, "bufferViews": views,
+        "buffers": [{"byteLength": bin.len(), "uri": "cornell.bin"}]
+    });
+    (doc, bin)
+}
+
+fn glb(doc: &serde_json::Value, bin: &[u8]) -> Vec<u8> {
+    let mut doc = doc.clone();
+    doc["buffers"][0].as_object_mut().unwrap().remove("uri");
+    let mut json = doc.to_string().into_bytes();
+    json.resize(json.len().next_multiple_of(4), b' ');
+    let mut bin = bin.to_vec();
+    bin.resize(bin.len().next_multiple_of(4), 0);
+    let mut out = b"glTF".to_vec();
+    out.extend(2u32.to_le_bytes());
+    out.extend(((28 + json.len() + bin.len()) as u32).to_le_bytes());
+    out.extend((json.len() as u32).to_le_bytes());
+    out.extend(b"JSON");
+    out.extend(json);
+    out.extend((bin.len() as u32).to_le_bytes());
+    out.extend(b"BIN\0");
+    out.extend(bin);
+    out
+}
+
+#[test]
+fn the_cornell_box_as_gltf_renders_as_its_obj_does() {
+    let dir = scratch("gltf-cornell");
+    outcore_preprocess::assets::write_cornell(&dir).unwrap();
+    let camera: serde_json::Value =
+        serde_json::from_str(outcore_preprocess::assets::CORNELL_CAMERA).unwrap();
+    let scene = |model: &str| {
+        let json = json!({
+            "camera": {"eye": camera["eye"], "target": camera["target"], "up": camera["up"],
+                       "fov_y_deg": camera["fov_y_deg"], "width": SIZE, "height": SIZE},
+            "models": [{"file": model}],
+            "render": {"spp": SPP, "max_depth": 6}
+        });
+        outcore_tests::write_json(&dir, &format!("{model}.json"), &json)
+    };
+    let (doc, bin) = cornell_as_gltf(&dir);
+    std::fs::write(dir.join("cornell.bin"), &bin).unwrap();
+    std::fs::write(dir.join("cornell.gltf"), doc.to_string()).unwrap();
+    std::fs::write(dir.join("cornell.glb"), glb(&doc, &bin)).unwrap();
+    let (want, _) = render_bits(&scene("cornell.obj"), &dir.join("obj.exr"));
+    let lit = want.iter().filter(|&&b| f32::from_bits(b) > 0.0).count();
+    assert!(
+        lit > want.len() / 2,
+        "the box is lit ({lit} of {})",
+        want.len()
+    );
+    for model in ["cornell.gltf", "cornell.glb"] {
+        let (got, err) = render_bits(&scene(model), &dir.join(format!("{model}.exr")));
+        assert!(got == want, "{model} renders otherwise than the OBJ");
+        assert!(
+            !err.contains("warning"),
+            "{model}: nothing is mapped: {err}"
+        );
+    }
+}
+
+/// Files Blender 4.5's glTF exporter wrote of the bundled Cornell box
+/// (`tests/fixtures/gltf/README.md`), rendered as bare models with their own camera: the
+/// image is the bundled Cornell box's, within the float rounding of Blender's +Y-up
+/// conversion (the same samples, so far below the noise), not mirrored, not offset.
+#[test]
+fn gltf_files_written_by_blender_render_with_their_camera() {
+    let fixtures = workspace_root().join("tests/fixtures/gltf");
+    let dir = scratch("gltf-blender");
+    let reference = dir.join("bundled.exr");
+    outcore_ok(&["render", "--spp", "4", "--out", reference.to_str().unwrap()]);
+    let reference = read_exr(&reference).unwrap();
+    for name in ["cornell-blender.glb", "cornell-blender.gltf"] {
+        let model = fixtures.join(name);
+        let mut triangles = 0;
+        let entry: outcore_preprocess::scene_file::ModelEntry =
+            serde_json::from_value(json!({"file": name})).unwrap();
+        let (m, _) = outcore_preprocess::gltf::load_model(
+            &model,
+            &entry,
+            &outcore_preprocess::scene_file::Placement::new(glam::Mat4::IDENTITY),
+            |_| {
+                triangles += 1;
+                Ok(())
+            },
+        )
+        .unwrap();
+        assert_eq!(triangles, 38, "{name}: the Cornell box's triangles");
+        let c = m.camera.expect("Blender's camera");
+        assert_eq!((c.width, c.height), (512, 512), "{name}");
+        let light = m
+            .materials
+            .iter()
+            .find(|m| m.is_emissive())
+            .expect("an emitter");
+        assert!(
+            light.ke.iter().all(|&c| c > 1.0),
+            "{name}: emission above 1 through KHR_materials_emissive_strength: {:?}",
+            light.ke
+        );
+        let exr = dir.join(format!("{name}.exr"));
+        outcore_ok(&[
+            "render",
+            model.to_str().unwrap(),
+            "--spp",
+            "4",
+            "--out",
+            exr.to_str().unwrap(),
+        ]);
+        let image = read_exr(&exr).unwrap();
+        let m = outcore_tests::compare::compare(&image, &reference, None).unwrap();
+        assert!(
+            m.rel_mse < 1e-4 && m.mean_ratio_error.iter().all(|e| e.abs() < 1e-3),
+            "{name} renders otherwise than the bundled Cornell box: {m:?}"
+        );
+    }
+}
+
+#[test]
+fn a_damaged_gltf_is_refused_naming_it_and_no_image_is_written() {
+    let dir = scratch("gltf-bad");
+    let cases: [(&str, Vec<u8>, &str); 3] = [
+        ("syntax.gltf", b"{\"asset\": {\"version\": \"2.0\"},".to_vec(), "glTF:"),
+        ("cut.glb", b"glTF\x02\x00\x00\x00\xff\x00\x00\x00".to_vec(), "the file ends inside its 20-byte header"),
+        (
+            "nobuffer.gltf",
+            br#"{"asset":{"version":"2.0"},"buffers":[{"byteLength":12,"uri":"gone.bin"}],"scenes":[{"nodes":[]}]}"#.to_vec(),
+            "gone.bin",
+        ),
+    ];
+    for (name, bytes, want) in cases {
+        let model = dir.join(name);
+        std::fs::write(&model, bytes).unwrap();
+        let exr = dir.join(format!("{name}.exr"));
+        let r = outcore(&[
+            "render",
+            model.to_str().unwrap(),
+            "--spp",
+            "1",
+            "--out",
+            exr.to_str().unwrap(),
+        ]);
+        let err = String::from_utf8_lossy(&r.stderr);
+        assert!(!r.status.success(), "{name} was accepted");
+        assert!(err.contains(name) && err.contains(want), "{name}: {err}");
+        assert!(!err.contains("panicked"), "{name}: {err}");
+        assert!(!exr.exists(), "{name}: an image was written");
+    }
+}
