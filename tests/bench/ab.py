@@ -16,8 +16,14 @@ and the scenes scaling.py generates for the sizes. When the two builds read diff
 formats, `--baseline-scenes DIR` names where the baseline's preprocessed scenes are (the same
 directory names as under target/bench, e.g. a copy moved aside before the format changed).
 
+A baseline from before a settings key moved takes the old key with `--baseline-rename
+NEW=OLD` (for example `parameters.max_paths_in_flight=kernels.control.config.max_paths_in_flight`
+for builds before the pipeline's `parameters`): every `--set NEW=...` of its runs becomes
+`--set OLD=...`.
+
 Usage: tests/bench/ab.py --baseline DIR [--sizes 106e6,4e6] [--runs 5] [--spp 64]
        [--in-flight 1048576] [--limit-mb 1024] [--set KEY=VALUE ...] [--baseline-scenes DIR]
+       [--baseline-rename NEW=OLD ...]
 """
 
 import argparse
@@ -41,7 +47,12 @@ def main():
     ap.add_argument("--res", type=int, default=128)
     ap.add_argument("--set", action="append", default=[], help="override for both builds")
     ap.add_argument("--baseline-scenes", help="the baseline's preprocessed scenes, if elsewhere")
+    ap.add_argument("--baseline-rename", action="append", default=[],
+                    help="NEW=OLD: the baseline takes settings key OLD where the candidate takes NEW")
     a = ap.parse_args()
+    renames = [r.split("=", 1) for r in a.baseline_rename]
+    if any(len(r) != 2 for r in renames):
+        sys.exit("--baseline-rename takes NEW=OLD")
     base = Path(a.baseline) / "outcore"
     if not base.is_file():
         sys.exit(f"{base}: no outcore binary there (see --help for how to make a baseline)")
@@ -66,6 +77,8 @@ def main():
                                          scaling.os.cpu_count(), stats, a.in_flight)
                 for s in a.set:
                     cmd += ["--set", s]
+                if name == "baseline":
+                    cmd = [rename(arg, renames) for arg in cmd]
                 r = scaling.limited_run(cmd, a.limit_mb << 20, 24 * 3600)
                 doc = json.loads(stats.read_text())
                 read = doc["cache"]["storage_bytes_read"]
@@ -100,6 +113,14 @@ def main():
               "| | | | | | |")
     out = scaling.BENCH / "ab.json"
     out.write_text(json.dumps({f"{n}/{b}": v for (n, b), v in got.items()}, indent=1))
+
+
+def rename(arg, renames):
+    """`arg` with a leading settings key NEW replaced by OLD, for each NEW=OLD."""
+    for new, old in renames:
+        if isinstance(arg, str) and arg.startswith(new + "="):
+            return old + arg[len(new):]
+    return arg
 
 
 def spill_median(runs):
