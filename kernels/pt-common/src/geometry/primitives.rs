@@ -119,6 +119,9 @@ pub fn inv_dir(dir: Vec3) -> Vec3 {
 pub(super) struct BoxRay {
     step: [f32; 3],
     base: [f32; 3],
+    /// `step` and `base` twice, `[x, y, z, 0, x, y, z, 0]`, for [`BoxRay::enter_pair`].
+    step2: [f32; 8],
+    base2: [f32; 8],
 }
 
 /// The largest inverse direction component a box test uses. Well below `f32::MAX`, so that
@@ -137,13 +140,21 @@ impl BoxRay {
         let inv = inv_dir(dir).clamp(Vec3::splat(-INV_DIR_LIMIT), Vec3::splat(INV_DIR_LIMIT));
         let step: [f32; 3] = finite(frame.scale * inv).into();
         let base: [f32; 3] = finite((frame.origin - org) * inv).into();
-        BoxRay { step, base }
+        let twice = |v: [f32; 3]| [v[0], v[1], v[2], 0.0, v[0], v[1], v[2], 0.0];
+        BoxRay {
+            step,
+            base,
+            step2: twice(step),
+            base2: twice(base),
+        }
     }
 
     /// [`BoxRay::enter`] for an inner node's two children.
     #[inline(always)]
     pub(super) fn enter_pair(&self, pair: &[BvhNode; 2], t_max: f32) -> (Option<f32>, Option<f32>) {
-        (self.enter(&pair[0], t_max), self.enter(&pair[1], t_max))
+        let boxes: &[u8; 32] = bytemuck::cast_ref(pair);
+        crate::lanes::quantized_box_pair(boxes, &self.step2, &self.base2, t_max)
+            .unwrap_or_else(|| (self.enter(&pair[0], t_max), self.enter(&pair[1], t_max)))
     }
 
     /// The entry distance into `n`'s box when the ray meets it within `[0, t_max]`, written

@@ -12,8 +12,9 @@
 //! This module is the path tracer's one place for SIMD: the stages and the searches are
 //! written on these types and hold no intrinsics. Where the compiler does not find the vector
 //! instruction in a loop (compares, masks and selects next to vector arithmetic, the integer
-//! hash, the gather of points into lanes), the eight-lane case uses AVX2 directly
-//! (`lanes/x86.rs`, with the same results), and every other width and build uses the loop.
+//! hash, the gather of points into lanes, the BVH's test of two boxes at once), the
+//! eight-lane case uses AVX2 directly (`lanes/x86.rs`, with the same results), and every
+//! other width and build uses the loop.
 
 use glam::Vec3;
 use std::ops::{Add, BitAnd, BitOr, Div, Mul, Neg, Not, Sub};
@@ -642,6 +643,26 @@ impl<const N: usize> Neg for V<N> {
             z: -self.z,
         }
     }
+}
+
+/// The entry distances of a ray into two boxes at once, where the build has AVX2: `boxes`
+/// holds each box as six `u16` bounds (lower corner, then upper) and four bytes the test
+/// skips; bound `q` on an axis is met at `q * step + base` (`step` and `base` as
+/// `[x, y, z, 0]` twice). `None` where the build lacks AVX2: the caller tests the boxes one at
+/// a time, which gives the same answers. The traversal's hottest test; the compiler does
+/// not find this shuffle-and-reduce in the one-box loop.
+#[inline(always)]
+#[allow(unused_variables)]
+pub(crate) fn quantized_box_pair(
+    boxes: &[u8; 32],
+    step: &[f32; 8],
+    base: &[f32; 8],
+    t_max: f32,
+) -> Option<(Option<f32>, Option<f32>)> {
+    #[cfg(all(target_arch = "x86_64", target_feature = "avx2"))]
+    return Some(x86::quantized_box_pair(boxes, step, base, t_max));
+    #[cfg(not(all(target_arch = "x86_64", target_feature = "avx2")))]
+    None
 }
 
 #[cfg(test)]
