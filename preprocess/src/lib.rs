@@ -27,6 +27,8 @@ pub mod pbrt;
 pub mod ply;
 pub mod scene_file;
 mod spill;
+#[cfg(test)]
+mod testing;
 
 pub use build::{preprocess, Options, Split, Summary};
 

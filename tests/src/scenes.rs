@@ -1,5 +1,6 @@
-//! Scenes the integration tests share: where `../shared` is, and a multi-chunk scene with
-//! every material kind (the Cornell box, a glossy bunny and the textured Spot).
+//! Scenes and checks the integration tests share: where `../shared` is, a multi-chunk scene with
+//! every material kind (the Cornell box, a glossy bunny and the textured Spot), the Cornell
+//! box's triangles for writing it in other formats, and the check that bad input is refused.
 
 use crate::{outcore, workspace_root};
 use std::path::{Path, PathBuf};
@@ -60,4 +61,73 @@ pub fn mixed_scene(dir: &Path) -> PathBuf {
         "128",
     ]);
     out
+}
+
+/// Renders `input` at 1 spp to an EXR beside it, asserting that the render is refused with
+/// a message naming `names` and holding `want`, that nothing panicked, and that no image was
+/// written.
+pub fn assert_refused(input: &Path, names: &str, want: &str) {
+    let exr = input.with_extension("refused.exr");
+    let r = outcore(&[
+        "render",
+        input.to_str().unwrap(),
+        "--spp",
+        "1",
+        "--out",
+        exr.to_str().unwrap(),
+    ]);
+    let err = String::from_utf8_lossy(&r.stderr);
+    let name = input.display();
+    assert!(!r.status.success(), "{name} was accepted");
+    assert!(err.contains(names) && err.contains(want), "{name}: {err}");
+    assert!(!err.contains("panicked"), "{name}: {err}");
+    assert!(!exr.exists(), "{name}: an image was written");
+}
+
+/// The bundled Cornell box's triangles as the OBJ loader hands them out (in order, with
+/// their materials), and each corner's normal as the OBJ writes it: the loader hands them
+/// out normalized, which a second normalization by another importer could move by a
+/// rounding step. `dir` holds `cornell.obj` and `cornell.mtl`.
+pub fn cornell_triangles(
+    dir: &Path,
+) -> (
+    Vec<outcore_preprocess::obj::InputTri>,
+    Vec<pt_common::scene::Material>,
+    Vec<[f32; 3]>,
+) {
+    let entry: outcore_preprocess::scene_file::ModelEntry =
+        serde_json::from_value(serde_json::json!({"file": "cornell.obj"})).unwrap();
+    let mut tris = Vec::new();
+    let (model, _) = outcore_preprocess::obj::load_model(
+        &dir.join("cornell.obj"),
+        dir,
+        &entry,
+        &outcore_preprocess::scene_file::Placement::new(glam::Mat4::IDENTITY),
+        |t| {
+            tris.push(t);
+            Ok(())
+        },
+    )
+    .unwrap();
+    let text = std::fs::read_to_string(dir.join("cornell.obj")).unwrap();
+    let vn: Vec<[f32; 3]> = text
+        .lines()
+        .filter_map(|l| l.strip_prefix("vn "))
+        .map(|l| {
+            let v: Vec<f32> = l.split_whitespace().map(|x| x.parse().unwrap()).collect();
+            [v[0], v[1], v[2]]
+        })
+        .collect();
+    let normals: Vec<[f32; 3]> = text
+        .lines()
+        .filter_map(|l| l.strip_prefix("f "))
+        .flat_map(|f| f.split_whitespace())
+        .map(|c| vn[c.rsplit('/').next().unwrap().parse::<usize>().unwrap() - 1])
+        .collect();
+    assert_eq!(
+        normals.len(),
+        3 * tris.len(),
+        "one triangle per face, none dropped"
+    );
+    (tris, model.materials, normals)
 }

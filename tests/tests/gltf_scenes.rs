@@ -4,8 +4,8 @@
 //! naming it and no image is written.
 
 use outcore_tests::compare::read_exr;
-use outcore_tests::scenes::outcore_ok;
-use outcore_tests::{outcore, scratch, workspace_root};
+use outcore_tests::scenes::{assert_refused, cornell_triangles, outcore_ok};
+use outcore_tests::{scratch, workspace_root};
 use serde_json::json;
 use std::path::Path;
 
@@ -35,36 +35,7 @@ fn render_bits(scene: &Path, exr: &Path) -> (Vec<u32>, String) {
 /// on its own node; the light's emission as an emissive factor of exact binary fractions
 /// times `KHR_materials_emissive_strength`. Returns the document and its buffer.
 fn cornell_as_gltf(dir: &Path) -> (serde_json::Value, Vec<u8>) {
-    let entry: outcore_preprocess::scene_file::ModelEntry =
-        serde_json::from_value(json!({"file": "cornell.obj"})).unwrap();
-    let mut tris = Vec::new();
-    let (model, _) = outcore_preprocess::obj::load_model(
-        &dir.join("cornell.obj"),
-        dir,
-        &entry,
-        &outcore_preprocess::scene_file::Placement::new(glam::Mat4::IDENTITY),
-        |t| {
-            tris.push(t);
-            Ok(())
-        },
-    )
-    .unwrap();
-    let text = std::fs::read_to_string(dir.join("cornell.obj")).unwrap();
-    let vn: Vec<[f32; 3]> = text
-        .lines()
-        .filter_map(|l| l.strip_prefix("vn "))
-        .map(|l| {
-            let v: Vec<f32> = l.split_whitespace().map(|x| x.parse().unwrap()).collect();
-            [v[0], v[1], v[2]]
-        })
-        .collect();
-    let normals: Vec<[f32; 3]> = text
-        .lines()
-        .filter_map(|l| l.strip_prefix("f "))
-        .flat_map(|f| f.split_whitespace())
-        .map(|c| vn[c.rsplit('/').next().unwrap().parse::<usize>().unwrap() - 1])
-        .collect();
-    assert_eq!(normals.len(), 3 * tris.len());
+    let (tris, materials_in, normals) = cornell_triangles(dir);
     let (mut bin, mut views, mut accessors, mut meshes, mut nodes) =
         (Vec::new(), vec![], vec![], vec![], vec![]);
     let mut materials = vec![];
@@ -75,7 +46,7 @@ fn cornell_as_gltf(dir: &Path) -> (serde_json::Value, Vec<u8>) {
             .iter()
             .position(|t| t.material != material)
             .map_or(tris.len(), |n| k + n);
-        let m = &model.materials[material as usize];
+        let m = &materials_in[material as usize];
         let n = 3 * (end - k);
         let at = bin.len();
         for t in &tris[k..end] {
@@ -264,19 +235,6 @@ fn a_damaged_gltf_is_refused_naming_it_and_no_image_is_written() {
     for (name, bytes, want) in cases {
         let model = dir.join(name);
         std::fs::write(&model, bytes).unwrap();
-        let exr = dir.join(format!("{name}.exr"));
-        let r = outcore(&[
-            "render",
-            model.to_str().unwrap(),
-            "--spp",
-            "1",
-            "--out",
-            exr.to_str().unwrap(),
-        ]);
-        let err = String::from_utf8_lossy(&r.stderr);
-        assert!(!r.status.success(), "{name} was accepted");
-        assert!(err.contains(name) && err.contains(want), "{name}: {err}");
-        assert!(!err.contains("panicked"), "{name}: {err}");
-        assert!(!exr.exists(), "{name}: an image was written");
+        assert_refused(&model, name, want);
     }
 }

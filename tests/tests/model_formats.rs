@@ -4,8 +4,8 @@
 //! image is written.
 
 use outcore_tests::compare::read_exr;
-use outcore_tests::scenes::outcore_ok;
-use outcore_tests::{outcore, scratch, workspace_root};
+use outcore_tests::scenes::{assert_refused, outcore_ok};
+use outcore_tests::{scratch, workspace_root};
 use std::fmt::Write as _;
 use std::path::Path;
 
@@ -243,21 +243,6 @@ fn a_damaged_ply_is_refused_naming_the_file_and_no_image_is_written() {
     for (name, bytes, want) in cases {
         let model = dir.join(name);
         std::fs::write(&model, bytes).unwrap();
-        let exr = dir.join(format!("{name}.exr"));
-        let r = outcore(&[
-            "render",
-            model.to_str().unwrap(),
-            "--spp",
-            "1",
-            "--out",
-            exr.to_str().unwrap(),
-        ]);
-        let err = String::from_utf8_lossy(&r.stderr);
-        assert!(!r.status.success(), "{name} was accepted");
-        assert!(
-            err.contains(model.to_str().unwrap()) && err.contains(want),
-            "{name}: {err}"
-        );
-        assert!(!exr.exists(), "{name}: an image was written");
+        assert_refused(&model, model.to_str().unwrap(), want);
     }
 }

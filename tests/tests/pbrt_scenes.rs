@@ -4,7 +4,7 @@
 //! file is refused with its file, line and column, and no image is written.
 
 use outcore_tests::compare::read_exr;
-use outcore_tests::scenes::outcore_ok;
+use outcore_tests::scenes::{assert_refused, cornell_triangles, outcore_ok};
 use outcore_tests::{outcore, scratch, workspace_root};
 use std::fmt::Write as _;
 use std::path::Path;
@@ -38,38 +38,7 @@ fn render_bits(scene: &Path, exr: &Path, extra: &[&str]) -> (Vec<u32>, String) {
 /// normals, one `trianglemesh` per run of one material, under `Scale -1 1 1` (the scene is right-handed) and the same
 /// camera, film, sampler and depth as `json`.
 fn cornell_as_pbrt(dir: &Path, camera: &serde_json::Value) -> String {
-    let entry: outcore_preprocess::scene_file::ModelEntry =
-        serde_json::from_value(serde_json::json!({"file": "cornell.obj"})).unwrap();
-    let mut tris = Vec::new();
-    let (model, _) = outcore_preprocess::obj::load_model(
-        &dir.join("cornell.obj"),
-        dir,
-        &entry,
-        &outcore_preprocess::scene_file::Placement::new(glam::Mat4::IDENTITY),
-        |t| {
-            tris.push(t);
-            Ok(())
-        },
-    )
-    .unwrap();
-    // The normals as the OBJ writes them (the loader hands them out normalized, which a
-    // second normalization could move by a rounding step): each face corner's `vn`.
-    let text = std::fs::read_to_string(dir.join("cornell.obj")).unwrap();
-    let vn: Vec<&str> = text.lines().filter_map(|l| l.strip_prefix("vn ")).collect();
-    let normals: Vec<&str> = text
-        .lines()
-        .filter_map(|l| l.strip_prefix("f "))
-        .flat_map(|f| f.split_whitespace())
-        .map(|corner| {
-            let n: usize = corner.rsplit('/').next().unwrap().parse().unwrap();
-            vn[n - 1]
-        })
-        .collect();
-    assert_eq!(
-        normals.len(),
-        3 * tris.len(),
-        "one triangle per face, none dropped"
-    );
+    let (tris, materials, normals) = cornell_triangles(dir);
     let v = |k: &str| {
         camera[k]
             .as_array()
@@ -99,7 +68,7 @@ fn cornell_as_pbrt(dir: &Path, camera: &serde_json::Value) -> String {
             .iter()
             .position(|t| t.material != material)
             .map_or(tris.len(), |n| k + n);
-        let m = &model.materials[material as usize];
+        let m = &materials[material as usize];
         let rgb = |c: [f32; 3]| format!("[ {:?} {:?} {:?} ]", c[0], c[1], c[2]);
         writeln!(
             s,
@@ -117,8 +86,8 @@ fn cornell_as_pbrt(dir: &Path, camera: &serde_json::Value) -> String {
             }
         }
         s.push_str(" ]\n    \"normal N\" [");
-        for corners in &normals[3 * k..3 * end] {
-            write!(s, " {corners}").unwrap();
+        for n in &normals[3 * k..3 * end] {
+            write!(s, " {:?} {:?} {:?}", n[0], n[1], n[2]).unwrap();
         }
         s.push_str(" ]\n    \"integer indices\" [");
         for i in 0..3 * (end - k) {
@@ -316,19 +285,6 @@ fn a_damaged_pbrt_file_is_refused_with_its_place_and_no_image_is_written() {
     ] {
         let scene = dir.join(name);
         std::fs::write(&scene, text).unwrap();
-        let exr = dir.join(format!("{name}.exr"));
-        let r = outcore(&[
-            "render",
-            scene.to_str().unwrap(),
-            "--spp",
-            "1",
-            "--out",
-            exr.to_str().unwrap(),
-        ]);
-        let err = String::from_utf8_lossy(&r.stderr);
-        assert!(!r.status.success(), "{name} was accepted");
-        assert!(err.contains(want), "{name}: {err}");
-        assert!(!err.contains("panicked"), "{name}: {err}");
-        assert!(!exr.exists(), "{name}: an image was written");
+        assert_refused(&scene, name, want);
     }
 }

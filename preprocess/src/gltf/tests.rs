@@ -3,25 +3,9 @@
 //! named by its JSON path or accessor, with thousands of damaged files read without panics.
 
 use super::*;
+use crate::testing::{dir, Dir, Lcg};
 use serde_json::json;
 use std::path::PathBuf;
-
-struct Dir(PathBuf);
-
-impl Drop for Dir {
-    fn drop(&mut self) {
-        let _ = std::fs::remove_dir_all(&self.0);
-    }
-}
-
-fn dir(name: &str) -> Dir {
-    static NEXT: std::sync::atomic::AtomicUsize = std::sync::atomic::AtomicUsize::new(0);
-    let k = NEXT.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
-    let d = std::env::temp_dir().join(format!("outcore-gltf-{name}-{}-{k}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    Dir(d)
-}
 
 /// A document with one triangle mesh (positions, normals, uvs, u16 indices) in one buffer,
 /// and `extra` merged into its top level (nodes, materials, cameras...).
@@ -315,19 +299,6 @@ fn bad_files_are_named_by_their_json_path_or_accessor() {
         err.contains("cut.glb") && err.contains("the file has"),
         "{err}"
     );
-}
-
-/// A small deterministic generator for the mutations.
-struct Lcg(u64);
-
-impl Lcg {
-    fn below(&mut self, n: usize) -> usize {
-        self.0 = self
-            .0
-            .wrapping_mul(6364136223846793005)
-            .wrapping_add(1442695040888963407);
-        ((self.0 >> 33) as usize) % n.max(1)
-    }
 }
 
 /// Damaged `.glb` files never panic the importer, and what it hands out is finite or

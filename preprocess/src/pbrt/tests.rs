@@ -3,25 +3,8 @@
 //! mutations of a valid file.
 
 use super::*;
+use crate::testing::{dir, Dir, Lcg};
 use glam::Vec3;
-
-struct Dir(PathBuf);
-
-impl Drop for Dir {
-    fn drop(&mut self) {
-        let _ = std::fs::remove_dir_all(&self.0);
-    }
-}
-
-/// A new directory for each call: tests run in parallel.
-fn dir(name: &str) -> Dir {
-    static NEXT: std::sync::atomic::AtomicUsize = std::sync::atomic::AtomicUsize::new(0);
-    let k = NEXT.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
-    let d = std::env::temp_dir().join(format!("outcore-pbrt-{name}-{}-{k}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    Dir(d)
-}
 
 /// Imports `text` (written as `scene.pbrt` in `d`), returning the result and its triangles.
 fn import_in(d: &Dir, text: &str, strict: bool) -> Result<(Imported, Vec<InputTri>), String> {
@@ -284,19 +267,6 @@ fn malformed_scenes_say_where() {
         let e = err(text);
         assert!(e.contains(want), "{text:?}: {e}");
         assert!(e.contains("scene.pbrt") || want.contains(".ply"), "{e}");
-    }
-}
-
-/// A small deterministic generator for the mutations.
-struct Lcg(u64);
-
-impl Lcg {
-    fn below(&mut self, n: usize) -> usize {
-        self.0 = self
-            .0
-            .wrapping_mul(6364136223846793005)
-            .wrapping_add(1442695040888963407);
-        ((self.0 >> 33) as usize) % n.max(1)
     }
 }
 

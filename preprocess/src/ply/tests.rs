@@ -2,6 +2,7 @@
 //! mutations of valid ones.
 
 use super::*;
+use crate::testing::Lcg;
 
 /// A unit square as a quad (two triangles) and one more triangle, with normals and texture
 /// coordinates, an extra vertex property, an element the reader skips, and an extra face
@@ -231,19 +232,6 @@ fn malformed_files_say_what_and_where() {
     for cut in [body_start + 1, body_start + 100, full.len() - 1] {
         let e = parse(&full[..cut]).expect_err("truncated");
         assert!(e.contains("the file ends early"), "cut at {cut}: {e}");
-    }
-}
-
-/// A small deterministic generator for the mutations.
-struct Lcg(u64);
-
-impl Lcg {
-    fn below(&mut self, n: usize) -> usize {
-        self.0 = self
-            .0
-            .wrapping_mul(6364136223846793005)
-            .wrapping_add(1442695040888963407);
-        ((self.0 >> 33) as usize) % n.max(1)
     }
 }
 
