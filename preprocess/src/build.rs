@@ -111,6 +111,16 @@ fn luminance(c: [f32; 3]) -> f32 {
     0.2126 * c[0] + 0.7152 * c[1] + 0.0722 * c[2]
 }
 
+/// The warning for `n` zero-area triangles dropped from `file`, if any were.
+fn degenerate_warning(file: &Path, n: u64) -> Option<String> {
+    (n > 0).then(|| {
+        format!(
+            "{}: dropped {n} degenerate (zero-area) triangles",
+            file.display()
+        )
+    })
+}
+
 /// Preprocesses `input` (a scene `.json`, a pbrt-v4 `.pbrt`, or a bare model: see
 /// [`crate::model`]) into the static-data directory `out`.
 pub fn preprocess(
@@ -215,13 +225,9 @@ pub fn preprocess(
                     })?;
                 summary.triangles += counts.triangles;
                 summary.degenerate += counts.degenerate;
-                if counts.degenerate > 0 {
-                    summary.warnings.push(format!(
-                        "{}: dropped {} degenerate (zero-area) triangles",
-                        path.display(),
-                        counts.degenerate
-                    ));
-                }
+                summary
+                    .warnings
+                    .extend(degenerate_warning(&path, counts.degenerate));
                 summary.warnings.extend(model.warnings);
                 model_camera = model_camera.or(model.camera);
                 materials.extend(model.materials);
@@ -242,13 +248,9 @@ pub fn preprocess(
             let imported = crate::pbrt::import(input, opts.strict, |t| add(&t, t.material))?;
             summary.triangles += imported.triangles;
             summary.degenerate += imported.degenerate;
-            if imported.degenerate > 0 {
-                summary.warnings.push(format!(
-                    "{}: dropped {} degenerate (zero-area) triangles",
-                    input.display(),
-                    imported.degenerate
-                ));
-            }
+            summary
+                .warnings
+                .extend(degenerate_warning(input, imported.degenerate));
             summary.warnings.extend(
                 imported
                     .warnings

@@ -62,6 +62,21 @@ pub fn load_model(
     }
 }
 
+/// Refuses a model path that is not a file, saying whether it is missing or a directory.
+pub(crate) fn require_file(path: &Path) -> Result<(), PreprocessError> {
+    if path.is_file() {
+        return Ok(());
+    }
+    Err(PreprocessError::new(
+        path,
+        if path.is_dir() {
+            "cannot read model: it is a directory"
+        } else {
+            "cannot read model: no such file"
+        },
+    ))
+}
+
 fn load_ply(
     path: &Path,
     scene_dir: &Path,
@@ -69,12 +84,7 @@ fn load_ply(
     placement: &Placement,
     mut emit: impl FnMut(InputTri) -> Result<(), PreprocessError>,
 ) -> Result<(ModelMaterials, LoadCounts), PreprocessError> {
-    if !path.is_file() {
-        return Err(PreprocessError::new(
-            path,
-            "cannot read model: no such file",
-        ));
-    }
+    require_file(path)?;
     if !entry.materials.is_empty() {
         let names: Vec<&String> = entry.materials.keys().collect();
         return Err(PreprocessError::new(

@@ -192,9 +192,7 @@ pub fn load_model(
     placement: &Placement,
     mut emit: impl FnMut(InputTri) -> Result<(), PreprocessError>,
 ) -> Result<(ModelMaterials, LoadCounts), PreprocessError> {
-    if !obj.is_file() {
-        return Err(PreprocessError::new(obj, "cannot read model: no such file"));
-    }
+    crate::model::require_file(obj)?;
     let options = tobj::LoadOptions {
         triangulate: true,
         single_index: false,

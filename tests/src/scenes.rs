@@ -131,3 +131,25 @@ pub fn cornell_triangles(
     );
     (tris, model.materials, normals)
 }
+
+/// Renders `scene` on two threads to `exr` with `extra` arguments, returning the image's
+/// bits and the standard error.
+pub fn render_bits(scene: &Path, exr: &Path, extra: &[&str]) -> (Vec<u32>, String) {
+    let mut args = vec![
+        "render",
+        scene.to_str().unwrap(),
+        "--threads",
+        "2",
+        "--out",
+        exr.to_str().unwrap(),
+    ];
+    args.extend_from_slice(extra);
+    let err = outcore_ok(&args);
+    let bits = crate::compare::read_exr(exr)
+        .unwrap()
+        .data
+        .iter()
+        .map(|v| v.to_bits())
+        .collect();
+    (bits, err)
+}

@@ -4,31 +4,13 @@
 //! naming it and no image is written.
 
 use outcore_tests::compare::read_exr;
-use outcore_tests::scenes::{assert_refused, cornell_triangles, outcore_ok};
+use outcore_tests::scenes::{assert_refused, cornell_triangles, outcore_ok, render_bits};
 use outcore_tests::{scratch, workspace_root};
 use serde_json::json;
 use std::path::Path;
 
 const SIZE: u32 = 48;
 const SPP: u32 = 8;
-
-fn render_bits(scene: &Path, exr: &Path) -> (Vec<u32>, String) {
-    let err = outcore_ok(&[
-        "render",
-        scene.to_str().unwrap(),
-        "--threads",
-        "2",
-        "--out",
-        exr.to_str().unwrap(),
-    ]);
-    let bits = read_exr(exr)
-        .unwrap()
-        .data
-        .iter()
-        .map(|v| v.to_bits())
-        .collect();
-    (bits, err)
-}
 
 /// The Cornell box as glTF: its OBJ's triangles in their order with the OBJ's own normals
 /// (as written, so that both are normalized once), one mesh per run of one material, each
@@ -146,7 +128,7 @@ fn the_cornell_box_as_gltf_renders_as_its_obj_does() {
     std::fs::write(dir.join("cornell.bin"), &bin).unwrap();
     std::fs::write(dir.join("cornell.gltf"), doc.to_string()).unwrap();
     std::fs::write(dir.join("cornell.glb"), glb(&doc, &bin)).unwrap();
-    let (want, _) = render_bits(&scene("cornell.obj"), &dir.join("obj.exr"));
+    let (want, _) = render_bits(&scene("cornell.obj"), &dir.join("obj.exr"), &[]);
     let lit = want.iter().filter(|&&b| f32::from_bits(b) > 0.0).count();
     assert!(
         lit > want.len() / 2,
@@ -154,7 +136,7 @@ fn the_cornell_box_as_gltf_renders_as_its_obj_does() {
         want.len()
     );
     for model in ["cornell.gltf", "cornell.glb"] {
-        let (got, err) = render_bits(&scene(model), &dir.join(format!("{model}.exr")));
+        let (got, err) = render_bits(&scene(model), &dir.join(format!("{model}.exr")), &[]);
         assert!(got == want, "{model} renders otherwise than the OBJ");
         assert!(
             !err.contains("warning"),

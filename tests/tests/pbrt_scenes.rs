@@ -4,7 +4,7 @@
 //! file is refused with its file, line and column, and no image is written.
 
 use outcore_tests::compare::read_exr;
-use outcore_tests::scenes::{assert_refused, cornell_triangles, outcore_ok};
+use outcore_tests::scenes::{assert_refused, cornell_triangles, outcore_ok, render_bits};
 use outcore_tests::{outcore, scratch, workspace_root};
 use std::fmt::Write as _;
 use std::path::Path;
@@ -14,29 +14,9 @@ const SIZE: u32 = 48;
 const SPP: u32 = 8;
 const MAX_DEPTH: u32 = 6;
 
-fn render_bits(scene: &Path, exr: &Path, extra: &[&str]) -> (Vec<u32>, String) {
-    let mut args = vec![
-        "render",
-        scene.to_str().unwrap(),
-        "--threads",
-        "2",
-        "--out",
-        exr.to_str().unwrap(),
-    ];
-    args.extend_from_slice(extra);
-    let err = outcore_ok(&args);
-    let bits = read_exr(exr)
-        .unwrap()
-        .data
-        .iter()
-        .map(|v| v.to_bits())
-        .collect();
-    (bits, err)
-}
-
 /// The Cornell box as pbrt-v4 text: its OBJ's triangles in their order, with their
-/// normals, one `trianglemesh` per run of one material, under `Scale -1 1 1` (the scene is right-handed) and the same
-/// camera, film, sampler and depth as `json`.
+/// normals, one `trianglemesh` per run of one material, under `Scale -1 1 1` (the scene is
+/// right-handed) and the same camera, film, sampler and depth as `json`.
 fn cornell_as_pbrt(dir: &Path, camera: &serde_json::Value) -> String {
     let (tris, materials, normals) = cornell_triangles(dir);
     let v = |k: &str| {

@@ -56,16 +56,7 @@ pub fn load_model(
     placement: &Placement,
     mut emit: impl FnMut(InputTri) -> Result<(), PreprocessError>,
 ) -> Result<(ModelMaterials, LoadCounts), PreprocessError> {
-    if !path.is_file() {
-        return Err(PreprocessError::new(
-            path,
-            if path.is_dir() {
-                "cannot read model: it is a directory"
-            } else {
-                "cannot read model: no such file"
-            },
-        ));
-    }
+    crate::model::require_file(path)?;
     let (json, bin) = buffers::open_document(path)?;
     let root = gltf::json::Root::from_slice(&json)
         .map_err(|e| PreprocessError::new(path, format!("glTF: {e}")))?;
