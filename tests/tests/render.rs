@@ -677,6 +677,13 @@ fn bad_render_input_is_refused_clearly() {
     );
     let e = err(&["render", "--spp", "0"]);
     assert!(e.contains("--spp must be at least 1"), "{e}");
+    for engine in ["incore", "pipeline"] {
+        let e = err(&["render", "--engine", engine, "--threads", "100000"]);
+        assert!(
+            e.contains("--threads 100000 is more than 1024"),
+            "{engine}: {e}"
+        );
+    }
     let e = err(&["render", "--out", "/no/such/dir/x.exr"]);
     assert!(
         e.contains("/no/such/dir") && e.contains("cannot write there"),

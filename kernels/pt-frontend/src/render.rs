@@ -248,6 +248,15 @@ pub fn render(a: RenderArgs) -> Result<(), String> {
     if a.spp == Some(0) {
         return Err("--spp must be at least 1".into());
     }
+    if let Some(n) = a
+        .threads
+        .filter(|&n| n > outcore_runtime::pipeline::MAX_THREADS)
+    {
+        return Err(format!(
+            "--threads {n} is more than {}, the most a render starts",
+            outcore_runtime::pipeline::MAX_THREADS
+        ));
+    }
     if a.max_depth == Some(0) {
         return Err("--max-depth must be at least 1".into());
     }

@@ -7,8 +7,12 @@
 //! roulette), and accumulates in the same fixed-point film, so with the same seed its image is
 //! bit-identical to the pipeline's.
 //!
-//! It does not verify chunk checksums (that would read every byte up front, which is what
-//! demand paging avoids); the pipeline does.
+//! It refuses bad data as the pipeline does: at open, each chunk file's name must stay in
+//! the directory, its size, header and checksum must match the manifest (one read of every
+//! byte, before the render's clock starts; demand paging then reads them again as rays need
+//! them), and geometry chunks are parsed whole, BVH links checked. A chunk file truncated by
+//! another process during the render cannot be caught this way: the mapping then faults
+//! (SIGBUS), as any memory-mapped reader does; the pipeline, which reads, is not exposed.
 
 use memmap2::Mmap;
 use pt_common::camera::Camera;
@@ -58,26 +62,48 @@ struct Mapped {
 }
 
 impl Mapped {
+    /// Maps every chunk of the static-data directory `dir`, refusing any that does not
+    /// match its manifest.
     fn open(dir: &Path) -> Result<Mapped, String> {
+        use outcore_kernel_api::chunk;
         let manifest_path = dir.join("manifest.json");
+        let at = |m: String| format!("{}: {m}", manifest_path.display());
         let text = std::fs::read_to_string(&manifest_path)
-            .map_err(|e| format!("{}: {e}", manifest_path.display()))?;
-        let manifest: serde_json::Value =
-            serde_json::from_str(&text).map_err(|e| format!("{}: {e}", manifest_path.display()))?;
-        let scene = Scene::from_application_json(&manifest["application"].to_string())
-            .map_err(|e| format!("{}: {e}", manifest_path.display()))?;
+            .map_err(|e| at(format!("cannot read manifest: {e}")))?;
+        let manifest = outcore_static_data::Manifest::parse(&text).map_err(at)?;
+        let scene = Scene::from_application_json(&manifest.application.to_string()).map_err(at)?;
         let mut maps = Vec::new();
-        for c in manifest["chunks"]
-            .as_array()
-            .ok_or("manifest has no chunks")?
-        {
-            let file = dir.join(c["file"].as_str().ok_or("manifest chunk without file")?);
-            let f = std::fs::File::open(&file).map_err(|e| format!("{}: {e}", file.display()))?;
-            // SAFETY: the scene files are not modified while rendering (read-only inputs).
-            let map = unsafe { Mmap::map(&f) }
-                .map_err(|e| format!("{}: cannot map: {e}", file.display()))?;
-            if map.len() < HEADER {
-                return Err(format!("{}: truncated chunk", file.display()));
+        for (i, c) in manifest.chunks.iter().enumerate() {
+            let file = dir.join(
+                c.relative_file()
+                    .map_err(|e| at(format!("chunks[{i}]: {e}")))?,
+            );
+            let bad = |m: String| format!("{}: chunk {i}: {m}", file.display());
+            let f = std::fs::File::open(&file).map_err(|e| bad(e.to_string()))?;
+            // SAFETY: the scene files are not modified while rendering (read-only inputs;
+            // the module's documentation says what a truncation during the render does).
+            let map = unsafe { Mmap::map(&f) }.map_err(|e| bad(format!("cannot map: {e}")))?;
+            let header = chunk::decode_header(&map).map_err(|e| bad(e.to_string()))?;
+            let payload = &map[HEADER.min(map.len())..];
+            chunk::verify_payload(&header, payload).map_err(|e| bad(e.to_string()))?;
+            let expected = c
+                .checksum_value()
+                .map_err(|e| at(format!("chunks[{i}]: {e}")))?;
+            if header.chunk_id as usize != i
+                || header.kind != c.kind
+                || header.checksum != expected
+                || header.payload_len != c.bytes
+            {
+                return Err(bad(format!(
+                    "the header (id {}, kind {}, {} bytes, checksum {:016x}) does not match \
+                     the manifest (id {i}, kind {}, {} bytes, checksum {expected:016x})",
+                    header.chunk_id,
+                    header.kind,
+                    header.payload_len,
+                    header.checksum,
+                    c.kind,
+                    c.bytes
+                )));
             }
             maps.push(map);
         }
@@ -179,15 +205,20 @@ pub fn render(
     s: &Settings,
     progress: &(dyn Fn(u64, u64) + Sync),
 ) -> Result<(Image, Counts), String> {
-    let started = std::time::Instant::now();
     let mapped = Mapped::open(dir)?;
+    // The clock starts after the one verifying read of every chunk, which the baseline's
+    // demand paging would not do: its time is the render's.
+    let started = std::time::Instant::now();
     let scene = &mapped.scene;
     let camera = Camera::new(&scene.camera)?;
     let partition = Partition::new(&scene.top, mapped.maps.len())?;
     let mut geometry = vec![None; mapped.maps.len()];
     for cell in &scene.top.cells {
         if let Some(c) = cell.chunk {
-            geometry[c as usize] = Some(GeometryChunk::parse_lazy(mapped.payload(c))?);
+            // Parsed whole, BVH links checked: the render then trusts them.
+            let chunk = GeometryChunk::parse(mapped.payload(c))
+                .map_err(|e| format!("geometry chunk {c}: {e}"))?;
+            geometry[c as usize] = Some(chunk);
         }
     }
     // Chunks are searched as the pipeline's kernels search them (`CheckedChunks::view`), so
@@ -238,8 +269,10 @@ pub fn render(
     };
     let failure: std::sync::Mutex<Option<String>> = std::sync::Mutex::new(None);
     std::thread::scope(|scope| {
-        for _ in 0..threads {
-            scope.spawn(|| {
+        for k in 0..threads {
+            // A thread the system refuses ends the render with an error, not a panic; the
+            // threads already started stop at their next tile.
+            let spawned = std::thread::Builder::new().spawn_scoped(scope, || {
                 let mut local_rays = 0u64;
                 let mut batch = Vec::new();
                 loop {
@@ -271,6 +304,13 @@ pub fn render(
                 }
                 rays.fetch_add(local_rays, Relaxed);
             });
+            if let Err(e) = spawned {
+                *failure.lock().unwrap() = Some(format!(
+                    "cannot start render thread {} of {threads}: {e}",
+                    k + 1
+                ));
+                break;
+            }
         }
     });
     if let Some(e) = failure.into_inner().unwrap() {
