@@ -30,6 +30,14 @@ use std::io::{BufReader, BufWriter, Read, Write};
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
+/// Where the scene's camera comes from.
+enum Camera {
+    /// The input's own (a pbrt-v4 file's, a glTF model's).
+    Given(pt_common::scene::Camera),
+    /// A scene JSON's fields, the framing camera's for the others.
+    Fields(crate::scene_file::CameraEntry),
+}
+
 /// What a scene is read from.
 enum Input {
     /// A scene JSON, or a bare model as one.
@@ -111,14 +119,25 @@ fn luminance(c: [f32; 3]) -> f32 {
     0.2126 * c[0] + 0.7152 * c[1] + 0.0722 * c[2]
 }
 
-/// The warning for `n` zero-area triangles dropped from `file`, if any were.
-fn degenerate_warning(file: &Path, n: u64) -> Option<String> {
-    (n > 0).then(|| {
-        format!(
-            "{}: dropped {n} degenerate (zero-area) triangles",
+/// The warnings for `dropped` triangles of `file` (`too_large` of them of an area that
+/// overflows f32), if any were.
+fn degenerate_warning(file: &Path, dropped: u64, too_large: u64) -> Vec<String> {
+    let flat = dropped - too_large;
+    let mut out = Vec::new();
+    if flat > 0 {
+        out.push(format!(
+            "{}: dropped {flat} degenerate (zero-area) triangles",
             file.display()
-        )
-    })
+        ));
+    }
+    if too_large > 0 {
+        out.push(format!(
+            "{}: dropped {too_large} triangles too large to render (their area overflows f32: \
+             coordinates of about 1e19 or more)",
+            file.display()
+        ));
+    }
+    out
 }
 
 /// Preprocesses `input` (a scene `.json`, a pbrt-v4 `.pbrt`, or a bare model: see
@@ -225,9 +244,11 @@ pub fn preprocess(
                     })?;
                 summary.triangles += counts.triangles;
                 summary.degenerate += counts.degenerate;
-                summary
-                    .warnings
-                    .extend(degenerate_warning(&path, counts.degenerate));
+                summary.warnings.extend(degenerate_warning(
+                    &path,
+                    counts.degenerate,
+                    counts.too_large,
+                ));
                 summary.warnings.extend(model.warnings);
                 model_camera = model_camera.or(model.camera);
                 materials.extend(model.materials);
@@ -237,20 +258,24 @@ pub fn preprocess(
                 spp: scene.render.spp.unwrap_or(RenderDefaults::default().spp),
                 max_depth: (scene.render.max_depth).unwrap_or(RenderDefaults::default().max_depth),
             };
-            // A model's own camera (glTF's) where the scene has none.
-            (
-                scene.camera.clone().or(model_camera),
-                render,
-                scene.default_light,
-            )
+            // A model's own camera (glTF's) where the scene has none; the scene's fields
+            // over the framing camera's otherwise.
+            let camera = match (&scene.camera, model_camera) {
+                (None, Some(c)) => Camera::Given(c),
+                (Some(entry), _) => Camera::Fields(entry.clone()),
+                (None, None) => Camera::Fields(Default::default()),
+            };
+            (camera, render, scene.default_light)
         }
         Input::Pbrt => {
             let imported = crate::pbrt::import(input, opts.strict, |t| add(&t, t.material))?;
             summary.triangles += imported.triangles;
             summary.degenerate += imported.degenerate;
-            summary
-                .warnings
-                .extend(degenerate_warning(input, imported.degenerate));
+            summary.warnings.extend(degenerate_warning(
+                input,
+                imported.degenerate,
+                imported.too_large,
+            ));
             summary.warnings.extend(
                 imported
                     .warnings
@@ -263,7 +288,7 @@ pub fn preprocess(
                 spp: imported.spp,
                 max_depth: imported.max_depth,
             };
-            (Some(imported.camera), render, false)
+            (Camera::Given(imported.camera), render, false)
         }
     };
     if summary.triangles == 0 {
@@ -273,8 +298,8 @@ pub fn preprocess(
         ));
     }
     let camera = match camera {
-        Some(c) => c,
-        None => framing_camera(bounds.min, bounds.max),
+        Camera::Given(c) => c,
+        Camera::Fields(entry) => entry.or(framing_camera(bounds.min, bounds.max)),
     };
     pt_common::camera::Camera::new(&camera).map_err(|e| PreprocessError::new(input, e))?;
     if !materials.iter().any(Material::is_emissive) {

@@ -107,9 +107,7 @@ fn load_ply(
     let mut counts = LoadCounts::default();
     ply::read(path, |v, idx| {
         let p = idx.map(|i| placement.points.transform_point3(v.positions[i as usize]));
-        let area2 = (p[1] - p[0]).cross(p[2] - p[0]).length_squared();
-        if area2 == 0.0 || !area2.is_finite() {
-            counts.degenerate += 1;
+        if counts.drops(&p) {
             return Ok(());
         }
         let n = v

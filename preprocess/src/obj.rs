@@ -45,8 +45,27 @@ pub struct ModelMaterials {
 pub struct LoadCounts {
     /// Triangles delivered.
     pub triangles: u64,
-    /// Zero-area triangles dropped.
+    /// Triangles dropped: of zero area, or of an area too large for f32 arithmetic.
     pub degenerate: u64,
+    /// Of `degenerate`, those whose area overflows f32 (coordinates of about 1e19 and
+    /// more), which the render's arithmetic could not intersect.
+    pub too_large: u64,
+}
+
+impl LoadCounts {
+    /// Counts the triangle `p` as dropped and returns true where it cannot be rendered.
+    pub(crate) fn drops(&mut self, p: &[glam::Vec3; 3]) -> bool {
+        let area2 = (p[1] - p[0]).cross(p[2] - p[0]).length_squared();
+        if area2 > 0.0 && area2.is_finite() {
+            return false;
+        }
+        self.degenerate += 1;
+        // Finite corners whose area is not: too far out, rather than flat.
+        if p.iter().all(|v| v.is_finite()) && !area2.is_finite() {
+            self.too_large += 1;
+        }
+        true
+    }
 }
 
 /// The material of faces that name none (and of every face of a PLY model).
@@ -350,9 +369,7 @@ pub fn load_model(
                 mesh.indices[3 * f + 2],
             ];
             let p = idx.map(|i| placement.points.transform_point3(pos(i)));
-            let area2 = (p[1] - p[0]).cross(p[2] - p[0]).length_squared();
-            if area2 == 0.0 || !area2.is_finite() {
-                counts.degenerate += 1;
+            if counts.drops(&p) {
                 continue;
             }
             let n = has_n.then(|| {

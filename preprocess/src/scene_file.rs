@@ -11,9 +11,10 @@ use std::path::{Path, PathBuf};
 #[derive(Clone, Debug, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct SceneFile {
-    /// The camera; absent: one framing the scene's bounds from the -z side, 512x512.
+    /// The camera, each field defaulting on its own to that of a camera framing the
+    /// scene's bounds from the -z side, 512x512 (the whole camera, where it is absent).
     #[serde(default)]
-    pub camera: Option<Camera>,
+    pub camera: Option<CameraEntry>,
     /// Models.
     pub models: Vec<ModelEntry>,
     /// Render defaults.
@@ -23,6 +24,41 @@ pub struct SceneFile {
     /// without emitters renders black, with a warning; a bare OBJ gets the light).
     #[serde(default)]
     pub default_light: bool,
+}
+
+/// `camera`: every field optional.
+#[derive(Clone, Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CameraEntry {
+    /// Eye position.
+    pub eye: Option<[f32; 3]>,
+    /// Point looked at.
+    pub target: Option<[f32; 3]>,
+    /// Up direction.
+    pub up: Option<[f32; 3]>,
+    /// Vertical field of view in degrees.
+    pub fov_y_deg: Option<f32>,
+    /// Image width in pixels.
+    pub width: Option<u32>,
+    /// Image height in pixels.
+    pub height: Option<u32>,
+    /// The image mirrored left to right.
+    pub mirror: Option<bool>,
+}
+
+impl CameraEntry {
+    /// The camera with each field given here, and `default`'s for the others.
+    pub fn or(&self, default: Camera) -> Camera {
+        Camera {
+            eye: self.eye.unwrap_or(default.eye),
+            target: self.target.unwrap_or(default.target),
+            up: self.up.unwrap_or(default.up),
+            fov_y_deg: self.fov_y_deg.unwrap_or(default.fov_y_deg),
+            width: self.width.unwrap_or(default.width),
+            height: self.height.unwrap_or(default.height),
+            mirror: self.mirror.unwrap_or(default.mirror),
+        }
+    }
 }
 
 /// `render`.
@@ -172,7 +208,8 @@ impl SceneFile {
             }
         }
         if let Some(c) = &scene.camera {
-            check_image_size(c.width, c.height).map_err(|e| PreprocessError::new(path, e))?;
+            check_image_size(c.width.unwrap_or(512), c.height.unwrap_or(512))
+                .map_err(|e| PreprocessError::new(path, e))?;
         }
         for (i, m) in scene.models.iter().enumerate() {
             m.transform

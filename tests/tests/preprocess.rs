@@ -767,3 +767,72 @@ fn the_scene_reads_from_the_manifest_as_written_and_bad_sections_are_named() {
     let garbled = Scene::from_application_json("{\"pt\": ").unwrap_err();
     assert!(garbled.starts_with("application JSON:"), "{garbled}");
 }
+
+/// What is wrong is what the message says: a triangle too large for f32 arithmetic is not
+/// called flat, an eye beyond f32's range is not "eye equals target", a directory given as
+/// a model is not "no such file"; and the camera's fields default one by one.
+#[test]
+fn messages_say_what_is_actually_wrong_and_camera_fields_default_alone() {
+    let dir = scratch("pre-precise");
+    std::fs::write(
+        dir.join("far.obj"),
+        "v 0 0 0\nv 1 0 0\nv 0 1 0\nv 1e30 0 0\nv 0 1e30 0\nv 0 0 1e30\nf 1 2 3\nf 4 5 6\n",
+    )
+    .unwrap();
+    let r = preprocess(&dir.join("far.obj"), &dir.join("far"), &[]);
+    let err = String::from_utf8_lossy(&r.stderr);
+    assert!(r.status.success(), "{err}");
+    assert!(
+        err.contains("dropped 1 triangles too large to render") && !err.contains("zero-area"),
+        "{err}"
+    );
+
+    let scene = |name: &str, camera: serde_json::Value, model: &str| {
+        outcore_tests::write_json(
+            &dir,
+            name,
+            &serde_json::json!({"camera": camera, "models": [{"file": model}]}),
+        )
+    };
+    let far_eye = scene(
+        "far-eye.json",
+        serde_json::json!({"eye": [1e39, 0, 0]}),
+        "far.obj",
+    );
+    let r = preprocess(&far_eye, &dir.join("far-eye"), &[]);
+    let err = String::from_utf8_lossy(&r.stderr);
+    assert_eq!(r.status.code(), Some(1), "{err}");
+    assert!(
+        err.contains("far-eye.json") && err.contains("camera: eye") && err.contains("not finite"),
+        "{err}"
+    );
+
+    std::fs::create_dir_all(dir.join("folder.obj")).unwrap();
+    let folder = scene("folder.json", serde_json::json!({}), "folder.obj");
+    let r = preprocess(&folder, &dir.join("folder"), &[]);
+    let err = String::from_utf8_lossy(&r.stderr);
+    assert!(
+        err.contains("folder.obj: cannot read model: it is a directory"),
+        "{err}"
+    );
+
+    // Only the image size given: the framing camera at that size.
+    let sized = scene(
+        "sized.json",
+        serde_json::json!({"width": 40, "height": 20}),
+        "far.obj",
+    );
+    let out = dir.join("sized");
+    let r = preprocess(&sized, &out, &[]);
+    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+    let (s, _) = chunks(&out);
+    assert_eq!(
+        (s.camera.width, s.camera.height, s.camera.fov_y_deg),
+        (40, 20, 40.0)
+    );
+    assert!(
+        s.camera.eye[2] < s.camera.target[2],
+        "framing from -z: {:?}",
+        s.camera
+    );
+}

@@ -24,6 +24,13 @@ pub struct Camera {
 impl Camera {
     /// Builds the camera; an error for a degenerate view.
     pub fn new(c: &scene::Camera) -> Result<Camera, String> {
+        for (name, v) in [("eye", c.eye), ("target", c.target), ("up", c.up)] {
+            if v.iter().any(|x| !x.is_finite()) {
+                return Err(format!(
+                    "camera: {name} {v:?} is not finite (f32 holds magnitudes up to about 3.4e38)"
+                ));
+            }
+        }
         let eye = Vec3::from(c.eye);
         let forward = (Vec3::from(c.target) - eye).normalize_or_zero();
         let right = forward.cross(Vec3::from(c.up)).normalize_or_zero();

@@ -308,9 +308,7 @@ fn primitive(
     for t in triangles {
         let t = if mirror { [t[0], t[2], t[1]] } else { t };
         let pw = t.map(|i| placement.points.transform_point3(at3(&p, i)));
-        let area2 = (pw[1] - pw[0]).cross(pw[2] - pw[0]).length_squared();
-        if area2 == 0.0 || !area2.is_finite() {
-            counts.degenerate += 1;
+        if counts.drops(&pw) {
             continue;
         }
         let n = normals

@@ -97,7 +97,8 @@ struct Run<'w, E> {
     /// `ActiveTransform EndTime`: transforms change the end of a motion, which is not used.
     end_time_only: bool,
     triangles: u64,
-    degenerate: u64,
+    /// Triangles dropped (their `triangles` count unused: `triangles` is).
+    dropped: crate::obj::LoadCounts,
 }
 
 fn io(path: &Path) -> impl Fn(std::io::Error) -> PreprocessError + '_ {
@@ -141,7 +142,7 @@ pub fn run(
         max_depth: 6,
         end_time_only: false,
         triangles: 0,
-        degenerate: 0,
+        dropped: Default::default(),
     };
     run.file(path, 0)?;
     if run.defining.is_some() {
@@ -158,7 +159,8 @@ pub fn run(
         materials: run.materials,
         textures: run.material_textures,
         triangles: run.triangles,
-        degenerate: run.degenerate,
+        degenerate: run.dropped.degenerate,
+        too_large: run.dropped.too_large,
         warnings: Vec::new(),
     })
 }

@@ -52,6 +52,8 @@ pub struct Imported {
     pub triangles: u64,
     /// Zero-area triangles dropped.
     pub degenerate: u64,
+    /// Of `degenerate`, those whose area overflows f32.
+    pub too_large: u64,
     /// One line per kind of thing mapped or ignored.
     pub warnings: Vec<String>,
 }

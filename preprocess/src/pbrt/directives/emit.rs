@@ -132,11 +132,10 @@ impl<E: FnMut(InputTri) -> Result<(), PreprocessError>> Run<'_, E> {
         for t in &mesh.tris {
             let [a, b, c] = t.map(|i| i as usize);
             let mut p = [a, b, c].map(|i| m.transform_point3(mesh.p[i]));
-            let cross = (p[1] - p[0]).cross(p[2] - p[0]);
-            if cross.length_squared() == 0.0 || !cross.is_finite() {
-                self.degenerate += 1;
+            if self.dropped.drops(&p) {
                 continue;
             }
+            let cross = (p[1] - p[0]).cross(p[2] - p[0]);
             let mut n = mesh
                 .n
                 .as_ref()
