@@ -391,12 +391,17 @@ impl Shared<'_> {
     }
 
     /// Ends the run with `err`. The first failure is what the run returns, and its caller
-    /// reports it, so it is only traced here; any later one (another thread failing before it
-    /// stopped) would be lost and is logged.
+    /// reports it, so it is only traced here; a later, different one (another thread failing
+    /// before it stopped) would be lost and is logged. A later one that says the same (two
+    /// threads reading the same corrupt chunk) is the failure already reported.
     pub(super) fn fail(&self, err: Error) {
         let mut s = self.state.lock();
-        if s.failure.is_some() {
-            tracing::warn!("after the run had failed: {err}");
+        if let Some(first) = &s.failure {
+            if first.to_string() != err.to_string() {
+                tracing::warn!("after the run had failed: {err}");
+            } else {
+                tracing::debug!("the same failure again: {err}");
+            }
         } else {
             tracing::debug!("{err}");
             s.failure = Some(err);
