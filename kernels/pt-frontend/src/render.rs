@@ -213,7 +213,58 @@ fn distinct_outputs(named: &[(&str, Option<&PathBuf>)]) -> Result<(), String> {
     Ok(())
 }
 
-fn write_outputs(image: &Image, exr: &Path, png: &Path) -> Result<(), String> {
+/// Where an output is written before it is published under its name: beside it, hidden,
+/// this process's.
+fn partial_name(path: &Path) -> PathBuf {
+    let name = path.file_name().unwrap_or_default().to_string_lossy();
+    path.with_file_name(format!(".{name}.partial-{}", std::process::id()))
+}
+
+/// Gives the finished file `partial` the name `dest`. Where `replace` is false (an output the
+/// user named, without --force) a file that appeared there since the render started (another
+/// render's) is kept, and this one's is refused: a hard link never replaces. The partial file
+/// is gone either way.
+fn publish(partial: &Path, dest: &Path, replace: bool) -> Result<(), String> {
+    let result = if replace {
+        std::fs::rename(partial, dest).map_err(|e| format!("{}: cannot write: {e}", dest.display()))
+    } else {
+        match std::fs::hard_link(partial, dest) {
+            Ok(()) => Ok(()),
+            Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => Err(format!(
+                "{}: appeared while rendering (another render's?) and is kept; pass --force to \
+                 overwrite it",
+                dest.display()
+            )),
+            // A file system without hard links: the check and the rename are not atomic.
+            Err(_) if !dest.exists() => std::fs::rename(partial, dest)
+                .map_err(|e| format!("{}: cannot write: {e}", dest.display())),
+            Err(e) => Err(format!("{}: cannot write: {e}", dest.display())),
+        }
+    };
+    let _ = std::fs::remove_file(partial);
+    result
+}
+
+/// Writes the EXR and the PNG, each whole under a partial name first and then published
+/// (`replace`: whether an existing file of that name may be replaced), so that no output is
+/// ever left half-written and two renders to one new name cannot both take it.
+fn write_outputs(
+    image: &Image,
+    (exr, replace_exr): (&Path, bool),
+    (png, replace_png): (&Path, bool),
+) -> Result<(), String> {
+    let (exr_partial, png_partial) = (partial_name(exr), partial_name(png));
+    let written = encode_outputs(image, &exr_partial, &png_partial);
+    let published = written
+        .and_then(|()| publish(&exr_partial, exr, replace_exr))
+        .and_then(|()| publish(&png_partial, png, replace_png));
+    for p in [&exr_partial, &png_partial] {
+        let _ = std::fs::remove_file(p);
+    }
+    published
+}
+
+fn encode_outputs(image: &Image, exr: &Path, png: &Path) -> Result<(), String> {
     let (w, h) = (image.width as usize, image.height as usize);
     let px = |x: usize, y: usize| {
         let i = (y * w + x) * 3;
@@ -239,7 +290,7 @@ fn write_outputs(image: &Image, exr: &Path, png: &Path) -> Result<(), String> {
     let rgb: Vec<u8> = image.rgb.iter().map(|&v| encode(v)).collect();
     image::RgbImage::from_raw(image.width, image.height, rgb)
         .expect("buffer matches dimensions")
-        .save(png)
+        .save_with_format(png, image::ImageFormat::Png)
         .map_err(|e| format!("{}: cannot write PNG: {e}", png.display()))
 }
 
@@ -270,6 +321,9 @@ pub fn render(a: RenderArgs) -> Result<(), String> {
     let png = a.png.clone().unwrap_or_else(|| exr.with_extension("png"));
     check_output(&exr, a.out.is_some(), a.force)?;
     check_output(&png, a.png.is_some() || a.out.is_some(), a.force)?;
+    // What check_output lets replace: the default names, or anything under --force.
+    let replace_exr = a.force || a.out.is_none();
+    let replace_png = a.force || !(a.png.is_some() || a.out.is_some());
     for p in [&a.stats, &a.trace].into_iter().flatten() {
         check_output(p, true, a.force)?;
     }
@@ -365,7 +419,7 @@ pub fn render(a: RenderArgs) -> Result<(), String> {
         })?;
         if let Some(merged) = done {
             let image = &merged.image;
-            write_outputs(image, &exr, &png)?;
+            write_outputs(image, (&exr, replace_exr), (&png, replace_png))?;
             if let Some(p) = &a.stats {
                 let ranks: Vec<RunStats> = merged
                     .stats
@@ -434,7 +488,7 @@ pub fn render(a: RenderArgs) -> Result<(), String> {
         }
     };
     let max_depth = pipeline_depth.unwrap_or(max_depth);
-    write_outputs(&image, &exr, &png)?;
+    write_outputs(&image, (&exr, replace_exr), (&png, replace_png))?;
     eprintln!(
         "{}x{} at {} spp, max depth {max_depth}: {summary}; wrote {} and {}",
         image.width,
@@ -639,5 +693,45 @@ fn control_kernel(pipeline: &serde_json::Value) -> Result<String, String> {
         (Some(name), None) => Ok(name.to_owned()),
         (None, _) => Err("the pipeline has no pt_control kernel".into()),
         (Some(_), Some(_)) => Err("the pipeline has more than one pt_control kernel".into()),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn publishing_never_replaces_a_file_that_appeared_unless_allowed() {
+        let dir = std::env::temp_dir().join(format!("outcore-publish-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).unwrap();
+        let dest = dir.join("out.exr");
+        let partial = partial_name(&dest);
+        assert!(partial
+            .file_name()
+            .unwrap()
+            .to_string_lossy()
+            .starts_with(".out.exr.partial-"));
+
+        std::fs::write(&partial, b"mine").unwrap();
+        publish(&partial, &dest, false).unwrap();
+        assert_eq!(std::fs::read(&dest).unwrap(), b"mine");
+        assert!(!partial.exists());
+
+        // Another render's file took the name meanwhile: it is kept, this one refused.
+        std::fs::write(&dest, b"theirs").unwrap();
+        std::fs::write(&partial, b"mine").unwrap();
+        let e = publish(&partial, &dest, false).unwrap_err();
+        assert!(
+            e.contains("appeared while rendering") && e.contains("--force"),
+            "{e}"
+        );
+        assert_eq!(std::fs::read(&dest).unwrap(), b"theirs");
+        assert!(!partial.exists(), "no partial file is left behind");
+
+        std::fs::write(&partial, b"mine").unwrap();
+        publish(&partial, &dest, true).unwrap();
+        assert_eq!(std::fs::read(&dest).unwrap(), b"mine");
+        let _ = std::fs::remove_dir_all(&dir);
     }
 }
