@@ -187,6 +187,7 @@ pub fn preprocess(
         .file_name()
         .map(|n| n.to_string_lossy().into_owned())
         .unwrap_or_default();
+    crate::spill::remove_stale(parent, &name);
     let spill = SpillDir(parent.join(format!(".{name}.spill-{}", std::process::id())));
     let _ = std::fs::remove_dir_all(&spill.0);
     std::fs::create_dir_all(&spill.0).map_err(io_err(&spill.0, "cannot create spill directory"))?;

@@ -55,6 +55,33 @@ impl SpillTri {
 /// Removes the spill directory however preprocessing ends.
 pub(crate) struct SpillDir(pub(crate) PathBuf);
 
+/// Removes what earlier preprocessing of `name` into `parent` left behind when it was
+/// killed before its clean-up ran: `.{name}.spill-PID` and `.{name}.partial-PID` directories
+/// whose process is gone. Best effort: what cannot be removed stays.
+pub(crate) fn remove_stale(parent: &Path, name: &str) {
+    let Ok(entries) = std::fs::read_dir(parent) else {
+        return;
+    };
+    for entry in entries.flatten() {
+        let file = entry.file_name();
+        let Some(rest) = file
+            .to_str()
+            .and_then(|f| f.strip_prefix(&format!(".{name}.")))
+        else {
+            continue;
+        };
+        let pid = rest
+            .strip_prefix("spill-")
+            .or_else(|| rest.strip_prefix("partial-"))
+            .and_then(|p| p.parse::<u32>().ok());
+        if let Some(pid) = pid {
+            if pid != std::process::id() && !Path::new("/proc").join(pid.to_string()).exists() {
+                let _ = std::fs::remove_dir_all(entry.path());
+            }
+        }
+    }
+}
+
 impl Drop for SpillDir {
     fn drop(&mut self) {
         let _ = std::fs::remove_dir_all(&self.0);

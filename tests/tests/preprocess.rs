@@ -836,3 +836,31 @@ fn messages_say_what_is_actually_wrong_and_camera_fields_default_alone() {
         s.camera
     );
 }
+
+/// What a killed preprocess left beside its output (its spill and partial directories) is
+/// removed by the next preprocess of that output; a live process's is kept.
+#[test]
+fn leftovers_of_a_killed_preprocess_are_removed_by_the_next() {
+    let dir = scratch("pre-stale");
+    outcore_preprocess::assets::write_cornell(&dir).unwrap();
+    let out = dir.join("static");
+    // No process has a pid this large (Linux's pid_max is at most 2^22).
+    let stale = [
+        dir.join(".static.spill-999999999"),
+        dir.join(".static.partial-999999999"),
+    ];
+    let live = dir.join(format!(".static.spill-{}", std::process::id()));
+    for d in stale.iter().chain([&live]) {
+        std::fs::create_dir_all(d).unwrap();
+        std::fs::write(d.join("triangles.bin"), vec![0u8; 4096]).unwrap();
+    }
+    let r = preprocess(&dir.join("cornell.json"), &out, &[]);
+    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+    for d in &stale {
+        assert!(!d.exists(), "{} stayed", d.display());
+    }
+    assert!(
+        live.exists(),
+        "a live process's spill directory is not touched"
+    );
+}
