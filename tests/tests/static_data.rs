@@ -1,5 +1,6 @@
-//! A static-data directory whose manifest lost chunk entries is refused when it is read,
-//! naming the manifest and the chunk, rather than when a ray first reaches the chunk.
+//! Bad static data is refused when it is read, naming the manifest or the chunk: a manifest
+//! that lost chunk entries (rather than when a ray first reaches the chunk), a corrupt chunk
+//! (reported once), and for the in-core engine every check the pipeline makes.
 
 use outcore_tests::{outcore, scratch};
 use serde_json::Value;
@@ -24,19 +25,12 @@ fn preprocessed(dir: &Path) -> std::path::PathBuf {
 /// The render's standard error and whether it succeeded, for a copy of `data` whose chunk
 /// table lost entry `drop`.
 fn render_without_entry(data: &Path, drop: usize, name: &str) -> (bool, String) {
-    let copy = data.with_file_name(name);
-    std::fs::create_dir_all(&copy).unwrap();
-    for f in std::fs::read_dir(data).unwrap() {
-        let f = f.unwrap().path();
-        std::fs::copy(&f, copy.join(f.file_name().unwrap())).unwrap();
-    }
-    let manifest = copy.join("manifest.json");
-    let mut m: Value = serde_json::from_str(&std::fs::read_to_string(&manifest).unwrap()).unwrap();
-    let chunks = m["chunks"].as_array_mut().unwrap();
-    assert!(chunks.len() > 2, "{} chunks", chunks.len());
-    let drop = drop.min(chunks.len() - 1);
-    chunks.remove(drop);
-    std::fs::write(&manifest, m.to_string()).unwrap();
+    let copy = edited_copy(data, name, |_, m| {
+        let chunks = m["chunks"].as_array_mut().unwrap();
+        assert!(chunks.len() > 2, "{} chunks", chunks.len());
+        let drop = drop.min(chunks.len() - 1);
+        chunks.remove(drop);
+    });
     let o = outcore(&[
         "render",
         copy.to_str().unwrap(),
