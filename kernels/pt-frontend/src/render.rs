@@ -319,11 +319,12 @@ pub fn render(a: RenderArgs) -> Result<(), String> {
         ));
     }
     let png = a.png.clone().unwrap_or_else(|| exr.with_extension("png"));
-    check_output(&exr, a.out.is_some(), a.force)?;
-    check_output(&png, a.png.is_some() || a.out.is_some(), a.force)?;
-    // What check_output lets replace: the default names, or anything under --force.
-    let replace_exr = a.force || a.out.is_none();
-    let replace_png = a.force || !(a.png.is_some() || a.out.is_some());
+    // An output the user named is theirs: refused if it exists, never replaced, unless
+    // --force; the default names may be.
+    let (exr_named, png_named) = (a.out.is_some(), a.png.is_some() || a.out.is_some());
+    check_output(&exr, exr_named, a.force)?;
+    check_output(&png, png_named, a.force)?;
+    let (replace_exr, replace_png) = (a.force || !exr_named, a.force || !png_named);
     for p in [&a.stats, &a.trace].into_iter().flatten() {
         check_output(p, true, a.force)?;
     }

@@ -239,9 +239,9 @@ fn primitive(
         notes.add(format!("{mode:?} primitives are not rendered: left out"));
         return Ok(());
     }
-    let positions = prim.get(&gltf::Semantic::Positions).ok_or_else(|| {
-        PreprocessError::new(data_path(data), format!("{at}: no POSITION attribute"))
-    })?;
+    let positions = prim
+        .get(&gltf::Semantic::Positions)
+        .ok_or_else(|| PreprocessError::new(&data.path, format!("{at}: no POSITION attribute")))?;
     let p = data.floats(&positions, 3, "POSITION")?;
     let vertices = p.len() / 3;
     let normals = match prim.get(&gltf::Semantic::Normals) {
@@ -259,7 +259,7 @@ fn primitive(
         if let Some(len) = len {
             if len != vertices {
                 return Err(PreprocessError::new(
-                    data_path(data),
+                    &data.path,
                     format!("{at}: {name} has {len} elements, POSITION {vertices}"),
                 ));
             }
@@ -274,7 +274,7 @@ fn primitive(
                 .find(|(_, &i)| i as usize >= vertices)
             {
                 return Err(PreprocessError::new(
-                    data_path(data),
+                    &data.path,
                     format!(
                         "{at}: index {k} of accessors/{} is {i}, but there are {vertices} vertices",
                         a.index()
@@ -331,10 +331,6 @@ fn primitive(
         })?;
     }
     Ok(())
-}
-
-fn data_path(data: &buffers::Buffers) -> &Path {
-    &data.path
 }
 
 /// outcore's camera for glTF camera `c` at a node whose world transform is `world`: it
