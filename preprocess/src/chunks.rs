@@ -89,41 +89,15 @@ pub fn encode(
     if count == 0 {
         return Err("a geometry chunk needs at least one triangle".into());
     }
-    let prims: Vec<Bounded> = (0..count)
-        .map(|i| {
-            let b = bounds(i);
-            Bounded(obvhs::aabb::Aabb::new(
-                Vec3A::from(b.min),
-                Vec3A::from(b.max),
-            ))
-        })
-        .collect();
-    let params = bvh_params(count);
-    let bvh = build_bvh2(&prims, params, &mut Default::default());
-    drop(prims);
-    let mut nodes: Vec<BuiltNode> = bvh
-        .nodes
-        .iter()
-        .map(|n| BuiltNode {
-            min: n.aabb.min.into(),
-            prim_count: n.prim_count,
-            max: n.aabb.max.into(),
-            first: n.first_index,
-        })
-        .collect();
-    if nodes.is_empty() {
-        return Err("the BVH builder returned no nodes".into());
-    }
-    // Single-primitive BVHs may come back as a lone leaf; make sure the root is well formed.
-    if nodes.len() == 1 && nodes[0].prim_count == 0 {
-        nodes[0].prim_count = count as u32;
-        nodes[0].first = 0;
-    }
-    let nodes = parents_first(&nodes);
-    let depth = bvh_depth(&nodes);
-    if depth > MAX_BVH_DEPTH {
-        return Err(format!("BVH depth {depth} exceeds {MAX_BVH_DEPTH}"));
-    }
+    let (nodes, order) = match built_by_obvhs(count, &bounds, bvh_params(count))? {
+        Some(built) => built,
+        // PLOC can stack overlapping slivers deeper than traversal's stack; a median split
+        // traces such input more slowly but cannot.
+        None => {
+            let boxes: Vec<Aabb> = (0..count).map(&bounds).collect();
+            median_split(&boxes, bvh_params(count).max_prims_per_leaf as usize)
+        }
+    };
     if nodes.len() > MAX_LINK_INDEX as usize || count > MAX_LINK_INDEX as usize {
         return Err(format!(
             "{} BVH nodes over {count} triangles: a chunk holds at most {MAX_LINK_INDEX} of either",
@@ -145,14 +119,13 @@ pub fn encode(
             BvhNode::new(qmin, qmax, n.first, n.prim_count)
         })
         .collect();
-    let order = &bvh.primitive_indices;
     let mut vertices: Vec<[f32; 3]> = Vec::new();
     let mut vertex_of: HashMap<[u32; 3], u32> = HashMap::new();
     let mut tris = Vec::with_capacity(order.len());
     let mut materials = Vec::with_capacity(order.len());
     let mut attr_index = Vec::with_capacity(order.len());
     let mut attrs = Vec::new();
-    for &i in order {
+    for &i in &order {
         let t = tri(i as usize);
         let v = t.p.map(|p| {
             *vertex_of.entry(p.map(f32::to_bits)).or_insert_with(|| {
@@ -206,6 +179,97 @@ pub fn encode(
     );
     geometry::GeometryChunk::parse(&payload).map_err(|e| format!("built an invalid chunk: {e}"))?;
     Ok(Some((payload, boxes)))
+}
+
+/// The tree obvhs builds over the `count` references' bounds, nodes parents first, and its
+/// order of the references; `None` where it is deeper than traversal can follow
+/// ([`MAX_BVH_DEPTH`]).
+fn built_by_obvhs(
+    count: usize,
+    bounds: impl Fn(usize) -> Aabb,
+    params: BvhBuildParams,
+) -> Result<Option<(Vec<BuiltNode>, Vec<u32>)>, String> {
+    let prims: Vec<Bounded> = (0..count)
+        .map(|i| {
+            let b = bounds(i);
+            Bounded(obvhs::aabb::Aabb::new(
+                Vec3A::from(b.min),
+                Vec3A::from(b.max),
+            ))
+        })
+        .collect();
+    let bvh = build_bvh2(&prims, params, &mut Default::default());
+    drop(prims);
+    let mut nodes: Vec<BuiltNode> = bvh
+        .nodes
+        .iter()
+        .map(|n| BuiltNode {
+            min: n.aabb.min.into(),
+            prim_count: n.prim_count,
+            max: n.aabb.max.into(),
+            first: n.first_index,
+        })
+        .collect();
+    if nodes.is_empty() {
+        return Err("the BVH builder returned no nodes".into());
+    }
+    // Single-primitive BVHs may come back as a lone leaf; make sure the root is well formed.
+    if nodes.len() == 1 && nodes[0].prim_count == 0 {
+        nodes[0].prim_count = count as u32;
+        nodes[0].first = 0;
+    }
+    let nodes = parents_first(&nodes);
+    if bvh_depth(&nodes) > MAX_BVH_DEPTH {
+        return Ok(None);
+    }
+    Ok(Some((nodes, bvh.primitive_indices)))
+}
+
+/// A tree over `boxes` split at the median centre along the longest axis of the centres,
+/// down to leaves of at most `leaf` references: its depth is at most log2 of the count, so
+/// it exists for any input. Nodes parents first, and the order of the references.
+fn median_split(boxes: &[Aabb], leaf: usize) -> (Vec<BuiltNode>, Vec<u32>) {
+    let leaf = leaf.max(1);
+    let centre = |i: u32| {
+        let b = &boxes[i as usize];
+        (glam::Vec3::from(b.min) + glam::Vec3::from(b.max)) * 0.5
+    };
+    let mut order: Vec<u32> = (0..boxes.len() as u32).collect();
+    let mut nodes = vec![BuiltNode {
+        min: glam::Vec3::ZERO,
+        max: glam::Vec3::ZERO,
+        prim_count: 0,
+        first: 0,
+    }];
+    let mut pending = vec![(0usize, 0usize, boxes.len())];
+    while let Some((node, start, end)) = pending.pop() {
+        let refs = &mut order[start..end];
+        let (mut min, mut max) = (glam::Vec3::INFINITY, glam::Vec3::NEG_INFINITY);
+        let (mut cmin, mut cmax) = (glam::Vec3::INFINITY, glam::Vec3::NEG_INFINITY);
+        for &i in refs.iter() {
+            let b = &boxes[i as usize];
+            min = min.min(b.min.into());
+            max = max.max(b.max.into());
+            cmin = cmin.min(centre(i));
+            cmax = cmax.max(centre(i));
+        }
+        nodes[node].min = min;
+        nodes[node].max = max;
+        if refs.len() <= leaf {
+            nodes[node].prim_count = refs.len() as u32;
+            nodes[node].first = start as u32;
+            continue;
+        }
+        let axis = (cmax - cmin).max_position();
+        let half = refs.len() / 2;
+        refs.select_nth_unstable_by(half, |&a, &b| centre(a)[axis].total_cmp(&centre(b)[axis]));
+        let child = nodes.len();
+        nodes[node].first = child as u32;
+        nodes.extend([nodes[node]; 2]);
+        pending.push((child, start, start + half));
+        pending.push((child + 1, start + half, end));
+    }
+    (nodes, order)
 }
 
 /// Levels below the root whose node boxes stand for a chunk's geometry in the scene. Deeper
@@ -264,4 +328,91 @@ fn bvh_depth(nodes: &[BuiltNode]) -> usize {
         }
     }
     max
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use glam::Vec3;
+    use pt_common::items::Ray;
+
+    /// A disk of `n` rim corners split as a fan from corner 0: slivers that all overlap.
+    fn fan_of_disk(n: usize) -> Vec<[Vec3; 3]> {
+        let rim = |i: usize| {
+            let a = std::f32::consts::TAU * i as f32 / n as f32;
+            Vec3::new(a.cos(), a.sin(), 0.0)
+        };
+        (1..n - 1).map(|j| [rim(0), rim(j), rim(j + 1)]).collect()
+    }
+
+    fn bounds_of(t: &[Vec3; 3]) -> Aabb {
+        Aabb {
+            min: t[0].min(t[1]).min(t[2]),
+            max: t[0].max(t[1]).max(t[2]),
+        }
+    }
+
+    #[test]
+    fn a_fan_of_slivers_builds_a_chunk_that_finds_every_hit() {
+        let tris = fan_of_disk(2000);
+        let bounds = |i: usize| bounds_of(&tris[i]);
+        // The case the median split is for: PLOC's tree of this fan is too deep to follow.
+        assert!(built_by_obvhs(tris.len(), bounds, bvh_params(tris.len()))
+            .unwrap()
+            .is_none());
+        let cell = Aabb {
+            min: Vec3::new(-1.0, -1.0, -1.0),
+            max: Vec3::ONE,
+        };
+        let (payload, _) = encode(&cell, tris.len(), bounds, |i| ChunkTri {
+            p: tris[i].map(|v| v.to_array()),
+            material: 0,
+            attr: None,
+        })
+        .unwrap()
+        .expect("a chunk");
+        let chunk = geometry::GeometryChunk::parse(&payload).unwrap();
+        for k in 0..200 {
+            let a = k as f32 * 0.7;
+            let r = 0.98 * (k as f32 / 200.0).sqrt();
+            let ray = Ray {
+                org: [r * a.cos(), r * a.sin(), 2.0],
+                dir: [0.0, 0.0, -1.0],
+                ..Default::default()
+            };
+            let hit = chunk
+                .closest_hit(&ray, f32::INFINITY)
+                .expect("inside the disk");
+            assert!((hit.t - 2.0).abs() < 1e-5, "t {}", hit.t);
+            assert!(chunk.any_hit(&ray, f32::INFINITY));
+        }
+        let outside = Ray {
+            org: [1.01, 0.0, 2.0],
+            dir: [0.0, 0.0, -1.0],
+            ..Default::default()
+        };
+        assert!(chunk.closest_hit(&outside, f32::INFINITY).is_none());
+    }
+
+    #[test]
+    fn the_median_split_is_shallow_and_holds_every_reference_once() {
+        let tris = fan_of_disk(5000);
+        let boxes: Vec<Aabb> = tris.iter().map(bounds_of).collect();
+        let (nodes, order) = median_split(&boxes, 2);
+        assert!(bvh_depth(&nodes) <= 13, "depth {}", bvh_depth(&nodes));
+        let mut seen = vec![false; boxes.len()];
+        for n in nodes.iter().filter(|n| n.prim_count > 0) {
+            assert!(n.prim_count <= 2);
+            for &i in &order[n.first as usize..(n.first + n.prim_count) as usize] {
+                assert!(!seen[i as usize]);
+                seen[i as usize] = true;
+                let b = &boxes[i as usize];
+                assert!(n.min.cmple(b.min).all() && n.max.cmpge(b.max).all());
+            }
+        }
+        assert!(seen.iter().all(|&s| s));
+        for n in nodes.iter().filter(|n| n.prim_count == 0) {
+            assert!(n.first as usize > 0 && (n.first as usize) + 1 < nodes.len());
+        }
+    }
 }

@@ -4,6 +4,7 @@
 //! - [`model`]: a scene's model file, whatever its format;
 //! - [`obj`]: OBJ/MTL loading through tobj, with validation that names file and line;
 //! - [`ply`]: PLY meshes (ASCII, binary, gzipped), read in one pass;
+//! - [`polygon`]: faces of more than three corners split into well-shaped triangles;
 //! - [`pbrt`]: pbrt-v4 scene files, their directives, shapes and the mapping of their
 //!   materials and lights;
 //! - [`partition`]: the top-level kd-tree (SAH or median) and exact triangle-cell clipping;
@@ -25,6 +26,7 @@ pub mod obj;
 pub mod partition;
 pub mod pbrt;
 pub mod ply;
+pub mod polygon;
 pub mod scene_file;
 mod spill;
 #[cfg(test)]
@@ -36,7 +38,7 @@ pub use build::{preprocess, Options, Split, Summary};
 /// builder setting, a layout change): caches of preprocessed scenes key on it, so they are
 /// rebuilt rather than reused. (They key on [`SCENE_FORMAT`] as well, so a format change
 /// alone is enough.)
-pub const OUTPUT_REVISION: u32 = 10;
+pub const OUTPUT_REVISION: u32 = 11;
 
 /// A preprocessing failure, naming the file at fault (chunk directories are written by
 /// `outcore_static_data`, whose error this is).

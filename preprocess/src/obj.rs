@@ -213,7 +213,8 @@ pub fn load_model(
 ) -> Result<(ModelMaterials, LoadCounts), PreprocessError> {
     crate::model::require_file(obj)?;
     let options = tobj::LoadOptions {
-        triangulate: true,
+        // Polygons are split here (`crate::polygon`), not as tobj's fan.
+        triangulate: false,
         single_index: false,
         ..Default::default()
     };
@@ -319,8 +320,12 @@ pub fn load_model(
 
     let faces = face_attributes(obj)
         .map_err(|e| PreprocessError::new(obj, format!("cannot read model: {e}")))?;
-    let tobj_triangles: usize = models.iter().map(|m| m.mesh.indices.len() / 3).sum();
-    // Faces tobj split otherwise than n - 2 triangles each (syntax the scan does not know):
+    let tobj_triangles: usize = models
+        .iter()
+        .flat_map(|m| faces_of(&m.mesh))
+        .map(|(_, arity)| arity.saturating_sub(2))
+        .sum();
+    // Faces tobj read otherwise than the scan (syntax the scan does not know):
     // no face's normals or texture coordinates can be trusted then, so none are used.
     let per_triangle = match &faces {
         FaceAttributes::Uniform => None,
@@ -330,6 +335,7 @@ pub fn load_model(
     let mut counts = LoadCounts::default();
     let mut vertex_base = 0usize;
     let mut triangle_base = 0usize;
+    let mut face_base = 0usize;
     for model in &models {
         let mesh = &model.mesh;
         let pos = |i: u32| -> Vec3 {
@@ -355,41 +361,65 @@ pub fn load_model(
         let material = mesh.material_id.map_or(default_id, |m| m as u32);
         let mesh_n = !mesh.normal_indices.is_empty() && !mesh.normals.is_empty();
         let mesh_uv = !mesh.texcoord_indices.is_empty() && !mesh.texcoords.is_empty();
-        let base = triangle_base;
-        triangle_base += mesh.indices.len() / 3;
-        for f in 0..mesh.indices.len() / 3 {
-            let given = per_triangle.map_or(FACE_NORMALS | FACE_UV, |p| {
-                p.get(base + f).copied().unwrap_or(0)
-            });
-            let has_n = mesh_n && given & FACE_NORMALS != 0;
-            let has_uv = mesh_uv && given & FACE_UV != 0;
-            let idx = [
-                mesh.indices[3 * f],
-                mesh.indices[3 * f + 1],
-                mesh.indices[3 * f + 2],
-            ];
-            let p = idx.map(|i| placement.points.transform_point3(pos(i)));
-            if counts.drops(&p) {
+        for (start, arity) in faces_of(mesh) {
+            if arity < 3 {
+                // A point or a line: nothing to render, counted as a flat triangle would be.
+                counts.degenerate += 1;
                 continue;
             }
-            let n = has_n.then(|| {
-                [0, 1, 2].map(|k| {
-                    let i = mesh.normal_indices[3 * f + k] as usize * 3;
-                    let n = Vec3::new(mesh.normals[i], mesh.normals[i + 1], mesh.normals[i + 2]);
-                    (placement.normals * n).normalize_or_zero()
-                })
-            });
-            let uv = has_uv.then(|| {
-                [0, 1, 2].map(|k| {
-                    let i = mesh.texcoord_indices[3 * f + k] as usize * 2;
-                    [mesh.texcoords[i], mesh.texcoords[i + 1]]
-                })
-            });
-            emit(InputTri { p, n, uv, material })?;
-            counts.triangles += 1;
+            let corners: Vec<Vec3> = (start..start + arity)
+                .map(|j| pos(mesh.indices[j]))
+                .collect();
+            let split = crate::polygon::triangulate(&corners).map_err(|e| {
+                let at = nth_line_with(obj, "f ", face_base)
+                    .map_or(String::new(), |l| format!("line {l}: "));
+                PreprocessError::new(obj, format!("{at}{e}"))
+            })?;
+            face_base += 1;
+            for t in split {
+                let given = per_triangle.map_or(FACE_NORMALS | FACE_UV, |p| {
+                    p.get(triangle_base).copied().unwrap_or(0)
+                });
+                triangle_base += 1;
+                let has_n = mesh_n && given & FACE_NORMALS != 0;
+                let has_uv = mesh_uv && given & FACE_UV != 0;
+                let corner = t.map(|k| start + k as usize);
+                let p = corner.map(|j| placement.points.transform_point3(pos(mesh.indices[j])));
+                if counts.drops(&p) {
+                    continue;
+                }
+                let n = has_n.then(|| {
+                    corner.map(|j| {
+                        let i = mesh.normal_indices[j] as usize * 3;
+                        let n =
+                            Vec3::new(mesh.normals[i], mesh.normals[i + 1], mesh.normals[i + 2]);
+                        (placement.normals * n).normalize_or_zero()
+                    })
+                });
+                let uv = has_uv.then(|| {
+                    corner.map(|j| {
+                        let i = mesh.texcoord_indices[j] as usize * 2;
+                        [mesh.texcoords[i], mesh.texcoords[i + 1]]
+                    })
+                });
+                emit(InputTri { p, n, uv, material })?;
+                counts.triangles += 1;
+            }
         }
     }
     Ok((out, counts))
+}
+
+/// Each face of `mesh` as (its first corner in `mesh.indices`, its corner count).
+fn faces_of(mesh: &tobj::Mesh) -> Box<dyn Iterator<Item = (usize, usize)> + '_> {
+    if mesh.face_arities.is_empty() {
+        return Box::new((0..mesh.indices.len() / 3).map(|f| (3 * f, 3)));
+    }
+    Box::new(mesh.face_arities.iter().scan(0usize, |start, &a| {
+        let face = (*start, a as usize);
+        *start += a as usize;
+        Some(face)
+    }))
 }
 
 /// Distinct texture files of a model's materials, in first-use order.

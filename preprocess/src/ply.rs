@@ -4,8 +4,8 @@
 //! The `vertex` element gives positions (`x`, `y`, `z`), normals where it has all of `nx`,
 //! `ny`, `nz`, and texture coordinates where it has a pair of `u`/`v`, `s`/`t`,
 //! `texture_u`/`texture_v` or `texture_s`/`texture_t`; the `face` element's list
-//! `vertex_indices` (or `vertex_index`) gives polygons, each split into a fan of triangles
-//! (exact for the triangles and convex quads real files hold). Every other element and
+//! `vertex_indices` (or `vertex_index`) gives polygons, each split into triangles by
+//! [`crate::polygon`]. Every other element and
 //! property is read past. The vertices are kept (positions, and normals and texture
 //! coordinates where the file has them: faces may refer to any vertex), and the triangles
 //! are handed out one at a time as the faces are read, so memory grows with the vertices,
@@ -601,8 +601,18 @@ fn read_from(
                     counts.short_faces += 1;
                     continue;
                 }
-                for j in 1..polygon.len() - 1 {
-                    each_triangle(&vertices, [polygon[0], polygon[j], polygon[j + 1]])
+                if polygon.len() == 3 {
+                    each_triangle(&vertices, [polygon[0], polygon[1], polygon[2]])
+                        .map_err(ReadError::Emit)?;
+                    counts.triangles += 1;
+                    continue;
+                }
+                let corners: Vec<Vec3> = polygon
+                    .iter()
+                    .map(|&i| vertices.positions[i as usize])
+                    .collect();
+                for t in crate::polygon::triangulate(&corners).map_err(|m| at(f, m))? {
+                    each_triangle(&vertices, t.map(|k| polygon[k as usize]))
                         .map_err(ReadError::Emit)?;
                     counts.triangles += 1;
                 }

@@ -1,7 +1,7 @@
 //! Model formats end to end through `outcore render`: the same mesh written as OBJ and as
 //! PLY (ASCII, binary of both byte orders, gzipped) renders the same image bit for bit; PLY
-//! files written by other tools render; a damaged PLY is refused naming the file, and no
-//! image is written.
+//! files written by other tools render; a face of hundreds of corners renders, the same from
+//! both; a damaged PLY is refused naming the file, and no image is written.
 
 use outcore_tests::compare::read_exr;
 use outcore_tests::scenes::{assert_refused, outcore_ok};
@@ -245,4 +245,51 @@ fn a_damaged_ply_is_refused_naming_the_file_and_no_image_is_written() {
         std::fs::write(&model, bytes).unwrap();
         assert_refused(&model, model.to_str().unwrap(), want);
     }
+}
+
+#[test]
+fn a_face_of_600_corners_renders_the_same_from_obj_and_from_ply() {
+    let dir = scratch("model-formats-polygon");
+    let rim: Vec<[f32; 3]> = (0..600)
+        .map(|i| {
+            let a = std::f32::consts::TAU * i as f32 / 600.0;
+            [2.0 * a.cos(), 0.0, -2.0 * a.sin()]
+        })
+        .collect();
+    let mut obj = String::new();
+    for v in &rim {
+        writeln!(obj, "v {:?} {:?} {:?}", v[0], v[1], v[2]).unwrap();
+    }
+    let corners: Vec<String> = (1..=rim.len()).map(|i| i.to_string()).collect();
+    writeln!(obj, "f {}", corners.join(" ")).unwrap();
+    let mut ply = format!(
+        "ply\nformat ascii 1.0\nelement vertex {}\nproperty float x\nproperty float y\n\
+         property float z\nelement face 1\nproperty list ushort int vertex_indices\nend_header\n",
+        rim.len()
+    );
+    for v in &rim {
+        writeln!(ply, "{:?} {:?} {:?}", v[0], v[1], v[2]).unwrap();
+    }
+    let indices: Vec<String> = (0..rim.len()).map(|i| i.to_string()).collect();
+    writeln!(ply, "{} {}", rim.len(), indices.join(" ")).unwrap();
+    let mut images = Vec::new();
+    for (name, text) in [("disk.obj", obj), ("disk.ply", ply)] {
+        std::fs::write(dir.join(name), text).unwrap();
+        let json = serde_json::json!({
+            // Below the default light, which covers the disk from above.
+            "camera": {"eye": [0.0, 0.3, -3.0], "target": [0, -0.6, 0], "up": [0, 1, 0],
+                       "fov_y_deg": 60, "width": 32, "height": 32},
+            "models": [{"file": name}],
+            "default_light": true
+        });
+        let scene = outcore_tests::write_json(&dir, &format!("{name}.json"), &json);
+        images.push(render(&scene, &dir.join(format!("{name}.exr"))));
+    }
+    // Fanned from one corner, the polygon's slivers made a BVH too deep to trace.
+    let lit = images[0]
+        .iter()
+        .filter(|&&b| f32::from_bits(b) > 0.0)
+        .count();
+    assert!(lit > images[0].len() / 4, "the disk is lit ({lit} values)");
+    assert!(images[0] == images[1], "the PLY face renders otherwise");
 }
