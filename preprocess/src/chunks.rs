@@ -37,6 +37,9 @@ struct BuiltNode {
     first: u32,
 }
 
+/// A built tree, nodes parents first, and the order of the references its leaves index.
+type Tree = (Vec<BuiltNode>, Vec<u32>);
+
 /// A triangle reference as a chunk stores it, before its vertices are shared.
 pub struct ChunkTri {
     /// Corners, counter-clockwise.
@@ -188,7 +191,7 @@ fn built_by_obvhs(
     count: usize,
     bounds: impl Fn(usize) -> Aabb,
     params: BvhBuildParams,
-) -> Result<Option<(Vec<BuiltNode>, Vec<u32>)>, String> {
+) -> Result<Option<Tree>, String> {
     let prims: Vec<Bounded> = (0..count)
         .map(|i| {
             let b = bounds(i);
@@ -228,11 +231,11 @@ fn built_by_obvhs(
 /// A tree over `boxes` split at the median centre along the longest axis of the centres,
 /// down to leaves of at most `leaf` references: its depth is at most log2 of the count, so
 /// it exists for any input. Nodes parents first, and the order of the references.
-fn median_split(boxes: &[Aabb], leaf: usize) -> (Vec<BuiltNode>, Vec<u32>) {
+fn median_split(boxes: &[Aabb], leaf: usize) -> Tree {
     let leaf = leaf.max(1);
     let centre = |i: u32| {
         let b = &boxes[i as usize];
-        (glam::Vec3::from(b.min) + glam::Vec3::from(b.max)) * 0.5
+        (b.min + b.max) * 0.5
     };
     let mut order: Vec<u32> = (0..boxes.len() as u32).collect();
     let mut nodes = vec![BuiltNode {
@@ -248,8 +251,8 @@ fn median_split(boxes: &[Aabb], leaf: usize) -> (Vec<BuiltNode>, Vec<u32>) {
         let (mut cmin, mut cmax) = (glam::Vec3::INFINITY, glam::Vec3::NEG_INFINITY);
         for &i in refs.iter() {
             let b = &boxes[i as usize];
-            min = min.min(b.min.into());
-            max = max.max(b.max.into());
+            min = min.min(b.min);
+            max = max.max(b.max);
             cmin = cmin.min(centre(i));
             cmax = cmax.max(centre(i));
         }

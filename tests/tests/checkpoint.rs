@@ -199,3 +199,39 @@ fn sigint_saves_a_checkpoint_and_the_image_so_far() {
         "{err}"
     );
 }
+
+#[test]
+fn a_checkpoint_that_cannot_be_written_loses_no_image() {
+    let dir = scratch("checkpoint-unwritable");
+    let scene = small_cornell(&dir);
+    let image = dir.join("image.exr");
+    // Set past the front end's checks, as a pipeline file could: the directory is missing
+    // when the checkpoints are written, as if it had gone during the render.
+    let gone = dir.join("gone").join("ck.bin");
+    let set = format!(
+        "kernels.control.config.checkpoint={:?}",
+        gone.to_str().unwrap()
+    );
+    let out = outcore(&render_args_spp(
+        scene.to_str().unwrap(),
+        image.to_str().unwrap(),
+        "4",
+        &[
+            "--set",
+            &set,
+            "--set",
+            "kernels.control.config.checkpoint_every=0",
+        ],
+    ));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success(), "{err}");
+    assert!(
+        err.contains("cannot write checkpoint") && err.contains("are written"),
+        "{err}"
+    );
+    let written = outcore_tests::compare::read_exr(&image).unwrap();
+    assert!(
+        written.data.iter().any(|&v| v > 0.0),
+        "the image is rendered"
+    );
+}

@@ -48,6 +48,10 @@
 //! | `work_socket` | string | Unix socket to ask for batches of sample numbers (`next` -> `FIRST COUNT`, `0 0` = no more), instead of rendering all `spp`: how a rank of a distributed render talks to its master | none |
 //! | `checkpoint_key` | string | hex hash of scene, pipeline and settings, stored in checkpoints and required to match on resume | `"0"` |
 //!
+//! A checkpoint that cannot be written does not stop the render, whose image is worth more:
+//! the next one tries again, and where the last (at the end) fails too, the kernel's report
+//! says why in `checkpoint_error` (null otherwise), beside the image it still gives.
+//!
 //! ```json
 //! {"name": "control", "plugin": "pt_control", "config": {"output": "frame.ocfb"}}
 //! ```
@@ -111,6 +115,10 @@ struct Completion {
     completed: Vec<bool>,
     count: u32,
     last_checkpoint: Instant,
+    /// Why the last checkpoint could not be written, if it could not. The render goes on
+    /// (its image is worth more than a checkpoint), tries again at the next one, and reports
+    /// it at the end where the last try fails too.
+    checkpoint_error: Option<String>,
 }
 
 struct Control {
@@ -314,7 +322,7 @@ impl Control {
         if self.checkpoint.is_some()
             && c.last_checkpoint.elapsed().as_secs_f64() >= self.checkpoint_every
         {
-            self.write_checkpoint(&c)?;
+            c.checkpoint_error = self.write_checkpoint(&c).err();
             c.last_checkpoint = Instant::now();
         }
         Ok(())
@@ -458,6 +466,7 @@ impl Kernel for Control {
                 completed,
                 count,
                 last_checkpoint: Instant::now(),
+                checkpoint_error: None,
             }),
         };
         Ok((control, spec))
@@ -551,11 +560,11 @@ impl Kernel for Control {
     }
 
     fn finish(&self, results: &mut Results<'_>) -> Result<Option<String>, String> {
-        let c = self
+        let mut c = self
             .completion
             .lock()
             .map_err(|_| "completion lock poisoned")?;
-        self.write_checkpoint(&c)?;
+        c.checkpoint_error = self.write_checkpoint(&c).err();
         let image = Image {
             width: self.width,
             height: self.height,
@@ -569,11 +578,12 @@ impl Kernel for Control {
                 .map_err(|e| format!("cannot write {output}: {e}"))?;
         }
         Ok(Some(format!(
-            r#"{{"samples_completed": {}, "paths": {}, "clamped_channels": {}, "output": {}}}"#,
+            r#"{{"samples_completed": {}, "paths": {}, "clamped_channels": {}, "output": {}, "checkpoint_error": {}}}"#,
             c.count,
             self.finished.load(Relaxed),
             self.main.clamped() + self.slots.iter().map(|s| s.film.clamped()).sum::<u64>(),
-            serde_json::json!(self.output)
+            serde_json::json!(self.output),
+            serde_json::json!(c.checkpoint_error)
         )))
     }
 }

@@ -4,6 +4,8 @@
 //!
 //! - [`render`]: `outcore render`: resolve the scene, pick the pipeline, run it (or the
 //!   in-core baseline) with a progress bar, write the EXR and PNG, checkpoints;
+//! - [`outputs`]: the output files: checked first, written whole, published without
+//!   replacing, rescued under another name where writing fails after the render;
 //! - [`scene_cache`]: the cache of preprocessed scenes (fingerprint key, shared locks);
 //! - `distributed` (feature `mpi`): rank 0's batch master and the ranks' relay;
 //! - [`scene_commands`]: `outcore preprocess` and `outcore generate`;
@@ -11,6 +13,7 @@
 
 #[cfg(feature = "mpi")]
 mod distributed;
+pub mod outputs;
 pub mod progress;
 pub mod render;
 pub mod scene_cache;

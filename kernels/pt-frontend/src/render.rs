@@ -3,6 +3,7 @@
 //! picks the pipeline, sets the shared settings on its kernels, runs it (or the in-core
 //! baseline) with a progress bar, and writes the EXR and PNG.
 
+use crate::outputs::{check_output, distinct_outputs, write_outputs};
 use crate::progress::Bar;
 use crate::scene_cache;
 use outcore_runtime::memory_limit::MachineMemory;
@@ -161,139 +162,6 @@ fn checkpoint_key(manifest: &str, pipeline: &serde_json::Value) -> u64 {
     h
 }
 
-fn check_output(path: &Path, explicit: bool, force: bool) -> Result<(), String> {
-    if explicit && path.exists() && !force {
-        return Err(format!(
-            "{}: already exists; pass --force to overwrite it",
-            path.display()
-        ));
-    }
-    let parent = path
-        .parent()
-        .filter(|p| !p.as_os_str().is_empty())
-        .unwrap_or(Path::new("."));
-    if !parent.is_dir() {
-        return Err(format!(
-            "{}: cannot write there: {} is not a directory",
-            path.display(),
-            parent.display()
-        ));
-    }
-    let probe = parent.join(format!(".outcore-write-test-{}", std::process::id()));
-    std::fs::write(&probe, b"")
-        .map_err(|e| format!("{}: cannot write there: {e}", path.display()))?;
-    let _ = std::fs::remove_file(probe);
-    Ok(())
-}
-
-/// Refuses two outputs that name the same file: the second write would replace the first.
-fn distinct_outputs(named: &[(&str, Option<&PathBuf>)]) -> Result<(), String> {
-    // The same file however it is spelled: the parent directory resolved (it exists, the
-    // checks before made sure), the name as given.
-    let resolve = |p: &Path| {
-        let parent = p.parent().filter(|d| !d.as_os_str().is_empty());
-        let dir = parent
-            .unwrap_or(Path::new("."))
-            .canonicalize()
-            .unwrap_or_else(|_| parent.unwrap_or(Path::new(".")).to_owned());
-        dir.join(p.file_name().unwrap_or_default())
-    };
-    let files: Vec<(&str, &PathBuf, PathBuf)> = named
-        .iter()
-        .filter_map(|(flag, p)| p.map(|p| (*flag, p, resolve(p))))
-        .collect();
-    for (i, (flag, path, file)) in files.iter().enumerate() {
-        if let Some((other, _, _)) = files[..i].iter().find(|(_, _, f)| f == file) {
-            return Err(format!(
-                "{}: named by both {other} and {flag}; each output needs a file of its own",
-                path.display()
-            ));
-        }
-    }
-    Ok(())
-}
-
-/// Where an output is written before it is published under its name: beside it, hidden,
-/// this process's.
-fn partial_name(path: &Path) -> PathBuf {
-    let name = path.file_name().unwrap_or_default().to_string_lossy();
-    path.with_file_name(format!(".{name}.partial-{}", std::process::id()))
-}
-
-/// Gives the finished file `partial` the name `dest`. Where `replace` is false (an output the
-/// user named, without --force) a file that appeared there since the render started (another
-/// render's) is kept, and this one's is refused: a hard link never replaces. The partial file
-/// is gone either way.
-fn publish(partial: &Path, dest: &Path, replace: bool) -> Result<(), String> {
-    let result = if replace {
-        std::fs::rename(partial, dest).map_err(|e| format!("{}: cannot write: {e}", dest.display()))
-    } else {
-        match std::fs::hard_link(partial, dest) {
-            Ok(()) => Ok(()),
-            Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => Err(format!(
-                "{}: appeared while rendering (another render's?) and is kept; pass --force to \
-                 overwrite it",
-                dest.display()
-            )),
-            // A file system without hard links: the check and the rename are not atomic.
-            Err(_) if !dest.exists() => std::fs::rename(partial, dest)
-                .map_err(|e| format!("{}: cannot write: {e}", dest.display())),
-            Err(e) => Err(format!("{}: cannot write: {e}", dest.display())),
-        }
-    };
-    let _ = std::fs::remove_file(partial);
-    result
-}
-
-/// Writes the EXR and the PNG, each whole under a partial name first and then published
-/// (`replace`: whether an existing file of that name may be replaced), so that no output is
-/// ever left half-written and two renders to one new name cannot both take it.
-fn write_outputs(
-    image: &Image,
-    (exr, replace_exr): (&Path, bool),
-    (png, replace_png): (&Path, bool),
-) -> Result<(), String> {
-    let (exr_partial, png_partial) = (partial_name(exr), partial_name(png));
-    let written = encode_outputs(image, &exr_partial, &png_partial);
-    let published = written
-        .and_then(|()| publish(&exr_partial, exr, replace_exr))
-        .and_then(|()| publish(&png_partial, png, replace_png));
-    for p in [&exr_partial, &png_partial] {
-        let _ = std::fs::remove_file(p);
-    }
-    published
-}
-
-fn encode_outputs(image: &Image, exr: &Path, png: &Path) -> Result<(), String> {
-    let (w, h) = (image.width as usize, image.height as usize);
-    let px = |x: usize, y: usize| {
-        let i = (y * w + x) * 3;
-        (image.rgb[i], image.rgb[i + 1], image.rgb[i + 2])
-    };
-    // Written on one thread, so that the same image always gives the same file bytes.
-    use exr::prelude::{Image as ExrImage, SpecificChannels, Vec2, WritableImage};
-    let channels = SpecificChannels::rgb(|Vec2(x, y)| px(x, y));
-    ExrImage::from_channels((w, h), channels)
-        .write()
-        .non_parallel()
-        .to_file(exr)
-        .map_err(|e| format!("{}: cannot write EXR: {e}", exr.display()))?;
-    let encode = |v: f32| {
-        let v = v.clamp(0.0, 1.0);
-        let s = if v <= 0.003_130_8 {
-            12.92 * v
-        } else {
-            1.055 * v.powf(1.0 / 2.4) - 0.055
-        };
-        (s * 255.0 + 0.5) as u8
-    };
-    let rgb: Vec<u8> = image.rgb.iter().map(|&v| encode(v)).collect();
-    image::RgbImage::from_raw(image.width, image.height, rgb)
-        .expect("buffer matches dimensions")
-        .save_with_format(png, image::ImageFormat::Png)
-        .map_err(|e| format!("{}: cannot write PNG: {e}", png.display()))
-}
-
 /// Runs `outcore render`.
 pub fn render(a: RenderArgs) -> Result<(), String> {
     if a.spp == Some(0) {
@@ -415,8 +283,12 @@ pub fn render(a: RenderArgs) -> Result<(), String> {
             rank.stats = None;
             rank.trace = None;
             rank.work_socket = Some(socket.to_owned());
-            run_pipeline(&rank, &dir, &manifest, spp, 0, a.max_depth)
-                .map(|(_, _, stats)| stats.to_json())
+            let run = run_pipeline(&rank, &dir, &manifest, spp, 0, a.max_depth)?;
+            // The sums file is how a rank's samples reach rank 0: not written, they are lost.
+            match run.checkpoint_error {
+                Some(e) => Err(e),
+                None => Ok(run.stats_json),
+            }
         })?;
         if let Some(merged) = done {
             let image = &merged.image;
@@ -452,7 +324,7 @@ pub fn render(a: RenderArgs) -> Result<(), String> {
         }
         return Ok(());
     }
-    let (image, summary) = match a.engine {
+    let run = match a.engine {
         EngineKind::Incore if a.checkpoint.is_some() || a.resume.is_some() => {
             return Err("--checkpoint and --resume need --engine pipeline".into());
         }
@@ -470,26 +342,39 @@ pub fn render(a: RenderArgs) -> Result<(), String> {
             bar.finish();
             let rays_per_s = counts.rays as f64 / counts.seconds.max(1e-9);
             let stats = serde_json::json!({"engine": "incore", "wall_seconds": counts.seconds, "paths": counts.paths, "rays": counts.rays, "rays_per_second": rays_per_s});
-            if let Some(p) = &a.stats {
-                std::fs::write(p, serde_json::to_string_pretty(&stats).unwrap() + "\n")
-                    .map_err(|e| format!("{}: {e}", p.display()))?;
-            }
-            (
+            let summary = format!(
+                "{:.2} s, {:.2} Mrays/s (in-core baseline)",
+                counts.seconds,
+                rays_per_s * 1e-6
+            );
+            PipelineRun {
                 image,
-                format!(
-                    "{:.2} s, {:.2} Mrays/s (in-core baseline)",
-                    counts.seconds,
-                    rays_per_s * 1e-6
-                ),
-            )
+                summary,
+                stats_json: stats,
+                trace: None,
+                checkpoint_error: None,
+            }
         }
-        EngineKind::Pipeline => {
-            let (image, summary, _) = run_pipeline(&a, &dir, &manifest, spp, 0, a.max_depth)?;
-            (image, summary)
-        }
+        EngineKind::Pipeline => run_pipeline(&a, &dir, &manifest, spp, 0, a.max_depth)?,
     };
     let max_depth = pipeline_depth.unwrap_or(max_depth);
-    write_outputs(&image, (&exr, replace_exr), (&png, replace_png))?;
+    // The image first: whatever fails after it, the render is not lost.
+    write_outputs(&run.image, (&exr, replace_exr), (&png, replace_png))?;
+    let written = format!("{} and {} are written", exr.display(), png.display());
+    let json = |p: &Path, v: &serde_json::Value| {
+        std::fs::write(p, serde_json::to_string_pretty(v).unwrap() + "\n")
+            .map_err(|e| format!("{}: cannot write: {e}; {written}", p.display()))
+    };
+    if let Some(p) = &a.stats {
+        json(p, &run.stats_json)?;
+    }
+    if let (Some(p), Some(t)) = (&a.trace, &run.trace) {
+        json(p, t)?;
+    }
+    if let Some(e) = &run.checkpoint_error {
+        return Err(format!("{e}; {written}"));
+    }
+    let (image, summary) = (&run.image, &run.summary);
     eprintln!(
         "{}x{} at {} spp, max depth {max_depth}: {summary}; wrote {} and {}",
         image.width,
@@ -528,7 +413,7 @@ fn run_pipeline(
     spp: u32,
     first_sample: u32,
     max_depth: Option<u32>,
-) -> Result<(Image, String, RunStats), String> {
+) -> Result<PipelineRun, String> {
     let (mut value, path): (serde_json::Value, PathBuf) = match &a.pipeline {
         Some(p) => (
             outcore_runtime::pipeline::read_pipeline_json(p).map_err(|e| e.to_string())?,
@@ -646,16 +531,12 @@ fn run_pipeline(
     if report.cancelled {
         INTERRUPTED_FLAG.store(true, std::sync::atomic::Ordering::Relaxed);
     }
-    let write = |p: &Path, v: &serde_json::Value| {
-        std::fs::write(p, serde_json::to_string_pretty(v).unwrap() + "\n")
-            .map_err(|e| format!("{}: {e}", p.display()))
-    };
-    if let Some(p) = &a.stats {
-        write(p, &report.stats.to_json())?;
-    }
-    if let (Some(p), Some(t)) = (&a.trace, &report.trace) {
-        write(p, t)?;
-    }
+    let checkpoint_error = report
+        .stats
+        .kernels
+        .get(engine.kernel_names()[control])
+        .and_then(|k| k.report["checkpoint_error"].as_str())
+        .map(str::to_owned);
     let s = &report.stats;
     let rays = rays_traced(s);
     let wall = s.wall_seconds;
@@ -672,7 +553,23 @@ fn run_pipeline(
             ", {paths} paths in flight spilling to disk (the scene is larger than the RAM cache)"
         );
     }
-    Ok((image, summary, report.stats))
+    Ok(PipelineRun {
+        image,
+        summary,
+        stats_json: report.stats.to_json(),
+        trace: report.trace,
+        checkpoint_error,
+    })
+}
+
+/// What a render gives besides its image: the line that sums it up, its statistics, its
+/// trace if asked for, and why its checkpoint could not be written, if it could not.
+struct PipelineRun {
+    image: Image,
+    summary: String,
+    stats_json: serde_json::Value,
+    trace: Option<serde_json::Value>,
+    checkpoint_error: Option<String>,
 }
 
 /// Path and shadow rays traced (each once, however many chunks it crossed): the counter
@@ -694,45 +591,5 @@ fn control_kernel(pipeline: &serde_json::Value) -> Result<String, String> {
         (Some(name), None) => Ok(name.to_owned()),
         (None, _) => Err("the pipeline has no pt_control kernel".into()),
         (Some(_), Some(_)) => Err("the pipeline has more than one pt_control kernel".into()),
-    }
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn publishing_never_replaces_a_file_that_appeared_unless_allowed() {
-        let dir = std::env::temp_dir().join(format!("outcore-publish-{}", std::process::id()));
-        let _ = std::fs::remove_dir_all(&dir);
-        std::fs::create_dir_all(&dir).unwrap();
-        let dest = dir.join("out.exr");
-        let partial = partial_name(&dest);
-        assert!(partial
-            .file_name()
-            .unwrap()
-            .to_string_lossy()
-            .starts_with(".out.exr.partial-"));
-
-        std::fs::write(&partial, b"mine").unwrap();
-        publish(&partial, &dest, false).unwrap();
-        assert_eq!(std::fs::read(&dest).unwrap(), b"mine");
-        assert!(!partial.exists());
-
-        // Another render's file took the name meanwhile: it is kept, this one refused.
-        std::fs::write(&dest, b"theirs").unwrap();
-        std::fs::write(&partial, b"mine").unwrap();
-        let e = publish(&partial, &dest, false).unwrap_err();
-        assert!(
-            e.contains("appeared while rendering") && e.contains("--force"),
-            "{e}"
-        );
-        assert_eq!(std::fs::read(&dest).unwrap(), b"theirs");
-        assert!(!partial.exists(), "no partial file is left behind");
-
-        std::fs::write(&partial, b"mine").unwrap();
-        publish(&partial, &dest, true).unwrap();
-        assert_eq!(std::fs::read(&dest).unwrap(), b"mine");
-        let _ = std::fs::remove_dir_all(&dir);
     }
 }
