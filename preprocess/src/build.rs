@@ -61,7 +61,25 @@ pub struct Options {
     pub sample_limit: usize,
     /// Refuse a pbrt-v4 scene with anything outcore would render otherwise than pbrt.
     pub strict: bool,
+    /// Set (by a signal handler) to stop: preprocessing then ends with
+    /// [`PreprocessError`] "interrupted", its spill files and partial output removed.
+    pub interrupt: Option<std::sync::Arc<std::sync::atomic::AtomicBool>>,
 }
+
+impl Options {
+    /// An error where [`Options::interrupt`] is set; checked between units of work.
+    fn stop_if_interrupted(&self, input: &Path) -> Result<(), PreprocessError> {
+        match &self.interrupt {
+            Some(flag) if flag.load(std::sync::atomic::Ordering::Relaxed) => {
+                Err(PreprocessError::new(input, INTERRUPTED))
+            }
+            _ => Ok(()),
+        }
+    }
+}
+
+/// The message of a preprocessing stopped by [`Options::interrupt`].
+pub const INTERRUPTED: &str = "interrupted; its spill files and partial output are removed";
 
 impl Default for Options {
     fn default() -> Self {
@@ -72,6 +90,7 @@ impl Default for Options {
             force: false,
             sample_limit: 1 << 20,
             strict: false,
+            interrupt: None,
         }
     }
 }
@@ -187,7 +206,7 @@ pub fn preprocess(
         .file_name()
         .map(|n| n.to_string_lossy().into_owned())
         .unwrap_or_default();
-    crate::spill::remove_stale(parent, &name);
+    crate::spill::remove_stale(parent, Some(&name));
     let spill = SpillDir(parent.join(format!(".{name}.spill-{}", std::process::id())));
     let _ = std::fs::remove_dir_all(&spill.0);
     std::fs::create_dir_all(&spill.0).map_err(io_err(&spill.0, "cannot create spill directory"))?;
@@ -223,6 +242,9 @@ pub fn preprocess(
             if (j as usize) < opts.sample_limit {
                 sample[j as usize] = b;
             }
+        }
+        if seen.is_multiple_of(1 << 16) {
+            opts.stop_if_interrupted(input)?;
         }
         if seen.is_multiple_of(1_000_000) {
             progress("read", seen, 0);
@@ -355,6 +377,7 @@ pub fn preprocess(
     let mut texture_of: Vec<(PathBuf, u32)> = Vec::new();
     for (mi, tp) in texture_paths.iter().enumerate() {
         let Some(tp) = tp else { continue };
+        opts.stop_if_interrupted(input)?;
         let index = match texture_of.iter().find(|(p, _)| p == tp) {
             Some((_, i)) => *i,
             None => {
@@ -455,6 +478,9 @@ pub fn preprocess(
                 )?;
             }
             done += 1;
+            if done.is_multiple_of(1 << 16) {
+                opts.stop_if_interrupted(input)?;
+            }
             if done.is_multiple_of(1_000_000) {
                 progress("distribute", done, summary.triangles);
             }
@@ -508,6 +534,7 @@ pub fn preprocess(
     for cell in 0..original {
         pending.push((cell as u32, cells.read(cell)?));
         while let Some((c, recs)) = pending.pop() {
+            opts.stop_if_interrupted(input)?;
             if recs.is_empty() {
                 continue;
             }

@@ -32,7 +32,8 @@ mod spill;
 #[cfg(test)]
 mod testing;
 
-pub use build::{preprocess, Options, Split, Summary};
+pub use build::{preprocess, Options, Split, Summary, INTERRUPTED};
+pub use spill::remove_stale;
 
 /// Changes whenever the same input would be preprocessed into different chunks (a new BVH
 /// builder setting, a layout change): caches of preprocessed scenes key on it, so they are

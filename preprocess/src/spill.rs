@@ -55,27 +55,35 @@ impl SpillTri {
 /// Removes the spill directory however preprocessing ends.
 pub(crate) struct SpillDir(pub(crate) PathBuf);
 
-/// Removes what earlier preprocessing of `name` into `parent` left behind when it was
-/// killed before its clean-up ran: `.{name}.spill-PID` and `.{name}.partial-PID` directories
-/// whose process is gone. Best effort: what cannot be removed stays.
-pub(crate) fn remove_stale(parent: &Path, name: &str) {
+/// Removes what earlier preprocessing into `parent` left behind when it was killed before
+/// its clean-up ran: `.NAME.spill-PID` and `.NAME.partial-PID` directories whose process is
+/// gone, for the output `name` only or (`None`, in a directory only outcore writes, such as
+/// the scene cache) for any. Best effort: what cannot be removed stays.
+pub fn remove_stale(parent: &Path, name: Option<&str>) {
     let Ok(entries) = std::fs::read_dir(parent) else {
         return;
     };
     for entry in entries.flatten() {
         let file = entry.file_name();
-        let Some(rest) = file
+        let Some((output, tail)) = file
             .to_str()
-            .and_then(|f| f.strip_prefix(&format!(".{name}.")))
+            .and_then(|f| f.strip_prefix('.'))
+            .and_then(|f| f.rsplit_once('.'))
         else {
             continue;
         };
-        let pid = rest
+        if name.is_some_and(|n| n != output) {
+            continue;
+        }
+        let pid = tail
             .strip_prefix("spill-")
-            .or_else(|| rest.strip_prefix("partial-"))
+            .or_else(|| tail.strip_prefix("partial-"))
             .and_then(|p| p.parse::<u32>().ok());
         if let Some(pid) = pid {
-            if pid != std::process::id() && !Path::new("/proc").join(pid.to_string()).exists() {
+            if pid != std::process::id()
+                && !Path::new("/proc").join(pid.to_string()).exists()
+                && entry.file_type().is_ok_and(|t| t.is_dir())
+            {
                 let _ = std::fs::remove_dir_all(entry.path());
             }
         }
@@ -162,5 +170,45 @@ impl CellSpill {
         }
         let _ = std::fs::remove_file(&path);
         Ok(bytemuck::pod_collect_to_vec(&bytes))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn only_leftover_directories_of_dead_processes_are_removed() {
+        let dir = crate::testing::dir("stale");
+        let dead = 999_999_999u32;
+        let live = std::process::id();
+        let make = |name: &str| {
+            let p = dir.0.join(name);
+            std::fs::create_dir_all(&p).unwrap();
+            p
+        };
+        let gone = [
+            make(&format!(".scene-1f.spill-{dead}")),
+            make(&format!(".other.v2.partial-{dead}")),
+        ];
+        let kept = [
+            make(&format!(".scene-1f.spill-{live}")),
+            make(&format!("scene.spill-{dead}")),
+            make(&format!(".scene.spill-{dead}x")),
+            make("scene-1f"),
+        ];
+        let file = dir.0.join(format!(".out.exr.partial-{dead}"));
+        std::fs::write(&file, b"a file, not a directory of ours").unwrap();
+
+        remove_stale(&dir.0, Some("other.v2"));
+        assert!(
+            !gone[1].exists() && gone[0].exists(),
+            "only the named output's"
+        );
+        remove_stale(&dir.0, None);
+        assert!(!gone[0].exists());
+        for p in kept.iter().chain([&file]) {
+            assert!(p.exists(), "{} was removed", p.display());
+        }
     }
 }

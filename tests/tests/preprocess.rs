@@ -864,3 +864,52 @@ fn leftovers_of_a_killed_preprocess_are_removed_by_the_next() {
         "a live process's spill directory is not touched"
     );
 }
+
+/// The first SIGINT stops a preprocess between units of work and removes its spill files
+/// and partial output; the process exits with 130 and says so.
+#[test]
+fn an_interrupted_preprocess_leaves_nothing_behind() {
+    let dir = scratch("pre-sigint");
+    let scene = dir.join("big.json");
+    let g = outcore(&[
+        "generate",
+        "--triangles",
+        "2000000",
+        "--out",
+        scene.to_str().unwrap(),
+    ]);
+    assert!(g.status.success(), "{}", String::from_utf8_lossy(&g.stderr));
+    let out = dir.join("static");
+    let child = std::process::Command::new(outcore_tests::outcore_bin())
+        .args(["preprocess", scene.to_str().unwrap(), "--out"])
+        .arg(&out)
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let spill = dir.join(format!(".static.spill-{}", child.id()));
+    let started = std::time::Instant::now();
+    while !spill.join("triangles.bin").exists() {
+        assert!(
+            started.elapsed().as_secs() < 60,
+            "no spill file appeared in {}",
+            spill.display()
+        );
+        std::thread::sleep(std::time::Duration::from_millis(10));
+    }
+    std::thread::sleep(std::time::Duration::from_millis(300));
+    let kill = std::process::Command::new("kill")
+        .args(["-INT", &child.id().to_string()])
+        .status()
+        .unwrap();
+    assert!(kill.success());
+    let r = child.wait_with_output().unwrap();
+    let err = String::from_utf8_lossy(&r.stderr);
+    assert_eq!(r.status.code(), Some(130), "{err}");
+    assert!(err.contains("interrupted"), "{err}");
+    let left: Vec<String> = std::fs::read_dir(&dir)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .filter(|n| n.starts_with(".static") || n == "static")
+        .collect();
+    assert!(left.is_empty(), "left behind: {left:?}");
+}

@@ -9,7 +9,6 @@
 //! scene does not leave a copy of its chunks behind per edit. Versions written before the
 //! `.lock` files existed are left alone.
 
-use crate::progress::Bar;
 use std::fs::File;
 use std::path::{Path, PathBuf};
 
@@ -198,15 +197,11 @@ pub fn resolve(scene: Option<&Path>, strict: bool) -> Result<CachedScene, String
     let in_use = hold(&out, &source)?;
     if !out.join("manifest.json").is_file() {
         eprintln!("preprocessing {} into {}", input.display(), out.display());
-        let bar = Bar::new("preprocess");
         let options = outcore_preprocess::Options {
             strict,
             ..Default::default()
         };
-        let summary =
-            outcore_preprocess::preprocess(&input, &out, &options, &|s, d, t| bar.set(s, d, t))
-                .map_err(|e| e.to_string())?;
-        bar.finish();
+        let summary = crate::scene_commands::preprocess_interruptibly(&input, &out, options)?;
         for w in &summary.warnings {
             eprintln!("warning: {w}");
         }
@@ -242,9 +237,12 @@ fn hold(version: &Path, source: &Path) -> Result<File, String> {
     Ok(file)
 }
 
-/// Removes every version of `source` under `scenes` other than `keep` that no render holds.
-/// Best effort: a version that cannot be removed stays, and the render goes on.
+/// Removes every version of `source` under `scenes` other than `keep` that no render holds,
+/// and what killed preprocesses of any scene left there. Best effort: a version that cannot
+/// be removed stays, and the render goes on.
 fn evict_other_versions(scenes: &Path, keep: &Path, source: &Path) {
+    // Spill and partial directories of any scene whose preprocess was killed.
+    outcore_preprocess::remove_stale(scenes, None);
     let Ok(entries) = std::fs::read_dir(scenes) else {
         return;
     };

@@ -2,7 +2,9 @@
 //! and `outcore generate` (large procedural scenes for scale tests).
 
 use crate::progress::Bar;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
 
 /// Split heuristic of the top-level partition.
 #[derive(Clone, Copy, Debug, clap::ValueEnum)]
@@ -52,13 +54,7 @@ pub fn preprocess(a: PreprocessArgs) -> Result<(), String> {
         strict: a.strict,
         ..Default::default()
     };
-    let bar = Bar::new("preprocess");
-    let summary =
-        outcore_preprocess::preprocess(&a.input, &a.out, &options, &|stage, done, total| {
-            bar.set(stage, done, total)
-        })
-        .map_err(|e| e.to_string())?;
-    bar.finish();
+    let summary = preprocess_interruptibly(&a.input, &a.out, options)?;
     for w in &summary.warnings {
         eprintln!("warning: {w}");
     }
@@ -76,6 +72,38 @@ pub fn preprocess(a: PreprocessArgs) -> Result<(), String> {
         summary.triangles as f64 / summary.seconds.max(1e-9)
     );
     Ok(())
+}
+
+/// Preprocesses `input` into `out` with a progress bar. The first SIGINT or SIGTERM stops it
+/// between units of work, its spill files and partial output removed, and sets
+/// [`crate::INTERRUPTED_FLAG`] (the process then exits with [`crate::INTERRUPTED`]); a
+/// second ends the process at once, for a stop that takes too long.
+pub(crate) fn preprocess_interruptibly(
+    input: &Path,
+    out: &Path,
+    mut options: outcore_preprocess::Options,
+) -> Result<outcore_preprocess::Summary, String> {
+    let interrupt = Arc::new(AtomicBool::new(false));
+    for signal in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
+        // Registered in this order, the shutdown sees the flag only from the second signal.
+        signal_hook::flag::register_conditional_shutdown(
+            signal,
+            crate::INTERRUPTED.into(),
+            interrupt.clone(),
+        )
+        .and_then(|_| signal_hook::flag::register(signal, interrupt.clone()))
+        .map_err(|e| format!("cannot handle signal {signal}: {e}"))?;
+    }
+    options.interrupt = Some(interrupt.clone());
+    let bar = Bar::new("preprocess");
+    let result = outcore_preprocess::preprocess(input, out, &options, &|stage, done, total| {
+        bar.set(stage, done, total)
+    });
+    bar.finish();
+    if interrupt.load(Ordering::Relaxed) {
+        crate::INTERRUPTED_FLAG.store(true, Ordering::Relaxed);
+    }
+    result.map_err(|e| e.to_string())
 }
 
 /// Everything `outcore generate` takes.

@@ -122,6 +122,13 @@ fn main() -> ExitCode {
             ExitCode::from(pt_frontend::INTERRUPTED)
         }
         Ok(()) => ExitCode::SUCCESS,
+        #[cfg(feature = "pathtracer")]
+        Err(message)
+            if pt_frontend::INTERRUPTED_FLAG.load(std::sync::atomic::Ordering::Relaxed) =>
+        {
+            eprintln!("{message}");
+            ExitCode::from(pt_frontend::INTERRUPTED)
+        }
         Err(message) => {
             eprintln!("error: {message}");
             ExitCode::FAILURE
