@@ -155,9 +155,92 @@ fn killed_and_resumed_renders_equal_uninterrupted_ones() {
     let err = String::from_utf8_lossy(&r.stderr);
     assert_eq!(r.status.code(), Some(1), "{err}");
     assert!(
-        err.contains("ck.bin") && err.contains("another scene, pipeline or settings"),
+        err.contains("ck.bin") && err.contains("made with --spp 48") && err.contains("--spp 40"),
         "{err}"
     );
+}
+
+/// What README says: an interrupted render is continued by `outcore render --resume F`
+/// alone, or by the same command with `--resume F` added (no --force: its image so far is
+/// the render's own), bit for bit the uninterrupted image either way.
+#[test]
+fn resume_alone_or_the_same_command_finishes_an_interrupted_render() {
+    let dir = scratch("checkpoint-resume-alone");
+    let scene = small_cornell(&dir);
+    let s = scene.to_str().unwrap();
+    let full = dir.join("full.exr");
+    let r = outcore(&render_args(s, full.to_str().unwrap(), &[]));
+    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+    let (ck, part) = (dir.join("ck.bin"), dir.join("part.exr"));
+    let (ck_s, part_s) = (ck.to_str().unwrap(), part.to_str().unwrap());
+    let command = [
+        "render",
+        s,
+        "--spp",
+        SPP,
+        "--seed",
+        "5",
+        "--threads",
+        "2",
+        "--out",
+        part_s,
+        "--checkpoint",
+        ck_s,
+        "--checkpoint-every",
+        "0",
+    ];
+    let child = spawn(&command);
+    wait_for(&ck, Duration::from_millis(10));
+    let status = Command::new("kill")
+        .args(["-INT", &child.id().to_string()])
+        .status()
+        .unwrap();
+    assert!(status.success());
+    let out = child.wait_with_output().unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    // (A fast machine may finish before the signal: resuming a whole render is then a copy.)
+    if out.status.code() == Some(130) {
+        assert!(
+            err.contains(&format!("continue with `outcore render --resume {ck_s}`")),
+            "{err}"
+        );
+    } else {
+        assert!(out.status.success(), "{err}");
+    }
+    let alone = dir.join("alone.bin");
+    std::fs::copy(&ck, &alone).unwrap();
+
+    // From another directory, with nothing but the checkpoint.
+    let r = Command::new(outcore_bin())
+        .args(["render", "--resume", alone.to_str().unwrap()])
+        .current_dir(std::env::temp_dir())
+        .output()
+        .unwrap();
+    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+    assert!(
+        std::fs::read(&full).unwrap() == std::fs::read(&part).unwrap(),
+        "--resume alone gave another image"
+    );
+
+    let mut again = command.to_vec();
+    again.extend(["--resume", ck_s]);
+    let r = outcore(&again);
+    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+    assert!(
+        std::fs::read(&full).unwrap() == std::fs::read(&part).unwrap(),
+        "the same command with --resume gave another image"
+    );
+
+    // Flags given must agree with the checkpoint's; an output it does not own is refused.
+    for (flag, value, made) in [("--seed", "6", "--seed 5"), ("--max-depth", "3", "")] {
+        let r = outcore(&["render", "--resume", ck_s, flag, value]);
+        let err = String::from_utf8_lossy(&r.stderr);
+        assert!(!r.status.success(), "{flag}: {err}");
+        assert!(err.contains(made) && err.contains(ck_s), "{flag}: {err}");
+    }
+    let r = outcore(&["render", "--resume", ck_s, "--out", full.to_str().unwrap()]);
+    let err = String::from_utf8_lossy(&r.stderr);
+    assert!(err.contains("already exists"), "{err}");
 }
 
 #[test]

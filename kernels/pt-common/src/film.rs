@@ -324,25 +324,27 @@ mod tests {
             first_sample: 3,
             completed: vec![true, false, true],
             sums: vec![1, -2, 3, 4, 5, 6],
+            recipe: r#"{"spp": 3}"#.into(),
         };
         c.write(&d).unwrap();
         assert_eq!(Checkpoint::read(&d).unwrap(), c);
-        // Any one flipped byte, in the header, the sample list or the sums, is refused.
+        // Any one flipped byte, in the header, the recipe, the sample list or the sums, is
+        // refused.
         let good = std::fs::read(&d).unwrap();
-        for at in [9, 20, 33, 40, good.len() - 1] {
+        for at in [9, 20, 33, 38, 47, 50, good.len() - 1] {
             let mut bad = good.clone();
             bad[at] ^= 0x10;
             std::fs::write(&d, &bad).unwrap();
             let e = Checkpoint::read(&d).unwrap_err();
             assert!(e.contains("checksum does not match"), "byte {at}: {e}");
         }
-        std::fs::write(&d, b"OCCKPT02short").unwrap();
+        std::fs::write(&d, b"OCCKPT03short").unwrap();
         assert!(Checkpoint::read(&d)
             .unwrap_err()
             .contains("not a checkpoint"));
-        std::fs::write(&d, b"OCCKPT01 an older checkpoint").unwrap();
+        std::fs::write(&d, b"OCCKPT02 an older checkpoint").unwrap();
         let e = Checkpoint::read(&d).unwrap_err();
-        assert!(e.contains("format 01") && e.contains("format 02"), "{e}");
+        assert!(e.contains("format 02") && e.contains("format 03"), "{e}");
         std::fs::remove_file(&d).unwrap();
     }
 
@@ -441,7 +443,7 @@ mod tests {
 }
 
 /// Magic of a checkpoint file (its last two bytes are the format's version).
-pub const CHECKPOINT_MAGIC: [u8; 8] = *b"OCCKPT02";
+pub const CHECKPOINT_MAGIC: [u8; 8] = *b"OCCKPT03";
 
 /// FNV-1a over `bytes`, eight at a time: the checksum that ends a checkpoint file, so that a
 /// flipped byte is refused rather than resumed into a wrong image.
@@ -477,6 +479,9 @@ pub struct Checkpoint {
     pub completed: Vec<bool>,
     /// Fixed-point sums of the completed samples' contributions.
     pub sums: Vec<i64>,
+    /// How the render was asked for, as its front end wrote it (for `outcore render`, a JSON
+    /// object of its settings, so that `--resume` alone can continue it); opaque here.
+    pub recipe: String,
 }
 
 impl Checkpoint {
@@ -484,7 +489,7 @@ impl Checkpoint {
     /// the checksum of everything before it.
     pub fn write(&self, path: &Path) -> std::io::Result<()> {
         let n = self.completed.len() + self.sums.len() * 8;
-        let mut bytes = Vec::with_capacity(40 + n);
+        let mut bytes = Vec::with_capacity(44 + self.recipe.len() + n);
         bytes.extend_from_slice(&CHECKPOINT_MAGIC);
         bytes.extend_from_slice(&self.key.to_le_bytes());
         for v in [
@@ -492,9 +497,11 @@ impl Checkpoint {
             self.height,
             self.first_sample,
             self.completed.len() as u32,
+            self.recipe.len() as u32,
         ] {
             bytes.extend_from_slice(&v.to_le_bytes());
         }
+        bytes.extend_from_slice(self.recipe.as_bytes());
         bytes.extend(self.completed.iter().map(|&c| c as u8));
         for v in &self.sums {
             bytes.extend_from_slice(&v.to_le_bytes());
@@ -524,7 +531,7 @@ impl Checkpoint {
                 String::from_utf8_lossy(&CHECKPOINT_MAGIC[6..8])
             ));
         }
-        if bytes.len() < 40 || bytes[..8] != CHECKPOINT_MAGIC {
+        if bytes.len() < 44 || bytes[..8] != CHECKPOINT_MAGIC {
             return Err(bad());
         }
         let (body, sum) = bytes.split_at(bytes.len() - 8);
@@ -538,12 +545,15 @@ impl Checkpoint {
         let u = |o: usize| u32::from_le_bytes(bytes[o..o + 4].try_into().unwrap());
         let key = u64::from_le_bytes(bytes[8..16].try_into().unwrap());
         let (width, height, first_sample, spp) = (u(16), u(20), u(24), u(28) as usize);
-        let n = width as usize * height as usize * 3;
-        if bytes.len() != 32 + spp + n * 8 {
+        let recipe_len = u(32) as usize;
+        let n = width as u64 * height as u64 * 3;
+        if bytes.len() as u64 != 36 + recipe_len as u64 + spp as u64 + n * 8 {
             return Err(bad());
         }
-        let completed = bytes[32..32 + spp].iter().map(|&b| b != 0).collect();
-        let sums = bytes[32 + spp..]
+        let (recipe, rest) = bytes[36..].split_at(recipe_len);
+        let recipe = String::from_utf8(recipe.to_vec()).map_err(|_| bad())?;
+        let completed = rest[..spp].iter().map(|&b| b != 0).collect();
+        let sums = rest[spp..]
             .chunks_exact(8)
             .map(|c| i64::from_le_bytes(c.try_into().unwrap()))
             .collect();
@@ -554,6 +564,7 @@ impl Checkpoint {
             first_sample,
             completed,
             sums,
+            recipe,
         })
     }
 }

@@ -47,6 +47,7 @@
 //! | `resume` | string | checkpoint file to continue from | none |
 //! | `work_socket` | string | Unix socket to ask for batches of sample numbers (`next` -> `FIRST COUNT`, `0 0` = no more), instead of rendering all `spp`: how a rank of a distributed render talks to its master | none |
 //! | `checkpoint_key` | string | hex hash of scene, pipeline and settings, stored in checkpoints and required to match on resume | `"0"` |
+//! | `checkpoint_recipe` | string | stored in checkpoints as it is: how the render was asked for, for its front end to read back on resume | `""` |
 //!
 //! A checkpoint that cannot be written does not stop the render, whose image is worth more:
 //! the next one tries again, and where the last (at the end) fails too, the kernel's report
@@ -88,6 +89,8 @@ struct Config {
     resume: Option<String>,
     #[serde(default = "default_key")]
     checkpoint_key: String,
+    #[serde(default)]
+    checkpoint_recipe: String,
     work_socket: Option<String>,
 }
 
@@ -135,6 +138,7 @@ struct Control {
     cap: u64,
     checkpoint: Option<String>,
     checkpoint_every: f64,
+    checkpoint_recipe: String,
     key: u64,
     /// Sample indices to render, in order (grows as batches arrive from `work`).
     todo: Mutex<Vec<u32>>,
@@ -339,6 +343,7 @@ impl Control {
             first_sample: self.first_sample,
             completed: c.completed.clone(),
             sums: self.main.sums(),
+            recipe: self.checkpoint_recipe.clone(),
         };
         ck.write(std::path::Path::new(path))
             .map_err(|e| format!("cannot write checkpoint {path}: {e}"))
@@ -452,6 +457,7 @@ impl Kernel for Control {
             cap: settings.max_paths_in_flight,
             checkpoint: c.checkpoint,
             checkpoint_every: c.checkpoint_every.max(0.0),
+            checkpoint_recipe: c.checkpoint_recipe,
             key,
             todo: Mutex::new(todo),
             work,

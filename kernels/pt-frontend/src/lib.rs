@@ -4,6 +4,8 @@
 //!
 //! - [`render`]: `outcore render`: resolve the scene, pick the pipeline, run it (or the
 //!   in-core baseline) with a progress bar, write the EXR and PNG, checkpoints;
+//! - [`resume`]: the settings a render's checkpoints store, so that `--resume F` alone
+//!   continues it;
 //! - [`outputs`]: the output files: checked first, written whole, published without
 //!   replacing, rescued under another name where writing fails after the render;
 //! - [`scene_cache`]: the cache of preprocessed scenes (fingerprint key, shared locks);
@@ -16,6 +18,7 @@ mod distributed;
 pub mod outputs;
 pub mod progress;
 pub mod render;
+pub mod resume;
 pub mod scene_cache;
 pub mod scene_commands;
 

@@ -5,6 +5,7 @@
 
 use crate::outputs::{check_output, distinct_outputs, write_outputs};
 use crate::progress::Bar;
+use crate::resume::Recipe;
 use crate::scene_cache;
 use outcore_runtime::memory_limit::MachineMemory;
 use outcore_runtime::{Engine, Pipeline, RunOptions, RunStats};
@@ -58,9 +59,9 @@ pub struct RenderArgs {
     /// cache, else use; the default), use, drop (fadvise) or bypass (O_DIRECT).
     #[arg(long, value_name = "auto|use|drop|bypass")]
     pub page_cache: Option<String>,
-    /// Random seed.
-    #[arg(long, default_value_t = 0)]
-    pub seed: u32,
+    /// Random seed [default: 0].
+    #[arg(long)]
+    pub seed: Option<u32>,
     /// Linear float EXR to write (default render.exr, which is overwritten silently).
     #[arg(long)]
     pub out: Option<PathBuf>,
@@ -82,8 +83,9 @@ pub struct RenderArgs {
     /// Seconds between checkpoints (0: after every completed sample).
     #[arg(long, default_value_t = 60.0, value_name = "SECONDS")]
     pub checkpoint_every: f64,
-    /// Continue the render saved in FILE (same scene and settings); it keeps checkpointing
-    /// there unless --checkpoint names another file.
+    /// Continue the render saved in FILE: its scene, settings and outputs come from FILE
+    /// (flags given must agree with them); it keeps checkpointing there unless --checkpoint
+    /// names another file.
     #[arg(long, value_name = "FILE")]
     pub resume: Option<PathBuf>,
     /// Distribute over MPI ranks (`mpirun -np K outcore render --mpi ...`): rank 0 hands out
@@ -100,6 +102,9 @@ pub struct RenderArgs {
     /// Where the control kernel asks for batches (set for the ranks of an MPI render).
     #[arg(skip)]
     pub work_socket: Option<PathBuf>,
+    /// The recipe the checkpoints store (JSON of [`crate::resume::Recipe`]).
+    #[arg(skip)]
+    pub recipe: Option<String>,
 }
 
 /// Set when the render was interrupted and saved what it had; `main` exits with [`INTERRUPTED`].
@@ -116,6 +121,7 @@ const NOT_IN_KEY: &[&str] = &[
     "checkpoint_every",
     "resume",
     "checkpoint_key",
+    "checkpoint_recipe",
 ];
 
 /// Refuses an image whose film and resolved pixels alone would not fit this process's
@@ -163,7 +169,15 @@ fn checkpoint_key(manifest: &str, pipeline: &serde_json::Value) -> u64 {
 }
 
 /// Runs `outcore render`.
-pub fn render(a: RenderArgs) -> Result<(), String> {
+pub fn render(mut a: RenderArgs) -> Result<(), String> {
+    let resumed = match a.resume.clone() {
+        Some(file) => {
+            let recipe = Recipe::read(&file)?;
+            recipe.fill(&mut a, &file)?;
+            Some(recipe)
+        }
+        None => None,
+    };
     if a.spp == Some(0) {
         return Err("--spp must be at least 1".into());
     }
@@ -189,7 +203,13 @@ pub fn render(a: RenderArgs) -> Result<(), String> {
     let png = a.png.clone().unwrap_or_else(|| exr.with_extension("png"));
     // An output the user named is theirs: refused if it exists, never replaced, unless
     // --force; the default names may be.
-    let (exr_named, png_named) = (a.out.is_some(), a.png.is_some() || a.out.is_some());
+    // So are the images of the render being resumed, as far as it got: continuing it
+    // finishes them.
+    let own = |p: &Path| resumed.as_ref().is_some_and(|r| r.owns(p));
+    let (exr_named, png_named) = (
+        a.out.is_some() && !own(&exr),
+        (a.png.is_some() || a.out.is_some()) && !own(&png),
+    );
     check_output(&exr, exr_named, a.force)?;
     check_output(&png, png_named, a.force)?;
     let (replace_exr, replace_png) = (a.force || !exr_named, a.force || !png_named);
@@ -262,6 +282,8 @@ pub fn render(a: RenderArgs) -> Result<(), String> {
         eprintln!("warning: the scene has no lights; the image will be black");
     }
     let spp = a.spp.unwrap_or(scene.render.spp);
+    a.recipe =
+        Some(serde_json::to_string(&Recipe::of(&a, spp, &exr, &png)).expect("a recipe serializes"));
     let max_depth = a.max_depth.unwrap_or(scene.render.max_depth);
     let pipeline_depth = a
         .max_depth
@@ -334,7 +356,7 @@ pub fn render(a: RenderArgs) -> Result<(), String> {
                 spp,
                 first_sample: 0,
                 max_depth,
-                seed: a.seed,
+                seed: a.seed.unwrap_or(0),
                 threads: a.threads.unwrap_or(0),
             };
             let (image, counts) =
@@ -389,7 +411,7 @@ pub fn render(a: RenderArgs) -> Result<(), String> {
             "interrupted: the image holds the {} of {spp} samples completed{}",
             image.spp,
             saved.map_or(String::new(), |c| format!(
-                "; continue with --resume {}",
+                "; continue with `outcore render --resume {}`",
                 c.display()
             ))
         );
@@ -446,7 +468,7 @@ fn run_pipeline(
     // The settings every kernel shares are the pipeline's parameters.
     sets.push(format!("parameters.spp={spp}"));
     sets.push(format!("parameters.first_sample={first_sample}"));
-    sets.push(format!("parameters.seed={}", a.seed));
+    sets.push(format!("parameters.seed={}", a.seed.unwrap_or(0)));
     if let Some(d) = max_depth {
         sets.push(format!("parameters.max_depth={d}"));
     }
@@ -468,6 +490,12 @@ fn run_pipeline(
         let mut more = vec![format!(
             "kernels.{control}.config.checkpoint_key=\"{key:016x}\""
         )];
+        if let Some(recipe) = &a.recipe {
+            more.push(format!(
+                "kernels.{control}.config.checkpoint_recipe={}",
+                serde_json::Value::String(recipe.clone())
+            ));
+        }
         if let Some(c) = &checkpoint {
             more.push(format!("kernels.{control}.config.checkpoint={}", file(c)));
             more.push(format!(
