@@ -42,11 +42,11 @@ extern "C" {
 #endif
 
 /* Version of this ABI. A host refuses a plugin whose root carries another version. */
-#define OUTCORE_ABI_VERSION 6u
+#define OUTCORE_ABI_VERSION 7u
 
 /* Hash of the size, alignment and field offsets of every ABI struct, as abi.rs computes it
  * (LAYOUT_HASH) on a 64-bit target. The host refuses a plugin with another hash. */
-#define OUTCORE_LAYOUT_HASH UINT64_C(0xa87d61cffa98b2cc)
+#define OUTCORE_LAYOUT_HASH UINT64_C(0xf771e33182c4b328)
 
 /* Name of the one symbol a plugin exports: const OutcoreKernelRoot *outcore_kernel_root(void). */
 #define OUTCORE_ROOT_SYMBOL "outcore_kernel_root"
@@ -142,6 +142,12 @@ typedef struct OutcorePortInfo {
     uint8_t name[OUTCORE_PORT_NAME_LEN];
     /* Size in bytes of one item on this port (not 0). */
     uint32_t item_size;
+    /* 1 where max_per_input holds, 0 where the kernel declares no bound. */
+    uint32_t bounded;
+    /* Where bounded: the most items one input item may make on this port (0: only pump
+     * tasks emit on it). The host fails a CPU task that makes more, and warns of a cycle in
+     * the pipeline through a port of more than one per input, or of none declared. */
+    uint32_t max_per_input;
 } OutcorePortInfo;
 
 /* A kernel's GPU implementation, declared by init (all zero without OUTCORE_PROCESSOR_GPU).
@@ -395,9 +401,9 @@ OUTCORE_EXPORT const OutcoreKernelRoot *outcore_kernel_root(void);
     typedef char outcore_size_check_##name[(sizeof(type) == (size)) ? 1 : -1]
 OUTCORE_ASSERT_SIZE_(data_ref, OutcoreDataRef, 24);
 OUTCORE_ASSERT_SIZE_(error_buf, OutcoreErrorBuf, 24);
-OUTCORE_ASSERT_SIZE_(port_info, OutcorePortInfo, 36);
+OUTCORE_ASSERT_SIZE_(port_info, OutcorePortInfo, 44);
 OUTCORE_ASSERT_SIZE_(gpu_program, OutcoreGpuProgram, 72);
-OUTCORE_ASSERT_SIZE_(kernel_info, OutcoreKernelInfo, 576);
+OUTCORE_ASSERT_SIZE_(kernel_info, OutcoreKernelInfo, 640);
 OUTCORE_ASSERT_SIZE_(counter_info, OutcoreCounterInfo, 40);
 OUTCORE_ASSERT_SIZE_(out_of_core_info, OutcoreOutOfCoreInfo, 56);
 OUTCORE_ASSERT_SIZE_(init_args, OutcoreInitArgs, 64);

@@ -13,7 +13,7 @@ use core::ffi::c_void;
 use core::mem::{align_of, offset_of, size_of};
 
 /// Version of this ABI. A host refuses a plugin whose root carries another version.
-pub const ABI_VERSION: u32 = 6;
+pub const ABI_VERSION: u32 = 7;
 
 /// Name of the one symbol a plugin exports: `extern "C" fn() -> *const KernelRoot`.
 pub const ROOT_SYMBOL: &[u8] = b"outcore_kernel_root\0";
@@ -117,6 +117,12 @@ pub struct PortInfo {
     pub name: [u8; PORT_NAME_LEN],
     /// Size in bytes of one item on this port.
     pub item_size: u32,
+    /// 1 where `max_per_input` holds, 0 where the kernel declares no bound.
+    pub bounded: u32,
+    /// Where `bounded`: the most items one input item may make on this port (0: only pump
+    /// tasks emit on it). The host enforces it on CPU tasks and uses it to find the cycles
+    /// of a pipeline that can amplify.
+    pub max_per_input: u32,
 }
 
 /// A kernel's GPU implementation, declared by `init`: WGSL source the host compiles once per
@@ -442,7 +448,12 @@ const LAYOUT_WORDS: &[u64] = &layout_words![
         size
     },
     ErrorBuf { ptr, cap, len },
-    PortInfo { name, item_size },
+    PortInfo {
+        name,
+        item_size,
+        bounded,
+        max_per_input
+    },
     GpuProgram {
         wgsl,
         wgsl_len,

@@ -58,6 +58,9 @@ pub struct Port {
     pub name: String,
     /// Size in bytes of one item on this port.
     pub item_size: u32,
+    /// The most items one input item may make on it (0: only pump tasks emit on it);
+    /// `None`: no bound declared. Declared with [`KernelSpec::port_at_most`].
+    pub max_per_input: Option<u32>,
 }
 
 /// What a declared counter counts. The host counts it from the items it moves, so it is the
@@ -163,6 +166,20 @@ impl KernelSpec {
         self.ports.push(Port {
             name: name.to_owned(),
             item_size,
+            max_per_input: None,
+        });
+        self
+    }
+
+    /// Adds an output port on which one input item makes at most `max_per_input` items (0:
+    /// only pump tasks emit on it). The host fails a CPU task that makes more, and warns at
+    /// start-up of a cycle in the pipeline through a port of more than one per input, or of
+    /// none declared, since items could multiply around it without end.
+    pub fn port_at_most(mut self, name: &str, item_size: u32, max_per_input: u32) -> Self {
+        self.ports.push(Port {
+            name: name.to_owned(),
+            item_size,
+            max_per_input: Some(max_per_input),
         });
         self
     }
@@ -207,6 +224,8 @@ impl KernelSpec {
         let empty = abi::PortInfo {
             name: [0; PORT_NAME_LEN],
             item_size: 0,
+            bounded: 0,
+            max_per_input: 0,
         };
         let mut ports = [empty; abi::MAX_PORTS];
         for (slot, port) in ports.iter_mut().zip(&self.ports) {
@@ -220,6 +239,8 @@ impl KernelSpec {
             }
             slot.name[..bytes.len()].copy_from_slice(bytes);
             slot.item_size = port.item_size;
+            slot.bounded = u32::from(port.max_per_input.is_some());
+            slot.max_per_input = port.max_per_input.unwrap_or(0);
         }
         if self.counters.len() > abi::MAX_COUNTERS {
             return Err(format!(

@@ -547,9 +547,15 @@ fn spec_from_info(info: &KernelInfo) -> std::result::Result<KernelSpec, String> 
         if p.item_size == 0 {
             return Err(format!("port {name:?} with 0-byte items"));
         }
+        let max_per_input = match p.bounded {
+            0 => None,
+            1 => Some(p.max_per_input),
+            other => return Err(format!("port {name:?}: bounded is {other}, not 0 or 1")),
+        };
         ports.push(Port {
             name,
             item_size: p.item_size,
+            max_per_input,
         });
     }
     let processors = ProcessorSet {

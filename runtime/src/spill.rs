@@ -142,9 +142,16 @@ pub(crate) struct SpillFile {
     /// Reads issued to bring blocks back, and the time tasks waited for them.
     pub(crate) read_calls: u64,
     pub(crate) read_wait: std::time::Duration,
+    /// The largest the file may grow (`pools.spill_max_bytes`), if known.
+    pub(crate) limit: Option<u64>,
 }
 
 impl SpillFile {
+    /// Bytes from the file's start to its end: what it takes on disk.
+    pub(crate) fn len(&self) -> u64 {
+        self.end
+    }
+
     /// Creates (and unlinks) a spill file in `dir` that keeps at most `window` bytes of
     /// written blocks in the page cache.
     pub(crate) fn create(dir: &Path, window: u64) -> Result<SpillFile> {
@@ -185,6 +192,7 @@ impl SpillFile {
             peak: 0,
             read_calls: 0,
             read_wait: std::time::Duration::ZERO,
+            limit: None,
         })
     }
 

@@ -1,5 +1,6 @@
 //! Scenes and checks the integration tests share: where `../shared` is, a multi-chunk scene with
-//! every material kind (the Cornell box, a glossy bunny and the textured Spot), the Cornell
+//! every material kind (the Cornell box, a glossy bunny and the textured Spot), a small Cornell
+//! box, the Cornell
 //! box's triangles for writing it in other formats, and the check that bad input is refused.
 
 use crate::{outcore, workspace_root};
@@ -22,6 +23,25 @@ pub fn outcore_ok(args: &[&str]) -> String {
     let err = String::from_utf8_lossy(&r.stderr).into_owned();
     assert!(r.status.success(), "outcore {args:?} failed: {err}");
     err
+}
+
+/// Preprocesses, into `dir/static`, the bundled Cornell box at 96x96.
+pub fn small_cornell(dir: &Path) -> PathBuf {
+    let scene = outcore_preprocess::assets::write_cornell(dir).unwrap();
+    let mut v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&scene).unwrap()).unwrap();
+    v["camera"]["width"] = 96.into();
+    v["camera"]["height"] = 96.into();
+    std::fs::write(&scene, v.to_string()).unwrap();
+    let out = dir.join("static");
+    let r = outcore(&[
+        "preprocess",
+        scene.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+    out
 }
 
 /// Preprocesses, into `dir/static`, a 96x96 scene of several geometry chunks and texture

@@ -109,7 +109,7 @@ fn rust_values() -> BTreeMap<String, String> {
     layouts![m;
         DataRef { ptr, location, device, size },
         ErrorBuf { ptr, cap, len },
-        PortInfo { name, item_size },
+        PortInfo { name, item_size, bounded, max_per_input },
         GpuProgram { wgsl, wgsl_len, params, params_len, max_outputs, workgroup_size, reserved },
         KernelInfo {
             input_item_size, port_count, ports, processors, preferred, min_batch_cpu,

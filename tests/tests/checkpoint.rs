@@ -2,28 +2,11 @@
 //! to an uninterrupted one; SIGINT saves a checkpoint and the image so far and exits
 //! cleanly; a checkpoint of other settings is refused.
 
+use outcore_tests::scenes::small_cornell;
 use outcore_tests::{outcore, outcore_bin, scratch};
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
-
-fn small_cornell(dir: &Path) -> PathBuf {
-    let scene = outcore_preprocess::assets::write_cornell(dir).unwrap();
-    let mut v: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(&scene).unwrap()).unwrap();
-    v["camera"]["width"] = 96.into();
-    v["camera"]["height"] = 96.into();
-    std::fs::write(&scene, v.to_string()).unwrap();
-    let out = dir.join("static");
-    let r = outcore(&[
-        "preprocess",
-        scene.to_str().unwrap(),
-        "--out",
-        out.to_str().unwrap(),
-    ]);
-    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
-    out
-}
 
 /// Samples per pixel of the renders the kill test compares.
 const SPP: &str = "48";
@@ -66,7 +49,7 @@ fn spawn(args: &[&str]) -> std::process::Child {
 
 /// Samples the checkpoint at `path` has completed.
 fn samples_done(path: &Path) -> usize {
-    pt_common::film::Checkpoint::read(path)
+    pt_common::checkpoint::Checkpoint::read(path)
         .unwrap()
         .completed
         .iter()

@@ -66,7 +66,11 @@ fn the_runtime_library_depends_on_no_application() {
 #[test]
 fn the_command_without_the_path_tracer_depends_on_none_of_it() {
     let lean = dependency_names(&["-p", "outcore-cli", "--no-default-features"]);
-    let apps: Vec<&String> = lean.iter().filter(|n| is_application(n)).collect();
+    // The command cancels any pipeline's run on Ctrl-C; the runtime library has no signals.
+    let apps: Vec<&String> = lean
+        .iter()
+        .filter(|n| is_application(n) && *n != "signal-hook")
+        .collect();
     assert!(
         apps.is_empty(),
         "outcore-cli without features depends on {apps:?}"

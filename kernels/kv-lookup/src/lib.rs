@@ -52,7 +52,7 @@ impl Kernel for KvLookup {
             .min_batch
             .unwrap_or(keys_per_chunk.clamp(1, u32::MAX as u64) as u32);
         let spec = KernelSpec::new(std::mem::size_of::<KeyItem>() as u32)
-            .port("results", std::mem::size_of::<ResultItem>() as u32)
+            .port_at_most("results", std::mem::size_of::<ResultItem>() as u32, 1)
             .cpu_batch(min_batch, 1 << 20);
         Ok((KvLookup { upper }, spec))
     }

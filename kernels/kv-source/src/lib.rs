@@ -63,7 +63,7 @@ impl Kernel for KvSource {
             return Err("config: key_space and batch must be positive".into());
         }
         let spec = KernelSpec::new(0)
-            .port("keys", std::mem::size_of::<KeyItem>() as u32)
+            .port_at_most("keys", std::mem::size_of::<KeyItem>() as u32, 0)
             .source();
         Ok((
             KvSource {

@@ -9,11 +9,13 @@
 //! - [`wide`]: the eight-wide BVH that a scene of one geometry chunk is searched through;
 //! - [`lanes`]: eight-lane vectors for stages that handle eight items at once;
 //! - [`rng`], [`camera`], [`bsdf`], [`film`]: sampling, cameras, materials, accumulation;
+//! - [`checkpoint`]: a render's completed samples and their exact sums, in a file;
 //! - [`integrator`]: the stages of the path tracer as plain functions (eye rays, shading,
 //!   light sampling, path continuation), called by the kernels and by the in-core engine.
 
 pub mod bsdf;
 pub mod camera;
+pub mod checkpoint;
 pub mod film;
 pub mod film_slots;
 pub mod geometry;

@@ -61,7 +61,8 @@ use outcore_kernel_api::out_of_core::Raise;
 use outcore_kernel_api::{
     export_kernel, InitContext, Kernel, KernelSpec, OutOfCore, Outputs, Results, Task,
 };
-use pt_common::film::{Checkpoint, Film, Image};
+use pt_common::checkpoint::Checkpoint;
+use pt_common::film::{Film, Image};
 use pt_common::film_slots::{films_bytes, slot_count, slot_films_give_back};
 use pt_common::integrator::continue_path;
 use pt_common::items::{
@@ -431,8 +432,8 @@ impl Kernel for Control {
         let tiles_per_sample = tiles_x as u64 * height.div_ceil(c.tile) as u64;
         let slot_count = slot_count(width, height, settings.max_paths_in_flight);
         let spec = KernelSpec::new(std::mem::size_of::<ControlMsg>() as u32)
-            .port("tiles", std::mem::size_of::<TileRequest>() as u32)
-            .port("rays", std::mem::size_of::<RayItem>() as u32)
+            .port_at_most("tiles", std::mem::size_of::<TileRequest>() as u32, 0)
+            .port_at_most("rays", std::mem::size_of::<RayItem>() as u32, 1)
             .source()
             .host_memory(films_bytes(width, height, slot_count));
         let slots = (0..slot_count)

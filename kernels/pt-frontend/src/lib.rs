@@ -9,10 +9,14 @@
 //! - [`outputs`]: the output files: checked first, written whole, published without
 //!   replacing, rescued under another name where writing fails after the render;
 //! - [`scene_cache`]: the cache of preprocessed scenes (fingerprint key, shared locks);
-//! - `distributed` (feature `mpi`): rank 0's batch master and the ranks' relay;
+//! - [`batches`]: the sample batches of a distributed render and the union of its ranks'
+//!   checkpoints;
+//! - `distributed` (feature `mpi`): every rank renders; rank 0 hands out the batches, keeps the
+//!   render's checkpoint and sums the ranks' films;
 //! - [`scene_commands`]: `outcore preprocess` and `outcore generate`;
 //! - [`progress`]: the progress bar on standard error.
 
+pub mod batches;
 #[cfg(feature = "mpi")]
 mod distributed;
 pub mod outputs;

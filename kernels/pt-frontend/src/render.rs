@@ -88,8 +88,9 @@ pub struct RenderArgs {
     /// names another file.
     #[arg(long, value_name = "FILE")]
     pub resume: Option<PathBuf>,
-    /// Distribute over MPI ranks (`mpirun -np K outcore render --mpi ...`): rank 0 hands out
-    /// sample batches on demand and writes the image; needs a build with `--features mpi`.
+    /// Distribute over MPI ranks (`mpirun -np K outcore render --mpi ...`): every rank
+    /// renders, rank 0 hands out sample batches on demand and writes the image (and the
+    /// checkpoint); needs a build with `--features mpi`.
     #[arg(long)]
     pub mpi: bool,
     /// Overwrite existing output files.
@@ -122,6 +123,7 @@ const NOT_IN_KEY: &[&str] = &[
     "resume",
     "checkpoint_key",
     "checkpoint_recipe",
+    "work_socket",
 ];
 
 /// Refuses an image whose film and resolved pixels alone would not fit this process's
@@ -155,7 +157,11 @@ fn checkpoint_key(manifest: &str, pipeline: &serde_json::Value) -> u64 {
     let mut h = crate::scene_cache::fnv(manifest.as_bytes(), 0xcbf2_9ce4_8422_2325);
     h = crate::scene_cache::fnv(pipeline["parameters"].to_string().as_bytes(), h);
     for k in pipeline["kernels"].as_array().into_iter().flatten() {
-        let mut config = k["config"].clone();
+        // No config and one of only file names are the same settings.
+        let mut config = match &k["config"] {
+            serde_json::Value::Null => serde_json::json!({}),
+            given => given.clone(),
+        };
         if let Some(map) = config.as_object_mut() {
             for key in NOT_IN_KEY {
                 map.remove(*key);
@@ -292,26 +298,41 @@ pub fn render(mut a: RenderArgs) -> Result<(), String> {
         .flatten();
     #[cfg(feature = "mpi")]
     if let Some(ranks) = distributed {
-        if a.engine != EngineKind::Pipeline || a.checkpoint.is_some() || a.resume.is_some() {
-            return Err(
-                "--mpi renders with --engine pipeline and without --checkpoint/--resume".into(),
-            );
+        if a.engine != EngineKind::Pipeline {
+            return Err("--mpi renders with --engine pipeline".into());
         }
         let dims = (scene.camera.width, scene.camera.height);
-        let done = ranks.render(spp, dims, |socket, sums_file| {
-            let mut rank = a.clone();
-            rank.checkpoint = Some(sums_file.to_owned());
-            rank.checkpoint_every = 1e9;
-            rank.stats = None;
-            rank.trace = None;
-            rank.work_socket = Some(socket.to_owned());
-            let run = run_pipeline(&rank, &dir, &manifest, spp, 0, a.max_depth)?;
-            // The sums file is how a rank's samples reach rank 0: not written, they are lost.
-            match run.checkpoint_error {
-                Some(e) => Err(e),
-                None => Ok(run.stats_json),
-            }
-        })?;
+        // Rank 0 keeps the render's checkpoint; each rank's control kernel its own.
+        let checkpointing = a
+            .checkpoint
+            .clone()
+            .or_else(|| a.resume.clone())
+            .map(|file| crate::distributed::Checkpointing {
+                file,
+                every: a.checkpoint_every,
+            });
+        let done = ranks.render(
+            spp,
+            dims,
+            a.resume.as_deref(),
+            checkpointing.as_ref(),
+            |own| {
+                let mut rank = a.clone();
+                rank.checkpoint = Some(own.sums_file.to_owned());
+                rank.resume = own.resume.map(Path::to_owned);
+                rank.checkpoint_every = own.checkpoint_every;
+                rank.stats = None;
+                rank.trace = None;
+                rank.work_socket = Some(own.work_socket.to_owned());
+                let run = run_pipeline(&rank, &dir, &manifest, spp, 0, a.max_depth)?;
+                // The sums file is how a rank's samples reach rank 0: not written, they
+                // are lost.
+                match run.checkpoint_error {
+                    Some(e) => Err(e),
+                    None => Ok(run.stats_json),
+                }
+            },
+        )?;
         if let Some(merged) = done {
             let image = &merged.image;
             write_outputs(image, (&exr, replace_exr), (&png, replace_png))?;
@@ -343,6 +364,10 @@ pub fn render(mut a: RenderArgs) -> Result<(), String> {
                 exr.display(),
                 png.display()
             );
+            if image.spp < spp {
+                INTERRUPTED_FLAG.store(true, std::sync::atomic::Ordering::Relaxed);
+                report_interrupted(&a, image.spp, spp);
+            }
         }
         return Ok(());
     }
@@ -406,17 +431,21 @@ pub fn render(mut a: RenderArgs) -> Result<(), String> {
         png.display()
     );
     if INTERRUPTED_FLAG.load(std::sync::atomic::Ordering::Relaxed) {
-        let saved = a.checkpoint.as_ref().or(a.resume.as_ref());
-        eprintln!(
-            "interrupted: the image holds the {} of {spp} samples completed{}",
-            image.spp,
-            saved.map_or(String::new(), |c| format!(
-                "; continue with `outcore render --resume {}`",
-                c.display()
-            ))
-        );
+        report_interrupted(&a, image.spp, spp);
     }
     Ok(())
+}
+
+/// Says how much of an interrupted render the image holds, and how to continue it.
+fn report_interrupted(a: &RenderArgs, completed: u32, spp: u32) {
+    let saved = a.checkpoint.as_ref().or(a.resume.as_ref());
+    eprintln!(
+        "interrupted: the image holds the {completed} of {spp} samples completed{}",
+        saved.map_or(String::new(), |c| format!(
+            "; continue with `outcore render --resume {}`",
+            c.display()
+        ))
+    );
 }
 
 /// The `max_depth` the pipeline file's parameters give, if any.

@@ -54,7 +54,7 @@ impl Recipe {
 
     /// The recipe stored in the checkpoint `file`.
     pub fn read(file: &Path) -> Result<Recipe, String> {
-        let ck = pt_common::film::Checkpoint::read(file)?;
+        let ck = pt_common::checkpoint::Checkpoint::read(file)?;
         serde_json::from_str(&ck.recipe).map_err(|e| {
             format!(
                 "{}: the checkpoint does not say how its render was asked for ({e}); it \

@@ -40,8 +40,8 @@ impl Kernel for LightSample {
         let chunk = scene.lights.as_ref().map(|l| l.chunk);
         let shading = Shading::new(scene.materials, settings.max_depth, settings.seed);
         let mut spec = KernelSpec::new(std::mem::size_of::<HitItem>() as u32)
-            .port("shadow_rays", std::mem::size_of::<ShadowItem>() as u32)
-            .port("occluded", std::mem::size_of::<ControlMsg>() as u32)
+            .port_at_most("shadow_rays", std::mem::size_of::<ShadowItem>() as u32, 1)
+            .port_at_most("occluded", std::mem::size_of::<ControlMsg>() as u32, 1)
             .cpu_batch(64, pt_common::CPU_BATCH_MAX)
             .gpu(
                 GpuKernel {

@@ -46,9 +46,9 @@ impl Kernel for RayTrace {
             .map(|m| m.texture.is_some())
             .collect();
         let mut spec = KernelSpec::new(std::mem::size_of::<RayItem>() as u32)
-            .port("hits", std::mem::size_of::<HitItem>() as u32)
-            .port("continue", std::mem::size_of::<RayItem>() as u32)
-            .port("escaped", std::mem::size_of::<ControlMsg>() as u32)
+            .port_at_most("hits", std::mem::size_of::<HitItem>() as u32, 1)
+            .port_at_most("continue", std::mem::size_of::<RayItem>() as u32, 1)
+            .port_at_most("escaped", std::mem::size_of::<ControlMsg>() as u32, 1)
             // Rays traced: each once, however many chunks it crossed.
             .counter("rays", Counter::InputItemsLessPort("continue".into()))
             .cpu_batch(256, pt_common::CPU_BATCH_MAX)

@@ -33,8 +33,8 @@ impl Kernel for Shade {
         let settings = Settings::parse(ctx.parameters_json, &scene)?;
         let shading = Shading::new(scene.materials, settings.max_depth, settings.seed);
         let mut spec = KernelSpec::new(std::mem::size_of::<HitItem>() as u32)
-            .port("results", std::mem::size_of::<ControlMsg>() as u32)
-            .port("light_requests", std::mem::size_of::<HitItem>() as u32)
+            .port_at_most("results", std::mem::size_of::<ControlMsg>() as u32, 1)
+            .port_at_most("light_requests", std::mem::size_of::<HitItem>() as u32, 1)
             .cpu_batch(64, pt_common::CPU_BATCH_MAX)
             .gpu(
                 GpuKernel {

@@ -34,8 +34,8 @@ impl Kernel for ShadowTrace {
         let partition = Partition::for_geometry(&scene.top)?;
         let checked = CheckedChunks::new(partition.chunk_bound(), partition.geometry_chunks() == 1);
         let mut spec = KernelSpec::new(std::mem::size_of::<ShadowItem>() as u32)
-            .port("results", std::mem::size_of::<ControlMsg>() as u32)
-            .port("continue", std::mem::size_of::<ShadowItem>() as u32)
+            .port_at_most("results", std::mem::size_of::<ControlMsg>() as u32, 1)
+            .port_at_most("continue", std::mem::size_of::<ShadowItem>() as u32, 1)
             // Rays traced: each once, however many chunks it crossed.
             .counter("rays", Counter::InputItemsLessPort("continue".into()))
             .cpu_batch(256, pt_common::CPU_BATCH_MAX)

@@ -42,7 +42,7 @@ impl Kernel for TextureStage {
             });
         }
         let spec = KernelSpec::new(std::mem::size_of::<HitItem>() as u32)
-            .port("hits", std::mem::size_of::<HitItem>() as u32)
+            .port_at_most("hits", std::mem::size_of::<HitItem>() as u32, 1)
             .cpu_batch(64, pt_common::CPU_BATCH_MAX);
         Ok((TextureStage { textures }, spec))
     }

@@ -111,6 +111,9 @@ fn runtime_dir_for_gpu_drivers() {
     }
 }
 
+/// Set when `outcore run` was cancelled by a signal: it then exits with status 130.
+static RUN_INTERRUPTED: std::sync::atomic::AtomicBool = std::sync::atomic::AtomicBool::new(false);
+
 fn main() -> ExitCode {
     runtime_dir_for_gpu_drivers();
     fixed_mmap_threshold();
@@ -121,6 +124,7 @@ fn main() -> ExitCode {
         Ok(()) if pt_frontend::INTERRUPTED_FLAG.load(std::sync::atomic::Ordering::Relaxed) => {
             ExitCode::from(pt_frontend::INTERRUPTED)
         }
+        Ok(()) if RUN_INTERRUPTED.load(std::sync::atomic::Ordering::Relaxed) => ExitCode::from(130),
         Ok(()) => ExitCode::SUCCESS,
         #[cfg(feature = "pathtracer")]
         Err(message)
@@ -184,11 +188,23 @@ fn run(cli: Cli) -> Result<(), String> {
             }
             let pipeline = Pipeline::load(&pipeline, &set).map_err(|e| e.to_string())?;
             let engine = Engine::build(pipeline).map_err(|e| e.to_string())?;
+            // The first signal cancels the run (tasks under way finish, every kernel's
+            // finish runs); a second ends the process at once.
+            let cancel = engine.canceller();
+            for signal in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
+                signal_hook::flag::register_conditional_shutdown(signal, 130, cancel.clone())
+                    .and_then(|_| signal_hook::flag::register(signal, cancel.clone()))
+                    .map_err(|e| format!("cannot handle signal {signal}: {e}"))?;
+            }
             let report = engine
                 .run(RunOptions {
                     trace: trace.is_some(),
                 })
                 .map_err(|e| e.to_string())?;
+            if report.cancelled {
+                RUN_INTERRUPTED.store(true, std::sync::atomic::Ordering::Relaxed);
+                eprintln!("interrupted: the run was cancelled; work still queued is abandoned");
+            }
             let s = &report.stats;
             for (name, entry) in &s.kernels {
                 if !entry.report.is_null() {

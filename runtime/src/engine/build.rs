@@ -107,6 +107,10 @@ impl Engine {
                 }
             }
         }
+        let warnings = cycles::amplifying_cycles(&kernels, &routes);
+        for w in &warnings {
+            tracing::warn!("{}: {w}", file.display());
+        }
         for (k, (kernel, entry)) in kernels.iter_mut().zip(&pipeline.kernels).enumerate() {
             let Some(only) = entry.processors else {
                 continue;
@@ -192,6 +196,7 @@ impl Engine {
             out_of_core,
             progress: Arc::new(Progress::new(n_kernels)),
             cancel: Arc::new(std::sync::atomic::AtomicBool::new(false)),
+            warnings,
         })
     }
 }

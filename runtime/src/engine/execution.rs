@@ -261,6 +261,15 @@ impl Shared<'_> {
         match result {
             Err(m) => self.kernel_failed(task.kernel, format!("execute of task {}", task.id), m),
             Ok(outcome) => {
+                if let Some(message) = more_than_declared(&kernel.spec, &outputs, &task) {
+                    self.kernel_failed(
+                        task.kernel,
+                        format!("execute of task {}", task.id),
+                        message,
+                    );
+                    self.task_done(&task, None, 0);
+                    return;
+                }
                 if let Some((done, total)) = outcome.progress {
                     self.engine.progress.report(task.kernel, done, total);
                 }
@@ -279,6 +288,7 @@ impl Shared<'_> {
                     task.category,
                 );
                 self.route(task.kernel, outputs, tx);
+                self.check_transient_limit(task.kernel);
                 self.task_done(&task, Some(outcome), produced);
                 return;
             }
@@ -409,6 +419,33 @@ impl Shared<'_> {
         self.work.notify_all();
     }
 
+    /// Fails the run where the transient data in RAM has passed
+    /// [`Engine::transient_limit_bytes`] after a task of kernel `k`: the pipeline makes
+    /// items faster than it consumes them, and would grow until the process is killed.
+    pub(super) fn check_transient_limit(&self, k: usize) {
+        let (in_use, limit) = (self.pool.in_use(), self.engine.transient_limit_bytes());
+        if in_use <= limit {
+            return;
+        }
+        let mut message = format!(
+            "transient data reached {} MiB after a task of kernel {:?}, past the {} MiB a run \
+             may hold (four times this budget, plus a batch per GPU): the pipeline makes \
+             items faster than it consumes them",
+            in_use >> 20,
+            self.engine.kernels[k].name,
+            limit >> 20
+        );
+        if !self.engine.warnings.is_empty() {
+            message += &format!(" ({})", self.engine.warnings.join("; "));
+        }
+        message += "; raise pools.transient_bytes if it needs more";
+        self.fail(Error::pipeline(
+            &self.engine.pipeline.source_path,
+            "pools.transient_bytes",
+            message,
+        ));
+    }
+
     /// Applies the kernel's `on_error` policy to a failure in one of its entry points.
     pub(super) fn kernel_failed(&self, k: usize, during: String, message: String) {
         let kernel = &self.engine.kernels[k];
@@ -452,4 +489,27 @@ pub(super) fn data_ref(bytes: &[u8]) -> DataRef {
         device: 0,
         size: bytes.len() as u64,
     }
+}
+
+/// Why a task's outputs break the bounds its kernel declares on its ports (at most so many
+/// items per input item; none on a pump task's ports, whose items come from no input), if
+/// they do.
+fn more_than_declared(spec: &KernelSpec, outputs: &PortBuffers<'_>, task: &Task) -> Option<String> {
+    if task.pump {
+        return None;
+    }
+    for ((port, buf), &size) in spec.ports.iter().zip(&outputs.bufs).zip(&outputs.sizes) {
+        let (Some(bound), Some(buf)) = (port.max_per_input, buf) else {
+            continue;
+        };
+        let made = (buf.len() / size) as u64;
+        if made > u64::from(bound) * task.count {
+            return Some(format!(
+                "made {made} items on port {:?} from {} input items, more than the {bound} per \
+                 input item it declares",
+                port.name, task.count
+            ));
+        }
+    }
+    None
 }

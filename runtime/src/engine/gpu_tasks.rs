@@ -122,6 +122,7 @@ impl Shared<'_> {
         );
         let outputs = PortBuffers::new(&self.pool, &kernel.spec, bufs, 0);
         self.route(task.kernel, outputs, tx);
+        self.check_transient_limit(task.kernel);
         let executed = Executed {
             source: SourceState::More,
             progress: None,

@@ -46,6 +46,7 @@ use std::sync::Arc;
 use std::time::Instant;
 
 mod build;
+mod cycles;
 mod execution;
 mod gpu_tasks;
 mod queueing;
@@ -129,6 +130,8 @@ pub struct Engine {
     pub(crate) out_of_core: outcore_stats::OutOfCoreStats,
     pub(crate) progress: Arc<Progress>,
     pub(crate) cancel: Arc<std::sync::atomic::AtomicBool>,
+    /// What `build` found worth a warning (also logged): cycles that can amplify.
+    pub(crate) warnings: Vec<String>,
 }
 
 /// Progress reported by the kernels (see `Outputs::progress`), readable while a run goes on.
@@ -191,6 +194,23 @@ impl Engine {
     /// `finish` and return a report marked `cancelled`. Work still queued is abandoned.
     pub fn canceller(&self) -> Arc<std::sync::atomic::AtomicBool> {
         self.cancel.clone()
+    }
+
+    /// What building the engine warned of (each also logged at warn level): the graph's
+    /// cycles through which items can multiply.
+    pub fn warnings(&self) -> &[String] {
+        &self.warnings
+    }
+
+    /// The most transient data in RAM a run may hold before it fails: four times
+    /// `pools.transient_bytes` (the pool's budget is soft: sources pause at half of it, and a
+    /// legitimate run passes it by a fraction), plus one GPU batch's outputs per GPU.
+    pub fn transient_limit_bytes(&self) -> u64 {
+        let pools = &self.pipeline.pools;
+        pools
+            .transient_bytes
+            .saturating_mul(4)
+            .saturating_add((self.gpus.len() as u64).saturating_mul(pools.gpu_transient_bytes))
     }
 
     /// The progress board the kernels report to; poll it from another thread during [`Engine::run`].

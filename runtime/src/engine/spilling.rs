@@ -29,7 +29,12 @@ impl Shared<'_> {
             if s.spill.is_none() {
                 let dir = self.engine.pipeline.spill_dir();
                 match crate::spill::SpillFile::create(&dir, limit) {
-                    Ok(f) => s.spill = Some(f),
+                    Ok(mut f) => {
+                        f.limit = self.engine.pipeline.pools.spill_max_bytes.or_else(|| {
+                            crate::out_of_core::free_bytes(&dir).map(|free| free / 10 * 9)
+                        });
+                        s.spill = Some(f);
+                    }
                     Err(e) => {
                         s.failure.get_or_insert(e);
                         break;
@@ -37,6 +42,31 @@ impl Shared<'_> {
                 }
             }
             let file = s.spill.as_mut().expect("created above");
+            if let Some(max) = file.limit.filter(|&max| file.len() + bytes as u64 > max) {
+                let message = format!(
+                    "the spill file would pass {} MiB, the most it may take ({}): the pipeline \
+                     makes items faster than it consumes them{}",
+                    max >> 20,
+                    match self.engine.pipeline.pools.spill_max_bytes {
+                        Some(_) => "pools.spill_max_bytes".to_owned(),
+                        None => format!(
+                            "nine tenths of the free space in {}",
+                            self.engine.pipeline.spill_dir().display()
+                        ),
+                    },
+                    match self.engine.warnings.is_empty() {
+                        true => String::new(),
+                        false => format!(" ({})", self.engine.warnings.join("; ")),
+                    }
+                );
+                s.failure.get_or_insert(Error::pipeline(
+                    &self.engine.pipeline.source_path,
+                    "pools.spill_max_bytes",
+                    message,
+                ));
+                self.work.notify_all();
+                break;
+            }
             let q = s.kernels[kernel]
                 .queues
                 .get_mut(&chunk)

@@ -259,6 +259,10 @@ pub struct Pools {
     /// temporary directory).
     #[serde(default)]
     pub spill_dir: Option<String>,
+    /// The largest the spill file may grow before the run fails (default: nine tenths of
+    /// its file system's free space when it is made).
+    #[serde(default)]
+    pub spill_max_bytes: Option<u64>,
 }
 
 fn default_gpu_transient_bytes() -> u64 {
@@ -277,6 +281,7 @@ impl Default for Pools {
             gpu_scratch_bytes: default_gpu_scratch_bytes(),
             spill_above_bytes: 0,
             spill_dir: None,
+            spill_max_bytes: None,
         }
     }
 }
