@@ -44,6 +44,10 @@ pub struct CameraEntry {
     pub height: Option<u32>,
     /// The image mirrored left to right.
     pub mirror: Option<bool>,
+    /// Radius of the thin lens (0: a pinhole).
+    pub aperture_radius: Option<f32>,
+    /// Distance to the plane in focus along the view (0: the target's).
+    pub focus_distance: Option<f32>,
 }
 
 impl CameraEntry {
@@ -57,6 +61,8 @@ impl CameraEntry {
             width: self.width.unwrap_or(default.width),
             height: self.height.unwrap_or(default.height),
             mirror: self.mirror.unwrap_or(default.mirror),
+            aperture_radius: self.aperture_radius.unwrap_or(default.aperture_radius),
+            focus_distance: self.focus_distance.unwrap_or(default.focus_distance),
         }
     }
 }
@@ -273,6 +279,6 @@ pub fn framing_camera(min: Vec3, max: Vec3) -> Camera {
         fov_y_deg: fov,
         width: 512,
         height: 512,
-        mirror: false,
+        ..Default::default()
     }
 }

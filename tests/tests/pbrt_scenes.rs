@@ -1,5 +1,6 @@
 //! pbrt-v4 scene files end to end through `outcore render`: the bundled Cornell box written
-//! as pbrt-v4 renders the same image as its OBJ bit for bit; pbrt files written by others
+//! as pbrt-v4 renders the same image as its OBJ bit for bit, through a pinhole and through
+//! a thin lens; pbrt files written by others
 //! render; what outcore maps is reported once per kind and `--strict` refuses it; a damaged
 //! file is refused with its file, line and column, and no image is written.
 
@@ -28,9 +29,15 @@ fn cornell_as_pbrt(dir: &Path, camera: &serde_json::Value) -> String {
             .collect::<Vec<_>>()
             .join(" ")
     };
+    let lens = match (camera.get("aperture_radius"), camera.get("focus_distance")) {
+        (Some(r), Some(f)) => {
+            format!(" \"float lensradius\" [ {r} ] \"float focaldistance\" [ {f} ]")
+        }
+        _ => String::new(),
+    };
     let mut s = format!(
         "# The Cornell box (right-handed, y up), written for the importer's tests\n\
-         Scale -1 1 1\nLookAt {}  {}  {}\nCamera \"perspective\" \"float fov\" [ {} ]\n\
+         Scale -1 1 1\nLookAt {}  {}  {}\nCamera \"perspective\" \"float fov\" [ {} ]{lens}\n\
          Film \"rgb\" \"integer xresolution\" [ {SIZE} ] \"integer yresolution\" [ {SIZE} ]\n\
          \"string filename\" \"cornell.exr\"\n\
          Sampler \"independent\" \"integer pixelsamples\" {SPP}\n\
@@ -85,17 +92,36 @@ fn the_cornell_box_as_pbrt_renders_as_its_obj_does() {
     outcore_preprocess::assets::write_cornell(&dir).unwrap();
     let camera: serde_json::Value =
         serde_json::from_str(outcore_preprocess::assets::CORNELL_CAMERA).unwrap();
+    let mut through_lens = camera.clone();
+    through_lens["aperture_radius"] = 20.0.into();
+    through_lens["focus_distance"] = 900.0.into();
+    for (name, camera) in [("pinhole", camera), ("lens", through_lens)] {
+        same_image_as_obj(&dir, name, &camera);
+    }
+}
+
+/// The Cornell box seen by `camera` (with its thin lens, if it has one) renders the same
+/// from its OBJ and from pbrt-v4 text.
+fn same_image_as_obj(dir: &Path, name: &str, camera: &serde_json::Value) {
+    let mut view = serde_json::json!({
+        "eye": camera["eye"], "target": camera["target"], "up": camera["up"],
+        "fov_y_deg": camera["fov_y_deg"], "width": SIZE, "height": SIZE
+    });
+    for key in ["aperture_radius", "focus_distance"] {
+        if let Some(v) = camera.get(key) {
+            view[key] = v.clone();
+        }
+    }
     let json = serde_json::json!({
-        "camera": {"eye": camera["eye"], "target": camera["target"], "up": camera["up"],
-                   "fov_y_deg": camera["fov_y_deg"], "width": SIZE, "height": SIZE},
+        "camera": view,
         "models": [{"file": "cornell.obj"}],
         "render": {"spp": SPP, "max_depth": MAX_DEPTH}
     });
-    let obj_scene = outcore_tests::write_json(&dir, "cornell-small.json", &json);
-    let pbrt = dir.join("cornell.pbrt");
-    std::fs::write(&pbrt, cornell_as_pbrt(&dir, &camera)).unwrap();
+    let obj_scene = outcore_tests::write_json(dir, &format!("cornell-{name}.json"), &json);
+    let pbrt = dir.join(format!("cornell-{name}.pbrt"));
+    std::fs::write(&pbrt, cornell_as_pbrt(dir, camera)).unwrap();
 
-    let (want, _) = render_bits(&obj_scene, &dir.join("obj.exr"), &[]);
+    let (want, _) = render_bits(&obj_scene, &dir.join(format!("obj-{name}.exr")), &[]);
     let lit = want.iter().filter(|&&b| f32::from_bits(b) > 0.0).count();
     assert!(
         lit > want.len() / 2,
@@ -103,11 +129,11 @@ fn the_cornell_box_as_pbrt_renders_as_its_obj_does() {
         want.len()
     );
     // The film, sampler and integrator of the file are the render's defaults.
-    let (got, err) = render_bits(&pbrt, &dir.join("pbrt.exr"), &[]);
+    let (got, err) = render_bits(&pbrt, &dir.join(format!("pbrt-{name}.exr")), &[]);
     assert_eq!(got.len(), want.len(), "{SIZE}x{SIZE} from the Film");
     assert!(
         got == want,
-        "the pbrt-v4 Cornell box renders otherwise than its OBJ"
+        "{name}: the pbrt-v4 Cornell box renders otherwise than its OBJ"
     );
     assert!(
         !err.contains("warning"),

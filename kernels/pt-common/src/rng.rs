@@ -29,6 +29,10 @@ pub enum Purpose {
     BsdfV = 7,
     /// Russian roulette.
     Roulette = 8,
+    /// Point on the camera's lens, first coordinate.
+    LensU = 9,
+    /// Point on the camera's lens, second coordinate.
+    LensV = 10,
 }
 
 /// PCG-style 32-bit integer hash (Jarzynski and Olano, "Hash Functions for GPU Rendering").

@@ -9,8 +9,8 @@ use serde::{Deserialize, Serialize};
 /// 16 bits; 7: vertex indices packed in 21 bits, materials in runs).
 pub const SCENE_FORMAT: u32 = 7;
 
-/// A pinhole camera.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+/// A perspective camera: a pinhole, or a thin lens where `aperture_radius` is set.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Camera {
     /// Eye position.
@@ -29,10 +29,21 @@ pub struct Camera {
     /// up (a pbrt-v4 camera whose transform keeps handedness sees the world so).
     #[serde(default, skip_serializing_if = "is_false")]
     pub mirror: bool,
+    /// Radius of the thin lens in world units (0: a pinhole, everything in focus).
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub aperture_radius: f32,
+    /// Distance from the lens to the plane in focus, along the view direction (0: the
+    /// distance from the eye to the target).
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub focus_distance: f32,
 }
 
 fn is_false(b: &bool) -> bool {
     !b
+}
+
+fn is_zero(v: &f32) -> bool {
+    *v == 0.0
 }
 
 /// Render defaults stored with the scene.

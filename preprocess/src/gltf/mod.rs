@@ -365,6 +365,7 @@ fn camera(c: &gltf::Camera, world: &Mat4, path: &Path) -> Result<Camera, Preproc
         width,
         height,
         mirror,
+        ..Default::default()
     })
 }
 

@@ -421,11 +421,24 @@ impl<E: FnMut(InputTri) -> Result<(), PreprocessError>> Run<'_, E> {
                         )))
                     }
                 };
+                let lens_radius = p.float("lensradius", 0.0)?;
+                let focal_distance = p.float("focaldistance", 1e6)?;
+                if !(lens_radius >= 0.0 && lens_radius.is_finite()) {
+                    return Err(Failure::Here(format!(
+                        "lensradius {lens_radius} must be finite and at least 0"
+                    )));
+                }
+                if !(focal_distance > 0.0 && focal_distance.is_finite()) {
+                    return Err(Failure::Here(format!(
+                        "focaldistance {focal_distance} must be finite and positive"
+                    )));
+                }
                 self.camera = Some(CameraSettings {
                     camera_from_world: self.state.ctm,
                     hint: self.state.hint,
                     fov,
                     window,
+                    lens: (lens_radius, focal_distance),
                 });
                 self.named_coordinates
                     .insert("camera".into(), self.state.ctm.inverse());
@@ -436,14 +449,7 @@ impl<E: FnMut(InputTri) -> Result<(), PreprocessError>> Run<'_, E> {
                         at,
                     )?;
                 }
-                if p.float("lensradius", 0.0)? > 0.0 {
-                    self.warn(
-                        "Camera: no depth of field yet: lensradius is ignored".into(),
-                        path,
-                        at,
-                    )?;
-                }
-                self.unused(&p, d, path, at, &["focaldistance", "screenwindow"])?;
+                self.unused(&p, d, path, at, &["screenwindow"])?;
             }
             "Film" => {
                 let _ty = string(t, d, at)?;

@@ -31,13 +31,21 @@ pub fn eye_ray_lanes<const N: usize>(
     let (sample, bounce) = (U::splat(req.sample), U::splat(0));
     let jx = uniform_lanes(seed, pixel, sample, bounce, Purpose::PixelX);
     let jy = uniform_lanes(seed, pixel, sample, bounce, Purpose::PixelY);
-    let dir = camera.ray_lanes(column.to_f32() + jx, F::splat(y as f32) + jy);
-    let org = camera.eye();
+    // A pinhole draws no lens sample, so its images do not depend on the lens's numbers.
+    let (lu, lv) = if camera.has_lens() {
+        (
+            uniform_lanes(seed, pixel, sample, bounce, Purpose::LensU),
+            uniform_lanes(seed, pixel, sample, bounce, Purpose::LensV),
+        )
+    } else {
+        (F::splat(0.0), F::splat(0.0))
+    };
+    let (org, dir) = camera.rays_lanes(column.to_f32() + jx, F::splat(y as f32) + jy, lu, lv);
     let mut rays = [RayItem::default(); N];
     for (l, r) in rays.iter_mut().enumerate().take(n) {
         *r = RayItem {
             ray: Ray {
-                org: org.into(),
+                org: org.at(l).into(),
                 t_enter: 0.0,
                 dir: dir.at(l).into(),
                 t_max: f32::INFINITY,

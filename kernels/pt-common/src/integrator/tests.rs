@@ -90,19 +90,27 @@ fn uniforms(seed: u32) -> impl FnMut() -> f32 {
 }
 
 /// Eye rays eight at a time are [`eye_rays`]' rays, on tiles whose width is not a
-/// multiple of eight.
+/// multiple of eight, through a pinhole and through a thin lens.
 #[test]
 fn eye_rays_in_lanes_are_the_one_at_a_time_rays() {
-    let camera = Camera::new(&crate::scene::Camera {
-        eye: [1.0, 2.0, -5.0],
-        target: [0.5, 0.0, 0.0],
-        up: [0.0, 1.0, 0.0],
-        fov_y_deg: 50.0,
-        width: 61,
-        height: 37,
-        mirror: false,
-    })
-    .unwrap();
+    for aperture_radius in [0.0, 0.3] {
+        let camera = Camera::new(&crate::scene::Camera {
+            eye: [1.0, 2.0, -5.0],
+            target: [0.5, 0.0, 0.0],
+            up: [0.0, 1.0, 0.0],
+            fov_y_deg: 50.0,
+            width: 61,
+            height: 37,
+            aperture_radius,
+            ..Default::default()
+        })
+        .unwrap();
+        eye_rays_in_lanes_match(&camera);
+    }
+}
+
+fn eye_rays_in_lanes_match(camera: &Camera) {
+    let camera = *camera;
     for (x0, y0, w, h, sample) in [(0, 0, 61, 37, 0), (3, 5, 13, 7, 9), (60, 36, 1, 1, 2)] {
         let req = TileRequest {
             x0,

@@ -1,6 +1,7 @@
 //! The camera outcore renders from pbrt's settings: `LookAt` taken as written, any other
 //! camera transform recovered from its matrix (mirrored where it keeps handedness), the
-//! field of view on the shorter image axis, and the screen window.
+//! field of view on the shorter image axis, the screen window, and the thin lens
+//! (`lensradius`, `focaldistance`, in camera-space units, taken as world units).
 
 use super::*;
 
@@ -11,6 +12,8 @@ pub(super) struct CameraSettings {
     /// `screenwindow` (x0, x1, y0, y1), and where the camera was declared, for the warning
     /// when it cannot be honoured.
     pub(super) window: Option<([f64; 4], PathBuf, At)>,
+    /// `lensradius` and `focaldistance`.
+    pub(super) lens: (f32, f32),
 }
 
 /// pbrt's `LookAt` (camera from world): the camera at `eye` looking at `target`, `up` up,
@@ -108,6 +111,7 @@ impl<E: FnMut(InputTri) -> Result<(), PreprocessError>> Run<'_, E> {
                 (f(eye), f(eye + dir), f(up), mirror)
             }
         };
+        let (aperture_radius, focus_distance) = settings.map_or((0.0, 0.0), |c| c.lens);
         Ok(Camera {
             eye,
             target,
@@ -116,6 +120,12 @@ impl<E: FnMut(InputTri) -> Result<(), PreprocessError>> Run<'_, E> {
             width: w,
             height: h,
             mirror,
+            aperture_radius,
+            focus_distance: if aperture_radius > 0.0 {
+                focus_distance
+            } else {
+                0.0
+            },
         })
     }
 }
