@@ -18,6 +18,7 @@ pub use crate::partition::Split;
 use crate::partition::{self, Aabb, KdTree};
 use crate::scene_file::{framing_camera, Placement, SceneFile};
 use crate::spill::{io_err, CellRecord, CellSpill, SpillDir, SpillTri};
+use crate::texture_source::TextureSource;
 use crate::PreprocessError;
 use glam::Vec3;
 use outcore_static_data::StaticDataWriter;
@@ -218,7 +219,7 @@ pub fn preprocess(
         File::create(&tri_path).map_err(io_err(&tri_path, "cannot create spill file"))?,
     );
     let mut materials: Vec<Material> = Vec::new();
-    let mut texture_paths: Vec<Option<PathBuf>> = Vec::new();
+    let mut texture_paths: Vec<Option<TextureSource>> = Vec::new();
     let mut bounds = Aabb::EMPTY;
     let mut sample: Vec<Aabb> = Vec::new();
     let mut rng = Lcg(0x5eed);
@@ -306,7 +307,12 @@ pub fn preprocess(
                     .map(|w| format!("{}: {w}", input.display())),
             );
             materials.extend(imported.materials);
-            texture_paths.extend(imported.textures);
+            texture_paths.extend(
+                imported
+                    .textures
+                    .into_iter()
+                    .map(|t| t.map(TextureSource::File)),
+            );
             let render = RenderDefaults {
                 spp: imported.spp,
                 max_depth: imported.max_depth,
@@ -374,24 +380,20 @@ pub fn preprocess(
 
     // Pass 2: textures.
     let mut textures: Vec<scene::Texture> = Vec::new();
-    let mut texture_of: Vec<(PathBuf, u32)> = Vec::new();
+    let mut texture_of: Vec<(TextureSource, u32)> = Vec::new();
     for (mi, tp) in texture_paths.iter().enumerate() {
         let Some(tp) = tp else { continue };
         opts.stop_if_interrupted(input)?;
         let index = match texture_of.iter().find(|(p, _)| p == tp) {
             Some((_, i)) => *i,
             None => {
-                let img = image::open(tp).map_err(|e| {
-                    let what = match &e {
-                        image::ImageError::IoError(_) => "cannot read texture",
-                        image::ImageError::Unsupported(_) => {
-                            "unsupported texture format (PNG and JPEG are supported)"
-                        }
-                        _ => "cannot decode texture",
-                    };
+                let img = tp.decode().map_err(|(file, e)| {
                     PreprocessError::new(
-                        tp,
-                        format!("{what} (map_Kd of material {:?}): {e}", materials[mi].name),
+                        &file,
+                        format!(
+                            "{e} (map_Kd, the texture of material {:?})",
+                            materials[mi].name
+                        ),
                     )
                 })?;
                 let rgba = img.to_rgba8();
@@ -404,10 +406,7 @@ pub fn preprocess(
                     summary.texture_chunks += 1;
                 }
                 textures.push(scene::Texture {
-                    name: tp
-                        .file_name()
-                        .map(|n| n.to_string_lossy().into_owned())
-                        .unwrap_or_default(),
+                    name: tp.name(),
                     width: w,
                     height: h,
                     tile_px: opts.tile_px,

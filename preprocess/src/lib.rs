@@ -9,6 +9,7 @@
 //!   materials and lights;
 //! - [`partition`]: the top-level kd-tree (SAH or median) and exact triangle-cell clipping;
 //! - [`chunks`]: per-cell BVH (obvhs) and geometry chunk payloads;
+//! - [`texture_source`]: where a texture's encoded image is (a file, a range of one, bytes);
 //! - `spill`: the spill files between passes;
 //! - [`build`]: the passes (read and spill, distribute to cells, build chunks) in bounded memory;
 //! - [`generate`]: the procedural large-scene generator;
@@ -31,6 +32,7 @@ pub mod scene_file;
 mod spill;
 #[cfg(test)]
 mod testing;
+pub mod texture_source;
 
 pub use build::{preprocess, Options, Split, Summary, INTERRUPTED};
 pub use spill::remove_stale;

@@ -126,7 +126,7 @@ fn load_ply(
     Ok((
         ModelMaterials {
             materials: vec![material],
-            textures: vec![texture],
+            textures: vec![texture.map(crate::texture_source::TextureSource::File)],
             ..Default::default()
         },
         counts,

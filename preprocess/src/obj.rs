@@ -8,11 +8,11 @@
 //! texture, PNG or JPEG, replacing `Kd`).
 
 use crate::scene_file::{MaterialOverride, ModelEntry, Placement};
+use crate::texture_source::TextureSource;
 use crate::PreprocessError;
 use glam::Vec3;
 use pt_common::scene::Material;
-use std::collections::BTreeMap;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 /// A world-space triangle from a model.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -32,8 +32,8 @@ pub struct InputTri {
 pub struct ModelMaterials {
     /// Materials (the last is the default one for faces without `usemtl`).
     pub materials: Vec<Material>,
-    /// Texture file of each material.
-    pub textures: Vec<Option<PathBuf>>,
+    /// Texture image of each material.
+    pub textures: Vec<Option<crate::texture_source::TextureSource>>,
     /// The model's own camera, where its format has one (glTF).
     pub camera: Option<pt_common::scene::Camera>,
     /// What the model's format has that outcore renders otherwise, one line per kind.
@@ -291,7 +291,7 @@ pub fn load_model(
             }
         }
         out.materials.push(mat);
-        out.textures.push(texture);
+        out.textures.push(texture.map(TextureSource::File));
     }
     let unknown: Vec<&String> = entry
         .materials
@@ -315,7 +315,7 @@ pub fn load_model(
             .material
             .as_ref()
             .and_then(|o| o.map_kd.as_ref())
-            .map(|t| scene_dir.join(t)),
+            .map(|t| TextureSource::File(scene_dir.join(t))),
     );
 
     let faces = face_attributes(obj)
@@ -420,16 +420,4 @@ fn faces_of(mesh: &tobj::Mesh) -> Box<dyn Iterator<Item = (usize, usize)> + '_> 
         *start += a as usize;
         Some(face)
     }))
-}
-
-/// Distinct texture files of a model's materials, in first-use order.
-pub fn texture_files(m: &ModelMaterials) -> Vec<PathBuf> {
-    let mut seen = BTreeMap::new();
-    let mut out = Vec::new();
-    for t in m.textures.iter().flatten() {
-        if seen.insert(t.clone(), ()).is_none() {
-            out.push(t.clone());
-        }
-    }
-    out
 }

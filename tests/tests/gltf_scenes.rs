@@ -1,6 +1,7 @@
 //! glTF 2.0 models end to end through `outcore render`: the bundled Cornell box written as
-//! glTF (external buffer and `.glb`) renders the same image as its OBJ bit for bit; glTF
-//! files written by Blender's exporter render, with their camera; a damaged file is refused
+//! glTF (external buffer and `.glb`) renders the same image as its OBJ bit for bit; a
+//! texture embedded in a `.glb` renders as its file does; glTF files written by Blender's
+//! exporter render, with their camera; a damaged file is refused
 //! naming it and no image is written.
 
 use outcore_tests::compare::read_exr;
@@ -143,6 +144,56 @@ fn the_cornell_box_as_gltf_renders_as_its_obj_does() {
             "{model}: nothing is mapped: {err}"
         );
     }
+}
+
+/// A base colour texture renders the same from an image file and from the image embedded
+/// in a `.glb`'s BIN chunk, and it is read (the image differs from the untextured one).
+#[test]
+fn an_embedded_texture_renders_as_its_file_does() {
+    let dir = scratch("gltf-texture");
+    outcore_preprocess::assets::write_cornell(&dir).unwrap();
+    let camera: serde_json::Value =
+        serde_json::from_str(outcore_preprocess::assets::CORNELL_CAMERA).unwrap();
+    let scene = |model: &str| {
+        let json = json!({
+            "camera": {"eye": camera["eye"], "target": camera["target"], "up": camera["up"],
+                       "fov_y_deg": camera["fov_y_deg"], "width": SIZE, "height": SIZE},
+            "models": [{"file": model}],
+            "render": {"spp": SPP, "max_depth": 6}
+        });
+        outcore_tests::write_json(&dir, &format!("{model}.json"), &json)
+    };
+    let png =
+        std::fs::read(outcore_tests::scenes::shared_dir().join("scenes/models/spot_texture.png"))
+            .unwrap();
+    let (mut doc, mut bin) = cornell_as_gltf(&dir);
+    std::fs::write(dir.join("cornell.bin"), &bin).unwrap();
+    std::fs::write(dir.join("plain.gltf"), doc.to_string()).unwrap();
+    let (plain, _) = render_bits(&scene("plain.gltf"), &dir.join("plain.exr"), &[]);
+    for m in doc["materials"].as_array_mut().unwrap() {
+        m["pbrMetallicRoughness"]["baseColorTexture"] = json!({"index": 0});
+        m["pbrMetallicRoughness"]["baseColorFactor"] = json!([1.0, 1.0, 1.0, 1.0]);
+    }
+    doc["textures"] = json!([{"source": 0}]);
+    doc["images"] = json!([{"uri": "spot.png"}]);
+    std::fs::write(dir.join("spot.png"), &png).unwrap();
+    std::fs::write(dir.join("file.gltf"), doc.to_string()).unwrap();
+    bin.resize(bin.len().next_multiple_of(4), 0);
+    let at = bin.len();
+    bin.extend(&png);
+    let views = doc["bufferViews"].as_array_mut().unwrap();
+    views.push(json!({"buffer": 0, "byteOffset": at, "byteLength": png.len()}));
+    let view = views.len() - 1;
+    doc["buffers"][0]["byteLength"] = json!(bin.len());
+    doc["images"] = json!([{"bufferView": view, "mimeType": "image/png"}]);
+    std::fs::write(dir.join("embedded.glb"), glb(&doc, &bin)).unwrap();
+    let (want, _) = render_bits(&scene("file.gltf"), &dir.join("file.exr"), &[]);
+    let (got, err) = render_bits(&scene("embedded.glb"), &dir.join("embedded.exr"), &[]);
+    assert!(
+        got == want,
+        "the embedded image renders otherwise than its file: {err}"
+    );
+    assert!(want != plain, "the texture is read");
 }
 
 /// Files Blender 4.5's glTF exporter wrote of the bundled Cornell box

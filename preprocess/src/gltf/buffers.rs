@@ -3,6 +3,7 @@
 //! from them. An accessor's bytes are read from the file when it is used, so that a scene
 //! holds one primitive's data at a time, never its whole buffers.
 
+use crate::texture_source::TextureSource;
 use crate::PreprocessError;
 use std::fs::File;
 use std::io::{Read, Seek, SeekFrom};
@@ -159,6 +160,64 @@ impl Buffers {
             path: path.to_owned(),
             sources,
         })
+    }
+
+    /// Where image `img` of the document is (its file relative to `dir`, a `data:` URI or
+    /// a buffer view), as a texture, or what is wrong with it; the image is not read yet.
+    pub fn image(&self, img: &gltf::Image, dir: &Path) -> Result<TextureSource, String> {
+        let name = format!(
+            "{}#images/{}",
+            self.path.file_name().unwrap_or_default().to_string_lossy(),
+            img.index()
+        );
+        match img.source() {
+            gltf::image::Source::Uri { uri, .. } if uri.starts_with("data:") => {
+                let bytes =
+                    decode_data_uri(uri).map_err(|m| format!("images/{}: {m}", img.index()))?;
+                Ok(TextureSource::Bytes {
+                    file: self.path.clone(),
+                    name,
+                    bytes: std::sync::Arc::new(bytes),
+                })
+            }
+            gltf::image::Source::Uri { uri, .. } => {
+                Ok(TextureSource::File(dir.join(percent_decode(uri))))
+            }
+            gltf::image::Source::View { view, .. } => {
+                let (buffer, start, len) = (
+                    view.buffer().index(),
+                    view.offset() as u64,
+                    view.length() as u64,
+                );
+                let at = format!("images/{} (bufferViews/{})", img.index(), view.index());
+                let have = match self.sources.get(buffer) {
+                    Some(Source::File { len, .. }) => *len,
+                    Some(Source::Memory(v)) => v.len() as u64,
+                    None => return Err(format!("{at}: there is no buffer {buffer}")),
+                };
+                if start.checked_add(len).is_none_or(|end| end > have) {
+                    return Err(format!(
+                        "{at}: bytes {start} to {} of buffer {buffer}, which has {have}",
+                        start.saturating_add(len)
+                    ));
+                }
+                Ok(match &self.sources[buffer] {
+                    Source::File { file, offset, .. } => TextureSource::Range {
+                        file: file.clone(),
+                        offset: offset + start,
+                        len,
+                        name,
+                    },
+                    Source::Memory(v) => TextureSource::Bytes {
+                        file: self.path.clone(),
+                        name,
+                        bytes: std::sync::Arc::new(
+                            v[start as usize..(start + len) as usize].to_vec(),
+                        ),
+                    },
+                })
+            }
+        }
     }
 
     fn read(&self, buffer: usize, start: u64, len: u64) -> Result<Vec<u8>, PreprocessError> {

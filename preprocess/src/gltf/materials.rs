@@ -2,14 +2,14 @@
 //! Ashikhmin-Shirley, a diffuse texture, an emission), with what the mapping leaves out
 //! for the importer's warnings (docs/scene.md, "glTF 2.0").
 
+use crate::texture_source::TextureSource;
 use pt_common::scene::Material;
-use std::path::{Path, PathBuf};
 
 /// A glTF material as outcore renders it, its base colour texture, and the texture
 /// coordinate transform (`KHR_texture_transform`) that texture's coordinates take.
 pub struct Mapped {
     pub material: Material,
-    pub texture: Option<PathBuf>,
+    pub texture: Option<TextureSource>,
     pub uv_transform: Option<UvTransform>,
     /// What the mapping changed, one line per kind.
     pub notes: Vec<String>,
@@ -42,10 +42,13 @@ pub fn exponent(roughness: f32) -> f32 {
     (2.0 / (alpha * alpha).max(1e-6) - 2.0).clamp(1.0, 10_000.0)
 }
 
-/// Maps `m` (of the file in `dir`). A metal's base colour is its specular colour; a
+/// Maps `m`, its images found by `image`. A metal's base colour is its specular colour; a
 /// dielectric is Lambertian in its base colour (its few percent of specular reflection are
 /// left out until layered materials land); between them, the two are mixed by `metallic`.
-pub fn map(m: &gltf::Material, dir: &Path) -> Mapped {
+pub fn map(
+    m: &gltf::Material,
+    image: &dyn Fn(&gltf::Image) -> Result<TextureSource, String>,
+) -> Result<Mapped, String> {
     let mut notes = Vec::new();
     let pbr = m.pbr_metallic_roughness();
     let [r, g, b, _alpha] = pbr.base_color_factor();
@@ -67,16 +70,9 @@ pub fn map(m: &gltf::Material, dir: &Path) -> Mapped {
     let mut texture = None;
     let mut uv_transform = None;
     if let Some(info) = pbr.base_color_texture() {
-        match info.texture().source().source() {
-            gltf::image::Source::Uri { uri, .. } if !uri.starts_with("data:") => {
-                texture = Some(dir.join(super::buffers::percent_decode(uri)));
-                if base != [1.0; 3] {
-                    notes.push(
-                        "baseColorFactor with a baseColorTexture: the texture alone is used".into(),
-                    );
-                }
-            }
-            _ => notes.push("embedded images are not read yet: the baseColorFactor is used".into()),
+        texture = Some(image(&info.texture().source())?);
+        if base != [1.0; 3] {
+            notes.push("baseColorFactor with a baseColorTexture: the texture alone is used".into());
         }
         if info.tex_coord() != 0 {
             notes.push("a second texture coordinate set is not read: TEXCOORD_0 used".into());
@@ -109,7 +105,7 @@ pub fn map(m: &gltf::Material, dir: &Path) -> Mapped {
     {
         notes.push("KHR_materials_transmission: no transmission yet: rendered opaque".into());
     }
-    Mapped {
+    Ok(Mapped {
         material: Material {
             name,
             kd,
@@ -123,7 +119,7 @@ pub fn map(m: &gltf::Material, dir: &Path) -> Mapped {
         texture,
         uv_transform,
         notes,
-    }
+    })
 }
 
 /// glTF's default material, for primitives that name none: base colour 1, metallic 1,

@@ -15,6 +15,7 @@ pub mod materials;
 
 use crate::obj::{self, InputTri, LoadCounts, ModelMaterials};
 use crate::scene_file::{ModelEntry, Placement};
+use crate::texture_source::TextureSource;
 use crate::PreprocessError;
 use glam::{Mat4, Vec3};
 use pt_common::scene::Camera;
@@ -81,11 +82,15 @@ pub fn load_model(
     let mut out = ModelMaterials::default();
     let mut uv_transforms = Vec::new();
     let mut material_notes = Vec::new();
-    let file_materials = doc.materials().map(|m| {
-        let mapped = materials::map(&m, dir);
-        let emitter_two_sided = m.double_sided();
-        (m.name().map(str::to_owned), mapped, emitter_two_sided)
-    });
+    let image = |img: &gltf::Image| data.image(img, dir);
+    let mut file_materials = Vec::new();
+    for m in doc.materials() {
+        let at = format!("materials/{}", m.index().unwrap_or(0));
+        let mapped = materials::map(&m, &image)
+            .map_err(|e| PreprocessError::new(path, format!("{at}: {e}")))?;
+        file_materials.push((m.name().map(str::to_owned), mapped, m.double_sided()));
+    }
+    let file_materials = file_materials.into_iter();
     for (name, mapped, double_sided) in file_materials.chain(std::iter::once((
         None,
         materials::default_material(),
@@ -100,7 +105,7 @@ pub fn load_model(
         }
         let mut texture = mapped.texture;
         if let Some(t) = entry.material.as_ref().and_then(|o| o.map_kd.as_ref()) {
-            texture = Some(dir.join(t));
+            texture = Some(TextureSource::File(dir.join(t)));
         }
         let mut these = mapped.notes;
         if material.is_emissive() && double_sided {

@@ -227,19 +227,103 @@ fn glb_and_data_uri_buffers_read_as_external_ones_do() {
     std::fs::write(&p, glb(&doc, &bin)).unwrap();
     assert_eq!(load(&p, &entry(None)).unwrap().1, want);
     let mut embedded = doc.clone();
+    embedded["buffers"][0]["uri"] = json!(format!(
+        "data:application/octet-stream;base64,{}",
+        base64(&bin)
+    ));
+    let p = d.0.join("embedded.gltf");
+    std::fs::write(&p, embedded.to_string()).unwrap();
+    assert_eq!(load(&p, &entry(None)).unwrap().1, want);
+}
+
+fn base64(bytes: &[u8]) -> String {
     const B64: &[u8] = b"ABCDEFGHIJKLMNOPQRSTUVWXYZabcdefghijklmnopqrstuvwxyz0123456789+/";
     let mut text = String::new();
-    for c in bin.chunks(3) {
+    for c in bytes.chunks(3) {
         let n = c.iter().fold(0u32, |a, &b| (a << 8) | u32::from(b)) << (8 * (3 - c.len()));
         for k in 0..=c.len() {
             text.push(B64[((n >> (18 - 6 * k)) & 63) as usize] as char);
         }
         text.push_str(&"=".repeat(3 - c.len()));
     }
-    embedded["buffers"][0]["uri"] = json!(format!("data:application/octet-stream;base64,{text}"));
-    let p = d.0.join("embedded.gltf");
-    std::fs::write(&p, embedded.to_string()).unwrap();
-    assert_eq!(load(&p, &entry(None)).unwrap().1, want);
+    text
+}
+
+/// A 3x2 PNG of distinct colours.
+fn png() -> (Vec<u8>, Vec<u8>) {
+    let rgba: Vec<u8> = (0..6u8)
+        .flat_map(|i| [40 * i, 255 - 30 * i, 7 * i, 255])
+        .collect();
+    let mut out = std::io::Cursor::new(Vec::new());
+    image::RgbaImage::from_raw(3, 2, rgba.clone())
+        .unwrap()
+        .write_to(&mut out, image::ImageFormat::Png)
+        .unwrap();
+    (out.into_inner(), rgba)
+}
+
+#[test]
+fn images_in_files_glb_chunks_data_uris_and_data_buffers_decode_alike() {
+    let d = dir("images");
+    let (png, rgba) = png();
+    let (mut doc, mut bin) = triangle_doc(json!({
+        "materials": [{"pbrMetallicRoughness": {"baseColorTexture": {"index": 0}}}],
+        "textures": [{"source": 0}],
+        "images": [{"uri": "t.png"}]
+    }));
+    doc["meshes"][0]["primitives"][0]["material"] = json!(0);
+    std::fs::write(d.0.join("t.png"), &png).unwrap();
+    let texture_of = |path: &Path| {
+        let (m, tris) = load(path, &entry(None)).unwrap();
+        m.textures[tris[0].material as usize]
+            .clone()
+            .expect("a texture")
+    };
+    let pixels = |t: &TextureSource| t.decode().unwrap().to_rgba8().into_raw();
+    let file = texture_of(&write_gltf(&d, &doc, &bin));
+    assert_eq!(file, TextureSource::File(d.0.join("t.png")));
+    assert_eq!(pixels(&file), rgba);
+
+    // The image in the buffer, after the mesh data, by a buffer view.
+    bin.resize(bin.len().next_multiple_of(4), 0);
+    let at = bin.len();
+    bin.extend(&png);
+    doc["buffers"][0]["byteLength"] = json!(bin.len());
+    doc["bufferViews"]
+        .as_array_mut()
+        .unwrap()
+        .push(json!({"buffer": 0, "byteOffset": at, "byteLength": png.len()}));
+    doc["images"] = json!([{"bufferView": 4, "mimeType": "image/png"}]);
+    let glb_path = d.0.join("tri.glb");
+    std::fs::write(&glb_path, glb(&doc, &bin)).unwrap();
+    let in_glb = texture_of(&glb_path);
+    assert!(
+        matches!(&in_glb, TextureSource::Range { name, .. } if name == "tri.glb#images/0"),
+        "{in_glb:?}"
+    );
+    assert_eq!(pixels(&in_glb), rgba);
+    let mut data_buffer = doc.clone();
+    data_buffer["buffers"][0]["uri"] = json!(format!(
+        "data:application/octet-stream;base64,{}",
+        base64(&bin)
+    ));
+    let p = d.0.join("data-buffer.gltf");
+    std::fs::write(&p, data_buffer.to_string()).unwrap();
+    assert_eq!(pixels(&texture_of(&p)), rgba);
+    let mut data_image = doc.clone();
+    data_image["images"] = json!([{"uri": format!("data:image/png;base64,{}", base64(&png))}]);
+    let p = d.0.join("data-image.gltf");
+    std::fs::write(&p, data_image.to_string()).unwrap();
+    std::fs::write(d.0.join("tri.bin"), &bin).unwrap();
+    assert_eq!(pixels(&texture_of(&p)), rgba);
+
+    // A view past its buffer is refused by the image's path.
+    let mut short = doc.clone();
+    short["bufferViews"][4]["byteLength"] = json!(png.len() + 64);
+    let p = d.0.join("short.glb");
+    std::fs::write(&p, glb(&short, &bin)).unwrap();
+    let e = load(&p, &entry(None)).map(|_| ()).unwrap_err();
+    assert!(e.contains("materials/0") && e.contains("images/0"), "{e}");
 }
 
 #[test]
