@@ -72,11 +72,6 @@ pub fn load_model(
             "extension {ext:?} is required by the file but not read: rendered without it"
         ));
     }
-    for ext in doc.extensions_used() {
-        if ext == "EXT_mesh_gpu_instancing" {
-            notes.add("EXT_mesh_gpu_instancing is not read yet: each mesh once, at its node");
-        }
-    }
 
     // Materials: the file's, then glTF's default one (for primitives without a material).
     let mut out = ModelMaterials::default();
@@ -138,6 +133,7 @@ pub fn load_model(
     stack.reverse();
     let mut camera_found: Option<Camera> = None;
     let mut mesh_uses: BTreeMap<usize, u64> = BTreeMap::new();
+    let mut gpu_copies = 0u64;
     while let Some((node, parent)) = stack.pop() {
         let world = parent * Mat4::from_cols_array_2d(&node.transform().matrix());
         if let Some(c) = node.camera() {
@@ -151,34 +147,47 @@ pub fn load_model(
         }
         if let Some(mesh) = node.mesh() {
             *mesh_uses.entry(mesh.index()).or_insert(0) += 1;
-            let node_placement = Placement::new(world);
-            let mirror = world.determinant() < 0.0;
-            for (k, prim) in mesh.primitives().enumerate() {
-                let at = format!("meshes/{}/primitives/{k}", mesh.index());
-                let material = prim
-                    .material()
-                    .index()
-                    .map_or(default_material, |i| i as u32);
-                for n in &material_notes[material as usize] {
-                    notes.add(format!("{}: {n}", out.materials[material as usize].name));
+            // EXT_mesh_gpu_instancing: the mesh at each instance's transform, in the node's.
+            let instances = gpu_instances(&node, &doc, &data)?;
+            gpu_copies += instances.as_ref().map_or(0, |list| list.len() as u64);
+            let placements = instances.map_or(vec![world], |list| {
+                list.iter().map(|m| world * *m).collect()
+            });
+            for world in placements {
+                let node_placement = Placement::new(world);
+                let mirror = world.determinant() < 0.0;
+                for (k, prim) in mesh.primitives().enumerate() {
+                    let at = format!("meshes/{}/primitives/{k}", mesh.index());
+                    let material = prim
+                        .material()
+                        .index()
+                        .map_or(default_material, |i| i as u32);
+                    for n in &material_notes[material as usize] {
+                        notes.add(format!("{}: {n}", out.materials[material as usize].name));
+                    }
+                    primitive(
+                        &prim,
+                        &at,
+                        &data,
+                        &node_placement,
+                        mirror,
+                        material,
+                        uv_transforms[material as usize],
+                        &mut notes,
+                        &mut counts,
+                        &mut emit,
+                    )?;
                 }
-                primitive(
-                    &prim,
-                    &at,
-                    &data,
-                    &node_placement,
-                    mirror,
-                    material,
-                    uv_transforms[material as usize],
-                    &mut notes,
-                    &mut counts,
-                    &mut emit,
-                )?;
             }
         }
         let mut children: Vec<_> = node.children().map(|c| (c, world)).collect();
         children.reverse();
         stack.extend(children);
+    }
+    if gpu_copies > 0 {
+        notes.add(format!(
+            "EXT_mesh_gpu_instancing: instances are flattened into copies ({gpu_copies} in all)"
+        ));
     }
     let instanced: u64 = mesh_uses.values().filter(|&&n| n > 1).map(|n| n - 1).sum();
     if instanced > 0 {
@@ -195,6 +204,61 @@ pub fn load_model(
     out.camera = camera_found;
     out.warnings = notes.lines(path);
     Ok((out, counts))
+}
+
+/// The transforms of `node`'s `EXT_mesh_gpu_instancing` instances (translation, rotation,
+/// scale, each defaulting to none), or `None` without the extension.
+fn gpu_instances(
+    node: &gltf::Node,
+    doc: &gltf::Document,
+    data: &buffers::Buffers,
+) -> Result<Option<Vec<Mat4>>, PreprocessError> {
+    let Some(ext) = node.extension_value("EXT_mesh_gpu_instancing") else {
+        return Ok(None);
+    };
+    let at = format!("nodes/{}/extensions/EXT_mesh_gpu_instancing", node.index());
+    let fail = |m: String| PreprocessError::new(&data.path, format!("{at}: {m}"));
+    let mut columns: [Option<Vec<f32>>; 3] = [None, None, None];
+    let mut count: Option<usize> = None;
+    for (k, (name, dims)) in [("TRANSLATION", 3), ("ROTATION", 4), ("SCALE", 3)]
+        .into_iter()
+        .enumerate()
+    {
+        let Some(index) = ext["attributes"].get(name) else {
+            continue;
+        };
+        let accessor = index
+            .as_u64()
+            .and_then(|i| doc.accessors().nth(i as usize))
+            .ok_or_else(|| fail(format!("attributes/{name} names no accessor")))?;
+        let n = accessor.count();
+        if count.is_some_and(|c| c != n) {
+            return Err(fail(format!(
+                "attributes/{name} has {n} elements, the others {}",
+                count.unwrap_or(0)
+            )));
+        }
+        count = Some(n);
+        columns[k] = Some(data.floats(&accessor, dims, &format!("{at}/attributes/{name}"))?);
+    }
+    let [t, r, s] = columns;
+    let n = count.ok_or_else(|| fail("no attributes".into()))?;
+    Ok(Some(
+        (0..n)
+            .map(|i| {
+                let t = t
+                    .as_ref()
+                    .map_or(Vec3::ZERO, |t| Vec3::from_slice(&t[3 * i..]));
+                let r = r.as_ref().map_or(glam::Quat::IDENTITY, |r| {
+                    glam::Quat::from_slice(&r[4 * i..]).normalize()
+                });
+                let s = s
+                    .as_ref()
+                    .map_or(Vec3::ONE, |s| Vec3::from_slice(&s[3 * i..]));
+                Mat4::from_scale_rotation_translation(s, r, t)
+            })
+            .collect(),
+    ))
 }
 
 /// Refuses a `POSITION` attribute naming an accessor the file lacks, which the `gltf`

@@ -327,6 +327,74 @@ fn images_in_files_glb_chunks_data_uris_and_data_buffers_decode_alike() {
 }
 
 #[test]
+fn gpu_instances_are_the_mesh_at_each_instance_s_transform() {
+    let d = dir("gpu-instancing");
+    let (mut doc, mut bin) = triangle_doc(json!({}));
+    let t = [[0.0f32, 0.0, 0.0], [5.0, 0.0, 0.0], [0.0, -2.0, 3.0]];
+    let half = std::f32::consts::FRAC_1_SQRT_2;
+    let r = [
+        [0.0f32, 0.0, 0.0, 1.0],
+        [0.0, 0.0, half, half],
+        [half, 0.0, 0.0, half],
+    ];
+    let sc = [[1.0f32, 1.0, 1.0], [2.0, 2.0, 2.0], [1.0, 3.0, 1.0]];
+    let mut add = |values: &[f32], kind: &str, count: usize| {
+        let at = bin.len();
+        values.iter().for_each(|v| bin.extend(v.to_le_bytes()));
+        let views = doc["bufferViews"].as_array_mut().unwrap();
+        views.push(json!({"buffer": 0, "byteOffset": at, "byteLength": values.len() * 4}));
+        let view = views.len() - 1;
+        let accessors = doc["accessors"].as_array_mut().unwrap();
+        accessors
+            .push(json!({"bufferView": view, "componentType": 5126, "count": count, "type": kind}));
+        accessors.len() - 1
+    };
+    let (ta, ra, sa) = (
+        add(t.as_flattened(), "VEC3", 3),
+        add(r.as_flattened(), "VEC4", 3),
+        add(sc.as_flattened(), "VEC3", 3),
+    );
+    doc["buffers"][0]["byteLength"] = json!(bin.len());
+    doc["extensionsUsed"] = json!(["EXT_mesh_gpu_instancing"]);
+    doc["nodes"] = json!([{"mesh": 0, "translation": [0, 10, 0], "extensions": {"EXT_mesh_gpu_instancing":
+        {"attributes": {"TRANSLATION": ta, "ROTATION": ra, "SCALE": sa}}}}]);
+    let (m, got) = load(&write_gltf(&d, &doc, &bin), &entry(None)).unwrap();
+    assert!(
+        m.warnings
+            .join("\n")
+            .contains("EXT_mesh_gpu_instancing: instances are flattened into copies (3 in all)"),
+        "{:?}",
+        m.warnings
+    );
+    // The same as one node per instance, under a parent node of the instancing node's.
+    let children: Vec<serde_json::Value> = (0..3)
+        .map(|i| json!({"mesh": 0, "translation": t[i], "rotation": r[i], "scale": sc[i]}))
+        .collect();
+    let mut nodes = vec![json!({"translation": [0, 10, 0], "children": [1, 2, 3]})];
+    nodes.extend(children);
+    doc["nodes"] = json!(nodes);
+    doc.as_object_mut().unwrap().remove("extensionsUsed");
+    let (_, want) = load(&write_gltf(&d, &doc, &bin), &entry(None)).unwrap();
+    assert_eq!(got.len(), 3);
+    for (g, w) in got.iter().zip(&want) {
+        for (a, b) in g.p.iter().zip(&w.p) {
+            assert!((*a - *b).length() < 1e-5, "{a} against {b}");
+        }
+    }
+    doc["nodes"] = json!([{"mesh": 0, "extensions": {"EXT_mesh_gpu_instancing":
+        {"attributes": {"TRANSLATION": 99}}}}]);
+    let e = load(&write_gltf(&d, &doc, &bin), &entry(None))
+        .map(|_| ())
+        .unwrap_err();
+    assert!(
+        e.contains(
+            "nodes/0/extensions/EXT_mesh_gpu_instancing: attributes/TRANSLATION names no accessor"
+        ),
+        "{e}"
+    );
+}
+
+#[test]
 fn bad_files_are_named_by_their_json_path_or_accessor() {
     let d = dir("bad");
     let (doc, bin) = triangle_doc(json!({}));
