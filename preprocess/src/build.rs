@@ -252,7 +252,7 @@ pub fn preprocess(
         }
         Ok(())
     };
-    let (camera, render, default_light) = match &scene {
+    let (camera, render, default_light, environment) = match &scene {
         Input::Json(scene) => {
             let mut model_camera = None;
             for (i, entry) in scene.models.iter().enumerate() {
@@ -289,7 +289,15 @@ pub fn preprocess(
                 (Some(entry), _) => Camera::Fields(entry.clone()),
                 (None, None) => Camera::Fields(Default::default()),
             };
-            (camera, render, scene.default_light)
+            if let Some(env) = &scene.environment {
+                env.check().map_err(|e| PreprocessError::new(input, e))?;
+            }
+            (
+                camera,
+                render,
+                scene.default_light,
+                scene.environment.clone(),
+            )
         }
         Input::Pbrt => {
             let imported = crate::pbrt::import(input, opts.strict, |t| add(&t, t.material))?;
@@ -317,7 +325,12 @@ pub fn preprocess(
                 spp: imported.spp,
                 max_depth: imported.max_depth,
             };
-            (Camera::Given(imported.camera), render, false)
+            (
+                Camera::Given(imported.camera),
+                render,
+                false,
+                imported.environment,
+            )
         }
     };
     if summary.triangles == 0 {
@@ -331,7 +344,7 @@ pub fn preprocess(
         Camera::Fields(entry) => entry.or(framing_camera(bounds.min, bounds.max)),
     };
     pt_common::camera::Camera::new(&camera).map_err(|e| PreprocessError::new(input, e))?;
-    if !materials.iter().any(Material::is_emissive) {
+    if !materials.iter().any(Material::is_emissive) && environment.is_none() {
         if default_light {
             // An area light above the scene, facing down, as large as the scene's footprint.
             let ext = (bounds.max - bounds.min).max(Vec3::splat(1e-3));
@@ -608,6 +621,7 @@ pub fn preprocess(
         materials,
         textures,
         lights: lights.map(|(l, _)| l),
+        environment,
         top,
         stats: PreprocessStats {
             triangles_in: summary.triangles,

@@ -24,6 +24,9 @@ pub struct SceneFile {
     /// without emitters renders black, with a warning; a bare OBJ gets the light).
     #[serde(default)]
     pub default_light: bool,
+    /// Light from beyond the scene (a constant sky), if any.
+    #[serde(default)]
+    pub environment: Option<pt_common::scene::Environment>,
 }
 
 /// `camera`: every field optional.
@@ -238,6 +241,7 @@ impl SceneFile {
             }],
             render: RenderEntry::default(),
             default_light: true,
+            environment: None,
         }
     }
 

@@ -1,5 +1,5 @@
 //! Depth of field: the bundled Cornell box through a thin lens against Mitsuba 3's
-//! `thinlens` sensor (the reference made by `tests/fixtures/references/make_thinlens.py`),
+//! `thinlens` sensor (the reference made by `tests/fixtures/references/make_references.py thinlens`),
 //! and the same through the in-core engine.
 
 use outcore_tests::compare::{compare, read_exr};
@@ -7,7 +7,7 @@ use outcore_tests::scenes::outcore_ok;
 use outcore_tests::{scratch, workspace_root};
 
 /// The Cornell box at 128x128 and 64 spp through a lens of radius 60 focused 1000 along the
-/// view, against Mitsuba's 8 x 512-spp reference of the same. make_thinlens.py measured
+/// view, against Mitsuba's 8 x 512-spp reference of the same. make_references.py thinlens measured
 /// Mitsuba's own 64-spp render of it at a corrected relMSE of MITSUBA_AT_64; outcore must
 /// stay within 2x of that, with every channel's mean within 1 %. A pinhole render of the
 /// same view must fail the comparison, so that it shows the lens.

@@ -193,6 +193,27 @@ pub struct PreprocessStats {
     pub references: u64,
 }
 
+/// Light from infinitely far away, arriving from every direction.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Environment {
+    /// Radiance (linear RGB) from every direction alike: a constant sky.
+    pub radiance: [f32; 3],
+}
+
+impl Environment {
+    /// An error naming what is wrong with the radiance, if anything.
+    pub fn check(&self) -> Result<(), String> {
+        if self.radiance.iter().any(|c| !(c.is_finite() && *c >= 0.0)) {
+            return Err(format!(
+                "environment: radiance {:?} must be finite and non-negative",
+                self.radiance
+            ));
+        }
+        Ok(())
+    }
+}
+
 /// The `application.pt` object.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -209,6 +230,9 @@ pub struct Scene {
     pub textures: Vec<Texture>,
     /// The light table (absent when the scene has no emitters).
     pub lights: Option<Lights>,
+    /// Light from beyond the scene, which rays that leave it gather (absent: none).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub environment: Option<Environment>,
     /// The top-level partition.
     pub top: TopLevel,
     /// Preprocessing counts.

@@ -64,7 +64,7 @@ use outcore_kernel_api::{
 use pt_common::checkpoint::Checkpoint;
 use pt_common::film::{Film, Image};
 use pt_common::film_slots::{films_bytes, slot_count, slot_films_give_back};
-use pt_common::integrator::continue_path;
+use pt_common::integrator::{continue_path, environment_light};
 use pt_common::items::{
     ControlMsg, RayItem, TileRequest, MSG_ESCAPED, MSG_LIGHT, MSG_LIGHT_REQUESTED, MSG_OCCLUDED,
     MSG_SHADED,
@@ -127,6 +127,8 @@ struct Completion {
 
 struct Control {
     output: Option<String>,
+    /// Light that paths leaving the scene gather.
+    environment: Option<pt_common::scene::Environment>,
     width: u32,
     height: u32,
     spp: u32,
@@ -452,6 +454,7 @@ impl Kernel for Control {
             first_sample: settings.first_sample,
             max_depth,
             seed: settings.seed,
+            environment: scene.environment.clone(),
             tile: c.tile,
             tiles_x,
             tiles_per_sample,
@@ -513,7 +516,12 @@ impl Kernel for Control {
             let counts = touched.last_mut().expect("pushed above");
             slot.film.add(pixel, msg.contribution);
             let ended = match msg.kind {
-                MSG_ESCAPED => true,
+                MSG_ESCAPED => {
+                    if let Some(sky) = &self.environment {
+                        slot.film.add(pixel, environment_light(&msg.next, sky));
+                    }
+                    true
+                }
                 MSG_SHADED => {
                     if msg.flags & MSG_LIGHT_REQUESTED != 0 {
                         counts.1 += 1;

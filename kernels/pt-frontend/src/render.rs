@@ -284,7 +284,7 @@ pub fn render(mut a: RenderArgs) -> Result<(), String> {
         ));
     }
     check_film_fits(&dir, scene.camera.width, scene.camera.height)?;
-    if scene.lights.is_none() {
+    if scene.lights.is_none() && scene.environment.is_none() {
         eprintln!("warning: the scene has no lights; the image will be black");
     }
     let spp = a.spp.unwrap_or(scene.render.spp);

@@ -171,6 +171,9 @@ impl<'a> Tracer<'a> {
         let mut item = first;
         loop {
             let Some(mut hit) = self.closest(&item, rays)? else {
+                if let Some(sky) = &self.mapped.scene.environment {
+                    film.add(item.path.pixel, integrator::environment_light(&item, sky));
+                }
                 return Ok(());
             };
             let m = &self.shading.materials()[hit.material as usize];

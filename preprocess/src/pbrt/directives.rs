@@ -87,6 +87,8 @@ struct Run<'w, E> {
     /// outcore's materials, one per pbrt material and emission used.
     materials: Vec<Material>,
     material_textures: Vec<Option<PathBuf>>,
+    /// The constant `infinite` lights' radiance, summed.
+    environment: Option<pt_common::scene::Environment>,
     material_of: HashMap<(usize, [u32; 3]), u32>,
     objects: HashMap<String, Vec<Instanced>>,
     defining: Option<(String, Vec<Instanced>)>,
@@ -133,6 +135,7 @@ pub fn run(
         textures: HashMap::new(),
         materials: Vec::new(),
         material_textures: Vec::new(),
+        environment: None,
         material_of: HashMap::new(),
         objects: HashMap::new(),
         defining: None,
@@ -162,6 +165,7 @@ pub fn run(
         degenerate: run.dropped.degenerate,
         too_large: run.dropped.too_large,
         warnings: Vec::new(),
+        environment: run.environment,
     })
 }
 
@@ -606,10 +610,21 @@ impl<E: FnMut(InputTri) -> Result<(), PreprocessError>> Run<'_, E> {
             }
             "LightSource" => {
                 let ty = string(t, d, at)?;
-                Params::read(t)?;
-                return Err(Failure::Warning(format!(
-                    "{ty:?} lights are not supported yet (area lights are): left out"
-                )));
+                let p = Params::read(t)?;
+                if ty != "infinite" {
+                    return Err(Failure::Warning(format!(
+                        "{ty:?} lights are not supported yet (area and constant infinite lights are): left out"
+                    )));
+                }
+                let (radiance, notes) = materials::infinite_light(&p)?;
+                for note in notes {
+                    self.warn(format!("LightSource \"infinite\": {note}"), path, at)?;
+                }
+                // Several infinite lights add up, as their light does.
+                let sum = self.environment.take().map_or([0.0; 3], |e| e.radiance);
+                self.environment = Some(pt_common::scene::Environment {
+                    radiance: [0, 1, 2].map(|c| sum[c] + radiance[c]),
+                });
             }
             "AreaLightSource" => {
                 let ty = string(t, d, at)?;

@@ -263,6 +263,29 @@ pub fn area_light(ty: &str, p: &Params) -> Result<([f32; 3], bool, Vec<String>),
     Ok((l.map(|c| c * scale), two_sided, notes))
 }
 
+/// A constant `infinite` light's radiance: `L` (default white, RGB 1) times `scale`, with
+/// what the mapping changed. An environment image (`filename`) is not read yet: its `scale`
+/// times white stands in for it, warned of.
+pub fn infinite_light(p: &Params) -> Result<([f32; 3], Vec<String>), String> {
+    let mut notes = Vec::new();
+    let l = match rgb(p, "L")? {
+        None => [1.0; 3],
+        Some(Ok(c)) => c,
+        Some(Err(what)) => {
+            notes.push(format!("{what}: white used"));
+            [1.0; 3]
+        }
+    };
+    if p.string("filename")?.is_some() {
+        notes.push("environment images are not read yet: a constant sky of its scale used".into());
+    }
+    if p.float("illuminance", 0.0)? > 0.0 {
+        notes.push("\"illuminance\" is not applied: L and scale are".into());
+    }
+    let scale = p.float("scale", 1.0)?;
+    Ok((l.map(|c| c * scale), notes))
+}
+
 /// The linear sRGB colour of a blackbody at `kelvin`, of luminance 1 (pbrt-v4 normalizes a
 /// blackbody emitter's luminance), through a fit of the CIE 1931 matching functions
 /// (Wyman, Sloan and Shirley 2013).

@@ -56,6 +56,8 @@ pub struct Imported {
     pub too_large: u64,
     /// One line per kind of thing mapped or ignored.
     pub warnings: Vec<String>,
+    /// An `infinite` light's constant radiance, if the file has one.
+    pub environment: Option<pt_common::scene::Environment>,
 }
 
 /// Warnings gathered per kind: the first place, and how many times.

@@ -162,6 +162,33 @@ fn materials_and_area_lights_map_onto_outcores() {
 }
 
 #[test]
+fn constant_infinite_lights_are_the_environment_and_add_up() {
+    let (i, _) = run(&format!(
+        "WorldBegin\nLightSource \"infinite\" \"rgb L\" [0.5 1 2] \"float scale\" 2\n\
+         AttributeBegin\nLightSource \"infinite\" \"rgb L\" [1 1 1]\nAttributeEnd\n{TRIANGLE}"
+    ));
+    assert_eq!(
+        i.environment.map(|e| e.radiance),
+        Some([2.0, 3.0, 5.0]),
+        "{:?}",
+        i.warnings
+    );
+    assert!(i.warnings.is_empty(), "{:?}", i.warnings);
+    let (i, _) = run(&format!(
+        "WorldBegin\nLightSource \"infinite\" \"string filename\" \"sky.exr\" \"float scale\" 3\n\
+         LightSource \"point\" \"rgb I\" [1 1 1]\n{TRIANGLE}"
+    ));
+    assert_eq!(i.environment.map(|e| e.radiance), Some([3.0; 3]));
+    let text = i.warnings.join("\n");
+    assert!(
+        text.contains("environment images are not read yet") && text.contains("\"point\" lights"),
+        "{text}"
+    );
+    let (i, _) = run(&format!("WorldBegin\n{TRIANGLE}"));
+    assert_eq!(i.environment, None);
+}
+
+#[test]
 fn emitters_face_where_pbrt_emits() {
     let light = |extra: &str, shape: &str| {
         let (i, tris) = run(&format!(
