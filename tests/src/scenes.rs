@@ -173,3 +173,66 @@ pub fn render_bits(scene: &Path, exr: &Path, extra: &[&str]) -> (Vec<u32>, Strin
         .collect();
     (bits, err)
 }
+
+/// Renders `scene` at `spp` (seed 3) with `engine` into `dir/NAME-ENGINE.exr` and compares
+/// it with the Mitsuba reference `tests/fixtures/references/cornell_NAME_ref.exr` (made by
+/// `make_references.py NAME` there), corrected by that reference's variance.
+pub fn against_reference(
+    scene: &Path,
+    dir: &Path,
+    name: &str,
+    engine: &str,
+    spp: u32,
+) -> crate::compare::Metrics {
+    use crate::compare::{compare, read_exr};
+    let refs = workspace_root().join("tests/fixtures/references");
+    let reference = read_exr(&refs.join(format!("cornell_{name}_ref.exr"))).unwrap();
+    let var = read_exr(&refs.join(format!("cornell_{name}_ref_var.exr"))).unwrap();
+    let exr = dir.join(format!("{name}-{engine}.exr"));
+    let err = outcore_ok(&[
+        "render",
+        scene.to_str().unwrap(),
+        "--spp",
+        &spp.to_string(),
+        "--seed",
+        "3",
+        "--engine",
+        engine,
+        "--out",
+        exr.to_str().unwrap(),
+    ]);
+    assert!(!err.contains("warning"), "{err}");
+    let m = compare(&read_exr(&exr).unwrap(), &reference, Some(&var)).unwrap();
+    eprintln!(
+        "{name}, {engine}: corrected relMSE {:.6}, channel means off by {:?}",
+        m.rel_mse_corrected, m.mean_ratio_error
+    );
+    m
+}
+
+/// Asserts what "within noise" means against a peer: a corrected relMSE at most 2x the
+/// peer's own at the same spp (`peer`), and every channel's mean within 1 %.
+pub fn assert_within_noise(m: &crate::compare::Metrics, peer: f64, what: &str) {
+    assert!(
+        m.rel_mse_corrected <= 2.0 * peer,
+        "{what}: corrected relMSE {} > 2 x {peer}",
+        m.rel_mse_corrected
+    );
+    for (c, e) in m.mean_ratio_error.iter().enumerate() {
+        assert!(
+            e.abs() < 0.01,
+            "{what}: channel {c} mean off by {:.3} %",
+            e * 100.0
+        );
+    }
+}
+
+/// How many samples the checkpoint at `path` has completed.
+pub fn samples_done(path: &Path) -> usize {
+    pt_common::checkpoint::Checkpoint::read(path)
+        .unwrap()
+        .completed
+        .iter()
+        .filter(|&&c| c)
+        .count()
+}

@@ -2,7 +2,7 @@
 //! to an uninterrupted one; SIGINT saves a checkpoint and the image so far and exits
 //! cleanly; a checkpoint of other settings is refused.
 
-use outcore_tests::scenes::small_cornell;
+use outcore_tests::scenes::{samples_done, small_cornell};
 use outcore_tests::{outcore, outcore_bin, scratch};
 use std::path::Path;
 use std::process::{Command, Stdio};
@@ -45,16 +45,6 @@ fn spawn(args: &[&str]) -> std::process::Child {
         .stderr(Stdio::piped())
         .spawn()
         .unwrap()
-}
-
-/// Samples the checkpoint at `path` has completed.
-fn samples_done(path: &Path) -> usize {
-    pt_common::checkpoint::Checkpoint::read(path)
-        .unwrap()
-        .completed
-        .iter()
-        .filter(|&&c| c)
-        .count()
 }
 
 /// Waits until `path` exists (a first checkpoint was written), then a little more.

@@ -1,18 +1,17 @@
 //! Depth of field: the bundled Cornell box through a thin lens against Mitsuba 3's
-//! `thinlens` sensor (the reference made by `tests/fixtures/references/make_references.py thinlens`),
-//! and the same through the in-core engine.
+//! `thinlens` sensor (the reference made by `tests/fixtures/references/make_references.py
+//! thinlens`), in both engines.
 
-use outcore_tests::compare::{compare, read_exr};
-use outcore_tests::scenes::outcore_ok;
-use outcore_tests::{scratch, workspace_root};
+use outcore_tests::scenes::{against_reference, assert_within_noise};
+use outcore_tests::scratch;
 
-/// The Cornell box at 128x128 and 64 spp through a lens of radius 60 focused 1000 along the
-/// view, against Mitsuba's 8 x 512-spp reference of the same. make_references.py thinlens measured
-/// Mitsuba's own 64-spp render of it at a corrected relMSE of MITSUBA_AT_64; outcore must
-/// stay within 2x of that, with every channel's mean within 1 %. A pinhole render of the
-/// same view must fail the comparison, so that it shows the lens.
+/// make_references.py measured Mitsuba's own 64-spp render of the lens view at this
+/// corrected relMSE.
 const MITSUBA_AT_64: f64 = 0.003101;
 
+/// The Cornell box at 128x128 and 64 spp through a lens of radius 60 focused 1000 along the
+/// view is within noise of Mitsuba's 8 x 512-spp reference. A pinhole render of the same
+/// view must fail the comparison, so that it shows the lens.
 #[test]
 fn a_thin_lens_matches_mitsuba_s() {
     let dir = scratch("depth-of-field");
@@ -25,45 +24,13 @@ fn a_thin_lens_matches_mitsuba_s() {
     v["camera"]["aperture_radius"] = 60.0.into();
     v["camera"]["focus_distance"] = 1000.0.into();
     let lens = outcore_tests::write_json(&dir, "lens.json", &v);
-    let refs = workspace_root().join("tests/fixtures/references");
-    let reference = read_exr(&refs.join("cornell_thinlens_ref.exr")).unwrap();
-    let var = read_exr(&refs.join("cornell_thinlens_ref_var.exr")).unwrap();
-    let render = |scene: &std::path::Path, name: &str, engine: &str| {
-        let exr = dir.join(format!("{name}.exr"));
-        outcore_ok(&[
-            "render",
-            scene.to_str().unwrap(),
-            "--spp",
-            "64",
-            "--seed",
-            "3",
-            "--engine",
-            engine,
-            "--out",
-            exr.to_str().unwrap(),
-        ]);
-        compare(&read_exr(&exr).unwrap(), &reference, Some(&var)).unwrap()
-    };
     for engine in ["pipeline", "incore"] {
-        let m = render(&lens, &format!("lens-{engine}"), engine);
-        eprintln!(
-            "{engine}: corrected relMSE {:.6}, channel means off by {:?}",
-            m.rel_mse_corrected, m.mean_ratio_error
-        );
-        assert!(
-            m.rel_mse_corrected <= 2.0 * MITSUBA_AT_64,
-            "{engine}: corrected relMSE {} > 2 x {MITSUBA_AT_64}",
-            m.rel_mse_corrected
-        );
-        for (c, e) in m.mean_ratio_error.iter().enumerate() {
-            assert!(
-                e.abs() < 0.01,
-                "{engine}: channel {c} mean off by {:.3} %",
-                e * 100.0
-            );
-        }
+        let m = against_reference(&lens, &dir, "thinlens", engine, 64);
+        assert_within_noise(&m, MITSUBA_AT_64, engine);
     }
-    let sharp = render(&pinhole, "pinhole", "pipeline");
+    let sharp_dir = dir.join("pinhole");
+    std::fs::create_dir_all(&sharp_dir).unwrap();
+    let sharp = against_reference(&pinhole, &sharp_dir, "thinlens", "pipeline", 64);
     assert!(
         sharp.rel_mse_corrected > 2.0 * MITSUBA_AT_64,
         "without the lens the image is as close ({}): the comparison cannot see the lens",

@@ -3,12 +3,12 @@
 //! `tests/fixtures/references/make_references.py sky`), in both engines; a scene lit by the
 //! sky alone is not taken for one without lights.
 
-use outcore_tests::compare::{compare, read_exr};
-use outcore_tests::scenes::outcore_ok;
-use outcore_tests::{scratch, workspace_root};
+use outcore_tests::compare::read_exr;
+use outcore_tests::scenes::{against_reference, assert_within_noise, outcore_ok};
+use outcore_tests::scratch;
 
 /// make_references.py measured Mitsuba's own 64-spp render of the sky scene at this corrected
-/// relMSE; outcore must stay within 2x of it, with every channel's mean within 1 %.
+/// relMSE; outcore must be within noise of its reference.
 const MITSUBA_AT_64: f64 = 0.007255;
 
 const SKY: [f32; 3] = [0.3, 0.45, 0.8];
@@ -23,41 +23,9 @@ fn a_constant_sky_matches_mitsuba_s() {
     v["camera"]["height"] = 128.into();
     v["environment"] = serde_json::json!({ "radiance": SKY });
     let sky = outcore_tests::write_json(&dir, "sky.json", &v);
-    let refs = workspace_root().join("tests/fixtures/references");
-    let reference = read_exr(&refs.join("cornell_sky_ref.exr")).unwrap();
-    let var = read_exr(&refs.join("cornell_sky_ref_var.exr")).unwrap();
     for engine in ["pipeline", "incore"] {
-        let exr = dir.join(format!("{engine}.exr"));
-        let err = outcore_ok(&[
-            "render",
-            sky.to_str().unwrap(),
-            "--spp",
-            "64",
-            "--seed",
-            "3",
-            "--engine",
-            engine,
-            "--out",
-            exr.to_str().unwrap(),
-        ]);
-        assert!(!err.contains("warning"), "{err}");
-        let m = compare(&read_exr(&exr).unwrap(), &reference, Some(&var)).unwrap();
-        eprintln!(
-            "{engine}: corrected relMSE {:.6}, channel means off by {:?}",
-            m.rel_mse_corrected, m.mean_ratio_error
-        );
-        assert!(
-            m.rel_mse_corrected <= 2.0 * MITSUBA_AT_64,
-            "{engine}: corrected relMSE {} > 2 x {MITSUBA_AT_64}",
-            m.rel_mse_corrected
-        );
-        for (c, e) in m.mean_ratio_error.iter().enumerate() {
-            assert!(
-                e.abs() < 0.01,
-                "{engine}: channel {c} mean off by {:.3} %",
-                e * 100.0
-            );
-        }
+        let m = against_reference(&sky, &dir, "sky", engine, 64);
+        assert_within_noise(&m, MITSUBA_AT_64, engine);
     }
 }
 

@@ -110,21 +110,24 @@ fn glb(doc: &serde_json::Value, bin: &[u8]) -> Vec<u8> {
     out
 }
 
+/// A scene JSON of `model` in `dir`, seen by the Cornell box's camera at SIZE x SIZE.
+fn small_scene(dir: &Path, model: &str) -> std::path::PathBuf {
+    let camera: serde_json::Value =
+        serde_json::from_str(outcore_preprocess::assets::CORNELL_CAMERA).unwrap();
+    let json = json!({
+        "camera": {"eye": camera["eye"], "target": camera["target"], "up": camera["up"],
+                   "fov_y_deg": camera["fov_y_deg"], "width": SIZE, "height": SIZE},
+        "models": [{"file": model}],
+        "render": {"spp": SPP, "max_depth": 6}
+    });
+    outcore_tests::write_json(dir, &format!("{model}.json"), &json)
+}
+
 #[test]
 fn the_cornell_box_as_gltf_renders_as_its_obj_does() {
     let dir = scratch("gltf-cornell");
     outcore_preprocess::assets::write_cornell(&dir).unwrap();
-    let camera: serde_json::Value =
-        serde_json::from_str(outcore_preprocess::assets::CORNELL_CAMERA).unwrap();
-    let scene = |model: &str| {
-        let json = json!({
-            "camera": {"eye": camera["eye"], "target": camera["target"], "up": camera["up"],
-                       "fov_y_deg": camera["fov_y_deg"], "width": SIZE, "height": SIZE},
-            "models": [{"file": model}],
-            "render": {"spp": SPP, "max_depth": 6}
-        });
-        outcore_tests::write_json(&dir, &format!("{model}.json"), &json)
-    };
+    let scene = |model: &str| small_scene(&dir, model);
     let (doc, bin) = cornell_as_gltf(&dir);
     std::fs::write(dir.join("cornell.bin"), &bin).unwrap();
     std::fs::write(dir.join("cornell.gltf"), doc.to_string()).unwrap();
@@ -152,17 +155,7 @@ fn the_cornell_box_as_gltf_renders_as_its_obj_does() {
 fn an_embedded_texture_renders_as_its_file_does() {
     let dir = scratch("gltf-texture");
     outcore_preprocess::assets::write_cornell(&dir).unwrap();
-    let camera: serde_json::Value =
-        serde_json::from_str(outcore_preprocess::assets::CORNELL_CAMERA).unwrap();
-    let scene = |model: &str| {
-        let json = json!({
-            "camera": {"eye": camera["eye"], "target": camera["target"], "up": camera["up"],
-                       "fov_y_deg": camera["fov_y_deg"], "width": SIZE, "height": SIZE},
-            "models": [{"file": model}],
-            "render": {"spp": SPP, "max_depth": 6}
-        });
-        outcore_tests::write_json(&dir, &format!("{model}.json"), &json)
-    };
+    let scene = |model: &str| small_scene(&dir, model);
     let png =
         std::fs::read(outcore_tests::scenes::shared_dir().join("scenes/models/spot_texture.png"))
             .unwrap();

@@ -2,7 +2,7 @@
 //! one process at the same total spp. Needs OpenMPI (or MPICH); in CI (CI=true) a missing MPI
 //! is a failure, elsewhere the test says it did not run.
 
-use outcore_tests::scenes::small_cornell;
+use outcore_tests::scenes::{samples_done, small_cornell};
 use outcore_tests::{build_into, outcore, scratch, target_dir};
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -181,14 +181,6 @@ fn a_killed_mpi_render_resumes_bit_for_bit() {
     ]);
     assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
     let (ck, part) = (dir.join("ck.bin"), dir.join("part.exr"));
-    let done = |ck: &Path| {
-        pt_common::checkpoint::Checkpoint::read(ck)
-            .unwrap()
-            .completed
-            .iter()
-            .filter(|&&c| c)
-            .count()
-    };
     let mut jitter_ms = 40;
     let completed = loop {
         let _ = std::fs::remove_file(&ck);
@@ -239,7 +231,7 @@ fn a_killed_mpi_render_resumes_bit_for_bit() {
             );
             std::thread::sleep(Duration::from_millis(10));
         }
-        let n = done(&ck);
+        let n = samples_done(&ck);
         if n < 48 || jitter_ms == 0 {
             break n;
         }

@@ -241,14 +241,7 @@ pub fn area_light(ty: &str, p: &Params) -> Result<([f32; 3], bool, Vec<String>),
         return Err(format!("unknown area light type {ty:?}"));
     }
     let mut notes = Vec::new();
-    let l = match rgb(p, "L")? {
-        None => [1.0; 3],
-        Some(Ok(c)) => c,
-        Some(Err(what)) => {
-            notes.push(format!("{what}: white used"));
-            [1.0; 3]
-        }
-    };
+    let l = radiance_l(p, &mut notes)?;
     let scale = p.float("scale", 1.0)?;
     if p.float("power", 0.0)? > 0.0 {
         notes.push("\"power\" is not applied: L and scale are".into());
@@ -263,19 +256,25 @@ pub fn area_light(ty: &str, p: &Params) -> Result<([f32; 3], bool, Vec<String>),
     Ok((l.map(|c| c * scale), two_sided, notes))
 }
 
-/// A constant `infinite` light's radiance: `L` (default white, RGB 1) times `scale`, with
-/// what the mapping changed. An environment image (`filename`) is not read yet: its `scale`
-/// times white stands in for it, warned of.
-pub fn infinite_light(p: &Params) -> Result<([f32; 3], Vec<String>), String> {
-    let mut notes = Vec::new();
-    let l = match rgb(p, "L")? {
+/// A light's `L`: RGB or a blackbody, the colour space's white (RGB 1) where absent or not
+/// readable (noted).
+fn radiance_l(p: &Params, notes: &mut Vec<String>) -> Result<[f32; 3], String> {
+    Ok(match rgb(p, "L")? {
         None => [1.0; 3],
         Some(Ok(c)) => c,
         Some(Err(what)) => {
             notes.push(format!("{what}: white used"));
             [1.0; 3]
         }
-    };
+    })
+}
+
+/// A constant `infinite` light's radiance: `L` (default white, RGB 1) times `scale`, with
+/// what the mapping changed. An environment image (`filename`) is not read yet: its `scale`
+/// times white stands in for it, warned of.
+pub fn infinite_light(p: &Params) -> Result<([f32; 3], Vec<String>), String> {
+    let mut notes = Vec::new();
+    let l = radiance_l(p, &mut notes)?;
     if p.string("filename")?.is_some() {
         notes.push("environment images are not read yet: a constant sky of its scale used".into());
     }
