@@ -294,3 +294,65 @@ fn a_damaged_pbrt_file_is_refused_with_its_place_and_no_image_is_written() {
         assert_refused(&scene, name, want);
     }
 }
+
+/// A cached pbrt-v4 scene is found again without its files being scanned (the list of the
+/// files it reads is kept with their sizes and times), and is preprocessed again when any of
+/// them changes, a file that an edited one newly includes as well.
+#[test]
+fn a_cached_pbrt_scene_is_rebuilt_when_a_file_it_includes_changes() {
+    let dir = scratch("pbrt-cache");
+    let cache = dir.join("cache");
+    outcore_preprocess::assets::write_cornell(&dir).unwrap();
+    let camera: serde_json::Value =
+        serde_json::from_str(outcore_preprocess::assets::CORNELL_CAMERA).unwrap();
+    let text = cornell_as_pbrt(&dir, &camera);
+    let (head, world) = text.split_once("WorldBegin\n").unwrap();
+    std::fs::write(dir.join("world.pbrt"), world).unwrap();
+    let main = dir.join("main.pbrt");
+    std::fs::write(&main, format!("{head}WorldBegin\nInclude \"world.pbrt\"\n")).unwrap();
+    let render = || {
+        let r = outcore_tests::outcore_with_cache(
+            &cache,
+            &[
+                "render",
+                main.to_str().unwrap(),
+                "--spp",
+                "1",
+                "--gpus",
+                "0",
+                "--force",
+                "--out",
+                dir.join("main.exr").to_str().unwrap(),
+            ],
+        );
+        let err = String::from_utf8_lossy(&r.stderr).into_owned();
+        assert!(r.status.success(), "{err}");
+        err.contains("preprocessing")
+    };
+    let append = |file: &str, line: &str| {
+        let path = dir.join(file);
+        let mut text = std::fs::read_to_string(&path).unwrap_or_default();
+        text.push_str(line);
+        std::fs::write(&path, text).unwrap();
+    };
+    assert!(render(), "the first render preprocesses");
+    let lists: Vec<_> = std::fs::read_dir(cache.join("scenes"))
+        .unwrap()
+        .filter_map(|e| e.ok())
+        .filter(|e| {
+            e.file_name()
+                .to_string_lossy()
+                .starts_with(".pbrt-references-")
+        })
+        .collect();
+    assert_eq!(lists.len(), 1, "the list of the files it reads is kept");
+    assert!(!render(), "found again");
+    append("world.pbrt", "# edited\n");
+    assert!(render(), "an included file changed");
+    append("world.pbrt", "Include \"more.pbrt\"\n");
+    std::fs::write(dir.join("more.pbrt"), "# nothing yet\n").unwrap();
+    assert!(render(), "an included file changed again");
+    assert!(!render(), "found again");
+    append("more.pbrt", "# edited\n");
+    assert!(render(), "a file the edited one newly includes changed");
+}

@@ -36,7 +36,7 @@ pub(crate) fn fnv(bytes: &[u8], mut h: u64) -> u64 {
 /// A fingerprint of a scene input: a JSON scene's bytes, plus the name, size and
 /// modification time of each file preprocessing reads (the models, the MTL files next to
 /// them, the textures those MTL files name; beside a glTF model, its buffers and images; for
-/// a pbrt-v4 file, the files it includes and names). Only those: a render that writes its image or
+/// a pbrt-v4 file, the files it includes and names, as [`pbrt_references`] remembers them). Only those: a render that writes its image or
 /// statistics next to the scene must find its cache again.
 fn fingerprint(input: &Path) -> Result<u64, String> {
     let mut h = fnv(env!("CARGO_PKG_VERSION").as_bytes(), 0xcbf2_9ce4_8422_2325);
@@ -54,7 +54,7 @@ fn fingerprint(input: &Path) -> Result<u64, String> {
         }
     } else if outcore_preprocess::pbrt::is_pbrt(input) {
         let mut files = vec![input.to_owned()];
-        files.extend(outcore_preprocess::pbrt::referenced_files(input));
+        files.extend(pbrt_references(input));
         files
     } else {
         vec![input.to_owned()]
@@ -132,6 +132,68 @@ fn fingerprint(input: &Path) -> Result<u64, String> {
         h = fnv(&mtime.to_le_bytes(), h);
     }
     Ok(h)
+}
+
+/// The size and modification time of `path` as one line's worth (`None`: it cannot be read).
+fn stamp(path: &Path) -> Option<String> {
+    let m = std::fs::metadata(path).ok()?;
+    let mtime = m
+        .modified()
+        .ok()?
+        .duration_since(std::time::UNIX_EPOCH)
+        .ok()?
+        .as_nanos();
+    Some(format!("{} {mtime}", m.len()))
+}
+
+/// The files the pbrt-v4 scene `input` may read ([`outcore_preprocess::pbrt::referenced_files`]),
+/// remembered in the cache: a scan reads every byte of the scene, and a scene of gigabytes
+/// would be read again by every render. The list is kept with the size and modification
+/// time of the scene file and of every file on it, and is used only while all of those are
+/// unchanged (an edited file may name other files); otherwise the scan runs again.
+fn pbrt_references(input: &Path) -> Vec<PathBuf> {
+    let key = fnv(input.to_string_lossy().as_bytes(), 0xcbf2_9ce4_8422_2325);
+    let list = cache_root()
+        .join("scenes")
+        .join(format!(".pbrt-references-{key:016x}"));
+    let remembered = std::fs::read_to_string(&list).ok().and_then(|text| {
+        let mut lines = text.lines();
+        let (head, main) = lines.next()?.split_once('\t')?;
+        if Path::new(main) != input || stamp(input).as_deref() != Some(head) {
+            return None;
+        }
+        lines
+            .map(|l| {
+                let (stamped, file) = l.split_once('\t')?;
+                let file = PathBuf::from(file);
+                // A file that did not exist must still not; one that did, be the same.
+                (stamp(&file).as_deref().unwrap_or("missing") == stamped).then_some(file)
+            })
+            .collect::<Option<Vec<PathBuf>>>()
+    });
+    if let Some(files) = remembered {
+        return files;
+    }
+    let files = outcore_preprocess::pbrt::referenced_files(input);
+    let mut text = format!(
+        "{}\t{}\n",
+        stamp(input).unwrap_or_default(),
+        input.display()
+    );
+    for f in &files {
+        let stamped = stamp(f).unwrap_or_else(|| "missing".into());
+        text += &format!("{stamped}\t{}\n", f.display());
+    }
+    // Best effort, whole or not at all: without the list the next render scans again.
+    let partial = list.with_extension(format!("partial-{}", std::process::id()));
+    if std::fs::create_dir_all(list.parent().unwrap_or(Path::new(".")))
+        .and_then(|()| std::fs::write(&partial, text))
+        .and_then(|()| std::fs::rename(&partial, &list))
+        .is_err()
+    {
+        let _ = std::fs::remove_file(&partial);
+    }
+    files
 }
 
 /// A scene's preprocessed directory, held in use (so no other render evicts it) while this
