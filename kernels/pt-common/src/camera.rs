@@ -104,10 +104,8 @@ impl Camera {
             return (eye, dir);
         }
         let focused = eye + dir * (F::splat(self.focus) / dir.dot(V::splat(self.forward)));
-        let (lx, ly) = (
-            F::<N>::from_fn(|l| concentric_disk(u.0[l], v.0[l]).0),
-            F::<N>::from_fn(|l| concentric_disk(u.0[l], v.0[l]).1),
-        );
+        let disk: [(f32, f32); N] = std::array::from_fn(|l| concentric_disk(u.0[l], v.0[l]));
+        let (lx, ly) = (F::from_fn(|l| disk[l].0), F::from_fn(|l| disk[l].1));
         let radius = F::splat(self.lens_radius);
         let org = eye + V::splat(self.right) * (lx * radius) + V::splat(self.up) * (ly * radius);
         (org, (focused - org).normalize())

@@ -160,27 +160,21 @@ impl Ranks {
         let _ = std::fs::remove_file(&socket);
         let listener =
             UnixListener::bind(&socket).map_err(|e| format!("{}: {e}", socket.display()))?;
-        let every = checkpointing.map_or(1e9, |c| c.every);
+        let own = RankRun {
+            work_socket: &socket,
+            sums_file: &sums_file,
+            // Only rank 0 continues the checkpoint: its sums would count once per rank.
+            resume: resume.filter(|_| self.rank() == 0),
+            checkpoint_every: checkpointing.map_or(1e9, |c| c.every),
+        };
         let result = if self.rank() == 0 {
             let done = match resume {
                 Some(file) => Checkpoint::read(file)?.completed,
                 None => vec![false; spp as usize],
             };
-            let own = RankRun {
-                work_socket: &socket,
-                sums_file: &sums_file,
-                resume,
-                checkpoint_every: every,
-            };
             self.master(&done, (width, height), &listener, checkpointing, own, run)
                 .map(Some)
         } else {
-            let own = RankRun {
-                work_socket: &socket,
-                sums_file: &sums_file,
-                resume: None,
-                checkpoint_every: every,
-            };
             self.worker(&listener, checkpointing.map(|c| c.every), own, run)
                 .map(|()| None)
         };
@@ -299,7 +293,8 @@ impl Ranks {
         let all = union(std::iter::once(&own_ck).chain(&workers))?
             .expect("rank 0's own checkpoint at least");
         if let Some(c) = checkpointing {
-            write_union(&c.file, &own_sums, workers.iter())?;
+            all.write(&c.file)
+                .map_err(|e| format!("cannot write checkpoint {}: {e}", c.file.display()))?;
         }
         let count = all.completed.iter().filter(|&&d| d).count() as u32;
         let film = Film::new(width, height);

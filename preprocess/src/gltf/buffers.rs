@@ -22,6 +22,16 @@ enum Source {
     Memory(Vec<u8>),
 }
 
+impl Source {
+    /// Bytes the buffer's data has.
+    fn len(&self) -> u64 {
+        match self {
+            Source::File { len, .. } => *len,
+            Source::Memory(v) => v.len() as u64,
+        }
+    }
+}
+
 /// Where a GLB's BIN chunk lies in its file: offset and length.
 pub type BinChunk = (u64, u64);
 
@@ -144,10 +154,7 @@ impl Buffers {
                     }
                 }
             };
-            let have = match &source {
-                Source::File { len, .. } => *len,
-                Source::Memory(v) => v.len() as u64,
-            };
+            let have = source.len();
             if have < need {
                 return Err(PreprocessError::new(
                     path,
@@ -190,18 +197,18 @@ impl Buffers {
                     view.length() as u64,
                 );
                 let at = format!("images/{} (bufferViews/{})", img.index(), view.index());
-                let have = match self.sources.get(buffer) {
-                    Some(Source::File { len, .. }) => *len,
-                    Some(Source::Memory(v)) => v.len() as u64,
-                    None => return Err(format!("{at}: there is no buffer {buffer}")),
-                };
+                let source = self
+                    .sources
+                    .get(buffer)
+                    .ok_or_else(|| format!("{at}: there is no buffer {buffer}"))?;
+                let have = source.len();
                 if start.checked_add(len).is_none_or(|end| end > have) {
                     return Err(format!(
                         "{at}: bytes {start} to {} of buffer {buffer}, which has {have}",
                         start.saturating_add(len)
                     ));
                 }
-                Ok(match &self.sources[buffer] {
+                Ok(match source {
                     Source::File { file, offset, .. } => TextureSource::Range {
                         file: file.clone(),
                         offset: offset + start,
