@@ -360,6 +360,7 @@ pub fn preprocess(
                 ke: [4.0; 3],
                 texture: None,
                 light_pdf_area: 0.0,
+                surface: Default::default(),
             });
             texture_paths.push(None);
             for p in [

@@ -41,7 +41,7 @@ pub use spill::remove_stale;
 /// builder setting, a layout change): caches of preprocessed scenes key on it, so they are
 /// rebuilt rather than reused. (They key on [`SCENE_FORMAT`] as well, so a format change
 /// alone is enough.)
-pub const OUTPUT_REVISION: u32 = 11;
+pub const OUTPUT_REVISION: u32 = 12;
 
 /// A preprocessing failure, naming the file at fault (chunk directories are written by
 /// `outcore_static_data`, whose error this is).

@@ -79,6 +79,7 @@ pub(crate) fn default_material() -> Material {
         ke: [0.0; 3],
         texture: None,
         light_pdf_area: 0.0,
+        surface: Default::default(),
     }
 }
 
@@ -98,6 +99,9 @@ pub(crate) fn apply(m: &mut Material, o: &MaterialOverride) {
     }
     if let Some(v) = o.nv {
         m.nv = v;
+    }
+    if let Some(v) = o.surface {
+        m.surface = v;
     }
 }
 
@@ -255,6 +259,7 @@ pub fn load_model(
             ke: color(m.emissive, "Ke", &m.name).map_err(fail)?,
             texture: None,
             light_pdf_area: 0.0,
+            surface: Default::default(),
         };
         for (key, slot) in [("as_nu", &mut mat.nu), ("as_nv", &mut mat.nv)] {
             if let Some(v) = m.unknown_param.get(key) {

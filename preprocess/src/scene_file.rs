@@ -2,7 +2,7 @@
 
 use crate::PreprocessError;
 use glam::{Mat3, Mat4, Vec3};
-use pt_common::scene::Camera;
+use pt_common::scene::{Camera, Surface};
 use serde::Deserialize;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -144,6 +144,9 @@ pub struct MaterialOverride {
     pub nv: Option<f32>,
     /// Diffuse texture (PNG or JPEG), relative to the scene file.
     pub map_kd: Option<String>,
+    /// The surface model (`{"type": "dielectric", "ior": 1.5}`, `{"type": "conductor",
+    /// "eta": [..], "k": [..], "alpha_x": 0.1, "alpha_y": 0.1}`; docs/scene.md).
+    pub surface: Option<Surface>,
 }
 
 impl Transform {
@@ -224,6 +227,18 @@ impl SceneFile {
             m.transform
                 .matrix()
                 .map_err(|e| PreprocessError::new(path, format!("models[{i}].transform: {e}")))?;
+            let overrides = m.material.iter().map(|o| ("material".to_string(), o));
+            let named = m
+                .materials
+                .iter()
+                .map(|(n, o)| (format!("materials.{n}"), o));
+            for (at, o) in overrides.chain(named) {
+                if let Some(surface) = &o.surface {
+                    surface.check().map_err(|e| {
+                        PreprocessError::new(path, format!("models[{i}].{at}.surface: {e}"))
+                    })?;
+                }
+            }
         }
         Ok(scene)
     }

@@ -35,17 +35,28 @@ impl Lcg {
     }
 }
 
-/// The Cornell box with the bundled bunny (glossy, Ashikhmin-Shirley), in small chunks so
-/// that rays cross several.
+/// The Cornell box, its red wall a rough conductor and its green wall smooth glass, with the
+/// bundled bunny four times (glossy Ashikhmin-Shirley, rough glass, a thin dielectric, a
+/// smooth conductor), in small chunks so that rays cross several: every surface model the
+/// shading stages have.
 pub fn scene(dir: &Path) -> PathBuf {
     outcore_preprocess::assets::write_cornell(dir).unwrap();
     std::fs::write(dir.join("bunny.obj"), outcore_preprocess::assets::BUNNY_OBJ).unwrap();
     let scene = serde_json::json!({
         "camera": {"eye": [278, 273, -800], "target": [278, 273, 0], "up": [0, 1, 0], "fov_y_deg": 39.3, "width": 64, "height": 64},
         "models": [
-            {"obj": "cornell.obj"},
+            {"obj": "cornell.obj", "materials": {
+                "red": {"surface": {"type": "conductor", "eta": [0.166, 0.421, 1.373],
+                                    "k": [3.15, 2.34, 1.80], "alpha_x": 0.2, "alpha_y": 0.35}},
+                "green": {"surface": {"type": "dielectric", "ior": 1.5}}}},
             {"obj": "bunny.obj", "transform": {"translate": [300, -30, 250], "scale": 1800},
-             "material": {"kd": [0.3, 0.35, 0.5], "ks": [0.4, 0.4, 0.4], "nu": 80, "nv": 10}}
+             "material": {"kd": [0.3, 0.35, 0.5], "ks": [0.4, 0.4, 0.4], "nu": 80, "nv": 10}},
+            {"obj": "bunny.obj", "transform": {"translate": [120, -30, 150], "scale": 1500},
+             "material": {"surface": {"type": "dielectric", "ior": 1.5, "alpha_x": 0.3, "alpha_y": 0.3}}},
+            {"obj": "bunny.obj", "transform": {"translate": [420, 250, 300], "scale": 1200},
+             "material": {"surface": {"type": "dielectric", "ior": 1.33, "thin": true}}},
+            {"obj": "bunny.obj", "transform": {"translate": [200, 300, 400], "scale": 1200},
+             "material": {"surface": {"type": "conductor", "eta": [0.2, 0.9, 1.1], "k": [3.9, 2.4, 2.2]}}}
         ]
     });
     let p = dir.join("scene.json");

@@ -152,6 +152,85 @@ pub fn cornell_triangles(
     (tris, model.materials, normals)
 }
 
+/// The Cornell box as pbrt-v4 text: its OBJ's triangles in their order, with their
+/// normals, one `trianglemesh` per run of one material, under `Scale -1 1 1` (the scene is
+/// right-handed), seen by `camera` (a scene JSON's) at `size` x `size` pixels, `spp`
+/// samples and outcore's `max_depth`. `dir` holds `cornell.obj` and `cornell.mtl`.
+pub fn cornell_as_pbrt(
+    dir: &Path,
+    camera: &serde_json::Value,
+    size: u32,
+    spp: u32,
+    max_depth: u32,
+) -> String {
+    use std::fmt::Write as _;
+    let (tris, materials, normals) = cornell_triangles(dir);
+    let v = |k: &str| {
+        camera[k]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|x| x.to_string())
+            .collect::<Vec<_>>()
+            .join(" ")
+    };
+    let lens = match (camera.get("aperture_radius"), camera.get("focus_distance")) {
+        (Some(r), Some(f)) => {
+            format!(" \"float lensradius\" [ {r} ] \"float focaldistance\" [ {f} ]")
+        }
+        _ => String::new(),
+    };
+    let mut s = format!(
+        "# The Cornell box (right-handed, y up), written for the importer's tests\n\
+         Scale -1 1 1\nLookAt {}  {}  {}\nCamera \"perspective\" \"float fov\" [ {} ]{lens}\n\
+         Film \"rgb\" \"integer xresolution\" [ {size} ] \"integer yresolution\" [ {size} ]\n\
+         \"string filename\" \"cornell.exr\"\n\
+         Sampler \"independent\" \"integer pixelsamples\" {spp}\n\
+         Integrator \"path\" \"integer maxdepth\" [ {} ]\nWorldBegin\n",
+        v("eye"),
+        v("target"),
+        v("up"),
+        camera["fov_y_deg"],
+        max_depth - 1
+    );
+    let mut k = 0;
+    while k < tris.len() {
+        let material = tris[k].material;
+        let end = tris[k..]
+            .iter()
+            .position(|t| t.material != material)
+            .map_or(tris.len(), |n| k + n);
+        let m = &materials[material as usize];
+        let rgb = |c: [f32; 3]| format!("[ {:?} {:?} {:?} ]", c[0], c[1], c[2]);
+        writeln!(
+            s,
+            "AttributeBegin\n  Material \"diffuse\" \"rgb reflectance\" {}",
+            rgb(m.kd)
+        )
+        .unwrap();
+        if m.is_emissive() {
+            writeln!(s, "  AreaLightSource \"diffuse\" \"rgb L\" {}", rgb(m.ke)).unwrap();
+        }
+        s.push_str("  Shape \"trianglemesh\" \"point3 P\" [");
+        for t in &tris[k..end] {
+            for p in t.p {
+                write!(s, " {:?} {:?} {:?}", p.x, p.y, p.z).unwrap();
+            }
+        }
+        s.push_str(" ]\n    \"normal N\" [");
+        for n in &normals[3 * k..3 * end] {
+            write!(s, " {:?} {:?} {:?}", n[0], n[1], n[2]).unwrap();
+        }
+        s.push_str(" ]\n    \"integer indices\" [");
+        for i in 0..3 * (end - k) {
+            write!(s, " {i}").unwrap();
+        }
+        s.push_str(" ]\nAttributeEnd\n");
+        k = end;
+    }
+    s
+}
+
 /// Renders `scene` on two threads to `exr` with `extra` arguments, returning the image's
 /// bits and the standard error.
 pub fn render_bits(scene: &Path, exr: &Path, extra: &[&str]) -> (Vec<u32>, String) {

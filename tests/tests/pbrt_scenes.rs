@@ -5,86 +5,14 @@
 //! file is refused with its file, line and column, and no image is written.
 
 use outcore_tests::compare::read_exr;
-use outcore_tests::scenes::{assert_refused, cornell_triangles, outcore_ok, render_bits};
+use outcore_tests::scenes::{assert_refused, cornell_as_pbrt, outcore_ok, render_bits};
 use outcore_tests::{outcore, scratch, workspace_root};
-use std::fmt::Write as _;
 use std::path::Path;
 
 /// The image size and sampling both renders of the Cornell box use.
 const SIZE: u32 = 48;
 const SPP: u32 = 8;
 const MAX_DEPTH: u32 = 6;
-
-/// The Cornell box as pbrt-v4 text: its OBJ's triangles in their order, with their
-/// normals, one `trianglemesh` per run of one material, under `Scale -1 1 1` (the scene is
-/// right-handed) and the same camera, film, sampler and depth as `json`.
-fn cornell_as_pbrt(dir: &Path, camera: &serde_json::Value) -> String {
-    let (tris, materials, normals) = cornell_triangles(dir);
-    let v = |k: &str| {
-        camera[k]
-            .as_array()
-            .unwrap()
-            .iter()
-            .map(|x| x.to_string())
-            .collect::<Vec<_>>()
-            .join(" ")
-    };
-    let lens = match (camera.get("aperture_radius"), camera.get("focus_distance")) {
-        (Some(r), Some(f)) => {
-            format!(" \"float lensradius\" [ {r} ] \"float focaldistance\" [ {f} ]")
-        }
-        _ => String::new(),
-    };
-    let mut s = format!(
-        "# The Cornell box (right-handed, y up), written for the importer's tests\n\
-         Scale -1 1 1\nLookAt {}  {}  {}\nCamera \"perspective\" \"float fov\" [ {} ]{lens}\n\
-         Film \"rgb\" \"integer xresolution\" [ {SIZE} ] \"integer yresolution\" [ {SIZE} ]\n\
-         \"string filename\" \"cornell.exr\"\n\
-         Sampler \"independent\" \"integer pixelsamples\" {SPP}\n\
-         Integrator \"path\" \"integer maxdepth\" [ {} ]\nWorldBegin\n",
-        v("eye"),
-        v("target"),
-        v("up"),
-        camera["fov_y_deg"],
-        MAX_DEPTH - 1
-    );
-    let mut k = 0;
-    while k < tris.len() {
-        let material = tris[k].material;
-        let end = tris[k..]
-            .iter()
-            .position(|t| t.material != material)
-            .map_or(tris.len(), |n| k + n);
-        let m = &materials[material as usize];
-        let rgb = |c: [f32; 3]| format!("[ {:?} {:?} {:?} ]", c[0], c[1], c[2]);
-        writeln!(
-            s,
-            "AttributeBegin\n  Material \"diffuse\" \"rgb reflectance\" {}",
-            rgb(m.kd)
-        )
-        .unwrap();
-        if m.is_emissive() {
-            writeln!(s, "  AreaLightSource \"diffuse\" \"rgb L\" {}", rgb(m.ke)).unwrap();
-        }
-        s.push_str("  Shape \"trianglemesh\" \"point3 P\" [");
-        for t in &tris[k..end] {
-            for p in t.p {
-                write!(s, " {:?} {:?} {:?}", p.x, p.y, p.z).unwrap();
-            }
-        }
-        s.push_str(" ]\n    \"normal N\" [");
-        for n in &normals[3 * k..3 * end] {
-            write!(s, " {:?} {:?} {:?}", n[0], n[1], n[2]).unwrap();
-        }
-        s.push_str(" ]\n    \"integer indices\" [");
-        for i in 0..3 * (end - k) {
-            write!(s, " {i}").unwrap();
-        }
-        s.push_str(" ]\nAttributeEnd\n");
-        k = end;
-    }
-    s
-}
 
 #[test]
 fn the_cornell_box_as_pbrt_renders_as_its_obj_does() {
@@ -119,7 +47,7 @@ fn same_image_as_obj(dir: &Path, name: &str, camera: &serde_json::Value) {
     });
     let obj_scene = outcore_tests::write_json(dir, &format!("cornell-{name}.json"), &json);
     let pbrt = dir.join(format!("cornell-{name}.pbrt"));
-    std::fs::write(&pbrt, cornell_as_pbrt(dir, camera)).unwrap();
+    std::fs::write(&pbrt, cornell_as_pbrt(dir, camera, SIZE, SPP, MAX_DEPTH)).unwrap();
 
     let (want, _) = render_bits(&obj_scene, &dir.join(format!("obj-{name}.exr")), &[]);
     let lit = want.iter().filter(|&&b| f32::from_bits(b) > 0.0).count();
@@ -216,7 +144,7 @@ fn pbrt_files_written_by_others_render() {
 #[test]
 fn mapped_features_warn_once_per_kind_and_strict_refuses_them() {
     let dir = scratch("pbrt-strict");
-    let scene = dir.join("glass.pbrt");
+    let scene = dir.join("skin.pbrt");
     let tri =
         "Shape \"trianglemesh\" \"point3 P\" [-1 -1 0 1 -1 0 0 1 0] \"integer indices\" [0 1 2]\n";
     std::fs::write(
@@ -226,11 +154,11 @@ fn mapped_features_warn_once_per_kind_and_strict_refuses_them() {
              Film \"rgb\" \"integer xresolution\" 16 \"integer yresolution\" 16\nWorldBegin\n\
              AttributeBegin\nAreaLightSource \"diffuse\" \"rgb L\" [1 1 1]\n\
              Translate 0 0 2\n{tri}AttributeEnd\n\
-             Material \"dielectric\"\n{tri}Translate 0 0 0.5\n{tri}"
+             Material \"subsurface\"\n{tri}Translate 0 0 0.5\n{tri}"
         ),
     )
     .unwrap();
-    let exr = dir.join("glass.exr");
+    let exr = dir.join("skin.exr");
     let err = outcore_ok(&[
         "render",
         scene.to_str().unwrap(),
@@ -239,10 +167,10 @@ fn mapped_features_warn_once_per_kind_and_strict_refuses_them() {
         "--out",
         exr.to_str().unwrap(),
     ]);
-    let warnings: Vec<&str> = err.lines().filter(|l| l.contains("dielectric")).collect();
+    let warnings: Vec<&str> = err.lines().filter(|l| l.contains("subsurface")).collect();
     assert_eq!(warnings.len(), 1, "one line for the kind: {err}");
     assert!(
-        warnings[0].contains("glass.pbrt line 10") && warnings[0].contains("2 times"),
+        warnings[0].contains("skin.pbrt line 10") && warnings[0].contains("2 times"),
         "{err}"
     );
     let strict_exr = dir.join("strict.exr");
@@ -256,9 +184,12 @@ fn mapped_features_warn_once_per_kind_and_strict_refuses_them() {
         strict_exr.to_str().unwrap(),
     ]);
     let err = String::from_utf8_lossy(&r.stderr);
-    assert!(!r.status.success(), "--strict accepted a dielectric");
     assert!(
-        err.contains("glass.pbrt: line 10, column 1") && err.contains("--strict"),
+        !r.status.success(),
+        "--strict accepted a subsurface material"
+    );
+    assert!(
+        err.contains("skin.pbrt: line 10, column 1") && err.contains("--strict"),
         "{err}"
     );
     assert!(!strict_exr.exists(), "no image for a refused scene");
@@ -305,7 +236,7 @@ fn a_cached_pbrt_scene_is_rebuilt_when_a_file_it_includes_changes() {
     outcore_preprocess::assets::write_cornell(&dir).unwrap();
     let camera: serde_json::Value =
         serde_json::from_str(outcore_preprocess::assets::CORNELL_CAMERA).unwrap();
-    let text = cornell_as_pbrt(&dir, &camera);
+    let text = cornell_as_pbrt(&dir, &camera, SIZE, SPP, MAX_DEPTH);
     let (head, world) = text.split_once("WorldBegin\n").unwrap();
     std::fs::write(dir.join("world.pbrt"), world).unwrap();
     let main = dir.join("main.pbrt");

@@ -40,14 +40,20 @@ pub fn light_sample_wgsl() -> String {
 }
 
 /// The `params` words of the shading kernels: `[max_depth, seed, materials, 0]`, then per
-/// material `kd, flags, ks, nu, ke, nv, light_pdf_area` and three zero words (flags: 1 emissive, 2 glossy,
-/// 4 reflects).
+/// material `kd, flags, ks, nu, ke, nv, light_pdf_area, surface, alpha_x, alpha_y, eta, k`
+/// and two zero words (flags: 1 emissive, 2 glossy, 4 reflects, 8 special surface, 16
+/// specular, 32 transmits; surface: 0 standard, 1 dielectric, 2 thin dielectric, 3
+/// conductor, whose `eta` and `k` are RGB; a dielectric's index is `eta`'s first word).
 pub fn shading_params(s: &crate::integrator::Shading) -> Vec<u32> {
+    use crate::scene::Surface;
     let mut w = vec![s.max_depth, s.seed, s.materials().len() as u32, 0];
     for m in s.materials() {
         let flags = u32::from(m.is_emissive())
             | (u32::from(m.is_glossy()) << 1)
-            | (u32::from(m.reflects()) << 2);
+            | (u32::from(m.reflects()) << 2)
+            | (u32::from(!m.surface.is_standard()) << 3)
+            | (u32::from(m.surface.is_specular()) << 4)
+            | (u32::from(m.surface.transmits()) << 5);
         let f = |v: f32| v.to_bits();
         w.extend(m.kd.map(f));
         w.push(flags);
@@ -56,7 +62,31 @@ pub fn shading_params(s: &crate::integrator::Shading) -> Vec<u32> {
         w.extend(m.ke.map(f));
         w.push(f(m.nv));
         w.push(f(m.light_pdf_area));
-        w.extend([0; 3]);
+        let (surface, alpha_x, alpha_y, eta, k) = match m.surface {
+            Surface::Standard => (0, 0.0, 0.0, [0.0; 3], [0.0; 3]),
+            Surface::Dielectric {
+                ior,
+                alpha_x,
+                alpha_y,
+                thin,
+            } => (
+                if thin { 2 } else { 1 },
+                alpha_x,
+                alpha_y,
+                [ior, 0.0, 0.0],
+                [0.0; 3],
+            ),
+            Surface::Conductor {
+                eta,
+                k,
+                alpha_x,
+                alpha_y,
+            } => (3, alpha_x, alpha_y, eta, k),
+        };
+        w.extend([surface, f(alpha_x), f(alpha_y)]);
+        w.extend(eta.map(f));
+        w.extend(k.map(f));
+        w.extend([0; 2]);
     }
     w
 }

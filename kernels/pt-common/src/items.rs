@@ -15,8 +15,10 @@ pub struct PathState {
     pub sample: u32,
     /// Path segments so far, counting the ray being traced (the camera ray is depth 1).
     pub depth: u32,
-    /// Reserved, zero.
-    pub flags: u32,
+    /// Product of the squared relative indices of the refractions so far (1 for the camera
+    /// ray): radiance through an interface is scaled by `1 / eta^2` and back on the way out,
+    /// so Russian roulette weighs the throughput times this rather than the throughput.
+    pub eta_scale: f32,
     /// Product of BSDF weights so far.
     pub throughput: [f32; 3],
     /// Solid-angle pdf of the BSDF sample that made the current ray; 0 for the camera ray.

@@ -6,8 +6,9 @@ use serde::{Deserialize, Serialize};
 
 /// Version of the preprocessed scene: this section's layout and the chunk formats it names
 /// (2: geometry chunks whose triangles index a vertex table; 3: their BVH boxes quantized to
-/// 16 bits; 7: vertex indices packed in 21 bits, materials in runs).
-pub const SCENE_FORMAT: u32 = 7;
+/// 16 bits; 7: vertex indices packed in 21 bits, materials in runs; 8: materials with a
+/// surface model).
+pub const SCENE_FORMAT: u32 = 8;
 
 /// A perspective camera: a pinhole, or a thin lens where `aperture_radius` is set.
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
@@ -65,7 +66,8 @@ impl Default for RenderDefaults {
     }
 }
 
-/// A material: Lambertian when `ks` is zero, else Ashikhmin-Shirley; emissive when `ke` > 0.
+/// A material: its [`Surface`] (for the standard one, Lambertian when `ks` is zero, else
+/// Ashikhmin-Shirley); emissive when `ke` > 0.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Material {
@@ -88,6 +90,117 @@ pub struct Material {
     /// the same for all of them); 0 otherwise. Set by preprocessing, which knows the lights;
     /// shading needs it for multiple importance sampling when a path hits the emitter.
     pub light_pdf_area: f32,
+    /// What the surface scatters like; the standard surface reads `kd`, `ks`, `nu`, `nv`
+    /// and the texture, the others their own parameters.
+    #[serde(default, skip_serializing_if = "Surface::is_standard")]
+    pub surface: Surface,
+}
+
+/// How a material's surface scatters light.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "type", rename_all = "snake_case", deny_unknown_fields)]
+pub enum Surface {
+    /// Lambertian (`kd`, or the texture), or Ashikhmin-Shirley where `ks` is above zero.
+    #[default]
+    Standard,
+    /// A dielectric interface (glass, water): Fresnel reflection and refraction, smooth
+    /// where both roughnesses are below 0.001, else GGX microfacets. The geometric normal,
+    /// turned to agree with the shading normal, points outside.
+    Dielectric {
+        /// Index of refraction inside over outside.
+        ior: f32,
+        /// GGX alpha along the tangent.
+        #[serde(default)]
+        alpha_x: f32,
+        /// GGX alpha along the bitangent.
+        #[serde(default)]
+        alpha_y: f32,
+        /// A thin slab (a window pane): light passes unbent; always smooth.
+        #[serde(default)]
+        thin: bool,
+    },
+    /// A conductor (metal) of complex index of refraction `eta + i k` per RGB channel.
+    Conductor {
+        /// Real part per channel.
+        eta: [f32; 3],
+        /// Imaginary part per channel.
+        k: [f32; 3],
+        /// GGX alpha along the tangent.
+        #[serde(default)]
+        alpha_x: f32,
+        /// GGX alpha along the bitangent.
+        #[serde(default)]
+        alpha_y: f32,
+    },
+}
+
+impl Surface {
+    /// True for the Lambertian / Ashikhmin-Shirley surface.
+    pub fn is_standard(&self) -> bool {
+        matches!(self, Surface::Standard)
+    }
+
+    /// True when the surface scatters into delta directions only (a light sample finds
+    /// nothing through it).
+    pub fn is_specular(&self) -> bool {
+        let smooth = |ax: f32, ay: f32| ax.max(ay) < crate::bsdf::microfacet::SMOOTH_ALPHA;
+        match *self {
+            Surface::Standard => false,
+            Surface::Dielectric {
+                ior,
+                alpha_x,
+                alpha_y,
+                thin,
+            } => thin || ior == 1.0 || smooth(alpha_x, alpha_y),
+            Surface::Conductor {
+                alpha_x, alpha_y, ..
+            } => smooth(alpha_x, alpha_y),
+        }
+    }
+
+    /// True when light may pass through to the other side.
+    pub fn transmits(&self) -> bool {
+        matches!(self, Surface::Dielectric { .. })
+    }
+
+    /// An error naming the first parameter out of its range.
+    pub fn check(&self) -> Result<(), String> {
+        let alpha = |ax: f32, ay: f32| {
+            for (name, v) in [("alpha_x", ax), ("alpha_y", ay)] {
+                if !(v.is_finite() && v >= 0.0) {
+                    return Err(format!("{name} is {v}; it must be finite and at least 0"));
+                }
+            }
+            Ok(())
+        };
+        match *self {
+            Surface::Standard => Ok(()),
+            Surface::Dielectric {
+                ior,
+                alpha_x,
+                alpha_y,
+                ..
+            } => {
+                if !(ior.is_finite() && ior > 0.0) {
+                    return Err(format!("ior is {ior}; it must be finite and above 0"));
+                }
+                alpha(alpha_x, alpha_y)
+            }
+            Surface::Conductor {
+                eta,
+                k,
+                alpha_x,
+                alpha_y,
+            } => {
+                for (name, v) in [("eta", eta), ("k", k)] {
+                    if v.iter().any(|c| !(c.is_finite() && *c >= 0.0)) {
+                        return Err(format!("{name} is {v:?}; it must be finite and at least 0"));
+                    }
+                }
+                alpha(alpha_x, alpha_y)
+            }
+        }
+    }
 }
 
 impl Material {
@@ -99,12 +212,15 @@ impl Material {
     /// True when the material uses the Ashikhmin-Shirley model.
     #[inline]
     pub fn is_glossy(&self) -> bool {
-        self.ks.iter().any(|&c| c > 0.0)
+        self.surface.is_standard() && self.ks.iter().any(|&c| c > 0.0)
     }
-    /// True when the material reflects light at all.
+    /// True when the material scatters light at all.
     #[inline]
     pub fn reflects(&self) -> bool {
-        self.texture.is_some() || self.is_glossy() || self.kd.iter().any(|&c| c > 0.0)
+        !self.surface.is_standard()
+            || self.texture.is_some()
+            || self.is_glossy()
+            || self.kd.iter().any(|&c| c > 0.0)
     }
 }
 

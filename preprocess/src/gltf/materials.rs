@@ -1,9 +1,9 @@
-//! glTF's metallic-roughness materials mapped onto outcore's (Lambertian and
-//! Ashikhmin-Shirley, a diffuse texture, an emission), with what the mapping leaves out
-//! for the importer's warnings (docs/scene.md, "glTF 2.0").
+//! glTF's metallic-roughness materials mapped onto outcore's (Lambertian, Ashikhmin-Shirley,
+//! conductors and dielectrics, a diffuse texture, an emission), with what the mapping leaves
+//! out for the importer's warnings (docs/scene.md, "glTF 2.0").
 
 use crate::texture_source::TextureSource;
-use pt_common::scene::Material;
+use pt_common::scene::{Material, Surface};
 
 /// A glTF material as outcore renders it, its base colour texture, and the texture
 /// coordinate transform (`KHR_texture_transform`) that texture's coordinates take.
@@ -42,9 +42,27 @@ pub fn exponent(roughness: f32) -> f32 {
     (2.0 / (alpha * alpha).max(1e-6) - 2.0).clamp(1.0, 10_000.0)
 }
 
-/// Maps `m`, its images found by `image`. A metal's base colour is its specular colour; a
-/// dielectric is Lambertian in its base colour (its few percent of specular reflection are
-/// left out until layered materials land); between them, the two are mixed by `metallic`.
+/// The conductor whose normal-incidence reflectance is `f0` (index 1, absorption
+/// `2 sqrt(f0 / (1 - f0))`, as pbrt-v4's `conductor` of a `reflectance`): glTF's metal, whose
+/// Fresnel term is Schlick's from the base colour, with the exact conductor Fresnel.
+pub fn conductor_of_reflectance(f0: [f32; 3], alpha: f32) -> Surface {
+    Surface::Conductor {
+        eta: [1.0; 3],
+        k: f0.map(|r| {
+            let r = r.clamp(0.0, 0.9999);
+            2.0 * (r / (1.0 - r)).sqrt()
+        }),
+        alpha_x: alpha,
+        alpha_y: alpha,
+    }
+}
+
+/// Maps `m`, its images found by `image`. A full metal (`metallic` 1) is a conductor of its
+/// base colour's reflectance; a transmissive material (`KHR_materials_transmission` of at
+/// least one half) glass of its `KHR_materials_ior`, thin-walled unless
+/// `KHR_materials_volume` gives it a thickness; any other dielectric is Lambertian in its
+/// base colour (its few percent of specular reflection are left out until layered materials
+/// land); between them, the two are mixed by `metallic` (Ashikhmin-Shirley).
 pub fn map(
     m: &gltf::Material,
     image: &dyn Fn(&gltf::Image) -> Result<TextureSource, String>,
@@ -100,10 +118,39 @@ pub fn map(
             m.alpha_mode()
         ));
     }
-    if m.transmission()
-        .is_some_and(|t| t.transmission_factor() > 0.0)
-    {
-        notes.push("KHR_materials_transmission: no transmission yet: rendered opaque".into());
+    // glTF's alpha is roughness squared.
+    let alpha = roughness.clamp(0.0, 1.0).powi(2);
+    let transmission = m.transmission().map_or(0.0, |t| t.transmission_factor());
+    let mut surface = Surface::Standard;
+    if transmission > 0.0 && metallic < 1.0 {
+        if transmission < 1.0 {
+            notes.push(format!(
+                "partial KHR_materials_transmission: glass where the factor is at least 0.5, \
+                 else opaque (this one: {transmission})"
+            ));
+        }
+        if m.transmission()
+            .is_some_and(|t| t.transmission_texture().is_some())
+        {
+            notes.push("transmissionTexture is not read: the factor is used".into());
+        }
+        if transmission >= 0.5 {
+            if base != [1.0; 3] || texture.is_some() {
+                notes.push("transmission is not tinted by the base colour yet".into());
+            }
+            let thick = m.volume().is_some_and(|v| v.thickness_factor() > 0.0);
+            surface = Surface::Dielectric {
+                ior: m.ior().unwrap_or(1.5),
+                alpha_x: alpha,
+                alpha_y: alpha,
+                thin: !thick,
+            };
+        }
+    } else if metallic >= 1.0 && pbr.metallic_roughness_texture().is_none() {
+        if texture.is_some() {
+            notes.push("a metal's baseColorTexture is not read yet: its factor is used".into());
+        }
+        surface = conductor_of_reflectance(base, alpha);
     }
     Ok(Mapped {
         material: Material {
@@ -115,6 +162,7 @@ pub fn map(
             ke,
             texture: None,
             light_pdf_area: 0.0,
+            surface,
         },
         texture,
         uv_transform,
@@ -135,6 +183,7 @@ pub fn default_material() -> Mapped {
             ke: [0.0; 3],
             texture: None,
             light_pdf_area: 0.0,
+            surface: conductor_of_reflectance([1.0; 3], 1.0),
         },
         texture: None,
         uv_transform: None,

@@ -4,6 +4,7 @@
 
 use super::*;
 use crate::testing::{dir, Dir, Lcg};
+use pt_common::scene::Surface;
 use serde_json::json;
 use std::path::PathBuf;
 
@@ -135,7 +136,84 @@ fn nodes_place_triangles_and_a_mirror_keeps_the_front_face() {
     );
     // No material: glTF's default, a rough white metal.
     assert_eq!(tris[0].material as usize, m.materials.len() - 1);
-    assert_eq!(m.materials[tris[0].material as usize].ks, [1.0; 3]);
+    assert_eq!(
+        m.materials[tris[0].material as usize].surface,
+        materials::conductor_of_reflectance([1.0; 3], 1.0)
+    );
+}
+
+#[test]
+fn metals_are_conductors_and_transmissive_materials_glass() {
+    let d = dir("metal-glass");
+    let (mut doc, bin) = triangle_doc(json!({
+        "materials": [
+            {"name": "gold", "pbrMetallicRoughness": {"baseColorFactor": [1, 0.8, 0.3, 1], "metallicFactor": 1, "roughnessFactor": 0.4}},
+            {"name": "pane", "pbrMetallicRoughness": {"metallicFactor": 0, "roughnessFactor": 0},
+             "extensions": {"KHR_materials_transmission": {"transmissionFactor": 1}, "KHR_materials_ior": {"ior": 1.45}}},
+            {"name": "bottle", "pbrMetallicRoughness": {"metallicFactor": 0, "roughnessFactor": 0.3},
+             "extensions": {"KHR_materials_transmission": {"transmissionFactor": 0.7},
+                            "KHR_materials_volume": {"thicknessFactor": 0.2}}}
+        ],
+        "extensionsUsed": ["KHR_materials_transmission", "KHR_materials_ior", "KHR_materials_volume"]
+    }));
+    let primitive = doc["meshes"][0]["primitives"][0].clone();
+    doc["meshes"] = json!([0, 1, 2].map(|i| {
+        let mut p = primitive.clone();
+        p["material"] = json!(i);
+        json!({"primitives": [p]})
+    }));
+    doc["nodes"] = json!([{"mesh": 0}, {"mesh": 1}, {"mesh": 2}]);
+    doc["scenes"] = json!([{"nodes": [0, 1, 2]}]);
+    let path = write_gltf(&d, &doc, &bin);
+    let (m, tris) = load(&path, &entry(None)).unwrap();
+    let of = |name: &str| {
+        let t = tris
+            .iter()
+            .find(|t| m.materials[t.material as usize].name == name)
+            .unwrap();
+        m.materials[t.material as usize].surface
+    };
+    assert_eq!(
+        of("gold"),
+        materials::conductor_of_reflectance([1.0, 0.8, 0.3], 0.4f32.powi(2))
+    );
+    let f0 = match of("gold") {
+        Surface::Conductor { eta, k, .. } => {
+            pt_common::bsdf::microfacet::fresnel_conductor(1.0, eta.into(), k.into())
+        }
+        other => panic!("{other:?}"),
+    };
+    assert!(
+        (f0 - Vec3::new(1.0, 0.8, 0.3)).abs().max_element() < 1e-3,
+        "{f0}"
+    );
+    let glass = |ior: f32, alpha: f32, thin: bool| Surface::Dielectric {
+        ior,
+        alpha_x: alpha,
+        alpha_y: alpha,
+        thin,
+    };
+    assert_eq!(
+        of("pane"),
+        glass(1.45, 0.0, true),
+        "thin-walled without a volume"
+    );
+    assert!(
+        (match of("bottle") {
+            Surface::Dielectric {
+                ior, alpha_x, thin, ..
+            } => ior == 1.5 && (alpha_x - 0.09).abs() < 1e-6 && !thin,
+            _ => false,
+        }),
+        "{:?}",
+        of("bottle")
+    );
+    let text = m.warnings.join("\n");
+    assert!(
+        text.contains("bottle: partial KHR_materials_transmission"),
+        "{text}"
+    );
+    assert!(!text.contains("pane"), "{text}");
 }
 
 #[test]

@@ -1,8 +1,10 @@
-//! pbrt-v4 materials, textures and light spectra mapped onto outcore's materials (Lambertian
-//! and Ashikhmin-Shirley, with a diffuse texture and an emission), with the mapping of each
-//! kind outcore does not have yet (docs/scene.md, "pbrt-v4").
+//! pbrt-v4 materials, textures and light spectra mapped onto outcore's materials (Lambertian,
+//! Ashikhmin-Shirley, dielectrics and conductors, with a diffuse texture and an emission),
+//! with the mapping of each kind outcore does not have yet (docs/scene.md, "pbrt-v4").
 
 use super::params::{Params, Spectrum};
+use pt_common::bsdf::microfacet::roughness_to_alpha;
+use pt_common::scene::Surface;
 use std::path::{Path, PathBuf};
 
 /// A pbrt material as outcore renders it.
@@ -20,6 +22,8 @@ pub struct Mapped {
     pub nv: f32,
     /// Shapes with this material are not rendered (pbrt's `interface`, a medium boundary).
     pub invisible: bool,
+    /// The surface model (dielectrics and conductors; the standard one reads the above).
+    pub surface: Surface,
 }
 
 impl Mapped {
@@ -32,6 +36,7 @@ impl Mapped {
             nu: 1.0,
             nv: 1.0,
             invisible: false,
+            surface: Surface::Standard,
         }
     }
 }
@@ -95,6 +100,19 @@ fn conductor_f0(eta: [f32; 3], k: [f32; 3]) -> [f32; 3] {
     std::array::from_fn(|c| {
         let (n, k) = (eta[c], k[c]);
         ((n - 1.0).powi(2) + k * k) / ((n + 1.0).powi(2) + k * k)
+    })
+}
+
+/// The index of refraction of pbrt's named glass spectra at the d line (587.6 nm): outcore
+/// renders in RGB, without dispersion.
+fn named_glass(name: &str) -> Option<f32> {
+    Some(match name {
+        "glass-BK7" => 1.5168,
+        "glass-BAF10" => 1.6700,
+        "glass-FK51A" => 1.4866,
+        "glass-LASF9" => 1.8503,
+        "glass-F5" => 1.6034,
+        _ => return None,
     })
 }
 
@@ -171,11 +189,23 @@ pub fn material(
     let mut notes = Vec::new();
     let mut m = Mapped::default_diffuse();
     let remap = p.bool("remaproughness", true)?;
-    let rough = |p: &Params, prefix: &str| -> Result<(f32, f32), String> {
+    let roughness = |p: &Params, prefix: &str| -> Result<(f32, f32), String> {
         let r = p.float(&format!("{prefix}roughness"), 0.0)?;
         let u = p.float(&format!("{prefix}uroughness"), r)?;
         let v = p.float(&format!("{prefix}vroughness"), r)?;
+        Ok((u, v))
+    };
+    let rough = |p: &Params, prefix: &str| -> Result<(f32, f32), String> {
+        let (u, v) = roughness(p, prefix)?;
         Ok((exponent(u, remap), exponent(v, remap)))
+    };
+    // pbrt's GGX alpha of a roughness.
+    let alpha = |r: f32| {
+        if remap {
+            roughness_to_alpha(r)
+        } else {
+            r.max(0.0)
+        }
     };
     match ty {
         "diffuse" => {
@@ -190,8 +220,39 @@ pub fn material(
                 "approximated by Ashikhmin-Shirley: the coat's gloss over the diffuse base".into(),
             );
         }
-        "conductor" | "coatedconductor" => {
-            let prefix = if ty == "conductor" { "" } else { "conductor." };
+        "conductor" => {
+            let (eta, k) = match rgb(p, "reflectance")? {
+                // pbrt-v4's artist-friendly conductor: eta 1 and the k whose normal-incidence
+                // reflectance is the given one.
+                Some(Ok(r)) => (
+                    [1.0; 3],
+                    r.map(|r| {
+                        2.0 * r.clamp(0.0, 0.9999).sqrt() / (1.0 - r.clamp(0.0, 0.9999)).sqrt()
+                    }),
+                ),
+                _ => {
+                    let eta = rgb(p, "eta")?.unwrap_or(Ok([0.27, 0.68, 1.22]));
+                    let k = rgb(p, "k")?.unwrap_or(Ok([3.61, 2.63, 2.29]));
+                    match (eta, k) {
+                        (Ok(eta), Ok(k)) => (eta, k),
+                        (Err(w), _) | (_, Err(w)) => {
+                            notes.push(format!("{w}: copper used"));
+                            ([0.27, 0.68, 1.22], [3.61, 2.63, 2.29])
+                        }
+                    }
+                }
+            };
+            let (u, v) = roughness(p, "")?;
+            m.kd = [0.0; 3];
+            m.surface = Surface::Conductor {
+                eta,
+                k,
+                alpha_x: alpha(u),
+                alpha_y: alpha(v),
+            };
+        }
+        "coatedconductor" => {
+            let prefix = "conductor.";
             m.kd = [0.0; 3];
             m.ks = match rgb(p, "reflectance")? {
                 Some(Ok(c)) => c,
@@ -214,8 +275,33 @@ pub fn material(
             );
         }
         "dielectric" | "thindielectric" => {
-            m.kd = [0.8; 3];
-            notes.push("no dielectrics yet: rendered as white diffuse".into());
+            let ior = match p.spectrum("eta")? {
+                None => 1.5,
+                Some(Spectrum::Rgb(c)) => c[0],
+                Some(Spectrum::Other(name)) => named_glass(&name).unwrap_or_else(|| {
+                    notes.push(format!("spectrum {name:?} for \"eta\": 1.5 used"));
+                    1.5
+                }),
+                Some(_) => {
+                    notes.push("an \"eta\" that is not a number or a named glass: 1.5 used".into());
+                    1.5
+                }
+            };
+            if !(ior.is_finite() && ior > 0.0) {
+                return Err(format!("\"eta\" is {ior}; it must be above 0"));
+            }
+            let (u, v) = if ty == "dielectric" {
+                roughness(p, "")?
+            } else {
+                (0.0, 0.0)
+            };
+            m.kd = [0.0; 3];
+            m.surface = Surface::Dielectric {
+                ior,
+                alpha_x: alpha(u),
+                alpha_y: alpha(v),
+                thin: ty == "thindielectric",
+            };
         }
         "diffusetransmission" => {
             (m.kd, m.texture) = reflectance(p, "reflectance", [0.25; 3], textures, &mut notes)?;

@@ -5,6 +5,7 @@
 use super::*;
 use crate::testing::{dir, Dir, Lcg};
 use glam::Vec3;
+use pt_common::scene::Surface;
 
 /// Imports `text` (written as `scene.pbrt` in `d`), returning the result and its triangles.
 fn import_in(d: &Dir, text: &str, strict: bool) -> Result<(Imported, Vec<InputTri>), String> {
@@ -116,13 +117,26 @@ fn materials_and_area_lights_map_onto_outcores() {
          Material \"conductor\" \"spectrum eta\" \"metal-Au-eta\" \"spectrum k\" \"metal-Au-k\" \"float roughness\" 0.01\n\
          {TRIANGLE}NamedMaterial \"red\"\n{TRIANGLE}\
          AttributeBegin\nAreaLightSource \"diffuse\" \"rgb L\" [2 3 4] \"float scale\" 0.5\n{TRIANGLE}AttributeEnd\n\
-         Material \"dielectric\"\n{TRIANGLE}"
+         Material \"dielectric\"\n{TRIANGLE}\
+         Material \"dielectric\" \"spectrum eta\" \"glass-BK7\" \"float roughness\" 0.04\n{TRIANGLE}\
+         Material \"thindielectric\" \"float eta\" 1.33\n{TRIANGLE}\
+         Material \"conductor\" \"rgb reflectance\" [0.9 0.5 0.2] \"float uroughness\" 0.09 \"float vroughness\" 0.01 \"bool remaproughness\" false\n{TRIANGLE}\
+         Material \"coatedconductor\"\n{TRIANGLE}"
     ));
     let m = |k: usize| &i.materials[tris[k].material as usize];
+    let Surface::Conductor {
+        eta,
+        k,
+        alpha_x,
+        alpha_y,
+    } = m(0).surface
+    else {
+        panic!("gold: {:?}", m(0))
+    };
+    assert_eq!((eta, k), ([0.16, 0.42, 1.37], [3.48, 2.35, 1.77]));
     assert!(
-        m(0).is_glossy() && m(0).kd == [0.0; 3] && m(0).ks[0] > m(0).ks[2],
-        "gold: {:?}",
-        m(0)
+        (alpha_x - 0.1).abs() < 1e-6 && alpha_x == alpha_y,
+        "remapped: {alpha_x}"
     );
     assert_eq!((m(1).kd, m(1).ke), ([0.8, 0.1, 0.1], [0.0; 3]));
     assert_eq!(
@@ -130,27 +144,56 @@ fn materials_and_area_lights_map_onto_outcores() {
         ([0.8, 0.1, 0.1], [1.0, 1.5, 2.0]),
         "the light keeps the material"
     );
-    assert_eq!(m(3).kd, [0.8; 3]);
+    let glass = |ior: f32, alpha: f32, thin: bool| Surface::Dielectric {
+        ior,
+        alpha_x: alpha,
+        alpha_y: alpha,
+        thin,
+    };
+    assert_eq!(m(3).surface, glass(1.5, 0.0, false));
+    assert_eq!(m(4).surface, glass(1.5168, 0.2, false));
+    assert_eq!(m(5).surface, glass(1.33, 0.0, true));
+    let Surface::Conductor {
+        eta,
+        k,
+        alpha_x,
+        alpha_y,
+    } = m(6).surface
+    else {
+        panic!("reflectance: {:?}", m(6))
+    };
+    assert_eq!(
+        (eta, alpha_x, alpha_y),
+        ([1.0; 3], 0.09, 0.01),
+        "not remapped"
+    );
+    // eta 1 and k = 2 sqrt(r / (1 - r)) reflect r at normal incidence.
+    let f0 = pt_common::bsdf::microfacet::fresnel_conductor(1.0, eta.into(), k.into());
+    assert!(
+        (f0 - glam::Vec3::new(0.9, 0.5, 0.2)).abs().max_element() < 1e-4,
+        "{f0}"
+    );
+    assert!(m(7).is_glossy(), "coated conductors stay approximated");
     let text = i.warnings.join("\n");
     assert!(
-        text.contains("Material \"conductor\": approximated by Ashikhmin-Shirley"),
+        text.contains("Material \"coatedconductor\": approximated by Ashikhmin-Shirley")
+            && text.contains("scene.pbrt line 19"),
         "{text}"
     );
     assert!(
-        text.contains("Material \"dielectric\": no dielectrics yet")
-            && text.contains("scene.pbrt line 11"),
+        !text.contains("\"dielectric\"") && !text.contains("\"conductor\""),
         "{text}"
     );
     // A material no shape uses affects nothing, and is not reported.
     let (i, _) = run(&format!(
-        "WorldBegin\nMakeNamedMaterial \"glass\" \"string type\" \"dielectric\"\n{TRIANGLE}"
+        "WorldBegin\nMakeNamedMaterial \"mix\" \"string type\" \"mix\"\n{TRIANGLE}"
     ));
     assert!(i.warnings.is_empty(), "{:?}", i.warnings);
     // --strict refuses the first of them, with its place.
     let d = dir("strict");
     let e = import_in(
         &d,
-        &format!("WorldBegin\nMaterial \"dielectric\"\n{TRIANGLE}"),
+        &format!("WorldBegin\nMaterial \"mix\"\n{TRIANGLE}"),
         true,
     )
     .map(|_| ())

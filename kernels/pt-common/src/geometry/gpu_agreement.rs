@@ -38,7 +38,7 @@ fn gpu_ray_trace_matches_its_cpu_twin_on_random_rays() {
                     pixel: i,
                     sample: 3,
                     depth: 2,
-                    flags: 0,
+                    eta_scale: 1.0,
                     throughput: [0.5, 0.25, 1.0],
                     bsdf_pdf: 0.3,
                 },

@@ -54,7 +54,7 @@ pub fn eye_ray_lanes<const N: usize>(
                 pixel: pixel.0[l],
                 sample: req.sample,
                 depth: 1,
-                flags: 0,
+                eta_scale: 1.0,
                 throughput: [1.0; 3],
                 bsdf_pdf: 0.0,
             },

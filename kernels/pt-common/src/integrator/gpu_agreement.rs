@@ -31,7 +31,7 @@ fn random_hits(dir: &Path, static_dir: &Path) -> Vec<HitItem> {
                 pixel: i,
                 sample: i % 7,
                 depth: 1 + i % 8,
-                flags: 0,
+                eta_scale: 1.0 + (i % 3) as f32,
                 throughput: [rng.uniform(), rng.uniform(), rng.uniform()],
                 bsdf_pdf: if i % 3 == 0 { 0.0 } else { 0.1 + rng.uniform() },
             },
@@ -63,6 +63,7 @@ fn close_msg(c: &ControlMsg, g: &ControlMsg, tol: f32) -> bool {
         && c.next.path.depth == g.next.path.depth
         && close3(c.next.path.throughput, g.next.path.throughput, tol)
         && close(c.next.path.bsdf_pdf, g.next.path.bsdf_pdf, tol)
+        && close(c.next.path.eta_scale, g.next.path.eta_scale, tol)
         && close3(c.next.ray.org, g.next.ray.org, tol)
         && close3(c.next.ray.dir, g.next.ray.dir, tol)
         && (c.next.ray.t_max == g.next.ray.t_max)
@@ -82,8 +83,12 @@ fn gpu_shading_and_light_sampling_match_their_cpu_twins_on_random_hits() {
     // between the CPU's libm and a GPU's; a direction off by 1e-3 changes nothing visible.
     let tol = 2e-3;
 
+    let by_pixel: std::collections::HashMap<u32, &HitItem> =
+        hits.iter().map(|h| (h.path.pixel, h)).collect();
+    let dot = |a: [f32; 3], b: [f32; 3]| a[0] * b[0] + a[1] * b[1] + a[2] * b[2];
     let shade = Twin::new(&target_dir(), "pt_shade", &static_dir, 64 << 20).unwrap();
     let (mut total, mut off, mut continued) = (0usize, 0usize, 0usize);
+    let (mut refracted, mut delta) = (0usize, 0usize);
     for (&chunk, items) in &shade.queue(bytes) {
         let cpu = shade.cpu(chunk, items);
         let gpu = shade.gpu(chunk, items).unwrap();
@@ -97,13 +102,22 @@ fn gpu_shading_and_light_sampling_match_their_cpu_twins_on_random_hits() {
         );
         for (id, c) in &cr {
             total += 1;
-            continued += usize::from(c.flags & MSG_CONTINUE != 0);
+            if c.flags & MSG_CONTINUE != 0 {
+                continued += 1;
+                let h = by_pixel[id];
+                let back = dot(h.ray.dir, h.ng) * dot(c.next.ray.dir, h.ng) > 0.0;
+                refracted += usize::from(back);
+                delta += usize::from(c.next.path.bsdf_pdf == 0.0);
+            }
             if !close_msg(c, &gr[id], tol) {
                 off += 1;
             }
         }
     }
     assert!(continued > 5_000, "only {continued} continuations compared");
+    // The dielectrics and conductors of the twin scene are among them.
+    assert!(refracted > 300, "only {refracted} refractions compared");
+    assert!(delta > 300, "only {delta} delta-lobe samples compared");
     assert!(
         off as f64 <= 0.002 * total as f64,
         "{off} of {total} shading results differ"

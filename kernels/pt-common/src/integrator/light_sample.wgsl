@@ -52,7 +52,11 @@ fn execute(i: u32) {
     if dist2 <= 0.0 || area <= 0.0 { occluded(i, h); return; }
     let wi = to_light / sqrt(dist2);
     let cos_light = dot(normalize_or_zero(cross(e1, e2)), -wi);
-    if cos_light <= 0.0 || dot(wi, at.ng) <= 0.0 { occluded(i, h); return; }
+    // Only a transmitting surface sees lights behind it.
+    let side = dot(wi, at.ng);
+    var behind = side <= 0.0;
+    if (m.flags & MAT_TRANSMITS) != 0u { behind = side == 0.0; }
+    if cos_light <= 0.0 || behind { occluded(i, h); return; }
     let wo = -hit_dir(h);
     let wo_l = to_local(at.frame, wo);
     let wi_l = to_local(at.frame, wi);

@@ -71,17 +71,20 @@ pub fn sample_light_lanes<const N: usize>(
     let mut dark = !lanes.reflects | !M::of(found) | dist2.le(zero) | area.le(zero);
     let wi = to_light / dist2.sqrt();
     let cos_light = e1.cross(e2).normalize_or_zero().dot(-wi);
-    dark = dark | cos_light.le(zero) | wi.dot(lanes.ng).le(zero);
+    // Only a transmitting surface sees lights behind it.
+    let side = wi.dot(lanes.ng);
+    let behind = lanes.transmits.select_mask(side.eq(zero), side.le(zero));
+    dark = dark | cos_light.le(zero) | behind;
     let (wo_local, wi_local) = (lanes.frame.to_local(lanes.wo), lanes.frame.to_local(wi));
     let (mut f, mut bsdf_pdf) = (
         lambert::eval(lanes.albedo, wo_local, wi_local),
         lambert::pdf(wo_local, wi_local),
     );
-    let glossy = lanes.glossy & !dark;
-    if glossy.any() {
-        let (glossy_f, glossy_pdf) = glossy_eval(&lanes, glossy, wo_local, wi_local);
-        f = glossy.select3(glossy_f, f);
-        bsdf_pdf = glossy.select(glossy_pdf, bsdf_pdf);
+    let per_lane = lanes.per_lane() & !dark;
+    if per_lane.any() {
+        let (lane_f, lane_pdf) = lane_eval(&lanes, per_lane, wo_local, wi_local);
+        f = per_lane.select3(lane_f, f);
+        bsdf_pdf = per_lane.select(lane_pdf, bsdf_pdf);
     }
     dark = dark | f.is_zero();
     let light_pdf = lf(|l| l.pmf) / area * dist2 / cos_light;
@@ -111,19 +114,19 @@ pub fn sample_light_lanes<const N: usize>(
     Ok(())
 }
 
-/// `f * cos` and the pdf of the Ashikhmin-Shirley BSDFs of the lanes `glossy`, lane by lane.
-/// Out of line, so that the stage's lanes stay in registers in the blocks without them.
+/// `f * |cos|` and the pdf of the BSDFs of the lanes `which`, lane by lane. Out of line, so
+/// that the stage's lanes stay in registers in the blocks without them.
 #[inline(never)]
-fn glossy_eval<const N: usize>(
+fn lane_eval<const N: usize>(
     lanes: &SurfaceLanes<'_, N>,
-    glossy: M<N>,
+    which: M<N>,
     wo_local: V<N>,
     wi_local: V<N>,
 ) -> (V<N>, F<N>) {
     let (mut f, mut pdf) = (V::splat(Vec3::ZERO), F::splat(0.0));
     for l in 0..N {
-        if glossy.at(l) {
-            let bsdf = lanes.glossy_bsdf(l);
+        if which.at(l) {
+            let bsdf = lanes.lane_bsdf(l);
             let (wo, wi) = (wo_local.at(l), wi_local.at(l));
             (f.x.0[l], f.y.0[l], f.z.0[l]) = bsdf.eval(wo, wi).into();
             pdf.0[l] = bsdf.pdf(wo, wi);

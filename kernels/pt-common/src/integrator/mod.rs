@@ -8,20 +8,22 @@
 //! operations in their order, so both produce the same image.
 //!
 //! Conventions: `max_depth` counts path segments including the camera ray (1 = emitters seen
-//! directly, 2 = plus direct light); surfaces scatter on both sides; emitters emit on their
-//! counter-clockwise side only; MIS uses the power heuristic.
+//! directly, 2 = plus direct light); surfaces scatter on both sides (dielectrics refract
+//! from either); emitters emit on their counter-clockwise side only; MIS uses the power
+//! heuristic; a path's `bsdf_pdf` is 0 after a delta lobe (as after the camera), so the
+//! emitter it reaches counts whole.
 //!
 //! One file per stage: `eye_rays`, `hit_records`, `shading`, `light_sampling`, `paths`;
 //! the WGSL twins of shading and light sampling stand beside theirs.
 
-use crate::bsdf::{lambert, Bsdf, Frame};
+use crate::bsdf::{lambert, Bsdf, Conductor, Dielectric, Frame, Ggx};
 use crate::camera::Camera;
 use crate::geometry::{GeometryChunk, Hit, ATTR_NORMALS, ATTR_UV};
 use crate::items::*;
 use crate::lanes::{F, M, U, V};
 use crate::lights::{LightTable, LightTri};
 use crate::rng::{uniform, uniform_lanes, Purpose};
-use crate::scene::Material;
+use crate::scene::{Material, Surface};
 use glam::Vec3;
 
 mod eye_rays;
@@ -56,6 +58,12 @@ pub(super) struct MaterialKind {
     pub(super) reflects: bool,
     pub(super) glossy: bool,
     pub(super) emits: bool,
+    /// A dielectric or a conductor (sampled lane by lane, as glossy ones).
+    pub(super) special: bool,
+    /// Delta lobes only: no light sample.
+    pub(super) specular: bool,
+    /// Light may pass to the other side.
+    pub(super) transmits: bool,
 }
 
 impl Shading {
@@ -72,6 +80,9 @@ impl Shading {
                 reflects: m.reflects(),
                 glossy: m.is_glossy(),
                 emits: m.is_emissive(),
+                special: !m.surface.is_standard(),
+                specular: m.surface.is_specular(),
+                transmits: m.surface.transmits(),
             })
             .collect();
         Shading {

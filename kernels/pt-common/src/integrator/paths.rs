@@ -15,7 +15,7 @@ pub fn continue_path(msg: &ControlMsg, max_depth: u32, seed: u32) -> Option<RayI
     let depth = next.path.depth;
     if depth > RR_DEPTH {
         let t = Vec3::from(next.path.throughput);
-        let q = t.max_element().min(0.95);
+        let q = (t * next.path.eta_scale).max_element().min(0.95);
         if q <= 0.0
             || uniform(
                 seed,

@@ -23,7 +23,8 @@ fn execute(i: u32) {
     begin_msg(o, h, MSG_SHADED);
     put_v3(o + 4u, contribution);
     let depth = input[h + 10u];
-    let wants_light = depth < max_depth() && (m.flags & MAT_REFLECTS) != 0u;
+    let wants_light = depth < max_depth() && (m.flags & MAT_REFLECTS) != 0u
+        && (m.flags & MAT_SPECULAR) == 0u;
     var flags = 0u;
     if wants_light {
         flags = MSG_LIGHT_REQUESTED;
@@ -43,7 +44,9 @@ fn execute(i: u32) {
     let s = bsdf_sample(at.bsdf, to_local(at.frame, wo), u_lobe, u1, u2);
     if !s.ok { return; }
     let wi = normalized(to_world(at.frame, s.wi));
-    if dot(wi, at.ng) <= 0.0 { return; }
+    // A refracted direction leaves through the other side, a reflected one through this.
+    let side = dot(wi, at.ng);
+    if (s.wi.z < 0.0 && side >= 0.0) || (s.wi.z >= 0.0 && side <= 0.0) { return; }
     let p = hit_point(h);
     put_u(o + 1u, flags | MSG_CONTINUE);
     put_v3(o + 8u, offset_origin(p, at.ng, wi));
@@ -53,4 +56,8 @@ fn execute(i: u32) {
     put_u(o + 18u, depth + 1u);
     put_v3(o + 20u, throughput * s.weight);
     put_f(o + 23u, s.pdf);
+    // `PathState::eta_scale`: a refraction's squared relative index.
+    var eta_scale = inf_(h + 11u);
+    if s.wi.z < 0.0 && at.bsdf.kind == BSDF_DIELECTRIC { eta_scale = eta_scale * at.bsdf.eta.x * at.bsdf.eta.x; }
+    put_f(o + 19u, eta_scale);
 }

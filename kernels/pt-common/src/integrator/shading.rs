@@ -2,9 +2,10 @@
 //! number of hits at once (`shade_lanes`; the kernels take eight, `shade` one). Its WGSL twin
 //! is `shade.wgsl` with `shading.wgsl` beside this file.
 //!
-//! Lambertian surfaces are sampled in lanes; Ashikhmin-Shirley ones lane by lane through
-//! [`Bsdf`], since their lobe choice and `powf` do not vectorize; everything around the
-//! sample (frames, emission, the next ray) is in lanes for both.
+//! Lambertian surfaces are sampled in lanes; Ashikhmin-Shirley, dielectric and conductor
+//! ones lane by lane through [`Bsdf`], since their lobe choice and transcendental functions
+//! do not vectorize; everything around the sample (frames, emission, the next ray) is in
+//! lanes for all.
 
 #[allow(unused_imports)]
 use super::*;
@@ -18,6 +19,15 @@ pub(super) struct SurfaceLanes<'a, const N: usize> {
     pub(super) reflects: M<N>,
     /// The material is Ashikhmin-Shirley, the others Lambertian.
     pub(super) glossy: M<N>,
+    /// The material is a dielectric or a conductor (it overrides `glossy`).
+    pub(super) special: M<N>,
+    /// The material's lobes are all delta lobes.
+    pub(super) specular: M<N>,
+    /// The material may transmit.
+    pub(super) transmits: M<N>,
+    /// The ray arrived from the outside: the side the geometric normal, turned to agree with
+    /// the shading normal, points to.
+    pub(super) front: M<N>,
     /// The material emits.
     pub(super) emits: M<N>,
     /// The diffuse reflectance: the texture's where it is set, else the material's.
@@ -50,6 +60,7 @@ impl<'a, const N: usize> SurfaceLanes<'a, N> {
         // One pass over the lanes for everything read per hit and per material.
         let mut materials = [material_and_kind(s, &hits[0])?.0; N];
         let (mut reflects, mut glossy, mut emits) = ([false; N], [false; N], [false; N]);
+        let (mut special, mut specular, mut transmits) = ([false; N], [false; N], [false; N]);
         let mut albedo = [Vec3::ZERO; N];
         let (mut org, mut dir, mut ng, mut ns) = (
             [Vec3::ZERO; N],
@@ -65,6 +76,7 @@ impl<'a, const N: usize> SurfaceLanes<'a, N> {
             let (m, kind) = material_and_kind(s, h)?;
             materials[l] = m;
             (reflects[l], glossy[l], emits[l]) = (kind.reflects, kind.glossy, kind.emits);
+            (special[l], specular[l], transmits[l]) = (kind.special, kind.specular, kind.transmits);
             albedo[l] = Vec3::from(if h.flags & HIT_ALBEDO_SET != 0 {
                 h.albedo
             } else {
@@ -84,12 +96,18 @@ impl<'a, const N: usize> SurfaceLanes<'a, N> {
         let flip = cos_wo.lt(zero);
         let ng = flip.select3(-ng0, ng0);
         let ns = flip.select3(-ns0, ns0);
+        let outward = ng0.dot(ns0).lt(zero).select3(-ng0, ng0);
+        let front = outward.dot(wo).gt(zero);
         let ns = ns.dot(wo).le(zero).select3(ng, ns);
         Ok(SurfaceLanes {
             materials,
             reflects: M::of(reflects),
             glossy: M::of(glossy),
             emits: M::of(emits),
+            special: M::of(special),
+            specular: M::of(specular),
+            transmits: M::of(transmits),
+            front,
             albedo: v(albedo),
             wo,
             cos_wo,
@@ -110,22 +128,55 @@ impl<'a, const N: usize> SurfaceLanes<'a, N> {
         uniform_lanes(s.seed, self.pixel, self.sample, self.depth, purpose)
     }
 
-    /// Lane `l`'s Ashikhmin-Shirley BSDF (meaningful where `glossy` holds).
+    /// The lanes whose BSDF is sampled and evaluated lane by lane through [`Bsdf`].
     #[inline(always)]
-    pub(super) fn glossy_bsdf(&self, l: usize) -> Bsdf {
+    pub(super) fn per_lane(&self) -> M<N> {
+        self.glossy | self.special
+    }
+
+    /// Lane `l`'s BSDF where [`SurfaceLanes::per_lane`] holds: Ashikhmin-Shirley, a
+    /// dielectric (with the index relative to the side the ray came from) or a conductor.
+    #[inline(always)]
+    pub(super) fn lane_bsdf(&self, l: usize) -> Bsdf {
         let m = self.materials[l];
-        Bsdf::AshikhminShirley {
-            rd: self.albedo.at(l),
-            rs: Vec3::from(m.ks),
-            nu: m.nu,
-            nv: m.nv,
+        let ggx = |alpha_x, alpha_y| Ggx { alpha_x, alpha_y };
+        match m.surface {
+            Surface::Standard => Bsdf::AshikhminShirley {
+                rd: self.albedo.at(l),
+                rs: Vec3::from(m.ks),
+                nu: m.nu,
+                nv: m.nv,
+            },
+            Surface::Dielectric {
+                ior, thin: true, ..
+            } => Bsdf::ThinDielectric { eta: ior },
+            Surface::Dielectric {
+                ior,
+                alpha_x,
+                alpha_y,
+                ..
+            } => Bsdf::Dielectric(Dielectric {
+                eta: if self.front.at(l) { ior } else { 1.0 / ior },
+                ggx: ggx(alpha_x, alpha_y),
+            }),
+            Surface::Conductor {
+                eta,
+                k,
+                alpha_x,
+                alpha_y,
+            } => Bsdf::Conductor(Conductor {
+                eta: eta.into(),
+                k: k.into(),
+                ggx: ggx(alpha_x, alpha_y),
+            }),
         }
     }
 }
 
 /// Whether a hit needs a light sample (next-event estimation) from [`sample_light`].
 pub fn wants_light_sample(h: &HitItem, s: &Shading) -> Result<bool, String> {
-    Ok(h.path.depth < s.max_depth && material_and_kind(s, h)?.1.reflects)
+    let kind = material_and_kind(s, h)?.1;
+    Ok(h.path.depth < s.max_depth && kind.reflects && !kind.specular)
 }
 
 /// Shades a hit: emission (weighted against light sampling by MIS) and a BSDF-sampled
@@ -168,20 +219,27 @@ pub fn shade_lanes<const N: usize>(
     );
     let wo_local = lanes.frame.to_local(lanes.wo);
     let (local, pdf, sampled) = lambert::sample(wo_local, u1, u2);
-    let glossy = lanes.glossy & live;
-    let (local, pdf, sampled, sample_weight) = if glossy.any() {
-        let g = glossy_samples(&lanes, s, glossy, wo_local, u1, u2);
+    let per_lane = lanes.per_lane() & live;
+    let one = F::splat(1.0);
+    let (local, pdf, sampled, sample_weight, eta_scale) = if per_lane.any() {
+        let g = lane_samples(&lanes, s, per_lane, wo_local, u1, u2);
         (
-            glossy.select3(g.wi, local),
-            glossy.select(g.pdf, pdf),
-            glossy.select_mask(g.sampled, sampled),
-            glossy.select3(g.weight, lanes.albedo),
+            per_lane.select3(g.wi, local),
+            per_lane.select(g.pdf, pdf),
+            per_lane.select_mask(g.sampled, sampled),
+            per_lane.select3(g.weight, lanes.albedo),
+            per_lane.select(g.eta_scale, one),
         )
     } else {
-        (local, pdf, sampled, lanes.albedo)
+        (local, pdf, sampled, lanes.albedo, one)
     };
     let wi = lanes.frame.to_world(local).normalize();
-    let continues = live & sampled & !wi.dot(lanes.ng).le(zero);
+    // A refracted direction must leave through the other side, a reflected one through
+    // the side the ray came from (the shading frame can disagree with the geometry).
+    let side = wi.dot(lanes.ng);
+    let refracted = local.z.lt(zero);
+    let continues = live & sampled & refracted.select_mask(side.lt(zero), !side.le(zero));
+    let wants_light = live & !lanes.specular;
     let org = offset_origin(lanes.p, lanes.ng, wi);
     let throughput = lanes.throughput * sample_weight;
 
@@ -195,7 +253,7 @@ pub fn shade_lanes<const N: usize>(
             },
             ..Default::default()
         };
-        if live.at(l) {
+        if wants_light.at(l) {
             o.flags |= MSG_LIGHT_REQUESTED;
         }
         if continues.at(l) {
@@ -209,6 +267,7 @@ pub fn shade_lanes<const N: usize>(
             o.next.path.depth = h.path.depth + 1;
             o.next.path.throughput = throughput.at(l).into();
             o.next.path.bsdf_pdf = pdf.0[l];
+            o.next.path.eta_scale = h.path.eta_scale * eta_scale.0[l];
         }
     }
     Ok(())
@@ -232,41 +291,47 @@ fn emission<const N: usize>(lanes: &SurfaceLanes<'_, N>, hits: &[HitItem], emits
     emits.select3(lanes.throughput * ke * weight, V::splat(Vec3::ZERO))
 }
 
-/// Directions sampled from the Ashikhmin-Shirley BSDFs of the lanes `glossy`, lane by lane.
-struct GlossySamples<const N: usize> {
+/// Directions sampled from the BSDFs of the lanes sampled one by one.
+struct LaneSamples<const N: usize> {
     wi: V<N>,
     weight: V<N>,
     pdf: F<N>,
     sampled: M<N>,
+    /// The square of the relative index a refraction passed through (1 elsewhere).
+    eta_scale: F<N>,
 }
 
-/// [`GlossySamples`] of the lanes `glossy`. Out of line, as [`emission`].
+/// [`LaneSamples`] of the lanes `which`. Out of line, as [`emission`].
 #[inline(never)]
-fn glossy_samples<const N: usize>(
+fn lane_samples<const N: usize>(
     lanes: &SurfaceLanes<'_, N>,
     s: &Shading,
-    glossy: M<N>,
+    which: M<N>,
     wo_local: V<N>,
     u1: F<N>,
     u2: F<N>,
-) -> GlossySamples<N> {
+) -> LaneSamples<N> {
     let u_lobe = lanes.random(s, Purpose::BsdfLobe);
-    let mut out = GlossySamples {
+    let mut out = LaneSamples {
         wi: V::splat(Vec3::ZERO),
         weight: V::splat(Vec3::ZERO),
         pdf: F::splat(0.0),
         sampled: M::of([false; N]),
+        eta_scale: F::splat(1.0),
     };
     for l in 0..N {
-        if !glossy.at(l) {
+        if !which.at(l) {
             continue;
         }
-        let bsdf = lanes.glossy_bsdf(l);
+        let bsdf = lanes.lane_bsdf(l);
         if let Some(found) = bsdf.sample(wo_local.at(l), u_lobe.0[l], u1.0[l], u2.0[l]) {
             out.sampled.0[l] = u32::MAX;
             (out.wi.x.0[l], out.wi.y.0[l], out.wi.z.0[l]) = found.wi.into();
             (out.weight.x.0[l], out.weight.y.0[l], out.weight.z.0[l]) = found.weight.into();
             out.pdf.0[l] = found.pdf;
+            if let (Bsdf::Dielectric(d), true) = (bsdf, found.wi.z < 0.0) {
+                out.eta_scale.0[l] = d.eta * d.eta;
+            }
         }
     }
     out

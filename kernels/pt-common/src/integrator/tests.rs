@@ -18,11 +18,17 @@ fn material(kd: [f32; 3], ks: [f32; 3], ke: [f32; 3]) -> Material {
         ke,
         texture: None,
         light_pdf_area: if ke[0] > 0.0 { 0.25 } else { 0.0 },
+        surface: Default::default(),
     }
 }
 
-/// Lambertian, glossy, black and emitting surfaces (materials 0 to 4).
+/// Lambertian, glossy, black and emitting surfaces (materials 0 to 4), then smooth glass,
+/// rough glass, a rough conductor and a thin dielectric (5 to 8).
 fn shading() -> Shading {
+    let with = |surface: Surface| Material {
+        surface,
+        ..material([0.0; 3], [0.0; 3], [0.0; 3])
+    };
     Shading::new(
         vec![
             material([0.7, 0.6, 0.5], [0.0; 3], [0.0; 3]),
@@ -30,6 +36,30 @@ fn shading() -> Shading {
             material([0.3, 0.3, 0.3], [0.4, 0.4, 0.4], [0.0; 3]),
             material([0.0; 3], [0.0; 3], [0.0; 3]),
             material([0.5; 3], [0.0; 3], [4.0, 4.0, 3.0]),
+            with(Surface::Dielectric {
+                ior: 1.5,
+                alpha_x: 0.0,
+                alpha_y: 0.0,
+                thin: false,
+            }),
+            with(Surface::Dielectric {
+                ior: 1.33,
+                alpha_x: 0.3,
+                alpha_y: 0.1,
+                thin: false,
+            }),
+            with(Surface::Conductor {
+                eta: [0.2, 0.9, 1.1],
+                k: [3.9, 2.4, 2.2],
+                alpha_x: 0.2,
+                alpha_y: 0.2,
+            }),
+            with(Surface::Dielectric {
+                ior: 1.5,
+                alpha_x: 0.0,
+                alpha_y: 0.0,
+                thin: true,
+            }),
         ],
         8,
         3,
@@ -279,7 +309,7 @@ fn eight_light_samples_at_once_are_the_one_at_a_time_samples() {
     };
     let mut wide = [Ok(garbage); LANES];
     for round in 0..400 {
-        let hits = hits(&mut u, round, 1 + round % LANES, 4);
+        let hits = hits(&mut u, round, 1 + round % LANES, 9);
         sample_light_lanes(&hits, &table, &s, &mut wide).unwrap();
         for (l, h) in hits.iter().enumerate() {
             match (sample_light(h, &table, &s).unwrap(), wide[l]) {
@@ -303,7 +333,7 @@ fn eight_light_samples_at_once_are_the_one_at_a_time_samples() {
             }
         }
     }
-    assert!(lit > 300 && wide_dark > 300, "{lit} lit, {wide_dark} dark");
+    assert!(lit > 300 && wide_dark > 150, "{lit} lit, {wide_dark} dark");
 }
 
 /// As for light samples: shading eight hits at a time gives the same messages.
@@ -311,7 +341,7 @@ fn eight_light_samples_at_once_are_the_one_at_a_time_samples() {
 fn eight_hits_shaded_at_once_are_the_one_at_a_time_messages() {
     let mut u = uniforms(29);
     let s = shading();
-    let mut continued = 0;
+    let (mut continued, mut refracted) = (0, 0);
     // As for light samples, one buffer starting with garbage.
     let mut wide = [ControlMsg {
         reserved: [7; 2],
@@ -320,7 +350,7 @@ fn eight_hits_shaded_at_once_are_the_one_at_a_time_messages() {
         ..Default::default()
     }; LANES];
     for round in 0..400 {
-        let hits = hits(&mut u, round, 1 + round % LANES, 5);
+        let hits = hits(&mut u, round, 1 + round % LANES, 9);
         shade_lanes(&hits, &s, &mut wide).unwrap();
         for (l, h) in hits.iter().enumerate() {
             let one = shade(h, &s).unwrap();
@@ -333,7 +363,53 @@ fn eight_hits_shaded_at_once_are_the_one_at_a_time_messages() {
                 "{round}/{l}"
             );
             continued += usize::from(one.flags & MSG_CONTINUE != 0 && h.material < 2);
+            let through = h.ray.dir[0] * h.ng[0] + h.ray.dir[1] * h.ng[1] + h.ray.dir[2] * h.ng[2];
+            let out = one.next.ray.dir;
+            let out = out[0] * h.ng[0] + out[1] * h.ng[1] + out[2] * h.ng[2];
+            refracted += usize::from(one.flags & MSG_CONTINUE != 0 && through * out > 0.0);
         }
     }
     assert!(continued > 300, "{continued} continued");
+    assert!(refracted > 100, "{refracted} refracted");
+}
+
+/// Russian roulette weighs the throughput with radiance's `1 / eta^2` inside glass undone:
+/// a path inside a dielectric (eta scale 2.25) survives as often as the same path outside,
+/// and its throughput is divided by the same survival probability.
+#[test]
+fn russian_roulette_weighs_the_throughput_times_the_eta_scale() {
+    let shaded = |throughput: f32, eta_scale: f32, pixel: u32| ControlMsg {
+        kind: MSG_SHADED,
+        flags: MSG_CONTINUE,
+        next: RayItem {
+            ray: Ray::default(),
+            path: PathState {
+                pixel,
+                depth: RR_DEPTH + 2,
+                eta_scale,
+                throughput: [throughput; 3],
+                ..Default::default()
+            },
+        },
+        ..Default::default()
+    };
+    let survivors = |throughput: f32, eta_scale: f32| {
+        let mut weights = Vec::new();
+        for pixel in 0..4000 {
+            if let Some(next) = continue_path(&shaded(throughput, eta_scale, pixel), 8, 5) {
+                weights.push(next.path.throughput[0]);
+            }
+        }
+        weights
+    };
+    let (outside, inside) = (survivors(0.4, 1.0), survivors(0.4 / 2.25, 2.25));
+    assert_eq!(outside.len(), inside.len(), "the same roulette");
+    let (n, n_in) = (outside[0], inside[0]);
+    assert!((n - 1.0).abs() < 1e-6, "outside: 0.4 / 0.4 = {n}");
+    assert!((n_in - 1.0 / 2.25).abs() < 1e-6, "inside: {n_in}");
+    assert!(
+        (outside.len() as f64 / 4000.0 - 0.4).abs() < 0.03,
+        "{} survived",
+        outside.len()
+    );
 }

@@ -103,6 +103,7 @@ impl<E: FnMut(InputTri) -> Result<(), PreprocessError>> Run<'_, E> {
             ke,
             texture: None,
             light_pdf_area: 0.0,
+            surface: mapped.surface,
         });
         self.material_textures.push(mapped.texture.clone());
         self.material_of.insert(key, index);

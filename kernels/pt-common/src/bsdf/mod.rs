@@ -1,13 +1,25 @@
-//! BSDFs in a local shading frame (`z` = normal): two-sided Lambertian and Ashikhmin-Shirley
-//! (anisotropic Phong, Ashikhmin and Shirley 2000), each with evaluation, sampling and pdf.
+//! BSDFs in a local shading frame (`z` = normal): two-sided Lambertian, Ashikhmin-Shirley
+//! (anisotropic Phong, Ashikhmin and Shirley 2000), dielectrics (`dielectric.rs`) and
+//! conductors (`conductor.rs`) on the GGX microfacets of `microfacet.rs`, each with
+//! evaluation, sampling and pdf.
 //!
-//! `eval` returns `f(wo, wi) * cos(theta_i)`; `sample` returns a direction with the weight
-//! `f * cos / pdf` and the solid-angle pdf. Directions are in the frame where `wo.z > 0`
-//! (the caller flips the frame to the side the ray came from).
+//! `eval` returns `f(wo, wi) * |cos(theta_i)|`; `sample` returns a direction with the weight
+//! `f * |cos| / pdf` and the solid-angle pdf, which is 0 for a delta lobe (a mirror or a
+//! perfect refraction: `eval` and `pdf` are zero there, so light sampling never finds it).
+//! Directions are in the frame where `wo.z > 0` (the caller flips the frame to the side the
+//! ray came from); only dielectrics return directions with `wi.z < 0` (transmission).
 
 use crate::lanes::{F, M, V};
 use glam::Vec3;
 use std::f32::consts::{FRAC_1_PI, PI};
+
+pub mod conductor;
+pub mod dielectric;
+pub mod microfacet;
+
+pub use conductor::Conductor;
+pub use dielectric::Dielectric;
+pub use microfacet::Ggx;
 
 /// Orthonormal shading frames, one per lane.
 #[derive(Clone, Copy, Debug)]
@@ -59,9 +71,9 @@ impl<const N: usize> Frame<N> {
 pub struct Sample {
     /// Direction (local frame).
     pub wi: Vec3,
-    /// `f * cos / pdf`.
+    /// `f * |cos| / pdf`.
     pub weight: Vec3,
-    /// Solid-angle pdf.
+    /// Solid-angle pdf; 0 for a delta lobe.
     pub pdf: f32,
 }
 
@@ -85,6 +97,15 @@ pub enum Bsdf {
         /// Exponent along the bitangent.
         nv: f32,
     },
+    /// A dielectric interface (reflection and refraction).
+    Dielectric(Dielectric),
+    /// A thin dielectric slab of index `eta` (reflection, or straight through).
+    ThinDielectric {
+        /// Index of refraction of the slab.
+        eta: f32,
+    },
+    /// A conductor.
+    Conductor(Conductor),
 }
 
 fn luminance(c: Vec3) -> f32 {
@@ -190,8 +211,14 @@ impl Bsdf {
         }
     }
 
-    /// `f(wo, wi) * cos(theta_i)`.
+    /// `f(wo, wi) * |cos(theta_i)|`.
     pub fn eval(&self, wo: Vec3, wi: Vec3) -> Vec3 {
+        match *self {
+            Bsdf::Dielectric(d) => return d.eval(wo, wi),
+            Bsdf::ThinDielectric { .. } => return Vec3::ZERO,
+            Bsdf::Conductor(c) => return c.eval(wo, wi),
+            _ => {}
+        }
         if wo.z <= 0.0 || wi.z <= 0.0 {
             return Vec3::ZERO;
         }
@@ -211,11 +238,18 @@ impl Bsdf {
                         * (1.0 - (1.0 - 0.5 * wo.z).powi(5)));
                 (fresnel * spec + diffuse) * wi.z
             }
+            _ => Vec3::ZERO,
         }
     }
 
-    /// Solid-angle pdf of [`Bsdf::sample`] producing `wi`.
+    /// Solid-angle pdf of [`Bsdf::sample`] producing `wi` (0 for a delta lobe).
     pub fn pdf(&self, wo: Vec3, wi: Vec3) -> f32 {
+        match *self {
+            Bsdf::Dielectric(d) => return d.pdf(wo, wi),
+            Bsdf::ThinDielectric { .. } => return 0.0,
+            Bsdf::Conductor(c) => return c.pdf(wo, wi),
+            _ => {}
+        }
         if wo.z <= 0.0 || wi.z <= 0.0 {
             return 0.0;
         }
@@ -227,6 +261,7 @@ impl Bsdf {
                 let spec = as_specular_d(h, nu, nv) / (4.0 * wo.dot(h).max(1e-7));
                 ps * spec + (1.0 - ps) * wi.z * FRAC_1_PI
             }
+            _ => 0.0,
         }
     }
 
@@ -252,6 +287,9 @@ impl Bsdf {
                     cosine_hemisphere(u1, u2)
                 }
             }
+            Bsdf::Dielectric(d) => return d.sample(wo, u_lobe, u1, u2),
+            Bsdf::ThinDielectric { eta } => return dielectric::thin_sample(eta, wo, u_lobe),
+            Bsdf::Conductor(c) => return c.sample(wo, u1, u2),
         };
         let pdf = self.pdf(wo, wi);
         if wi.z <= 0.0 || pdf <= 0.0 || !pdf.is_finite() {
@@ -297,202 +335,4 @@ fn as_sample_half(nu: f32, nv: f32, u1: f32, u2: f32) -> Vec3 {
 }
 
 #[cfg(test)]
-mod tests {
-    use super::*;
-
-    /// Chi-square test of `sample` against `pdf` over a (cos theta, phi) grid.
-    fn chi_square(bsdf: &Bsdf, wo: Vec3) {
-        let (nt, np, n) = (10usize, 20usize, 400_000usize);
-        let mut observed = vec![0f64; nt * np];
-        let mut x = 0x1234_5678u32;
-        let mut next = || {
-            x = crate::rng::pcg(x);
-            (x >> 8) as f32 / 16_777_216.0
-        };
-        for _ in 0..n {
-            if let Some(s) = bsdf.sample(wo, next(), next(), next()) {
-                let ct = s.wi.z.clamp(0.0, 0.999_999);
-                let phi = s.wi.y.atan2(s.wi.x).rem_euclid(2.0 * PI);
-                let (i, j) = (
-                    (ct * nt as f32) as usize,
-                    ((phi / (2.0 * PI)) * np as f32) as usize % np,
-                );
-                observed[i * np + j] += 1.0;
-            }
-        }
-        // Expected counts: integrate the pdf over each bin (d omega = d cos d phi).
-        let sub = 32;
-        let mut expected = vec![0f64; nt * np];
-        for i in 0..nt {
-            for j in 0..np {
-                let mut acc = 0.0;
-                for a in 0..sub {
-                    for b in 0..sub {
-                        let ct = (i as f64 + (a as f64 + 0.5) / sub as f64) / nt as f64;
-                        let phi =
-                            2.0 * std::f64::consts::PI * (j as f64 + (b as f64 + 0.5) / sub as f64)
-                                / np as f64;
-                        let st = (1.0 - ct * ct).sqrt();
-                        let wi =
-                            Vec3::new((st * phi.cos()) as f32, (st * phi.sin()) as f32, ct as f32);
-                        acc += bsdf.pdf(wo, wi) as f64;
-                    }
-                }
-                let area = (1.0 / nt as f64) * (2.0 * std::f64::consts::PI / np as f64);
-                expected[i * np + j] = acc / (sub * sub) as f64 * area * n as f64;
-            }
-        }
-        // Pool bins with small expectation, as the chi-square test requires.
-        let (mut chi2, mut dof, mut pool_o, mut pool_e) = (0.0, 0usize, 0.0, 0.0);
-        for (o, e) in observed.iter().zip(&expected) {
-            if *e < 5.0 {
-                pool_o += o;
-                pool_e += e;
-            } else {
-                chi2 += (o - e) * (o - e) / e;
-                dof += 1;
-            }
-        }
-        if pool_e > 5.0 {
-            chi2 += (pool_o - pool_e) * (pool_o - pool_e) / pool_e;
-            dof += 1;
-        }
-        let critical = crate::testing::chi2_critical((dof - 1) as f64);
-        assert!(
-            chi2 < critical,
-            "{bsdf:?} wo {wo}: chi2 {chi2:.1} >= {critical:.1} with {dof} bins"
-        );
-    }
-
-    /// The sampling weights' mean (an albedo estimate) agrees with brute-force integration
-    /// of `eval`, so `eval`, `pdf` and `sample` are consistent with each other.
-    fn albedo_agrees(bsdf: &Bsdf, wo: Vec3) {
-        let mut x = 99u32;
-        let mut next = || {
-            x = crate::rng::pcg(x);
-            (x >> 8) as f32 / 16_777_216.0
-        };
-        let n = 200_000;
-        let mut sampled = Vec3::ZERO;
-        for _ in 0..n {
-            if let Some(s) = bsdf.sample(wo, next(), next(), next()) {
-                sampled += s.weight;
-            }
-        }
-        sampled /= n as f32;
-        let (nt, np) = (1000, 400);
-        let mut integral = Vec3::ZERO;
-        for i in 0..nt {
-            let theta = (i as f32 + 0.5) / nt as f32 * 0.5 * PI;
-            for j in 0..np {
-                let phi = 2.0 * PI * (j as f32 + 0.5) / np as f32;
-                let wi = Vec3::new(
-                    theta.sin() * phi.cos(),
-                    theta.sin() * phi.sin(),
-                    theta.cos(),
-                );
-                integral += bsdf.eval(wo, wi) * theta.sin();
-            }
-        }
-        integral *= 0.5 * PI / nt as f32 * 2.0 * PI / np as f32;
-        let err = (sampled - integral).abs().max_element();
-        assert!(
-            err < 0.01 + 0.02 * integral.max_element(),
-            "{bsdf:?}: sampled {sampled} vs integral {integral}"
-        );
-    }
-
-    fn dirs() -> [Vec3; 3] {
-        [
-            Vec3::new(0.0, 0.0, 1.0),
-            Vec3::new(0.5, 0.2, 0.8).normalize(),
-            Vec3::new(-0.8, 0.3, 0.2).normalize(),
-        ]
-    }
-
-    #[test]
-    fn lambert_sampling_matches_its_pdf() {
-        let b = Bsdf::Lambert {
-            albedo: Vec3::new(0.7, 0.5, 0.2),
-        };
-        for wo in dirs() {
-            chi_square(&b, wo);
-            albedo_agrees(&b, wo);
-        }
-    }
-
-    #[test]
-    fn ashikhmin_shirley_sampling_matches_its_pdf() {
-        for b in [
-            Bsdf::AshikhminShirley {
-                rd: Vec3::splat(0.3),
-                rs: Vec3::splat(0.4),
-                nu: 10.0,
-                nv: 10.0,
-            },
-            Bsdf::AshikhminShirley {
-                rd: Vec3::new(0.5, 0.2, 0.1),
-                rs: Vec3::splat(0.2),
-                nu: 50.0,
-                nv: 4.0,
-            },
-            Bsdf::AshikhminShirley {
-                rd: Vec3::ZERO,
-                rs: Vec3::splat(0.9),
-                nu: 100.0,
-                nv: 100.0,
-            },
-        ] {
-            for wo in dirs() {
-                chi_square(&b, wo);
-                albedo_agrees(&b, wo);
-            }
-        }
-    }
-
-    #[test]
-    fn half_vector_distribution_is_normalised() {
-        for (nu, nv) in [(1.0, 1.0), (10.0, 100.0), (500.0, 20.0)] {
-            let (nt, np) = (4000, 200);
-            let mut sum = 0.0f64;
-            for i in 0..nt {
-                let theta = (i as f32 + 0.5) / nt as f32 * 0.5 * PI;
-                for j in 0..np {
-                    let phi = 2.0 * PI * (j as f32 + 0.5) / np as f32;
-                    let h = Vec3::new(
-                        theta.sin() * phi.cos(),
-                        theta.sin() * phi.sin(),
-                        theta.cos(),
-                    );
-                    sum += (as_specular_d(h, nu, nv) * theta.sin()) as f64;
-                }
-            }
-            sum *= 0.5 * std::f64::consts::PI / nt as f64 * 2.0 * std::f64::consts::PI / np as f64;
-            assert!((sum - 1.0).abs() < 0.01, "nu {nu} nv {nv}: {sum}");
-        }
-    }
-
-    #[test]
-    fn cos_sin_turn_is_within_3e7_of_the_exact_values_in_every_quadrant() {
-        let (mut worst, mut worst_norm) = (0.0f64, 0.0f64);
-        for i in 0..=200_000u32 {
-            let u = i as f32 / 200_000.0;
-            let (c, s) = cos_sin_turn(u);
-            let phi = 2.0 * std::f64::consts::PI * u as f64;
-            worst = worst
-                .max((c as f64 - phi.cos()).abs())
-                .max((s as f64 - phi.sin()).abs());
-            worst_norm = worst_norm.max(((c * c + s * s) as f64 - 1.0).abs());
-        }
-        assert!(worst < 3e-7, "largest error {worst}");
-        assert!(
-            worst_norm < 6e-7,
-            "largest |cos^2 + sin^2 - 1| {worst_norm}"
-        );
-        // The quadrants' corners.
-        assert_eq!(cos_sin_turn(0.0), (1.0, 0.0));
-        assert_eq!(cos_sin_turn(0.25), (-0.0, 1.0));
-        assert_eq!(cos_sin_turn(0.5), (-1.0, -0.0));
-        assert_eq!(cos_sin_turn(0.75), (0.0, -1.0));
-    }
-}
+mod tests;
