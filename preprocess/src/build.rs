@@ -252,7 +252,7 @@ pub fn preprocess(
         }
         Ok(())
     };
-    let (camera, render, default_light, environment) = match &scene {
+    let (camera, render, default_light, environment, punctual) = match &scene {
         Input::Json(scene) => {
             let mut model_camera = None;
             for (i, entry) in scene.models.iter().enumerate() {
@@ -292,11 +292,17 @@ pub fn preprocess(
             if let Some(env) = &scene.environment {
                 env.check().map_err(|e| PreprocessError::new(input, e))?;
             }
+            let punctual = scene
+                .lights
+                .iter()
+                .map(|l| l.source().expect("checked when the scene was read"))
+                .collect();
             (
                 camera,
                 render,
                 scene.default_light,
                 scene.environment.clone(),
+                punctual,
             )
         }
         Input::Pbrt => {
@@ -330,6 +336,7 @@ pub fn preprocess(
                 render,
                 false,
                 imported.environment,
+                imported.lights,
             )
         }
     };
@@ -344,7 +351,8 @@ pub fn preprocess(
         Camera::Fields(entry) => entry.or(framing_camera(bounds.min, bounds.max)),
     };
     pt_common::camera::Camera::new(&camera).map_err(|e| PreprocessError::new(input, e))?;
-    if !materials.iter().any(Material::is_emissive) && environment.is_none() {
+    if !materials.iter().any(Material::is_emissive) && environment.is_none() && punctual.is_empty()
+    {
         if default_light {
             // An area light above the scene, facing down, as large as the scene's footprint.
             let ext = (bounds.max - bounds.min).max(Vec3::splat(1e-3));
@@ -454,7 +462,7 @@ pub fn preprocess(
 
     // Pass 4: distribute triangles to cells; gather emitters.
     let mut cells = CellSpill::new(&spill.0, tree.cells.len(), opts.chunk_bytes);
-    let mut light_sources: Vec<LightSource> = Vec::new();
+    let mut light_sources: Vec<LightSource> = punctual;
     {
         let mut reader = BufReader::new(
             File::open(&tri_path).map_err(io_err(&tri_path, "cannot read spill file"))?,
@@ -477,7 +485,12 @@ pub fn preprocess(
             let m = &materials[t.material as usize];
             if m.is_emissive() {
                 let p = t.points();
-                light_sources.push((t.p[0], (p[1] - p[0]).into(), (p[2] - p[0]).into(), m.ke));
+                light_sources.push(LightSource::Triangle {
+                    p0: t.p[0],
+                    e1: (p[1] - p[0]).into(),
+                    e2: (p[2] - p[0]).into(),
+                    le: m.ke,
+                });
             }
             partition::cells_of(&tree, &t.points(), &mut hits);
             for (cell, b) in &hits {
@@ -506,14 +519,10 @@ pub fn preprocess(
     let lights = if light_sources.is_empty() {
         None
     } else {
-        let (payload, _) = lights::encode(&light_sources);
+        let (payload, _) = lights::encode(&light_sources, (bounds.max - bounds.min).length());
         let table =
             lights::LightTable::parse(&payload).map_err(|e| PreprocessError::new(out, e))?;
-        let total: f64 = table
-            .lights
-            .iter()
-            .map(|l| lights::power(l.le, l.area) as f64)
-            .sum();
+        let total: f64 = table.lights.iter().map(|l| l.power() as f64).sum();
         summary.bytes += payload.len() as u64;
         let chunk = writer.add_chunk(KIND_LIGHTS, &payload)?;
         summary.lights = light_sources.len();

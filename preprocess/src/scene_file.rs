@@ -2,6 +2,7 @@
 
 use crate::PreprocessError;
 use glam::{Mat3, Mat4, Vec3};
+use pt_common::lights::LightSource;
 use pt_common::scene::{Camera, Surface};
 use serde::Deserialize;
 use std::collections::BTreeMap;
@@ -27,6 +28,124 @@ pub struct SceneFile {
     /// Light from beyond the scene (a constant sky), if any.
     #[serde(default)]
     pub environment: Option<pt_common::scene::Environment>,
+    /// Lights that are not surfaces: point, spot and distant lights.
+    #[serde(default)]
+    pub lights: Vec<LightEntry>,
+}
+
+/// `lights[]`: a light that is not a surface.
+#[derive(Clone, Debug, Deserialize)]
+#[serde(tag = "type", rename_all = "snake_case", deny_unknown_fields)]
+pub enum LightEntry {
+    /// A point light of radiant `intensity` (W/sr, linear RGB).
+    Point {
+        /// Where it is.
+        position: [f32; 3],
+        /// Radiant intensity.
+        intensity: [f32; 3],
+    },
+    /// A spotlight at `position` pointing at `target`: `intensity` inside the cone of half
+    /// angle `cone_angle_deg - cone_delta_deg`, falling off smoothly to nothing at
+    /// `cone_angle_deg` (pbrt-v4's `spotlight`).
+    Spot {
+        /// Where it is.
+        position: [f32; 3],
+        /// A point on its axis.
+        target: [f32; 3],
+        /// Radiant intensity on the axis.
+        intensity: [f32; 3],
+        /// The cone's half angle in degrees.
+        #[serde(default = "default_cone_angle")]
+        cone_angle_deg: f32,
+        /// The width of the falloff band at the cone's edge, in degrees.
+        #[serde(default = "default_cone_delta")]
+        cone_delta_deg: f32,
+    },
+    /// A distant light (a sun): `irradiance` (W/m^2 on a surface facing it, linear RGB)
+    /// travelling along `direction`.
+    Distant {
+        /// The direction the light travels in.
+        direction: [f32; 3],
+        /// Irradiance.
+        irradiance: [f32; 3],
+    },
+}
+
+fn default_cone_angle() -> f32 {
+    30.0
+}
+
+fn default_cone_delta() -> f32 {
+    5.0
+}
+
+impl LightEntry {
+    /// The light, or an error naming the parameter out of range.
+    pub fn source(&self) -> Result<LightSource, String> {
+        let colour = |name: &str, c: [f32; 3]| {
+            if c.iter().all(|v| v.is_finite() && *v >= 0.0) {
+                Ok(c)
+            } else {
+                Err(format!("{name} {c:?} must be finite and non-negative"))
+            }
+        };
+        let point = |name: &str, p: [f32; 3]| {
+            if p.iter().all(|v| v.is_finite()) {
+                Ok(p)
+            } else {
+                Err(format!("{name} {p:?} must be finite"))
+            }
+        };
+        let unit = |name: &str, v: Vec3| {
+            if v.is_finite() && v.length_squared() > 0.0 {
+                Ok(v.normalize().to_array())
+            } else {
+                Err(format!("{name} {v} must be finite and not zero"))
+            }
+        };
+        Ok(match *self {
+            LightEntry::Point {
+                position,
+                intensity,
+            } => LightSource::Point {
+                position: point("position", position)?,
+                intensity: colour("intensity", intensity)?,
+            },
+            LightEntry::Spot {
+                position,
+                target,
+                intensity,
+                cone_angle_deg,
+                cone_delta_deg,
+            } => {
+                if !(cone_angle_deg > 0.0 && cone_angle_deg <= 180.0) {
+                    return Err(format!(
+                        "cone_angle_deg {cone_angle_deg} must be in (0, 180]"
+                    ));
+                }
+                if !(0.0..=cone_angle_deg).contains(&cone_delta_deg) {
+                    return Err(format!(
+                        "cone_delta_deg {cone_delta_deg} must be in [0, cone_angle_deg]"
+                    ));
+                }
+                let axis = Vec3::from(point("target", target)?) - Vec3::from(position);
+                LightSource::Spot {
+                    position: point("position", position)?,
+                    axis: unit("target - position", axis)?,
+                    cos_start: (cone_angle_deg - cone_delta_deg).to_radians().cos(),
+                    cos_end: cone_angle_deg.to_radians().cos(),
+                    intensity: colour("intensity", intensity)?,
+                }
+            }
+            LightEntry::Distant {
+                direction,
+                irradiance,
+            } => LightSource::Distant {
+                towards: unit("direction", -Vec3::from(direction))?,
+                irradiance: colour("irradiance", irradiance)?,
+            },
+        })
+    }
 }
 
 /// `camera`: every field optional.
@@ -219,6 +338,11 @@ impl SceneFile {
                 ));
             }
         }
+        for (i, light) in scene.lights.iter().enumerate() {
+            light
+                .source()
+                .map_err(|e| PreprocessError::new(path, format!("lights[{i}]: {e}")))?;
+        }
         if let Some(c) = &scene.camera {
             check_image_size(c.width.unwrap_or(512), c.height.unwrap_or(512))
                 .map_err(|e| PreprocessError::new(path, e))?;
@@ -257,6 +381,7 @@ impl SceneFile {
             render: RenderEntry::default(),
             default_light: true,
             environment: None,
+            lights: Vec::new(),
         }
     }
 

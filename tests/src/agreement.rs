@@ -37,8 +37,8 @@ impl Lcg {
 
 /// The Cornell box, its red wall a rough conductor and its green wall smooth glass, with the
 /// bundled bunny four times (glossy Ashikhmin-Shirley, rough glass, a thin dielectric, a
-/// smooth conductor), in small chunks so that rays cross several: every surface model the
-/// shading stages have.
+/// smooth conductor), in small chunks so that rays cross several, lit by its own light and a
+/// point, a spot and a distant light: every surface model and light the shading stages have.
 pub fn scene(dir: &Path) -> PathBuf {
     outcore_preprocess::assets::write_cornell(dir).unwrap();
     std::fs::write(dir.join("bunny.obj"), outcore_preprocess::assets::BUNNY_OBJ).unwrap();
@@ -57,6 +57,12 @@ pub fn scene(dir: &Path) -> PathBuf {
              "material": {"surface": {"type": "dielectric", "ior": 1.33, "thin": true}}},
             {"obj": "bunny.obj", "transform": {"translate": [200, 300, 400], "scale": 1200},
              "material": {"surface": {"type": "conductor", "eta": [0.2, 0.9, 1.1], "k": [3.9, 2.4, 2.2]}}}
+        ],
+        "lights": [
+            {"type": "point", "position": [278, 420, 280], "intensity": [1e5, 0.9e5, 0.7e5]},
+            {"type": "spot", "position": [450, 520, 80], "target": [185, 165, 169],
+             "intensity": [2e5, 2.5e5, 3e5], "cone_angle_deg": 25, "cone_delta_deg": 10},
+            {"type": "distant", "direction": [-0.3, -0.4, 1.0], "irradiance": [1.2, 1.1, 0.9]}
         ]
     });
     let p = dir.join("scene.json");

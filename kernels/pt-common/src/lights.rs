@@ -1,8 +1,9 @@
-//! The light table chunk: every emissive triangle with its emitted radiance and the
-//! cumulative distribution used to pick one in proportion to its power.
+//! The light table chunk: every light (emissive triangles, point lights, spotlights and
+//! distant lights) with what it emits and the cumulative distribution used to pick one in
+//! proportion to its power.
 //!
 //! Payload: a 16-byte header (magic, version, count, total power) and `count` [`LightTri`]
-//! records of 64 bytes.
+//! records of 64 bytes; a record's `kind` says how its fields are read.
 
 use bytemuck::{Pod, Zeroable};
 use glam::Vec3;
@@ -10,9 +11,23 @@ use glam::Vec3;
 /// Header magic.
 pub const LIGHT_MAGIC: u32 = u32::from_le_bytes(*b"LGHT");
 /// Header version.
-pub const LIGHT_VERSION: u32 = 1;
+pub const LIGHT_VERSION: u32 = 2;
 
-/// One emissive triangle.
+/// [`LightTri::kind`] of an emissive triangle.
+pub const LIGHT_TRIANGLE: u32 = 0;
+/// [`LightTri::kind`] of a point light: `p0` its position, `le` its intensity (W/sr).
+pub const LIGHT_POINT: u32 = 1;
+/// [`LightTri::kind`] of a spotlight: `p0` its position, `e1` its axis (unit), `e2` the
+/// cosines where its falloff starts and where it ends (`[start, end, 0]`), `le` its intensity
+/// on the axis.
+pub const LIGHT_SPOT: u32 = 2;
+/// [`LightTri::kind`] of a distant light: `e1` the unit direction towards it, `e2[0]` the
+/// length of a shadow ray that leaves the scene's bounds from anywhere inside, `le` its
+/// irradiance on a surface facing it (W/m^2).
+pub const LIGHT_DISTANT: u32 = 3;
+
+/// One light: an emissive triangle, or a punctual light of [`LightTri::kind`] (whose `area`
+/// is 0 and whose fields the kind's constant describes).
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
 pub struct LightTri {
@@ -30,8 +45,8 @@ pub struct LightTri {
     pub pmf: f32,
     /// Emitted radiance (front, counter-clockwise side).
     pub le: [f32; 3],
-    /// Reserved, zero.
-    pub reserved: u32,
+    /// [`LIGHT_TRIANGLE`], [`LIGHT_POINT`], [`LIGHT_SPOT`] or [`LIGHT_DISTANT`].
+    pub kind: u32,
 }
 
 /// Header of the light table.
@@ -44,35 +59,151 @@ pub struct LightHeader {
     pub version: u32,
     /// Number of lights.
     pub count: u32,
-    /// Sum of luminance x area x pi.
+    /// Sum of the lights' powers ([`LightTri::power`]).
     pub total_power: f32,
+}
+
+fn luminance(c: [f32; 3]) -> f32 {
+    0.2126 * c[0] + 0.7152 * c[1] + 0.0722 * c[2]
 }
 
 /// Power used to weight light selection: luminance of the radiance times area times pi.
 pub fn power(le: [f32; 3], area: f32) -> f32 {
-    (0.2126 * le[0] + 0.7152 * le[1] + 0.0722 * le[2]) * area * std::f32::consts::PI
+    luminance(le) * area * std::f32::consts::PI
 }
 
-/// An emissive triangle before the table is built: vertex 0, the two edges, radiance.
-pub type LightSource = ([f32; 3], [f32; 3], [f32; 3], [f32; 3]);
+impl LightTri {
+    /// The power light selection weighs this light by: an emissive triangle's
+    /// [`power`]; a point light's luminous intensity over the sphere; a spotlight's over its
+    /// cone (pbrt-v4's `SpotLight::Phi`, the falloff band counted half); a distant light's
+    /// irradiance over the disk of the scene's bounding sphere.
+    pub fn power(&self) -> f32 {
+        use std::f32::consts::PI;
+        let i = luminance(self.le);
+        match self.kind {
+            LIGHT_POINT => 4.0 * PI * i,
+            LIGHT_SPOT => {
+                let (start, end) = (self.e2[0], self.e2[1]);
+                2.0 * PI * i * ((1.0 - start) + 0.5 * (start - end))
+            }
+            LIGHT_DISTANT => {
+                // `e2[0]` is twice the bounds' diagonal, four times the bounding radius.
+                let radius = 0.25 * self.e2[0];
+                PI * radius * radius * i
+            }
+            _ => power(self.le, self.area),
+        }
+    }
+}
 
-/// Builds the table payload from `(p0, e1, e2, le)` per light, returning it and each
-/// light's selection pdf per unit area (for MIS when a path hits the light).
-pub fn encode(lights: &[LightSource]) -> (Vec<u8>, Vec<f32>) {
-    let areas: Vec<f32> = lights
-        .iter()
-        .map(|(_, e1, e2, _)| 0.5 * Vec3::from(*e1).cross(Vec3::from(*e2)).length())
-        .collect();
-    let powers: Vec<f64> = lights
-        .iter()
-        .zip(&areas)
-        .map(|(l, &a)| power(l.3, a) as f64)
-        .collect();
+/// A light before the table is built.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum LightSource {
+    /// An emissive triangle: vertex 0, the two edges and its radiance (front side).
+    Triangle {
+        /// Vertex 0.
+        p0: [f32; 3],
+        /// `p1 - p0`.
+        e1: [f32; 3],
+        /// `p2 - p0`.
+        e2: [f32; 3],
+        /// Radiance.
+        le: [f32; 3],
+    },
+    /// A point light.
+    Point {
+        /// Where it is.
+        position: [f32; 3],
+        /// Radiant intensity (W/sr, RGB).
+        intensity: [f32; 3],
+    },
+    /// A spotlight: `intensity` along `axis`, falling off as pbrt-v4's does (a smoothstep
+    /// in the cosine from `cos_start` to nothing at `cos_end`).
+    Spot {
+        /// Where it is.
+        position: [f32; 3],
+        /// The direction it points in (unit).
+        axis: [f32; 3],
+        /// Cosine of the angle where the falloff starts.
+        cos_start: f32,
+        /// Cosine of the cone's half angle, where the light ends.
+        cos_end: f32,
+        /// Radiant intensity on the axis.
+        intensity: [f32; 3],
+    },
+    /// A distant light (a sun without an angular size).
+    Distant {
+        /// The direction towards the light (unit).
+        towards: [f32; 3],
+        /// Irradiance on a surface facing it (W/m^2, RGB).
+        irradiance: [f32; 3],
+    },
+}
+
+impl LightSource {
+    /// The record of this light in a scene whose bounds have diagonal `scene_diameter`
+    /// (selection fields left for [`encode`]).
+    fn record(&self, scene_diameter: f32) -> LightTri {
+        match *self {
+            LightSource::Triangle { p0, e1, e2, le } => LightTri {
+                p0,
+                area: 0.5 * Vec3::from(e1).cross(Vec3::from(e2)).length(),
+                e1,
+                e2,
+                le,
+                kind: LIGHT_TRIANGLE,
+                ..Default::default()
+            },
+            LightSource::Point {
+                position,
+                intensity,
+            } => LightTri {
+                p0: position,
+                le: intensity,
+                kind: LIGHT_POINT,
+                ..Default::default()
+            },
+            LightSource::Spot {
+                position,
+                axis,
+                cos_start,
+                cos_end,
+                intensity,
+            } => LightTri {
+                p0: position,
+                e1: axis,
+                e2: [cos_start, cos_end, 0.0],
+                le: intensity,
+                kind: LIGHT_SPOT,
+                ..Default::default()
+            },
+            LightSource::Distant {
+                towards,
+                irradiance,
+            } => LightTri {
+                e1: towards,
+                // Twice the diagonal: a shadow ray from anywhere in the bounds leaves them,
+                // with room for the offset of its origin.
+                e2: [2.0 * scene_diameter.max(1e-6), 0.0, 0.0],
+                le: irradiance,
+                kind: LIGHT_DISTANT,
+                ..Default::default()
+            },
+        }
+    }
+}
+
+/// Builds the table payload from the lights of a scene whose bounds have diagonal
+/// `scene_diameter`, returning it and each light's selection pdf per unit area (for MIS when
+/// a path hits an emissive triangle; 0 for punctual lights, which no path hits).
+pub fn encode(lights: &[LightSource], scene_diameter: f32) -> (Vec<u8>, Vec<f32>) {
+    let mut records: Vec<LightTri> = lights.iter().map(|l| l.record(scene_diameter)).collect();
+    let areas: Vec<f32> = records.iter().map(|r| r.area).collect();
+    let powers: Vec<f64> = records.iter().map(|r| r.power() as f64).collect();
     let total: f64 = powers.iter().sum();
     let mut acc = 0.0f64;
-    let mut records = Vec::with_capacity(lights.len());
     let mut pdf_area = Vec::with_capacity(lights.len());
-    for (i, (p0, e1, e2, le)) in lights.iter().enumerate() {
+    for (i, record) in records.iter_mut().enumerate() {
         let pmf = if total > 0.0 {
             powers[i] / total
         } else {
@@ -84,16 +215,7 @@ pub fn encode(lights: &[LightSource]) -> (Vec<u8>, Vec<f32>) {
         } else {
             acc.min(1.0) as f32
         };
-        records.push(LightTri {
-            p0: *p0,
-            area: areas[i],
-            e1: *e1,
-            cdf,
-            e2: *e2,
-            pmf: pmf as f32,
-            le: *le,
-            reserved: 0,
-        });
+        (record.cdf, record.pmf) = (cdf, pmf as f32);
         pdf_area.push(if areas[i] > 0.0 {
             pmf as f32 / areas[i]
         } else {
@@ -156,18 +278,35 @@ mod tests {
 
     #[test]
     fn lights_are_picked_in_proportion_to_power() {
-        let lights: Vec<LightSource> = (0..12)
+        let mut lights: Vec<LightSource> = (0..12)
             .map(|i| {
                 let s = 1.0 + i as f32 * 0.7;
-                (
-                    [i as f32, 0.0, 0.0],
-                    [s, 0.0, 0.0],
-                    [0.0, 0.0, 1.0 + (i % 3) as f32],
-                    [1.0 + (i % 4) as f32, 1.0, 0.5],
-                )
+                LightSource::Triangle {
+                    p0: [i as f32, 0.0, 0.0],
+                    e1: [s, 0.0, 0.0],
+                    e2: [0.0, 0.0, 1.0 + (i % 3) as f32],
+                    le: [1.0 + (i % 4) as f32, 1.0, 0.5],
+                }
             })
             .collect();
-        let (payload, pdf_area) = encode(&lights);
+        lights.extend([
+            LightSource::Point {
+                position: [0.0, 1.0, 0.0],
+                intensity: [2.0, 1.0, 1.0],
+            },
+            LightSource::Spot {
+                position: [0.0, 1.0, 0.0],
+                axis: [0.0, -1.0, 0.0],
+                cos_start: 0.9,
+                cos_end: 0.8,
+                intensity: [5.0; 3],
+            },
+            LightSource::Distant {
+                towards: [0.0, 1.0, 0.0],
+                irradiance: [0.5; 3],
+            },
+        ]);
+        let (payload, pdf_area) = encode(&lights, 3.0);
         let table = LightTable::parse(&payload).unwrap();
         let n = 200_000;
         let mut counts = vec![0f64; lights.len()];
@@ -180,17 +319,33 @@ mod tests {
                 .position(|x| std::ptr::eq(x, l))
                 .unwrap()] += 1.0;
         }
-        let total: f32 = table.lights.iter().map(|l| power(l.le, l.area)).sum();
+        let total: f32 = table.lights.iter().map(LightTri::power).sum();
         let expected: Vec<f64> = table
             .lights
             .iter()
-            .map(|l| (power(l.le, l.area) / total) as f64 * n as f64)
+            .map(|l| (l.power() / total) as f64 * n as f64)
             .collect();
         let (c, dof) = chi2(&counts, &expected);
         assert!(c < critical(dof), "chi2 {c} with {dof} dof");
         for (l, p) in table.lights.iter().zip(pdf_area) {
-            assert!((l.pmf / l.area - p).abs() < 1e-6);
+            if l.kind == LIGHT_TRIANGLE {
+                assert!((l.pmf / l.area - p).abs() < 1e-6);
+            } else {
+                assert_eq!(p, 0.0, "no path hits a punctual light");
+            }
         }
+        // The punctual lights' powers: 4 pi I, the spot's cone, the sun over the scene's
+        // bounding disk (diameter 3, radius 1.5).
+        let pi = std::f32::consts::PI;
+        let [point, spot, sun] = [12, 13, 14].map(|i| table.lights[i].power());
+        let lum = 0.2126 * 2.0 + 0.7152 + 0.0722;
+        assert!((point - 4.0 * pi * lum).abs() < 1e-4 * point);
+        assert!((spot - 2.0 * pi * 5.0 * (0.1 + 0.05)).abs() < 1e-4 * spot);
+        assert!((sun - pi * 1.5 * 1.5 * 0.5).abs() < 1e-4 * sun);
+        assert_eq!(
+            table.lights[14].e2[0], 6.0,
+            "the sun's shadow rays leave the scene"
+        );
     }
 
     #[test]

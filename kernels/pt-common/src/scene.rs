@@ -7,8 +7,8 @@ use serde::{Deserialize, Serialize};
 /// Version of the preprocessed scene: this section's layout and the chunk formats it names
 /// (2: geometry chunks whose triangles index a vertex table; 3: their BVH boxes quantized to
 /// 16 bits; 7: vertex indices packed in 21 bits, materials in runs; 8: materials with a
-/// surface model).
-pub const SCENE_FORMAT: u32 = 8;
+/// surface model; 9: point, spot and distant lights in the light table).
+pub const SCENE_FORMAT: u32 = 9;
 
 /// A perspective camera: a pinhole, or a thin lens where `aperture_radius` is set.
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
@@ -250,7 +250,7 @@ pub struct Texture {
 pub struct Lights {
     /// Chunk id of the light table.
     pub chunk: u32,
-    /// Emissive triangles.
+    /// Lights: emissive triangles and point, spot and distant lights.
     pub count: u32,
     /// Total emitted power (luminance x area x pi).
     pub total_power: f32,

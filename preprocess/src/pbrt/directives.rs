@@ -89,6 +89,8 @@ struct Run<'w, E> {
     material_textures: Vec<Option<PathBuf>>,
     /// The constant `infinite` lights' radiance, summed.
     environment: Option<pt_common::scene::Environment>,
+    /// The point, spot and distant lights, in world space.
+    lights: Vec<pt_common::lights::LightSource>,
     material_of: HashMap<(usize, [u32; 3]), u32>,
     objects: HashMap<String, Vec<Instanced>>,
     defining: Option<(String, Vec<Instanced>)>,
@@ -136,6 +138,7 @@ pub fn run(
         materials: Vec::new(),
         material_textures: Vec::new(),
         environment: None,
+        lights: Vec::new(),
         material_of: HashMap::new(),
         objects: HashMap::new(),
         defining: None,
@@ -166,6 +169,7 @@ pub fn run(
         too_large: run.dropped.too_large,
         warnings: Vec::new(),
         environment: run.environment,
+        lights: run.lights,
     })
 }
 
@@ -611,9 +615,18 @@ impl<E: FnMut(InputTri) -> Result<(), PreprocessError>> Run<'_, E> {
             "LightSource" => {
                 let ty = string(t, d, at)?;
                 let p = Params::read(t)?;
+                if matches!(&ty[..], "point" | "spot" | "distant") {
+                    let (light, notes) = materials::punctual_light(&ty, &p, &self.state.ctm)?;
+                    for note in notes {
+                        self.warn(format!("LightSource {ty:?}: {note}"), path, at)?;
+                    }
+                    self.lights.push(light);
+                    return self.unused(&p, d, path, at, &[]);
+                }
                 if ty != "infinite" {
                     return Err(Failure::Warning(format!(
-                        "{ty:?} lights are not supported yet (area and constant infinite lights are): left out"
+                        "{ty:?} lights are not supported yet (area, point, spot, distant and \
+                         constant infinite lights are): left out"
                     )));
                 }
                 let (radiance, notes) = materials::infinite_light(&p)?;

@@ -355,6 +355,79 @@ fn radiance_l(p: &Params, notes: &mut Vec<String>) -> Result<[f32; 3], String> {
     })
 }
 
+/// A `point`, `spot` or `distant` light under the transform `ctm`, in world space, with
+/// what the mapping changed: `I` (or a distant light's `L`) times `scale`, at `from`,
+/// pointing at `to` (a spotlight's `coneangle` and `conedelta`, pbrt's smoothstep falloff;
+/// a distant light's light travelling from `from` to `to`).
+pub fn punctual_light(
+    ty: &str,
+    p: &Params,
+    ctm: &glam::DMat4,
+) -> Result<(pt_common::lights::LightSource, Vec<String>), String> {
+    use pt_common::lights::LightSource;
+    let mut notes = Vec::new();
+    let point = |name: &str, default: [f64; 3]| -> Result<glam::DVec3, String> {
+        match p.nums(name)? {
+            None => Ok(glam::DVec3::from(default)),
+            Some([x, y, z]) => Ok(glam::DVec3::new(*x, *y, *z)),
+            Some(v) => Err(format!("{name:?} takes three numbers, not {}", v.len())),
+        }
+    };
+    let from = point("from", [0.0; 3])?;
+    let to = point("to", [0.0, 0.0, 1.0])?;
+    let scale = p.float("scale", 1.0)?;
+    let emitted = |name: &str, notes: &mut Vec<String>| -> Result<[f32; 3], String> {
+        Ok(match rgb(p, name)? {
+            None => [1.0; 3],
+            Some(Ok(c)) => c,
+            Some(Err(what)) => {
+                notes.push(format!("{what}: white used"));
+                [1.0; 3]
+            }
+        }
+        .map(|c| c * scale))
+    };
+    if p.float("power", 0.0)? > 0.0 {
+        notes.push("\"power\" is not applied: I (or L) and scale are".into());
+    }
+    let unit = |v: glam::DVec3| -> Result<[f32; 3], String> {
+        let v = v.normalize_or_zero();
+        if v == glam::DVec3::ZERO || !v.is_finite() {
+            return Err("\"from\" and \"to\" must differ (after the transform)".into());
+        }
+        Ok(v.as_vec3().to_array())
+    };
+    let position = ctm.transform_point3(from).as_vec3().to_array();
+    let light = match ty {
+        "point" => LightSource::Point {
+            position,
+            intensity: emitted("I", &mut notes)?,
+        },
+        "spot" => {
+            let cone = p.float("coneangle", 30.0)?;
+            let delta = p.float("conedelta", 5.0)?;
+            LightSource::Spot {
+                position,
+                axis: unit(ctm.transform_vector3(to - from))?,
+                cos_start: (cone - delta).to_radians().cos(),
+                cos_end: cone.to_radians().cos(),
+                intensity: emitted("I", &mut notes)?,
+            }
+        }
+        "distant" => {
+            if p.float("illuminance", 0.0)? > 0.0 {
+                notes.push("\"illuminance\" is not applied: L and scale are".into());
+            }
+            LightSource::Distant {
+                towards: unit(ctm.transform_vector3(from - to))?,
+                irradiance: emitted("L", &mut notes)?,
+            }
+        }
+        other => return Err(format!("unknown light type {other:?}")),
+    };
+    Ok((light, notes))
+}
+
 /// A constant `infinite` light's radiance: `L` (default white, RGB 1) times `scale`, with
 /// what the mapping changed. An environment image (`filename`) is not read yet: its `scale`
 /// times white stands in for it, warned of.

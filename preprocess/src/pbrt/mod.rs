@@ -58,6 +58,8 @@ pub struct Imported {
     pub warnings: Vec<String>,
     /// An `infinite` light's constant radiance, if the file has one.
     pub environment: Option<pt_common::scene::Environment>,
+    /// The point, spot and distant lights, in world space.
+    pub lights: Vec<pt_common::lights::LightSource>,
 }
 
 /// Warnings gathered per kind: the first place, and how many times.

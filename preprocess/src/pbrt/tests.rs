@@ -219,16 +219,69 @@ fn constant_infinite_lights_are_the_environment_and_add_up() {
     assert!(i.warnings.is_empty(), "{:?}", i.warnings);
     let (i, _) = run(&format!(
         "WorldBegin\nLightSource \"infinite\" \"string filename\" \"sky.exr\" \"float scale\" 3\n\
-         LightSource \"point\" \"rgb I\" [1 1 1]\n{TRIANGLE}"
+         LightSource \"goniometric\" \"rgb I\" [1 1 1]\n{TRIANGLE}"
     ));
     assert_eq!(i.environment.map(|e| e.radiance), Some([3.0; 3]));
     let text = i.warnings.join("\n");
     assert!(
-        text.contains("environment images are not read yet") && text.contains("\"point\" lights"),
+        text.contains("environment images are not read yet")
+            && text.contains("\"goniometric\" lights"),
         "{text}"
     );
     let (i, _) = run(&format!("WorldBegin\n{TRIANGLE}"));
     assert_eq!(i.environment, None);
+}
+
+#[test]
+fn point_spot_and_distant_lights_take_the_transform_they_are_declared_under() {
+    use pt_common::lights::LightSource;
+    let (i, _) = run(&format!(
+        "WorldBegin\nAttributeBegin\nTranslate 1 2 3\n\
+         LightSource \"point\" \"point3 from\" [1 0 0] \"rgb I\" [2 3 4] \"float scale\" 0.5\n\
+         LightSource \"spot\" \"point3 from\" [0 0 0] \"point3 to\" [0 -2 0] \"float coneangle\" 40 \"float conedelta\" 10 \"rgb I\" [1 1 1]\n\
+         AttributeEnd\nRotate 90 0 0 1\n\
+         LightSource \"distant\" \"point3 from\" [1 0 0] \"point3 to\" [0 0 0] \"rgb L\" [5 5 5] \"float power\" 3\n{TRIANGLE}"
+    ));
+    assert_eq!(
+        i.lights[0],
+        LightSource::Point {
+            position: [2.0, 2.0, 3.0],
+            intensity: [1.0, 1.5, 2.0]
+        }
+    );
+    match i.lights[1] {
+        LightSource::Spot {
+            position,
+            axis,
+            cos_start,
+            cos_end,
+            ..
+        } => {
+            assert_eq!((position, axis), ([1.0, 2.0, 3.0], [0.0, -1.0, 0.0]));
+            assert!((cos_start - 30f32.to_radians().cos()).abs() < 1e-6);
+            assert!((cos_end - 40f32.to_radians().cos()).abs() < 1e-6);
+        }
+        other => panic!("{other:?}"),
+    }
+    // From +x, turned a quarter about z: the light comes from +y.
+    match i.lights[2] {
+        LightSource::Distant {
+            towards,
+            irradiance,
+        } => {
+            assert!(
+                (glam::Vec3::from(towards) - glam::Vec3::Y).length() < 1e-6,
+                "{towards:?}"
+            );
+            assert_eq!(irradiance, [5.0; 3]);
+        }
+        other => panic!("{other:?}"),
+    }
+    let text = i.warnings.join("\n");
+    assert!(
+        text.contains("LightSource \"distant\": \"power\" is not applied"),
+        "{text}"
+    );
 }
 
 #[test]

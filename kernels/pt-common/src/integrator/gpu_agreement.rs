@@ -124,7 +124,7 @@ fn gpu_shading_and_light_sampling_match_their_cpu_twins_on_random_hits() {
     );
 
     let lights = Twin::new(&target_dir(), "pt_light_sample", &static_dir, 64 << 20).unwrap();
-    let (mut total, mut off, mut shadows) = (0usize, 0usize, 0usize);
+    let (mut total, mut off, mut shadows, mut towards_the_sun) = (0usize, 0usize, 0usize, 0usize);
     for (&chunk, items) in &lights.queue(bytes) {
         assert_ne!(chunk, NO_STATIC_DATA, "the scene has lights");
         let cpu = lights.cpu(chunk, items);
@@ -136,6 +136,7 @@ fn gpu_shading_and_light_sampling_match_their_cpu_twins_on_random_hits() {
         for (id, c) in &cs {
             total += 1;
             shadows += 1;
+            towards_the_sun += usize::from(c.ray.t_max > 1000.0);
             let same = gs.get(id).is_some_and(|g| {
                 close3(c.ray.org, g.ray.org, tol)
                     && close3(c.ray.dir, g.ray.dir, tol)
@@ -154,6 +155,11 @@ fn gpu_shading_and_light_sampling_match_their_cpu_twins_on_random_hits() {
         }
     }
     assert!(shadows > 5_000, "only {shadows} shadow rays compared");
+    // The twin scene's distant light's shadow rays reach past its bounds (diagonal < 1000).
+    assert!(
+        towards_the_sun > 500,
+        "only {towards_the_sun} shadow rays to the sun"
+    );
     assert!(
         off as f64 <= 0.002 * total as f64,
         "{off} of {total} light samples differ"

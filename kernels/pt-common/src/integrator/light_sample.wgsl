@@ -1,8 +1,19 @@
-// GPU twin of `pt_light_sample`: a point on a light picked by power, as a shadow ray with its
-// MIS-weighted contribution (port 0, ShadowItem), or an occlusion message when the sample
+// GPU twin of `pt_light_sample`: a point on a light picked by power (or the punctual light
+// itself), as a shadow ray with its contribution (MIS-weighted for emissive triangles) (port 0, ShadowItem), or an occlusion message when the sample
 // faces away or carries nothing (port 1, ControlMsg). The chunk is the light table.
 
 const LIGHT_WORDS: u32 = 16u;
+// `lights::LIGHT_*`: a record's kind, its last word.
+const LIGHT_TRIANGLE: u32 = 0u;
+const LIGHT_SPOT: u32 = 2u;
+const LIGHT_DISTANT: u32 = 3u;
+
+// `light_sampling::smoothstep`.
+fn smooth_step(a: f32, b: f32, x: f32) -> f32 {
+    if a == b { return select(1.0, 0.0, x < a); }
+    let t = clamp((x - a) / (b - a), 0.0, 1.0);
+    return t * t * (3.0 - 2.0 * t);
+}
 
 fn occluded(i: u32, h: u32) {
     begin_msg(out_base(1u, i, 0u), h, MSG_OCCLUDED);
@@ -37,40 +48,69 @@ fn execute(i: u32) {
     let sample = input[h + 9u];
     let depth = input[h + 10u];
     let l = 4u + pick(uniform(pixel, sample, depth, P_LIGHT_SELECT)) * LIGHT_WORDS;
-    let u = uniform(pixel, sample, depth, P_LIGHT_U);
-    let v = uniform(pixel, sample, depth, P_LIGHT_V);
-    let su = sqrt(u);
-    let b1 = su * (1.0 - v);
-    let b2 = su * v;
-    let e1 = lv3(l + 4u);
-    let e2 = lv3(l + 8u);
-    let area = lf(l + 3u);
-    let on_light = lv3(l) + e1 * b1 + e2 * b2;
+    let kind = chunk[l + 15u];
     let p = hit_point(h);
-    let to_light = on_light - p;
-    let dist2 = dot(to_light, to_light);
-    if dist2 <= 0.0 || area <= 0.0 { occluded(i, h); return; }
-    let wi = to_light / sqrt(dist2);
-    let cos_light = dot(normalize_or_zero(cross(e1, e2)), -wi);
+    var wi: vec3<f32>;
+    // Where the shadow ray ends, the estimate's radiance-like factor and the light's pdf.
+    var end: vec3<f32>;
+    var li: vec3<f32>;
+    var light_pdf: f32;
+    if kind == LIGHT_TRIANGLE {
+        let u = uniform(pixel, sample, depth, P_LIGHT_U);
+        let v = uniform(pixel, sample, depth, P_LIGHT_V);
+        let su = sqrt(u);
+        let b1 = su * (1.0 - v);
+        let b2 = su * v;
+        let e1 = lv3(l + 4u);
+        let e2 = lv3(l + 8u);
+        let area = lf(l + 3u);
+        end = lv3(l) + e1 * b1 + e2 * b2;
+        let to_light = end - p;
+        let dist2 = dot(to_light, to_light);
+        if dist2 <= 0.0 || area <= 0.0 { occluded(i, h); return; }
+        wi = to_light / sqrt(dist2);
+        let cos_light = dot(normalize_or_zero(cross(e1, e2)), -wi);
+        if cos_light <= 0.0 { occluded(i, h); return; }
+        li = lv3(l + 12u);
+        light_pdf = lf(l + 11u) / area * dist2 / cos_light;
+    } else if kind == LIGHT_DISTANT {
+        wi = lv3(l + 4u);
+        end = p + wi * lf(l + 8u);
+        li = lv3(l + 12u);
+        light_pdf = lf(l + 11u);
+    } else {
+        let to_light = lv3(l) - p;
+        let d2 = dot(to_light, to_light);
+        if d2 <= 0.0 { occluded(i, h); return; }
+        wi = to_light / sqrt(d2);
+        end = lv3(l);
+        li = lv3(l + 12u) / d2;
+        if kind == LIGHT_SPOT {
+            li = li * smooth_step(lf(l + 9u), lf(l + 8u), -dot(wi, lv3(l + 4u)));
+        }
+        light_pdf = lf(l + 11u);
+    }
+    if all(li == vec3<f32>(0.0)) { occluded(i, h); return; }
     // Only a transmitting surface sees lights behind it.
     let side = dot(wi, at.ng);
     var behind = side <= 0.0;
     if (m.flags & MAT_TRANSMITS) != 0u { behind = side == 0.0; }
-    if cos_light <= 0.0 || behind { occluded(i, h); return; }
+    if behind { occluded(i, h); return; }
     let wo = -hit_dir(h);
     let wo_l = to_local(at.frame, wo);
     let wi_l = to_local(at.frame, wi);
     let f = bsdf_eval(at.bsdf, wo_l, wi_l);
     if all(f == vec3<f32>(0.0)) { occluded(i, h); return; }
-    let light_pdf = lf(l + 11u) / area * dist2 / cos_light;
-    let weight = power_heuristic(light_pdf, bsdf_pdf(at.bsdf, wo_l, wi_l));
-    let contribution = inv3(h + 12u) * f * lv3(l + 12u) * (weight / light_pdf);
+    // A punctual light has no area for BSDF sampling to find: its sample is the only way.
+    var weight = 1.0;
+    if kind == LIGHT_TRIANGLE { weight = power_heuristic(light_pdf, bsdf_pdf(at.bsdf, wo_l, wi_l)); }
+    let contribution = inv3(h + 12u) * f * li * (weight / light_pdf);
     let org = offset_origin(p, at.ng, wi);
     let o = out_base(0u, i, 0u);
     put_v3(o, org);
     put_f(o + 3u, 0.0);
     put_v3(o + 4u, wi);
-    put_f(o + 7u, length(on_light - org) * (1.0 - 1e-3));
+    put_f(o + 7u, length(end - org) * (1.0 - 1e-3));
     put_v3(o + 8u, contribution);
     put_u(o + 11u, pixel);
     put_u(o + 12u, sample);

@@ -1,7 +1,8 @@
-//! Light sampling (next-event estimation): a light picked by power, a point on it by area,
-//! and the MIS-weighted shadow ray, for any number of hits at once (`sample_light_lanes`;
-//! the kernels take eight, `sample_light` one). Its WGSL twin is `light_sample.wgsl` beside
-//! this file.
+//! Light sampling (next-event estimation): a light picked by power, a point on it by area
+//! (an emissive triangle) or the light itself (a point, spot or distant light), and the
+//! shadow ray with its contribution, MIS-weighted against BSDF sampling where the light has
+//! area, for any number of hits at once (`sample_light_lanes`; the kernels take eight,
+//! `sample_light` one). Its WGSL twin is `light_sample.wgsl` beside this file.
 
 #[allow(unused_imports)]
 use super::*;
@@ -68,13 +69,28 @@ pub fn sample_light_lanes<const N: usize>(
     let dist2 = to_light.length_squared();
     let area = lf(|l| l.area);
     let zero = F::splat(0.0);
-    let mut dark = !lanes.reflects | !M::of(found) | dist2.le(zero) | area.le(zero);
-    let wi = to_light / dist2.sqrt();
+    let mut dark = !lanes.reflects | !M::of(found);
+    let mut wi = to_light / dist2.sqrt();
     let cos_light = e1.cross(e2).normalize_or_zero().dot(-wi);
+    let mut on_light = on_light;
+    let mut le = lv(|l| l.le);
+    let mut light_pdf = lf(|l| l.pmf) / area * dist2 / cos_light;
+    let punctual = M::of(std::array::from_fn(|l| picked[l].kind != LIGHT_TRIANGLE));
+    let triangle_dark = dist2.le(zero) | area.le(zero) | cos_light.le(zero);
+    if punctual.any() {
+        let p = punctual_lanes(&picked, lanes.p, punctual);
+        wi = punctual.select3(p.wi, wi);
+        on_light = punctual.select3(p.end, on_light);
+        le = punctual.select3(p.li, le);
+        light_pdf = punctual.select(lf(|l| l.pmf), light_pdf);
+        dark = dark | punctual.select_mask(p.li.is_zero(), triangle_dark);
+    } else {
+        dark = dark | triangle_dark;
+    }
     // Only a transmitting surface sees lights behind it.
     let side = wi.dot(lanes.ng);
     let behind = lanes.transmits.select_mask(side.eq(zero), side.le(zero));
-    dark = dark | cos_light.le(zero) | behind;
+    dark = dark | behind;
     let (wo_local, wi_local) = (lanes.frame.to_local(lanes.wo), lanes.frame.to_local(wi));
     let (mut f, mut bsdf_pdf) = (
         lambert::eval(lanes.albedo, wo_local, wi_local),
@@ -87,9 +103,14 @@ pub fn sample_light_lanes<const N: usize>(
         bsdf_pdf = per_lane.select(lane_pdf, bsdf_pdf);
     }
     dark = dark | f.is_zero();
-    let light_pdf = lf(|l| l.pmf) / area * dist2 / cos_light;
+    // A punctual light has no area for BSDF sampling to find: its sample is the only way.
     let weight = power_heuristic(light_pdf, bsdf_pdf);
-    let contribution = lanes.throughput * f * lv(|l| l.le) * (weight / light_pdf);
+    let weight = if punctual.any() {
+        punctual.select(F::splat(1.0), weight)
+    } else {
+        weight
+    };
+    let contribution = lanes.throughput * f * le * (weight / light_pdf);
     let org = offset_origin(lanes.p, lanes.ng, wi);
     let t_max = (on_light - org).length() * (1.0 - 1e-3);
     for (l, (h, o)) in hits.iter().zip(out).enumerate() {
@@ -112,6 +133,70 @@ pub fn sample_light_lanes<const N: usize>(
         };
     }
     Ok(())
+}
+
+/// What the punctual lights of the lanes `which` give their shading points `p`.
+struct PunctualLanes<const N: usize> {
+    /// The direction to the light.
+    wi: V<N>,
+    /// Where the shadow ray ends: at the light, or past the scene for a distant one.
+    end: V<N>,
+    /// The radiance-like factor of the estimate: intensity (with a spotlight's falloff) over
+    /// the squared distance, or a distant light's irradiance.
+    li: V<N>,
+}
+
+/// [`PunctualLanes`] of the lanes `which`, lane by lane. Out of line, as [`lane_eval`].
+#[inline(never)]
+fn punctual_lanes<const N: usize>(
+    picked: &[&LightTri; N],
+    p: V<N>,
+    which: M<N>,
+) -> PunctualLanes<N> {
+    let mut out = PunctualLanes {
+        wi: V::splat(Vec3::Z),
+        end: p,
+        li: V::splat(Vec3::ZERO),
+    };
+    for (l, light) in picked.iter().enumerate() {
+        if !which.at(l) {
+            continue;
+        }
+        let at = p.at(l);
+        let (wi, end, li) = match light.kind {
+            LIGHT_DISTANT => {
+                let wi = Vec3::from(light.e1);
+                (wi, at + wi * light.e2[0], Vec3::from(light.le))
+            }
+            kind => {
+                let to = Vec3::from(light.p0) - at;
+                let d2 = to.length_squared();
+                if d2 <= 0.0 {
+                    continue;
+                }
+                let wi = to / d2.sqrt();
+                let mut li = Vec3::from(light.le) / d2;
+                if kind == LIGHT_SPOT {
+                    li *= smoothstep(light.e2[1], light.e2[0], -wi.dot(Vec3::from(light.e1)));
+                }
+                (wi, Vec3::from(light.p0), li)
+            }
+        };
+        (out.wi.x.0[l], out.wi.y.0[l], out.wi.z.0[l]) = wi.into();
+        (out.end.x.0[l], out.end.y.0[l], out.end.z.0[l]) = end.into();
+        (out.li.x.0[l], out.li.y.0[l], out.li.z.0[l]) = li.into();
+    }
+    out
+}
+
+/// pbrt-v4's `SmoothStep`: 0 below `a`, 1 above `b`, Hermite between (a step where they
+/// meet).
+pub fn smoothstep(a: f32, b: f32, x: f32) -> f32 {
+    if a == b {
+        return if x < a { 0.0 } else { 1.0 };
+    }
+    let t = ((x - a) / (b - a)).clamp(0.0, 1.0);
+    t * t * (3.0 - 2.0 * t)
 }
 
 /// `f * |cos|` and the pdf of the BSDFs of the lanes `which`, lane by lane. Out of line, so

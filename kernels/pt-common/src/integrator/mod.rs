@@ -21,7 +21,7 @@ use crate::camera::Camera;
 use crate::geometry::{GeometryChunk, Hit, ATTR_NORMALS, ATTR_UV};
 use crate::items::*;
 use crate::lanes::{F, M, U, V};
-use crate::lights::{LightTable, LightTri};
+use crate::lights::{LightTable, LightTri, LIGHT_DISTANT, LIGHT_SPOT, LIGHT_TRIANGLE};
 use crate::rng::{uniform, uniform_lanes, Purpose};
 use crate::scene::{Material, Surface};
 use glam::Vec3;

@@ -5,7 +5,7 @@
 
 use super::*;
 use crate::lanes::LANES;
-use crate::lights::encode;
+use crate::lights::{encode, LightSource};
 use crate::rng::pcg;
 
 fn material(kd: [f32; 3], ks: [f32; 3], ke: [f32; 3]) -> Material {
@@ -277,26 +277,44 @@ fn eight_hit_records_at_once_are_the_one_at_a_time_records() {
 #[test]
 fn eight_light_samples_at_once_are_the_one_at_a_time_samples() {
     let mut u = uniforms(11);
-    let (payload, _) = encode(&[
-        (
-            [0.0, 2.0, 0.0],
-            [1.0, 0.0, 0.0],
-            [0.0, 0.0, 1.0],
-            [5.0, 5.0, 4.0],
-        ),
-        (
-            [-1.0, 1.9, -1.0],
-            [0.0, 0.0, 0.5],
-            [0.5, 0.0, 0.0],
-            [1.0, 2.0, 3.0],
-        ),
-        (
-            [2.0, 0.0, 0.0],
-            [0.0, 1.0, 0.0],
-            [0.0, 0.0, 1.0],
-            [0.5, 0.5, 0.5],
-        ),
-    ]);
+    let (payload, _) = encode(
+        &[
+            LightSource::Triangle {
+                p0: [0.0, 2.0, 0.0],
+                e1: [1.0, 0.0, 0.0],
+                e2: [0.0, 0.0, 1.0],
+                le: [5.0, 5.0, 4.0],
+            },
+            LightSource::Triangle {
+                p0: [-1.0, 1.9, -1.0],
+                e1: [0.0, 0.0, 0.5],
+                e2: [0.5, 0.0, 0.0],
+                le: [1.0, 2.0, 3.0],
+            },
+            LightSource::Triangle {
+                p0: [2.0, 0.0, 0.0],
+                e1: [0.0, 1.0, 0.0],
+                e2: [0.0, 0.0, 1.0],
+                le: [0.5, 0.5, 0.5],
+            },
+            LightSource::Point {
+                position: [0.5, 1.5, 0.5],
+                intensity: [3.0, 2.0, 1.0],
+            },
+            LightSource::Spot {
+                position: [0.0, 1.8, 0.0],
+                axis: [0.0, -1.0, 0.0],
+                cos_start: 0.9,
+                cos_end: 0.5,
+                intensity: [6.0; 3],
+            },
+            LightSource::Distant {
+                towards: [0.6, 0.8, 0.0],
+                irradiance: [1.0, 1.5, 2.0],
+            },
+        ],
+        8.0,
+    );
     let table = LightTable::parse(&payload).unwrap();
     let s = shading();
     let (mut lit, mut wide_dark) = (0, 0);
