@@ -5,7 +5,9 @@
 # threads only. Prints each run's engine time (from the stats) and peak resident set
 # (/usr/bin/time), the medians and their ratios, and whether the two builds' last images are
 # byte-identical. RES=N renders at NxN instead (a copy of the scene JSON with that camera).
-# Usage: [RES=N] tests/bench/peer-ab.sh BASELINE_DIR [SCENE] [SPP] [ROUNDS]
+# CANDIDATE_ARGS adds arguments to the candidate's renders (e.g. "--sampler independent", to
+# compare with a baseline that predates the Sobol sampler).
+# Usage: [RES=N] [CANDIDATE_ARGS=...] tests/bench/peer-ab.sh BASELINE_DIR [SCENE] [SPP] [ROUNDS]
 #   BASELINE_DIR holds the baseline's outcore binary and its lib*.so plugins, e.g. from
 #   git stash && cargo build --release --workspace && cp target/release/{outcore,lib*.so} DIR
 set -euo pipefail
@@ -40,8 +42,10 @@ fi
 for r in $(seq "$rounds"); do
   for build in baseline candidate; do
     bin=target/release/outcore
-    [ "$build" = baseline ] && bin=$base/outcore
-    /usr/bin/time -f %M -o "$out/rss-$build" "$bin" render "$json" --spp "$spp" --max-depth 8 --gpus 0 \
+    extra=${CANDIDATE_ARGS:-}
+    [ "$build" = baseline ] && bin=$base/outcore && extra=
+    # shellcheck disable=SC2086
+    /usr/bin/time -f %M -o "$out/rss-$build" "$bin" render "$json" --spp "$spp" --max-depth 8 --gpus 0 $extra \
       --out "$out/$scene-$build.exr" --stats "$out/stats-$build.json" --force >/dev/null 2>&1 \
       || { echo "$build: render failed" >&2; exit 1; }
     t=$(python3 -c 'import json,sys; print(json.load(open(sys.argv[1]))["wall_seconds"])' "$out/stats-$build.json")

@@ -205,7 +205,11 @@ fn resume_alone_or_the_same_command_finishes_an_interrupted_render() {
     );
 
     // Flags given must agree with the checkpoint's; an output it does not own is refused.
-    for (flag, value, made) in [("--seed", "6", "--seed 5"), ("--max-depth", "3", "")] {
+    for (flag, value, made) in [
+        ("--seed", "6", "--seed 5"),
+        ("--max-depth", "3", ""),
+        ("--sampler", "independent", "--sampler sobol"),
+    ] {
         let r = outcore(&["render", "--resume", ck_s, flag, value]);
         let err = String::from_utf8_lossy(&r.stderr);
         assert!(!r.status.success(), "{flag}: {err}");

@@ -10,8 +10,9 @@ use outcore_tests::scratch;
 const MITSUBA_AT_64: f64 = 0.003101;
 
 /// The Cornell box at 128x128 and 64 spp through a lens of radius 60 focused 1000 along the
-/// view is within noise of Mitsuba's 8 x 512-spp reference. A pinhole render of the same
-/// view must fail the comparison, so that it shows the lens.
+/// view is within noise of Mitsuba's 8 x 512-spp reference. At 256 spp, where the renders'
+/// own noise is small, a pinhole render of the same view must be at least three times as far
+/// from it as the lens render, so that the comparison shows the lens.
 #[test]
 fn a_thin_lens_matches_mitsuba_s() {
     let dir = scratch("depth-of-field");
@@ -28,12 +29,15 @@ fn a_thin_lens_matches_mitsuba_s() {
         let m = against_reference(&lens, &dir, "thinlens", engine, 64);
         assert_within_noise(&m, MITSUBA_AT_64, engine);
     }
-    let sharp_dir = dir.join("pinhole");
-    std::fs::create_dir_all(&sharp_dir).unwrap();
-    let sharp = against_reference(&pinhole, &sharp_dir, "thinlens", "pipeline", 64);
+    let at = |scene: &std::path::Path, name: &str| {
+        let d = dir.join(name);
+        std::fs::create_dir_all(&d).unwrap();
+        against_reference(scene, &d, "thinlens", "pipeline", 256).rel_mse_corrected
+    };
+    let (blurred, sharp) = (at(&lens, "lens-256"), at(&pinhole, "pinhole-256"));
     assert!(
-        sharp.rel_mse_corrected > 2.0 * MITSUBA_AT_64,
-        "without the lens the image is as close ({}): the comparison cannot see the lens",
-        sharp.rel_mse_corrected
+        sharp > 3.0 * blurred,
+        "without the lens the image is nearly as close ({sharp} against {blurred}): the \
+         comparison cannot see the lens"
     );
 }

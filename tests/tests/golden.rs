@@ -73,7 +73,18 @@ fn render(dir: &Path, scene: Option<&Path>, name: &str, spp: u32, extra: &[&str]
     if let Some(s) = scene {
         args.push(s.to_str().unwrap());
     }
-    args.extend_from_slice(&["--spp", &spp, "--seed", "7", "--out", exr.to_str().unwrap()]);
+    // The independent sampler the hashes were recorded with: the default sampler's images
+    // are held to these stages' bits by the thread, cache and engine tests instead.
+    args.extend_from_slice(&[
+        "--spp",
+        &spp,
+        "--seed",
+        "7",
+        "--sampler",
+        "independent",
+        "--out",
+        exr.to_str().unwrap(),
+    ]);
     args.extend_from_slice(extra);
     outcore_ok(&args);
     pixel_hash(&exr)

@@ -39,14 +39,24 @@ pub fn light_sample_wgsl() -> String {
     )
 }
 
-/// The `params` words of the shading kernels: `[max_depth, seed, materials, 0]`, then per
+/// The `params` words of the shading kernels: `[max_depth, seed, materials, sampler]` (0
+/// Sobol, 1 independent), then per
 /// material `kd, flags, ks, nu, ke, nv, light_pdf_area, surface, alpha_x, alpha_y, eta, k`
 /// and two zero words (flags: 1 emissive, 2 glossy, 4 reflects, 8 special surface, 16
 /// specular, 32 transmits; surface: 0 standard, 1 dielectric, 2 thin dielectric, 3
 /// conductor, whose `eta` and `k` are RGB; a dielectric's index is `eta`'s first word).
 pub fn shading_params(s: &crate::integrator::Shading) -> Vec<u32> {
     use crate::scene::Surface;
-    let mut w = vec![s.max_depth, s.seed, s.materials().len() as u32, 0];
+    let sampler = match s.sampler.kind {
+        crate::rng::SamplerKind::Sobol => 0,
+        crate::rng::SamplerKind::Independent => 1,
+    };
+    let mut w = vec![
+        s.max_depth,
+        s.sampler.seed,
+        s.materials().len() as u32,
+        sampler,
+    ];
     for m in s.materials() {
         let flags = u32::from(m.is_emissive())
             | (u32::from(m.is_glossy()) << 1)

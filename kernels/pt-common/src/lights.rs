@@ -311,7 +311,13 @@ mod tests {
         let n = 200_000;
         let mut counts = vec![0f64; lights.len()];
         for i in 0..n {
-            let u = crate::rng::uniform(5, i, 0, 0, crate::rng::Purpose::LightSelect);
+            let u = crate::rng::uniform(
+                crate::rng::Sampler::independent(5),
+                i,
+                0,
+                0,
+                crate::rng::Purpose::LightSelect,
+            );
             let l = table.pick(u).unwrap();
             counts[table
                 .lights
@@ -356,8 +362,20 @@ mod tests {
         let n = 200_000;
         let mut inside = 0.0;
         for i in 0..n {
-            let u = crate::rng::uniform(9, i, 0, 0, crate::rng::Purpose::LightU);
-            let v = crate::rng::uniform(9, i, 0, 0, crate::rng::Purpose::LightV);
+            let u = crate::rng::uniform(
+                crate::rng::Sampler::independent(9),
+                i,
+                0,
+                0,
+                crate::rng::Purpose::LightU,
+            );
+            let v = crate::rng::uniform(
+                crate::rng::Sampler::independent(9),
+                i,
+                0,
+                0,
+                crate::rng::Purpose::LightV,
+            );
             let su = u.sqrt();
             let (b1, b2) = (su * (1.0 - v), su * v);
             // In the unit right triangle (0,0) (1,0) (0,1) spanned by the edges.

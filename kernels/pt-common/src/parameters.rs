@@ -5,12 +5,14 @@
 //! | key | type | meaning | default |
 //! |---|---|---|---|
 //! | `seed` | integer | random seed | 0 |
+//! | `sampler` | `"sobol"` or `"independent"` | how a pixel's samples draw their numbers ([`crate::rng::SamplerKind`]) | `"sobol"` |
 //! | `spp` | integer > 0 | samples per pixel | the scene's `render.spp` |
 //! | `first_sample` | integer | number of the first sample (disjoint ranges for distributed renders) | 0 |
 //! | `max_depth` | integer > 0 | path segments including the camera ray | the scene's `render.max_depth` |
 //! | `max_paths_in_flight` | integer > 0 | cap on paths under way (control) | [`DEFAULT_PATHS_IN_FLIGHT`]; the control kernel asks the runtime to raise it for a scene larger than the RAM cache |
 
 use crate::film_slots::DEFAULT_PATHS_IN_FLIGHT;
+use crate::rng::{Sampler, SamplerKind};
 use crate::scene::Scene;
 use serde::Deserialize;
 
@@ -20,6 +22,8 @@ use serde::Deserialize;
 pub struct Parameters {
     #[serde(default)]
     seed: u32,
+    #[serde(default)]
+    sampler: SamplerKind,
     spp: Option<u32>,
     #[serde(default)]
     first_sample: u32,
@@ -30,8 +34,8 @@ pub struct Parameters {
 /// The parameters resolved against the scene's defaults and checked.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct Settings {
-    /// Random seed.
-    pub seed: u32,
+    /// The sampler and its seed.
+    pub sampler: Sampler,
     /// Samples per pixel.
     pub spp: u32,
     /// Number of the first sample.
@@ -49,7 +53,10 @@ impl Settings {
         let p: Parameters =
             serde_json::from_str(parameters_json).map_err(|e| format!("parameters: {e}"))?;
         let s = Settings {
-            seed: p.seed,
+            sampler: Sampler {
+                seed: p.seed,
+                kind: p.sampler,
+            },
             spp: p.spp.unwrap_or(scene.render.spp),
             first_sample: p.first_sample,
             max_depth: p.max_depth.unwrap_or(scene.render.max_depth),

@@ -481,7 +481,15 @@ mod tests {
     fn four_wide_box_tests_answer_as_one_box_at_a_time() {
         use crate::geometry::slab;
         use glam::Vec3;
-        let u = |i: u32, k: u32| crate::rng::uniform(11, i, k, 0, crate::rng::Purpose::LightU);
+        let u = |i: u32, k: u32| {
+            crate::rng::uniform(
+                crate::rng::Sampler::independent(11),
+                i,
+                k,
+                0,
+                crate::rng::Purpose::LightU,
+            )
+        };
         let widen = |t: f32| {
             if t.is_finite() {
                 t.abs() * 1e-5 + 1e-6

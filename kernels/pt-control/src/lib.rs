@@ -35,7 +35,7 @@
 //! cap's paths is under way all at once, and its drain, not the cap, sets the reads
 //! (docs/benchmarks.md, "More paths in flight out of core"). The image does not change.
 //!
-//! It reads `spp`, `first_sample`, `max_depth`, `seed` and `max_paths_in_flight` from the
+//! It reads `spp`, `first_sample`, `max_depth`, `seed`, `sampler` and `max_paths_in_flight` from the
 //! pipeline's parameters ([`pt_common::parameters`]); its own config:
 //!
 //! | key | type | meaning | default |
@@ -134,7 +134,7 @@ struct Control {
     spp: u32,
     first_sample: u32,
     max_depth: u32,
-    seed: u32,
+    sampler: pt_common::rng::Sampler,
     tile: u32,
     tiles_x: u32,
     tiles_per_sample: u64,
@@ -453,7 +453,7 @@ impl Kernel for Control {
             spp,
             first_sample: settings.first_sample,
             max_depth,
-            seed: settings.seed,
+            sampler: settings.sampler,
             environment: scene.environment.clone(),
             tile: c.tile,
             tiles_x,
@@ -526,7 +526,7 @@ impl Kernel for Control {
                     if msg.flags & MSG_LIGHT_REQUESTED != 0 {
                         counts.1 += 1;
                     }
-                    match continue_path(msg, self.max_depth, self.seed) {
+                    match continue_path(msg, self.max_depth, self.sampler) {
                         Some(ray) => {
                             out.push(1, &ray)?;
                             false

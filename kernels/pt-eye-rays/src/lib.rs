@@ -1,7 +1,7 @@
 //! `pt_eye_rays`: expands image-sample requests (a tile and a sample number) into camera
 //! rays: a pinhole camera from the scene, a box pixel filter (uniform positions in the
 //! pixel), random numbers keyed by pixel and sample.
-//! It takes no config; it reads `seed` from the pipeline's parameters
+//! It takes no config; it reads `seed` and `sampler` from the pipeline's parameters
 //! ([`pt_common::parameters`]).
 //!
 //! ```json
@@ -23,7 +23,7 @@ struct Config {}
 
 struct EyeRays {
     camera: Camera,
-    seed: u32,
+    sampler: pt_common::rng::Sampler,
 }
 
 impl Kernel for EyeRays {
@@ -38,7 +38,7 @@ impl Kernel for EyeRays {
         Ok((
             EyeRays {
                 camera,
-                seed: settings.seed,
+                sampler: settings.sampler,
             },
             spec,
         ))
@@ -54,7 +54,7 @@ impl Kernel for EyeRays {
             }
             for y in req.y0..req.y0 + req.h {
                 for x in (req.x0..req.x0 + req.w).step_by(LANES) {
-                    let (rays, n) = eye_ray_lanes::<LANES>(req, &self.camera, self.seed, x, y);
+                    let (rays, n) = eye_ray_lanes::<LANES>(req, &self.camera, self.sampler, x, y);
                     for ray in &rays[..n] {
                         out.push(0, ray)?;
                     }

@@ -62,6 +62,10 @@ pub struct RenderArgs {
     /// Random seed [default: 0].
     #[arg(long)]
     pub seed: Option<u32>,
+    /// How a pixel's samples draw their numbers: sobol (Owen-scrambled Sobol points, the
+    /// default) or independent.
+    #[arg(long, value_name = "sobol|independent")]
+    pub sampler: Option<String>,
     /// Linear float EXR to write (default render.exr, which is overwritten silently).
     #[arg(long)]
     pub out: Option<PathBuf>,
@@ -382,6 +386,7 @@ pub fn render(mut a: RenderArgs) -> Result<(), String> {
                 first_sample: 0,
                 max_depth,
                 seed: a.seed.unwrap_or(0),
+                sampler: sampler_kind(&a)?,
                 threads: a.threads.unwrap_or(0),
             };
             let (image, counts) =
@@ -498,6 +503,10 @@ fn run_pipeline(
     sets.push(format!("parameters.spp={spp}"));
     sets.push(format!("parameters.first_sample={first_sample}"));
     sets.push(format!("parameters.seed={}", a.seed.unwrap_or(0)));
+    sets.push(format!(
+        "parameters.sampler=\"{}\"",
+        sampler_name(sampler_kind(a)?)
+    ));
     if let Some(d) = max_depth {
         sets.push(format!("parameters.max_depth={d}"));
     }
@@ -649,4 +658,21 @@ fn control_kernel(pipeline: &serde_json::Value) -> Result<String, String> {
         (None, _) => Err("the pipeline has no pt_control kernel".into()),
         (Some(_), Some(_)) => Err("the pipeline has more than one pt_control kernel".into()),
     }
+}
+
+/// The sampler `--sampler` names (Sobol where it names none).
+fn sampler_kind(a: &RenderArgs) -> Result<pt_common::rng::SamplerKind, String> {
+    match a.sampler.as_deref() {
+        None => Ok(Default::default()),
+        Some(name) => serde_json::from_value(serde_json::Value::from(name))
+            .map_err(|_| format!("--sampler {name:?}: it is sobol or independent")),
+    }
+}
+
+/// The name of `kind` as the pipeline's parameters spell it.
+fn sampler_name(kind: pt_common::rng::SamplerKind) -> String {
+    serde_json::to_value(kind)
+        .ok()
+        .and_then(|v| v.as_str().map(str::to_owned))
+        .expect("a sampler kind serializes to its name")
 }

@@ -20,6 +20,9 @@ pub struct Recipe {
     pub max_depth: Option<u32>,
     /// The seed.
     pub seed: u32,
+    /// `--sampler`, if given.
+    #[serde(default)]
+    pub sampler: Option<String>,
     /// The `--set` overrides, in order.
     pub set: Vec<String>,
     /// `--strict`.
@@ -45,6 +48,7 @@ impl Recipe {
             spp,
             max_depth: a.max_depth,
             seed: a.seed.unwrap_or(0),
+            sampler: a.sampler.clone(),
             set: a.set.clone(),
             strict: a.strict,
             out: absolute(exr),
@@ -114,6 +118,17 @@ impl Recipe {
                 return differs("--seed", self.seed.to_string(), s.to_string())
             }
             _ => a.seed = Some(self.seed),
+        }
+        match (&a.sampler, &self.sampler) {
+            (Some(asked), made) if Some(asked) != made.as_ref() => {
+                return differs(
+                    "--sampler",
+                    made.clone().unwrap_or_else(|| "sobol".into()),
+                    asked.clone(),
+                )
+            }
+            (None, made) => a.sampler = made.clone(),
+            _ => {}
         }
         if a.set.is_empty() {
             a.set = self.set.clone();

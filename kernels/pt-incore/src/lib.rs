@@ -41,6 +41,8 @@ pub struct Settings {
     pub max_depth: u32,
     /// Seed.
     pub seed: u32,
+    /// How the samples draw their numbers.
+    pub sampler: pt_common::rng::SamplerKind,
     /// Threads (0 = all cores).
     pub threads: usize,
 }
@@ -194,7 +196,7 @@ impl<'a> Tracer<'a> {
                     }
                 }
             }
-            match integrator::continue_path(&msg, self.shading.max_depth, self.shading.seed) {
+            match integrator::continue_path(&msg, self.shading.max_depth, self.shading.sampler) {
                 Some(next) => item = next,
                 None => return Ok(()),
             }
@@ -214,6 +216,10 @@ pub fn render(
     let started = std::time::Instant::now();
     let scene = &mapped.scene;
     let camera = Camera::new(&scene.camera)?;
+    let sampler = pt_common::rng::Sampler {
+        seed: s.seed,
+        kind: s.sampler,
+    };
     let partition = Partition::new(&scene.top, mapped.maps.len())?;
     let mut geometry = vec![None; mapped.maps.len()];
     for cell in &scene.top.cells {
@@ -254,7 +260,7 @@ pub fn render(
         partition,
         geometry,
         lights,
-        shading: Shading::new(scene.materials.clone(), s.max_depth, s.seed),
+        shading: Shading::new(scene.materials.clone(), s.max_depth, sampler),
     };
     let film = Film::new(camera.width, camera.height);
     let tile = 16u32;
@@ -295,7 +301,7 @@ pub fn render(
                         reserved: [0; 3],
                     };
                     batch.clear();
-                    batch.extend(integrator::eye_rays(&req, &camera, s.seed));
+                    batch.extend(integrator::eye_rays(&req, &camera, sampler));
                     for item in &batch {
                         if let Err(e) = tracer.path(*item, &film, &mut local_rays) {
                             *failure.lock().unwrap() = Some(e);

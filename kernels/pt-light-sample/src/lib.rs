@@ -38,7 +38,7 @@ impl Kernel for LightSample {
         let scene = Scene::from_application_json(ctx.application_json)?;
         let settings = Settings::parse(ctx.parameters_json, &scene)?;
         let chunk = scene.lights.as_ref().map(|l| l.chunk);
-        let shading = Shading::new(scene.materials, settings.max_depth, settings.seed);
+        let shading = Shading::new(scene.materials, settings.max_depth, settings.sampler);
         let mut spec = KernelSpec::new(std::mem::size_of::<HitItem>() as u32)
             .port_at_most("shadow_rays", std::mem::size_of::<ShadowItem>() as u32, 1)
             .port_at_most("occluded", std::mem::size_of::<ControlMsg>() as u32, 1)

@@ -31,7 +31,7 @@ impl Kernel for Shade {
         let _: Config = parse_config(ctx.config_json)?;
         let scene = Scene::from_application_json(ctx.application_json)?;
         let settings = Settings::parse(ctx.parameters_json, &scene)?;
-        let shading = Shading::new(scene.materials, settings.max_depth, settings.seed);
+        let shading = Shading::new(scene.materials, settings.max_depth, settings.sampler);
         let mut spec = KernelSpec::new(std::mem::size_of::<HitItem>() as u32)
             .port_at_most("results", std::mem::size_of::<ControlMsg>() as u32, 1)
             .port_at_most("light_requests", std::mem::size_of::<HitItem>() as u32, 1)

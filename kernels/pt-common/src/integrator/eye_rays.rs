@@ -8,11 +8,11 @@ use super::*;
 pub fn eye_rays<'a>(
     req: &'a TileRequest,
     camera: &'a Camera,
-    seed: u32,
+    sampler: Sampler,
 ) -> impl Iterator<Item = RayItem> + 'a {
     (req.y0..req.y0 + req.h)
         .flat_map(move |y| (req.x0..req.x0 + req.w).map(move |x| (x, y)))
-        .map(move |(x, y)| eye_ray_lanes::<1>(req, camera, seed, x, y).0[0])
+        .map(move |(x, y)| eye_ray_lanes::<1>(req, camera, sampler, x, y).0[0])
 }
 
 /// The camera rays of row `y` of a tile request from column `x` on, at most `N` of them (to
@@ -21,7 +21,7 @@ pub fn eye_rays<'a>(
 pub fn eye_ray_lanes<const N: usize>(
     req: &TileRequest,
     camera: &Camera,
-    seed: u32,
+    sampler: Sampler,
     x: u32,
     y: u32,
 ) -> ([RayItem; N], usize) {
@@ -29,13 +29,23 @@ pub fn eye_ray_lanes<const N: usize>(
     let column = U::<N>::from_fn(|l| x + l as u32);
     let pixel = U::<N>::from_fn(|l| y * camera.width + x + l as u32);
     let (sample, bounce) = (U::splat(req.sample), U::splat(0));
-    let jx = uniform_lanes(seed, pixel, sample, bounce, Purpose::PixelX);
-    let jy = uniform_lanes(seed, pixel, sample, bounce, Purpose::PixelY);
+    let (jx, jy) = uniform_pair_lanes(
+        sampler,
+        pixel,
+        sample,
+        bounce,
+        Purpose::PixelX,
+        Purpose::PixelY,
+    );
     // A pinhole draws no lens sample, so its images do not depend on the lens's numbers.
     let (lu, lv) = if camera.has_lens() {
-        (
-            uniform_lanes(seed, pixel, sample, bounce, Purpose::LensU),
-            uniform_lanes(seed, pixel, sample, bounce, Purpose::LensV),
+        uniform_pair_lanes(
+            sampler,
+            pixel,
+            sample,
+            bounce,
+            Purpose::LensU,
+            Purpose::LensV,
         )
     } else {
         (F::splat(0.0), F::splat(0.0))

@@ -57,10 +57,7 @@ pub fn sample_light_lanes<const N: usize>(
     }
     let lv = |f: fn(&LightTri) -> [f32; 3]| V::from_fn(|l| Vec3::from(f(picked[l])));
     let lf = |f: fn(&LightTri) -> f32| F::from_fn(|l| f(picked[l]));
-    let (u, w) = (
-        lanes.random(s, Purpose::LightU),
-        lanes.random(s, Purpose::LightV),
-    );
+    let (u, w) = lanes.random_pair(s, Purpose::LightU, Purpose::LightV);
     let su = u.sqrt();
     let (b1, b2) = (su * (1.0 - w), su * w);
     let (e1, e2) = (lv(|l| l.e1), lv(|l| l.e2));

@@ -22,7 +22,7 @@ use crate::geometry::{GeometryChunk, Hit, ATTR_NORMALS, ATTR_UV};
 use crate::items::*;
 use crate::lanes::{F, M, U, V};
 use crate::lights::{LightTable, LightTri, LIGHT_DISTANT, LIGHT_SPOT, LIGHT_TRIANGLE};
-use crate::rng::{uniform, uniform_lanes, Purpose};
+use crate::rng::{uniform, uniform_lanes, uniform_pair_lanes, Purpose, Sampler};
 use crate::scene::{Material, Surface};
 use glam::Vec3;
 
@@ -45,8 +45,8 @@ pub struct Shading {
     materials: Vec<Material>,
     /// Maximum path segments including the camera ray.
     pub max_depth: u32,
-    /// Seed of every random number.
-    pub seed: u32,
+    /// The sampler of every random number.
+    pub sampler: Sampler,
     /// What each material does ([`MaterialKind`]), worked out once: the stages read it per
     /// hit.
     kinds: Vec<MaterialKind>,
@@ -73,7 +73,7 @@ impl Shading {
     }
 
     /// The settings of a scene's materials.
-    pub fn new(materials: Vec<Material>, max_depth: u32, seed: u32) -> Shading {
+    pub fn new(materials: Vec<Material>, max_depth: u32, sampler: Sampler) -> Shading {
         let kinds = materials
             .iter()
             .map(|m| MaterialKind {
@@ -88,7 +88,7 @@ impl Shading {
         Shading {
             materials,
             max_depth,
-            seed,
+            sampler,
             kinds,
         }
     }

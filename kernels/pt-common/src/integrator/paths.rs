@@ -7,7 +7,7 @@ use super::*;
 
 /// Control's decision on a shaded path: the next ray after Russian roulette, or `None` when
 /// the path ends.
-pub fn continue_path(msg: &ControlMsg, max_depth: u32, seed: u32) -> Option<RayItem> {
+pub fn continue_path(msg: &ControlMsg, max_depth: u32, sampler: Sampler) -> Option<RayItem> {
     if msg.kind != MSG_SHADED || msg.flags & MSG_CONTINUE == 0 || msg.next.path.depth > max_depth {
         return None;
     }
@@ -18,7 +18,7 @@ pub fn continue_path(msg: &ControlMsg, max_depth: u32, seed: u32) -> Option<RayI
         let q = (t * next.path.eta_scale).max_element().min(0.95);
         if q <= 0.0
             || uniform(
-                seed,
+                sampler,
                 next.path.pixel,
                 next.path.sample,
                 depth,

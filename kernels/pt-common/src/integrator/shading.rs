@@ -122,10 +122,23 @@ impl<'a, const N: usize> SurfaceLanes<'a, N> {
         })
     }
 
+    /// The lanes' pair of random numbers for `first` and `second` at their depth.
+    #[inline(always)]
+    pub(super) fn random_pair(&self, s: &Shading, first: Purpose, second: Purpose) -> (F<N>, F<N>) {
+        uniform_pair_lanes(
+            s.sampler,
+            self.pixel,
+            self.sample,
+            self.depth,
+            first,
+            second,
+        )
+    }
+
     /// The lanes' random numbers for `purpose` at their depth.
     #[inline(always)]
     pub(super) fn random(&self, s: &Shading, purpose: Purpose) -> F<N> {
-        uniform_lanes(s.seed, self.pixel, self.sample, self.depth, purpose)
+        uniform_lanes(s.sampler, self.pixel, self.sample, self.depth, purpose)
     }
 
     /// The lanes whose BSDF is sampled and evaluated lane by lane through [`Bsdf`].
@@ -213,10 +226,7 @@ pub fn shade_lanes<const N: usize>(
 
     // The BSDF sample, for paths short of the depth cap on surfaces that reflect.
     let live = lanes.depth.lt(U::splat(s.max_depth)) & lanes.reflects;
-    let (u1, u2) = (
-        lanes.random(s, Purpose::BsdfU),
-        lanes.random(s, Purpose::BsdfV),
-    );
+    let (u1, u2) = lanes.random_pair(s, Purpose::BsdfU, Purpose::BsdfV);
     let wo_local = lanes.frame.to_local(lanes.wo);
     let (local, pdf, sampled) = lambert::sample(wo_local, u1, u2);
     let per_lane = lanes.per_lane() & live;

@@ -2,7 +2,8 @@
 // `pt_common::rng`, `pt_common::bsdf` and the hit helpers of `pt_common::integrator`, in
 // the same order of operations.
 //
-// `params` (from `pt_common::gpu::shading_params`): [max_depth, seed, material count, 0],
+// `params` (from `pt_common::gpu::shading_params`): [max_depth, seed, material count,
+// sampler (0 Sobol, 1 independent)],
 // then 24 words per material: kd, flags, ks, nu, ke, nv, light_pdf_area, surface, alpha_x,
 // alpha_y, eta, k, 0, 0 (surface: 0 standard, 1 dielectric, 2 thin dielectric, 3 conductor;
 // a dielectric's index is eta's first word).
@@ -25,6 +26,7 @@ const BSDF_DIELECTRIC: u32 = 2u;
 const BSDF_THIN: u32 = 3u;
 const BSDF_CONDUCTOR: u32 = 4u;
 const SMOOTH_ALPHA: f32 = 1e-3;
+const SAMPLER_INDEPENDENT: u32 = 1u;
 const HIT_ALBEDO_SET: u32 = 1u;
 const HIT_WORDS: u32 = 36u;
 const MSG_WORDS: u32 = 24u;
@@ -69,8 +71,62 @@ fn pcg(v: u32) -> u32 {
     let word = ((state >> ((state >> 28u) + 4u)) ^ state) * 277803737u;
     return (word >> 22u) ^ word;
 }
+// `rng::sobol_owen` and its parts.
+fn laine_karras(x0: u32, seed: u32) -> u32 {
+    var x = x0 + seed;
+    x ^= x * 0x6c50b47cu;
+    x ^= x * 0xb82f1e52u;
+    x ^= x * 0xc7afe638u;
+    x ^= x * 0x8d22f6e6u;
+    return x;
+}
+fn owen_scramble(x: u32, seed: u32) -> u32 { return reverseBits(laine_karras(reverseBits(x), seed)); }
+fn sobol_second(index: u32) -> u32 {
+    var i = index;
+    var x = 0u;
+    var v = 0x80000000u;
+    loop {
+        if i == 0u { break; }
+        if (i & 1u) != 0u { x ^= v; }
+        i = i >> 1u;
+        v ^= v >> 1u;
+    }
+    return x;
+}
+fn sobol_owen(index: u32, seed: u32, coordinate: u32) -> u32 {
+    let shuffled = owen_scramble(index, seed);
+    var x = reverseBits(shuffled);
+    if coordinate != 0u { x = sobol_second(shuffled); }
+    // Burley's hash_combine.
+    let cseed = seed ^ (coordinate + 0x9e3779b9u + (seed << 6u) + (seed >> 2u));
+    return owen_scramble(x, cseed);
+}
+// `rng::Purpose::pair`: the pair in x, the coordinate in y.
+fn purpose_pair(purpose: u32) -> vec2<u32> {
+    switch purpose {
+        case 0u: { return vec2<u32>(0u, 0u); }
+        case 1u: { return vec2<u32>(0u, 1u); }
+        case 2u: { return vec2<u32>(1u, 0u); }
+        case 3u: { return vec2<u32>(2u, 0u); }
+        case 4u: { return vec2<u32>(2u, 1u); }
+        case 5u: { return vec2<u32>(3u, 0u); }
+        case 6u: { return vec2<u32>(4u, 0u); }
+        case 7u: { return vec2<u32>(4u, 1u); }
+        case 8u: { return vec2<u32>(5u, 0u); }
+        case 9u: { return vec2<u32>(6u, 0u); }
+        default: { return vec2<u32>(6u, 1u); }
+    }
+}
+// `rng::uniform`: params[3] is the sampler (0 Sobol, 1 independent).
 fn uniform(pixel: u32, sample: u32, bounce: u32, purpose: u32) -> f32 {
-    let h = pcg(seed() ^ pcg(pixel ^ pcg(sample ^ pcg((bounce * 16u) ^ purpose))));
+    var h: u32;
+    if params[3] == SAMPLER_INDEPENDENT {
+        h = pcg(seed() ^ pcg(pixel ^ pcg(sample ^ pcg((bounce * 16u) ^ purpose))));
+    } else {
+        let pc = purpose_pair(purpose);
+        let pair_set = pcg(seed() ^ pcg(pixel ^ pcg((bounce * 16u) ^ pc.x)));
+        h = sobol_owen(sample, pair_set, pc.y);
+    }
     return f32(h >> 8u) * (1.0 / 16777216.0);
 }
 

@@ -6,7 +6,14 @@
 use super::*;
 use crate::lanes::LANES;
 use crate::lights::{encode, LightSource};
-use crate::rng::pcg;
+use crate::rng::{pcg, SamplerKind};
+
+fn sobol(seed: u32) -> Sampler {
+    Sampler {
+        seed,
+        kind: SamplerKind::Sobol,
+    }
+}
 
 fn material(kd: [f32; 3], ks: [f32; 3], ke: [f32; 3]) -> Material {
     Material {
@@ -62,7 +69,10 @@ fn shading() -> Shading {
             }),
         ],
         8,
-        3,
+        Sampler {
+            seed: 3,
+            kind: SamplerKind::Sobol,
+        },
     )
 }
 
@@ -150,11 +160,11 @@ fn eye_rays_in_lanes_match(camera: &Camera) {
             sample,
             reserved: [0; 3],
         };
-        let one: Vec<RayItem> = eye_rays(&req, &camera, 7).collect();
+        let one: Vec<RayItem> = eye_rays(&req, &camera, sobol(7)).collect();
         let mut wide = Vec::new();
         for y in y0..y0 + h {
             for x in (x0..x0 + w).step_by(LANES) {
-                let (rays, n) = eye_ray_lanes::<LANES>(&req, &camera, 7, x, y);
+                let (rays, n) = eye_ray_lanes::<LANES>(&req, &camera, sobol(7), x, y);
                 wide.extend_from_slice(&rays[..n]);
             }
         }
@@ -414,7 +424,7 @@ fn russian_roulette_weighs_the_throughput_times_the_eta_scale() {
     let survivors = |throughput: f32, eta_scale: f32| {
         let mut weights = Vec::new();
         for pixel in 0..4000 {
-            if let Some(next) = continue_path(&shaded(throughput, eta_scale, pixel), 8, 5) {
+            if let Some(next) = continue_path(&shaded(throughput, eta_scale, pixel), 8, sobol(5)) {
                 weights.push(next.path.throughput[0]);
             }
         }
