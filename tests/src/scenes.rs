@@ -193,14 +193,8 @@ pub fn cornell_as_pbrt(
         camera["fov_y_deg"],
         max_depth - 1
     );
-    let mut k = 0;
-    while k < tris.len() {
-        let material = tris[k].material;
-        let end = tris[k..]
-            .iter()
-            .position(|t| t.material != material)
-            .map_or(tris.len(), |n| k + n);
-        let m = &materials[material as usize];
+    for (k, end) in material_runs(&tris) {
+        let m = &materials[tris[k].material as usize];
         let rgb = |c: [f32; 3]| format!("[ {:?} {:?} {:?} ]", c[0], c[1], c[2]);
         writeln!(
             s,
@@ -226,9 +220,24 @@ pub fn cornell_as_pbrt(
             write!(s, " {i}").unwrap();
         }
         s.push_str(" ]\nAttributeEnd\n");
-        k = end;
     }
     s
+}
+
+/// The runs of consecutive triangles of one material, as `(first, end)` index ranges.
+pub fn material_runs(tris: &[outcore_preprocess::obj::InputTri]) -> Vec<(usize, usize)> {
+    let mut runs = Vec::new();
+    let mut k = 0;
+    while k < tris.len() {
+        let material = tris[k].material;
+        let end = tris[k..]
+            .iter()
+            .position(|t| t.material != material)
+            .map_or(tris.len(), |n| k + n);
+        runs.push((k, end));
+        k = end;
+    }
+    runs
 }
 
 /// Renders `scene` on two threads to `exr` with `extra` arguments, returning the image's

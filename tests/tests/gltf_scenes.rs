@@ -5,7 +5,9 @@
 //! naming it and no image is written.
 
 use outcore_tests::compare::read_exr;
-use outcore_tests::scenes::{assert_refused, cornell_triangles, outcore_ok, render_bits};
+use outcore_tests::scenes::{
+    assert_refused, cornell_triangles, material_runs, outcore_ok, render_bits,
+};
 use outcore_tests::{scratch, workspace_root};
 use serde_json::json;
 use std::path::Path;
@@ -22,13 +24,8 @@ fn cornell_as_gltf(dir: &Path) -> (serde_json::Value, Vec<u8>) {
     let (mut bin, mut views, mut accessors, mut meshes, mut nodes) =
         (Vec::new(), vec![], vec![], vec![], vec![]);
     let mut materials = vec![];
-    let mut k = 0;
-    while k < tris.len() {
+    for (k, end) in material_runs(&tris) {
         let material = tris[k].material;
-        let end = tris[k..]
-            .iter()
-            .position(|t| t.material != material)
-            .map_or(tris.len(), |n| k + n);
         let m = &materials_in[material as usize];
         let n = 3 * (end - k);
         let at = bin.len();
@@ -77,7 +74,6 @@ fn cornell_as_gltf(dir: &Path) -> (serde_json::Value, Vec<u8>) {
                                            "material": materials.len() - 1}]}),
         );
         nodes.push(json!({"mesh": meshes.len() - 1}));
-        k = end;
     }
     let doc = json!({
         "asset": {"version": "2.0", "generator": "outcore tests"},

@@ -5,7 +5,9 @@
 //! engines and from pbrt-v4 text (`LightSource "point"`, `"spot"`, `"distant"`); and a light
 //! out of range refused with the file and the parameter named.
 
-use outcore_tests::scenes::{against_reference, assert_within_noise, cornell_as_pbrt};
+use outcore_tests::scenes::{
+    against_reference, assert_refused, assert_within_noise, cornell_as_pbrt,
+};
 use outcore_tests::scratch;
 
 /// make_references.py measured Mitsuba's own 64-spp render of the lights scene at this
@@ -129,17 +131,6 @@ fn a_scene_lit_by_a_point_light_alone_is_not_warned_of_and_bad_lights_are_refuse
         ),
     ] {
         let bad = outcore_tests::write_json(&dir, "bad.json", &scene(lights));
-        let r = outcore_tests::outcore(&[
-            "render",
-            bad.to_str().unwrap(),
-            "--out",
-            dir.join("bad.exr").to_str().unwrap(),
-        ]);
-        let err = String::from_utf8_lossy(&r.stderr);
-        assert!(
-            !r.status.success() && err.contains("bad.json") && err.contains(says),
-            "{says}: {err}"
-        );
-        assert!(!dir.join("bad.exr").exists());
+        assert_refused(&bad, "bad.json", says);
     }
 }

@@ -5,7 +5,9 @@
 //! engines and from pbrt-v4 text through pbrt's own materials; and the scene file's
 //! `surface` refused with the file and the parameter named when out of range.
 
-use outcore_tests::scenes::{against_reference, assert_within_noise, cornell_as_pbrt};
+use outcore_tests::scenes::{
+    against_reference, assert_refused, assert_within_noise, cornell_as_pbrt,
+};
 use outcore_tests::{scratch, workspace_root};
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
@@ -158,18 +160,10 @@ fn a_surface_out_of_range_is_refused_naming_the_file_and_the_parameter() {
         let scene = serde_json::json!({
             "models": [{"obj": "tri.obj", "material": {"surface": surface}}]
         });
-        let path = outcore_tests::write_json(&dir, "bad.json", &scene);
-        let r = outcore_tests::outcore(&[
-            "render",
-            path.to_str().unwrap(),
-            "--out",
-            dir.join("bad.exr").to_str().unwrap(),
-        ]);
-        let err = String::from_utf8_lossy(&r.stderr);
-        assert!(
-            !r.status.success() && err.contains("bad.json") && err.contains(says),
-            "{surface}: {err}"
+        assert_refused(
+            &outcore_tests::write_json(&dir, "bad.json", &scene),
+            "bad.json",
+            says,
         );
-        assert!(!dir.join("bad.exr").exists());
     }
 }
