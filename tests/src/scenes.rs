@@ -25,6 +25,17 @@ pub fn outcore_ok(args: &[&str]) -> String {
     err
 }
 
+/// Writes the bundled Cornell box into `dir` and returns its scene JSON at `size` x `size`,
+/// the view the Mitsuba references of `tests/fixtures/references` are made at (128).
+pub fn cornell_json(dir: &Path, size: u32) -> serde_json::Value {
+    let scene = outcore_preprocess::assets::write_cornell(dir).unwrap();
+    let mut v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&scene).unwrap()).unwrap();
+    v["camera"]["width"] = size.into();
+    v["camera"]["height"] = size.into();
+    v
+}
+
 /// Preprocesses, into `dir/static`, the bundled Cornell box at 96x96.
 pub fn small_cornell(dir: &Path) -> PathBuf {
     let scene = outcore_preprocess::assets::write_cornell(dir).unwrap();

@@ -2,7 +2,7 @@
 //! `thinlens` sensor (the reference made by `tests/fixtures/references/make_references.py
 //! thinlens`), in both engines.
 
-use outcore_tests::scenes::{against_reference, assert_within_noise};
+use outcore_tests::scenes::{against_reference, assert_within_noise, cornell_json};
 use outcore_tests::scratch;
 
 /// make_references.py measured Mitsuba's own 64-spp render of the lens view at this
@@ -16,11 +16,7 @@ const MITSUBA_AT_64: f64 = 0.003101;
 #[test]
 fn a_thin_lens_matches_mitsuba_s() {
     let dir = scratch("depth-of-field");
-    let scene = outcore_preprocess::assets::write_cornell(&dir).unwrap();
-    let mut v: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(&scene).unwrap()).unwrap();
-    v["camera"]["width"] = 128.into();
-    v["camera"]["height"] = 128.into();
+    let mut v = cornell_json(&dir, 128);
     let pinhole = outcore_tests::write_json(&dir, "pinhole.json", &v);
     v["camera"]["aperture_radius"] = 60.0.into();
     v["camera"]["focus_distance"] = 1000.0.into();

@@ -4,7 +4,7 @@
 //! sky alone is not taken for one without lights.
 
 use outcore_tests::compare::read_exr;
-use outcore_tests::scenes::{against_reference, assert_within_noise, outcore_ok};
+use outcore_tests::scenes::{against_reference, assert_within_noise, cornell_json, outcore_ok};
 use outcore_tests::scratch;
 
 /// make_references.py measured Mitsuba's own 64-spp render of the sky scene at this corrected
@@ -16,11 +16,7 @@ const SKY: [f32; 3] = [0.3, 0.45, 0.8];
 #[test]
 fn a_constant_sky_matches_mitsuba_s() {
     let dir = scratch("environment");
-    let scene = outcore_preprocess::assets::write_cornell(&dir).unwrap();
-    let mut v: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(&scene).unwrap()).unwrap();
-    v["camera"]["width"] = 128.into();
-    v["camera"]["height"] = 128.into();
+    let mut v = cornell_json(&dir, 128);
     v["environment"] = serde_json::json!({ "radiance": SKY });
     let sky = outcore_tests::write_json(&dir, "sky.json", &v);
     for engine in ["pipeline", "incore"] {

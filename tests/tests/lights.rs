@@ -6,7 +6,7 @@
 //! out of range refused with the file and the parameter named.
 
 use outcore_tests::scenes::{
-    against_reference, assert_refused, assert_within_noise, cornell_as_pbrt,
+    against_reference, assert_refused, assert_within_noise, cornell_as_pbrt, cornell_json,
 };
 use outcore_tests::scratch;
 
@@ -26,11 +26,7 @@ const SUN: ([f32; 3], [f32; 3]) = ([-0.3, -0.4, 1.0], [1.2, 1.1, 0.9]);
 #[test]
 fn point_spot_and_distant_lights_match_mitsuba_s() {
     let dir = scratch("lights");
-    let scene = outcore_preprocess::assets::write_cornell(&dir).unwrap();
-    let mut v: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(&scene).unwrap()).unwrap();
-    v["camera"]["width"] = 128.into();
-    v["camera"]["height"] = 128.into();
+    let mut v = cornell_json(&dir, 128);
     v["lights"] = serde_json::json!([
         {"type": "point", "position": POINT.0, "intensity": POINT.1},
         {"type": "spot", "position": SPOT.0, "target": SPOT.1, "intensity": SPOT.3,

@@ -6,7 +6,7 @@
 //! `surface` refused with the file and the parameter named when out of range.
 
 use outcore_tests::scenes::{
-    against_reference, assert_refused, assert_within_noise, cornell_as_pbrt,
+    against_reference, assert_refused, assert_within_noise, cornell_as_pbrt, cornell_json,
 };
 use outcore_tests::{scratch, workspace_root};
 use std::fmt::Write as _;
@@ -21,16 +21,12 @@ const GOLD_K: [f32; 3] = [3.15, 2.34, 1.80];
 
 /// The Cornell box at 128x128 with make_references.py's three spheres.
 fn materials_scene(dir: &Path) -> PathBuf {
-    let scene = outcore_preprocess::assets::write_cornell(dir).unwrap();
+    let mut v = cornell_json(dir, 128);
     std::fs::copy(
         workspace_root().join("tests/fixtures/references/sphere.obj"),
         dir.join("sphere.obj"),
     )
     .unwrap();
-    let mut v: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(&scene).unwrap()).unwrap();
-    v["camera"]["width"] = 128.into();
-    v["camera"]["height"] = 128.into();
     let sphere = |centre: [f32; 3], radius: f32, surface: serde_json::Value| {
         serde_json::json!({
             "obj": "sphere.obj",
