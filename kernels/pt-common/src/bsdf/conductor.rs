@@ -31,21 +31,17 @@ impl Conductor {
         (wm.length_squared() > 0.0).then(|| wm.normalize())
     }
 
-    /// `f(wo, wi) * cos(theta_i)` (zero for a mirror).
-    pub fn eval(&self, wo: Vec3, wi: Vec3) -> Vec3 {
+    /// `f(wo, wi) * cos(theta_i)` and the solid-angle pdf of [`Conductor::sample`]
+    /// producing `wi` (both zero for a mirror).
+    pub fn eval_pdf(&self, wo: Vec3, wi: Vec3) -> (Vec3, f32) {
         let Some(wm) = self.half_vector(wo, wi) else {
-            return Vec3::ZERO;
+            return (Vec3::ZERO, 0.0);
         };
         let f = fresnel_conductor(wo.dot(wm).abs(), self.eta, self.k);
-        f * (self.ggx.d(wm) * self.ggx.g(wo, wi) / (4.0 * wo.z))
-    }
-
-    /// Solid-angle pdf of [`Conductor::sample`] producing `wi` (zero for a mirror).
-    pub fn pdf(&self, wo: Vec3, wi: Vec3) -> f32 {
-        let Some(wm) = self.half_vector(wo, wi) else {
-            return 0.0;
-        };
-        self.ggx.visible_pdf(wo, wm) / (4.0 * wo.dot(wm).abs())
+        (
+            f * (self.ggx.d(wm) * self.ggx.g(wo, wi) / (4.0 * wo.z)),
+            self.ggx.visible_pdf(wo, wm) / (4.0 * wo.dot(wm).abs()),
+        )
     }
 
     /// A reflected direction from two uniform numbers; a mirror's has pdf 0.

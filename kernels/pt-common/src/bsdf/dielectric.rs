@@ -49,42 +49,29 @@ impl Dielectric {
         Some((wm, etap))
     }
 
-    /// `f(wo, wi) * |cos(theta_i)|` (zero for a specular interface).
-    pub fn eval(&self, wo: Vec3, wi: Vec3) -> Vec3 {
+    /// `f(wo, wi) * |cos(theta_i)|` and the solid-angle pdf of [`Dielectric::sample`]
+    /// producing `wi` (both zero for a specular interface).
+    pub fn eval_pdf(&self, wo: Vec3, wi: Vec3) -> (Vec3, f32) {
         if self.specular() || wo.z <= 0.0 {
-            return Vec3::ZERO;
+            return (Vec3::ZERO, 0.0);
         }
         let Some((wm, etap)) = self.half_vector(wo, wi) else {
-            return Vec3::ZERO;
-        };
-        let f = fresnel_dielectric(wo.dot(wm), self.eta);
-        let (d, g) = (self.ggx.d(wm), self.ggx.g(wo, wi));
-        let value = if wi.z > 0.0 {
-            d * g * f / (4.0 * wo.z)
-        } else {
-            let denom = wi.dot(wm) + wo.dot(wm) / etap;
-            let denom = denom * denom * wo.z;
-            d * (1.0 - f) * g * (wi.dot(wm) * wo.dot(wm) / denom).abs() / (etap * etap)
-        };
-        Vec3::splat(value)
-    }
-
-    /// Solid-angle pdf of [`Dielectric::sample`] producing `wi` (zero for a specular
-    /// interface).
-    pub fn pdf(&self, wo: Vec3, wi: Vec3) -> f32 {
-        if self.specular() || wo.z <= 0.0 {
-            return 0.0;
-        }
-        let Some((wm, etap)) = self.half_vector(wo, wi) else {
-            return 0.0;
+            return (Vec3::ZERO, 0.0);
         };
         let r = fresnel_dielectric(wo.dot(wm), self.eta);
+        let (d, g) = (self.ggx.d(wm), self.ggx.g(wo, wi));
         let visible = self.ggx.visible_pdf(wo, wm);
         if wi.z > 0.0 {
-            visible / (4.0 * wo.dot(wm).abs()) * r
+            let f = d * g * r / (4.0 * wo.z);
+            (Vec3::splat(f), visible / (4.0 * wo.dot(wm).abs()) * r)
         } else {
             let denom = wi.dot(wm) + wo.dot(wm) / etap;
-            visible * wi.dot(wm).abs() / (denom * denom) * (1.0 - r)
+            let f = d * (1.0 - r) * g * (wi.dot(wm) * wo.dot(wm) / (denom * denom * wo.z)).abs()
+                / (etap * etap);
+            (
+                Vec3::splat(f),
+                visible * wi.dot(wm).abs() / (denom * denom) * (1.0 - r),
+            )
         }
     }
 

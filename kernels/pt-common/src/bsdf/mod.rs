@@ -214,19 +214,13 @@ impl Bsdf {
     /// `f(wo, wi) * |cos(theta_i)|`.
     pub fn eval(&self, wo: Vec3, wi: Vec3) -> Vec3 {
         match *self {
-            Bsdf::Dielectric(d) => return d.eval(wo, wi),
-            Bsdf::ThinDielectric { .. } => return Vec3::ZERO,
-            Bsdf::Conductor(c) => return c.eval(wo, wi),
-            _ => {}
-        }
-        if wo.z <= 0.0 || wi.z <= 0.0 {
-            return Vec3::ZERO;
-        }
-        match *self {
             Bsdf::Lambert { albedo } => {
                 lambert::eval::<1>(V::splat(albedo), V::splat(wo), V::splat(wi)).at(0)
             }
             Bsdf::AshikhminShirley { rd, rs, nu, nv } => {
+                if wo.z <= 0.0 || wi.z <= 0.0 {
+                    return Vec3::ZERO;
+                }
                 let h = (wo + wi).normalize();
                 let kh = wi.dot(h).max(1e-7);
                 let spec = as_specular_d(h, nu, nv) / (4.0 * kh * wo.z.max(wi.z));
@@ -238,30 +232,38 @@ impl Bsdf {
                         * (1.0 - (1.0 - 0.5 * wo.z).powi(5)));
                 (fresnel * spec + diffuse) * wi.z
             }
-            _ => Vec3::ZERO,
+            Bsdf::Dielectric(d) => d.eval_pdf(wo, wi).0,
+            Bsdf::ThinDielectric { .. } => Vec3::ZERO,
+            Bsdf::Conductor(c) => c.eval_pdf(wo, wi).0,
         }
     }
 
     /// Solid-angle pdf of [`Bsdf::sample`] producing `wi` (0 for a delta lobe).
     pub fn pdf(&self, wo: Vec3, wi: Vec3) -> f32 {
         match *self {
-            Bsdf::Dielectric(d) => return d.pdf(wo, wi),
-            Bsdf::ThinDielectric { .. } => return 0.0,
-            Bsdf::Conductor(c) => return c.pdf(wo, wi),
-            _ => {}
-        }
-        if wo.z <= 0.0 || wi.z <= 0.0 {
-            return 0.0;
-        }
-        match *self {
             Bsdf::Lambert { .. } => lambert::pdf::<1>(V::splat(wo), V::splat(wi)).0[0],
             Bsdf::AshikhminShirley { rd, rs, nu, nv } => {
+                if wo.z <= 0.0 || wi.z <= 0.0 {
+                    return 0.0;
+                }
                 let ps = Self::specular_probability(rd, rs);
                 let h = (wo + wi).normalize();
                 let spec = as_specular_d(h, nu, nv) / (4.0 * wo.dot(h).max(1e-7));
                 ps * spec + (1.0 - ps) * wi.z * FRAC_1_PI
             }
-            _ => 0.0,
+            Bsdf::Dielectric(d) => d.eval_pdf(wo, wi).1,
+            Bsdf::ThinDielectric { .. } => 0.0,
+            Bsdf::Conductor(c) => c.eval_pdf(wo, wi).1,
+        }
+    }
+
+    /// [`Bsdf::eval`] and [`Bsdf::pdf`] together, sharing the microfacet normal and its
+    /// Fresnel term where the model has them.
+    pub fn eval_pdf(&self, wo: Vec3, wi: Vec3) -> (Vec3, f32) {
+        match *self {
+            Bsdf::Dielectric(d) => d.eval_pdf(wo, wi),
+            Bsdf::Conductor(c) => c.eval_pdf(wo, wi),
+            _ => (self.eval(wo, wi), self.pdf(wo, wi)),
         }
     }
 

@@ -210,8 +210,9 @@ fn lane_eval<const N: usize>(
         if which.at(l) {
             let bsdf = lanes.lane_bsdf(l);
             let (wo, wi) = (wo_local.at(l), wi_local.at(l));
-            (f.x.0[l], f.y.0[l], f.z.0[l]) = bsdf.eval(wo, wi).into();
-            pdf.0[l] = bsdf.pdf(wo, wi);
+            let (value, density) = bsdf.eval_pdf(wo, wi);
+            (f.x.0[l], f.y.0[l], f.z.0[l]) = value.into();
+            pdf.0[l] = density;
         }
     }
     (f, pdf)
