@@ -42,7 +42,7 @@ enum Camera {
 /// What a scene is read from.
 enum Input {
     /// A scene JSON, or a bare model as one.
-    Json(SceneFile),
+    Json(Box<SceneFile>),
     /// A pbrt-v4 file.
     Pbrt,
 }
@@ -54,7 +54,7 @@ pub struct Options {
     pub chunk_bytes: u64,
     /// Split heuristic of the top-level partition.
     pub split: Split,
-    /// Texture tile edge in texels.
+    /// Texture and environment image tile edge in texels.
     pub tile_px: u32,
     /// Replace an existing output directory.
     pub force: bool,
@@ -175,13 +175,14 @@ pub fn preprocess(
         .map(str::to_ascii_lowercase);
     let (scene, base) = match ext.as_deref() {
         Some("json") => (
-            Input::Json(SceneFile::read(input)?),
+            Input::Json(Box::new(SceneFile::read(input)?)),
             input.parent().unwrap_or(Path::new("")).to_owned(),
         ),
         _ if crate::pbrt::is_pbrt(input) => (Input::Pbrt, PathBuf::new()),
-        _ if crate::model::ModelFormat::of(input).is_some() => {
-            (Input::Json(SceneFile::bare(input)), PathBuf::new())
-        }
+        _ if crate::model::ModelFormat::of(input).is_some() => (
+            Input::Json(Box::new(SceneFile::bare(input))),
+            PathBuf::new(),
+        ),
         _ => {
             return Err(PreprocessError::new(
                 input,
@@ -289,21 +290,19 @@ pub fn preprocess(
                 (Some(entry), _) => Camera::Fields(entry.clone()),
                 (None, None) => Camera::Fields(Default::default()),
             };
-            if let Some(env) = &scene.environment {
-                env.check().map_err(|e| PreprocessError::new(input, e))?;
-            }
+            let environment = match &scene.environment {
+                Some(env) => Some(
+                    env.source(&base)
+                        .map_err(|e| PreprocessError::new(input, e))?,
+                ),
+                None => None,
+            };
             let punctual = scene
                 .lights
                 .iter()
                 .map(|l| l.source().expect("checked when the scene was read"))
                 .collect();
-            (
-                camera,
-                render,
-                scene.default_light,
-                scene.environment.clone(),
-                punctual,
-            )
+            (camera, render, scene.default_light, environment, punctual)
         }
         Input::Pbrt => {
             let imported = crate::pbrt::import(input, opts.strict, |t| add(&t, t.material))?;
@@ -443,6 +442,20 @@ pub fn preprocess(
         materials[mi].texture = Some(index);
     }
 
+    // The environment: an image's tiles and its distribution.
+    let sky = match &environment {
+        Some(source) => {
+            opts.stop_if_interrupted(input)?;
+            let stored = crate::sky::store(source, opts.tile_px, |tile| {
+                summary.bytes += tile.len() as u64;
+                summary.texture_chunks += 1;
+                writer.add_chunk(pt_common::KIND_SKY, tile)
+            })?;
+            Some(stored)
+        }
+        None => None,
+    };
+
     // Pass 3: the top-level partition.
     let pad = (bounds.max - bounds.min).max_element().max(1e-3) * 1e-4;
     let root = Aabb {
@@ -463,6 +476,7 @@ pub fn preprocess(
     // Pass 4: distribute triangles to cells; gather emitters.
     let mut cells = CellSpill::new(&spill.0, tree.cells.len(), opts.chunk_bytes);
     let mut light_sources: Vec<LightSource> = punctual;
+    light_sources.extend(sky.as_ref().and_then(|s| s.light));
     {
         let mut reader = BufReader::new(
             File::open(&tri_path).map_err(io_err(&tri_path, "cannot read spill file"))?,
@@ -516,13 +530,23 @@ pub fn preprocess(
     let _ = std::fs::remove_file(&tri_path);
 
     // The light table, and each emissive material's light-selection pdf per unit area.
+    let mut sky_pick = 0.0;
     let lights = if light_sources.is_empty() {
         None
     } else {
-        let (payload, _) = lights::encode(&light_sources, (bounds.max - bounds.min).length());
+        let (payload, _) = lights::encode(
+            &light_sources,
+            (bounds.max - bounds.min).length(),
+            sky.as_ref().and_then(|s| s.distribution.as_deref()),
+        );
         let table =
             lights::LightTable::parse(&payload).map_err(|e| PreprocessError::new(out, e))?;
         let total: f64 = table.lights.iter().map(|l| l.power() as f64).sum();
+        sky_pick = table
+            .lights
+            .iter()
+            .find(|l| l.kind == lights::LIGHT_ENVIRONMENT)
+            .map_or(0.0, |l| l.pmf);
         summary.bytes += payload.len() as u64;
         let chunk = writer.add_chunk(KIND_LIGHTS, &payload)?;
         summary.lights = light_sources.len();
@@ -631,7 +655,10 @@ pub fn preprocess(
         materials,
         textures,
         lights: lights.map(|(l, _)| l),
-        environment,
+        environment: sky.map(|s| scene::Environment {
+            pick_pdf: sky_pick,
+            ..s.environment
+        }),
         top,
         stats: PreprocessStats {
             triangles_in: summary.triangles,

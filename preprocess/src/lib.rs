@@ -10,6 +10,8 @@
 //! - [`partition`]: the top-level kd-tree (SAH or median) and exact triangle-cell clipping;
 //! - [`chunks`]: per-cell BVH (obvhs) and geometry chunk payloads;
 //! - [`texture_source`]: where a texture's encoded image is (a file, a range of one, bytes);
+//! - [`sky`]: the environment, a constant sky or an image stored as tiles with its
+//!   sampling distribution;
 //! - `spill`: the spill files between passes;
 //! - [`build`]: the passes (read and spill, distribute to cells, build chunks) in bounded memory;
 //! - [`generate`]: the procedural large-scene generator;
@@ -29,6 +31,7 @@ pub mod pbrt;
 pub mod ply;
 pub mod polygon;
 pub mod scene_file;
+pub mod sky;
 mod spill;
 #[cfg(test)]
 mod testing;

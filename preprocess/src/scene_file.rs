@@ -25,12 +25,66 @@ pub struct SceneFile {
     /// without emitters renders black, with a warning; a bare OBJ gets the light).
     #[serde(default)]
     pub default_light: bool,
-    /// Light from beyond the scene (a constant sky), if any.
+    /// Light from beyond the scene (a constant sky or an environment image), if any.
     #[serde(default)]
-    pub environment: Option<pt_common::scene::Environment>,
+    pub environment: Option<EnvironmentEntry>,
     /// Lights that are not surfaces: point, spot and distant lights.
     #[serde(default)]
     pub lights: Vec<LightEntry>,
+}
+
+/// `environment`: a constant sky (`radiance`) or an equirectangular image (`file`, its texels
+/// times `scale`), +y up, the image's left edge looking along -z.
+#[derive(Clone, Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct EnvironmentEntry {
+    /// A constant sky's radiance (linear RGB).
+    #[serde(default)]
+    pub radiance: Option<[f32; 3]>,
+    /// The image file (OpenEXR, Radiance HDR, PNG or JPEG), relative to the scene file.
+    #[serde(default)]
+    pub file: Option<String>,
+    /// What the image's texels are multiplied by (default 1).
+    #[serde(default)]
+    pub scale: Option<f32>,
+}
+
+impl EnvironmentEntry {
+    /// Where the light comes from (a file relative to `base`), or an error naming the
+    /// problem.
+    pub fn source(&self, base: &Path) -> Result<crate::sky::SkySource, String> {
+        match (self.radiance, &self.file) {
+            (Some(radiance), None) => {
+                if self.scale.is_some() {
+                    return Err(
+                        "environment: scale applies to an image (file), not to radiance".into(),
+                    );
+                }
+                if radiance.iter().any(|c| !(c.is_finite() && *c >= 0.0)) {
+                    return Err(format!(
+                        "environment: radiance {radiance:?} must be finite and non-negative"
+                    ));
+                }
+                Ok(crate::sky::SkySource::Constant(radiance))
+            }
+            (None, Some(file)) => {
+                let scale = self.scale.unwrap_or(1.0);
+                if !(scale.is_finite() && scale >= 0.0) {
+                    return Err(format!(
+                        "environment: scale {scale} must be finite and non-negative"
+                    ));
+                }
+                Ok(crate::sky::SkySource::Image {
+                    file: base.join(file),
+                    scale: [scale; 3],
+                })
+            }
+            (Some(_), Some(_)) => Err("environment: give radiance or file, not both".into()),
+            (None, None) => {
+                Err("environment: give radiance (a constant sky) or file (an image)".into())
+            }
+        }
+    }
 }
 
 /// `lights[]`: a light that is not a surface.
@@ -385,9 +439,12 @@ impl SceneFile {
         }
     }
 
-    /// Every file the scene depends on directly (its model files), resolved against `base`.
-    pub fn model_paths(&self, base: &Path) -> Vec<PathBuf> {
-        self.models.iter().map(|m| base.join(&m.file)).collect()
+    /// Every file the scene depends on directly (its model files and environment image),
+    /// resolved against `base`.
+    pub fn input_paths(&self, base: &Path) -> Vec<PathBuf> {
+        let models = self.models.iter().map(|m| base.join(&m.file));
+        let sky = self.environment.iter().filter_map(|e| e.file.as_ref());
+        models.chain(sky.map(|f| base.join(f))).collect()
     }
 }
 

@@ -42,6 +42,11 @@ impl Lcg {
 pub fn scene(dir: &Path) -> PathBuf {
     outcore_preprocess::assets::write_cornell(dir).unwrap();
     std::fs::write(dir.join("bunny.obj"), outcore_preprocess::assets::BUNNY_OBJ).unwrap();
+    std::fs::copy(
+        crate::workspace_root().join("tests/fixtures/references/sky.exr"),
+        dir.join("sky.exr"),
+    )
+    .unwrap();
     let scene = serde_json::json!({
         "camera": {"eye": [278, 273, -800], "target": [278, 273, 0], "up": [0, 1, 0], "fov_y_deg": 39.3, "width": 64, "height": 64},
         "models": [
@@ -63,7 +68,8 @@ pub fn scene(dir: &Path) -> PathBuf {
             {"type": "spot", "position": [450, 520, 80], "target": [185, 165, 169],
              "intensity": [2e5, 2.5e5, 3e5], "cone_angle_deg": 25, "cone_delta_deg": 10},
             {"type": "distant", "direction": [-0.3, -0.4, 1.0], "irradiance": [1.2, 1.1, 0.9]}
-        ]
+        ],
+        "environment": {"file": "sky.exr", "scale": 0.3}
     });
     let p = dir.join("scene.json");
     std::fs::write(&p, scene.to_string()).unwrap();

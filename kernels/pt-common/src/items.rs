@@ -117,9 +117,15 @@ pub struct ShadowItem {
     pub sample: u32,
     /// Depth of the path vertex that sampled the light.
     pub depth: u32,
+    /// [`SHADOW_SKY`] or 0.
+    pub flags: u32,
     /// Reserved, zero.
-    pub reserved: [u32; 2],
+    pub reserved: u32,
 }
+
+/// [`ShadowItem::flags`]: the ray samples the environment image, whose radiance along it the
+/// contribution is still to be multiplied by (the sky stage does that before it is traced).
+pub const SHADOW_SKY: u32 = 1;
 
 /// [`ControlMsg::kind`]: the path's ray left the scene.
 pub const MSG_ESCAPED: u32 = 1;
@@ -130,6 +136,9 @@ pub const MSG_SHADED: u32 = 2;
 pub const MSG_LIGHT: u32 = 3;
 /// [`ControlMsg::kind`]: a light sample that was occluded or faced away.
 pub const MSG_OCCLUDED: u32 = 4;
+/// [`ControlMsg::kind`]: an escaped ray that the sky stage has given the environment image's
+/// light; add `contribution`, and the path ends.
+pub const MSG_SKY: u32 = 5;
 /// [`ControlMsg::flags`]: `next` is a valid continuation ray.
 pub const MSG_CONTINUE: u32 = 1;
 /// [`ControlMsg::flags`] of a shaded result: the hit was also sent for a light sample, whose

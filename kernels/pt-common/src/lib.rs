@@ -4,7 +4,8 @@
 //! - [`items`]: the transient item layouts that cross between the kernels of Figure 3;
 //! - [`scene`]: the `application.pt` section of a preprocessed scene's manifest;
 //! - [`parameters`]: the pipeline parameters every kernel shares (seed, spp, depth);
-//! - [`geometry`], [`lights`], [`texture`]: the static-data chunk layouts and their readers;
+//! - [`geometry`], [`lights`], [`texture`], [`sky`]: the static-data chunk layouts and their
+//!   readers;
 //! - [`toplevel`]: the top-level spatial partition and the walk from chunk to chunk;
 //! - [`wide`]: the eight-wide BVH that a scene of one geometry chunk is searched through;
 //! - [`lanes`]: eight-lane vectors for stages that handle eight items at once;
@@ -27,6 +28,7 @@ pub mod lights;
 pub mod parameters;
 pub mod rng;
 pub mod scene;
+pub mod sky;
 #[cfg(test)]
 mod testing;
 pub mod texture;
@@ -40,6 +42,8 @@ pub const KIND_GEOMETRY: u32 = 0x5054_0001;
 pub const KIND_TEXTURE: u32 = 0x5054_0002;
 /// Chunk kind of the light table.
 pub const KIND_LIGHTS: u32 = 0x5054_0003;
+/// Chunk kind of an environment image tile.
+pub const KIND_SKY: u32 = 0x5054_0004;
 
 /// Most items in one CPU task of a path-tracing stage. As large as the biggest jobs the
 /// stages emit (a control task's continuation rays), so that a queued job is usually run as

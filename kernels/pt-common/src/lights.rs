@@ -2,8 +2,9 @@
 //! distant lights) with what it emits and the cumulative distribution used to pick one in
 //! proportion to its power.
 //!
-//! Payload: a 16-byte header (magic, version, count, total power) and `count` [`LightTri`]
-//! records of 64 bytes; a record's `kind` says how its fields are read.
+//! Payload: a 16-byte header (magic, version, count, total power), `count` [`LightTri`]
+//! records of 64 bytes (a record's `kind` says how its fields are read), then, where the
+//! environment is an image, its sampling distribution ([`crate::sky::encode_distribution`]).
 
 use bytemuck::{Pod, Zeroable};
 use glam::Vec3;
@@ -11,7 +12,7 @@ use glam::Vec3;
 /// Header magic.
 pub const LIGHT_MAGIC: u32 = u32::from_le_bytes(*b"LGHT");
 /// Header version.
-pub const LIGHT_VERSION: u32 = 2;
+pub const LIGHT_VERSION: u32 = 3;
 
 /// [`LightTri::kind`] of an emissive triangle.
 pub const LIGHT_TRIANGLE: u32 = 0;
@@ -25,6 +26,11 @@ pub const LIGHT_SPOT: u32 = 2;
 /// length of a shadow ray that leaves the scene's bounds from anywhere inside, `le` its
 /// irradiance on a surface facing it (W/m^2).
 pub const LIGHT_DISTANT: u32 = 3;
+/// [`LightTri::kind`] of an environment image, sampled by the table's distribution: `le` the
+/// image's scale, `e1[0]` its mean luminance over the sphere, `e2[0]` the length of a shadow
+/// ray that leaves the scene's bounds. (A constant sky is not in the table: BSDF sampling
+/// finds it, and a light sample aimed at it through a window would mostly be occluded.)
+pub const LIGHT_ENVIRONMENT: u32 = 4;
 
 /// One light: an emissive triangle, or a punctual light of [`LightTri::kind`] (whose `area`
 /// is 0 and whose fields the kind's constant describes).
@@ -45,7 +51,8 @@ pub struct LightTri {
     pub pmf: f32,
     /// Emitted radiance (front, counter-clockwise side).
     pub le: [f32; 3],
-    /// [`LIGHT_TRIANGLE`], [`LIGHT_POINT`], [`LIGHT_SPOT`] or [`LIGHT_DISTANT`].
+    /// [`LIGHT_TRIANGLE`], [`LIGHT_POINT`], [`LIGHT_SPOT`], [`LIGHT_DISTANT`] or
+    /// [`LIGHT_ENVIRONMENT`].
     pub kind: u32,
 }
 
@@ -76,7 +83,8 @@ impl LightTri {
     /// The power light selection weighs this light by: an emissive triangle's
     /// [`power`]; a point light's luminous intensity over the sphere; a spotlight's over its
     /// cone (pbrt-v4's `SpotLight::Phi`, the falloff band counted half); a distant light's
-    /// irradiance over the disk of the scene's bounding sphere.
+    /// irradiance over the disk of the scene's bounding sphere; the environment's mean
+    /// radiance over the sphere and that disk (pbrt-v4's `Phi` of its infinite lights).
     pub fn power(&self) -> f32 {
         use std::f32::consts::PI;
         let i = luminance(self.le);
@@ -90,6 +98,10 @@ impl LightTri {
                 // `e2[0]` is twice the bounds' diagonal, four times the bounding radius.
                 let radius = 0.25 * self.e2[0];
                 PI * radius * radius * i
+            }
+            LIGHT_ENVIRONMENT => {
+                let radius = 0.25 * self.e2[0];
+                4.0 * PI * PI * radius * radius * i * self.e1[0]
             }
             _ => power(self.le, self.area),
         }
@@ -137,6 +149,13 @@ pub enum LightSource {
         towards: [f32; 3],
         /// Irradiance on a surface facing it (W/m^2, RGB).
         irradiance: [f32; 3],
+    },
+    /// An environment image, sampled by the table's distribution.
+    Environment {
+        /// What the image's texels are multiplied by.
+        scale: [f32; 3],
+        /// The image's mean luminance over the sphere (before `scale`).
+        mean_luminance: f32,
     },
 }
 
@@ -189,14 +208,30 @@ impl LightSource {
                 kind: LIGHT_DISTANT,
                 ..Default::default()
             },
+            LightSource::Environment {
+                scale,
+                mean_luminance,
+            } => LightTri {
+                e1: [mean_luminance, 0.0, 0.0],
+                e2: [2.0 * scene_diameter.max(1e-6), 0.0, 0.0],
+                le: scale,
+                kind: LIGHT_ENVIRONMENT,
+                ..Default::default()
+            },
         }
     }
 }
 
 /// Builds the table payload from the lights of a scene whose bounds have diagonal
-/// `scene_diameter`, returning it and each light's selection pdf per unit area (for MIS when
-/// a path hits an emissive triangle; 0 for punctual lights, which no path hits).
-pub fn encode(lights: &[LightSource], scene_diameter: f32) -> (Vec<u8>, Vec<f32>) {
+/// `scene_diameter` and the environment image's distribution block (where one of the lights
+/// is an environment image), returning it and each light's selection probability per unit
+/// area (for MIS when a path hits an emissive triangle; 0 for punctual lights, which no path
+/// hits, and for the environment, whose density is per solid angle).
+pub fn encode(
+    lights: &[LightSource],
+    scene_diameter: f32,
+    sky: Option<&[u8]>,
+) -> (Vec<u8>, Vec<f32>) {
     let mut records: Vec<LightTri> = lights.iter().map(|l| l.record(scene_diameter)).collect();
     let areas: Vec<f32> = records.iter().map(|r| r.area).collect();
     let powers: Vec<f64> = records.iter().map(|r| r.power() as f64).collect();
@@ -230,6 +265,7 @@ pub fn encode(lights: &[LightSource], scene_diameter: f32) -> (Vec<u8>, Vec<f32>
     };
     let mut out = bytemuck::bytes_of(&header).to_vec();
     out.extend_from_slice(bytemuck::cast_slice(&records));
+    out.extend_from_slice(sky.unwrap_or_default());
     (out, pdf_area)
 }
 
@@ -238,6 +274,8 @@ pub fn encode(lights: &[LightSource], scene_diameter: f32) -> (Vec<u8>, Vec<f32>
 pub struct LightTable<'a> {
     /// The lights, in table order.
     pub lights: &'a [LightTri],
+    /// The environment image's distribution, where the environment is one.
+    pub sky: Option<crate::sky::SkyDistribution<'a>>,
 }
 
 impl<'a> LightTable<'a> {
@@ -250,7 +288,8 @@ impl<'a> LightTable<'a> {
             return Err("not a light table of this version".into());
         }
         let rest = &payload[16..];
-        if rest.len() != header.count as usize * 64 {
+        let records = header.count as usize * 64;
+        if rest.len() < records {
             return Err(format!(
                 "light table declares {} lights but holds {} bytes",
                 header.count,
@@ -258,8 +297,23 @@ impl<'a> LightTable<'a> {
             ));
         }
         let lights: &[LightTri] =
-            bytemuck::try_cast_slice(rest).map_err(|e| format!("light table: {e}"))?;
-        Ok(LightTable { lights })
+            bytemuck::try_cast_slice(&rest[..records]).map_err(|e| format!("light table: {e}"))?;
+        let wants_sky = lights.iter().any(|l| l.kind == LIGHT_ENVIRONMENT);
+        let tail: &[f32] =
+            bytemuck::try_cast_slice(&rest[records..]).map_err(|e| format!("light table: {e}"))?;
+        let sky = match (wants_sky, tail.is_empty()) {
+            (false, true) => None,
+            (true, false) => {
+                let (sky, used) = crate::sky::SkyDistribution::parse(tail)?;
+                if used != tail.len() {
+                    return Err("light table: bytes after the sky distribution".into());
+                }
+                Some(sky)
+            }
+            (true, true) => return Err("light table: the sky's distribution is missing".into()),
+            (false, false) => return Err("light table: bytes after its lights".into()),
+        };
+        Ok(LightTable { lights, sky })
     }
 
     /// The light chosen by `u` in `[0, 1)`: the first whose cdf exceeds `u`.
@@ -306,7 +360,7 @@ mod tests {
                 irradiance: [0.5; 3],
             },
         ]);
-        let (payload, pdf_area) = encode(&lights, 3.0);
+        let (payload, pdf_area) = encode(&lights, 3.0, None);
         let table = LightTable::parse(&payload).unwrap();
         let n = 200_000;
         let mut counts = vec![0f64; lights.len()];

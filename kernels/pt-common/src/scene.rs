@@ -7,8 +7,9 @@ use serde::{Deserialize, Serialize};
 /// Version of the preprocessed scene: this section's layout and the chunk formats it names
 /// (2: geometry chunks whose triangles index a vertex table; 3: their BVH boxes quantized to
 /// 16 bits; 7: vertex indices packed in 21 bits, materials in runs; 8: materials with a
-/// surface model; 9: point, spot and distant lights in the light table).
-pub const SCENE_FORMAT: u32 = 9;
+/// surface model; 9: point, spot and distant lights in the light table; 10: environment
+/// lights sampled from the light table, environment images).
+pub const SCENE_FORMAT: u32 = 10;
 
 /// A perspective camera: a pinhole, or a thin lens where `aperture_radius` is set.
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
@@ -309,12 +310,44 @@ pub struct PreprocessStats {
     pub references: u64,
 }
 
-/// Light from infinitely far away, arriving from every direction.
+/// Light from infinitely far away, arriving from every direction: a constant sky, or an
+/// environment image ([`crate::sky`]).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Environment {
-    /// Radiance (linear RGB) from every direction alike: a constant sky.
+    /// A constant sky's radiance (linear RGB), or the factor an image's texels are scaled by.
     pub radiance: [f32; 3],
+    /// The environment image (absent: a constant sky).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub image: Option<SkyImage>,
+    /// The probability that light sampling picks the environment, by which a ray that
+    /// escapes weighs itself against light sampling (0 for a constant sky, which light
+    /// sampling does not aim at).
+    pub pick_pdf: f32,
+}
+
+/// An environment image stored as tiles ([`crate::sky`]).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SkyImage {
+    /// Source file name.
+    pub file: String,
+    /// Width in texels.
+    pub width: u32,
+    /// Height in texels.
+    pub height: u32,
+    /// Tile edge in texels (without the 1-texel apron).
+    pub tile_px: u32,
+    /// Tiles per row.
+    pub tiles_x: u32,
+    /// Tile rows.
+    pub tiles_y: u32,
+    /// Chunk id of tile (0, 0); tile (x, y) is `first_chunk + y * tiles_x + x`.
+    pub first_chunk: u32,
+    /// The sampling distribution's cells across and down.
+    pub grid: [u32; 2],
+    /// The sum of the distribution's cell weights.
+    pub weight_sum: f32,
 }
 
 impl Environment {
@@ -327,6 +360,25 @@ impl Environment {
             ));
         }
         Ok(())
+    }
+
+    /// The solid-angle density with which light sampling draws direction `d` (picking
+    /// included), given the weight of the distribution cell `d` falls in; 0 for a constant
+    /// sky, which light sampling leaves to BSDF sampling.
+    pub fn light_pdf(&self, d: glam::Vec3, cell_weight: f32) -> f32 {
+        match &self.image {
+            None => 0.0,
+            Some(img) => {
+                let uv = crate::sky::direction_to_uv(d);
+                let (_, sin_theta) = crate::sky::uv_to_direction(uv);
+                let pdf_uv = crate::sky::SkyDistribution::pdf_of_weight(
+                    (img.grid[0], img.grid[1]),
+                    img.weight_sum,
+                    cell_weight,
+                );
+                self.pick_pdf * crate::sky::solid_angle_pdf(pdf_uv, sin_theta)
+            }
+        }
     }
 }
 

@@ -5,8 +5,10 @@
 //! number) on port `tiles`, sample-major so the image converges evenly, while no more than
 //! `max_paths_in_flight` paths are under way (it waits for results otherwise). It receives
 //! every stage's [`ControlMsg`]: it adds contributions to a fixed-point film (exact and
-//! order-independent), applies Russian roulette and the depth cap to shaded paths and sends
-//! survivors' continuation rays on port `rays`.
+//! order-independent), gives escaped rays a constant sky's light (and sends them on port
+//! `sky`, to the sky stage that reads the environment image's tiles, where the environment
+//! is an image: they come back with its light), applies Russian roulette and the depth cap
+//! to shaded paths and sends survivors' continuation rays on port `rays`.
 //!
 //! Each sample number in progress has its own film slot ([`pt_common::film_slots`] says how
 //! many): enough for four times as many samples as `max_paths_in_flight` paths make, plus
@@ -67,7 +69,7 @@ use pt_common::film_slots::{films_bytes, slot_count, slot_films_give_back};
 use pt_common::integrator::{continue_path, environment_light};
 use pt_common::items::{
     ControlMsg, RayItem, TileRequest, MSG_ESCAPED, MSG_LIGHT, MSG_LIGHT_REQUESTED, MSG_OCCLUDED,
-    MSG_SHADED,
+    MSG_SHADED, MSG_SKY,
 };
 use pt_common::parameters::Settings;
 use pt_common::scene::{parse_config, Scene};
@@ -436,6 +438,7 @@ impl Kernel for Control {
         let spec = KernelSpec::new(std::mem::size_of::<ControlMsg>() as u32)
             .port_at_most("tiles", std::mem::size_of::<TileRequest>() as u32, 0)
             .port_at_most("rays", std::mem::size_of::<RayItem>() as u32, 1)
+            .port_at_most("sky", std::mem::size_of::<ControlMsg>() as u32, 1)
             .source()
             .host_memory(films_bytes(width, height, slot_count));
         let slots = (0..slot_count)
@@ -448,13 +451,13 @@ impl Kernel for Control {
             .collect();
         let control = Control {
             output: c.output,
+            environment: scene.environment.clone(),
             width,
             height,
             spp,
             first_sample: settings.first_sample,
             max_depth,
             sampler: settings.sampler,
-            environment: scene.environment.clone(),
             tile: c.tile,
             tiles_x,
             tiles_per_sample,
@@ -516,12 +519,20 @@ impl Kernel for Control {
             let counts = touched.last_mut().expect("pushed above");
             slot.film.add(pixel, msg.contribution);
             let ended = match msg.kind {
-                MSG_ESCAPED => {
-                    if let Some(sky) = &self.environment {
-                        slot.film.add(pixel, environment_light(&msg.next, sky));
+                MSG_ESCAPED => match &self.environment {
+                    Some(sky) if sky.image.is_some() => {
+                        out.push(2, msg)?;
+                        false
                     }
-                    true
-                }
+                    Some(sky) => {
+                        slot.film
+                            .add(pixel, environment_light(&msg.next, sky, None)?);
+                        true
+                    }
+                    None => true,
+                },
+                // An escaped ray back from the sky stage with the image's light.
+                MSG_SKY => true,
                 MSG_SHADED => {
                     if msg.flags & MSG_LIGHT_REQUESTED != 0 {
                         counts.1 += 1;

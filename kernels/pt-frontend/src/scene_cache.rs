@@ -34,8 +34,8 @@ pub(crate) fn fnv(bytes: &[u8], mut h: u64) -> u64 {
 }
 
 /// A fingerprint of a scene input: a JSON scene's bytes, plus the name, size and
-/// modification time of each file preprocessing reads (the models, the MTL files next to
-/// them, the textures those MTL files name; beside a glTF model, its buffers and images; for
+/// modification time of each file preprocessing reads (the models and the environment
+/// image, the MTL files next to them, the textures those MTL files name; beside a glTF model, its buffers and images; for
 /// a pbrt-v4 file, the files it includes and names, as [`pbrt_references`] remembers them). Only those: a render that writes its image or
 /// statistics next to the scene must find its cache again.
 fn fingerprint(input: &Path) -> Result<u64, String> {
@@ -48,7 +48,7 @@ fn fingerprint(input: &Path) -> Result<u64, String> {
             std::fs::read(input).map_err(|e| format!("{}: cannot read: {e}", input.display()))?;
         h = fnv(&bytes, h);
         match outcore_preprocess::scene_file::SceneFile::read(input) {
-            Ok(scene) => scene.model_paths(base),
+            Ok(scene) => scene.input_paths(base),
             // Preprocessing reports the problem with the file.
             Err(_) => Vec::new(),
         }

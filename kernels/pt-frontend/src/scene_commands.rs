@@ -29,7 +29,7 @@ pub struct PreprocessArgs {
     /// Split heuristic of the top-level partition.
     #[arg(long, value_enum, default_value_t = SplitArg::Sah)]
     pub split: SplitArg,
-    /// Texture tile edge in texels.
+    /// Texture and environment image tile edge in texels.
     #[arg(long, default_value_t = 256)]
     pub tile_px: u32,
     /// Replace an existing output directory.

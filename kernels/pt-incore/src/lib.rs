@@ -169,12 +169,25 @@ impl<'a> Tracer<'a> {
         Ok(false)
     }
 
+    /// The environment image's tile that a lookup along `dir` reads, if it is an image.
+    fn sky_tile(
+        &self,
+        sky: &pt_common::scene::Environment,
+        dir: [f32; 3],
+    ) -> Result<Option<pt_common::sky::SkyTile<'_>>, String> {
+        integrator::sky_chunk(sky, dir)
+            .map(|c| pt_common::sky::SkyTile::parse(self.mapped.payload(c)))
+            .transpose()
+    }
+
     fn path(&self, first: RayItem, film: &Film, rays: &mut u64) -> Result<(), String> {
         let mut item = first;
         loop {
             let Some(mut hit) = self.closest(&item, rays)? else {
                 if let Some(sky) = &self.mapped.scene.environment {
-                    film.add(item.path.pixel, integrator::environment_light(&item, sky));
+                    let tile = self.sky_tile(sky, item.ray.dir)?;
+                    let light = integrator::environment_light(&item, sky, tile.as_ref())?;
+                    film.add(item.path.pixel, light);
                 }
                 return Ok(());
             };
@@ -189,7 +202,11 @@ impl<'a> Tracer<'a> {
             film.add(hit.path.pixel, msg.contribution);
             if integrator::wants_light_sample(&hit, &self.shading)? {
                 if let Some(table) = &self.lights {
-                    if let Ok(shadow) = integrator::sample_light(&hit, table, &self.shading)? {
+                    if let Ok(mut shadow) = integrator::sample_light(&hit, table, &self.shading)? {
+                        if let Some(sky) = &self.mapped.scene.environment {
+                            let tile = self.sky_tile(sky, shadow.ray.dir)?;
+                            integrator::apply_sky(&mut shadow, sky, tile.as_ref())?;
+                        }
                         if !self.occluded(&shadow, rays)? {
                             film.add(shadow.pixel, shadow.contribution);
                         }

@@ -1,7 +1,9 @@
-//! `pt_light_sample`: next-event estimation. Picks one of all area lights in proportion to
-//! its power and a point uniformly by area on it, computes the MIS-weighted contribution
-//! the light would deliver, and sends a shadow ray carrying it on `shadow_rays`; a sample on
-//! the back of the light, or one carrying nothing, goes to control as occluded on `occluded`.
+//! `pt_light_sample`: next-event estimation. Picks one of all lights in proportion to its
+//! power and a point on it (uniformly by area on an emissive triangle; a direction from the
+//! environment's distribution), computes the MIS-weighted contribution the light would
+//! deliver, and sends a shadow ray carrying it on `shadow_rays`, or on `sky_rays` where the
+//! environment image's radiance along it is still to be applied (`pt_sky`); a sample on the
+//! back of the light, or one carrying nothing, goes to control as occluded on `occluded`.
 //! The light table is static data: every request queues on its chunk.
 //!
 //! It takes no config; it reads `seed` and `max_depth` from the pipeline's parameters
@@ -16,7 +18,7 @@ use outcore_kernel_api::{
     NO_STATIC_DATA,
 };
 use pt_common::integrator::{sample_light_lanes, Shading};
-use pt_common::items::{ControlMsg, HitItem, ShadowItem, MSG_OCCLUDED};
+use pt_common::items::{ControlMsg, HitItem, ShadowItem, MSG_OCCLUDED, SHADOW_SKY};
 use pt_common::lanes::LANES;
 use pt_common::lights::LightTable;
 use pt_common::parameters::Settings;
@@ -42,12 +44,13 @@ impl Kernel for LightSample {
         let mut spec = KernelSpec::new(std::mem::size_of::<HitItem>() as u32)
             .port_at_most("shadow_rays", std::mem::size_of::<ShadowItem>() as u32, 1)
             .port_at_most("occluded", std::mem::size_of::<ControlMsg>() as u32, 1)
+            .port_at_most("sky_rays", std::mem::size_of::<ShadowItem>() as u32, 1)
             .cpu_batch(64, pt_common::CPU_BATCH_MAX)
             .gpu(
                 GpuKernel {
                     wgsl: pt_common::gpu::light_sample_wgsl(),
                     params: pt_common::gpu::shading_params(&shading),
-                    max_outputs: vec![1, 1],
+                    max_outputs: vec![1, 1, 1],
                     workgroup_size: 64,
                 },
                 1024,
@@ -82,6 +85,7 @@ impl Kernel for LightSample {
             sample_light_lanes(block, &table, &self.shading, &mut sampled)?;
             for sampled in &sampled[..block.len()] {
                 match sampled {
+                    Ok(s) if s.flags & SHADOW_SKY != 0 => out.push(2, s)?,
                     Ok(s) => out.push(0, s)?,
                     Err(m) => out.push(1, m)?,
                 }

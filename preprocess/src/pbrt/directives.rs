@@ -88,7 +88,7 @@ struct Run<'w, E> {
     materials: Vec<Material>,
     material_textures: Vec<Option<PathBuf>>,
     /// The constant `infinite` lights' radiance, summed.
-    environment: Option<pt_common::scene::Environment>,
+    environment: Option<crate::sky::SkySource>,
     /// The point, spot and distant lights, in world space.
     lights: Vec<pt_common::lights::LightSource>,
     material_of: HashMap<(usize, [u32; 3]), u32>,
@@ -629,15 +629,28 @@ impl<E: FnMut(InputTri) -> Result<(), PreprocessError>> Run<'_, E> {
                          constant infinite lights are): left out"
                     )));
                 }
-                let (radiance, notes) = materials::infinite_light(&p)?;
+                let (sky, notes) = materials::infinite_light(&p, &self.root, &self.state.ctm)?;
                 for note in notes {
                     self.warn(format!("LightSource \"infinite\": {note}"), path, at)?;
                 }
-                // Several infinite lights add up, as their light does.
-                let sum = self.environment.take().map_or([0.0; 3], |e| e.radiance);
-                self.environment = Some(pt_common::scene::Environment {
-                    radiance: [0, 1, 2].map(|c| sum[c] + radiance[c]),
-                });
+                use crate::sky::SkySource::Constant;
+                self.environment = match (self.environment.take(), sky) {
+                    (None, sky) => Some(sky),
+                    // Several constant skies add up, as their light does.
+                    (Some(Constant(a)), Constant(b)) => {
+                        Some(Constant([0, 1, 2].map(|c| a[c] + b[c])))
+                    }
+                    (Some(kept), _) => {
+                        self.warn(
+                            "LightSource \"infinite\": a second environment beside an \
+                             environment image is left out (one image is rendered)"
+                                .into(),
+                            path,
+                            at,
+                        )?;
+                        Some(kept)
+                    }
+                };
             }
             "AreaLightSource" => {
                 let ty = string(t, d, at)?;

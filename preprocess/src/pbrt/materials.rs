@@ -428,20 +428,39 @@ pub fn punctual_light(
     Ok((light, notes))
 }
 
-/// A constant `infinite` light's radiance: `L` (default white, RGB 1) times `scale`, with
-/// what the mapping changed. An environment image (`filename`) is not read yet: its `scale`
-/// times white stands in for it, warned of.
-pub fn infinite_light(p: &Params) -> Result<([f32; 3], Vec<String>), String> {
+/// An `infinite` light: a constant sky of `L` (default white, RGB 1) times `scale`, or the
+/// equal-area image `filename` (relative to `dir`) times `scale` under the transform `ctm`,
+/// with what the mapping changed.
+pub fn infinite_light(
+    p: &Params,
+    dir: &Path,
+    ctm: &glam::DMat4,
+) -> Result<(crate::sky::SkySource, Vec<String>), String> {
     let mut notes = Vec::new();
-    let l = radiance_l(p, &mut notes)?;
-    if p.string("filename")?.is_some() {
-        notes.push("environment images are not read yet: a constant sky of its scale used".into());
-    }
     if p.float("illuminance", 0.0)? > 0.0 {
         notes.push("\"illuminance\" is not applied: L and scale are".into());
     }
     let scale = p.float("scale", 1.0)?;
-    Ok((l.map(|c| c * scale), notes))
+    if let Some(file) = p.string("filename")? {
+        if p.spectrum("L")?.is_some() {
+            return Err("an infinite light takes L or filename, not both".into());
+        }
+        let world_from_light = glam::DMat3::from_mat4(*ctm);
+        if world_from_light.determinant().abs() < 1e-12 {
+            return Err("the infinite light's transform is singular".into());
+        }
+        let light_from_world = world_from_light.inverse().as_mat3();
+        return Ok((
+            crate::sky::SkySource::EqualArea {
+                file: dir.join(file),
+                scale: [scale; 3],
+                light_from_world: light_from_world.to_cols_array_2d(),
+            },
+            notes,
+        ));
+    }
+    let l = radiance_l(p, &mut notes)?;
+    Ok((crate::sky::SkySource::Constant(l.map(|c| c * scale)), notes))
 }
 
 /// The linear sRGB colour of a blackbody at `kelvin`, of luminance 1 (pbrt-v4 normalizes a

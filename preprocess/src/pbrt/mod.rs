@@ -57,7 +57,7 @@ pub struct Imported {
     /// One line per kind of thing mapped or ignored.
     pub warnings: Vec<String>,
     /// An `infinite` light's constant radiance, if the file has one.
-    pub environment: Option<pt_common::scene::Environment>,
+    pub environment: Option<crate::sky::SkySource>,
     /// The point, spot and distant lights, in world space.
     pub lights: Vec<pt_common::lights::LightSource>,
 }

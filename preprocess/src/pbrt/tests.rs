@@ -211,20 +211,43 @@ fn constant_infinite_lights_are_the_environment_and_add_up() {
          AttributeBegin\nLightSource \"infinite\" \"rgb L\" [1 1 1]\nAttributeEnd\n{TRIANGLE}"
     ));
     assert_eq!(
-        i.environment.map(|e| e.radiance),
+        i.environment.map(|e| match e {
+            crate::sky::SkySource::Constant(l) => l,
+            other => panic!("{other:?}"),
+        }),
         Some([2.0, 3.0, 5.0]),
         "{:?}",
         i.warnings
     );
     assert!(i.warnings.is_empty(), "{:?}", i.warnings);
+    // An image: the equal-area file beside the scene, seen through the inverse of the
+    // light's transform (a quarter turn about z).
     let (i, _) = run(&format!(
-        "WorldBegin\nLightSource \"infinite\" \"string filename\" \"sky.exr\" \"float scale\" 3\n\
+        "WorldBegin\nAttributeBegin\nRotate 90 0 0 1\n\
+         LightSource \"infinite\" \"string filename\" \"sky.exr\" \"float scale\" 3\n\
+         AttributeEnd\nLightSource \"infinite\" \"rgb L\" [1 1 1]\n\
          LightSource \"goniometric\" \"rgb I\" [1 1 1]\n{TRIANGLE}"
     ));
-    assert_eq!(i.environment.map(|e| e.radiance), Some([3.0; 3]));
+    let Some(crate::sky::SkySource::EqualArea {
+        file,
+        scale,
+        light_from_world,
+    }) = i.environment
+    else {
+        panic!("{:?}", i.environment);
+    };
+    assert!(
+        file.ends_with("sky.exr") && scale == [3.0; 3],
+        "{file:?} {scale:?}"
+    );
+    let x = glam::Mat3::from_cols_array_2d(&light_from_world) * glam::Vec3::Y;
+    assert!(
+        (x - glam::Vec3::X).length() < 1e-6,
+        "world +y is the light's +x: {x}"
+    );
     let text = i.warnings.join("\n");
     assert!(
-        text.contains("environment images are not read yet")
+        text.contains("a second environment beside an environment image")
             && text.contains("\"goniometric\" lights"),
         "{text}"
     );

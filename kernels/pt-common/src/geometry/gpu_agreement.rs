@@ -147,7 +147,8 @@ fn gpu_shadow_trace_matches_its_cpu_twin_on_random_segments() {
                 pixel: i,
                 sample: 1,
                 depth: 2,
-                reserved: [0; 2],
+                flags: 0,
+                reserved: 0,
             }
         })
         .collect();

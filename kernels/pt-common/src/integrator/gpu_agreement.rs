@@ -125,12 +125,16 @@ fn gpu_shading_and_light_sampling_match_their_cpu_twins_on_random_hits() {
 
     let lights = Twin::new(&target_dir(), "pt_light_sample", &static_dir, 64 << 20).unwrap();
     let (mut total, mut off, mut shadows, mut towards_the_sun) = (0usize, 0usize, 0usize, 0usize);
+    let mut towards_the_sky = 0usize;
     for (&chunk, items) in &lights.queue(bytes) {
         assert_ne!(chunk, NO_STATIC_DATA, "the scene has lights");
         let cpu = lights.cpu(chunk, items);
         let gpu = lights.gpu(chunk, items).unwrap();
-        let cs = keyed::<ShadowItem>(&cpu[0], |s| s.pixel);
-        let gs = keyed::<ShadowItem>(&gpu[0], |s| s.pixel);
+        // Shadow rays on port 0, those towards the environment image on port 2.
+        let both = |out: &[Vec<u8>]| [&out[0][..], &out[2][..]].concat();
+        let cs = keyed::<ShadowItem>(&both(&cpu), |s| s.pixel);
+        let gs = keyed::<ShadowItem>(&both(&gpu), |s| s.pixel);
+        towards_the_sky += cpu[2].len() / std::mem::size_of::<ShadowItem>();
         let co = keyed::<ControlMsg>(&cpu[1], |m| m.next.path.pixel);
         let go = keyed::<ControlMsg>(&gpu[1], |m| m.next.path.pixel);
         for (id, c) in &cs {
@@ -142,7 +146,8 @@ fn gpu_shading_and_light_sampling_match_their_cpu_twins_on_random_hits() {
                     && close3(c.ray.dir, g.ray.dir, tol)
                     && close(c.ray.t_max, g.ray.t_max, tol)
                     && close3(c.contribution, g.contribution, tol)
-                    && (c.pixel, c.sample, c.depth) == (g.pixel, g.sample, g.depth)
+                    && (c.pixel, c.sample, c.depth, c.flags)
+                        == (g.pixel, g.sample, g.depth, g.flags)
             });
             off += usize::from(!same);
         }
@@ -159,6 +164,10 @@ fn gpu_shading_and_light_sampling_match_their_cpu_twins_on_random_hits() {
     assert!(
         towards_the_sun > 500,
         "only {towards_the_sun} shadow rays to the sun"
+    );
+    assert!(
+        towards_the_sky > 500,
+        "only {towards_the_sky} shadow rays to the environment image"
     );
     assert!(
         off as f64 <= 0.002 * total as f64,

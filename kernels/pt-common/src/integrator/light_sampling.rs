@@ -1,7 +1,8 @@
 //! Light sampling (next-event estimation): a light picked by power, a point on it by area
-//! (an emissive triangle) or the light itself (a point, spot or distant light), and the
-//! shadow ray with its contribution, MIS-weighted against BSDF sampling where the light has
-//! area, for any number of hits at once (`sample_light_lanes`; the kernels take eight,
+//! (an emissive triangle), a direction (an environment image: from its distribution) or the
+//! light itself (a point, spot or distant
+//! light), and the shadow ray with its contribution, MIS-weighted against BSDF sampling where
+//! the light has area or solid angle, for any number of hits at once (`sample_light_lanes`; the kernels take eight,
 //! `sample_light` one). Its WGSL twin is `light_sample.wgsl` beside this file.
 
 #[allow(unused_imports)]
@@ -72,15 +73,17 @@ pub fn sample_light_lanes<const N: usize>(
     let mut on_light = on_light;
     let mut le = lv(|l| l.le);
     let mut light_pdf = lf(|l| l.pmf) / area * dist2 / cos_light;
-    let punctual = M::of(std::array::from_fn(|l| picked[l].kind != LIGHT_TRIANGLE));
+    let kind = |k: u32| M::of(std::array::from_fn(|l| picked[l].kind == k));
+    let punctual = !kind(LIGHT_TRIANGLE);
+    let sky = kind(LIGHT_ENVIRONMENT);
     let triangle_dark = dist2.le(zero) | area.le(zero) | cos_light.le(zero);
     if punctual.any() {
-        let p = punctual_lanes(&picked, lanes.p, punctual);
+        let p = punctual_lanes(&picked, lanes.p, punctual, table, (u, w));
         wi = punctual.select3(p.wi, wi);
         on_light = punctual.select3(p.end, on_light);
         le = punctual.select3(p.li, le);
-        light_pdf = punctual.select(lf(|l| l.pmf), light_pdf);
-        dark = dark | punctual.select_mask(p.li.is_zero(), triangle_dark);
+        light_pdf = punctual.select(lf(|l| l.pmf) * p.pdf, light_pdf);
+        dark = dark | punctual.select_mask(p.li.is_zero() | p.pdf.le(zero), triangle_dark);
     } else {
         dark = dark | triangle_dark;
     }
@@ -102,8 +105,9 @@ pub fn sample_light_lanes<const N: usize>(
     dark = dark | f.is_zero();
     // A punctual light has no area for BSDF sampling to find: its sample is the only way.
     let weight = power_heuristic(light_pdf, bsdf_pdf);
-    let weight = if punctual.any() {
-        punctual.select(F::splat(1.0), weight)
+    let delta = punctual & !sky;
+    let weight = if delta.any() {
+        delta.select(F::splat(1.0), weight)
     } else {
         weight
     };
@@ -125,35 +129,44 @@ pub fn sample_light_lanes<const N: usize>(
                 pixel: h.path.pixel,
                 sample: h.path.sample,
                 depth: h.path.depth,
-                reserved: [0; 2],
+                flags: if sky.at(l) { SHADOW_SKY } else { 0 },
+                reserved: 0,
             })
         };
     }
     Ok(())
 }
 
-/// What the punctual lights of the lanes `which` give their shading points `p`.
+/// What the lights other than triangles of the lanes `which` give their shading points `p`.
 struct PunctualLanes<const N: usize> {
     /// The direction to the light.
     wi: V<N>,
-    /// Where the shadow ray ends: at the light, or past the scene for a distant one.
+    /// Where the shadow ray ends: at the light, or past the scene for a distant one or the
+    /// environment.
     end: V<N>,
     /// The radiance-like factor of the estimate: intensity (with a spotlight's falloff) over
-    /// the squared distance, or a distant light's irradiance.
+    /// the squared distance, a distant light's irradiance, or the environment's radiance (an
+    /// image's scale, the image's own radiance applied by the sky stage).
     li: V<N>,
+    /// The solid-angle density of the environment's direction; 1 for the delta lights.
+    pdf: F<N>,
 }
 
-/// [`PunctualLanes`] of the lanes `which`, lane by lane. Out of line, as [`lane_eval`].
+/// [`PunctualLanes`] of the lanes `which`, lane by lane, the environment's directions drawn
+/// with the light's random pair `u`. Out of line, as [`lane_eval`].
 #[inline(never)]
 fn punctual_lanes<const N: usize>(
     picked: &[&LightTri; N],
     p: V<N>,
     which: M<N>,
+    table: &LightTable<'_>,
+    u: (F<N>, F<N>),
 ) -> PunctualLanes<N> {
     let mut out = PunctualLanes {
         wi: V::splat(Vec3::Z),
         end: p,
         li: V::splat(Vec3::ZERO),
+        pdf: F::splat(1.0),
     };
     for (l, light) in picked.iter().enumerate() {
         if !which.at(l) {
@@ -163,6 +176,11 @@ fn punctual_lanes<const N: usize>(
         let (wi, end, li) = match light.kind {
             LIGHT_DISTANT => {
                 let wi = Vec3::from(light.e1);
+                (wi, at + wi * light.e2[0], Vec3::from(light.le))
+            }
+            LIGHT_ENVIRONMENT => {
+                let (wi, pdf) = environment_direction(table, [u.0 .0[l], u.1 .0[l]]);
+                out.pdf.0[l] = pdf;
                 (wi, at + wi * light.e2[0], Vec3::from(light.le))
             }
             kind => {
@@ -184,6 +202,17 @@ fn punctual_lanes<const N: usize>(
         (out.li.x.0[l], out.li.y.0[l], out.li.z.0[l]) = li.into();
     }
     out
+}
+
+/// A direction towards the environment image drawn with `u` from the table's distribution,
+/// and its solid-angle density (0 where there is none to draw).
+pub fn environment_direction(table: &LightTable<'_>, u: [f32; 2]) -> (Vec3, f32) {
+    let Some(dist) = &table.sky else {
+        return (Vec3::Z, 0.0);
+    };
+    let (uv, pdf_uv) = dist.sample(u);
+    let (wi, sin_theta) = crate::sky::uv_to_direction(uv);
+    (wi, crate::sky::solid_angle_pdf(pdf_uv, sin_theta))
 }
 
 /// pbrt-v4's `SmoothStep`: 0 below `a`, 1 above `b`, Hermite between (a step where they

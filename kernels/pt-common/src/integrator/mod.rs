@@ -13,7 +13,8 @@
 //! heuristic; a path's `bsdf_pdf` is 0 after a delta lobe (as after the camera), so the
 //! emitter it reaches counts whole.
 //!
-//! One file per stage: `eye_rays`, `hit_records`, `shading`, `light_sampling`, `paths`;
+//! One file per stage: `eye_rays`, `hit_records`, `shading`, `light_sampling`, `paths`,
+//! `environment`;
 //! the WGSL twins of shading and light sampling stand beside theirs.
 
 use crate::bsdf::{lambert, Bsdf, Conductor, Dielectric, Frame, Ggx};
@@ -21,17 +22,21 @@ use crate::camera::Camera;
 use crate::geometry::{GeometryChunk, Hit, ATTR_NORMALS, ATTR_UV};
 use crate::items::*;
 use crate::lanes::{F, M, U, V};
-use crate::lights::{LightTable, LightTri, LIGHT_DISTANT, LIGHT_SPOT, LIGHT_TRIANGLE};
+use crate::lights::{
+    LightTable, LightTri, LIGHT_DISTANT, LIGHT_ENVIRONMENT, LIGHT_SPOT, LIGHT_TRIANGLE,
+};
 use crate::rng::{uniform, uniform_lanes, uniform_pair_lanes, Purpose, Sampler};
 use crate::scene::{Material, Surface};
 use glam::Vec3;
 
+mod environment;
 mod eye_rays;
 mod hit_records;
 mod light_sampling;
 mod paths;
 mod shading;
 
+pub use environment::*;
 pub use eye_rays::*;
 pub use hit_records::*;
 pub use light_sampling::*;

@@ -1,6 +1,5 @@
-//! A path's next step after shading (Russian roulette and the depth cap), the control
-//! messages of escaped rays and shadow-ray results, and the environment's light that an
-//! escaped ray brings.
+//! A path's next step after shading (Russian roulette and the depth cap), and the control
+//! messages of escaped rays and shadow-ray results.
 
 #[allow(unused_imports)]
 use super::*;
@@ -30,15 +29,6 @@ pub fn continue_path(msg: &ControlMsg, max_depth: u32, sampler: Sampler) -> Opti
         next.path.throughput = (t / q).into();
     }
     Some(next)
-}
-
-/// What a ray that left the scene brings its pixel from the environment `sky`: the sky's
-/// radiance times the path's throughput. The environment is reached by BSDF sampling alone
-/// (no light sample aims at it), so the full weight is the path's; for a constant sky and
-/// cosine-weighted sampling of a Lambertian surface that is importance sampling already.
-pub fn environment_light(ray: &RayItem, sky: &crate::scene::Environment) -> [f32; 3] {
-    let t = ray.path.throughput;
-    [0, 1, 2].map(|c| t[c] * sky.radiance[c])
 }
 
 /// The message for a ray that left the scene.

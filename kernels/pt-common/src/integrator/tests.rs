@@ -287,6 +287,10 @@ fn eight_hit_records_at_once_are_the_one_at_a_time_records() {
 #[test]
 fn eight_light_samples_at_once_are_the_one_at_a_time_samples() {
     let mut u = uniforms(11);
+    // A sky of a bright band above a dim one, on a 4 x 2 grid.
+    let grid = (4, 2);
+    let sky_block =
+        crate::sky::encode_distribution(grid, &[4.0, 3.0, 2.0, 1.0, 0.5, 0.0, 0.2, 0.1]);
     let (payload, _) = encode(
         &[
             LightSource::Triangle {
@@ -322,8 +326,13 @@ fn eight_light_samples_at_once_are_the_one_at_a_time_samples() {
                 towards: [0.6, 0.8, 0.0],
                 irradiance: [1.0, 1.5, 2.0],
             },
+            LightSource::Environment {
+                scale: [0.5, 0.4, 0.3],
+                mean_luminance: 0.2,
+            },
         ],
         8.0,
+        Some(&sky_block),
     );
     let table = LightTable::parse(&payload).unwrap();
     let s = shading();
@@ -332,7 +341,8 @@ fn eight_light_samples_at_once_are_the_one_at_a_time_samples() {
     // lane written must be written whole.
     let garbage = ShadowItem {
         contribution: [f32::NAN; 3],
-        reserved: [7; 2],
+        flags: 7,
+        reserved: 7,
         ..Default::default()
     };
     let mut wide = [Ok(garbage); LANES];
