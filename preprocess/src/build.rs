@@ -256,6 +256,7 @@ pub fn preprocess(
     let (camera, render, default_light, environment, punctual) = match &scene {
         Input::Json(scene) => {
             let mut model_camera = None;
+            let mut model_lights = Vec::new();
             for (i, entry) in scene.models.iter().enumerate() {
                 let path = base.join(&entry.file);
                 let m = entry.transform.matrix().map_err(|e| {
@@ -276,6 +277,7 @@ pub fn preprocess(
                 ));
                 summary.warnings.extend(model.warnings);
                 model_camera = model_camera.or(model.camera);
+                model_lights.extend(model.lights);
                 materials.extend(model.materials);
                 texture_paths.extend(model.textures);
             }
@@ -301,6 +303,7 @@ pub fn preprocess(
                 .lights
                 .iter()
                 .map(|l| l.source().expect("checked when the scene was read"))
+                .chain(model_lights)
                 .collect();
             (camera, render, scene.default_light, environment, punctual)
         }

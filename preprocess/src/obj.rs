@@ -36,6 +36,9 @@ pub struct ModelMaterials {
     pub textures: Vec<Option<crate::texture_source::TextureSource>>,
     /// The model's own camera, where its format has one (glTF).
     pub camera: Option<pt_common::scene::Camera>,
+    /// The model's own lights that are not surfaces, where its format has them (glTF's
+    /// `KHR_lights_punctual`).
+    pub lights: Vec<pt_common::lights::LightSource>,
     /// What the model's format has that outcore renders otherwise, one line per kind.
     pub warnings: Vec<String>,
 }

@@ -335,3 +335,21 @@ pub fn samples_done(path: &Path) -> usize {
         .filter(|&&c| c)
         .count()
 }
+
+/// The largest chunk of a preprocessed scene, in MiB, as `--ram-cache-mb` takes it.
+pub fn largest_chunk_mb(static_dir: &Path) -> String {
+    let data = outcore_runtime::static_data::StaticData::open(static_dir).unwrap();
+    let largest = data
+        .chunks
+        .iter()
+        .map(|c| c.resident_bytes())
+        .max()
+        .unwrap();
+    format!("{}", largest as f64 / 1048576.0)
+}
+
+/// How many chunks of `kind` a preprocessed scene has.
+pub fn chunks_of_kind(static_dir: &Path, kind: u32) -> usize {
+    let data = outcore_runtime::static_data::StaticData::open(static_dir).unwrap();
+    data.chunks.iter().filter(|c| c.kind == kind).count()
+}

@@ -8,7 +8,8 @@
 
 use outcore_tests::compare::read_exr;
 use outcore_tests::scenes::{
-    against_reference, assert_refused, assert_within_noise, cornell_json, outcore_ok, render_bits,
+    against_reference, assert_refused, assert_within_noise, chunks_of_kind, cornell_json,
+    largest_chunk_mb, outcore_ok, render_bits,
 };
 use outcore_tests::{scratch, workspace_root};
 use std::path::{Path, PathBuf};
@@ -83,20 +84,9 @@ fn environment_image_tiles_stream_through_a_cache_of_one_chunk() {
         "--tile-px",
         "32",
     ]);
-    let data = outcore_runtime::static_data::StaticData::open(&out).unwrap();
-    let sky_tiles = data
-        .chunks
-        .iter()
-        .filter(|c| c.kind == pt_common::KIND_SKY)
-        .count();
+    let sky_tiles = chunks_of_kind(&out, pt_common::KIND_SKY);
     assert_eq!(sky_tiles, 8 * 4, "the 256 x 128 sky in tiles of 32");
-    let largest = data
-        .chunks
-        .iter()
-        .map(|c| c.resident_bytes())
-        .max()
-        .unwrap();
-    let one_chunk = format!("{}", largest as f64 / 1048576.0);
+    let one_chunk = largest_chunk_mb(&out);
     let s = out.to_str().unwrap();
     let args = ["--spp", "4", "--seed", "5"];
     let (incore, _) = render_bits(

@@ -1,6 +1,7 @@
 //! glTF 2.0 models end to end through `outcore render`: the bundled Cornell box written as
 //! glTF (external buffer and `.glb`) renders the same image as its OBJ bit for bit; a
-//! texture embedded in a `.glb` renders as its file does; glTF files written by Blender's
+//! texture embedded in a `.glb` renders as its file does; a `KHR_lights_punctual` point light
+//! renders as the scene JSON's point light of its intensity over 683 lm/W; glTF files written by Blender's
 //! exporter render, with their camera; a damaged file is refused
 //! naming it and no image is written.
 
@@ -143,6 +144,54 @@ fn the_cornell_box_as_gltf_renders_as_its_obj_does() {
             "{model}: nothing is mapped: {err}"
         );
     }
+}
+
+/// A `KHR_lights_punctual` point light in the Cornell box (683e5 cd) gives the image of the
+/// scene JSON's point light of 1e5 W/sr at the same place.
+#[test]
+fn a_gltf_point_light_renders_as_the_scene_json_s_does() {
+    let dir = scratch("gltf-light");
+    outcore_preprocess::assets::write_cornell(&dir).unwrap();
+    let (mut doc, bin) = cornell_as_gltf(&dir);
+    std::fs::write(dir.join("cornell.bin"), &bin).unwrap();
+    let position = [278.0, 420.0, 280.0];
+    doc["extensionsUsed"] = json!(["KHR_materials_emissive_strength", "KHR_lights_punctual"]);
+    doc["extensions"] =
+        json!({"KHR_lights_punctual": {"lights": [{"type": "point", "intensity": 683e5}]}});
+    let node = doc["nodes"].as_array().unwrap().len();
+    doc["nodes"].as_array_mut().unwrap().push(
+        json!({"translation": position, "extensions": {"KHR_lights_punctual": {"light": 0}}}),
+    );
+    doc["scenes"][0]["nodes"]
+        .as_array_mut()
+        .unwrap()
+        .push(json!(node));
+    std::fs::write(dir.join("lit.gltf"), doc.to_string()).unwrap();
+    let (from_gltf, err) = render_bits(&small_scene(&dir, "lit.gltf"), &dir.join("gltf.exr"), &[]);
+    assert!(!err.contains("warning"), "{err}");
+    let mut json: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(small_scene(&dir, "cornell.gltf")).unwrap())
+            .unwrap();
+    std::fs::write(dir.join("cornell.gltf"), {
+        let mut plain = doc.clone();
+        plain["nodes"].as_array_mut().unwrap().pop();
+        plain["scenes"][0]["nodes"].as_array_mut().unwrap().pop();
+        plain.to_string()
+    })
+    .unwrap();
+    json["lights"] = json!([{"type": "point", "position": position, "intensity": [1e5, 1e5, 1e5]}]);
+    let with_json = outcore_tests::write_json(&dir, "json-light.json", &json);
+    let (from_json, _) = render_bits(&with_json, &dir.join("json.exr"), &[]);
+    let (unlit, _) = render_bits(
+        &small_scene(&dir, "cornell.gltf"),
+        &dir.join("unlit.exr"),
+        &[],
+    );
+    assert!(
+        from_gltf == from_json,
+        "the glTF light renders otherwise than the JSON one"
+    );
+    assert!(from_gltf != unlit, "the light adds nothing");
 }
 
 /// A base colour texture renders the same from an image file and from the image embedded

@@ -14,7 +14,7 @@
 //! its multiply-adds where the CPU has FMA, so the CPU hashes come in two sets.
 
 use outcore_tests::compare::read_exr;
-use outcore_tests::scenes::{mixed_scene, outcore_ok};
+use outcore_tests::scenes::{chunks_of_kind, largest_chunk_mb, mixed_scene, outcore_ok};
 use outcore_tests::scratch;
 use outcore_tests::twin::require_adapter;
 use std::path::{Path, PathBuf};
@@ -88,18 +88,6 @@ fn render(dir: &Path, scene: Option<&Path>, name: &str, spp: u32, extra: &[&str]
     args.extend_from_slice(extra);
     outcore_ok(&args);
     pixel_hash(&exr)
-}
-
-/// The largest chunk of a preprocessed scene, in MiB, as `--ram-cache-mb` takes it.
-fn largest_chunk_mb(static_dir: &Path) -> String {
-    let data = outcore_runtime::static_data::StaticData::open(static_dir).unwrap();
-    let largest = data
-        .chunks
-        .iter()
-        .map(|c| c.resident_bytes())
-        .max()
-        .unwrap();
-    format!("{}", largest as f64 / 1048576.0)
 }
 
 /// Every CPU configuration gives the recorded CPU image.
@@ -180,12 +168,7 @@ fn generated_scene(dir: &Path) -> PathBuf {
         "--chunk-mb",
         "1",
     ]);
-    let data = outcore_runtime::static_data::StaticData::open(&out).unwrap();
-    let geometry = data
-        .chunks
-        .iter()
-        .filter(|c| c.kind == pt_common::KIND_GEOMETRY)
-        .count();
+    let geometry = chunks_of_kind(&out, pt_common::KIND_GEOMETRY);
     assert!(
         geometry >= 4,
         "the generated scene has {geometry} geometry chunks"

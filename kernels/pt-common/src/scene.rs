@@ -369,8 +369,7 @@ impl Environment {
         match &self.image {
             None => 0.0,
             Some(img) => {
-                let uv = crate::sky::direction_to_uv(d);
-                let (_, sin_theta) = crate::sky::uv_to_direction(uv);
+                let sin_theta = (1.0 - d.y * d.y).max(0.0).sqrt();
                 let pdf_uv = crate::sky::SkyDistribution::pdf_of_weight(
                     (img.grid[0], img.grid[1]),
                     img.weight_sum,

@@ -10,9 +10,11 @@
 //! row 0 looks straight up, the last row straight down), and lookups are bilinear.
 //!
 //! The distribution is a grid of `cells_x` x `cells_y` cells, uniform in `(u, v)`, each
-//! weighted by the largest luminance of the texels its bilinear lookups read times the sine
-//! of its centre's polar angle. Taking the largest keeps the density positive wherever the
-//! radiance is, so the estimate stays unbiased for any image. The grid lives in the light
+//! weighted by the mean luminance of the bilinear radiance over it (exactly: the integral of
+//! each texel's bilinear weight over the cell) times the sine of its centre's polar angle.
+//! A mean of a continuous non-negative function is positive wherever the function is, so the
+//! density is positive wherever the radiance is and the estimate stays unbiased for any
+//! image. The grid lives in the light
 //! table (sampling needs all of it); each tile also carries the weights of the cells its
 //! lookups fall in, so the stage that reads a tile for a ray that escaped can weigh the ray
 //! against light sampling without the table.
@@ -98,17 +100,7 @@ pub fn cell_of(cells: (u32, u32), uv: [f32; 2]) -> (u32, u32) {
 pub fn locate(sky: &SkyImage, uv: [f32; 2]) -> Lookup {
     let x = uv[0] * sky.width as f32 - 0.5;
     let y = uv[1] * (sky.height - 1) as f32;
-    let ix = (x.floor() as i32).clamp(-1, sky.width as i32 - 1);
-    let iy = (y.floor() as i32).clamp(-1, sky.height as i32 - 1);
-    let tx = ix.max(0) as u32 / sky.tile_px;
-    let ty = iy.max(0) as u32 / sky.tile_px;
-    Lookup {
-        tile: ty * sky.tiles_x + tx,
-        ix,
-        iy,
-        fx: (x - ix as f32).clamp(0.0, 1.0),
-        fy: (y - iy as f32).clamp(0.0, 1.0),
-    }
+    crate::texture::lookup_at(x, y, (sky.width, sky.height), sky.tile_px, sky.tiles_x)
 }
 
 /// A sky tile viewed in place.
@@ -144,31 +136,12 @@ impl<'a> SkyTile<'a> {
     /// The bilinear radiance of a lookup that [`locate`] placed in this tile.
     pub fn radiance(&self, at: &Lookup) -> Result<[f32; 3], String> {
         let h = self.header;
-        let (pw, ph) = (h.w as usize + 2, h.h as usize + 2);
-        let lx = at.ix - h.x0 as i32 + 1;
-        let ly = at.iy - h.y0 as i32 + 1;
-        if lx < 0 || ly < 0 || lx as usize + 1 >= pw || ly as usize + 1 >= ph {
-            return Err(format!(
-                "sky lookup ({}, {}) is outside the tile at ({}, {})",
-                at.ix, at.iy, h.x0, h.y0
-            ));
-        }
-        let texel = |x: usize, y: usize| {
+        let pw = h.w as usize + 2;
+        let size = (pw, h.h as usize + 2);
+        crate::texture::bilinear_in_tile(at, (h.x0, h.y0), size, |x, y| {
             let o = (y * pw + x) * 3;
             [self.texels[o], self.texels[o + 1], self.texels[o + 2]]
-        };
-        let (x, y) = (lx as usize, ly as usize);
-        let (a, b, c, d) = (
-            texel(x, y),
-            texel(x + 1, y),
-            texel(x, y + 1),
-            texel(x + 1, y + 1),
-        );
-        Ok(std::array::from_fn(|k| {
-            let top = a[k] + (b[k] - a[k]) * at.fx;
-            let bottom = c[k] + (d[k] - c[k]) * at.fx;
-            top + (bottom - top) * at.fy
-        }))
+        })
     }
 
     /// The distribution weight of `cell`, which must be one the tile carries.
@@ -215,11 +188,24 @@ impl Axis {
         }
     }
 
-    /// The texels whose bilinear lookups can land in cell `i` of `n`: from the texel before
-    /// the cell's first lookup to the one after its last.
-    fn texel_span(self, i: u32, n: u32) -> (i64, i64) {
-        let at = |t: f64| (t * self.scale - self.offset).floor() as i64;
-        (at(i as f64 / n as f64), at((i + 1) as f64 / n as f64) + 1)
+    /// The texels whose tents (the bilinear lookup's weight of a texel, falling from 1 at
+    /// its centre to 0 a texel away) overlap cell `i` of `n`, each with the mean of its tent
+    /// over the cell: the texel as the axis addresses it (it may be outside the image) and
+    /// the weight.
+    fn tent_weights(self, i: u32, n: u32) -> Vec<(i64, f64)> {
+        // The antiderivative of the tent centred at 0.
+        let ramp = |t: f64| match t {
+            t if t < -1.0 => 0.0,
+            t if t < 0.0 => 0.5 * (t + 1.0) * (t + 1.0),
+            t if t < 1.0 => 1.0 - 0.5 * (1.0 - t) * (1.0 - t),
+            _ => 1.0,
+        };
+        let a = i as f64 / n as f64 * self.scale - self.offset;
+        let b = (i + 1) as f64 / n as f64 * self.scale - self.offset;
+        (a.floor() as i64..=b.ceil() as i64)
+            .map(|k| (k, (ramp(b - k as f64) - ramp(a - k as f64)) / (b - a)))
+            .filter(|&(_, w)| w > 0.0)
+            .collect()
     }
 
     /// The cells of an `n`-cell grid that the lookups whose first texel is one of
@@ -239,8 +225,9 @@ impl Axis {
     }
 }
 
-/// The distribution's cell weights for an RGB image (row 0 at the top): each cell's largest
-/// texel luminance over [`texel_span`] times the sine of its centre's polar angle.
+/// The distribution's cell weights for an RGB image (row 0 at the top): each cell's mean
+/// luminance of the bilinear radiance over it (so positive wherever the radiance is, and in
+/// proportion to it), times the sine of its centre's polar angle.
 pub fn cell_weights(rgb: &[f32], width: u32, height: u32, cells: (u32, u32)) -> Vec<f32> {
     let (cells_x, cells_y) = cells;
     let (columns, rows) = (Axis::columns(width), Axis::rows(height));
@@ -248,27 +235,33 @@ pub fn cell_weights(rgb: &[f32], width: u32, height: u32, cells: (u32, u32)) -> 
         .chunks_exact(3)
         .map(|c| luminance([c[0], c[1], c[2]]))
         .collect();
-    // Row maxima per cell column first, then the column of rows per cell.
-    let mut column_max = vec![0f32; cells_x as usize * height as usize];
+    // Along each row first (wrapping across the seam), then down each cell column
+    // (clamping at the poles, as the apron does).
+    let column_tents: Vec<_> = (0..cells_x)
+        .map(|c| columns.tent_weights(c, cells_x))
+        .collect();
+    let mut across = vec![0f64; cells_x as usize * height as usize];
     for y in 0..height as usize {
         let row = &lum[y * width as usize..(y + 1) * width as usize];
-        for cx in 0..cells_x {
-            let (lo, hi) = columns.texel_span(cx, cells_x);
-            let m = (lo..=hi)
-                .map(|x| row[x.rem_euclid(width as i64) as usize])
-                .fold(0f32, f32::max);
-            column_max[y * cells_x as usize + cx as usize] = m;
+        for (cx, tents) in column_tents.iter().enumerate() {
+            across[y * cells_x as usize + cx] = tents
+                .iter()
+                .map(|&(k, w)| w * row[k.rem_euclid(width as i64) as usize] as f64)
+                .sum();
         }
     }
     let mut out = vec![0f32; cells_x as usize * cells_y as usize];
     for cy in 0..cells_y {
-        let (lo, hi) = rows.texel_span(cy, cells_y);
-        let sin_theta = ((cy as f32 + 0.5) / cells_y as f32 * PI).sin();
+        let tents = rows.tent_weights(cy, cells_y);
+        let sin_theta = ((cy as f64 + 0.5) / cells_y as f64 * std::f64::consts::PI).sin();
         for cx in 0..cells_x as usize {
-            let m = (lo..=hi)
-                .map(|y| column_max[y.clamp(0, height as i64 - 1) as usize * cells_x as usize + cx])
-                .fold(0f32, f32::max);
-            out[cy as usize * cells_x as usize + cx] = m * sin_theta;
+            let mean: f64 = tents
+                .iter()
+                .map(|&(k, w)| {
+                    w * across[k.clamp(0, height as i64 - 1) as usize * cells_x as usize + cx]
+                })
+                .sum();
+            out[cy as usize * cells_x as usize + cx] = (mean * sin_theta) as f32;
         }
     }
     out

@@ -51,15 +51,19 @@ pub fn locate(tex: &Texture, uv: [f32; 2]) -> Lookup {
     let v = uv[1] - uv[1].floor();
     let x = u * tex.width as f32 - 0.5;
     let y = (1.0 - v) * tex.height as f32 - 0.5;
-    let (ix, iy) = (x.floor() as i32, y.floor() as i32);
-    let (ix, iy) = (
-        ix.clamp(-1, tex.width as i32 - 1),
-        iy.clamp(-1, tex.height as i32 - 1),
-    );
-    let tx = ix.max(0) as u32 / tex.tile_px;
-    let ty = iy.max(0) as u32 / tex.tile_px;
+    lookup_at(x, y, (tex.width, tex.height), tex.tile_px, tex.tiles_x)
+}
+
+/// The lookup at texel coordinates `(x, y)` (texel centres at integers) of an image of
+/// `size` texels cut into tiles of `tile_px`, `tiles_x` to a row: the 2x2 footprint's first
+/// texel (-1 reads the apron) and the tile that holds the footprint.
+pub(crate) fn lookup_at(x: f32, y: f32, size: (u32, u32), tile_px: u32, tiles_x: u32) -> Lookup {
+    let ix = (x.floor() as i32).clamp(-1, size.0 as i32 - 1);
+    let iy = (y.floor() as i32).clamp(-1, size.1 as i32 - 1);
+    let tx = ix.max(0) as u32 / tile_px;
+    let ty = iy.max(0) as u32 / tile_px;
     Lookup {
-        tile: ty * tex.tiles_x + tx,
+        tile: ty * tiles_x + tx,
         ix,
         iy,
         fx: (x - ix as f32).clamp(0.0, 1.0),
@@ -89,23 +93,34 @@ pub fn fetch(payload: &[u8], at: &Lookup) -> Result<[f32; 3], String> {
     if texels.len() != pw * ph * 4 {
         return Err("texture tile size does not match its header".into());
     }
-    // Apron-relative coordinates of the 2x2 footprint.
-    let lx = at.ix - h.x0 as i32 + 1;
-    let ly = at.iy - h.y0 as i32 + 1;
-    if lx < 0 || ly < 0 || lx as usize + 1 >= pw || ly as usize + 1 >= ph {
-        return Err(format!(
-            "lookup ({}, {}) is outside tile at ({}, {})",
-            at.ix, at.iy, h.x0, h.y0
-        ));
-    }
-    let texel = |x: usize, y: usize| {
+    bilinear_in_tile(at, (h.x0, h.y0), (pw, ph), |x, y| {
         let o = (y * pw + x) * 4;
         [
             srgb_to_linear(texels[o]),
             srgb_to_linear(texels[o + 1]),
             srgb_to_linear(texels[o + 2]),
         ]
-    };
+    })
+}
+
+/// The bilinear lookup `at` in a tile whose first texel (without its apron) is texel
+/// `origin` of the image and which holds `size` texels across and down with its one-texel
+/// apron, `texel` reading one by its place in the tile.
+pub(crate) fn bilinear_in_tile(
+    at: &Lookup,
+    origin: (u32, u32),
+    size: (usize, usize),
+    texel: impl Fn(usize, usize) -> [f32; 3],
+) -> Result<[f32; 3], String> {
+    // Apron-relative coordinates of the 2x2 footprint.
+    let lx = at.ix - origin.0 as i32 + 1;
+    let ly = at.iy - origin.1 as i32 + 1;
+    if lx < 0 || ly < 0 || lx as usize + 1 >= size.0 || ly as usize + 1 >= size.1 {
+        return Err(format!(
+            "lookup ({}, {}) is outside the tile at ({}, {})",
+            at.ix, at.iy, origin.0, origin.1
+        ));
+    }
     let (x, y) = (lx as usize, ly as usize);
     let (a, b, c, d) = (
         texel(x, y),
@@ -113,13 +128,11 @@ pub fn fetch(payload: &[u8], at: &Lookup) -> Result<[f32; 3], String> {
         texel(x, y + 1),
         texel(x + 1, y + 1),
     );
-    let mut out = [0.0; 3];
-    for k in 0..3 {
+    Ok(std::array::from_fn(|k| {
         let top = a[k] + (b[k] - a[k]) * at.fx;
         let bottom = c[k] + (d[k] - c[k]) * at.fx;
-        out[k] = top + (bottom - top) * at.fy;
-    }
-    Ok(out)
+        top + (bottom - top) * at.fy
+    }))
 }
 
 /// Builds the tile payloads of an RGBA8 image (row 0 at the top), in tile order.

@@ -7,10 +7,12 @@
 //! counter-clockwise about its front face (a node whose transform mirrors turns the winding
 //! over, as glTF defines). A mesh used by several nodes is written once per node
 //! (instances are flattened for now). The first camera met, or the one the model entry
-//! names, becomes the scene's camera where the scene has none. What outcore cannot render
+//! names, becomes the scene's camera where the scene has none; `KHR_lights_punctual` lights
+//! become the scene's punctual lights ([`lights`]). What outcore cannot render
 //! as glTF defines is one warning per kind with the number of primitives affected.
 
 pub mod buffers;
+pub mod lights;
 pub mod materials;
 
 use crate::obj::{self, InputTri, LoadCounts, ModelMaterials};
@@ -142,8 +144,13 @@ pub fn load_model(
                 camera_found = Some(camera(&c, &world, path)?);
             }
         }
-        if node.light().is_some() {
-            notes.add("KHR_lights_punctual lights are not supported yet: left out");
+        if let Some(light) = node.light() {
+            let mapped = lights::punctual(&light, &world)
+                .map_err(|e| PreprocessError::new(path, format!("nodes/{}: {e}", node.index())))?;
+            if light.range().is_some() {
+                notes.add("KHR_lights_punctual: a light's range is ignored (its light reaches on)");
+            }
+            out.lights.push(mapped);
         }
         if let Some(mesh) = node.mesh() {
             *mesh_uses.entry(mesh.index()).or_insert(0) += 1;

@@ -245,11 +245,7 @@ fn materials_map_and_say_what_they_leave_out() {
     assert_eq!(lamp.ke, [8.0, 4.0, 2.0]);
     assert_eq!(lamp.nu, materials::exponent(0.5));
     let text = m.warnings.join("\n");
-    for want in [
-        "lamp: alphaMode Blend",
-        "lamp: normal maps",
-        "KHR_lights_punctual",
-    ] {
+    for want in ["lamp: alphaMode Blend", "lamp: normal maps"] {
         assert!(text.contains(want), "{want}: {text}");
     }
     assert!(text.contains("tri.gltf"), "{text}");
@@ -263,6 +259,68 @@ fn materials_map_and_say_what_they_leave_out() {
     e.materials.remove("lamp");
     let err = load(&path, &e).map(|_| ()).unwrap_err();
     assert!(err.contains("\"nope\"") && err.contains("lamp"), "{err}");
+}
+
+#[test]
+fn punctual_lights_take_their_node_s_place_in_radiometric_units() {
+    use pt_common::lights::LightSource;
+    let d = dir("lights");
+    let (mut doc, bin) = triangle_doc(json!({
+        "extensionsUsed": ["KHR_lights_punctual"],
+        "extensions": {"KHR_lights_punctual": {"lights": [
+            {"type": "point", "color": [1, 0.5, 0.25], "intensity": 683, "range": 10},
+            {"type": "spot", "intensity": 1366, "spot": {"innerConeAngle": 0.2, "outerConeAngle": 0.5}},
+            {"type": "directional", "intensity": 2.0}
+        ]}}
+    }));
+    // A quarter turn about x turns a node's -z (where its light points) to -y.
+    let down = json!([
+        -std::f32::consts::FRAC_1_SQRT_2,
+        0,
+        0,
+        std::f32::consts::FRAC_1_SQRT_2
+    ]);
+    doc["nodes"] = json!([
+        {"mesh": 0},
+        {"translation": [1, 2, 3], "extensions": {"KHR_lights_punctual": {"light": 0}}},
+        {"translation": [0, 5, 0], "rotation": down, "extensions": {"KHR_lights_punctual": {"light": 1}}},
+        {"rotation": down, "extensions": {"KHR_lights_punctual": {"light": 2}}}
+    ]);
+    doc["scenes"] = json!([{"nodes": [0, 1, 2, 3]}]);
+    let path = write_gltf(&d, &doc, &bin);
+    let (m, _) = load(&path, &entry(None)).unwrap();
+    let near = |a: [f32; 3], b: [f32; 3]| (0..3).all(|i| (a[i] - b[i]).abs() < 1e-5);
+    let [LightSource::Point {
+        position,
+        intensity,
+    }, LightSource::Spot {
+        position: spot_at,
+        axis,
+        cos_start,
+        cos_end,
+        intensity: spot,
+    }, LightSource::Distant {
+        towards,
+        irradiance,
+    }] = m.lights[..]
+    else {
+        panic!("{:?}", m.lights);
+    };
+    assert!(near(position, [1.0, 2.0, 3.0]) && near(intensity, [1.0, 0.5, 0.25]));
+    assert!(near(spot_at, [0.0, 5.0, 0.0]) && near(axis, [0.0, -1.0, 0.0]) && near(spot, [2.0; 3]));
+    assert!((cos_start - 0.2f32.cos()).abs() < 1e-6 && (cos_end - 0.5f32.cos()).abs() < 1e-6);
+    assert!(near(towards, [0.0, 1.0, 0.0]) && near(irradiance, [2.0 / 683.0; 3]));
+    let text = m.warnings.join("\n");
+    assert!(text.contains("range is ignored"), "{text}");
+    // Cone angles out of order are refused, naming the node.
+    doc["extensions"]["KHR_lights_punctual"]["lights"][1]["spot"] =
+        json!({"innerConeAngle": 0.6, "outerConeAngle": 0.5});
+    let path = write_gltf(&d, &doc, &bin);
+    let err = load(&path, &entry(None)).map(|_| ()).unwrap_err();
+    assert!(
+        err.contains("nodes/2") && err.contains("cone angles"),
+        "{err}"
+    );
 }
 
 #[test]

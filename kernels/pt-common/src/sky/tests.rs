@@ -175,3 +175,36 @@ fn bad_payloads_are_refused() {
     let words: &[f32] = bytemuck::cast_slice(&block);
     assert!(SkyDistribution::parse(&words[..words.len() - 1]).is_err());
 }
+
+#[test]
+fn cell_weights_are_the_mean_bilinear_luminance_over_the_cell() {
+    let (w, h) = (24u32, 12u32);
+    let rgb = test_sky(w, h);
+    let grid = (10, 5);
+    let cells = cell_weights(&rgb, w, h, grid);
+    let tiles = encode_tiles(&rgb, w, h, 64, grid, &cells);
+    let sky = image(w, h, 64, grid, 1.0);
+    let tile = SkyTile::parse(&tiles[0]).unwrap();
+    let lum = |c: [f32; 3]| 0.2126 * c[0] + 0.7152 * c[1] + 0.0722 * c[2];
+    for (cx, cy) in [(0, 0), (3, 1), (9, 2), (5, 4), (2, 3)] {
+        let n = 40;
+        let mut sum = 0.0f64;
+        for i in 0..n {
+            for j in 0..n {
+                let uv = [
+                    (cx as f32 + (i as f32 + 0.5) / n as f32) / grid.0 as f32,
+                    (cy as f32 + (j as f32 + 0.5) / n as f32) / grid.1 as f32,
+                ];
+                sum += lum(tile.radiance(&locate(&sky, uv)).unwrap()) as f64;
+            }
+        }
+        let mean = sum / (n * n) as f64;
+        let sin_theta = ((cy as f64 + 0.5) / grid.1 as f64 * std::f64::consts::PI).sin();
+        let weight = cells[(cy * grid.0 + cx) as usize] as f64;
+        assert!(
+            (weight - mean * sin_theta).abs() <= 2e-3 * (mean * sin_theta),
+            "cell ({cx}, {cy}): weight {weight}, mean {}",
+            mean * sin_theta
+        );
+    }
+}
