@@ -43,13 +43,6 @@ struct SkyStage {
 }
 
 impl SkyStage {
-    fn direction(&self, items: &Items<'_>, i: usize) -> Result<[f32; 3], String> {
-        Ok(match self.items {
-            ItemKind::Escaped => items.cast::<ControlMsg>()?[i].next.ray.dir,
-            ItemKind::ShadowRays => items.cast::<ShadowItem>()?[i].ray.dir,
-        })
-    }
-
     fn tile<'a>(&self, task: &Task<'a>) -> Result<Option<SkyTile<'a>>, String> {
         match task.chunk {
             Some(_) => Ok(Some(SkyTile::parse(task.static_data)?)),
@@ -83,8 +76,18 @@ impl Kernel for SkyStage {
             chunk_ids.fill(NO_STATIC_DATA);
             return Ok(());
         };
-        for (i, id) in chunk_ids.iter_mut().enumerate() {
-            *id = sky_chunk(env, self.direction(&items, i)?).unwrap_or(NO_STATIC_DATA);
+        let chunk = |dir: [f32; 3]| sky_chunk(env, dir).unwrap_or(NO_STATIC_DATA);
+        match self.items {
+            ItemKind::Escaped => {
+                for (m, id) in items.cast::<ControlMsg>()?.iter().zip(chunk_ids) {
+                    *id = chunk(m.next.ray.dir);
+                }
+            }
+            ItemKind::ShadowRays => {
+                for (s, id) in items.cast::<ShadowItem>()?.iter().zip(chunk_ids) {
+                    *id = chunk(s.ray.dir);
+                }
+            }
         }
         Ok(())
     }
