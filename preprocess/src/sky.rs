@@ -174,16 +174,18 @@ pub fn store(
             }
             let mean_luminance = mean_luminance(&rgb, w, h);
             let image = SkyImage {
-                file: file
-                    .file_name()
-                    .map(|n| n.to_string_lossy().into_owned())
-                    .unwrap_or_default(),
-                width: w,
-                height: h,
-                tile_px,
-                tiles_x: w.div_ceil(tile_px),
-                tiles_y: h.div_ceil(tile_px),
-                first_chunk: first_chunk.expect("an image has a tile"),
+                tiles: pt_common::scene::Texture {
+                    name: file
+                        .file_name()
+                        .map(|n| n.to_string_lossy().into_owned())
+                        .unwrap_or_default(),
+                    width: w,
+                    height: h,
+                    tile_px,
+                    tiles_x: w.div_ceil(tile_px),
+                    tiles_y: h.div_ceil(tile_px),
+                    first_chunk: first_chunk.expect("an image has a tile"),
+                },
                 grid: [grid.0, grid.1],
                 weight_sum: cells.iter().map(|&c| c as f64).sum::<f64>() as f32,
             };
@@ -330,7 +332,8 @@ mod tests {
         )
         .unwrap();
         let image = stored.environment.image.clone().unwrap();
-        assert_eq!((image.width, image.height, image.first_chunk), (20, 10, 5));
+        let t = &image.tiles;
+        assert_eq!((t.width, t.height, t.first_chunk), (20, 10, 5));
         assert_eq!(tiles.len(), 3 * 2);
         // A texel centre reads back exactly, unscaled (the scale is applied when shading).
         let uv = [(3.0 + 0.5) / w as f32, 7.0 / (h - 1) as f32];

@@ -70,7 +70,8 @@ pub struct LightHeader {
     pub total_power: f32,
 }
 
-fn luminance(c: [f32; 3]) -> f32 {
+/// Rec. 709 luminance of linear RGB.
+pub fn luminance(c: [f32; 3]) -> f32 {
     0.2126 * c[0] + 0.7152 * c[1] + 0.0722 * c[2]
 }
 

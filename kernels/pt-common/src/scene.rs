@@ -330,20 +330,8 @@ pub struct Environment {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct SkyImage {
-    /// Source file name.
-    pub file: String,
-    /// Width in texels.
-    pub width: u32,
-    /// Height in texels.
-    pub height: u32,
-    /// Tile edge in texels (without the 1-texel apron).
-    pub tile_px: u32,
-    /// Tiles per row.
-    pub tiles_x: u32,
-    /// Tile rows.
-    pub tiles_y: u32,
-    /// Chunk id of tile (0, 0); tile (x, y) is `first_chunk + y * tiles_x + x`.
-    pub first_chunk: u32,
+    /// The image's tiles, laid out as a texture's are (its `name` the source file's).
+    pub tiles: Texture,
     /// The sampling distribution's cells across and down.
     pub grid: [u32; 2],
     /// The sum of the distribution's cell weights.
@@ -351,17 +339,6 @@ pub struct SkyImage {
 }
 
 impl Environment {
-    /// An error naming what is wrong with the radiance, if anything.
-    pub fn check(&self) -> Result<(), String> {
-        if self.radiance.iter().any(|c| !(c.is_finite() && *c >= 0.0)) {
-            return Err(format!(
-                "environment: radiance {:?} must be finite and non-negative",
-                self.radiance
-            ));
-        }
-        Ok(())
-    }
-
     /// The solid-angle density with which light sampling draws direction `d` (picking
     /// included), given the weight of the distribution cell `d` falls in; 0 for a constant
     /// sky, which light sampling leaves to BSDF sampling.

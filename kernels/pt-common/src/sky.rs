@@ -98,9 +98,10 @@ pub fn cell_of(cells: (u32, u32), uv: [f32; 2]) -> (u32, u32) {
 /// Locates the bilinear lookup at `uv`: wrapped across the left and right edges, clamped at
 /// the poles (the apron holds the copies).
 pub fn locate(sky: &SkyImage, uv: [f32; 2]) -> Lookup {
-    let x = uv[0] * sky.width as f32 - 0.5;
-    let y = uv[1] * (sky.height - 1) as f32;
-    crate::texture::lookup_at(x, y, (sky.width, sky.height), sky.tile_px, sky.tiles_x)
+    let t = &sky.tiles;
+    let x = uv[0] * t.width as f32 - 0.5;
+    let y = uv[1] * (t.height - 1) as f32;
+    crate::texture::lookup_at(x, y, (t.width, t.height), t.tile_px, t.tiles_x)
 }
 
 /// A sky tile viewed in place.
@@ -159,10 +160,6 @@ impl<'a> SkyTile<'a> {
         }
         Ok(self.cells[(cy * h.cells_w + cx) as usize])
     }
-}
-
-fn luminance(c: [f32; 3]) -> f32 {
-    0.2126 * c[0] + 0.7152 * c[1] + 0.0722 * c[2]
 }
 
 /// How image coordinates become texel coordinates along one axis: `t * scale - offset`
@@ -233,7 +230,7 @@ pub fn cell_weights(rgb: &[f32], width: u32, height: u32, cells: (u32, u32)) -> 
     let (columns, rows) = (Axis::columns(width), Axis::rows(height));
     let lum: Vec<f32> = rgb
         .chunks_exact(3)
-        .map(|c| luminance([c[0], c[1], c[2]]))
+        .map(|c| crate::lights::luminance([c[0], c[1], c[2]]))
         .collect();
     // Along each row first (wrapping across the seam), then down each cell column
     // (clamping at the poles, as the apron does).
@@ -283,44 +280,35 @@ pub fn encode_tiles(
     cells: &[f32],
 ) -> Vec<Vec<u8>> {
     let mut out = Vec::new();
-    let (tiles_x, tiles_y) = (width.div_ceil(tile_px), height.div_ceil(tile_px));
-    for ty in 0..tiles_y {
-        for tx in 0..tiles_x {
-            let (x0, y0) = (tx * tile_px, ty * tile_px);
-            let (w, h) = (tile_px.min(width - x0), tile_px.min(height - y0));
-            let (cell_x0, cells_w) = Axis::columns(width).carried_cells(x0, w, grid.0);
-            let (cell_y0, cells_h) = Axis::rows(height).carried_cells(y0, h, grid.1);
-            let header = SkyTileHeader {
-                magic: SKY_TILE_MAGIC,
-                x0,
-                y0,
-                w,
-                h,
-                cell_x0,
-                cell_y0,
-                cells_w,
-                cells_h,
-                reserved: [0; 3],
-            };
-            let mut body: Vec<f32> = Vec::with_capacity(((w + 2) * (h + 2) * 3) as usize);
-            for y in -1..=h as i32 {
-                let sy = (y0 as i32 + y).clamp(0, height as i32 - 1) as usize;
-                for x in -1..=w as i32 {
-                    let sx = (x0 as i32 + x).rem_euclid(width as i32) as usize;
-                    let o = (sy * width as usize + sx) * 3;
-                    body.extend_from_slice(&rgb[o..o + 3]);
-                }
-            }
-            for cy in cell_y0..cell_y0 + cells_h {
-                let row = (cy * grid.0) as usize;
-                body.extend_from_slice(
-                    &cells[row + cell_x0 as usize..row + (cell_x0 + cells_w) as usize],
-                );
-            }
-            let mut bytes = bytemuck::bytes_of(&header).to_vec();
-            bytes.extend_from_slice(bytemuck::cast_slice(&body));
-            out.push(bytes);
+    for rect in crate::texture::tile_rects((width, height), tile_px) {
+        let [x0, y0, w, h] = rect;
+        let (cell_x0, cells_w) = Axis::columns(width).carried_cells(x0, w, grid.0);
+        let (cell_y0, cells_h) = Axis::rows(height).carried_cells(y0, h, grid.1);
+        let header = SkyTileHeader {
+            magic: SKY_TILE_MAGIC,
+            x0,
+            y0,
+            w,
+            h,
+            cell_x0,
+            cell_y0,
+            cells_w,
+            cells_h,
+            reserved: [0; 3],
+        };
+        let mut body: Vec<f32> = Vec::with_capacity(((w + 2) * (h + 2) * 3) as usize);
+        for t in crate::texture::apron_texels(rect, (width, height), false) {
+            body.extend_from_slice(&rgb[t * 3..t * 3 + 3]);
         }
+        for cy in cell_y0..cell_y0 + cells_h {
+            let row = (cy * grid.0) as usize;
+            body.extend_from_slice(
+                &cells[row + cell_x0 as usize..row + (cell_x0 + cells_w) as usize],
+            );
+        }
+        let mut bytes = bytemuck::bytes_of(&header).to_vec();
+        bytes.extend_from_slice(bytemuck::cast_slice(&body));
+        out.push(bytes);
     }
     out
 }

@@ -135,6 +135,40 @@ pub(crate) fn bilinear_in_tile(
     }))
 }
 
+/// The tiles of `tile_px` texels that cut an image of `size` texels, in tile order (rows
+/// of tiles from the top): each one's first texel and its width and height.
+pub(crate) fn tile_rects(size: (u32, u32), tile_px: u32) -> impl Iterator<Item = [u32; 4]> {
+    let (width, height) = size;
+    (0..height.div_ceil(tile_px)).flat_map(move |ty| {
+        (0..width.div_ceil(tile_px)).map(move |tx| {
+            let (x0, y0) = (tx * tile_px, ty * tile_px);
+            [x0, y0, tile_px.min(width - x0), tile_px.min(height - y0)]
+        })
+    })
+}
+
+/// The image texels (indices, row-major) that a tile `[x0, y0, w, h]` of an image of `size`
+/// stores with its one-texel apron, in the tile's order: rows wrap around the image's left
+/// and right edges, and around its top and bottom where `wrap_rows`, else they are clamped.
+pub(crate) fn apron_texels(
+    rect: [u32; 4],
+    size: (u32, u32),
+    wrap_rows: bool,
+) -> impl Iterator<Item = usize> {
+    let [x0, y0, w, h] = rect;
+    let (width, height) = (size.0 as i32, size.1 as i32);
+    (-1..=h as i32).flat_map(move |y| {
+        let y = y0 as i32 + y;
+        let sy = if wrap_rows {
+            y.rem_euclid(height)
+        } else {
+            y.clamp(0, height - 1)
+        };
+        (-1..=w as i32)
+            .map(move |x| sy as usize * width as usize + (x0 as i32 + x).rem_euclid(width) as usize)
+    })
+}
+
 /// Builds the tile payloads of an RGBA8 image (row 0 at the top), in tile order.
 pub fn encode_tiles(
     texture: u32,
@@ -144,31 +178,22 @@ pub fn encode_tiles(
     tile_px: u32,
 ) -> Vec<Vec<u8>> {
     let mut out = Vec::new();
-    let (tiles_x, tiles_y) = (width.div_ceil(tile_px), height.div_ceil(tile_px));
-    for ty in 0..tiles_y {
-        for tx in 0..tiles_x {
-            let (x0, y0) = (tx * tile_px, ty * tile_px);
-            let (w, h) = (tile_px.min(width - x0), tile_px.min(height - y0));
-            let header = TileHeader {
-                magic: TILE_MAGIC,
-                texture,
-                x0,
-                y0,
-                w,
-                h,
-                reserved: [0; 2],
-            };
-            let mut bytes = bytemuck::bytes_of(&header).to_vec();
-            for y in -1..=h as i32 {
-                for x in -1..=w as i32 {
-                    let sx = (x0 as i32 + x).rem_euclid(width as i32) as usize;
-                    let sy = (y0 as i32 + y).rem_euclid(height as i32) as usize;
-                    let o = (sy * width as usize + sx) * 4;
-                    bytes.extend_from_slice(&rgba[o..o + 4]);
-                }
-            }
-            out.push(bytes);
+    for rect in tile_rects((width, height), tile_px) {
+        let [x0, y0, w, h] = rect;
+        let header = TileHeader {
+            magic: TILE_MAGIC,
+            texture,
+            x0,
+            y0,
+            w,
+            h,
+            reserved: [0; 2],
+        };
+        let mut bytes = bytemuck::bytes_of(&header).to_vec();
+        for t in apron_texels(rect, (width, height), true) {
+            bytes.extend_from_slice(&rgba[t * 4..t * 4 + 4]);
         }
+        out.push(bytes);
     }
     out
 }

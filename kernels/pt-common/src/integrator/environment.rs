@@ -13,7 +13,7 @@ use crate::sky::{cell_of, direction_to_uv, locate, SkyTile};
 /// constant sky).
 pub fn sky_chunk(env: &Environment, dir: [f32; 3]) -> Option<u32> {
     let img = env.image.as_ref()?;
-    Some(img.first_chunk + locate(img, direction_to_uv(Vec3::from(dir))).tile)
+    Some(img.tiles.first_chunk + locate(img, direction_to_uv(Vec3::from(dir))).tile)
 }
 
 /// The environment image's own radiance along `dir` (before the environment's scale) and

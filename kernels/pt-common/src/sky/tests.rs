@@ -23,13 +23,15 @@ fn test_sky(w: u32, h: u32) -> Vec<f32> {
 
 fn image(w: u32, h: u32, tile_px: u32, grid: (u32, u32), sum: f32) -> SkyImage {
     SkyImage {
-        file: "test".into(),
-        width: w,
-        height: h,
-        tile_px,
-        tiles_x: w.div_ceil(tile_px),
-        tiles_y: h.div_ceil(tile_px),
-        first_chunk: 0,
+        tiles: crate::scene::Texture {
+            name: "test".into(),
+            width: w,
+            height: h,
+            tile_px,
+            tiles_x: w.div_ceil(tile_px),
+            tiles_y: h.div_ceil(tile_px),
+            first_chunk: 0,
+        },
         grid: [grid.0, grid.1],
         weight_sum: sum,
     }
@@ -70,7 +72,7 @@ fn tiled_lookups_match_the_whole_image_and_carry_their_cells() {
         let tiles = encode_tiles(&rgb, w, h, 8, grid, &cells);
         let whole = encode_tiles(&rgb, w, h, 64, grid, &cells);
         let (sky, sky1) = (image(w, h, 8, grid, 1.0), image(w, h, 64, grid, 1.0));
-        assert_eq!(tiles.len() as u32, sky.tiles_x * sky.tiles_y);
+        assert_eq!(tiles.len() as u32, sky.tiles.tiles_x * sky.tiles.tiles_y);
         for i in 0..4000 {
             let mut uv = [rand(i, Purpose::BsdfU), rand(i, Purpose::BsdfV)];
             // The seams and the poles too.
